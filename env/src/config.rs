@@ -1,0 +1,722 @@
+//! The cell configuration, read from TOML.
+//!
+//! Every field has a documented default (unit and reason); unknown fields are
+//! rejected; [`CellConfig::validate`] names the offending field and the allowed
+//! range. The paper's cell (Sec. VI-A, and the authors' released simulator) is
+//! the default and ships as `config/cell.toml`.
+//!
+//! ```
+//! use tightpack_env::config::CellConfig;
+//! let cfg = CellConfig::from_toml_str("[physics]\ndt_s = 0.002\n").unwrap();
+//! assert_eq!(cfg.physics.dt_s, 0.002);
+//! assert_eq!(cfg.objects[0].name, "soap");
+//! assert!(CellConfig::from_toml_str("[physics]\ndt_s = -1.0\n").is_err());
+//! ```
+
+use crate::error::{TpError, TpResult};
+use crate::geom::{pose_xyz_rpy, Pose};
+use serde::{Deserialize, Serialize};
+
+/// The default cell, as shipped in `config/cell.toml` (kept identical by a test).
+pub const DEFAULT_CELL_TOML: &str = include_str!("../../config/cell.toml");
+
+/// A pose in TOML: translation (m) and roll-pitch-yaw (rad).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PoseConfig {
+    /// Translation (m).
+    pub xyz_m: [f64; 3],
+    /// Roll, pitch, yaw (rad), `R = Rz(yaw) Ry(pitch) Rx(roll)`.
+    #[serde(default)]
+    pub rpy_rad: [f64; 3],
+}
+
+impl PoseConfig {
+    /// The pose as an isometry.
+    pub fn pose(&self) -> Pose {
+        pose_xyz_rpy(self.xyz_m, self.rpy_rad)
+    }
+}
+
+/// The whole cell: robot, tool, bins, object catalog, cameras, physics.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CellConfig {
+    /// The robot arm.
+    pub robot: RobotConfig,
+    /// The suction tool and its compliant cup.
+    pub tool: ToolConfig,
+    /// The source bin B_init.
+    pub init_bin: BinConfig,
+    /// The target bin B_goal.
+    pub goal_bin: BinConfig,
+    /// The object catalog (cuboid products).
+    pub objects: Vec<ObjectConfig>,
+    /// Camera above B_init.
+    pub init_camera: CameraConfig,
+    /// Camera above B_goal.
+    pub goal_camera: CameraConfig,
+    /// Physics settings.
+    pub physics: PhysicsConfig,
+}
+
+/// The robot arm (KUKA LBR iiwa 14 R820).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RobotConfig {
+    /// World pose of the robot base. Default: the world origin (the cell is
+    /// laid out in the robot's base frame, as in the paper's Fig. 1).
+    pub base_pose: PoseConfig,
+    /// Tool home position (m), above and between the bins, where episodes
+    /// start. Default (0.5, 0, 0.35): inside the 40-70 cm annulus (Sec. VI-A).
+    pub home_xyz_m: [f64; 3],
+    /// Top-down reachability annulus, inner radius (m). Default 0.40 (Sec. VI-A).
+    pub reach_min_m: f64,
+    /// Top-down reachability annulus, outer radius (m). Default 0.70 (Sec. VI-A).
+    pub reach_max_m: f64,
+}
+
+impl Default for RobotConfig {
+    fn default() -> Self {
+        Self {
+            base_pose: PoseConfig {
+                xyz_m: [0.0, 0.0, 0.0],
+                rpy_rad: [0.0; 3],
+            },
+            home_xyz_m: [0.5, 0.0, 0.35],
+            reach_min_m: 0.40,
+            reach_max_m: 0.70,
+        }
+    }
+}
+
+/// The suction tool: a kinematic body following commanded poses, with a
+/// compliant cup modelled as a 6-DoF spring to the held object (Sec. V).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ToolConfig {
+    /// Cartesian speed limit (m/s). Default 0.25: a conservative iiwa
+    /// Cartesian speed for packing work.
+    pub max_speed_mps: f64,
+    /// Cartesian acceleration limit (m/s²). Default 1.0.
+    pub max_accel_mps2: f64,
+    /// Yaw rate limit of the tool (rad/s). Default 1.5.
+    pub max_yaw_rate_radps: f64,
+    /// Suction cup radius (m). Default 0.01 (a 20 mm cup).
+    pub cup_radius_m: f64,
+    /// Radius of the tool body drawn and collided above the cup (m). Default 0.015.
+    pub body_radius_m: f64,
+    /// Length of the tool body above the cup (m). Default 0.12.
+    pub body_length_m: f64,
+    /// Linear travel of the compliant cup (m). Default 0.005: the authors'
+    /// simulator used ±5 mm.
+    pub cup_linear_travel_m: f64,
+    /// Angular travel of the compliant cup (rad). Default 0.5 (authors' simulator).
+    pub cup_angular_travel_rad: f64,
+    /// Linear stiffness of the cup spring (N/m). Default 400: a 0.1 kg bar
+    /// sags 2.5 mm under gravity, within the ±5 mm travel.
+    pub cup_linear_stiffness_npm: f64,
+    /// Angular stiffness of the cup spring (N·m/rad). Default 0.5.
+    pub cup_angular_stiffness_nmprad: f64,
+    /// Linear damping of the cup spring (N·s/m). Default 8 (about critical
+    /// damping for 0.1 kg at 400 N/m).
+    pub cup_linear_damping_nspm: f64,
+    /// Angular damping of the cup spring (N·m·s/rad). Default 0.01.
+    pub cup_angular_damping_nmsprad: f64,
+    /// Holding force of the vacuum (N): a load above it detaches the object.
+    /// Default 12 N (a 20 mm cup at about -40 kPa).
+    pub holding_force_n: f64,
+    /// Maximum angle between the cup axis and the face normal for a pick
+    /// (rad). Default 0.26 (15°).
+    pub align_tolerance_rad: f64,
+    /// Maximum distance between the cup and the face for a pick (m). Default 0.004.
+    pub contact_tolerance_m: f64,
+    /// Contact force above which a contact is reported as possible damage (N).
+    /// Default 40.
+    pub damage_force_n: f64,
+}
+
+impl Default for ToolConfig {
+    fn default() -> Self {
+        Self {
+            max_speed_mps: 0.25,
+            max_accel_mps2: 1.0,
+            max_yaw_rate_radps: 1.5,
+            cup_radius_m: 0.01,
+            body_radius_m: 0.015,
+            body_length_m: 0.12,
+            cup_linear_travel_m: 0.005,
+            cup_angular_travel_rad: 0.5,
+            cup_linear_stiffness_npm: 400.0,
+            cup_angular_stiffness_nmprad: 0.5,
+            cup_linear_damping_nspm: 8.0,
+            cup_angular_damping_nmsprad: 0.01,
+            holding_force_n: 12.0,
+            align_tolerance_rad: 0.26,
+            contact_tolerance_m: 0.004,
+            damage_force_n: 40.0,
+        }
+    }
+}
+
+/// A bin: a floor and four walls, each wall a dynamic body on a stiff spring to
+/// its rest pose so that it yields by millimetres under pushes (Sec. IV-C,
+/// Alg. 3).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BinConfig {
+    /// Inner size along the bin's x and y (m).
+    pub inner_size_m: [f64; 2],
+    /// Wall height above the floor (m).
+    pub wall_height_m: f64,
+    /// Wall thickness (m).
+    pub wall_thickness_m: f64,
+    /// Pose of the centre of the bin floor's top surface.
+    pub pose: PoseConfig,
+    /// Stiffness of each wall's spring to its rest pose (N/m). Default 2000:
+    /// a 2 N push deflects a wall by 1 mm (cardboard-like).
+    pub wall_stiffness_npm: f64,
+    /// Damping of each wall's spring (N·s/m). Default 40.
+    pub wall_damping_nspm: f64,
+    /// Mass of each wall (kg). Default 0.2.
+    pub wall_mass_kg: f64,
+    /// Friction coefficient of floor and walls. Default 0.5.
+    pub friction: f64,
+}
+
+impl BinConfig {
+    fn paper_init() -> Self {
+        Self {
+            // Authors' simulator bin: 0.45 × 0.30 × 0.11 m.
+            inner_size_m: [0.30, 0.45],
+            wall_height_m: 0.11,
+            wall_thickness_m: 0.01,
+            pose: PoseConfig {
+                xyz_m: [0.50, 0.27, 0.0],
+                rpy_rad: [0.0; 3],
+            },
+            wall_stiffness_npm: 2000.0,
+            wall_damping_nspm: 40.0,
+            wall_mass_kg: 0.2,
+            friction: 0.5,
+        }
+    }
+    fn paper_goal() -> Self {
+        Self {
+            // 3×3 soap grid is 0.285 × 0.204 m; the default leaves 7.5 mm /
+            // 8 mm of clearance per side (the scenario option
+            // `fit_goal_bin` makes it exactly the grid, Sec. VI-D).
+            inner_size_m: [0.30, 0.22],
+            wall_height_m: 0.11,
+            wall_thickness_m: 0.01,
+            pose: PoseConfig {
+                xyz_m: [0.50, -0.20, 0.0],
+                rpy_rad: [0.0; 3],
+            },
+            wall_stiffness_npm: 2000.0,
+            wall_damping_nspm: 40.0,
+            wall_mass_kg: 0.2,
+            friction: 0.5,
+        }
+    }
+}
+
+impl Default for BinConfig {
+    fn default() -> Self {
+        Self::paper_goal()
+    }
+}
+
+/// A cuboid product of the catalog.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObjectConfig {
+    /// Catalog name (`soap`, `toothpaste`, ...).
+    pub name: String,
+    /// Full extents along the box's x, y, z (m), largest first by convention.
+    pub size_m: [f64; 3],
+    /// Mass (kg).
+    pub mass_kg: f64,
+    /// Friction coefficient.
+    #[serde(default = "default_friction")]
+    pub friction: f64,
+}
+
+fn default_friction() -> f64 {
+    0.5
+}
+
+/// A pinhole depth camera with the Intel RealSense SR300's characteristics.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CameraConfig {
+    /// Camera centre (m).
+    pub eye_m: [f64; 3],
+    /// Point the optical axis passes through (m).
+    pub look_at_m: [f64; 3],
+    /// World direction that appears as "up" in the image.
+    pub up: [f64; 3],
+    /// Image width (px). Default 640 (SR300 depth).
+    pub width: usize,
+    /// Image height (px). Default 480.
+    pub height: usize,
+    /// Focal length in x (px) at `width`. Default 615.96 (authors' simulator).
+    pub fx: f64,
+    /// Focal length in y (px) at `height`. Default 615.96.
+    pub fy: f64,
+    /// Principal point x (px). Default 319.5 (the image centre, pixel-centre convention).
+    pub cx: f64,
+    /// Principal point y (px). Default 239.5.
+    pub cy: f64,
+    /// Minimum range (m). Default 0.2 (SR300).
+    pub min_range_m: f64,
+    /// Maximum range (m). Default 1.5 (SR300).
+    pub max_range_m: f64,
+    /// Depth quantization (m). Default 0.000125 (SR300 depth unit 1/8 mm).
+    pub depth_unit_m: f64,
+    /// The noise model.
+    pub noise: NoiseConfig,
+}
+
+impl CameraConfig {
+    fn above(center: [f64; 3]) -> Self {
+        Self {
+            // Mounted on a frame on the far side of the bin from the robot
+            // (Sec. VI-A), 0.65 m above the floor, looking at the bin centre.
+            eye_m: [center[0] + 0.05, center[1], 0.65],
+            look_at_m: [center[0], center[1], 0.0],
+            up: [1.0, 0.0, 0.0],
+            width: 640,
+            height: 480,
+            fx: 615.96,
+            fy: 615.96,
+            cx: 319.5,
+            cy: 239.5,
+            min_range_m: 0.2,
+            max_range_m: 1.5,
+            depth_unit_m: 0.000125,
+            noise: NoiseConfig::default(),
+        }
+    }
+}
+
+impl Default for CameraConfig {
+    fn default() -> Self {
+        Self::above([0.50, -0.20, 0.0])
+    }
+}
+
+/// SR300-like depth noise: axial Gaussian noise whose standard deviation grows
+/// quadratically with distance, `sigma(z) = axial_sigma_m_at_1m * z²`
+/// (+ `axial_sigma_floor_m`), and dropouts at grazing angles and depth edges.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NoiseConfig {
+    /// Master switch. Default true.
+    pub enabled: bool,
+    /// Axial noise standard deviation at 1 m (m). Default 0.0015 (structured
+    /// light error grows with z²; about 0.4 mm at 0.5 m).
+    pub axial_sigma_m_at_1m: f64,
+    /// Constant floor of the axial standard deviation (m). Default 0.0.
+    pub axial_sigma_floor_m: f64,
+    /// Incidence angle beyond which pixels drop out (rad). Default 1.31 (75°).
+    pub grazing_dropout_rad: f64,
+    /// Depth jump to a 4-neighbour above which a pixel may drop out (m). Default 0.01.
+    pub edge_jump_m: f64,
+    /// Probability that a pixel at a depth edge drops out. Default 0.3.
+    pub edge_dropout_prob: f64,
+}
+
+impl Default for NoiseConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            axial_sigma_m_at_1m: 0.0015,
+            axial_sigma_floor_m: 0.0,
+            grazing_dropout_rad: 1.31,
+            edge_jump_m: 0.01,
+            edge_dropout_prob: 0.3,
+        }
+    }
+}
+
+/// Physics settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PhysicsConfig {
+    /// Time step (s). Default 1/240 (the soap-bin reference scene, Bullet's default).
+    pub dt_s: f64,
+    /// Solver iterations per step. Default 4 (rapier's default).
+    pub solver_iterations: usize,
+    /// Gravity along z (m/s²). Default -9.81.
+    pub gravity_z_mps2: f64,
+    /// Let bodies at rest sleep. Default false: figures comparable to engines
+    /// that do not sleep, and no wake-up surprises in contact-rich pushes.
+    pub sleeping: bool,
+    /// Speed under which an object counts as at rest (m/s). Default 0.002.
+    pub rest_speed_mps: f64,
+    /// Maximum settling time of a dropped pile (s). Default 6.
+    pub max_settle_s: f64,
+}
+
+impl Default for PhysicsConfig {
+    fn default() -> Self {
+        Self {
+            dt_s: 1.0 / 240.0,
+            solver_iterations: 4,
+            gravity_z_mps2: -9.81,
+            sleeping: false,
+            rest_speed_mps: 0.002,
+            max_settle_s: 6.0,
+        }
+    }
+}
+
+impl Default for CellConfig {
+    fn default() -> Self {
+        let init_bin = BinConfig::paper_init();
+        let goal_bin = BinConfig::paper_goal();
+        let init_camera = CameraConfig::above(init_bin.pose.xyz_m);
+        let goal_camera = CameraConfig::above(goal_bin.pose.xyz_m);
+        Self {
+            robot: RobotConfig::default(),
+            tool: ToolConfig::default(),
+            init_bin,
+            goal_bin,
+            objects: vec![
+                ObjectConfig {
+                    name: "soap".into(),
+                    size_m: [0.095, 0.068, 0.036],
+                    mass_kg: 0.1,
+                    friction: 0.5,
+                },
+                ObjectConfig {
+                    name: "toothpaste".into(),
+                    size_m: [0.19, 0.045, 0.035],
+                    mass_kg: 0.12,
+                    friction: 0.5,
+                },
+            ],
+            init_camera,
+            goal_camera,
+            physics: PhysicsConfig::default(),
+        }
+    }
+}
+
+fn check_range(field: &str, v: f64, lo: f64, hi: f64) -> TpResult<()> {
+    if v.is_finite() && v >= lo && v <= hi {
+        Ok(())
+    } else {
+        Err(TpError::config(field, v, format!("[{lo}, {hi}]")))
+    }
+}
+
+fn check_positive(field: &str, v: f64, hi: f64) -> TpResult<()> {
+    if v.is_finite() && v > 0.0 && v <= hi {
+        Ok(())
+    } else {
+        Err(TpError::config(field, v, format!("(0, {hi}]")))
+    }
+}
+
+fn check_finite3(field: &str, v: [f64; 3], bound: f64) -> TpResult<()> {
+    for (i, x) in v.iter().enumerate() {
+        check_range(&format!("{field}[{i}]"), *x, -bound, bound)?;
+    }
+    Ok(())
+}
+
+impl CellConfig {
+    /// Parse TOML (unknown fields rejected, missing fields take their
+    /// defaults) and validate.
+    pub fn from_toml_str(s: &str) -> TpResult<Self> {
+        let cfg: CellConfig = toml::from_str(s).map_err(|e| TpError::Parse(e.to_string()))?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Read and validate a TOML file.
+    pub fn from_file(path: impl AsRef<std::path::Path>) -> TpResult<Self> {
+        let s = std::fs::read_to_string(path.as_ref())
+            .map_err(|e| TpError::Io(format!("{}: {e}", path.as_ref().display())))?;
+        Self::from_toml_str(&s)
+    }
+
+    /// Serialize to TOML.
+    pub fn to_toml_string(&self) -> String {
+        toml::to_string_pretty(self).expect("config serializes")
+    }
+
+    /// The catalog entry named `name`.
+    pub fn object(&self, name: &str) -> TpResult<&ObjectConfig> {
+        self.objects.iter().find(|o| o.name == name).ok_or_else(|| {
+            let names: Vec<&str> = self.objects.iter().map(|o| o.name.as_str()).collect();
+            TpError::NotFound(format!("object `{name}` not in catalog {names:?}"))
+        })
+    }
+
+    /// Check every field; the error names the field and the allowed range.
+    pub fn validate(&self) -> TpResult<()> {
+        check_finite3("robot.base_pose.xyz_m", self.robot.base_pose.xyz_m, 10.0)?;
+        check_finite3("robot.base_pose.rpy_rad", self.robot.base_pose.rpy_rad, 7.0)?;
+        check_finite3("robot.home_xyz_m", self.robot.home_xyz_m, 10.0)?;
+        check_range("robot.reach_min_m", self.robot.reach_min_m, 0.0, 2.0)?;
+        check_range(
+            "robot.reach_max_m",
+            self.robot.reach_max_m,
+            self.robot.reach_min_m,
+            2.0,
+        )?;
+        let t = &self.tool;
+        check_positive("tool.max_speed_mps", t.max_speed_mps, 2.0)?;
+        check_positive("tool.max_accel_mps2", t.max_accel_mps2, 20.0)?;
+        check_positive("tool.max_yaw_rate_radps", t.max_yaw_rate_radps, 10.0)?;
+        check_positive("tool.cup_radius_m", t.cup_radius_m, 0.05)?;
+        check_positive("tool.body_radius_m", t.body_radius_m, 0.1)?;
+        check_positive("tool.body_length_m", t.body_length_m, 1.0)?;
+        check_positive("tool.cup_linear_travel_m", t.cup_linear_travel_m, 0.05)?;
+        check_positive("tool.cup_angular_travel_rad", t.cup_angular_travel_rad, 1.5)?;
+        check_positive(
+            "tool.cup_linear_stiffness_npm",
+            t.cup_linear_stiffness_npm,
+            1e6,
+        )?;
+        check_positive(
+            "tool.cup_angular_stiffness_nmprad",
+            t.cup_angular_stiffness_nmprad,
+            1e4,
+        )?;
+        check_range(
+            "tool.cup_linear_damping_nspm",
+            t.cup_linear_damping_nspm,
+            0.0,
+            1e5,
+        )?;
+        check_range(
+            "tool.cup_angular_damping_nmsprad",
+            t.cup_angular_damping_nmsprad,
+            0.0,
+            1e3,
+        )?;
+        check_positive("tool.holding_force_n", t.holding_force_n, 1e4)?;
+        check_positive("tool.align_tolerance_rad", t.align_tolerance_rad, 1.0)?;
+        check_positive("tool.contact_tolerance_m", t.contact_tolerance_m, 0.05)?;
+        check_positive("tool.damage_force_n", t.damage_force_n, 1e5)?;
+        for (name, b) in [("init_bin", &self.init_bin), ("goal_bin", &self.goal_bin)] {
+            check_positive(&format!("{name}.inner_size_m[0]"), b.inner_size_m[0], 5.0)?;
+            check_positive(&format!("{name}.inner_size_m[1]"), b.inner_size_m[1], 5.0)?;
+            check_positive(&format!("{name}.wall_height_m"), b.wall_height_m, 2.0)?;
+            check_range(
+                &format!("{name}.wall_thickness_m"),
+                b.wall_thickness_m,
+                0.001,
+                0.2,
+            )?;
+            check_finite3(&format!("{name}.pose.xyz_m"), b.pose.xyz_m, 10.0)?;
+            check_finite3(&format!("{name}.pose.rpy_rad"), b.pose.rpy_rad, 7.0)?;
+            if b.pose.rpy_rad[0] != 0.0 || b.pose.rpy_rad[1] != 0.0 {
+                return Err(TpError::config(
+                    format!("{name}.pose.rpy_rad"),
+                    format!("{:?}", b.pose.rpy_rad),
+                    "roll = pitch = 0 (bins stand level; yaw is free)",
+                ));
+            }
+            check_positive(
+                &format!("{name}.wall_stiffness_npm"),
+                b.wall_stiffness_npm,
+                1e8,
+            )?;
+            check_range(
+                &format!("{name}.wall_damping_nspm"),
+                b.wall_damping_nspm,
+                0.0,
+                1e6,
+            )?;
+            check_positive(&format!("{name}.wall_mass_kg"), b.wall_mass_kg, 100.0)?;
+            check_range(&format!("{name}.friction"), b.friction, 0.0, 2.0)?;
+        }
+        if self.objects.is_empty() {
+            return Err(TpError::config("objects", "[]", "at least one object"));
+        }
+        for (i, o) in self.objects.iter().enumerate() {
+            if o.name.is_empty() {
+                return Err(TpError::config(
+                    format!("objects[{i}].name"),
+                    "\"\"",
+                    "a non-empty name",
+                ));
+            }
+            if self.objects[..i].iter().any(|p| p.name == o.name) {
+                return Err(TpError::config(
+                    format!("objects[{i}].name"),
+                    &o.name,
+                    "a name not used before",
+                ));
+            }
+            for k in 0..3 {
+                check_range(
+                    &format!("objects[{i}].size_m[{k}]"),
+                    o.size_m[k],
+                    0.005,
+                    1.0,
+                )?;
+            }
+            check_range(&format!("objects[{i}].mass_kg"), o.mass_kg, 0.001, 50.0)?;
+            check_range(&format!("objects[{i}].friction"), o.friction, 0.0, 2.0)?;
+        }
+        for (name, c) in [
+            ("init_camera", &self.init_camera),
+            ("goal_camera", &self.goal_camera),
+        ] {
+            check_finite3(&format!("{name}.eye_m"), c.eye_m, 10.0)?;
+            check_finite3(&format!("{name}.look_at_m"), c.look_at_m, 10.0)?;
+            check_finite3(&format!("{name}.up"), c.up, 10.0)?;
+            let d = [
+                c.look_at_m[0] - c.eye_m[0],
+                c.look_at_m[1] - c.eye_m[1],
+                c.look_at_m[2] - c.eye_m[2],
+            ];
+            let dn = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+            let un = (c.up[0] * c.up[0] + c.up[1] * c.up[1] + c.up[2] * c.up[2]).sqrt();
+            let cross = [
+                d[1] * c.up[2] - d[2] * c.up[1],
+                d[2] * c.up[0] - d[0] * c.up[2],
+                d[0] * c.up[1] - d[1] * c.up[0],
+            ];
+            let cn = (cross[0] * cross[0] + cross[1] * cross[1] + cross[2] * cross[2]).sqrt();
+            if dn < 1e-6 || un < 1e-9 || cn < 1e-6 * dn * un {
+                return Err(TpError::config(
+                    format!("{name}.up"),
+                    format!("{:?}", c.up),
+                    "a non-zero vector not parallel to look_at_m - eye_m (which must differ)",
+                ));
+            }
+            if !(1..=4096).contains(&c.width) {
+                return Err(TpError::config(
+                    format!("{name}.width"),
+                    c.width,
+                    "[1, 4096]",
+                ));
+            }
+            if !(1..=4096).contains(&c.height) {
+                return Err(TpError::config(
+                    format!("{name}.height"),
+                    c.height,
+                    "[1, 4096]",
+                ));
+            }
+            check_positive(&format!("{name}.fx"), c.fx, 1e5)?;
+            check_positive(&format!("{name}.fy"), c.fy, 1e5)?;
+            check_range(&format!("{name}.cx"), c.cx, -0.5, c.width as f64 - 0.5)?;
+            check_range(&format!("{name}.cy"), c.cy, -0.5, c.height as f64 - 0.5)?;
+            check_range(&format!("{name}.min_range_m"), c.min_range_m, 0.0, 10.0)?;
+            check_range(
+                &format!("{name}.max_range_m"),
+                c.max_range_m,
+                c.min_range_m,
+                20.0,
+            )?;
+            check_range(&format!("{name}.depth_unit_m"), c.depth_unit_m, 0.0, 0.01)?;
+            let n = &c.noise;
+            check_range(
+                &format!("{name}.noise.axial_sigma_m_at_1m"),
+                n.axial_sigma_m_at_1m,
+                0.0,
+                0.1,
+            )?;
+            check_range(
+                &format!("{name}.noise.axial_sigma_floor_m"),
+                n.axial_sigma_floor_m,
+                0.0,
+                0.1,
+            )?;
+            check_range(
+                &format!("{name}.noise.grazing_dropout_rad"),
+                n.grazing_dropout_rad,
+                0.0,
+                std::f64::consts::FRAC_PI_2,
+            )?;
+            check_range(
+                &format!("{name}.noise.edge_jump_m"),
+                n.edge_jump_m,
+                0.0,
+                1.0,
+            )?;
+            check_range(
+                &format!("{name}.noise.edge_dropout_prob"),
+                n.edge_dropout_prob,
+                0.0,
+                1.0,
+            )?;
+        }
+        let p = &self.physics;
+        check_range("physics.dt_s", p.dt_s, 1e-5, 0.05)?;
+        if !(1..=100).contains(&p.solver_iterations) {
+            return Err(TpError::config(
+                "physics.solver_iterations",
+                p.solver_iterations,
+                "[1, 100]",
+            ));
+        }
+        check_range("physics.gravity_z_mps2", p.gravity_z_mps2, -50.0, 0.0)?;
+        check_positive("physics.rest_speed_mps", p.rest_speed_mps, 1.0)?;
+        check_positive("physics.max_settle_s", p.max_settle_s, 600.0)?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shipped_file_equals_default() {
+        let shipped = CellConfig::from_toml_str(DEFAULT_CELL_TOML).unwrap();
+        assert_eq!(shipped, CellConfig::default());
+    }
+
+    #[test]
+    fn roundtrip_toml() {
+        let c = CellConfig::default();
+        let back = CellConfig::from_toml_str(&c.to_toml_string()).unwrap();
+        assert_eq!(back, c);
+    }
+
+    #[test]
+    fn unknown_field_rejected() {
+        let e = CellConfig::from_toml_str("[physics]\ndt = 0.01\n").unwrap_err();
+        assert!(
+            matches!(e, TpError::Parse(ref m) if m.contains("dt")),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn out_of_range_names_field_and_range() {
+        let e = CellConfig::from_toml_str("[goal_bin]\nwall_height_m = -0.1\n").unwrap_err();
+        let msg = e.to_string();
+        assert!(msg.contains("goal_bin.wall_height_m"), "{msg}");
+        assert!(msg.contains("(0, 2]"), "{msg}");
+        let e = CellConfig::from_toml_str("[physics]\nsolver_iterations = 0\n").unwrap_err();
+        assert!(e.to_string().contains("physics.solver_iterations"));
+        let e = CellConfig::from_toml_str("[init_camera]\nfx = nan\n").unwrap_err();
+        assert!(e.to_string().contains("init_camera.fx"), "{e}");
+    }
+
+    #[test]
+    fn camera_up_parallel_rejected() {
+        let e = CellConfig::from_toml_str(
+            "[goal_camera]\neye_m=[0,0,1]\nlook_at_m=[0,0,0]\nup=[0,0,1]\n",
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("goal_camera.up"), "{e}");
+    }
+
+    #[test]
+    fn duplicate_object_names_rejected() {
+        let s = "[[objects]]\nname='a'\nsize_m=[0.1,0.1,0.1]\nmass_kg=0.1\n[[objects]]\nname='a'\nsize_m=[0.1,0.1,0.1]\nmass_kg=0.1\n";
+        let e = CellConfig::from_toml_str(s).unwrap_err();
+        assert!(e.to_string().contains("objects[1].name"), "{e}");
+    }
+}

@@ -1,0 +1,1 @@
+//! Hardware adapter (being written).

@@ -1,0 +1,1 @@
+//! Scripted packing pipeline (being written).
