@@ -12,8 +12,10 @@
 #![warn(missing_docs)]
 
 pub mod error;
+pub mod fri;
 pub mod kinematics;
 pub mod reach;
+pub mod safety;
 pub mod trajectory;
 
 pub use error::{HwError, HwResult};

@@ -1,0 +1,540 @@
+//! The FRI 1.15 client: one step per received monitoring datagram, with the
+//! behaviour of KUKA's official client (as recorded in the golden fixtures,
+//! `shared/fixtures/fri-1.15/README.md`) plus our own safety layer:
+//!
+//! 1. Decode; a datagram that does not decode, lacks a required field, or
+//!    carries another identifier than 0x245142 is dropped (no callback, no
+//!    reply, nothing counted).
+//! 2. Report a session-state change (a message without `connectionInfo`
+//!    counts as IDLE).
+//! 3. IDLE: nothing more. MONITORING_*: the reply echoes
+//!    `monitorData.commandedJointPosition`. COMMANDING_WAIT: it echoes
+//!    `ipoData.jointPosition`. COMMANDING_ACTIVE: the application commands
+//!    joints and IO writes, which pass the [`SafetyEnvelope`]; only here do
+//!    commands reach the wire.
+//! 4. A step counter is incremented; the reply is sent only when it reaches
+//!    `receiveMultiplier` (then reset); otherwise the step's command and IO
+//!    writes are dropped.
+//!
+//! Counters: `header.sequenceCounter` is our own, 0 in the first reply ever
+//! sent and +1 per reply sent (never reset); `reflectedSequenceCounter`
+//! copies the answered message's `sequenceCounter` verbatim.
+//!
+//! Our additions (the official client does neither): in COMMANDING_ACTIVE a
+//! safety state other than NORMAL_OPERATION, a drive that is not ACTIVE, or a
+//! connection quality below [`ClientOptions::min_quality`] makes the client
+//! brake and hold instead of asking the application; every command passes the
+//! envelope (a refused one is replaced by a braking step and reported).
+
+use crate::error::{HwError, HwResult};
+use crate::fri::codec::{
+    CommandData, CommandMessage, ConnectionQuality, DriveState, FriIoValue, IoDirection, IoType,
+    MessageHeader, MonitoringMessage, SafetyState, SessionState, COMMAND_MESSAGE_ID,
+    MAX_IO_VALUES, MONITORING_MESSAGE_ID,
+};
+use crate::kinematics::{Joints, NUM_JOINTS};
+use crate::safety::{SafetyEnvelope, Violation};
+use std::net::{SocketAddr, UdpSocket};
+use std::time::Duration;
+
+/// Default UDP port of the FRI client.
+pub const DEFAULT_CLIENT_PORT: u16 = 30200;
+
+/// Why the client held instead of commanding.
+#[derive(Debug, Clone, PartialEq)]
+pub enum HoldReason {
+    /// The robot reports a safety stop.
+    SafetyStop(SafetyState),
+    /// A drive is not active.
+    DrivesNotActive,
+    /// The connection quality is below the minimum.
+    Quality(ConnectionQuality),
+    /// The application asked to hold.
+    Application(String),
+}
+
+/// Something the client noticed during a step.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ClientEvent {
+    /// The datagram was dropped (decode error, wrong identifier, bad joint count).
+    Rejected(String),
+    /// Session state change `(old, new)`.
+    StateChange(SessionState, SessionState),
+    /// COMMANDING_ACTIVE step answered with a braking / holding command.
+    Held(HoldReason),
+    /// A command was refused by the envelope and replaced by a braking step.
+    EnvelopeViolation(Violation),
+    /// The step's reply was not sent (receive multiplier); its command and
+    /// IO writes were dropped.
+    ReplySkipped,
+}
+
+/// What the application sees in a step.
+#[derive(Debug, Clone, Copy)]
+pub struct StepContext<'a> {
+    /// The monitoring message being answered.
+    pub msg: &'a MonitoringMessage,
+    /// Its session state.
+    pub state: SessionState,
+    /// Command period (s): send period times receive multiplier.
+    pub command_period_s: f64,
+    /// Measured joint position.
+    pub measured: Joints,
+    /// The robot's commanded joint position (the last command it applied).
+    pub commanded: Joints,
+}
+
+impl StepContext<'_> {
+    /// The robot's interpolator position, when sent.
+    pub fn ipo(&self) -> Option<Joints> {
+        self.msg
+            .ipo_data
+            .as_ref()
+            .and_then(|i| i.joint_position.as_deref())
+            .and_then(to_joints)
+    }
+
+    /// The value of a boolean or digital IO in `readIORequest`.
+    pub fn digital_io(&self, name: &str) -> Option<u64> {
+        self.io(name).and_then(|v| v.digital_value)
+    }
+
+    /// The value of an analog IO in `readIORequest`.
+    pub fn analog_io(&self, name: &str) -> Option<f64> {
+        self.io(name).and_then(|v| v.analog_value)
+    }
+
+    fn io(&self, name: &str) -> Option<&FriIoValue> {
+        self.msg
+            .monitor_data
+            .as_ref()?
+            .read_io_request
+            .iter()
+            .find(|v| v.name == name)
+    }
+
+    /// Safety state (absent = NORMAL_OPERATION).
+    pub fn safety_state(&self) -> SafetyState {
+        self.msg
+            .robot_info
+            .as_ref()
+            .and_then(|r| r.safety_state)
+            .unwrap_or(SafetyState::NormalOperation)
+    }
+
+    /// Connection quality (absent connection info = POOR).
+    pub fn quality(&self) -> ConnectionQuality {
+        self.msg
+            .connection_info
+            .map(|c| c.quality)
+            .unwrap_or(ConnectionQuality::Poor)
+    }
+}
+
+/// The command an application fills in COMMANDING_ACTIVE.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Command {
+    joint_position: Vec<f64>,
+    io_writes: Vec<FriIoValue>,
+    registry: Vec<(String, IoType, IoDirection)>,
+    hold: Option<String>,
+}
+
+impl Command {
+    /// Set the joint command (any values: the envelope decides).
+    pub fn set_joint_position(&mut self, q: &[f64]) {
+        self.joint_position = q.to_vec();
+    }
+
+    /// The joint command so far (pre-set to the interpolator position).
+    pub fn joint_position(&self) -> &[f64] {
+        &self.joint_position
+    }
+
+    /// Ask the client to hold (brake, then stand still) this step.
+    pub fn hold(&mut self, why: impl Into<String>) {
+        self.hold = Some(why.into());
+    }
+
+    fn push_io(&mut self, name: &str, ty: IoType, v: FriIoValue) -> HwResult<()> {
+        let ok = self
+            .registry
+            .iter()
+            .any(|(n, t, d)| n == name && *t == ty && *d == IoDirection::Output);
+        if !ok {
+            return Err(HwError::Command(format!(
+                "IO `{name}` is not a registered {ty:?} output of this FRI session"
+            )));
+        }
+        if self.io_writes.len() >= MAX_IO_VALUES {
+            return Err(HwError::Command("more than 10 IO writes in one step".into()));
+        }
+        self.io_writes.push(v);
+        Ok(())
+    }
+
+    /// Write a BOOLEAN output (e.g. the suction valve).
+    pub fn set_boolean_io(&mut self, name: &str, value: bool) -> HwResult<()> {
+        self.push_io(name, IoType::Boolean, FriIoValue::boolean_output(name, value))
+    }
+
+    /// Write a DIGITAL output.
+    pub fn set_digital_io(&mut self, name: &str, value: u64) -> HwResult<()> {
+        let v = FriIoValue {
+            name: name.to_string(),
+            io_type: IoType::Digital,
+            direction: IoDirection::Output,
+            digital_value: Some(value),
+            analog_value: None,
+        };
+        self.push_io(name, IoType::Digital, v)
+    }
+
+    /// Write an ANALOG output.
+    pub fn set_analog_io(&mut self, name: &str, value: f64) -> HwResult<()> {
+        if !value.is_finite() {
+            return Err(HwError::Command(format!("analog IO `{name}` not finite")));
+        }
+        let v = FriIoValue {
+            name: name.to_string(),
+            io_type: IoType::Analog,
+            direction: IoDirection::Output,
+            digital_value: None,
+            analog_value: Some(value),
+        };
+        self.push_io(name, IoType::Analog, v)
+    }
+}
+
+/// The application behind the client (the probe of the fixtures, or the
+/// adapter's motion controller).
+pub trait LbrApplication {
+    /// Session state changed.
+    fn on_state_change(&mut self, _old: SessionState, _new: SessionState) {}
+    /// A MONITORING_WAIT / MONITORING_READY step (read-only).
+    fn monitor(&mut self, _ctx: &StepContext<'_>) {}
+    /// A COMMANDING_WAIT step (read-only; the client echoes the interpolator).
+    fn wait_for_command(&mut self, _ctx: &StepContext<'_>) {}
+    /// A COMMANDING_ACTIVE step: fill `cmd` (pre-set to the interpolator
+    /// position).
+    fn command(&mut self, ctx: &StepContext<'_>, cmd: &mut Command);
+    /// The client held instead of calling [`LbrApplication::command`], or
+    /// replaced the command by a braking step.
+    fn on_hold(&mut self, _ctx: &StepContext<'_>, _event: &ClientEvent) {}
+}
+
+/// Options of the client.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ClientOptions {
+    /// Lowest connection quality at which commands are still sent in
+    /// COMMANDING_ACTIVE (below: brake and hold).
+    pub min_quality: ConnectionQuality,
+}
+
+impl Default for ClientOptions {
+    fn default() -> Self {
+        ClientOptions {
+            min_quality: ConnectionQuality::Good,
+        }
+    }
+}
+
+/// The result of one step.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct StepOutcome {
+    /// The reply datagram, if one is to be sent.
+    pub reply: Option<Vec<u8>>,
+    /// What happened.
+    pub events: Vec<ClientEvent>,
+    /// The session state of the answered message (None if rejected).
+    pub state: Option<SessionState>,
+}
+
+/// The protocol client (no socket: [`FriClient::step`] takes one datagram).
+pub struct FriClient<A: LbrApplication> {
+    app: A,
+    envelope: SafetyEnvelope,
+    options: ClientOptions,
+    state: SessionState,
+    sequence: u32,
+    step_counter: u32,
+    replies_sent: u64,
+}
+
+fn to_joints(v: &[f64]) -> Option<Joints> {
+    (v.len() == NUM_JOINTS).then(|| {
+        let mut q = [0.0; NUM_JOINTS];
+        q.copy_from_slice(v);
+        q
+    })
+}
+
+impl<A: LbrApplication> FriClient<A> {
+    /// A client in IDLE with its envelope; there is no way to send a command
+    /// around the envelope.
+    pub fn new(app: A, envelope: SafetyEnvelope, options: ClientOptions) -> Self {
+        FriClient {
+            app,
+            envelope,
+            options,
+            state: SessionState::Idle,
+            sequence: 0,
+            step_counter: 0,
+            replies_sent: 0,
+        }
+    }
+
+    /// The application.
+    pub fn app(&self) -> &A {
+        &self.app
+    }
+
+    /// The application, mutably.
+    pub fn app_mut(&mut self) -> &mut A {
+        &mut self.app
+    }
+
+    /// The envelope.
+    pub fn envelope(&self) -> &SafetyEnvelope {
+        &self.envelope
+    }
+
+    /// Session state of the last accepted message.
+    pub fn state(&self) -> SessionState {
+        self.state
+    }
+
+    /// Replies sent so far.
+    pub fn replies_sent(&self) -> u64 {
+        self.replies_sent
+    }
+
+    /// Handle one received datagram.
+    pub fn step(&mut self, datagram: &[u8]) -> StepOutcome {
+        let mut out = StepOutcome::default();
+        let msg = match MonitoringMessage::decode(datagram) {
+            Ok(m) => m,
+            Err(e) => {
+                out.events.push(ClientEvent::Rejected(e.to_string()));
+                return out;
+            }
+        };
+        if msg.header.message_identifier != MONITORING_MESSAGE_ID {
+            out.events.push(ClientEvent::Rejected(format!(
+                "message identifier {:#x}",
+                msg.header.message_identifier
+            )));
+            return out;
+        }
+        let new_state = msg
+            .connection_info
+            .map(|c| c.session_state)
+            .unwrap_or(SessionState::Idle);
+        let joints = |f: fn(&crate::fri::codec::MonitorData) -> &Option<Vec<f64>>| {
+            msg.monitor_data
+                .as_ref()
+                .and_then(|m| f(m).as_deref())
+                .and_then(to_joints)
+        };
+        let commanded = joints(|m| &m.commanded_joint_position);
+        let measured = joints(|m| &m.measured_joint_position);
+        let (commanded, measured) = match (commanded, measured) {
+            (Some(c), Some(m)) => (c, m),
+            _ if new_state == SessionState::Idle => ([0.0; NUM_JOINTS], [0.0; NUM_JOINTS]),
+            _ => {
+                out.events.push(ClientEvent::Rejected(
+                    "monitorData without 7 measured and commanded joint positions".into(),
+                ));
+                return out;
+            }
+        };
+        out.state = Some(new_state);
+        if new_state != self.state {
+            out.events.push(ClientEvent::StateChange(self.state, new_state));
+            self.app.on_state_change(self.state, new_state);
+            if new_state == SessionState::CommandingActive {
+                self.envelope.reset(&commanded);
+            }
+            self.state = new_state;
+        }
+        let ci = msg.connection_info;
+        let rm = ci.and_then(|c| c.receive_multiplier).unwrap_or(0);
+        let period_ms = ci.and_then(|c| c.send_period_ms).unwrap_or(0);
+        let ctx = StepContext {
+            msg: &msg,
+            state: new_state,
+            command_period_s: f64::from(period_ms) * f64::from(rm.max(1)) * 1e-3,
+            measured,
+            commanded,
+        };
+        let (joint_position, io) = match new_state {
+            SessionState::Idle => return out,
+            SessionState::MonitoringWait | SessionState::MonitoringReady => {
+                self.app.monitor(&ctx);
+                (commanded.to_vec(), Vec::new())
+            }
+            SessionState::CommandingWait => {
+                self.app.wait_for_command(&ctx);
+                let ipo = msg
+                    .ipo_data
+                    .as_ref()
+                    .and_then(|i| i.joint_position.clone())
+                    .unwrap_or_else(|| commanded.to_vec());
+                (ipo, Vec::new())
+            }
+            SessionState::CommandingActive => self.command_step(&ctx, &mut out),
+        };
+        self.step_counter = self.step_counter.saturating_add(1);
+        if self.step_counter < rm {
+            out.events.push(ClientEvent::ReplySkipped);
+            return out;
+        }
+        self.step_counter = 0;
+        let reply = CommandMessage {
+            header: MessageHeader {
+                message_identifier: COMMAND_MESSAGE_ID,
+                sequence_counter: self.sequence,
+                reflected_sequence_counter: msg.header.sequence_counter,
+            },
+            command_data: Some(CommandData {
+                joint_position: Some(joint_position),
+                write_io_request: io,
+                ..CommandData::default()
+            }),
+            end_of_message_data: None,
+        };
+        self.sequence = self.sequence.wrapping_add(1);
+        self.replies_sent += 1;
+        out.reply = Some(reply.encode());
+        out
+    }
+
+    fn command_step(
+        &mut self,
+        ctx: &StepContext<'_>,
+        out: &mut StepOutcome,
+    ) -> (Vec<f64>, Vec<FriIoValue>) {
+        let dt = ctx.command_period_s;
+        let hold = if ctx.safety_state() != SafetyState::NormalOperation {
+            Some(HoldReason::SafetyStop(ctx.safety_state()))
+        } else if ctx
+            .msg
+            .robot_info
+            .as_ref()
+            .is_some_and(|r| r.drive_state.iter().any(|d| *d != DriveState::Active))
+        {
+            Some(HoldReason::DrivesNotActive)
+        } else if ctx.quality() < self.options.min_quality {
+            Some(HoldReason::Quality(ctx.quality()))
+        } else {
+            None
+        };
+        let registry = ctx
+            .msg
+            .monitor_data
+            .as_ref()
+            .map(|m| {
+                m.read_io_request
+                    .iter()
+                    .map(|v| (v.name.clone(), v.io_type, v.direction))
+                    .collect()
+            })
+            .unwrap_or_default();
+        let mut cmd = Command {
+            joint_position: ctx.ipo().unwrap_or(ctx.commanded).to_vec(),
+            io_writes: Vec::new(),
+            registry,
+            hold: None,
+        };
+        let hold = match hold {
+            Some(h) => Some(h),
+            None => {
+                self.app.command(ctx, &mut cmd);
+                cmd.hold.take().map(HoldReason::Application)
+            }
+        };
+        if let Some(h) = hold {
+            let ev = ClientEvent::Held(h);
+            self.app.on_hold(ctx, &ev);
+            out.events.push(ev);
+            let q = self.envelope.brake(dt).unwrap_or(ctx.commanded);
+            // IO writes requested with a hold still go out: they are how the
+            // application closes the suction valve on a stop.
+            return (q.to_vec(), cmd.io_writes);
+        }
+        let (q, violation) = self.envelope.filter(&cmd.joint_position, dt);
+        if let Some(v) = violation {
+            let ev = ClientEvent::EnvelopeViolation(v);
+            self.app.on_hold(ctx, &ev);
+            out.events.push(ev);
+        }
+        (q.unwrap_or(ctx.commanded).to_vec(), cmd.io_writes)
+    }
+}
+
+/// The client on a UDP socket: each received datagram is stepped and the
+/// reply goes back to its source address.
+pub struct FriUdpClient<A: LbrApplication> {
+    socket: UdpSocket,
+    client: FriClient<A>,
+    buf: Vec<u8>,
+    missed: u32,
+}
+
+impl<A: LbrApplication> FriUdpClient<A> {
+    /// Bind to `addr` (the robot sends to this port; 30200 on a real cell).
+    pub fn bind(addr: SocketAddr, client: FriClient<A>) -> HwResult<Self> {
+        let socket = UdpSocket::bind(addr)?;
+        Ok(FriUdpClient {
+            socket,
+            client,
+            buf: vec![0u8; 65536],
+            missed: 0,
+        })
+    }
+
+    /// The bound address.
+    pub fn local_addr(&self) -> HwResult<SocketAddr> {
+        Ok(self.socket.local_addr()?)
+    }
+
+    /// The protocol client.
+    pub fn client(&self) -> &FriClient<A> {
+        &self.client
+    }
+
+    /// The protocol client, mutably.
+    pub fn client_mut(&mut self) -> &mut FriClient<A> {
+        &mut self.client
+    }
+
+    /// Consecutive receive timeouts so far (reset by every datagram).
+    pub fn missed_cycles(&self) -> u32 {
+        self.missed
+    }
+
+    /// Wait up to `timeout` for one datagram and answer it. `Ok(None)` on
+    /// timeout (counted in [`FriUdpClient::missed_cycles`]).
+    pub fn poll(&mut self, timeout: Duration) -> HwResult<Option<StepOutcome>> {
+        self.socket
+            .set_read_timeout(Some(timeout.max(Duration::from_micros(1))))?;
+        match self.socket.recv_from(&mut self.buf) {
+            Ok((n, src)) => {
+                self.missed = 0;
+                let out = self.client.step(&self.buf[..n]);
+                if let Some(r) = &out.reply {
+                    self.socket.send_to(r, src)?;
+                }
+                Ok(Some(out))
+            }
+            Err(e)
+                if e.kind() == std::io::ErrorKind::WouldBlock
+                    || e.kind() == std::io::ErrorKind::TimedOut =>
+            {
+                self.missed = self.missed.saturating_add(1);
+                Ok(None)
+            }
+            Err(e) => Err(e.into()),
+        }
+    }
+}

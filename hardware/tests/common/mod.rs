@@ -1,0 +1,144 @@
+//! Helpers shared by the integration tests.
+#![allow(dead_code)]
+
+use std::path::PathBuf;
+use tightpack_hardware::fri::client::{Command, LbrApplication, StepContext};
+use tightpack_hardware::fri::codec::SessionState;
+use tightpack_hardware::kinematics::{IiwaModel, JointLimits};
+use tightpack_hardware::safety::{EnvelopeConfig, SafetyEnvelope};
+
+/// The golden FRI fixtures: `$TIGHTPACK_FRI_FIXTURES`, else the first
+/// `shared/fixtures/fri-1.15` found walking up from the crate. Panics (the
+/// test fails) when absent: these tests must not pass without their data.
+pub fn fixture_dir() -> PathBuf {
+    if let Ok(p) = std::env::var("TIGHTPACK_FRI_FIXTURES") {
+        return PathBuf::from(p);
+    }
+    let mut dir = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    loop {
+        let cand = dir.join("shared/fixtures/fri-1.15");
+        if cand.join("index.json").is_file() {
+            return cand;
+        }
+        if !dir.pop() {
+            panic!("FRI fixtures not found: set TIGHTPACK_FRI_FIXTURES");
+        }
+    }
+}
+
+pub fn index() -> serde_json::Value {
+    let text = std::fs::read_to_string(fixture_dir().join("index.json")).expect("index.json");
+    serde_json::from_str(&text).expect("index.json parses")
+}
+
+pub fn packet_bytes(file: &str) -> Vec<u8> {
+    std::fs::read(fixture_dir().join(file)).expect("fixture file")
+}
+
+/// An envelope wide enough for the probe trajectory of the fixtures (its
+/// sinusoid starts with a velocity step that a realistic acceleration
+/// limit refuses): it still checks counts, finiteness and position limits.
+pub fn wide_envelope() -> SafetyEnvelope {
+    let model = IiwaModel::iiwa14();
+    let mut limits = JointLimits::iiwa14();
+    limits.velocity_radps = [10.0; 7];
+    limits.acceleration_radps2 = [1e5; 7];
+    SafetyEnvelope::new(EnvelopeConfig {
+        model,
+        limits,
+        workspace_min_m: [-5.0; 3],
+        workspace_max_m: [5.0; 3],
+        cartesian_speed_mps: 100.0,
+    })
+    .expect("valid envelope")
+}
+
+/// One scheduled IO call of the probe.
+#[derive(Debug, Clone)]
+pub struct IoEvent {
+    pub k: u64,
+    pub kind: String,
+    pub name: String,
+    pub value: serde_json::Value,
+}
+
+/// The probe application of the fixtures (index.json `probe`).
+pub struct Probe {
+    pub k: u64,
+    pub a1: f64,
+    pub f1: f64,
+    pub a4: f64,
+    pub f4: f64,
+    pub io: Vec<IoEvent>,
+    pub command_calls: u64,
+}
+
+impl Probe {
+    pub fn from_index(ix: &serde_json::Value) -> Self {
+        let p = &ix["probe"];
+        let io = p["io_events"]
+            .as_array()
+            .expect("io_events")
+            .iter()
+            .map(|e| IoEvent {
+                k: e["k"].as_u64().expect("k"),
+                kind: e["kind"].as_str().expect("kind").to_string(),
+                name: e["name"].as_str().expect("name").to_string(),
+                value: e["value"].clone(),
+            })
+            .collect();
+        Probe {
+            k: 0,
+            a1: p["A1"].as_f64().expect("A1"),
+            f1: p["F1"].as_f64().expect("F1"),
+            a4: p["A4"].as_f64().expect("A4"),
+            f4: p["F4"].as_f64().expect("F4"),
+            io,
+            command_calls: 0,
+        }
+    }
+
+    /// The probe's joint command for step `k` (C++ `double`, left to right).
+    pub fn trajectory(&self, ipo: &[f64; 7], k: u64, send_period_ms: u32) -> [f64; 7] {
+        let pi = std::f64::consts::PI;
+        let t = k as f64 * (f64::from(send_period_ms) * 0.001);
+        let mut q = *ipo;
+        q[0] = ipo[0] + self.a1 * (2.0 * pi * self.f1 * t).sin();
+        q[3] = ipo[3] + self.a4 * (2.0 * pi * self.f4 * t).sin();
+        q
+    }
+}
+
+impl LbrApplication for Probe {
+    fn on_state_change(&mut self, _old: SessionState, new: SessionState) {
+        if new == SessionState::CommandingActive {
+            self.k = 0;
+        }
+    }
+
+    fn command(&mut self, ctx: &StepContext<'_>, cmd: &mut Command) {
+        self.command_calls += 1;
+        let ipo = ctx.ipo().expect("ipoData.jointPosition in COMMANDING_ACTIVE");
+        let sp = ctx
+            .msg
+            .connection_info
+            .and_then(|c| c.send_period_ms)
+            .expect("sendPeriod");
+        let q = self.trajectory(&ipo, self.k, sp);
+        cmd.set_joint_position(&q);
+        for e in self.io.clone().iter().filter(|e| e.k == self.k) {
+            let r = match e.kind.as_str() {
+                "setBooleanIOValue" => {
+                    cmd.set_boolean_io(&e.name, e.value.as_bool().expect("bool"))
+                }
+                "setDigitalIOValue" => {
+                    cmd.set_digital_io(&e.name, e.value.as_u64().expect("u64"))
+                }
+                "setAnalogIOValue" => cmd.set_analog_io(&e.name, e.value.as_f64().expect("f64")),
+                other => panic!("unknown probe IO call {other}"),
+            };
+            r.expect("probe IO write accepted");
+        }
+        self.k += 1;
+    }
+}

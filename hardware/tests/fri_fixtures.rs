@@ -1,0 +1,312 @@
+//! The codec and the client against the golden packets of KUKA's official
+//! FRI 1.15 client (`shared/fixtures/fri-1.15`).
+
+mod common;
+
+use common::{index, packet_bytes, wide_envelope, Probe};
+use serde_json::{json, Value};
+use tightpack_hardware::fri::client::{ClientEvent, ClientOptions, FriClient};
+use tightpack_hardware::fri::codec::{
+    CommandMessage, FriIoValue, MonitoringMessage, SessionState, Transformation,
+    COMMAND_MESSAGE_ID, MONITORING_MESSAGE_ID,
+};
+use tightpack_hardware::safety::{EnvelopeConfig, SafetyEnvelope};
+
+fn values(v: &Option<Vec<f64>>) -> Option<Value> {
+    v.as_ref().map(|v| json!({ "value": v }))
+}
+
+fn io_json(v: &FriIoValue) -> Value {
+    let mut o = json!({"name": v.name, "type": v.io_type.as_i32(), "direction": v.direction.as_i32()});
+    if let Some(d) = v.digital_value {
+        o["digitalValue"] = json!(d);
+    }
+    if let Some(a) = v.analog_value {
+        o["analogValue"] = json!(a);
+    }
+    o
+}
+
+fn tf_json(t: &Transformation) -> Value {
+    let mut o = json!({"name": t.name, "matrix": t.matrix});
+    if let Some(ts) = t.timestamp {
+        o["timestamp"] = json!({"sec": ts.sec, "nanosec": ts.nanosec});
+    }
+    o
+}
+
+fn insert(o: &mut Value, k: &str, v: Option<Value>) {
+    if let Some(v) = v {
+        o[k] = v;
+    }
+}
+
+/// Our decoded monitoring message, with the fixture's field names.
+fn mon_json(m: &MonitoringMessage) -> Value {
+    let h = &m.header;
+    let mut o = json!({"header": {"messageIdentifier": h.message_identifier,
+        "sequenceCounter": h.sequence_counter, "reflectedSequenceCounter": h.reflected_sequence_counter}});
+    if let Some(r) = &m.robot_info {
+        let mut ro = json!({});
+        insert(&mut ro, "numberOfJoints", r.number_of_joints.map(|v| json!(v)));
+        insert(&mut ro, "safetyState", r.safety_state.map(|v| json!(v.as_i32())));
+        if !r.drive_state.is_empty() {
+            ro["driveState"] = json!(r.drive_state.iter().map(|d| d.as_i32()).collect::<Vec<_>>());
+        }
+        insert(&mut ro, "operationMode", r.operation_mode.map(|v| json!(v.as_i32())));
+        insert(&mut ro, "controlMode", r.control_mode.map(|v| json!(v.as_i32())));
+        o["robotInfo"] = ro;
+    }
+    if let Some(md) = &m.monitor_data {
+        let mut mo = json!({});
+        insert(&mut mo, "measuredJointPosition", values(&md.measured_joint_position));
+        insert(&mut mo, "measuredTorque", values(&md.measured_torque));
+        insert(&mut mo, "commandedJointPosition", values(&md.commanded_joint_position));
+        insert(&mut mo, "commandedTorque", values(&md.commanded_torque));
+        insert(&mut mo, "externalTorque", values(&md.external_torque));
+        if !md.read_io_request.is_empty() {
+            mo["readIORequest"] = Value::Array(md.read_io_request.iter().map(io_json).collect());
+        }
+        insert(&mut mo, "timestamp", md.timestamp.map(|t| json!({"sec": t.sec, "nanosec": t.nanosec})));
+        o["monitorData"] = mo;
+    }
+    if let Some(c) = &m.connection_info {
+        let mut co = json!({"sessionState": c.session_state.as_i32(), "quality": c.quality.as_i32()});
+        insert(&mut co, "sendPeriod", c.send_period_ms.map(|v| json!(v)));
+        insert(&mut co, "receiveMultiplier", c.receive_multiplier.map(|v| json!(v)));
+        o["connectionInfo"] = co;
+    }
+    if let Some(i) = &m.ipo_data {
+        let mut io = json!({});
+        insert(&mut io, "jointPosition", values(&i.joint_position));
+        insert(&mut io, "clientCommandMode", i.client_command_mode.map(|v| json!(v.as_i32())));
+        insert(&mut io, "overlayType", i.overlay_type.map(|v| json!(v.as_i32())));
+        insert(&mut io, "trackingPerformance", i.tracking_performance.map(|v| json!(v)));
+        o["ipoData"] = io;
+    }
+    if !m.requested_transformations.is_empty() {
+        o["requestedTransformations"] =
+            Value::Array(m.requested_transformations.iter().map(tf_json).collect());
+    }
+    if let Some(e) = &m.end_of_message_data {
+        let mut eo = json!({});
+        insert(&mut eo, "messageLength", e.message_length.map(|v| json!(v)));
+        if let Some(c) = e.checksum {
+            let mut cs = json!({});
+            insert(&mut cs, "crc32", c.map(|v| json!(v)));
+            eo["messageChecksum"] = cs;
+        }
+        o["endOfMessageData"] = eo;
+    }
+    o
+}
+
+fn cmd_json(m: &CommandMessage) -> Value {
+    let h = &m.header;
+    let mut o = json!({"header": {"messageIdentifier": h.message_identifier,
+        "sequenceCounter": h.sequence_counter, "reflectedSequenceCounter": h.reflected_sequence_counter}});
+    if let Some(c) = &m.command_data {
+        let mut co = json!({});
+        insert(&mut co, "jointPosition", values(&c.joint_position));
+        insert(&mut co, "cartesianWrenchFeedForward", c.cartesian_wrench_feed_forward.as_ref().map(|v| json!({"element": v})));
+        insert(&mut co, "jointTorque", values(&c.joint_torque));
+        if !c.commanded_transformations.is_empty() {
+            co["commandedTransformations"] =
+                Value::Array(c.commanded_transformations.iter().map(tf_json).collect());
+        }
+        if !c.write_io_request.is_empty() {
+            co["writeIORequest"] = Value::Array(c.write_io_request.iter().map(io_json).collect());
+        }
+        o["commandData"] = co;
+    }
+    o
+}
+
+/// Structural equality; numbers equal as f64 within 1e-15 relative (the
+/// JSON holds shortest round-trip decimals; the byte checks are exact).
+fn same(a: &Value, b: &Value, path: &str) -> Result<(), String> {
+    match (a, b) {
+        (Value::Object(x), Value::Object(y)) => {
+            let mut kx: Vec<_> = x.keys().collect();
+            let mut ky: Vec<_> = y.keys().collect();
+            kx.sort();
+            ky.sort();
+            if kx != ky {
+                return Err(format!("{path}: keys {kx:?} vs {ky:?}"));
+            }
+            for k in kx {
+                same(&x[k], &y[k], &format!("{path}.{k}"))?;
+            }
+            Ok(())
+        }
+        (Value::Array(x), Value::Array(y)) => {
+            if x.len() != y.len() {
+                return Err(format!("{path}: length {} vs {}", x.len(), y.len()));
+            }
+            for (i, (p, q)) in x.iter().zip(y).enumerate() {
+                same(p, q, &format!("{path}[{i}]"))?;
+            }
+            Ok(())
+        }
+        (Value::Number(x), Value::Number(y)) => {
+            let (p, q) = (x.as_f64().unwrap(), y.as_f64().unwrap());
+            if (p - q).abs() <= 1e-15 * p.abs().max(1.0) {
+                Ok(())
+            } else {
+                Err(format!("{path}: {p} vs {q}"))
+            }
+        }
+        _ if a == b => Ok(()),
+        _ => Err(format!("{path}: {a} vs {b}")),
+    }
+}
+
+fn packets() -> Vec<Value> {
+    index()["packets"].as_array().expect("packets").clone()
+}
+
+#[test]
+fn codec_decodes_every_fixture_packet_field_by_field() {
+    let mut robot = 0;
+    let mut client = 0;
+    for p in packets() {
+        let bytes = packet_bytes(p["file"].as_str().unwrap());
+        assert_eq!(bytes.len() as u64, p["size"].as_u64().unwrap());
+        let dir = p["direction"].as_str().unwrap();
+        let ours = if dir == "robot_to_client" {
+            let m = MonitoringMessage::decode(&bytes).unwrap_or_else(|e| panic!("{}: {e}", p["n"]));
+            assert_eq!(m.header.message_identifier, MONITORING_MESSAGE_ID);
+            robot += 1;
+            mon_json(&m)
+        } else {
+            let m = CommandMessage::decode(&bytes).unwrap_or_else(|e| panic!("{}: {e}", p["n"]));
+            assert_eq!(m.header.message_identifier, COMMAND_MESSAGE_ID);
+            client += 1;
+            cmd_json(&m)
+        };
+        same(&ours, &p["decoded"], "decoded").unwrap_or_else(|e| panic!("packet {}: {e}", p["n"]));
+    }
+    assert_eq!((robot, client), (244, 218));
+}
+
+#[test]
+fn codec_reencodes_every_fixture_packet_byte_for_byte() {
+    for p in packets() {
+        let bytes = packet_bytes(p["file"].as_str().unwrap());
+        let re = if p["direction"] == "robot_to_client" {
+            MonitoringMessage::decode(&bytes).unwrap().encode()
+        } else {
+            CommandMessage::decode(&bytes).unwrap().encode()
+        };
+        assert_eq!(re, bytes, "packet {}", p["n"]);
+    }
+}
+
+fn run_fixtures(client: &mut FriClient<Probe>, check_probe: bool) -> (usize, usize) {
+    let pk = packets();
+    let by_n = |n: u64| pk.iter().find(|p| p["n"].as_u64() == Some(n)).expect("reply packet");
+    let (mut replies, mut silent) = (0, 0);
+    for p in pk.iter().filter(|p| p["direction"] == "robot_to_client") {
+        let n = p["n"].as_u64().unwrap();
+        let step = &p["client_step"];
+        let out = client.step(&packet_bytes(p["file"].as_str().unwrap()));
+        assert!(
+            !out.events.iter().any(|e| matches!(e, ClientEvent::Rejected(_) | ClientEvent::EnvelopeViolation(_) | ClientEvent::Held(_))),
+            "packet {n}: {:?}", out.events
+        );
+        let changes: Vec<Value> = out
+            .events
+            .iter()
+            .filter_map(|e| match e {
+                ClientEvent::StateChange(a, b) => Some(json!([a.as_i32(), b.as_i32()])),
+                _ => None,
+            })
+            .collect();
+        match step.get("state_change") {
+            Some(sc) => assert_eq!(changes, vec![sc.clone()], "packet {n}"),
+            None => assert!(changes.is_empty(), "packet {n}: {changes:?}"),
+        }
+        if check_probe {
+            if let Some(k) = step.get("probe_k") {
+                assert_eq!(client.app().k, k.as_u64().unwrap() + 1, "packet {n}");
+            }
+        }
+        if step["replied"].as_bool().unwrap() {
+            let ours = out.reply.unwrap_or_else(|| panic!("packet {n}: no reply"));
+            let want = by_n(step["reply"].as_u64().unwrap());
+            let want_bytes = packet_bytes(want["file"].as_str().unwrap());
+            let a = cmd_json(&CommandMessage::decode(&ours).unwrap());
+            let b = cmd_json(&CommandMessage::decode(&want_bytes).unwrap());
+            same(&a, &b, "reply").unwrap_or_else(|e| panic!("reply to {n}: {e}"));
+            // The stricter check: our encoding is byte-identical.
+            assert_eq!(ours, want_bytes, "reply to {n} bytes");
+            replies += 1;
+        } else {
+            assert!(out.reply.is_none(), "packet {n}: unexpected reply");
+            silent += 1;
+        }
+    }
+    (replies, silent)
+}
+
+#[test]
+fn client_replies_equal_the_official_client() {
+    let ix = index();
+    let mut client = FriClient::new(Probe::from_index(&ix), wide_envelope(), ClientOptions::default());
+    let (replies, silent) = run_fixtures(&mut client, true);
+    assert_eq!((replies, silent), (218, 26));
+    assert_eq!(client.app().command_calls, 110);
+    assert_eq!(client.replies_sent(), 218);
+    assert_eq!(client.state(), SessionState::Idle);
+}
+
+#[test]
+fn probe_commands_match_the_trajectory_formula() {
+    // The COMMANDING_ACTIVE replies of the fixture equal the formula
+    // evaluated here (the contract's 1e-12 rad), independently of the client.
+    let ix = index();
+    let probe = Probe::from_index(&ix);
+    let pk = packets();
+    let mut checked = 0;
+    for p in pk.iter().filter(|p| p["direction"] == "robot_to_client") {
+        let Some(k) = p["client_step"].get("probe_k") else { continue };
+        let m = MonitoringMessage::decode(&packet_bytes(p["file"].as_str().unwrap())).unwrap();
+        let ipo: [f64; 7] = m.ipo_data.unwrap().joint_position.unwrap().try_into().unwrap();
+        let q = probe.trajectory(&ipo, k.as_u64().unwrap(), m.connection_info.unwrap().send_period_ms.unwrap());
+        let reply_n = p["client_step"]["reply"].as_u64().unwrap();
+        let r = pk.iter().find(|x| x["n"].as_u64() == Some(reply_n)).unwrap();
+        let c = CommandMessage::decode(&packet_bytes(r["file"].as_str().unwrap())).unwrap();
+        let got = c.command_data.unwrap().joint_position.unwrap();
+        for i in 0..7 {
+            assert!((got[i] - q[i]).abs() <= 1e-12, "packet {}: joint {i}", p["n"]);
+        }
+        checked += 1;
+    }
+    assert_eq!(checked, 110);
+}
+
+#[test]
+fn default_envelope_refuses_the_probe_velocity_step() {
+    // The probe's sinusoid starts with a velocity step (0.39 rad/s on joint 1
+    // within one 5 ms cycle = 78 rad/s²): the realistic envelope brakes
+    // instead, so the reply to the second COMMANDING_ACTIVE packet differs.
+    let ix = index();
+    let env = SafetyEnvelope::new(EnvelopeConfig {
+        workspace_min_m: [-5.0; 3],
+        workspace_max_m: [5.0; 3],
+        cartesian_speed_mps: 100.0,
+        ..EnvelopeConfig::default_cell()
+    })
+    .unwrap();
+    let mut client = FriClient::new(Probe::from_index(&ix), env, ClientOptions::default());
+    let mut violations = 0;
+    for p in packets().iter().filter(|p| p["direction"] == "robot_to_client") {
+        let out = client.step(&packet_bytes(p["file"].as_str().unwrap()));
+        violations += out
+            .events
+            .iter()
+            .filter(|e| matches!(e, ClientEvent::EnvelopeViolation(_)))
+            .count();
+    }
+    assert!(violations > 0, "the envelope must refuse the acceleration step");
+}
