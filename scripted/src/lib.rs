@@ -1,1 +1,14 @@
-//! Scripted packing pipeline (being written).
+//! # tightpack-scripted
+//!
+//! The packing pipeline of Shome, Tang et al., "Tight Robot Packing in the
+//! Real World" (Sec. IV) as scripted policies: the [`cell::Cell`] contract
+//! (simulator now, real robot later), perception from depth (segmentation,
+//! cuboid pose estimation, pick points), the sense-pick-transfer baseline,
+//! TOPPLE (Alg. 1), and the pipeline versions V1-V5 of Sec. VI-C with an
+//! evaluation harness.
+#![warn(missing_docs)]
+
+pub mod cell;
+pub mod perception;
+pub mod robot_time;
+pub mod topple;

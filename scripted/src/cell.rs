@@ -1,0 +1,244 @@
+//! The Cell contract: what a packing cell offers a policy (Sec. III "robot
+//! operations": (i) moving the arm, (ii) picking / releasing, (iii) sensing).
+//!
+//! The simulator ([`crate::sim_cell::SimCell`]) implements it now, the hardware
+//! adapter (iiwa + SR300 + suction IO) implements it later. Every scripted
+//! primitive and every pipeline is written against this trait only: a
+//! primitive never reads simulator ground truth, it sees depth frames, point
+//! clouds, masks (where a segmenter provides them), the tool pose, the object
+//! dimensions and the target arrangement.
+//!
+//! Tool frame (shared with the world): origin at the suction-cup tip; for a
+//! top-down tool the rotation is a pure yaw about world z (tool z = world up,
+//! the cup sucks along -z).
+
+use nalgebra::Point3;
+use thiserror::Error;
+use tightpack_env::geom::{DepthFrame, PointCloud, Pose};
+
+/// One Cartesian waypoint of a tool motion.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Waypoint {
+    /// Commanded tool pose (world frame, cup tip).
+    pub pose: Pose,
+    /// Speed cap for the segment that ends at this waypoint (m/s, > 0).
+    pub speed_mps: f64,
+}
+
+impl Waypoint {
+    /// Shorthand constructor.
+    pub fn new(pose: Pose, speed_mps: f64) -> Self {
+        Self { pose, speed_mps }
+    }
+}
+
+/// The two cameras of the cell (Sec. VI-A: one SR300 above each bin).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+pub enum CameraId {
+    /// The camera above the source bin B_init.
+    Init,
+    /// The camera above the target bin B_goal.
+    Goal,
+}
+
+/// Pinhole intrinsics of a capture (pixels; OpenCV convention: x right, y
+/// down, z forward). Kept in this crate so that the Cell contract does not
+/// depend on the simulator's camera type.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CameraIntrinsics {
+    /// Image width (px).
+    pub width: usize,
+    /// Image height (px).
+    pub height: usize,
+    /// Focal length x (px).
+    pub fx: f64,
+    /// Focal length y (px).
+    pub fy: f64,
+    /// Principal point x (px).
+    pub cx: f64,
+    /// Principal point y (px).
+    pub cy: f64,
+}
+
+/// One capture of a named camera.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Capture {
+    /// Which camera took it.
+    pub camera: CameraId,
+    /// The depth frame (and the renderer's instance mask in simulation).
+    pub frame: DepthFrame,
+    /// World-frame point cloud of the valid pixels (pixel order).
+    pub cloud: PointCloud,
+    /// Whether `frame.mask` / `cloud.mask` carry instance ids (simulation
+    /// with a mask, or a segmenter on the robot). When false the masks are
+    /// all zero and the geometric segmenter must be used.
+    pub has_mask: bool,
+    /// Camera intrinsics at the frame's resolution.
+    pub intrinsics: CameraIntrinsics,
+    /// Camera pose in the world (camera frame: OpenCV).
+    pub world_from_camera: Pose,
+}
+
+impl Capture {
+    /// World point of pixel `(u, v)`, or `None` where the pixel has no return.
+    pub fn pixel_point(&self, u: usize, v: usize) -> Option<Point3<f64>> {
+        if u >= self.frame.width || v >= self.frame.height {
+            return None;
+        }
+        let d = self.frame.depth_m[v * self.frame.width + u] as f64;
+        if !(d.is_finite() && d > 0.0) {
+            return None;
+        }
+        let k = &self.intrinsics;
+        let pc = Point3::new(
+            (u as f64 - k.cx) / k.fx * d,
+            (v as f64 - k.cy) / k.fy * d,
+            d,
+        );
+        Some(self.world_from_camera * pc)
+    }
+}
+
+/// What happened during a [`Cell::move_through`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MotionOutcome {
+    /// The tool reached the last waypoint (within the cell's tolerance).
+    pub reached: bool,
+    /// Control ticks the motion took.
+    pub ticks: u64,
+    /// Tool pose at the end of the motion.
+    pub final_pose: Pose,
+    /// Path length actually travelled by the tool (m).
+    pub path_length_m: f64,
+    /// Whether an attached object was lost during the motion.
+    pub lost_object: bool,
+}
+
+/// Typed errors of a cell. A pipeline turns them into failure reasons, it
+/// never panics on them.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum CellError {
+    /// A waypoint or parameter was not finite or out of range; nothing moved.
+    #[error("invalid command: {0}")]
+    InvalidCommand(String),
+    /// A commanded pose is outside the reachable workspace.
+    #[error("unreachable pose: {0}")]
+    Unreachable(String),
+    /// The motion did not converge within its tick budget.
+    #[error("motion timed out after {ticks} ticks")]
+    MotionTimeout {
+        /// Ticks spent before giving up.
+        ticks: u64,
+    },
+    /// The camera returned no usable frame.
+    #[error("camera {0:?} unavailable")]
+    CameraUnavailable(CameraId),
+    /// The cell was stopped (safety stop or [`Cell::stop`]).
+    #[error("cell stopped")]
+    Stopped,
+    /// A device-level failure (communication, driver).
+    #[error("device error: {0}")]
+    Device(String),
+}
+
+/// The contract between policies and a packing cell (simulated or real).
+pub trait Cell {
+    /// Move the tool through the waypoints, in order, each segment at most at
+    /// its waypoint's speed. Returns how the motion went; a motion that does
+    /// not converge within the cell's tick budget returns
+    /// [`CellError::MotionTimeout`].
+    fn move_through(&mut self, waypoints: &[Waypoint]) -> Result<MotionOutcome, CellError>;
+    /// Switch the vacuum on (`true`) or off. Returns whether the vacuum is ok
+    /// afterwards, i.e. an object is attached (always `false` after off).
+    fn suction(&mut self, on: bool) -> Result<bool, CellError>;
+    /// The vacuum sensor: true while an object seals the cup.
+    fn vacuum_ok(&self) -> bool;
+    /// Capture a depth frame and point cloud from a camera.
+    fn capture(&mut self, camera: CameraId) -> Result<Capture, CellError>;
+    /// Hold still for a duration (s, >= 0), e.g. to let objects settle.
+    fn hold(&mut self, duration_s: f64) -> Result<(), CellError>;
+    /// Stop all motion now (suction state unchanged).
+    fn stop(&mut self);
+    /// Current tool pose (cup tip, world frame).
+    fn tool_pose(&self) -> Pose;
+    /// Control ticks elapsed since the cell was created.
+    fn elapsed_ticks(&self) -> u64;
+    /// Seconds per control tick (used to turn tick budgets into durations).
+    fn tick_s(&self) -> f64;
+}
+
+/// Validate a waypoint list: non-empty, finite poses, positive finite speeds.
+pub fn validate_waypoints(waypoints: &[Waypoint]) -> Result<(), CellError> {
+    if waypoints.is_empty() {
+        return Err(CellError::InvalidCommand("empty waypoint list".into()));
+    }
+    for (i, w) in waypoints.iter().enumerate() {
+        let t = w.pose.translation.vector;
+        let q = w.pose.rotation.coords;
+        if !(t.iter().all(|x| x.is_finite()) && q.iter().all(|x| x.is_finite())) {
+            return Err(CellError::InvalidCommand(format!(
+                "waypoint {i}: non-finite pose"
+            )));
+        }
+        if !(w.speed_mps.is_finite() && w.speed_mps > 0.0) {
+            return Err(CellError::InvalidCommand(format!(
+                "waypoint {i}: speed {} not in (0, inf)",
+                w.speed_mps
+            )));
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tightpack_env::geom::pose_xyz_rpy;
+
+    #[test]
+    fn waypoint_validation() {
+        let p = pose_xyz_rpy([0.5, 0.0, 0.3], [0.0, 0.0, 0.2]);
+        assert!(validate_waypoints(&[Waypoint::new(p, 0.1)]).is_ok());
+        assert!(validate_waypoints(&[]).is_err());
+        assert!(validate_waypoints(&[Waypoint::new(p, 0.0)]).is_err());
+        assert!(validate_waypoints(&[Waypoint::new(p, f64::NAN)]).is_err());
+        let bad = pose_xyz_rpy([f64::INFINITY, 0.0, 0.3], [0.0; 3]);
+        assert!(validate_waypoints(&[Waypoint::new(bad, 0.1)]).is_err());
+    }
+
+    #[test]
+    fn pixel_point_deprojects_through_extrinsics() {
+        let k = CameraIntrinsics {
+            width: 4,
+            height: 3,
+            fx: 100.0,
+            fy: 100.0,
+            cx: 1.5,
+            cy: 1.0,
+        };
+        let mut depth = vec![0.5f32; 12];
+        depth[0] = 0.0;
+        let cap = Capture {
+            camera: CameraId::Init,
+            frame: DepthFrame {
+                width: 4,
+                height: 3,
+                depth_m: depth,
+                mask: vec![0; 12],
+                stamp_s: 0.0,
+            },
+            cloud: PointCloud::default(),
+            has_mask: false,
+            intrinsics: k,
+            world_from_camera: pose_xyz_rpy([0.0, 0.0, 1.0], [std::f64::consts::PI, 0.0, 0.0]),
+        };
+        assert!(cap.pixel_point(0, 0).is_none());
+        assert!(cap.pixel_point(9, 0).is_none());
+        let p = cap.pixel_point(3, 2).unwrap();
+        // camera x = (3-1.5)/100*0.5 = 0.0075, y = 0.005, z = 0.5; rotated by
+        // pi about x: (x, -y, -z) + (0, 0, 1).
+        assert!((p.x - 0.0075).abs() < 1e-12);
+        assert!((p.y + 0.005).abs() < 1e-12);
+        assert!((p.z - 0.5).abs() < 1e-12);
+    }
+}

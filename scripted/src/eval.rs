@@ -1,0 +1,282 @@
+//! Evaluation harness: N seeded episodes (seed = base + i) of a pipeline in
+//! simulation, in parallel over episodes on an own rayon pool (results do not
+//! depend on the thread count), with the paper's metrics (Sec. VI-B) and the
+//! counters of Sec. VI-C, as a serde JSON report and a readable table.
+
+use crate::cell::{CameraId, Cell, Waypoint};
+use crate::noise::NoiseLevel;
+use crate::pipeline::{run_policy, PackingTask, PipelineParams, PipelineVersion, RunLog, ScriptedPipeline};
+use crate::robot_time::{RobotTime, RobotTimeParams, TimedCell};
+use crate::sim_cell::{SegmentationErrors, SimCell, SimCellOptions};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use tightpack_env::config::CellConfig;
+use tightpack_env::metrics::{EpisodeMetrics, MetricsParams, PlacedObject};
+use tightpack_env::scenario::{build_scenario, ScenarioConfig};
+use tightpack_env::{TpError, TpResult};
+
+/// What to evaluate.
+#[derive(Debug, Clone)]
+pub struct EvalConfig {
+    /// Pipeline version.
+    pub pipeline: PipelineVersion,
+    /// Noise level (perception noise in the pipeline, execution noise in the cell).
+    pub noise: NoiseLevel,
+    /// Number of episodes.
+    pub episodes: usize,
+    /// Base seed; episode i uses `seed + i`.
+    pub seed: u64,
+    /// Worker threads (>= 1).
+    pub threads: usize,
+    /// The cell.
+    pub cell: CellConfig,
+    /// The scenario.
+    pub scenario: ScenarioConfig,
+    /// Step budget per episode (sense-act cycles). Default 6 x objects.
+    pub max_steps: Option<usize>,
+    /// Deliver the renderer's mask to perception (else the geometric segmenter).
+    pub provide_mask: bool,
+    /// Optional mask errors.
+    pub segmentation_errors: Option<SegmentationErrors>,
+    /// Metrics settings.
+    pub metrics: MetricsParams,
+    /// Real-robot time model.
+    pub robot_time: RobotTimeParams,
+}
+
+impl EvalConfig {
+    /// Defaults: the default cell and scenario, 1 thread, mask on.
+    pub fn new(pipeline: PipelineVersion, noise: NoiseLevel, episodes: usize, seed: u64) -> Self {
+        Self {
+            pipeline,
+            noise,
+            episodes,
+            seed,
+            threads: 1,
+            cell: CellConfig::default(),
+            scenario: ScenarioConfig::default(),
+            max_steps: None,
+            provide_mask: true,
+            segmentation_errors: None,
+            metrics: MetricsParams::default(),
+            robot_time: RobotTimeParams::default(),
+        }
+    }
+}
+
+/// The result of one episode.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct EpisodeResult {
+    /// Episode seed.
+    pub seed: u64,
+    /// Metrics of the final state.
+    pub metrics: EpisodeMetrics,
+    /// The policy's log.
+    pub log: RunLog,
+    /// Estimated real-robot time.
+    pub robot_time: RobotTime,
+    /// Simulated time (s).
+    pub sim_time_s: f64,
+    /// Wall-clock time of the episode (s; a measurement, not used in simulation).
+    pub wall_time_s: f64,
+}
+
+/// The aggregated report (the keys of `tightpack eval --json`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct EvalReport {
+    /// Pipeline name (`v1`..`v5`).
+    pub pipeline: String,
+    /// Noise level name.
+    pub noise: String,
+    /// Episodes run.
+    pub episodes: usize,
+    /// Base seed.
+    pub seed: u64,
+    /// Fraction of objects that ended inside the goal bin.
+    pub transfer_success_rate: f64,
+    /// Fraction of slots satisfying Eq. 1.
+    pub slots_filled_rate: f64,
+    /// Fraction of episodes in which every slot is filled.
+    pub all_slots_filled_rate: f64,
+    /// Mean volumetric error (%).
+    pub volumetric_error_pct: f64,
+    /// Mean ADI over assigned slots (mm).
+    pub adi_mm_mean: f64,
+    /// Mean pose recall by threshold (mm).
+    pub pose_recall: BTreeMap<String, f64>,
+    /// Topples per bin.
+    pub topples_per_bin: f64,
+    /// Fine corrections per bin.
+    pub corrections_per_bin: f64,
+    /// Pick attempts per transferred object.
+    pub picks_per_transfer: f64,
+    /// Estimated real-robot time per bin (s).
+    pub robot_time_s_per_bin: f64,
+    /// Wall-clock time per bin (s).
+    pub wall_time_s_per_bin: f64,
+    /// Simulated time per bin (s).
+    pub sim_time_s_per_bin: f64,
+    /// Failures by reason (summed over episodes).
+    pub failures: BTreeMap<String, usize>,
+    /// Per-episode results.
+    pub per_episode: Vec<EpisodeResult>,
+}
+
+/// Run one episode with seed `seed`.
+pub fn run_episode(cfg: &EvalConfig, seed: u64) -> TpResult<EpisodeResult> {
+    let t0 = std::time::Instant::now();
+    let sc = build_scenario(&cfg.cell, &cfg.scenario, seed)?;
+    let task = PackingTask::new(&cfg.cell, &cfg.scenario.object, sc.target.clone())?;
+    let opts = SimCellOptions {
+        noise: cfg.noise,
+        seed,
+        provide_mask: cfg.provide_mask,
+        segmentation_errors: cfg.segmentation_errors,
+        ..SimCellOptions::default()
+    };
+    let sim = SimCell::new(sc.world, opts)?;
+    let mut cell = TimedCell::new(sim, cfg.robot_time);
+    let params = PipelineParams::paper(&task, cfg.noise);
+    let mut policy = ScriptedPipeline::new(cfg.pipeline, params, cfg.noise);
+    let max_steps = cfg.max_steps.unwrap_or(6 * task.count.max(1));
+    let log = run_policy(&mut policy, &mut cell, &task, seed, max_steps);
+    // final observation without the arm in view
+    let _ = cell.inner_mut().world_mut().suction_off();
+    let home = task.home;
+    let _ = cell.move_through(&[Waypoint::new(home, 0.25)]);
+    let _ = cell.hold(0.5);
+    let cap = cell
+        .inner_mut()
+        .capture(CameraId::Goal)
+        .map_err(|e| TpError::Scenario(format!("final capture: {e}")))?;
+    let world = cell.inner().world();
+    let objects: Vec<PlacedObject> = (0..world.num_objects())
+        .map(|i| PlacedObject {
+            catalog: world.object_info(i).catalog.clone(),
+            size_m: world.object_info(i).size_m,
+            pose: world.object_pose(i),
+        })
+        .collect();
+    let metrics = EpisodeMetrics::compute(&cap.cloud, &task.target, &objects, &cfg.metrics)?;
+    Ok(EpisodeResult {
+        seed,
+        metrics,
+        log,
+        robot_time: cell.robot_time(),
+        sim_time_s: world.time_s(),
+        wall_time_s: t0.elapsed().as_secs_f64(),
+    })
+}
+
+/// Aggregate episode results into a report.
+pub fn aggregate(cfg: &EvalConfig, results: Vec<EpisodeResult>) -> EvalReport {
+    let n = results.len().max(1) as f64;
+    let mean = |f: &dyn Fn(&EpisodeResult) -> f64| results.iter().map(f).sum::<f64>() / n;
+    let objs: usize = results.iter().map(|r| r.metrics.num_objects).sum();
+    let moved: usize = results.iter().map(|r| r.metrics.objects_transferred).sum();
+    let slots: usize = results.iter().map(|r| r.metrics.num_slots).sum();
+    let filled: usize = results.iter().map(|r| r.metrics.slots_filled).sum();
+    let transfers: usize = results.iter().map(|r| r.log.stats.transfers).sum();
+    let picks: usize = results.iter().map(|r| r.log.stats.picks).sum();
+    let mut recall: BTreeMap<String, f64> = BTreeMap::new();
+    for r in &results {
+        for (k, v) in &r.metrics.pose_recall {
+            *recall.entry(k.clone()).or_insert(0.0) += v / n;
+        }
+    }
+    let mut failures: BTreeMap<String, usize> = BTreeMap::new();
+    for r in &results {
+        for (k, v) in &r.log.stats.failures {
+            *failures.entry(k.clone()).or_insert(0) += v;
+        }
+    }
+    let adi: Vec<f64> = results.iter().filter_map(|r| r.metrics.adi_mm_mean).collect();
+    EvalReport {
+        pipeline: cfg.pipeline.name().into(),
+        noise: cfg.noise.name().into(),
+        episodes: results.len(),
+        seed: cfg.seed,
+        transfer_success_rate: moved as f64 / objs.max(1) as f64,
+        slots_filled_rate: filled as f64 / slots.max(1) as f64,
+        all_slots_filled_rate: mean(&|r| if r.metrics.success { 1.0 } else { 0.0 }),
+        volumetric_error_pct: mean(&|r| r.metrics.volumetric_error_pct),
+        adi_mm_mean: if adi.is_empty() { 0.0 } else { adi.iter().sum::<f64>() / adi.len() as f64 },
+        pose_recall: recall,
+        topples_per_bin: mean(&|r| r.log.stats.topples as f64),
+        corrections_per_bin: mean(&|r| r.log.stats.corrections as f64),
+        picks_per_transfer: picks as f64 / transfers.max(1) as f64,
+        robot_time_s_per_bin: mean(&|r| r.robot_time.total_s()),
+        wall_time_s_per_bin: mean(&|r| r.wall_time_s),
+        sim_time_s_per_bin: mean(&|r| r.sim_time_s),
+        failures,
+        per_episode: results,
+    }
+}
+
+/// Run all episodes on an own thread pool and aggregate. Episode results are
+/// collected in seed order, so the report (except wall times) does not
+/// depend on the thread count.
+pub fn evaluate(cfg: &EvalConfig) -> TpResult<EvalReport> {
+    if cfg.episodes == 0 {
+        return Err(TpError::config("episodes", 0, ">= 1"));
+    }
+    if cfg.threads == 0 {
+        return Err(TpError::config("threads", 0, ">= 1"));
+    }
+    cfg.cell.validate()?;
+    // bad scenarios fail before anything runs
+    let probe = build_scenario(&cfg.cell, &cfg.scenario, cfg.seed)?;
+    PackingTask::new(&cfg.cell, &cfg.scenario.object, probe.target)?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(cfg.threads)
+        .build()
+        .map_err(|e| TpError::Io(format!("thread pool: {e}")))?;
+    let results: Vec<TpResult<EpisodeResult>> = pool.install(|| {
+        use rayon::prelude::*;
+        (0..cfg.episodes as u64)
+            .into_par_iter()
+            .map(|i| run_episode(cfg, cfg.seed + i))
+            .collect()
+    });
+    let results: TpResult<Vec<EpisodeResult>> = results.into_iter().collect();
+    Ok(aggregate(cfg, results?))
+}
+
+/// A readable table of reports, one row per report.
+pub fn format_table(reports: &[EvalReport]) -> String {
+    let mut s = String::new();
+    s.push_str(&format!(
+        "{:<4} {:<5} {:>4} {:>8} {:>7} {:>7} {:>7} {:>6} {:>6} {:>6} {:>7} {:>7} {:>6} {:>8} {:>7}\n",
+        "pipe", "noise", "eps", "transfer", "filled", "vol%", "ADImm", "R@5", "R@10", "R@20", "topple", "correct", "pick/t", "robot_s", "wall_s"
+    ));
+    for r in reports {
+        let g = |k: &str| r.pose_recall.get(k).copied().unwrap_or(0.0);
+        s.push_str(&format!(
+            "{:<4} {:<5} {:>4} {:>8.3} {:>7.3} {:>7.2} {:>7.2} {:>6.3} {:>6.3} {:>6.3} {:>7.2} {:>7.2} {:>6.2} {:>8.0} {:>7.1}\n",
+            r.pipeline,
+            r.noise,
+            r.episodes,
+            r.transfer_success_rate,
+            r.slots_filled_rate,
+            r.volumetric_error_pct,
+            r.adi_mm_mean,
+            g("5"),
+            g("10"),
+            g("20"),
+            r.topples_per_bin,
+            r.corrections_per_bin,
+            r.picks_per_transfer,
+            r.robot_time_s_per_bin,
+            r.wall_time_s_per_bin
+        ));
+    }
+    for r in reports {
+        if !r.failures.is_empty() {
+            s.push_str(&format!("{} failures: ", r.pipeline));
+            let parts: Vec<String> = r.failures.iter().map(|(k, v)| format!("{k}={v}")).collect();
+            s.push_str(&parts.join(", "));
+            s.push('\n');
+        }
+    }
+    s
+}

@@ -1,0 +1,240 @@
+//! Sense, pick and transfer (Sec. IV-A): the baseline motions shared by all
+//! pipeline versions — approach and pick at a pick point, lift, the
+//! post-pick pose check (Sec. IV-B), and the tool pose that puts a held
+//! object at a desired pose.
+
+use crate::cell::{CameraId, Capture, Cell, CellError, Waypoint};
+use crate::perception::pose::PoseParams;
+use crate::perception::{
+    estimate_cuboid_pose, geometric_segments, mask_segments, CuboidEstimate,
+    GeometricSegmentParams, OrganizedCloud, Segment,
+};
+use nalgebra::{Point3, Translation3, UnitQuaternion, Vector3};
+use tightpack_env::geom::Pose;
+
+/// Motion speeds and clearances of the scripted primitives.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MotionParams {
+    /// Free-space speed (m/s). Default 0.25.
+    pub transit_speed_mps: f64,
+    /// Speed close to objects: final approach, lift, lowering (m/s). Default 0.05.
+    pub approach_speed_mps: f64,
+    /// Speed of pushes and toppling (m/s). Default 0.03.
+    pub push_speed_mps: f64,
+    /// Height of the approach pose above a contact (m). Default 0.06.
+    pub approach_height_m: f64,
+    /// How far the cup is commanded past the sensed surface to seal (m).
+    /// Default 0.002.
+    pub press_m: f64,
+    /// Gap between the object's bottom and its support when placing (m). Default 0.002.
+    pub place_gap_m: f64,
+}
+
+impl Default for MotionParams {
+    fn default() -> Self {
+        Self {
+            transit_speed_mps: 0.25,
+            approach_speed_mps: 0.05,
+            push_speed_mps: 0.03,
+            approach_height_m: 0.06,
+            press_m: 0.002,
+            place_gap_m: 0.002,
+        }
+    }
+}
+
+/// A pure-yaw tool pose at `p` (top-down tool).
+pub fn tool_at(p: &Point3<f64>, yaw_rad: f64) -> Pose {
+    Pose::from_parts(
+        Translation3::new(p.x, p.y, p.z),
+        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw_rad),
+    )
+}
+
+/// Yaw of a pose's x axis projected on the world xy plane (rad).
+pub fn yaw_of(p: &Pose) -> f64 {
+    let r = p.rotation.to_rotation_matrix();
+    r[(1, 0)].atan2(r[(0, 0)])
+}
+
+/// Wrap an angle to (-pi, pi].
+pub fn wrap_pi(a: f64) -> f64 {
+    let two_pi = 2.0 * std::f64::consts::PI;
+    let mut x = a.rem_euclid(two_pi);
+    if x > std::f64::consts::PI {
+        x -= two_pi;
+    }
+    x
+}
+
+/// The same pose moved to height `z`.
+pub fn at_height(p: &Pose, z: f64) -> Pose {
+    let mut q = *p;
+    q.translation.vector.z = z;
+    q
+}
+
+/// The tool pose that puts a held object (with `tool_from_obj`, measured
+/// while held) at `obj_target`, for a top-down tool that can only yaw. The
+/// object's yaw relative to the tool is kept; the object's target is chosen
+/// among the 180° yaw symmetric variants of `obj_target` so that the tool
+/// turns least from `current_tool_yaw`. Returns (tool pose, the chosen object
+/// target variant).
+pub fn tool_for_object(obj_target: &Pose, tool_from_obj: &Pose, current_tool_yaw: f64) -> (Pose, Pose) {
+    // object yaw in the tool frame: yaw of the object's axis that should end
+    // up along the target's x axis; use the rotation that maps obj -> tool.
+    let rel_yaw = {
+        // the target's x axis expressed in the object frame is x; the object's
+        // x axis in the tool frame, projected:
+        let r = tool_from_obj.rotation.to_rotation_matrix();
+        r[(1, 0)].atan2(r[(0, 0)])
+    };
+    let mut best: Option<(f64, Pose, Pose)> = None;
+    for k in 0..2 {
+        let variant = Pose::from_parts(
+            obj_target.translation,
+            obj_target.rotation * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), k as f64 * std::f64::consts::PI),
+        );
+        let yaw = yaw_of(&variant) - rel_yaw;
+        let turn = wrap_pi(yaw - current_tool_yaw);
+        let yaw = current_tool_yaw + turn;
+        let rot = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw);
+        // tool position so that the object's centre lands at the target centre
+        let off = rot * tool_from_obj.translation.vector;
+        let pos = variant.translation.vector - off;
+        let tool = Pose::from_parts(Translation3::from(pos), rot);
+        if best.as_ref().is_none_or(|b| turn.abs() < b.0) {
+            best = Some((turn.abs(), tool, variant));
+        }
+    }
+    let (_, t, v) = best.expect("two variants");
+    (t, v)
+}
+
+/// Segments of a capture: from the mask where the capture has one, else from
+/// the geometric segmenter restricted to `region_xy` above `floor_z_m`.
+pub fn segments_of(
+    cap: &Capture,
+    oc: &OrganizedCloud,
+    floor_z_m: f64,
+    region_xy: [f64; 4],
+    min_pixels: usize,
+) -> Vec<Segment> {
+    if cap.has_mask {
+        let mut s = mask_segments(oc, min_pixels);
+        s.retain(|seg| {
+            let c = seg.centroid_m;
+            c.x >= region_xy[0] && c.x <= region_xy[2] && c.y >= region_xy[1] && c.y <= region_xy[3]
+        });
+        s
+    } else {
+        let mut p = GeometricSegmentParams::for_region(floor_z_m, region_xy);
+        p.min_pixels = min_pixels;
+        geometric_segments(oc, &p)
+    }
+}
+
+/// Post-pick pose check (Sec. IV-B): capture the source bin with the object
+/// held at `tool`, find the held object's segment (the highest segment near
+/// the tool's xy, above `above_z_m`) and estimate its pose.
+pub fn estimate_held(
+    cell: &mut dyn Cell,
+    camera: CameraId,
+    size_m: &Vector3<f64>,
+    region_xy: [f64; 4],
+    above_z_m: f64,
+    pose_params: &PoseParams,
+) -> Result<(Option<CuboidEstimate>, Capture), CellError> {
+    let cap = cell.capture(camera)?;
+    let oc = OrganizedCloud::from_capture(&cap);
+    let tool = cell.tool_pose();
+    let reach = size_m.norm();
+    // the held object is above everything else: take all points above
+    // `above_z_m` near the tool as one segment (robust to missing masks)
+    let mut pixels = Vec::new();
+    for i in 0..oc.points.len() {
+        if !oc.valid[i] || oc.mask[i] == tightpack_env::geom::MASK_TOOL {
+            continue;
+        }
+        let p = oc.points[i];
+        let dxy = ((p.x - tool.translation.x).powi(2) + (p.y - tool.translation.y).powi(2)).sqrt();
+        if p.z > above_z_m && p.z < tool.translation.z + 0.005 && dxy < reach {
+            pixels.push(i);
+        }
+    }
+    let _ = region_xy;
+    if pixels.len() < 50 {
+        return Ok((None, cap));
+    }
+    let n = pixels.len() as f64;
+    let c = pixels.iter().fold(Vector3::zeros(), |a, &i| a + oc.points[i].coords) / n;
+    let seg = Segment {
+        label: 1,
+        pixels,
+        mean_z_m: c.z,
+        centroid_m: Point3::from(c),
+    };
+    let est = estimate_cuboid_pose(&oc, &seg, size_m, pose_params).ok();
+    Ok((est, cap))
+}
+
+/// Approach a pick point from above, press, switch suction on and lift to
+/// `lift_z_m`. Returns whether the vacuum sealed (the tool is lifted either
+/// way; suction is switched off again on failure).
+pub fn pick_at(
+    cell: &mut dyn Cell,
+    point: &Point3<f64>,
+    yaw_rad: f64,
+    lift_z_m: f64,
+    m: &MotionParams,
+) -> Result<bool, CellError> {
+    let above = tool_at(&Point3::new(point.x, point.y, point.z + m.approach_height_m), yaw_rad);
+    let contact = tool_at(&Point3::new(point.x, point.y, point.z - m.press_m), yaw_rad);
+    let lift = tool_at(&Point3::new(point.x, point.y, lift_z_m), yaw_rad);
+    let cur = cell.tool_pose();
+    let high = at_height(&cur, lift_z_m.max(cur.translation.z));
+    cell.move_through(&[
+        Waypoint::new(high, m.transit_speed_mps),
+        Waypoint::new(at_height(&above, lift_z_m.max(cur.translation.z)), m.transit_speed_mps),
+        Waypoint::new(above, m.transit_speed_mps),
+        Waypoint::new(contact, m.approach_speed_mps),
+    ])?;
+    let ok = cell.suction(true)?;
+    if !ok {
+        cell.suction(false)?;
+    }
+    cell.move_through(&[Waypoint::new(lift, m.approach_speed_mps)])?;
+    Ok(ok && cell.vacuum_ok())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tightpack_env::geom::pose_xyz_rpy;
+
+    #[test]
+    fn tool_for_object_places_object_centre_and_yaw() {
+        // object held 2 cm off the cup axis, yawed 0.3 rad relative to the tool
+        let tool_from_obj = pose_xyz_rpy([0.02, 0.0, -0.018], [0.0, 0.0, 0.3]);
+        let target = pose_xyz_rpy([0.5, -0.2, 0.018], [0.0, 0.0, 0.1]);
+        let (tool, variant) = tool_for_object(&target, &tool_from_obj, 0.0);
+        let obj = tool * tool_from_obj;
+        assert!((obj.translation.vector - variant.translation.vector).norm() < 1e-12);
+        // the object's yaw equals the target's modulo pi
+        let d = wrap_pi(yaw_of(&obj) - yaw_of(&target));
+        assert!(d.abs() < 1e-9 || (d.abs() - std::f64::consts::PI).abs() < 1e-9);
+        // the chosen variant needs the smaller tool turn (0.1 - 0.3 = -0.2)
+        assert!((yaw_of(&tool) + 0.2).abs() < 1e-9);
+        let (tool2, _) = tool_for_object(&target, &tool_from_obj, 3.0);
+        assert!(wrap_pi(yaw_of(&tool2) - 3.0).abs() <= std::f64::consts::FRAC_PI_2 + 1e-9);
+    }
+
+    #[test]
+    fn wrap_pi_range() {
+        for a in [-10.0, -3.2, -1.0, 0.0, 1.0, 3.2, 10.0] {
+            let w = wrap_pi(a);
+            assert!(w > -std::f64::consts::PI - 1e-12 && w <= std::f64::consts::PI);
+            assert!(((a - w) / (2.0 * std::f64::consts::PI)).fract().abs() < 1e-9);
+        }
+    }
+}

@@ -1,0 +1,829 @@
+//! The packing pipelines V1-V5 of Sec. VI-C as policies with one interface.
+//!
+//! * **V1** full pipeline: pose estimation, toppling, push-to-place
+//!   (TIGHTPUSHPLACE, Alg. 3 over ADAPTIVEPUSH, Alg. 2) and fine correction
+//!   (Alg. 4, at most 4 corrections per object).
+//! * **V2** = V1 without fine correction.
+//! * **V3** = V2 without push-to-place: the object is lowered straight onto
+//!   its slot.
+//! * **V4** = V2 without toppling: only objects showing a valid top face are
+//!   picked; one picked from the wrong face is dropped (a naive topple); when
+//!   no object shows a valid face the run is declared failed.
+//! * **V5** baseline: a pose-unaware pick at a locally graspable point of the
+//!   highest segment, dropped from a tool pose raised above the slot centre,
+//!   with no orientation adjustment.
+//!
+//! Primitives only use what a [`Cell`] offers (captures, tool pose, vacuum),
+//! the object dimensions and the target arrangement ([`PackingTask`]).
+
+use crate::cell::{CameraId, Capture, Cell, CellError, Waypoint};
+use crate::correction::{self, CorrectionParams};
+use crate::noise::{NoiseLevel, NoiseModel};
+use crate::perception::pick_point::select_pick_point_unaware;
+use crate::perception::pose::PoseParams;
+use crate::perception::{estimate_cuboid_pose, select_pick_point, FaceUp, OrganizedCloud, PickPointParams};
+use crate::pick::{at_height, estimate_held, pick_at, segments_of, tool_at, tool_for_object, yaw_of, MotionParams};
+use crate::push::{self, PushParams};
+use crate::topple::{plan_topple, ToppleFailure, ToppleParams};
+use nalgebra::{Point3, Translation3, Vector3};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::str::FromStr;
+use tightpack_env::arrangement::{StableFace, TargetArrangement};
+use tightpack_env::config::{BinConfig, CellConfig};
+use tightpack_env::geom::Pose;
+use tightpack_env::{TpError, TpResult};
+
+/// The pipeline versions of Sec. VI-C.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PipelineVersion {
+    /// Full pipeline.
+    V1,
+    /// No fine correction.
+    V2,
+    /// No fine correction, no push-to-place.
+    V3,
+    /// No fine correction, no toppling.
+    V4,
+    /// Pose-unaware baseline.
+    V5,
+}
+
+impl PipelineVersion {
+    /// All versions.
+    pub const ALL: [PipelineVersion; 5] = [Self::V1, Self::V2, Self::V3, Self::V4, Self::V5];
+    /// Lower-case name (`v1`..`v5`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::V1 => "v1",
+            Self::V2 => "v2",
+            Self::V3 => "v3",
+            Self::V4 => "v4",
+            Self::V5 => "v5",
+        }
+    }
+    /// Uses fine correction (Alg. 4).
+    pub fn fine_correction(self) -> bool {
+        self == Self::V1
+    }
+    /// Uses push-to-place (Alg. 2-3).
+    pub fn push_to_place(self) -> bool {
+        matches!(self, Self::V1 | Self::V2 | Self::V4)
+    }
+    /// Uses toppling (Alg. 1).
+    pub fn toppling(self) -> bool {
+        matches!(self, Self::V1 | Self::V2 | Self::V3)
+    }
+    /// Uses pose estimation.
+    pub fn pose_aware(self) -> bool {
+        self != Self::V5
+    }
+}
+
+impl FromStr for PipelineVersion {
+    type Err = TpError;
+    fn from_str(s: &str) -> TpResult<Self> {
+        match s.to_ascii_lowercase().as_str() {
+            "v1" => Ok(Self::V1),
+            "v2" => Ok(Self::V2),
+            "v3" => Ok(Self::V3),
+            "v4" => Ok(Self::V4),
+            "v5" => Ok(Self::V5),
+            _ => Err(TpError::config("pipeline", s, "v1, v2, v3, v4, v5")),
+        }
+    }
+}
+
+/// Why a step of a pipeline did not make progress, or why a run ended
+/// without filling the target. Counted by `eval`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FailureReason {
+    /// No object segment in the source bin (it is empty or unseen).
+    NoObjectsSeen,
+    /// V4: no object shows a valid top face (terminal for V4).
+    NoValidFace,
+    /// No segment yielded a pose.
+    PoseEstimationFailed,
+    /// No planar neighbourhood large enough for the cup.
+    NoPickPoint,
+    /// The vacuum did not seal.
+    PickFailed,
+    /// The held object was lost in transfer.
+    LostObject,
+    /// The post-pick check saw the object held by the wrong face.
+    WrongFace,
+    /// The held object could not be seen after the pick.
+    HeldNotSeen,
+    /// TOPPLE found no toppling plane.
+    ToppleNoPlane,
+    /// ADAPTIVEPUSH / TIGHTPUSHPLACE failed (with the push's reason); the
+    /// object was placed directly instead.
+    PushFailed(String),
+    /// A motion timed out.
+    MotionTimeout,
+    /// Another cell error.
+    Cell(String),
+    /// The step budget of the run was exhausted.
+    StepBudget,
+}
+
+impl FailureReason {
+    /// A short stable name for counting.
+    pub fn name(&self) -> String {
+        match self {
+            Self::NoObjectsSeen => "no_objects_seen".into(),
+            Self::NoValidFace => "no_valid_face".into(),
+            Self::PoseEstimationFailed => "pose_estimation_failed".into(),
+            Self::NoPickPoint => "no_pick_point".into(),
+            Self::PickFailed => "pick_failed".into(),
+            Self::LostObject => "lost_object".into(),
+            Self::WrongFace => "wrong_face".into(),
+            Self::HeldNotSeen => "held_not_seen".into(),
+            Self::ToppleNoPlane => "topple_no_plane".into(),
+            Self::PushFailed(r) => format!("push_failed:{r}"),
+            Self::MotionTimeout => "motion_timeout".into(),
+            Self::Cell(_) => "cell_error".into(),
+            Self::StepBudget => "step_budget".into(),
+        }
+    }
+}
+
+impl From<CellError> for FailureReason {
+    fn from(e: CellError) -> Self {
+        match e {
+            CellError::MotionTimeout { .. } => FailureReason::MotionTimeout,
+            other => FailureReason::Cell(other.to_string()),
+        }
+    }
+}
+
+/// Everything a policy may know about the task: object dimensions, target
+/// arrangement, bins (geometry, known poses), tool characteristics. No
+/// object poses.
+#[derive(Debug, Clone)]
+pub struct PackingTask {
+    /// Catalog name of the object.
+    pub object: String,
+    /// Full object size (m).
+    pub size_m: Vector3<f64>,
+    /// Number of objects to transfer (= slots).
+    pub count: usize,
+    /// The unlabeled target arrangement.
+    pub target: TargetArrangement,
+    /// The source bin.
+    pub init_bin: BinConfig,
+    /// The target bin.
+    pub goal_bin: BinConfig,
+    /// Suction cup radius (m).
+    pub cup_radius_m: f64,
+    /// Largest cup/face misalignment for a pick (rad).
+    pub align_tolerance_rad: f64,
+    /// Tool home pose (out of both cameras' views).
+    pub home: Pose,
+}
+
+impl PackingTask {
+    /// The task of a cell configuration and a target arrangement. Errors if
+    /// the object is unknown, the target is empty, a slot is smaller than
+    /// the object, or a slot is outside the goal bin.
+    pub fn new(cell: &CellConfig, object: &str, target: TargetArrangement) -> TpResult<Self> {
+        let o = cell.object(object)?;
+        let size_m = Vector3::new(o.size_m[0], o.size_m[1], o.size_m[2]);
+        if target.slots.is_empty() {
+            return Err(TpError::Scenario("target arrangement has no slots".into()));
+        }
+        let gb = &cell.goal_bin;
+        let gp = gb.pose.pose();
+        for (i, s) in target.slots.iter().enumerate() {
+            let mut a: Vec<f64> = size_m.iter().copied().collect();
+            let mut b: Vec<f64> = s.size_m.iter().copied().collect();
+            a.sort_by(|x, y| x.total_cmp(y));
+            b.sort_by(|x, y| x.total_cmp(y));
+            if a.iter().zip(&b).any(|(x, y)| *x > *y + 1e-6) {
+                return Err(TpError::Scenario(format!(
+                    "slot {i} ({:?}) is smaller than the object {object} ({:?})",
+                    s.size_m, o.size_m
+                )));
+            }
+            let local = gp.inverse() * Point3::from(s.pose.translation.vector);
+            if local.x.abs() > gb.inner_size_m[0] / 2.0 + 1e-6 || local.y.abs() > gb.inner_size_m[1] / 2.0 + 1e-6 {
+                return Err(TpError::Scenario(format!("slot {i} lies outside the goal bin")));
+            }
+        }
+        let h = cell.robot.home_xyz_m;
+        Ok(Self {
+            object: object.to_string(),
+            size_m,
+            count: target.slots.len(),
+            target,
+            init_bin: cell.init_bin.clone(),
+            goal_bin: cell.goal_bin.clone(),
+            cup_radius_m: cell.tool.cup_radius_m,
+            align_tolerance_rad: cell.tool.align_tolerance_rad,
+            home: tool_at(&Point3::new(h[0], h[1], h[2]), 0.0),
+        })
+    }
+
+    /// The face that must be up in the target (the stable face of the slots).
+    pub fn target_face(&self) -> FaceUp {
+        match self.target.face {
+            StableFace::Wide => FaceUp::Wide,
+            StableFace::Narrow => FaceUp::Narrow,
+            StableFace::End => FaceUp::End,
+        }
+    }
+
+    /// Interior `[xmin, ymin, xmax, ymax]` of a bin (axis-aligned bound of
+    /// the possibly yawed interior, shrunk by `margin_m`), and its floor z.
+    pub fn bin_region(bin: &BinConfig, margin_m: f64) -> ([f64; 4], f64) {
+        let p = bin.pose.pose();
+        let (hx, hy) = (bin.inner_size_m[0] / 2.0 - margin_m, bin.inner_size_m[1] / 2.0 - margin_m);
+        let mut r = [f64::MAX, f64::MAX, f64::MIN, f64::MIN];
+        for (sx, sy) in [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)] {
+            let q = p * Point3::new(sx * hx, sy * hy, 0.0);
+            r[0] = r[0].min(q.x);
+            r[1] = r[1].min(q.y);
+            r[2] = r[2].max(q.x);
+            r[3] = r[3].max(q.y);
+        }
+        (r, p.translation.z)
+    }
+
+    /// Height at which a held object clears both bins' walls (tool z, m).
+    pub fn transit_z_m(&self) -> f64 {
+        let top = (self.init_bin.pose.xyz_m[2] + self.init_bin.wall_height_m)
+            .max(self.goal_bin.pose.xyz_m[2] + self.goal_bin.wall_height_m);
+        top + self.size_m.max() + 0.03
+    }
+}
+
+/// Counters a policy keeps over a run.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct PolicyStats {
+    /// Objects released into the goal bin.
+    pub transfers: usize,
+    /// Pick attempts (suction on at a pick point).
+    pub picks: usize,
+    /// Toppling actions executed.
+    pub topples: usize,
+    /// Fine-correction actions executed.
+    pub corrections: usize,
+    /// Objects dropped back after a wrong-face pick (V4's naive topple).
+    pub drops: usize,
+    /// Non-terminal failures, by reason name.
+    pub failures: BTreeMap<String, usize>,
+}
+
+impl PolicyStats {
+    fn count(&mut self, r: &FailureReason) {
+        *self.failures.entry(r.name()).or_insert(0) += 1;
+    }
+}
+
+/// What one step of a policy did.
+#[derive(Debug, Clone, PartialEq)]
+pub enum StepOutcome {
+    /// An object was released into the goal bin at slot `slot`.
+    Transferred {
+        /// Slot index.
+        slot: usize,
+    },
+    /// The step changed the source bin (topple, drop) or failed recoverably.
+    Progress(Option<FailureReason>),
+    /// Every slot has been filled.
+    Done,
+    /// The policy gives up (terminal).
+    Failed(FailureReason),
+}
+
+/// The one interface of packing policies (scripted pipelines here, learned
+/// policies later): reset for a task, then step until done or failed.
+pub trait PackingPolicy {
+    /// A name for reports.
+    fn name(&self) -> String;
+    /// Prepare for a new run of `task` (`seed` drives the policy's own noise).
+    fn reset(&mut self, task: &PackingTask, seed: u64);
+    /// Perform one step (one sense-act cycle) on the cell.
+    fn step(&mut self, cell: &mut dyn Cell, task: &PackingTask) -> StepOutcome;
+    /// Counters since the last reset.
+    fn stats(&self) -> PolicyStats;
+}
+
+/// The log of one run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunLog {
+    /// Counters.
+    pub stats: PolicyStats,
+    /// Steps taken.
+    pub steps: usize,
+    /// All slots were filled.
+    pub completed: bool,
+    /// The terminal failure, if the run was given up.
+    pub terminal_failure: Option<FailureReason>,
+}
+
+/// Run a policy until done, failed, or `max_steps` steps.
+pub fn run_policy(policy: &mut dyn PackingPolicy, cell: &mut dyn Cell, task: &PackingTask, seed: u64, max_steps: usize) -> RunLog {
+    policy.reset(task, seed);
+    let mut steps = 0;
+    let mut terminal = None;
+    let mut completed = false;
+    while steps < max_steps {
+        steps += 1;
+        match policy.step(cell, task) {
+            StepOutcome::Done => {
+                completed = true;
+                break;
+            }
+            StepOutcome::Failed(r) => {
+                terminal = Some(r);
+                break;
+            }
+            StepOutcome::Transferred { .. } | StepOutcome::Progress(_) => {}
+        }
+    }
+    if !completed && terminal.is_none() {
+        terminal = Some(FailureReason::StepBudget);
+    }
+    let mut stats = policy.stats();
+    if let Some(r) = &terminal {
+        stats.count(r);
+    }
+    RunLog {
+        stats,
+        steps,
+        completed,
+        terminal_failure: terminal,
+    }
+}
+
+/// Parameters of the scripted pipelines.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PipelineParams {
+    /// Motion speeds and clearances.
+    pub motion: MotionParams,
+    /// Pose estimation.
+    pub pose: PoseParams,
+    /// TOPPLE.
+    pub topple: ToppleParams,
+    /// ADAPTIVEPUSH / TIGHTPUSHPLACE.
+    pub push: PushParams,
+    /// FINECORRECTION.
+    pub correction: CorrectionParams,
+    /// Fine corrections per placed object (Sec. VI-E: 4).
+    pub max_corrections_per_object: usize,
+    /// Tilt of the target-face axis from vertical still accepted as a valid
+    /// face (rad). Default: the cup's alignment tolerance.
+    pub valid_face_tilt_rad: Option<f64>,
+    /// Minimum segment size (px). Default 200.
+    pub min_segment_pixels: usize,
+    /// Settling time after a release (s). Default 0.4.
+    pub settle_s: f64,
+}
+
+impl PipelineParams {
+    /// The paper's settings for a task under a noise level (Sec. VI-E:
+    /// expansion 1.25 x the noise, h = 0.25 x the object height).
+    pub fn paper(task: &PackingTask, noise: NoiseLevel) -> Self {
+        let height = match task.target.slots.first() {
+            Some(s) => s.size_m.z,
+            None => task.size_m.min(),
+        };
+        let noise_m = noise.max_translation_m().max(0.004);
+        Self {
+            motion: MotionParams::default(),
+            pose: PoseParams::default(),
+            topple: ToppleParams::default(),
+            push: PushParams::paper(height, noise_m),
+            correction: CorrectionParams::default(),
+            max_corrections_per_object: 4,
+            valid_face_tilt_rad: None,
+            min_segment_pixels: 200,
+            settle_s: 0.4,
+        }
+    }
+}
+
+/// A scripted pipeline V1-V5.
+pub struct ScriptedPipeline {
+    version: PipelineVersion,
+    params: PipelineParams,
+    noise_level: NoiseLevel,
+    noise: NoiseModel,
+    stats: PolicyStats,
+    filled: Vec<bool>,
+}
+
+impl ScriptedPipeline {
+    /// A pipeline of `version` with `params`; `noise` is the perception
+    /// noise injected into what pose estimation reports (Sec. VI-E).
+    pub fn new(version: PipelineVersion, params: PipelineParams, noise: NoiseLevel) -> Self {
+        Self {
+            version,
+            params,
+            noise_level: noise,
+            noise: NoiseModel::new(noise, 0),
+            stats: PolicyStats::default(),
+            filled: Vec::new(),
+        }
+    }
+
+    /// The version.
+    pub fn version(&self) -> PipelineVersion {
+        self.version
+    }
+
+    fn next_slot(&self) -> Option<usize> {
+        self.filled.iter().position(|f| !f)
+    }
+
+    fn perturb(&mut self, est: &mut crate::perception::CuboidEstimate) {
+        if self.noise_level == NoiseLevel::None {
+            return;
+        }
+        let old = est.pose;
+        est.pose = self.noise.perturb_pose(&old);
+        let delta = est.pose * old.inverse();
+        est.top_center_m = delta * est.top_center_m;
+        est.top_normal = delta.rotation * est.top_normal;
+    }
+
+    fn valid_tilt(&self, task: &PackingTask) -> f64 {
+        self.params.valid_face_tilt_rad.unwrap_or(task.align_tolerance_rad)
+    }
+
+    fn go_home(&self, cell: &mut dyn Cell, task: &PackingTask) -> Result<(), CellError> {
+        let m = &self.params.motion;
+        let z = task.transit_z_m();
+        let cur = cell.tool_pose();
+        let up = at_height(&cur, z.max(cur.translation.z));
+        let home_high = at_height(&task.home, z.max(task.home.translation.z));
+        cell.move_through(&[
+            Waypoint::new(up, m.approach_speed_mps.max(0.1)),
+            Waypoint::new(home_high, m.transit_speed_mps),
+        ])?;
+        Ok(())
+    }
+
+    fn sense_and_pick(&mut self, cell: &mut dyn Cell, task: &PackingTask) -> Result<StepOutcome, FailureReason> {
+        let m = self.params.motion;
+        let (region, floor) = PackingTask::bin_region(&task.init_bin, 0.0);
+        self.go_home(cell, task)?;
+        let cap = cell.capture(CameraId::Init)?;
+        let oc = OrganizedCloud::from_capture(&cap);
+        let segs = segments_of(&cap, &oc, floor, region, self.params.min_segment_pixels);
+        if segs.is_empty() {
+            return Err(FailureReason::NoObjectsSeen);
+        }
+        let transit = task.transit_z_m();
+        let pp = PickPointParams::for_cup(task.cup_radius_m);
+        if !self.version.pose_aware() {
+            // V5: pose-unaware pick at a locally graspable point of the
+            // highest segment that has one
+            for seg in &segs {
+                if let Ok(pick) = select_pick_point_unaware(&oc, seg, &pp) {
+                    if pick.normal.z.clamp(-1.0, 1.0).acos() > task.align_tolerance_rad {
+                        continue;
+                    }
+                    self.stats.picks += 1;
+                    let ok = pick_at(cell, &pick.position_m, 0.0, transit, &m)?;
+                    if !ok {
+                        return Ok(StepOutcome::Progress(Some(FailureReason::PickFailed)));
+                    }
+                    return self.place_v5(cell, task);
+                }
+            }
+            return Err(FailureReason::NoPickPoint);
+        }
+        // Sec. IV-A: descending mean height; first object with a valid top
+        // face; else (toppling versions) the highest object.
+        let target_face = task.target_face();
+        let tilt_ok = self.valid_tilt(task);
+        let mut valid = Vec::new();
+        let mut any = Vec::new();
+        for seg in &segs {
+            let Ok(mut est) = estimate_cuboid_pose(&oc, seg, &task.size_m, &self.params.pose) else {
+                continue;
+            };
+            self.perturb(&mut est);
+            let top_tilt = est.top_normal.z.clamp(-1.0, 1.0).acos();
+            if top_tilt > task.align_tolerance_rad {
+                continue; // no top-down pick possible
+            }
+            if est.face_up == target_face && est.tilt_rad <= tilt_ok {
+                valid.push(est);
+            } else {
+                any.push(est);
+            }
+        }
+        let candidates: Vec<_> = if !valid.is_empty() {
+            valid
+        } else if self.version.toppling() {
+            any
+        } else if any.is_empty() {
+            return Err(FailureReason::PoseEstimationFailed);
+        } else {
+            // V4: nothing shows a permitted picking surface: declare failure
+            return Ok(StepOutcome::Failed(FailureReason::NoValidFace));
+        };
+        if candidates.is_empty() {
+            return Err(FailureReason::PoseEstimationFailed);
+        }
+        for est in &candidates {
+            let Ok(pick) = select_pick_point(&oc, est, &pp) else { continue };
+            // pick yaw: align the tool with the object's long horizontal axis
+            // (any yaw works for a cup; this keeps the wrist turn small later)
+            let yaw = yaw_of(&est.pose);
+            self.stats.picks += 1;
+            let ok = pick_at(cell, &pick.position_m, crate::pick::wrap_pi(yaw), transit, &m)?;
+            if !ok {
+                return Ok(StepOutcome::Progress(Some(FailureReason::PickFailed)));
+            }
+            return self.after_pick(cell, task, est);
+        }
+        Err(FailureReason::NoPickPoint)
+    }
+
+    fn after_pick(
+        &mut self,
+        cell: &mut dyn Cell,
+        task: &PackingTask,
+        pre: &crate::perception::CuboidEstimate,
+    ) -> Result<StepOutcome, FailureReason> {
+        let (region, _floor) = PackingTask::bin_region(&task.init_bin, 0.0);
+        let wall_top = task.init_bin.pose.xyz_m[2] + task.init_bin.wall_height_m;
+        // post-pick pose check (Sec. IV-B)
+        let (held, cap) = estimate_held(cell, CameraId::Init, &task.size_m, region, wall_top + 0.005, &self.params.pose)?;
+        if !cell.vacuum_ok() {
+            return Ok(StepOutcome::Progress(Some(FailureReason::LostObject)));
+        }
+        let tool = cell.tool_pose();
+        let held_pose = match held {
+            Some(mut h) => {
+                self.perturb(&mut h);
+                h.pose
+            }
+            None => {
+                self.stats.count(&FailureReason::HeldNotSeen);
+                // assume the object moved rigidly with the tool from its
+                // pre-pick estimate (pick point at the tool tip)
+                let lift = tool.translation.vector - pre.top_center_m.coords;
+                Pose::from_parts(Translation3::from(pre.pose.translation.vector + lift), pre.pose.rotation)
+            }
+        };
+        let (face, tilt) = crate::perception::face_up(&task.size_m, &held_pose);
+        let target_face = task.target_face();
+        if face != target_face || tilt > self.valid_tilt(task) + 0.15 {
+            self.stats.count(&FailureReason::WrongFace);
+            if self.version.toppling() {
+                return self.topple(cell, task, &cap, &held_pose, &tool);
+            }
+            // V4: drop it back (a naive topple)
+            self.drop_back(cell, task)?;
+            self.stats.drops += 1;
+            return Ok(StepOutcome::Progress(Some(FailureReason::WrongFace)));
+        }
+        let tool_from_obj = tool.inverse() * held_pose;
+        self.place(cell, task, &tool_from_obj)
+    }
+
+    fn drop_back(&mut self, cell: &mut dyn Cell, task: &PackingTask) -> Result<(), FailureReason> {
+        let m = self.params.motion;
+        let wall_top = task.init_bin.pose.xyz_m[2] + task.init_bin.wall_height_m;
+        let cur = cell.tool_pose();
+        let low = at_height(&cur, wall_top + task.size_m.max() * 0.5);
+        cell.move_through(&[Waypoint::new(low, m.approach_speed_mps)])?;
+        cell.suction(false)?;
+        cell.hold(self.params.settle_s)?;
+        Ok(())
+    }
+
+    fn topple(
+        &mut self,
+        cell: &mut dyn Cell,
+        task: &PackingTask,
+        cap: &Capture,
+        held_pose: &Pose,
+        tool: &Pose,
+    ) -> Result<StepOutcome, FailureReason> {
+        let m = self.params.motion;
+        let (region, _floor) = PackingTask::bin_region(&task.init_bin, 0.005);
+        let wall_top = task.init_bin.pose.xyz_m[2] + task.init_bin.wall_height_m;
+        let pts: Vec<Point3<f64>> = cap
+            .cloud
+            .points_m
+            .iter()
+            .zip(&cap.cloud.mask)
+            .filter(|(_, &k)| k != tightpack_env::geom::MASK_TOOL)
+            .map(|(p, _)| *p)
+            .collect();
+        let plan = match plan_topple(&pts, held_pose, tool, &task.size_m, task.target_face(), region, wall_top, &self.params.topple) {
+            Ok(p) => p,
+            Err(ToppleFailure::NotNeeded) => {
+                // the face is right after all (tilt only): place it
+                let tool_from_obj = tool.inverse() * held_pose;
+                return self.place(cell, task, &tool_from_obj);
+            }
+            Err(_) => {
+                self.drop_back(cell, task)?;
+                self.stats.drops += 1;
+                return Ok(StepOutcome::Progress(Some(FailureReason::ToppleNoPlane)));
+            }
+        };
+        let z = tool.translation.z;
+        // Alg. 1: move above p_plane, lower until the bottom touches the
+        // plane, apply the offset, release
+        cell.move_through(&[
+            Waypoint::new(at_height(&plan.tool_plane, z), m.transit_speed_mps),
+            Waypoint::new(plan.tool_plane, m.approach_speed_mps),
+            Waypoint::new(plan.tool_offset, m.push_speed_mps),
+        ])?;
+        cell.suction(false)?;
+        let up = at_height(&plan.tool_offset, plan.tool_offset.translation.z + m.approach_height_m);
+        cell.move_through(&[Waypoint::new(up, m.approach_speed_mps)])?;
+        cell.hold(self.params.settle_s)?;
+        self.stats.topples += 1;
+        Ok(StepOutcome::Progress(None))
+    }
+
+    fn place(&mut self, cell: &mut dyn Cell, task: &PackingTask, tool_from_obj: &Pose) -> Result<StepOutcome, FailureReason> {
+        let m = self.params.motion;
+        let Some(slot_i) = self.next_slot() else {
+            return Ok(StepOutcome::Done);
+        };
+        let slot = task.target.slots[slot_i].pose;
+        let transit = task.transit_z_m();
+        let cur = cell.tool_pose();
+        // the slot target with the same vertical axis as the held object:
+        // keep the held rotation's tilt, take the slot's position
+        let (tool_target, variant) = tool_for_object(&slot, tool_from_obj, yaw_of(&cur));
+        let goal_bottom = task.goal_bin.pose.xyz_m[2];
+        let container_h = task.goal_bin.wall_height_m - (slot.translation.z - task.target.slots[slot_i].size_m.z / 2.0 - goal_bottom);
+        let mut waypoints = vec![Waypoint::new(at_height(&cur, transit), m.transit_speed_mps)];
+        let mut pushed = false;
+        if self.version.push_to_place() {
+            // snapshot of the goal bin without the arm in view
+            let here = cell.tool_pose();
+            cell.move_through(&[Waypoint::new(at_height(&here, transit), m.approach_speed_mps.max(0.1))])?;
+            let gcap = cell.capture(CameraId::Goal)?;
+            match push::tight_push_place(&gcap.cloud, &variant, &task.size_m, container_h.max(0.01), &self.params.push) {
+                Ok(plans) => {
+                    for plan in &plans {
+                        let (pre_tool, _) = tool_for_object(&plan.pre_push, tool_from_obj, yaw_of(&tool_target));
+                        let pre_tool = Pose::from_parts(pre_tool.translation, tool_target.rotation);
+                        let last_z = waypoints.last().map(|w| w.pose.translation.z).unwrap_or(transit);
+                        waypoints.push(Waypoint::new(at_height(&pre_tool, last_z.max(pre_tool.translation.z)), m.approach_speed_mps));
+                        waypoints.push(Waypoint::new(pre_tool, m.approach_speed_mps));
+                        let end = Pose::from_parts(Translation3::from(pre_tool.translation.vector + plan.push_m), pre_tool.rotation);
+                        waypoints.push(Waypoint::new(end, m.push_speed_mps));
+                    }
+                    pushed = true;
+                }
+                Err(f) => {
+                    self.stats.count(&FailureReason::PushFailed(f.reason().to_string()));
+                }
+            }
+        }
+        if !pushed {
+            waypoints.push(Waypoint::new(at_height(&tool_target, transit), m.transit_speed_mps));
+        }
+        // final lowering onto the slot
+        let final_tool = Pose::from_parts(
+            Translation3::from(
+                waypoints.last().map(|w| w.pose.translation.vector).unwrap_or(tool_target.translation.vector).xy().push(tool_target.translation.z + m.place_gap_m),
+            ),
+            tool_target.rotation,
+        );
+        waypoints.push(Waypoint::new(final_tool, m.approach_speed_mps));
+        let out = cell.move_through(&waypoints)?;
+        if out.lost_object || !cell.vacuum_ok() {
+            cell.suction(false)?;
+            return Ok(StepOutcome::Progress(Some(FailureReason::LostObject)));
+        }
+        cell.suction(false)?;
+        cell.hold(self.params.settle_s)?;
+        let up = at_height(&final_tool, transit);
+        cell.move_through(&[Waypoint::new(up, m.approach_speed_mps)])?;
+        self.filled[slot_i] = true;
+        self.stats.transfers += 1;
+        if self.version.fine_correction() {
+            self.fine_correct(cell, task)?;
+        }
+        Ok(StepOutcome::Transferred { slot: slot_i })
+    }
+
+    fn place_v5(&mut self, cell: &mut dyn Cell, task: &PackingTask) -> Result<StepOutcome, FailureReason> {
+        let m = self.params.motion;
+        let Some(slot_i) = self.next_slot() else {
+            return Ok(StepOutcome::Done);
+        };
+        let slot = &task.target.slots[slot_i];
+        let transit = task.transit_z_m();
+        // drop from an end-effector pose raised above the slot centre so that
+        // whatever hangs below the cup clears the slot: no orientation
+        // adjustment (the tool keeps its yaw)
+        let top = slot.pose.translation.z + slot.size_m.z / 2.0;
+        let drop_z = top + task.size_m.max() + 0.01;
+        let cur = cell.tool_pose();
+        let above = tool_at(&Point3::new(slot.pose.translation.x, slot.pose.translation.y, transit), yaw_of(&cur));
+        let drop = at_height(&above, drop_z);
+        let out = cell.move_through(&[
+            Waypoint::new(at_height(&cur, transit), m.transit_speed_mps),
+            Waypoint::new(above, m.transit_speed_mps),
+            Waypoint::new(drop, m.approach_speed_mps),
+        ])?;
+        if out.lost_object || !cell.vacuum_ok() {
+            cell.suction(false)?;
+            return Ok(StepOutcome::Progress(Some(FailureReason::LostObject)));
+        }
+        cell.suction(false)?;
+        cell.hold(self.params.settle_s)?;
+        cell.move_through(&[Waypoint::new(above, m.approach_speed_mps)])?;
+        self.filled[slot_i] = true;
+        self.stats.transfers += 1;
+        Ok(StepOutcome::Transferred { slot: slot_i })
+    }
+
+    /// FINECORRECTION (Alg. 4) over the filled slots, at most
+    /// `max_corrections_per_object` actions for this placement.
+    fn fine_correct(&mut self, cell: &mut dyn Cell, task: &PackingTask) -> Result<(), FailureReason> {
+        let m = self.params.motion;
+        let mut placed = task.target.clone();
+        placed.slots = task
+            .target
+            .slots
+            .iter()
+            .zip(&self.filled)
+            .filter(|(_, f)| **f)
+            .map(|(s, _)| s.clone())
+            .collect();
+        let transit = task.transit_z_m();
+        for _ in 0..self.params.max_corrections_per_object {
+            self.go_home(cell, task)?;
+            let cap = cell.capture(CameraId::Goal)?;
+            let Some(action) = correction::fine_correction_step(&cap.cloud, &placed, &self.params.correction) else {
+                break;
+            };
+            let start = tool_at(&Point3::from(action.start.translation.vector), yaw_of(&action.start));
+            let end = Pose::from_parts(Translation3::from(start.translation.vector + action.push_m), start.rotation);
+            cell.move_through(&[
+                Waypoint::new(at_height(&start, transit), m.transit_speed_mps),
+                Waypoint::new(start, m.approach_speed_mps),
+                Waypoint::new(end, m.push_speed_mps),
+                Waypoint::new(at_height(&end, transit), m.approach_speed_mps),
+            ])?;
+            cell.hold(self.params.settle_s)?;
+            self.stats.corrections += 1;
+        }
+        Ok(())
+    }
+}
+
+impl PackingPolicy for ScriptedPipeline {
+    fn name(&self) -> String {
+        self.version.name().to_string()
+    }
+
+    fn reset(&mut self, task: &PackingTask, seed: u64) {
+        self.stats = PolicyStats::default();
+        self.filled = vec![false; task.target.slots.len()];
+        self.noise = NoiseModel::new(self.noise_level, seed);
+    }
+
+    fn step(&mut self, cell: &mut dyn Cell, task: &PackingTask) -> StepOutcome {
+        if self.filled.len() != task.target.slots.len() {
+            self.filled = vec![false; task.target.slots.len()];
+        }
+        if self.next_slot().is_none() {
+            return StepOutcome::Done;
+        }
+        match self.sense_and_pick(cell, task) {
+            Ok(StepOutcome::Progress(Some(r))) => {
+                self.stats.count(&r);
+                if cell.vacuum_ok() {
+                    let _ = cell.suction(false);
+                }
+                StepOutcome::Progress(Some(r))
+            }
+            Ok(o) => o,
+            Err(FailureReason::NoObjectsSeen) => StepOutcome::Failed(FailureReason::NoObjectsSeen),
+            Err(r) => {
+                self.stats.count(&r);
+                if cell.vacuum_ok() {
+                    let _ = cell.suction(false);
+                }
+                if matches!(r, FailureReason::Cell(_)) {
+                    StepOutcome::Failed(r)
+                } else {
+                    StepOutcome::Progress(Some(r))
+                }
+            }
+        }
+    }
+
+    fn stats(&self) -> PolicyStats {
+        self.stats.clone()
+    }
+}

@@ -1,0 +1,325 @@
+//! [`SimCell`]: the [`Cell`] contract over the rapier world and two simulated
+//! SR300 depth cameras, with seeded execution noise on commanded tool poses
+//! (Sec. VI-E) and an optional segmentation-error model for the mask.
+//!
+//! Only this module touches the simulator; the policies above it see what a
+//! real cell would give them.
+
+use crate::cell::{validate_waypoints, CameraId, CameraIntrinsics, Capture, Cell, CellError, MotionOutcome, Waypoint};
+use crate::noise::{NoiseLevel, NoiseModel};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use tightpack_env::camera::{DepthCamera, RenderOptions};
+use tightpack_env::geom::{Pose, SceneBox, MASK_BIN, MASK_NONE, MASK_TOOL};
+use tightpack_env::world::{SimEvent, SimWorld};
+use tightpack_env::TpResult;
+
+/// Errors injected into the renderer's instance mask, standing in for an
+/// imperfect learned segmenter.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SegmentationErrors {
+    /// Probability that an object pixel bordering another object takes the
+    /// neighbour's id (boundary bleeding).
+    pub boundary_swap_prob: f64,
+    /// Probability that an object's segment is missed (its pixels get id 0).
+    pub miss_prob: f64,
+}
+
+/// Options of a simulated cell.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SimCellOptions {
+    /// Execution noise level (Sec. VI-E; the bounds are the noise model's).
+    pub noise: NoiseLevel,
+    /// Seed of the cell's streams (execution noise, sensor noise, mask errors).
+    pub seed: u64,
+    /// Deliver the renderer's instance mask (else masks are zero and a
+    /// geometric segmenter must be used).
+    pub provide_mask: bool,
+    /// Optional segmentation errors on the mask.
+    pub segmentation_errors: Option<SegmentationErrors>,
+    /// Render with the camera's noise model (else exact depth).
+    pub sensor_noise: bool,
+    /// Extra ticks a motion segment may take beyond its nominal duration,
+    /// as a multiple of the nominal ticks. Default 3.
+    pub timeout_factor: f64,
+}
+
+impl Default for SimCellOptions {
+    fn default() -> Self {
+        Self {
+            noise: NoiseLevel::None,
+            seed: 0,
+            provide_mask: true,
+            segmentation_errors: None,
+            sensor_noise: true,
+            timeout_factor: 3.0,
+        }
+    }
+}
+
+/// The simulated packing cell.
+pub struct SimCell {
+    world: SimWorld,
+    init_cam: DepthCamera,
+    goal_cam: DepthCamera,
+    opts: SimCellOptions,
+    exec_noise: NoiseModel,
+    sensor_rng: ChaCha8Rng,
+    mask_rng: ChaCha8Rng,
+    boxes: Vec<SceneBox>,
+    stopped: bool,
+}
+
+impl SimCell {
+    /// A cell over `world`, with cameras from the world's configuration.
+    pub fn new(world: SimWorld, opts: SimCellOptions) -> TpResult<Self> {
+        let cfg = world.config().clone();
+        let init_cam = DepthCamera::new(&cfg.init_camera)?;
+        let goal_cam = DepthCamera::new(&cfg.goal_camera)?;
+        let mut sensor_rng = ChaCha8Rng::seed_from_u64(opts.seed);
+        sensor_rng.set_stream(2);
+        let mut mask_rng = ChaCha8Rng::seed_from_u64(opts.seed);
+        mask_rng.set_stream(3);
+        Ok(Self {
+            world,
+            init_cam,
+            goal_cam,
+            exec_noise: NoiseModel::new(opts.noise, opts.seed),
+            opts,
+            sensor_rng,
+            mask_rng,
+            boxes: Vec::new(),
+            stopped: false,
+        })
+    }
+
+    /// The world (ground truth: for metrics and tests only).
+    pub fn world(&self) -> &SimWorld {
+        &self.world
+    }
+
+    /// The world, mutably (tests and episode set-up only).
+    pub fn world_mut(&mut self) -> &mut SimWorld {
+        &mut self.world
+    }
+
+    /// Unwrap the world.
+    pub fn into_world(self) -> SimWorld {
+        self.world
+    }
+
+    /// The camera of `id`.
+    pub fn camera(&self, id: CameraId) -> &DepthCamera {
+        match id {
+            CameraId::Init => &self.init_cam,
+            CameraId::Goal => &self.goal_cam,
+        }
+    }
+
+    fn apply_mask_errors(&mut self, mask: &mut [u16], w: usize, h: usize) {
+        let Some(e) = self.opts.segmentation_errors else { return };
+        let is_obj = |m: u16| m != MASK_NONE && m != MASK_BIN && m != MASK_TOOL;
+        if e.miss_prob > 0.0 {
+            let mut ids: Vec<u16> = mask.iter().copied().filter(|&m| is_obj(m)).collect();
+            ids.sort_unstable();
+            ids.dedup();
+            for id in ids {
+                if self.mask_rng.random::<f64>() < e.miss_prob {
+                    mask.iter_mut().filter(|m| **m == id).for_each(|m| *m = MASK_NONE);
+                }
+            }
+        }
+        if e.boundary_swap_prob > 0.0 {
+            let src = mask.to_vec();
+            for v in 0..h {
+                for u in 0..w {
+                    let i = v * w + u;
+                    if !is_obj(src[i]) {
+                        continue;
+                    }
+                    let mut nb = None;
+                    for (du, dv) in [(-1i64, 0i64), (1, 0), (0, -1), (0, 1)] {
+                        let (uu, vv) = (u as i64 + du, v as i64 + dv);
+                        if uu < 0 || vv < 0 || uu >= w as i64 || vv >= h as i64 {
+                            continue;
+                        }
+                        let j = vv as usize * w + uu as usize;
+                        if is_obj(src[j]) && src[j] != src[i] {
+                            nb = Some(src[j]);
+                        }
+                    }
+                    if let Some(o) = nb {
+                        if self.mask_rng.random::<f64>() < e.boundary_swap_prob {
+                            mask[i] = o;
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    fn drain_lost(&mut self) -> bool {
+        self.world
+            .drain_events()
+            .iter()
+            .any(|e| matches!(e, SimEvent::Detached { .. }))
+    }
+}
+
+impl Cell for SimCell {
+    fn move_through(&mut self, waypoints: &[Waypoint]) -> Result<MotionOutcome, CellError> {
+        if self.stopped {
+            return Err(CellError::Stopped);
+        }
+        validate_waypoints(waypoints)?;
+        // one execution offset per commanded motion (calibration-like error)
+        let off = self.exec_noise.sample_execution();
+        let dt = self.world.dt_s();
+        let start_ticks = self.world.ticks();
+        let mut lost = false;
+        let mut path = 0.0;
+        let max_speed = self.world.config().tool.max_speed_mps;
+        let max_yaw = self.world.config().tool.max_yaw_rate_radps;
+        let accel = self.world.config().tool.max_accel_mps2;
+        for w in waypoints {
+            let target = off.apply(&w.pose);
+            let from = self.world.tool_pose();
+            let dist = (target.translation.vector - from.translation.vector).norm();
+            let dyaw = from.rotation.angle_to(&target.rotation);
+            let v = w.speed_mps.min(max_speed);
+            self.world
+                .set_tool_speed_limit(v)
+                .map_err(|e| CellError::InvalidCommand(e.to_string()))?;
+            self.world
+                .set_tool_target(target)
+                .map_err(|e| CellError::InvalidCommand(e.to_string()))?;
+            let nominal_s = dist / v + dyaw / max_yaw + 2.0 * v / accel + 0.1;
+            let budget = ((nominal_s * self.opts.timeout_factor + 0.5) / dt).ceil() as u64;
+            let mut spent = 0u64;
+            let mut prev = from;
+            while !self.world.tool_at_target() {
+                if spent >= budget {
+                    return Err(CellError::MotionTimeout {
+                        ticks: self.world.ticks() - start_ticks,
+                    });
+                }
+                self.world.step();
+                spent += 1;
+                let now = self.world.tool_pose();
+                path += (now.translation.vector - prev.translation.vector).norm();
+                prev = now;
+                lost |= self.drain_lost();
+            }
+        }
+        Ok(MotionOutcome {
+            reached: true,
+            ticks: self.world.ticks() - start_ticks,
+            final_pose: self.world.tool_pose(),
+            path_length_m: path,
+            lost_object: lost,
+        })
+    }
+
+    fn suction(&mut self, on: bool) -> Result<bool, CellError> {
+        if self.stopped {
+            return Err(CellError::Stopped);
+        }
+        if on {
+            let ok = self.world.suction_on();
+            // let the cup spring pull the face onto the cup
+            self.world.step_n(12);
+            let _ = self.drain_lost();
+            Ok(ok && self.world.vacuum_ok())
+        } else {
+            self.world.suction_off();
+            self.world.step_n(2);
+            let _ = self.drain_lost();
+            Ok(false)
+        }
+    }
+
+    fn vacuum_ok(&self) -> bool {
+        self.world.vacuum_ok()
+    }
+
+    fn capture(&mut self, camera: CameraId) -> Result<Capture, CellError> {
+        let mut boxes = std::mem::take(&mut self.boxes);
+        self.world.scene_boxes_into(&mut boxes);
+        let cam = match camera {
+            CameraId::Init => &self.init_cam,
+            CameraId::Goal => &self.goal_cam,
+        };
+        let mut ro = RenderOptions::from_config(cam.config());
+        if !self.opts.sensor_noise {
+            ro = RenderOptions::exact();
+        }
+        let mut frame = cam.render(&boxes, &ro, &mut self.sensor_rng, self.world.time_s());
+        self.boxes = boxes;
+        let k = *cam.intrinsics();
+        let intrinsics = CameraIntrinsics {
+            width: k.width,
+            height: k.height,
+            fx: k.fx,
+            fy: k.fy,
+            cx: k.cx,
+            cy: k.cy,
+        };
+        let world_from_camera = cam.world_from_camera();
+        let (w, h) = (frame.width, frame.height);
+        if !self.opts.provide_mask {
+            frame.mask.iter_mut().for_each(|m| {
+                if *m != MASK_TOOL {
+                    *m = MASK_NONE
+                }
+            });
+        } else {
+            let mut mask = std::mem::take(&mut frame.mask);
+            self.apply_mask_errors(&mut mask, w, h);
+            frame.mask = mask;
+        }
+        let cam = match camera {
+            CameraId::Init => &self.init_cam,
+            CameraId::Goal => &self.goal_cam,
+        };
+        let cloud = cam.point_cloud(&frame);
+        if cloud.points_m.is_empty() {
+            return Err(CellError::CameraUnavailable(camera));
+        }
+        Ok(Capture {
+            camera,
+            frame,
+            cloud,
+            has_mask: self.opts.provide_mask,
+            intrinsics,
+            world_from_camera,
+        })
+    }
+
+    fn hold(&mut self, duration_s: f64) -> Result<(), CellError> {
+        if !(duration_s.is_finite() && duration_s >= 0.0) {
+            return Err(CellError::InvalidCommand(format!("hold duration {duration_s}")));
+        }
+        let n = (duration_s / self.world.dt_s()).round() as u64;
+        self.world.step_n(n);
+        let _ = self.drain_lost();
+        Ok(())
+    }
+
+    fn stop(&mut self) {
+        let p = self.world.tool_pose();
+        let _ = self.world.set_tool_target(p);
+        self.stopped = true;
+    }
+
+    fn tool_pose(&self) -> Pose {
+        self.world.tool_pose()
+    }
+
+    fn elapsed_ticks(&self) -> u64 {
+        self.world.ticks()
+    }
+
+    fn tick_s(&self) -> f64 {
+        self.world.dt_s()
+    }
+}
