@@ -10,5 +10,6 @@
 
 pub mod cell;
 pub mod perception;
+pub mod pick;
 pub mod robot_time;
 pub mod topple;

@@ -24,7 +24,8 @@ pub struct MotionParams {
     /// Height of the approach pose above a contact (m). Default 0.06.
     pub approach_height_m: f64,
     /// How far the cup is commanded past the sensed surface to seal (m).
-    /// Default 0.002.
+    /// Default 0: the cup stops on the sensed surface (the world attaches
+    /// within its contact tolerance; pressing would shove the pile).
     pub press_m: f64,
     /// Gap between the object's bottom and its support when placing (m). Default 0.002.
     pub place_gap_m: f64,
@@ -37,7 +38,7 @@ impl Default for MotionParams {
             approach_speed_mps: 0.05,
             push_speed_mps: 0.03,
             approach_height_m: 0.06,
-            press_m: 0.002,
+            press_m: 0.0,
             place_gap_m: 0.002,
         }
     }
@@ -234,7 +235,8 @@ mod tests {
         for a in [-10.0, -3.2, -1.0, 0.0, 1.0, 3.2, 10.0] {
             let w = wrap_pi(a);
             assert!(w > -std::f64::consts::PI - 1e-12 && w <= std::f64::consts::PI);
-            assert!(((a - w) / (2.0 * std::f64::consts::PI)).fract().abs() < 1e-9);
+            let k = (a - w) / (2.0 * std::f64::consts::PI);
+            assert!((k - k.round()).abs() < 1e-9);
         }
     }
 }

@@ -159,6 +159,12 @@ impl From<CellError> for FailureReason {
     }
 }
 
+/// Vertical extent (m) of a box of full size `size_m` at `pose`.
+pub fn vertical_extent_m(pose: &Pose, size_m: &Vector3<f64>) -> f64 {
+    let r = pose.rotation.to_rotation_matrix();
+    (0..3).map(|k| r[(2, k)].abs() * size_m[k]).sum()
+}
+
 /// Everything a policy may know about the task: object dimensions, target
 /// arrangement, bins (geometry, known poses), tool characteristics. No
 /// object poses.
@@ -388,7 +394,7 @@ impl PipelineParams {
     /// expansion 1.25 x the noise, h = 0.25 x the object height).
     pub fn paper(task: &PackingTask, noise: NoiseLevel) -> Self {
         let height = match task.target.slots.first() {
-            Some(s) => s.size_m.z,
+            Some(s) => vertical_extent_m(&s.pose, &s.size_m),
             None => task.size_m.min(),
         };
         let noise_m = noise.max_translation_m().max(0.004);
@@ -660,7 +666,8 @@ impl ScriptedPipeline {
         // keep the held rotation's tilt, take the slot's position
         let (tool_target, variant) = tool_for_object(&slot, tool_from_obj, yaw_of(&cur));
         let goal_bottom = task.goal_bin.pose.xyz_m[2];
-        let container_h = task.goal_bin.wall_height_m - (slot.translation.z - task.target.slots[slot_i].size_m.z / 2.0 - goal_bottom);
+        let slot_h = vertical_extent_m(&slot, &task.target.slots[slot_i].size_m);
+        let container_h = task.goal_bin.wall_height_m - (slot.translation.z - slot_h / 2.0 - goal_bottom);
         let mut waypoints = vec![Waypoint::new(at_height(&cur, transit), m.transit_speed_mps)];
         let mut pushed = false;
         if self.version.push_to_place() {
@@ -671,8 +678,12 @@ impl ScriptedPipeline {
             match push::tight_push_place(&gcap.cloud, &variant, &task.size_m, container_h.max(0.01), &self.params.push) {
                 Ok(plans) => {
                     for plan in &plans {
-                        let (pre_tool, _) = tool_for_object(&plan.pre_push, tool_from_obj, yaw_of(&tool_target));
-                        let pre_tool = Pose::from_parts(pre_tool.translation, tool_target.rotation);
+                        // same tool yaw as for the slot; object centre at the pre-push pose
+                        let off = tool_target.rotation * tool_from_obj.translation.vector;
+                        let pre_tool = Pose::from_parts(
+                            Translation3::from(plan.pre_push.translation.vector - off),
+                            tool_target.rotation,
+                        );
                         let last_z = waypoints.last().map(|w| w.pose.translation.z).unwrap_or(transit);
                         waypoints.push(Waypoint::new(at_height(&pre_tool, last_z.max(pre_tool.translation.z)), m.approach_speed_mps));
                         waypoints.push(Waypoint::new(pre_tool, m.approach_speed_mps));
@@ -724,7 +735,7 @@ impl ScriptedPipeline {
         // drop from an end-effector pose raised above the slot centre so that
         // whatever hangs below the cup clears the slot: no orientation
         // adjustment (the tool keeps its yaw)
-        let top = slot.pose.translation.z + slot.size_m.z / 2.0;
+        let top = slot.pose.translation.z + vertical_extent_m(&slot.pose, &slot.size_m) / 2.0;
         let drop_z = top + task.size_m.max() + 0.01;
         let cur = cell.tool_pose();
         let above = tool_at(&Point3::new(slot.pose.translation.x, slot.pose.translation.y, transit), yaw_of(&cur));
