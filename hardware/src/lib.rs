@@ -11,9 +11,11 @@
 //! driven tick by tick (no wall-clock time) for deterministic tests.
 #![warn(missing_docs)]
 
+pub mod emulator;
 pub mod error;
 pub mod fri;
 pub mod kinematics;
+pub mod lifecycle;
 pub mod reach;
 pub mod safety;
 pub mod trajectory;

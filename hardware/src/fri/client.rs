@@ -49,6 +49,12 @@ pub enum HoldReason {
     DrivesNotActive,
     /// The connection quality is below the minimum.
     Quality(ConnectionQuality),
+    /// The robot's reflected counter lags our replies: our commands reach it
+    /// late or not at all.
+    LinkLatency {
+        /// Replies sent but not yet reflected.
+        lag: u32,
+    },
     /// The application asked to hold.
     Application(String),
 }
@@ -67,6 +73,8 @@ pub enum ClientEvent {
     /// The step's reply was not sent (receive multiplier); its command and
     /// IO writes were dropped.
     ReplySkipped,
+    /// No datagram for [`ClientOptions::timeout_cycles`] cycles.
+    ConnectionLost,
 }
 
 /// What the application sees in a step.
@@ -138,6 +146,7 @@ pub struct Command {
     io_writes: Vec<FriIoValue>,
     registry: Vec<(String, IoType, IoDirection)>,
     hold: Option<String>,
+    quiet: bool,
 }
 
 impl Command {
@@ -151,9 +160,15 @@ impl Command {
         &self.joint_position
     }
 
-    /// Ask the client to hold (brake, then stand still) this step.
+    /// Ask the client to hold (brake, then stand still) this step; reported
+    /// as [`ClientEvent::Held`].
     pub fn hold(&mut self, why: impl Into<String>) {
         self.hold = Some(why.into());
+    }
+
+    /// Brake / stand still without reporting an event (an idle step).
+    pub fn stand_still(&mut self) {
+        self.quiet = true;
     }
 
     fn push_io(&mut self, name: &str, ty: IoType, v: FriIoValue) -> HwResult<()> {
@@ -221,6 +236,8 @@ pub trait LbrApplication {
     /// The client held instead of calling [`LbrApplication::command`], or
     /// replaced the command by a braking step.
     fn on_hold(&mut self, _ctx: &StepContext<'_>, _event: &ClientEvent) {}
+    /// No datagram arrived for [`ClientOptions::timeout_cycles`] cycles.
+    fn on_connection_lost(&mut self) {}
 }
 
 /// Options of the client.
@@ -229,12 +246,21 @@ pub struct ClientOptions {
     /// Lowest connection quality at which commands are still sent in
     /// COMMANDING_ACTIVE (below: brake and hold).
     pub min_quality: ConnectionQuality,
+    /// Largest tolerated lag (replies sent minus replies the robot reflects)
+    /// in COMMANDING_ACTIVE before holding.
+    pub max_reply_lag: u32,
+    /// Receive timeouts in a row that count as a lost connection.
+    pub timeout_cycles: u32,
 }
 
 impl Default for ClientOptions {
+    /// Hold below FAIR quality, at a lag of more than 3 replies; connection
+    /// lost after 10 silent cycles.
     fn default() -> Self {
         ClientOptions {
-            min_quality: ConnectionQuality::Good,
+            min_quality: ConnectionQuality::Fair,
+            max_reply_lag: 3,
+            timeout_cycles: 10,
         }
     }
 }
@@ -259,6 +285,7 @@ pub struct FriClient<A: LbrApplication> {
     sequence: u32,
     step_counter: u32,
     replies_sent: u64,
+    silent_cycles: u32,
 }
 
 fn to_joints(v: &[f64]) -> Option<Joints> {
@@ -281,6 +308,20 @@ impl<A: LbrApplication> FriClient<A> {
             sequence: 0,
             step_counter: 0,
             replies_sent: 0,
+            silent_cycles: 0,
+        }
+    }
+
+    /// A cycle passed without a datagram (the socket layer's receive
+    /// timeout). After [`ClientOptions::timeout_cycles`] in a row the
+    /// connection counts as lost: reported once, to the application too.
+    pub fn on_receive_timeout(&mut self) -> Option<ClientEvent> {
+        self.silent_cycles = self.silent_cycles.saturating_add(1);
+        if self.silent_cycles == self.options.timeout_cycles.max(1) {
+            self.app.on_connection_lost();
+            Some(ClientEvent::ConnectionLost)
+        } else {
+            None
         }
     }
 
@@ -311,6 +352,7 @@ impl<A: LbrApplication> FriClient<A> {
 
     /// Handle one received datagram.
     pub fn step(&mut self, datagram: &[u8]) -> StepOutcome {
+        self.silent_cycles = 0;
         let mut out = StepOutcome::default();
         let msg = match MonitoringMessage::decode(datagram) {
             Ok(m) => m,
@@ -426,6 +468,19 @@ impl<A: LbrApplication> FriClient<A> {
             Some(HoldReason::DrivesNotActive)
         } else if ctx.quality() < self.options.min_quality {
             Some(HoldReason::Quality(ctx.quality()))
+        } else if self.replies_sent > 0
+            && self
+                .sequence
+                .wrapping_sub(1)
+                .wrapping_sub(ctx.msg.header.reflected_sequence_counter)
+                > self.options.max_reply_lag
+        {
+            Some(HoldReason::LinkLatency {
+                lag: self
+                    .sequence
+                    .wrapping_sub(1)
+                    .wrapping_sub(ctx.msg.header.reflected_sequence_counter),
+            })
         } else {
             None
         };
@@ -445,6 +500,7 @@ impl<A: LbrApplication> FriClient<A> {
             io_writes: Vec::new(),
             registry,
             hold: None,
+            quiet: false,
         };
         let hold = match hold {
             Some(h) => Some(h),
@@ -453,6 +509,10 @@ impl<A: LbrApplication> FriClient<A> {
                 cmd.hold.take().map(HoldReason::Application)
             }
         };
+        if hold.is_none() && cmd.quiet {
+            let q = self.envelope.brake(dt).unwrap_or(ctx.commanded);
+            return (q.to_vec(), cmd.io_writes);
+        }
         if let Some(h) = hold {
             let ev = ClientEvent::Held(h);
             self.app.on_hold(ctx, &ev);
@@ -514,7 +574,9 @@ impl<A: LbrApplication> FriUdpClient<A> {
     }
 
     /// Wait up to `timeout` for one datagram and answer it. `Ok(None)` on
-    /// timeout (counted in [`FriUdpClient::missed_cycles`]).
+    /// timeout (counted in [`FriUdpClient::missed_cycles`]), or an outcome
+    /// carrying only [`ClientEvent::ConnectionLost`] when that timeout makes
+    /// the connection count as lost.
     pub fn poll(&mut self, timeout: Duration) -> HwResult<Option<StepOutcome>> {
         self.socket
             .set_read_timeout(Some(timeout.max(Duration::from_micros(1))))?;
@@ -532,7 +594,11 @@ impl<A: LbrApplication> FriUdpClient<A> {
                     || e.kind() == std::io::ErrorKind::TimedOut =>
             {
                 self.missed = self.missed.saturating_add(1);
-                Ok(None)
+                let ev = self.client.on_receive_timeout();
+                Ok(ev.map(|e| StepOutcome {
+                    events: vec![e],
+                    ..StepOutcome::default()
+                }))
             }
             Err(e) => Err(e.into()),
         }
