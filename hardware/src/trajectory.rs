@@ -202,7 +202,10 @@ impl JointTrajectory {
             if let (Some(vc), false) = (limits.cartesian_speed_mps, pts.is_empty()) {
                 let dp = (pts[k + 1] - pts[k]).norm();
                 if dp > 1e-15 {
-                    seg_v[k] = seg_v[k].min(vc * ds / dp);
+                    // The cap holds on the chord between knots; between them
+                    // the tool leaves the chord slightly (joint-space
+                    // interpolation), hence the 1 % reserve.
+                    seg_v[k] = seg_v[k].min(0.99 * vc * ds / dp);
                 }
             }
         }
