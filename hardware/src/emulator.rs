@@ -129,6 +129,8 @@ pub struct ReceivedReply {
     /// Session state of the monitoring message it answered (the robot's
     /// record of what it sent with that sequence counter).
     pub answered_state: Option<SessionState>,
+    /// The sequence counter of the monitoring message it answered.
+    pub answered_seq: u32,
     /// Its joint positions.
     pub joint_position: Vec<f64>,
     /// Its IO writes.
@@ -348,6 +350,20 @@ impl FriEmulator {
         self.vacuum_lost = lost;
     }
 
+    /// Replace the injected faults (e.g. loss that starts mid-motion).
+    pub fn set_faults(&mut self, faults: Faults) -> HwResult<()> {
+        for (f, p) in [
+            ("faults.loss_to_client", faults.loss_to_client),
+            ("faults.loss_to_robot", faults.loss_to_robot),
+        ] {
+            if !(0.0..=1.0).contains(&p) {
+                return Err(HwError::config(f, p, "[0, 1]"));
+            }
+        }
+        self.cfg.faults = faults;
+        Ok(())
+    }
+
     /// Pull the cable: nothing is sent or received any more.
     pub fn disconnect(&mut self) {
         self.disconnected = true;
@@ -422,6 +438,7 @@ impl FriEmulator {
         self.replies.push(ReceivedReply {
             tick: self.tick,
             answered_state: answered.map(|s| s.state),
+            answered_seq: m.header.reflected_sequence_counter,
             joint_position: jp.clone(),
             io_writes: cd.write_io_request.clone(),
             is_echo,

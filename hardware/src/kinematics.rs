@@ -156,7 +156,9 @@ fn sign(b: bool) -> f64 {
 /// The suction tool: the cup tip sits `length_m` along the flange z axis. The
 /// tool frame (cup tip) has its z axis pointing back towards the flange, so
 /// that a top-down tool has its z axis pointing up (the cup sucks along -z),
-/// as the simulator's tool frame.
+/// as the simulator's tool frame. The tool frame is the flange frame turned
+/// half a turn about its y axis, so a top-down tool with yaw 0 over the +x
+/// axis has joint 7 near 0 (tool x = -flange x).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct SuctionTool {
     /// Distance from the flange to the cup tip along the flange z axis (m).
@@ -176,7 +178,7 @@ impl SuctionTool {
     pub fn flange_from_tool(&self) -> Pose {
         Isometry3::from_parts(
             Translation3::new(0.0, 0.0, self.length_m),
-            UnitQuaternion::from_axis_angle(&Vector3::x_axis(), PI),
+            UnitQuaternion::from_axis_angle(&Vector3::y_axis(), PI),
         )
     }
 }

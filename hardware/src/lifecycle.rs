@@ -496,6 +496,17 @@ impl LbrApplication for Controller {
 
     fn on_hold(&mut self, ctx: &StepContext<'_>, event: &ClientEvent) {
         let seq = Some(ctx.msg.header.sequence_counter);
+        // A hold decided by the client before `command` was called: this
+        // step still gets its record.
+        if self
+            .log
+            .last()
+            .is_none_or(|r| r.robot_sequence != ctx.msg.header.sequence_counter)
+        {
+            self.cycle += 1;
+            self.read_inputs(ctx);
+            self.record(ctx, None);
+        }
         let reason = match event {
             ClientEvent::Held(HoldReason::SafetyStop(s)) => StopReason::SafetyStop(*s),
             ClientEvent::Held(HoldReason::Application(_)) => return,

@@ -142,3 +142,98 @@ impl LbrApplication for Probe {
         self.k += 1;
     }
 }
+
+use nalgebra::Vector3;
+use tightpack_hardware::emulator::{EmulatorConfig, Faults, FriEmulator};
+use tightpack_hardware::fri::client::ClientEvent;
+use tightpack_hardware::kinematics::{top_down_pose, Joints, Pose};
+use tightpack_hardware::lifecycle::{Adapter, AdapterConfig};
+
+/// Joints of the home pose of the default cell: cup at (0.5, 0, 0.35), top down.
+pub fn home_q() -> Joints {
+    let m = IiwaModel::iiwa14();
+    m.ik_nearest(
+        &top_down_pose(Vector3::new(0.5, 0.0, 0.35), 0.0),
+        &[0.0, 0.6, 0.0, -1.4, 0.0, 1.1, 0.0],
+        0.0,
+        0.1,
+    )
+    .expect("home reachable")
+    .q
+}
+
+/// A top-down tool pose.
+pub fn td(x: f64, y: f64, z: f64) -> Pose {
+    top_down_pose(Vector3::new(x, y, z), 0.0)
+}
+
+/// Emulator + adapter, stepped in process (deterministic).
+pub struct Rig {
+    pub emu: FriEmulator,
+    pub adapter: Adapter,
+    /// Every client event `(tick, event)`.
+    pub events: Vec<(u64, ClientEvent)>,
+    /// Every reply the client sent `(tick, state of the answered message, joints)`.
+    pub sent: Vec<(u64, SessionState, Vec<f64>)>,
+}
+
+impl Rig {
+    pub fn new(faults: Faults, seed: u64, cfg: AdapterConfig) -> Self {
+        let emu = FriEmulator::new(EmulatorConfig {
+            initial_q: home_q(),
+            seed,
+            faults,
+            ..EmulatorConfig::default()
+        })
+        .expect("emulator");
+        let mut adapter = Adapter::new();
+        adapter.configure(cfg).expect("configure");
+        Rig { emu, adapter, events: Vec::new(), sent: Vec::new() }
+    }
+
+    /// One send period.
+    pub fn cycle(&mut self) {
+        let tick = self.emu.tick_count();
+        let datagrams = self.emu.tick();
+        if datagrams.is_empty() {
+            if let Some(e) = self.adapter.on_receive_timeout().expect("configured") {
+                self.events.push((tick, e));
+            }
+        }
+        for d in datagrams {
+            let out = self.adapter.step(&d).expect("configured");
+            for e in out.events {
+                self.events.push((tick, e));
+            }
+            if let Some(r) = out.reply {
+                let m = tightpack_hardware::fri::codec::CommandMessage::decode(&r).expect("own reply decodes");
+                let jp = m.command_data.and_then(|c| c.joint_position).unwrap_or_default();
+                self.sent.push((tick, out.state.expect("replied => state"), jp));
+                self.emu.deliver(&r);
+            }
+        }
+    }
+
+    pub fn run_until(&mut self, max: usize, f: impl Fn(&Rig) -> bool) -> bool {
+        for _ in 0..max {
+            if f(self) {
+                return true;
+            }
+            self.cycle();
+        }
+        f(self)
+    }
+
+    /// Open the session, wait for MONITORING_READY, start the overlay
+    /// motion, wait for COMMANDING_ACTIVE, arm.
+    pub fn bring_up(&mut self) {
+        self.emu.open_session();
+        assert!(self.run_until(400, |r| r.emu.state() == SessionState::MonitoringReady), "ready");
+        self.emu.start_motion();
+        assert!(
+            self.run_until(200, |r| r.adapter.fri().unwrap().state() == SessionState::CommandingActive),
+            "commanding"
+        );
+        self.adapter.arm().expect("arm");
+    }
+}
