@@ -230,6 +230,8 @@ fn udp_loopback_session_through_every_state() {
     for _ in 0..5 {
         robot.cycle(wait).unwrap();
     }
+    // IDLE messages get no reply: give the client thread time to read them.
+    std::thread::sleep(Duration::from_millis(200));
     stop.store(true, Ordering::Relaxed);
     let changes = th.join().unwrap();
     assert_eq!(
