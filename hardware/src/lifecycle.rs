@@ -334,15 +334,16 @@ impl Controller {
         let start = self.start_from()?;
         let model = self.cfg.envelope.model;
         let path = cartesian_path(&model, &start, waypoints, &self.cfg.cartesian)?;
+        let dt = self.period_s()?;
         let traj = JointTrajectory::time_path(
             &path.joints,
             Some(&path.tool_points_m),
             &PathLimits {
                 joints: self.cfg.planning,
                 cartesian_speed_mps: Some(self.cfg.cartesian_speed_mps),
+                sample_period_s: Some(dt),
             },
         )?;
-        let dt = self.period_s()?;
         let mut q = traj.resample(dt)?;
         if !q.is_empty() {
             q.remove(0);

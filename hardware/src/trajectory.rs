@@ -119,6 +119,12 @@ pub struct PathLimits {
     pub joints: JointLimits,
     /// Cap on the tool speed (m/s), used when tool points are given.
     pub cartesian_speed_mps: Option<f64>,
+    /// Period at which the trajectory will be sampled (s). A kink of the
+    /// path at a knot changes the joint velocity within one sample, so the
+    /// path speed at a knot is capped to keep that change within half the
+    /// acceleration budget. `None`: the knots are assumed denser than the
+    /// samples (only the curvature term applies).
+    pub sample_period_s: Option<f64>,
 }
 
 /// A timed piecewise-linear joint path.
@@ -158,6 +164,11 @@ impl JointTrajectory {
         if let Some(v) = limits.cartesian_speed_mps {
             if !(v.is_finite() && v > 0.0) {
                 return Err(HwError::config("cartesian_speed_mps", v, "> 0"));
+            }
+        }
+        if let Some(v) = limits.sample_period_s {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(HwError::config("sample_period_s", v, "> 0"));
             }
         }
         // Drop repeated knots (zero-length segments).
@@ -216,9 +227,13 @@ impl JointTrajectory {
             let mut c = seg_v[k - 1].min(seg_v[k]);
             let ds_mean = 0.5 * (s[k + 1] - s[k - 1]);
             for i in 0..NUM_JOINTS {
-                let curv = (tangents[k][i] - tangents[k - 1][i]).abs() / ds_mean;
+                let kink = (tangents[k][i] - tangents[k - 1][i]).abs();
+                let curv = kink / ds_mean;
                 if curv > 1e-12 {
                     c = c.min((0.5 * jl.acceleration_radps2[i] / curv).sqrt());
+                    if let Some(dt) = limits.sample_period_s {
+                        c = c.min(0.5 * jl.acceleration_radps2[i] * dt / kink);
+                    }
                 }
             }
             cap[k] = c;

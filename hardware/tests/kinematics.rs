@@ -195,7 +195,7 @@ fn cartesian_line_is_straight_continuous_and_timed_within_limits() {
     let traj = JointTrajectory::time_path(
         &path.joints,
         Some(&path.tool_points_m),
-        &PathLimits { joints: lim, cartesian_speed_mps: Some(0.2) },
+        &PathLimits { joints: lim, cartesian_speed_mps: Some(0.2), sample_period_s: Some(0.005) },
     )
     .unwrap();
     let dt = 0.005;
