@@ -20,7 +20,10 @@ fn main() {
             std::process::exit(1);
         }
     };
-    println!("top-down reachability at cup height z = {z} m (tool {} m, margin 5 deg, 8 yaws)", model.tool.length_m);
+    println!(
+        "top-down reachability at cup height z = {z} m (tool {} m, margin 5 deg, 8 yaws)",
+        model.tool.length_m
+    );
     println!("# all yaws, + some yaws, . none, o base\n{}", map.ascii());
     if let Ok(prof) = map.radial_profile(0.025) {
         for b in prof.iter().filter(|b| b.cells > 0 && b.r_lo_m < 0.95) {
@@ -34,7 +37,10 @@ fn main() {
             );
         }
     }
-    println!("annulus (>= 99 % of cells, all yaws): {:?}", map.annulus(0.025, 0.99));
+    println!(
+        "annulus (>= 99 % of cells, all yaws): {:?}",
+        map.annulus(0.025, 0.99)
+    );
     // Default cell bins (config/cell.toml): init centre (0.5, 0.27) inner 0.30 x 0.45,
     // goal centre (0.5, -0.2) inner 0.30 x 0.22.
     println!(

@@ -20,10 +20,10 @@
 
 use crate::error::{HwError, HwResult};
 use crate::fri::codec::{
-    ClientCommandMode, CommandMessage, ConnectionInfo, ConnectionQuality, ControlMode,
-    DriveState, FriIoValue, IoDirection, IoType, IpoData, MessageHeader, MonitorData,
-    MonitoringMessage, OperationMode, OverlayType, RobotInfo, SafetyState, SessionState,
-    TimeStamp, COMMAND_MESSAGE_ID, MONITORING_MESSAGE_ID,
+    ClientCommandMode, CommandMessage, ConnectionInfo, ConnectionQuality, ControlMode, DriveState,
+    FriIoValue, IoDirection, IoType, IpoData, MessageHeader, MonitorData, MonitoringMessage,
+    OperationMode, OverlayType, RobotInfo, SafetyState, SessionState, TimeStamp,
+    COMMAND_MESSAGE_ID, MONITORING_MESSAGE_ID,
 };
 use crate::kinematics::{JointLimits, Joints, NUM_JOINTS};
 use rand::{Rng, SeedableRng};
@@ -198,7 +198,11 @@ impl FriEmulator {
     /// A robot in IDLE at `initial_q`.
     pub fn new(cfg: EmulatorConfig) -> HwResult<Self> {
         if cfg.send_period_ms == 0 || cfg.send_period_ms > 100 {
-            return Err(HwError::config("send_period_ms", cfg.send_period_ms, "1..=100"));
+            return Err(HwError::config(
+                "send_period_ms",
+                cfg.send_period_ms,
+                "1..=100",
+            ));
         }
         if cfg.receive_multiplier == 0 || cfg.receive_multiplier > 10 {
             return Err(HwError::config(
@@ -208,7 +212,11 @@ impl FriEmulator {
             ));
         }
         if cfg.quality_window == 0 || cfg.quality_window > 10_000 {
-            return Err(HwError::config("quality_window", cfg.quality_window, "1..=10000"));
+            return Err(HwError::config(
+                "quality_window",
+                cfg.quality_window,
+                "1..=10000",
+            ));
         }
         for (f, p) in [
             ("faults.loss_to_client", cfg.faults.loss_to_client),
@@ -219,7 +227,11 @@ impl FriEmulator {
             }
         }
         if !cfg.limits.contains(&cfg.initial_q, 0.0) {
-            return Err(HwError::config("initial_q", "outside limits", "within limits"));
+            return Err(HwError::config(
+                "initial_q",
+                "outside limits",
+                "within limits",
+            ));
         }
         let io_values = cfg.io.iter().map(|s| (s.clone(), 0u64, 0.0)).collect();
         Ok(FriEmulator {
@@ -371,7 +383,8 @@ impl FriEmulator {
 
     fn set_state(&mut self, s: SessionState) {
         if s != self.state {
-            self.events.push((self.tick, RobotEvent::State(self.state, s)));
+            self.events
+                .push((self.tick, RobotEvent::State(self.state, s)));
             if s == SessionState::CommandingWait {
                 self.ipo = self.commanded;
                 self.echo_run = 0;
@@ -429,7 +442,11 @@ impl FriEmulator {
         let cd = m.command_data.unwrap_or_default();
         let jp = cd.joint_position.unwrap_or_default();
         let is_echo = answered.is_some_and(|s| {
-            jp.len() == NUM_JOINTS && jp.iter().zip(&s.echo).all(|(a, b)| a.to_bits() == b.to_bits())
+            jp.len() == NUM_JOINTS
+                && jp
+                    .iter()
+                    .zip(&s.echo)
+                    .all(|(a, b)| a.to_bits() == b.to_bits())
         });
         self.reflected = m.header.sequence_counter;
         if on_time {
@@ -474,7 +491,8 @@ impl FriEmulator {
     }
 
     fn apply_command(&mut self, jp: &[f64]) {
-        let dt = f64::from(self.cfg.send_period_ms) * 1e-3
+        let dt = f64::from(self.cfg.send_period_ms)
+            * 1e-3
             * (self.tick.saturating_sub(self.last_cmd_tick)).max(1) as f64;
         let l = &self.cfg.limits;
         let problem = if jp.len() != NUM_JOINTS {
@@ -507,7 +525,10 @@ impl FriEmulator {
     }
 
     fn apply_io(&mut self, io: &FriIoValue) {
-        let entry = self.io_values.iter_mut().find(|(s, _, _)| s.name == io.name);
+        let entry = self
+            .io_values
+            .iter_mut()
+            .find(|(s, _, _)| s.name == io.name);
         match entry {
             Some((spec, d, a))
                 if spec.direction == IoDirection::Output && spec.io_type == io.io_type =>
@@ -518,8 +539,13 @@ impl FriEmulator {
                 if let Some(v) = io.analog_value {
                     *a = v;
                 }
-                self.events
-                    .push((self.tick, RobotEvent::IoWritten(format!("{}={:?}{:?}", io.name, io.digital_value, io.analog_value))));
+                self.events.push((
+                    self.tick,
+                    RobotEvent::IoWritten(format!(
+                        "{}={:?}{:?}",
+                        io.name, io.digital_value, io.analog_value
+                    )),
+                ));
             }
             _ => self.events.push((
                 self.tick,
@@ -610,7 +636,9 @@ impl FriEmulator {
                 }
             }
         }
-        if self.state != SessionState::CommandingActive && self.state != SessionState::CommandingWait {
+        if self.state != SessionState::CommandingActive
+            && self.state != SessionState::CommandingWait
+        {
             self.ipo = self.commanded;
         }
         // 3. The message of this tick.
@@ -713,7 +741,10 @@ impl FriEmulator {
                 external_torque: Some(vec![0.0; NUM_JOINTS]),
                 read_io_request,
                 timestamp: Some(TimeStamp {
-                    sec: self.cfg.start_sec.wrapping_add((t_ns / 1_000_000_000) as u32),
+                    sec: self
+                        .cfg
+                        .start_sec
+                        .wrapping_add((t_ns / 1_000_000_000) as u32),
                     nanosec: (t_ns % 1_000_000_000) as u32,
                 }),
             }),
@@ -781,7 +812,11 @@ impl UdpFriEmulator {
         for d in &out {
             self.socket.send_to(d, self.client)?;
         }
-        let expect = if self.emu.state() == SessionState::Idle { 0 } else { out.len() };
+        let expect = if self.emu.state() == SessionState::Idle {
+            0
+        } else {
+            out.len()
+        };
         let deadline = Instant::now() + wait;
         let mut got = 0;
         while got < expect {

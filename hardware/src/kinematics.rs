@@ -393,7 +393,11 @@ impl IiwaModel {
         }
         let r07 = flange.rotation.to_rotation_matrix().into_inner();
         let z7 = r07.column(2).into_owned();
-        let (d3, d5, d7) = (self.shoulder_elbow_m, self.elbow_wrist_m, self.wrist_flange_m);
+        let (d3, d5, d7) = (
+            self.shoulder_elbow_m,
+            self.elbow_wrist_m,
+            self.wrist_flange_m,
+        );
         let s = self.shoulder();
         let w = Point3::from(t - z7 * d7);
         let sw = w - s;
@@ -459,7 +463,14 @@ impl IiwaModel {
         psi_pref_rad: f64,
         margin_rad: f64,
     ) -> HwResult<IkSolution> {
-        self.ik_search(tool_pose, seed, psi_pref_rad, margin_rad, &ArmConfig::all(), PI)
+        self.ik_search(
+            tool_pose,
+            seed,
+            psi_pref_rad,
+            margin_rad,
+            &ArmConfig::all(),
+            PI,
+        )
     }
 
     /// As [`IiwaModel::ik_nearest`], restricted to the given configurations and
@@ -495,7 +506,14 @@ impl IiwaModel {
                 let psi = wrap_angle(psi_pref_rad + (k as f64 - steps as f64) * dpsi);
                 if let Some((q, f)) = eval(psi, c) {
                     if best.as_ref().is_none_or(|(_, bf)| f < *bf) {
-                        best = Some((IkSolution { q, psi_rad: psi, config: c }, f));
+                        best = Some((
+                            IkSolution {
+                                q,
+                                psi_rad: psi,
+                                config: c,
+                            },
+                            f,
+                        ));
                     }
                 }
             }
@@ -523,7 +541,11 @@ impl IiwaModel {
         let psi = 0.5 * (lo + hi);
         if let Some((q, fr)) = eval(psi, sol.config) {
             if fr < f {
-                sol = IkSolution { q, psi_rad: wrap_angle(psi), config: sol.config };
+                sol = IkSolution {
+                    q,
+                    psi_rad: wrap_angle(psi),
+                    config: sol.config,
+                };
             }
         }
         Ok(sol)

@@ -10,6 +10,9 @@
 //! Conventions: z up, SI units (m, s, rad), nalgebra f64. The emulator can be
 //! driven tick by tick (no wall-clock time) for deterministic tests.
 #![warn(missing_docs)]
+// Joint math walks several parallel per-joint arrays (limits, positions,
+// velocities) at once: an index reads clearer than zipped iterators.
+#![allow(clippy::needless_range_loop)]
 
 pub mod emulator;
 pub mod error;
@@ -21,4 +24,4 @@ pub mod safety;
 pub mod trajectory;
 
 pub use error::{HwError, HwResult};
-pub use kinematics::{IiwaModel, Joints, JointLimits, NUM_JOINTS};
+pub use kinematics::{IiwaModel, JointLimits, Joints, NUM_JOINTS};

@@ -26,7 +26,9 @@ use crate::fri::client::{
 use crate::fri::codec::{SafetyState, SessionState};
 use crate::kinematics::{JointLimits, Joints, Pose};
 use crate::safety::{EnvelopeConfig, SafetyEnvelope, Violation};
-use crate::trajectory::{cartesian_path, CartesianPathOptions, JointTrajectory, PathLimits, TrapezoidMove};
+use crate::trajectory::{
+    cartesian_path, CartesianPathOptions, JointTrajectory, PathLimits, TrapezoidMove,
+};
 use std::collections::VecDeque;
 
 /// Lifecycle states.
@@ -309,7 +311,9 @@ impl Controller {
         if self.period_s > 0.0 && self.period_s.is_finite() {
             Ok(self.period_s)
         } else {
-            Err(HwError::Protocol("no command period from the robot yet".into()))
+            Err(HwError::Protocol(
+                "no command period from the robot yet".into(),
+            ))
         }
     }
 
@@ -443,7 +447,9 @@ impl LbrApplication for Controller {
         }
         if let Some(on) = self.valve_request {
             if !self.cfg.dry_run
-                && cmd.set_boolean_io(&self.cfg.vacuum.valve_output, on).is_ok()
+                && cmd
+                    .set_boolean_io(&self.cfg.vacuum.valve_output, on)
+                    .is_ok()
             {
                 self.valve_open = on;
                 if !on {

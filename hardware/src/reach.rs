@@ -188,8 +188,16 @@ impl ReachabilityMap {
                 r_lo_m: k as f64 * dr_m,
                 r_hi_m: (k + 1) as f64 * dr_m,
                 cells,
-                all_yaws_fraction: if cells > 0 { all as f64 / cells as f64 } else { 0.0 },
-                any_yaw_fraction: if cells > 0 { any as f64 / cells as f64 } else { 0.0 },
+                all_yaws_fraction: if cells > 0 {
+                    all as f64 / cells as f64
+                } else {
+                    0.0
+                },
+                any_yaw_fraction: if cells > 0 {
+                    any as f64 / cells as f64
+                } else {
+                    0.0
+                },
             })
             .collect())
     }

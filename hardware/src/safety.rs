@@ -150,12 +150,23 @@ impl std::fmt::Display for Violation {
             Violation::JointCount(n) => write!(f, "{n} joint values instead of 7"),
             Violation::NonFinite { joint } => write!(f, "joint {} not finite", joint + 1),
             Violation::Position { joint, value_rad } => {
-                write!(f, "joint {} position {value_rad:.4} rad beyond limit", joint + 1)
+                write!(
+                    f,
+                    "joint {} position {value_rad:.4} rad beyond limit",
+                    joint + 1
+                )
             }
             Violation::Velocity { joint, value_radps } => {
-                write!(f, "joint {} velocity {value_radps:.3} rad/s beyond limit", joint + 1)
+                write!(
+                    f,
+                    "joint {} velocity {value_radps:.3} rad/s beyond limit",
+                    joint + 1
+                )
             }
-            Violation::Acceleration { joint, value_radps2 } => write!(
+            Violation::Acceleration {
+                joint,
+                value_radps2,
+            } => write!(
                 f,
                 "joint {} acceleration {value_radps2:.2} rad/s² beyond limit",
                 joint + 1
@@ -311,12 +322,15 @@ impl SafetyEnvelope {
         let t_stop = (0..NUM_JOINTS)
             .map(|i| self.last_v[i].abs() / l.acceleration_radps2[i])
             .fold(0.0, f64::max);
-        let f = if t_stop <= dt_s { 0.0 } else { 1.0 - dt_s / t_stop };
+        let f = if t_stop <= dt_s {
+            0.0
+        } else {
+            1.0 - dt_s / t_stop
+        };
         let mut q = prev;
         for i in 0..NUM_JOINTS {
             self.last_v[i] *= f;
-            q[i] = (prev[i] + self.last_v[i] * dt_s)
-                .clamp(-l.position_rad[i], l.position_rad[i]);
+            q[i] = (prev[i] + self.last_v[i] * dt_s).clamp(-l.position_rad[i], l.position_rad[i]);
             self.last_v[i] = (q[i] - prev[i]) / dt_s;
         }
         self.last_q = Some(q);

@@ -28,7 +28,11 @@ fn check_limits(l: &JointLimits) -> HwResult<()> {
             return Err(HwError::config(format!("velocity_radps[{i}]"), v, "> 0"));
         }
         if !(a.is_finite() && a > 0.0) {
-            return Err(HwError::config(format!("acceleration_radps2[{i}]"), a, "> 0"));
+            return Err(HwError::config(
+                format!("acceleration_radps2[{i}]"),
+                a,
+                "> 0",
+            ));
         }
     }
     Ok(())
@@ -401,8 +405,7 @@ pub fn cartesian_path(
     };
     for (w, target) in waypoints.iter().enumerate() {
         let t = target.translation.vector;
-        if !t.iter().all(|v| v.is_finite())
-            || !target.rotation.coords.iter().all(|v| v.is_finite())
+        if !t.iter().all(|v| v.is_finite()) || !target.rotation.coords.iter().all(|v| v.is_finite())
         {
             return Err(HwError::Command(format!("waypoint {w} is not finite")));
         }

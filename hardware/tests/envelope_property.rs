@@ -3,13 +3,16 @@
 //! plausible small steps) pass through the FRI client in
 //! COMMANDING_ACTIVE; every command that reaches the wire is inside the
 //! envelope relative to the previous one on the wire.
+#![allow(clippy::needless_range_loop)]
 
 mod common;
 
 use common::home_q;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use tightpack_hardware::fri::client::{ClientEvent, ClientOptions, Command, FriClient, LbrApplication, StepContext};
+use tightpack_hardware::fri::client::{
+    ClientEvent, ClientOptions, Command, FriClient, LbrApplication, StepContext,
+};
 use tightpack_hardware::fri::codec::{
     CommandMessage, ConnectionInfo, ConnectionQuality, IpoData, MessageHeader, MonitorData,
     MonitoringMessage, SessionState, MONITORING_MESSAGE_ID,
@@ -43,7 +46,8 @@ impl LbrApplication for Adversary {
             // (Joint speeds of a few percent of the limits already move the
             // tool at the 0.275 m/s cap.)
             let scale = r.random_range(0.01..0.25);
-            self.drift = std::array::from_fn(|i| r.random_range(-1.0..1.0) * scale * lim.velocity_radps[i]);
+            self.drift =
+                std::array::from_fn(|i| r.random_range(-1.0..1.0) * scale * lim.velocity_radps[i]);
         }
         if r.random_range(0..2) == 0 {
             // Half of all steps: the drifting walk alone (long runs of
@@ -64,14 +68,24 @@ impl LbrApplication for Adversary {
                 for i in 0..7 {
                     let a_max = lim.acceleration_radps2[i] * 0.005;
                     let toward = (self.drift[i] - actual_v[i]).clamp(-1.1 * a_max, 1.1 * a_max);
-                    let jerk = if r.random_range(0..20) == 0 { 3.0 * a_max } else { 0.1 * a_max };
+                    let jerk = if r.random_range(0..20) == 0 {
+                        3.0 * a_max
+                    } else {
+                        0.1 * a_max
+                    };
                     self.walk_v[i] = (actual_v[i] + toward + r.random_range(-jerk..jerk))
                         .clamp(-1.1 * lim.velocity_radps[i], 1.1 * lim.velocity_radps[i]);
                     q[i] = ctx.commanded[i] + self.walk_v[i] * 0.005;
                 }
             }
             4 => q[r.random_range(0..7)] = f64::NAN,
-            5 => q[r.random_range(0..7)] = if r.random() { f64::INFINITY } else { f64::NEG_INFINITY },
+            5 => {
+                q[r.random_range(0..7)] = if r.random() {
+                    f64::INFINITY
+                } else {
+                    f64::NEG_INFINITY
+                }
+            }
             6 => q[r.random_range(0..7)] = r.random_range(-1e300..1e300),
             7 => {
                 for (i, v) in q.iter_mut().enumerate() {
@@ -84,7 +98,8 @@ impl LbrApplication for Adversary {
             }
             _ => {
                 let i = r.random_range(0..7);
-                q[i] += r.random_range(-1e-3..1e-3) + if r.random() { lim.position_rad[i] } else { 0.0 };
+                q[i] += r.random_range(-1e-3..1e-3)
+                    + if r.random() { lim.position_rad[i] } else { 0.0 };
             }
         }
         cmd.set_joint_position(&q);
@@ -93,7 +108,11 @@ impl LbrApplication for Adversary {
 
 fn monitoring(seq: u32, reflected: u32, commanded: &Joints, ipo: &Joints) -> Vec<u8> {
     MonitoringMessage {
-        header: MessageHeader { message_identifier: MONITORING_MESSAGE_ID, sequence_counter: seq, reflected_sequence_counter: reflected },
+        header: MessageHeader {
+            message_identifier: MONITORING_MESSAGE_ID,
+            sequence_counter: seq,
+            reflected_sequence_counter: reflected,
+        },
         monitor_data: Some(MonitorData {
             measured_joint_position: Some(commanded.to_vec()),
             commanded_joint_position: Some(commanded.to_vec()),
@@ -105,7 +124,10 @@ fn monitoring(seq: u32, reflected: u32, commanded: &Joints, ipo: &Joints) -> Vec
             send_period_ms: Some(5),
             receive_multiplier: Some(1),
         }),
-        ipo_data: Some(IpoData { joint_position: Some(ipo.to_vec()), ..IpoData::default() }),
+        ipo_data: Some(IpoData {
+            joint_position: Some(ipo.to_vec()),
+            ..IpoData::default()
+        }),
         ..MonitoringMessage::default()
     }
     .encode()
@@ -116,7 +138,13 @@ fn no_command_outside_the_envelope_reaches_the_socket() {
     let cfg = EnvelopeConfig::default_cell();
     let env = SafetyEnvelope::new(cfg).unwrap();
     let home = home_q();
-    let app = Adversary { rng: ChaCha8Rng::seed_from_u64(2024), walk_v: [0.0; 7], prev_commanded: None, drift: [0.0; 7], steps: 0 };
+    let app = Adversary {
+        rng: ChaCha8Rng::seed_from_u64(2024),
+        walk_v: [0.0; 7],
+        prev_commanded: None,
+        drift: [0.0; 7],
+        steps: 0,
+    };
     let mut client = FriClient::new(app, env, ClientOptions::default());
     let dt = 0.005;
     let lim = cfg.limits;
@@ -128,31 +156,55 @@ fn no_command_outside_the_envelope_reaches_the_socket() {
     let mut near_wall = 0usize;
     for seq in 0..100_000u32 {
         let out = client.step(&monitoring(seq, seq.wrapping_sub(1), &commanded, &home));
-        refused += out.events.iter().filter(|e| matches!(e, ClientEvent::EnvelopeViolation(_))).count();
+        refused += out
+            .events
+            .iter()
+            .filter(|e| matches!(e, ClientEvent::EnvelopeViolation(_)))
+            .count();
         let reply = CommandMessage::decode(&out.reply.expect("one reply per message")).unwrap();
         let q = reply.command_data.unwrap().joint_position.unwrap();
         assert_eq!(q.len(), 7, "step {seq}");
         let mut v = [0.0; 7];
         for i in 0..7 {
             assert!(q[i].is_finite(), "step {seq}: joint {i} not finite");
-            assert!(q[i].abs() <= lim.position_rad[i] + tol, "step {seq}: joint {i} position");
+            assert!(
+                q[i].abs() <= lim.position_rad[i] + tol,
+                "step {seq}: joint {i} position"
+            );
             v[i] = (q[i] - commanded[i]) / dt;
-            assert!(v[i].abs() <= lim.velocity_radps[i] * (1.0 + 1e-9), "step {seq}: joint {i} velocity {}", v[i]);
+            assert!(
+                v[i].abs() <= lim.velocity_radps[i] * (1.0 + 1e-9),
+                "step {seq}: joint {i} velocity {}",
+                v[i]
+            );
             let a = (v[i] - prev_v[i]) / dt;
-            assert!(a.abs() <= lim.acceleration_radps2[i] * (1.0 + 1e-6), "step {seq}: joint {i} accel {a}");
+            assert!(
+                a.abs() <= lim.acceleration_radps2[i] * (1.0 + 1e-6),
+                "step {seq}: joint {i} accel {a}"
+            );
         }
         let qa: Joints = q.clone().try_into().unwrap();
         let p = cfg.model.fk_tool(&qa).translation.vector;
         let p0 = cfg.model.fk_tool(&commanded).translation.vector;
-        if (0..3).any(|k| p[k] - cfg.workspace_min_m[k] < 0.01 || cfg.workspace_max_m[k] - p[k] < 0.01) {
+        if (0..3)
+            .any(|k| p[k] - cfg.workspace_min_m[k] < 0.01 || cfg.workspace_max_m[k] - p[k] < 0.01)
+        {
             near_wall += 1;
         }
         for k in 0..3 {
-            max_out_m = max_out_m.max(cfg.workspace_min_m[k] - p[k]).max(p[k] - cfg.workspace_max_m[k]);
-            assert!(p[k] >= cfg.workspace_min_m[k] && p[k] <= cfg.workspace_max_m[k], "step {seq}: tool {p:?} outside the box");
+            max_out_m = max_out_m
+                .max(cfg.workspace_min_m[k] - p[k])
+                .max(p[k] - cfg.workspace_max_m[k]);
+            assert!(
+                p[k] >= cfg.workspace_min_m[k] && p[k] <= cfg.workspace_max_m[k],
+                "step {seq}: tool {p:?} outside the box"
+            );
         }
         max_speed_ratio = max_speed_ratio.max((p - p0).norm() / dt / cfg.cartesian_speed_mps);
-        assert!((p - p0).norm() / dt <= cfg.cartesian_speed_mps * (1.0 + 1e-9), "step {seq}: tool speed");
+        assert!(
+            (p - p0).norm() / dt <= cfg.cartesian_speed_mps * (1.0 + 1e-9),
+            "step {seq}: tool speed"
+        );
         if v.iter().any(|x| *x != 0.0) {
             accepted += 1;
         }

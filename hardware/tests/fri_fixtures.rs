@@ -1,5 +1,6 @@
 //! The codec and the client against the golden packets of KUKA's official
 //! FRI 1.15 client (`shared/fixtures/fri-1.15`).
+#![allow(clippy::needless_range_loop)]
 
 mod common;
 
@@ -17,7 +18,8 @@ fn values(v: &Option<Vec<f64>>) -> Option<Value> {
 }
 
 fn io_json(v: &FriIoValue) -> Value {
-    let mut o = json!({"name": v.name, "type": v.io_type.as_i32(), "direction": v.direction.as_i32()});
+    let mut o =
+        json!({"name": v.name, "type": v.io_type.as_i32(), "direction": v.direction.as_i32()});
     if let Some(d) = v.digital_value {
         o["digitalValue"] = json!(d);
     }
@@ -48,40 +50,86 @@ fn mon_json(m: &MonitoringMessage) -> Value {
         "sequenceCounter": h.sequence_counter, "reflectedSequenceCounter": h.reflected_sequence_counter}});
     if let Some(r) = &m.robot_info {
         let mut ro = json!({});
-        insert(&mut ro, "numberOfJoints", r.number_of_joints.map(|v| json!(v)));
-        insert(&mut ro, "safetyState", r.safety_state.map(|v| json!(v.as_i32())));
+        insert(
+            &mut ro,
+            "numberOfJoints",
+            r.number_of_joints.map(|v| json!(v)),
+        );
+        insert(
+            &mut ro,
+            "safetyState",
+            r.safety_state.map(|v| json!(v.as_i32())),
+        );
         if !r.drive_state.is_empty() {
             ro["driveState"] = json!(r.drive_state.iter().map(|d| d.as_i32()).collect::<Vec<_>>());
         }
-        insert(&mut ro, "operationMode", r.operation_mode.map(|v| json!(v.as_i32())));
-        insert(&mut ro, "controlMode", r.control_mode.map(|v| json!(v.as_i32())));
+        insert(
+            &mut ro,
+            "operationMode",
+            r.operation_mode.map(|v| json!(v.as_i32())),
+        );
+        insert(
+            &mut ro,
+            "controlMode",
+            r.control_mode.map(|v| json!(v.as_i32())),
+        );
         o["robotInfo"] = ro;
     }
     if let Some(md) = &m.monitor_data {
         let mut mo = json!({});
-        insert(&mut mo, "measuredJointPosition", values(&md.measured_joint_position));
+        insert(
+            &mut mo,
+            "measuredJointPosition",
+            values(&md.measured_joint_position),
+        );
         insert(&mut mo, "measuredTorque", values(&md.measured_torque));
-        insert(&mut mo, "commandedJointPosition", values(&md.commanded_joint_position));
+        insert(
+            &mut mo,
+            "commandedJointPosition",
+            values(&md.commanded_joint_position),
+        );
         insert(&mut mo, "commandedTorque", values(&md.commanded_torque));
         insert(&mut mo, "externalTorque", values(&md.external_torque));
         if !md.read_io_request.is_empty() {
             mo["readIORequest"] = Value::Array(md.read_io_request.iter().map(io_json).collect());
         }
-        insert(&mut mo, "timestamp", md.timestamp.map(|t| json!({"sec": t.sec, "nanosec": t.nanosec})));
+        insert(
+            &mut mo,
+            "timestamp",
+            md.timestamp
+                .map(|t| json!({"sec": t.sec, "nanosec": t.nanosec})),
+        );
         o["monitorData"] = mo;
     }
     if let Some(c) = &m.connection_info {
-        let mut co = json!({"sessionState": c.session_state.as_i32(), "quality": c.quality.as_i32()});
+        let mut co =
+            json!({"sessionState": c.session_state.as_i32(), "quality": c.quality.as_i32()});
         insert(&mut co, "sendPeriod", c.send_period_ms.map(|v| json!(v)));
-        insert(&mut co, "receiveMultiplier", c.receive_multiplier.map(|v| json!(v)));
+        insert(
+            &mut co,
+            "receiveMultiplier",
+            c.receive_multiplier.map(|v| json!(v)),
+        );
         o["connectionInfo"] = co;
     }
     if let Some(i) = &m.ipo_data {
         let mut io = json!({});
         insert(&mut io, "jointPosition", values(&i.joint_position));
-        insert(&mut io, "clientCommandMode", i.client_command_mode.map(|v| json!(v.as_i32())));
-        insert(&mut io, "overlayType", i.overlay_type.map(|v| json!(v.as_i32())));
-        insert(&mut io, "trackingPerformance", i.tracking_performance.map(|v| json!(v)));
+        insert(
+            &mut io,
+            "clientCommandMode",
+            i.client_command_mode.map(|v| json!(v.as_i32())),
+        );
+        insert(
+            &mut io,
+            "overlayType",
+            i.overlay_type.map(|v| json!(v.as_i32())),
+        );
+        insert(
+            &mut io,
+            "trackingPerformance",
+            i.tracking_performance.map(|v| json!(v)),
+        );
         o["ipoData"] = io;
     }
     if !m.requested_transformations.is_empty() {
@@ -108,7 +156,13 @@ fn cmd_json(m: &CommandMessage) -> Value {
     if let Some(c) = &m.command_data {
         let mut co = json!({});
         insert(&mut co, "jointPosition", values(&c.joint_position));
-        insert(&mut co, "cartesianWrenchFeedForward", c.cartesian_wrench_feed_forward.as_ref().map(|v| json!({"element": v})));
+        insert(
+            &mut co,
+            "cartesianWrenchFeedForward",
+            c.cartesian_wrench_feed_forward
+                .as_ref()
+                .map(|v| json!({"element": v})),
+        );
         insert(&mut co, "jointTorque", values(&c.joint_torque));
         if !c.commanded_transformations.is_empty() {
             co["commandedTransformations"] =
@@ -204,15 +258,23 @@ fn codec_reencodes_every_fixture_packet_byte_for_byte() {
 
 fn run_fixtures(client: &mut FriClient<Probe>, check_probe: bool) -> (usize, usize) {
     let pk = packets();
-    let by_n = |n: u64| pk.iter().find(|p| p["n"].as_u64() == Some(n)).expect("reply packet");
+    let by_n = |n: u64| {
+        pk.iter()
+            .find(|p| p["n"].as_u64() == Some(n))
+            .expect("reply packet")
+    };
     let (mut replies, mut silent) = (0, 0);
     for p in pk.iter().filter(|p| p["direction"] == "robot_to_client") {
         let n = p["n"].as_u64().unwrap();
         let step = &p["client_step"];
         let out = client.step(&packet_bytes(p["file"].as_str().unwrap()));
         assert!(
-            !out.events.iter().any(|e| matches!(e, ClientEvent::Rejected(_) | ClientEvent::EnvelopeViolation(_) | ClientEvent::Held(_))),
-            "packet {n}: {:?}", out.events
+            !out.events.iter().any(|e| matches!(
+                e,
+                ClientEvent::Rejected(_) | ClientEvent::EnvelopeViolation(_) | ClientEvent::Held(_)
+            )),
+            "packet {n}: {:?}",
+            out.events
         );
         let changes: Vec<Value> = out
             .events
@@ -252,7 +314,11 @@ fn run_fixtures(client: &mut FriClient<Probe>, check_probe: bool) -> (usize, usi
 #[test]
 fn client_replies_equal_the_official_client() {
     let ix = index();
-    let mut client = FriClient::new(Probe::from_index(&ix), wide_envelope(), ClientOptions::default());
+    let mut client = FriClient::new(
+        Probe::from_index(&ix),
+        wide_envelope(),
+        ClientOptions::default(),
+    );
     let (replies, silent) = run_fixtures(&mut client, true);
     assert_eq!((replies, silent), (218, 26));
     assert_eq!(client.app().command_calls, 110);
@@ -269,16 +335,35 @@ fn probe_commands_match_the_trajectory_formula() {
     let pk = packets();
     let mut checked = 0;
     for p in pk.iter().filter(|p| p["direction"] == "robot_to_client") {
-        let Some(k) = p["client_step"].get("probe_k") else { continue };
+        let Some(k) = p["client_step"].get("probe_k") else {
+            continue;
+        };
         let m = MonitoringMessage::decode(&packet_bytes(p["file"].as_str().unwrap())).unwrap();
-        let ipo: [f64; 7] = m.ipo_data.unwrap().joint_position.unwrap().try_into().unwrap();
-        let q = probe.trajectory(&ipo, k.as_u64().unwrap(), m.connection_info.unwrap().send_period_ms.unwrap());
+        let ipo: [f64; 7] = m
+            .ipo_data
+            .unwrap()
+            .joint_position
+            .unwrap()
+            .try_into()
+            .unwrap();
+        let q = probe.trajectory(
+            &ipo,
+            k.as_u64().unwrap(),
+            m.connection_info.unwrap().send_period_ms.unwrap(),
+        );
         let reply_n = p["client_step"]["reply"].as_u64().unwrap();
-        let r = pk.iter().find(|x| x["n"].as_u64() == Some(reply_n)).unwrap();
+        let r = pk
+            .iter()
+            .find(|x| x["n"].as_u64() == Some(reply_n))
+            .unwrap();
         let c = CommandMessage::decode(&packet_bytes(r["file"].as_str().unwrap())).unwrap();
         let got = c.command_data.unwrap().joint_position.unwrap();
         for i in 0..7 {
-            assert!((got[i] - q[i]).abs() <= 1e-12, "packet {}: joint {i}", p["n"]);
+            assert!(
+                (got[i] - q[i]).abs() <= 1e-12,
+                "packet {}: joint {i}",
+                p["n"]
+            );
         }
         checked += 1;
     }
@@ -300,7 +385,10 @@ fn default_envelope_refuses_the_probe_velocity_step() {
     .unwrap();
     let mut client = FriClient::new(Probe::from_index(&ix), env, ClientOptions::default());
     let mut violations = 0;
-    for p in packets().iter().filter(|p| p["direction"] == "robot_to_client") {
+    for p in packets()
+        .iter()
+        .filter(|p| p["direction"] == "robot_to_client")
+    {
         let out = client.step(&packet_bytes(p["file"].as_str().unwrap()));
         violations += out
             .events
@@ -308,5 +396,8 @@ fn default_envelope_refuses_the_probe_velocity_step() {
             .filter(|e| matches!(e, ClientEvent::EnvelopeViolation(_)))
             .count();
     }
-    assert!(violations > 0, "the envelope must refuse the acceleration step");
+    assert!(
+        violations > 0,
+        "the envelope must refuse the acceleration step"
+    );
 }

@@ -1,12 +1,13 @@
 //! Kinematics contracts: FK golden values, FK(IK(x)) = x, the reachability
 //! annulus, and trajectories within their limits.
+#![allow(clippy::needless_range_loop)]
 
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::f64::consts::FRAC_PI_2;
 use tightpack_hardware::kinematics::{
-    pose_error, top_down_pose, ArmConfig, IiwaModel, Joints, JointLimits,
+    pose_error, top_down_pose, ArmConfig, IiwaModel, JointLimits, Joints,
 };
 use tightpack_hardware::reach::{GridSpec, ReachabilityMap};
 use tightpack_hardware::trajectory::{
@@ -52,12 +53,19 @@ fn ik_reproduces_the_configuration_for_its_arm_angle_and_signs() {
         let q = random_q(&mut rng, &m.limits);
         let pose = m.fk_tool(&q);
         let psi = m.arm_angle(&q);
-        let sol = m.ik_tool(&pose, psi, ArmConfig::of(&q), &q).expect("exact solution");
+        let sol = m
+            .ik_tool(&pose, psi, ArmConfig::of(&q), &q)
+            .expect("exact solution");
         let (dp, dr) = pose_error(&m.fk_tool(&sol), &pose);
         assert!(dp < 1e-9 && dr < 1e-9, "{dp} {dr}");
         if [1, 3, 5].iter().all(|&i| q[i].abs() > 1e-3) {
             for i in 0..7 {
-                assert!((sol[i] - q[i]).abs() < 1e-6, "joint {i}: {} vs {}", sol[i], q[i]);
+                assert!(
+                    (sol[i] - q[i]).abs() < 1e-6,
+                    "joint {i}: {} vs {}",
+                    sol[i],
+                    q[i]
+                );
             }
             compared += 1;
         }
@@ -78,14 +86,24 @@ fn fk_of_ik_within_1e6_over_10000_random_reachable_poses() {
         let q = random_q(&mut rng, &m.limits);
         let pose = m.fk_tool(&q);
         let sol = m
-            .ik_search(&pose, &seed, 0.0, 0.0, &[ArmConfig::of(&q)], std::f64::consts::PI)
+            .ik_search(
+                &pose,
+                &seed,
+                0.0,
+                0.0,
+                &[ArmConfig::of(&q)],
+                std::f64::consts::PI,
+            )
             .unwrap_or_else(|e| panic!("reachable pose refused: {e}"));
         assert!(m.limits.contains(&sol.q, 0.0));
         let (dp, dr) = pose_error(&m.fk_tool(&sol.q), &pose);
         worst_p = worst_p.max(dp);
         worst_r = worst_r.max(dr);
     }
-    assert!(worst_p < 1e-6 && worst_r < 1e-6, "worst {worst_p} m, {worst_r} rad");
+    assert!(
+        worst_p < 1e-6 && worst_r < 1e-6,
+        "worst {worst_p} m, {worst_r} rad"
+    );
 }
 
 #[test]
@@ -97,8 +115,13 @@ fn top_down_poses_in_the_annulus_solve_with_all_configurations() {
         let r = rng.random_range(0.47..0.78);
         let a = rng.random_range(-2.8..2.8);
         let z = rng.random_range(0.03..0.2);
-        let pose = top_down_pose(Vector3::new(r * f64::cos(a), r * f64::sin(a), z), rng.random_range(-3.0..3.0));
-        let sol = m.ik_nearest(&pose, &seed, 0.0, 0.0).expect("annulus pose reachable");
+        let pose = top_down_pose(
+            Vector3::new(r * f64::cos(a), r * f64::sin(a), z),
+            rng.random_range(-3.0..3.0),
+        );
+        let sol = m
+            .ik_nearest(&pose, &seed, 0.0, 0.0)
+            .expect("annulus pose reachable");
         let (dp, dr) = pose_error(&m.fk_tool(&sol.q), &pose);
         assert!(dp < 1e-9 && dr < 1e-9);
     }
@@ -116,9 +139,12 @@ fn reachability_map_shows_an_annulus_and_explains_the_paper() {
     let m = IiwaModel::iiwa14();
     let map = ReachabilityMap::compute(&m, GridSpec::square(0.9, 0.05, 0.05), 4, 5f64.to_radians())
         .expect("map");
-    let (r_in, r_out) = map.annulus(0.025, 0.99).unwrap().expect("an annulus exists");
-    assert!(r_in >= 0.40 && r_in <= 0.475, "inner {r_in}");
-    assert!(r_out >= 0.70 && r_out <= 0.85, "outer {r_out}");
+    let (r_in, r_out) = map
+        .annulus(0.025, 0.99)
+        .unwrap()
+        .expect("an annulus exists");
+    assert!((0.40..=0.475).contains(&r_in), "inner {r_in}");
+    assert!((0.70..=0.85).contains(&r_out), "outer {r_out}");
     // Nothing is reachable near the base or beyond the stretched arm.
     let prof = map.radial_profile(0.025).unwrap();
     for b in &prof {
@@ -186,7 +212,10 @@ fn cartesian_line_is_straight_continuous_and_timed_within_limits() {
     for (k, q) in path.joints.iter().enumerate() {
         let p = m.fk_tool(q).translation.vector;
         let t = (p - pa).dot(&(pb - pa)) / (pb - pa).norm_squared();
-        assert!((p - (pa + (pb - pa) * t)).norm() < 1e-9, "knot {k} off the line");
+        assert!(
+            (p - (pa + (pb - pa) * t)).norm() < 1e-9,
+            "knot {k} off the line"
+        );
         if k > 0 {
             assert!((path.psi_rad[k] - path.psi_rad[k - 1]).abs() < 0.05);
         }
@@ -195,7 +224,11 @@ fn cartesian_line_is_straight_continuous_and_timed_within_limits() {
     let traj = JointTrajectory::time_path(
         &path.joints,
         Some(&path.tool_points_m),
-        &PathLimits { joints: lim, cartesian_speed_mps: Some(0.2), sample_period_s: Some(0.005) },
+        &PathLimits {
+            joints: lim,
+            cartesian_speed_mps: Some(0.2),
+            sample_period_s: Some(0.005),
+        },
     )
     .unwrap();
     let dt = 0.005;
@@ -228,5 +261,12 @@ fn ik_rejects_bad_input_without_panicking() {
     assert!(m.ik_nearest(&far, &[0.0; 7], 0.0, 0.0).is_err());
     let nan = top_down_pose(Vector3::new(f64::NAN, 0.0, 0.1), 0.0);
     assert!(m.ik_nearest(&nan, &[0.0; 7], 0.0, 0.0).is_err());
-    assert!(m.ik_tool(&top_down_pose(Vector3::new(0.5, 0.0, 0.1), 0.0), f64::INFINITY, ArmConfig::from_bits(0), &[0.0; 7]).is_err());
+    assert!(m
+        .ik_tool(
+            &top_down_pose(Vector3::new(0.5, 0.0, 0.1), 0.0),
+            f64::INFINITY,
+            ArmConfig::from_bits(0),
+            &[0.0; 7]
+        )
+        .is_err());
 }

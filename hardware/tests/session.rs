@@ -1,5 +1,6 @@
 //! The client and adapter against the emulator through every session state;
 //! no command outside COMMANDING_ACTIVE; lifecycle rules; UDP on loopback.
+#![allow(clippy::needless_range_loop)]
 
 mod common;
 
@@ -48,7 +49,10 @@ fn every_state_in_order_and_commands_only_in_commanding_active() {
     }
     let m = IiwaModel::iiwa14();
     let (dp, dr) = pose_error(&m.fk_tool(&r.emu.joints()), &target);
-    assert!(dp < 1e-9 && dr < 1e-9, "arm reached the target: {dp} m {dr} rad");
+    assert!(
+        dp < 1e-9 && dr < 1e-9,
+        "arm reached the target: {dp} m {dr} rad"
+    );
     r.adapter.disarm().unwrap();
     r.emu.end_motion();
     r.run_until(20, |_| false);
@@ -92,7 +96,12 @@ fn lifecycle_rules() {
         r.adapter.controller_mut().unwrap().move_joints(&home_q()),
         Err(HwError::Lifecycle { .. })
     ));
-    assert!(r.adapter.controller_mut().unwrap().set_suction(true).is_err());
+    assert!(r
+        .adapter
+        .controller_mut()
+        .unwrap()
+        .set_suction(true)
+        .is_err());
     r.emu.open_session();
     r.run_until(400, |r| r.emu.state() == S::MonitoringReady);
     assert!(r.adapter.arm().is_err(), "arming needs COMMANDING_ACTIVE");
@@ -107,9 +116,18 @@ fn lifecycle_rules() {
     // A goal outside the envelope is refused before anything moves.
     let mut bad = home_q();
     bad[1] = 2.2;
-    assert!(r.adapter.controller_mut().unwrap().move_joints(&bad).is_err());
+    assert!(r
+        .adapter
+        .controller_mut()
+        .unwrap()
+        .move_joints(&bad)
+        .is_err());
     // Suction valve through the registered boolean output.
-    r.adapter.controller_mut().unwrap().set_suction(true).unwrap();
+    r.adapter
+        .controller_mut()
+        .unwrap()
+        .set_suction(true)
+        .unwrap();
     r.run_until(3, |_| false);
     assert_eq!(r.emu.digital_io(IO_VALVE), Some(1));
     // An operator stop latches; arming again needs clearing it first.
@@ -118,16 +136,36 @@ fn lifecycle_rules() {
     assert!(r.adapter.arm().is_err());
     assert!(r.adapter.clear_stop().unwrap().is_some());
     r.adapter.arm().unwrap();
-    assert!(Adapter::new().configure(AdapterConfig { watchdog_cycles: 0, ..AdapterConfig::default() }).is_err());
+    assert!(Adapter::new()
+        .configure(AdapterConfig {
+            watchdog_cycles: 0,
+            ..AdapterConfig::default()
+        })
+        .is_err());
 }
 
 #[test]
 fn dry_run_plans_and_records_without_moving() {
-    let mut r = Rig::new(Faults::default(), 3, AdapterConfig { dry_run: true, ..AdapterConfig::default() });
+    let mut r = Rig::new(
+        Faults::default(),
+        3,
+        AdapterConfig {
+            dry_run: true,
+            ..AdapterConfig::default()
+        },
+    );
     r.bring_up();
     let start = r.emu.joints();
-    r.adapter.controller_mut().unwrap().move_cartesian(&[td(0.55, -0.15, 0.2)]).unwrap();
-    r.adapter.controller_mut().unwrap().set_suction(true).unwrap();
+    r.adapter
+        .controller_mut()
+        .unwrap()
+        .move_cartesian(&[td(0.55, -0.15, 0.2)])
+        .unwrap();
+    r.adapter
+        .controller_mut()
+        .unwrap()
+        .set_suction(true)
+        .unwrap();
     assert!(r.run_until(2000, |r| r.adapter.controller().unwrap().motion_done()));
     assert_eq!(r.emu.joints(), start);
     assert_eq!(r.emu.digital_io(IO_VALVE), Some(0));
@@ -138,7 +176,10 @@ fn dry_run_plans_and_records_without_moving() {
 
 #[test]
 fn watchdog_holds_when_setpoints_stop_arriving() {
-    let cfg = AdapterConfig { watchdog_cycles: 8, ..AdapterConfig::default() };
+    let cfg = AdapterConfig {
+        watchdog_cycles: 8,
+        ..AdapterConfig::default()
+    };
     let mut r = Rig::new(Faults::default(), 4, cfg);
     r.bring_up();
     let ctl = r.adapter.controller_mut().unwrap();
@@ -146,7 +187,11 @@ fn watchdog_holds_when_setpoints_stop_arriving() {
     let mut q = home_q();
     for k in 1..=20 {
         q[0] += (f64::from(k) * 0.005 * 1.0) * 0.005; // 1 rad/s² ramp at 5 ms
-        r.adapter.controller_mut().unwrap().push_setpoint(q).unwrap();
+        r.adapter
+            .controller_mut()
+            .unwrap()
+            .push_setpoint(q)
+            .unwrap();
         r.cycle();
     }
     let moved = r.emu.joints();
@@ -155,8 +200,17 @@ fn watchdog_holds_when_setpoints_stop_arriving() {
     // The stream starves: the client brakes from the next cycle on, the
     // watchdog latches after 8 cycles.
     r.run_until(12, |_| false);
-    let stop = r.adapter.controller().unwrap().stop().expect("watchdog stop").clone();
-    assert_eq!(stop.reason, tightpack_hardware::lifecycle::StopReason::Watchdog { cycles: 8 });
+    let stop = r
+        .adapter
+        .controller()
+        .unwrap()
+        .stop()
+        .expect("watchdog stop")
+        .clone();
+    assert_eq!(
+        stop.reason,
+        tightpack_hardware::lifecycle::StopReason::Watchdog { cycles: 8 }
+    );
     // Braking from 0.1 rad/s at 90 % of 2.97 rad/s² takes under 0.4 mrad.
     assert!((r.emu.joints()[0] - moved[0]).abs() < 0.003, "braked");
     assert!(r.adapter.controller().unwrap().stop().is_some());
@@ -198,7 +252,11 @@ fn udp_loopback_session_through_every_state() {
         }
         changes
     });
-    let emu = FriEmulator::new(EmulatorConfig { initial_q: home_q(), ..EmulatorConfig::default() }).unwrap();
+    let emu = FriEmulator::new(EmulatorConfig {
+        initial_q: home_q(),
+        ..EmulatorConfig::default()
+    })
+    .unwrap();
     let mut robot = UdpFriEmulator::bind(emu, "127.0.0.1:0".parse().unwrap(), client_addr).unwrap();
     assert!(UdpFriEmulator::bind(
         FriEmulator::new(EmulatorConfig::default()).unwrap(),

@@ -29,8 +29,8 @@
 use crate::error::{HwError, HwResult};
 use crate::fri::codec::{
     CommandData, CommandMessage, ConnectionQuality, DriveState, FriIoValue, IoDirection, IoType,
-    MessageHeader, MonitoringMessage, SafetyState, SessionState, COMMAND_MESSAGE_ID,
-    MAX_IO_VALUES, MONITORING_MESSAGE_ID,
+    MessageHeader, MonitoringMessage, SafetyState, SessionState, COMMAND_MESSAGE_ID, MAX_IO_VALUES,
+    MONITORING_MESSAGE_ID,
 };
 use crate::kinematics::{Joints, NUM_JOINTS};
 use crate::safety::{SafetyEnvelope, Violation};
@@ -182,7 +182,9 @@ impl Command {
             )));
         }
         if self.io_writes.len() >= MAX_IO_VALUES {
-            return Err(HwError::Command("more than 10 IO writes in one step".into()));
+            return Err(HwError::Command(
+                "more than 10 IO writes in one step".into(),
+            ));
         }
         self.io_writes.push(v);
         Ok(())
@@ -190,7 +192,11 @@ impl Command {
 
     /// Write a BOOLEAN output (e.g. the suction valve).
     pub fn set_boolean_io(&mut self, name: &str, value: bool) -> HwResult<()> {
-        self.push_io(name, IoType::Boolean, FriIoValue::boolean_output(name, value))
+        self.push_io(
+            name,
+            IoType::Boolean,
+            FriIoValue::boolean_output(name, value),
+        )
     }
 
     /// Write a DIGITAL output.
@@ -392,7 +398,8 @@ impl<A: LbrApplication> FriClient<A> {
         };
         out.state = Some(new_state);
         if new_state != self.state {
-            out.events.push(ClientEvent::StateChange(self.state, new_state));
+            out.events
+                .push(ClientEvent::StateChange(self.state, new_state));
             self.app.on_state_change(self.state, new_state);
             if new_state == SessionState::CommandingActive {
                 self.envelope.reset(&commanded);

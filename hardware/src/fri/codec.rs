@@ -250,7 +250,10 @@ impl<'a> Reader<'a> {
     fn varint(&mut self) -> HwResult<u64> {
         let mut v: u64 = 0;
         for i in 0..10 {
-            let b = *self.buf.get(self.pos).ok_or_else(|| derr("truncated varint"))?;
+            let b = *self
+                .buf
+                .get(self.pos)
+                .ok_or_else(|| derr("truncated varint"))?;
             self.pos += 1;
             v |= u64::from(b & 0x7f) << (7 * i);
             if b & 0x80 == 0 {
@@ -334,7 +337,10 @@ fn as_bytes<'a>(field: &str, w: Wire<'a>) -> HwResult<&'a [u8]> {
 fn as_name(field: &str, w: Wire<'_>) -> HwResult<String> {
     let b = as_bytes(field, w)?;
     if b.len() > MAX_NAME_BYTES {
-        return Err(derr(format!("{field}: {} bytes > {MAX_NAME_BYTES}", b.len())));
+        return Err(derr(format!(
+            "{field}: {} bytes > {MAX_NAME_BYTES}",
+            b.len()
+        )));
     }
     String::from_utf8(b.to_vec()).map_err(|_| derr(format!("{field}: not UTF-8")))
 }
@@ -345,7 +351,10 @@ fn push_doubles(field: &str, w: Wire<'_>, out: &mut Vec<f64>) -> HwResult<()> {
         Wire::Fixed64(b) => out.push(f64::from_le_bytes(b)),
         Wire::Bytes(b) => {
             if b.len() % 8 != 0 {
-                return Err(derr(format!("{field}: packed doubles of {} bytes", b.len())));
+                return Err(derr(format!(
+                    "{field}: packed doubles of {} bytes",
+                    b.len()
+                )));
             }
             for c in b.chunks_exact(8) {
                 let mut a = [0u8; 8];
@@ -609,9 +618,7 @@ impl MonitorData {
             match f {
                 1 => m.measured_joint_position = Some(decode_values(as_bytes("mjp", w)?, "mjp")?),
                 2 => m.measured_torque = Some(decode_values(as_bytes("mt", w)?, "mt")?),
-                3 => {
-                    m.commanded_joint_position = Some(decode_values(as_bytes("cjp", w)?, "cjp")?)
-                }
+                3 => m.commanded_joint_position = Some(decode_values(as_bytes("cjp", w)?, "cjp")?),
                 4 => m.commanded_torque = Some(decode_values(as_bytes("ct", w)?, "ct")?),
                 5 => m.external_torque = Some(decode_values(as_bytes("et", w)?, "et")?),
                 8 => {
@@ -868,7 +875,10 @@ impl MonitoringMessage {
                         return Err(derr("more than 5 requestedTransformations"));
                     }
                     m.requested_transformations
-                        .push(Transformation::decode(as_bytes("requestedTransformations", w)?)?);
+                        .push(Transformation::decode(as_bytes(
+                            "requestedTransformations",
+                            w,
+                        )?)?);
                 }
                 15 => {
                     m.end_of_message_data =
@@ -939,7 +949,10 @@ impl CommandData {
                         return Err(derr("more than 5 commandedTransformations"));
                     }
                     m.commanded_transformations
-                        .push(Transformation::decode(as_bytes("commandedTransformations", w)?)?);
+                        .push(Transformation::decode(as_bytes(
+                            "commandedTransformations",
+                            w,
+                        )?)?);
                 }
                 5 => {
                     if m.write_io_request.len() >= MAX_IO_VALUES {

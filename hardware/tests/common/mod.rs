@@ -118,7 +118,9 @@ impl LbrApplication for Probe {
 
     fn command(&mut self, ctx: &StepContext<'_>, cmd: &mut Command) {
         self.command_calls += 1;
-        let ipo = ctx.ipo().expect("ipoData.jointPosition in COMMANDING_ACTIVE");
+        let ipo = ctx
+            .ipo()
+            .expect("ipoData.jointPosition in COMMANDING_ACTIVE");
         let sp = ctx
             .msg
             .connection_info
@@ -131,9 +133,7 @@ impl LbrApplication for Probe {
                 "setBooleanIOValue" => {
                     cmd.set_boolean_io(&e.name, e.value.as_bool().expect("bool"))
                 }
-                "setDigitalIOValue" => {
-                    cmd.set_digital_io(&e.name, e.value.as_u64().expect("u64"))
-                }
+                "setDigitalIOValue" => cmd.set_digital_io(&e.name, e.value.as_u64().expect("u64")),
                 "setAnalogIOValue" => cmd.set_analog_io(&e.name, e.value.as_f64().expect("f64")),
                 other => panic!("unknown probe IO call {other}"),
             };
@@ -188,7 +188,12 @@ impl Rig {
         .expect("emulator");
         let mut adapter = Adapter::new();
         adapter.configure(cfg).expect("configure");
-        Rig { emu, adapter, events: Vec::new(), sent: Vec::new() }
+        Rig {
+            emu,
+            adapter,
+            events: Vec::new(),
+            sent: Vec::new(),
+        }
     }
 
     /// One send period.
@@ -206,9 +211,14 @@ impl Rig {
                 self.events.push((tick, e));
             }
             if let Some(r) = out.reply {
-                let m = tightpack_hardware::fri::codec::CommandMessage::decode(&r).expect("own reply decodes");
-                let jp = m.command_data.and_then(|c| c.joint_position).unwrap_or_default();
-                self.sent.push((tick, out.state.expect("replied => state"), jp));
+                let m = tightpack_hardware::fri::codec::CommandMessage::decode(&r)
+                    .expect("own reply decodes");
+                let jp = m
+                    .command_data
+                    .and_then(|c| c.joint_position)
+                    .unwrap_or_default();
+                self.sent
+                    .push((tick, out.state.expect("replied => state"), jp));
                 self.emu.deliver(&r);
             }
         }
@@ -228,10 +238,14 @@ impl Rig {
     /// motion, wait for COMMANDING_ACTIVE, arm.
     pub fn bring_up(&mut self) {
         self.emu.open_session();
-        assert!(self.run_until(400, |r| r.emu.state() == SessionState::MonitoringReady), "ready");
+        assert!(
+            self.run_until(400, |r| r.emu.state() == SessionState::MonitoringReady),
+            "ready"
+        );
         self.emu.start_motion();
         assert!(
-            self.run_until(200, |r| r.adapter.fri().unwrap().state() == SessionState::CommandingActive),
+            self.run_until(200, |r| r.adapter.fri().unwrap().state()
+                == SessionState::CommandingActive),
             "commanding"
         );
         self.adapter.arm().expect("arm");
