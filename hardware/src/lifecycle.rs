@@ -641,6 +641,7 @@ impl Adapter {
             let c = client.app().last_commanded;
             c.map(|q| client.envelope().check_static(&q))
         };
+        let at_rest = client.envelope().at_rest();
         let ctl = client.app_mut();
         let refuse = |what: String| HwError::Lifecycle {
             state: format!("{:?}", ctl.lifecycle),
@@ -654,6 +655,9 @@ impl Adapter {
         }
         if state != SessionState::CommandingActive {
             return Err(refuse(format!("arm in FRI state {state:?}")));
+        }
+        if !at_rest {
+            return Err(refuse("arm while still braking".into()));
         }
         match env_ok {
             Some(Ok(_)) => {}

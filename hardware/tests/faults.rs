@@ -63,12 +63,15 @@ fn brakes_from(r: &Rig, tick: u64) {
 }
 
 fn stop_of(r: &Rig) -> StopRecord {
-    r.adapter
+    let s = r
+        .adapter
         .controller()
         .unwrap()
         .stop()
         .cloned()
-        .expect("a stop was reported")
+        .expect("a stop was reported");
+    eprintln!("stop at tick {}: {s:?}", r.emu.tick_count());
+    s
 }
 
 /// The stop is in the recording, in the record of the message that
@@ -290,4 +293,21 @@ fn transfer_without_faults_completes() {
         "{:?}",
         r.adapter.controller().unwrap().stop()
     );
+}
+
+#[test]
+fn faulty_runs_are_deterministic_per_seed() {
+    let run = |seed: u64| {
+        let mut r = Rig::new(loss(0.05), seed, AdapterConfig::default());
+        r.bring_up();
+        start_transfer(&mut r);
+        r.run_until(400, |_| false);
+        (r.sent, r.emu.replies().to_vec())
+    };
+    let (a, ra) = run(31);
+    let (b, rb) = run(31);
+    assert_eq!(a, b);
+    assert_eq!(ra, rb);
+    let (c, _) = run(32);
+    assert_ne!(a, c, "another seed loses other packets");
 }
