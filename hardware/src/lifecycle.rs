@@ -20,8 +20,8 @@
 
 use crate::error::{HwError, HwResult};
 use crate::fri::client::{
-    ClientEvent, ClientOptions, Command, FriClient, HoldReason, LbrApplication, StepContext,
-    StepOutcome,
+    ClientEvent, ClientOptions, Command, FriClient, FriEndpoint, HoldReason, LbrApplication,
+    StepContext, StepOutcome,
 };
 use crate::fri::codec::{SafetyState, SessionState};
 use crate::kinematics::{JointLimits, Joints, Pose};
@@ -250,6 +250,17 @@ impl Controller {
         self.last_commanded
     }
 
+    /// Tool pose of the robot's commanded joints (FK).
+    pub fn tool_pose(&self) -> Option<Pose> {
+        self.last_commanded
+            .map(|q| self.cfg.envelope.model.fk_tool(&q))
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &AdapterConfig {
+        &self.cfg
+    }
+
     fn latch(&mut self, reason: StopReason, seq: Option<u32>) {
         self.motion = None;
         self.stream.clear();
@@ -332,8 +343,24 @@ impl Controller {
         Ok(mv.duration_s)
     }
 
-    /// Plan a Cartesian path through tool waypoints and start it (Active only).
+    /// Plan a Cartesian path through tool waypoints at the configured tool
+    /// speed and start it (Active only). Returns the planned duration (s).
     pub fn move_cartesian(&mut self, waypoints: &[Pose]) -> HwResult<f64> {
+        let v = self.cfg.cartesian_speed_mps;
+        self.move_cartesian_at(waypoints, v)
+    }
+
+    /// As [`Controller::move_cartesian`] with a tool speed (m/s) of at most
+    /// the configured one (the Cell contract's per-motion speed limit).
+    pub fn move_cartesian_at(&mut self, waypoints: &[Pose], speed_mps: f64) -> HwResult<f64> {
+        if !(speed_mps.is_finite() && speed_mps > 0.0 && speed_mps <= self.cfg.cartesian_speed_mps)
+        {
+            return Err(HwError::config(
+                "speed_mps",
+                speed_mps,
+                format!("(0, {}]", self.cfg.cartesian_speed_mps),
+            ));
+        }
         self.require_active("move_cartesian")?;
         let start = self.start_from()?;
         let model = self.cfg.envelope.model;
@@ -344,7 +371,7 @@ impl Controller {
             Some(&path.tool_points_m),
             &PathLimits {
                 joints: self.cfg.planning,
-                cartesian_speed_mps: Some(self.cfg.cartesian_speed_mps),
+                cartesian_speed_mps: Some(speed_mps),
                 sample_period_s: Some(dt),
             },
         )?;
@@ -688,5 +715,23 @@ impl Adapter {
     /// Clear a latched stop (the adapter stays Inactive until armed).
     pub fn clear_stop(&mut self) -> HwResult<Option<StopRecord>> {
         Ok(self.controller_mut()?.stop.take())
+    }
+}
+
+impl FriEndpoint for Adapter {
+    /// An unconfigured adapter answers nothing (the datagram is reported as
+    /// rejected).
+    fn handle_datagram(&mut self, datagram: &[u8]) -> StepOutcome {
+        match self.step(datagram) {
+            Ok(o) => o,
+            Err(e) => StepOutcome {
+                events: vec![ClientEvent::Rejected(e.to_string())],
+                ..StepOutcome::default()
+            },
+        }
+    }
+
+    fn handle_timeout(&mut self) -> Option<ClientEvent> {
+        self.on_receive_timeout().ok().flatten()
     }
 }

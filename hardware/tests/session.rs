@@ -309,3 +309,48 @@ fn udp_loopback_session_through_every_state() {
         }
     }
 }
+
+#[test]
+fn udp_loopback_adapter_arms_and_moves() {
+    let mut adapter = Adapter::new();
+    adapter.configure(AdapterConfig::default()).unwrap();
+    let mut udp = FriUdpClient::bind("127.0.0.1:0".parse().unwrap(), adapter).unwrap();
+    let client_addr = udp.local_addr().unwrap();
+    let stop = Arc::new(AtomicBool::new(false));
+    let stop2 = stop.clone();
+    let mut goal = home_q();
+    goal[0] += 0.05;
+    goal[6] -= 0.1;
+    let th = std::thread::spawn(move || {
+        let mut moved = false;
+        while !stop2.load(Ordering::Relaxed) {
+            udp.poll(Duration::from_millis(5)).unwrap();
+            let a = udp.endpoint_mut();
+            if !moved && a.fri().unwrap().state() == S::CommandingActive && a.arm().is_ok() {
+                a.controller_mut().unwrap().move_joints(&goal).unwrap();
+                moved = true;
+            }
+        }
+        udp
+    });
+    let emu = FriEmulator::new(EmulatorConfig {
+        initial_q: home_q(),
+        ..EmulatorConfig::default()
+    })
+    .unwrap();
+    let mut robot = UdpFriEmulator::bind(emu, "127.0.0.1:0".parse().unwrap(), client_addr).unwrap();
+    robot.emulator_mut().open_session();
+    robot.emulator_mut().start_motion();
+    for _ in 0..400 {
+        robot.cycle(Duration::from_millis(200)).unwrap();
+    }
+    stop.store(true, Ordering::Relaxed);
+    let udp = th.join().unwrap();
+    let ctl = udp.endpoint().controller().unwrap();
+    assert!(ctl.stop().is_none(), "{:?}", ctl.stop());
+    assert!(ctl.motion_done());
+    let q = robot.emulator().joints();
+    for i in 0..7 {
+        assert!((q[i] - goal[i]).abs() < 1e-12, "joint {i}");
+    }
+}

@@ -539,18 +539,37 @@ impl<A: LbrApplication> FriClient<A> {
     }
 }
 
-/// The client on a UDP socket: each received datagram is stepped and the
+/// Something that answers FRI monitoring datagrams: the bare
+/// [`FriClient`] or the lifecycle `Adapter` around it.
+pub trait FriEndpoint {
+    /// Handle one received datagram.
+    fn handle_datagram(&mut self, datagram: &[u8]) -> StepOutcome;
+    /// A receive period passed without a datagram.
+    fn handle_timeout(&mut self) -> Option<ClientEvent>;
+}
+
+impl<A: LbrApplication> FriEndpoint for FriClient<A> {
+    fn handle_datagram(&mut self, datagram: &[u8]) -> StepOutcome {
+        self.step(datagram)
+    }
+
+    fn handle_timeout(&mut self) -> Option<ClientEvent> {
+        self.on_receive_timeout()
+    }
+}
+
+/// A FRI endpoint on a UDP socket: each received datagram is stepped and the
 /// reply goes back to its source address.
-pub struct FriUdpClient<A: LbrApplication> {
+pub struct FriUdpClient<H: FriEndpoint> {
     socket: UdpSocket,
-    client: FriClient<A>,
+    client: H,
     buf: Vec<u8>,
     missed: u32,
 }
 
-impl<A: LbrApplication> FriUdpClient<A> {
+impl<H: FriEndpoint> FriUdpClient<H> {
     /// Bind to `addr` (the robot sends to this port; 30200 on a real cell).
-    pub fn bind(addr: SocketAddr, client: FriClient<A>) -> HwResult<Self> {
+    pub fn bind(addr: SocketAddr, client: H) -> HwResult<Self> {
         let socket = UdpSocket::bind(addr)?;
         Ok(FriUdpClient {
             socket,
@@ -565,13 +584,13 @@ impl<A: LbrApplication> FriUdpClient<A> {
         Ok(self.socket.local_addr()?)
     }
 
-    /// The protocol client.
-    pub fn client(&self) -> &FriClient<A> {
+    /// The endpoint (client or adapter).
+    pub fn endpoint(&self) -> &H {
         &self.client
     }
 
-    /// The protocol client, mutably.
-    pub fn client_mut(&mut self) -> &mut FriClient<A> {
+    /// The endpoint, mutably.
+    pub fn endpoint_mut(&mut self) -> &mut H {
         &mut self.client
     }
 
@@ -590,7 +609,7 @@ impl<A: LbrApplication> FriUdpClient<A> {
         match self.socket.recv_from(&mut self.buf) {
             Ok((n, src)) => {
                 self.missed = 0;
-                let out = self.client.step(&self.buf[..n]);
+                let out = self.client.handle_datagram(&self.buf[..n]);
                 if let Some(r) = &out.reply {
                     self.socket.send_to(r, src)?;
                 }
@@ -601,7 +620,7 @@ impl<A: LbrApplication> FriUdpClient<A> {
                     || e.kind() == std::io::ErrorKind::TimedOut =>
             {
                 self.missed = self.missed.saturating_add(1);
-                let ev = self.client.on_receive_timeout();
+                let ev = self.client.handle_timeout();
                 Ok(ev.map(|e| StepOutcome {
                     events: vec![e],
                     ..StepOutcome::default()
