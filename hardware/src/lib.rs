@@ -9,6 +9,39 @@
 //!
 //! Conventions: z up, SI units (m, s, rad), nalgebra f64. The emulator can be
 //! driven tick by tick (no wall-clock time) for deterministic tests.
+//!
+//! ## Modules
+//! * [`kinematics`]: FK from the DH parameters, closed-form 7-DoF IK with
+//!   the arm angle as redundancy, joint limits, the suction tool frame.
+//! * [`reach`]: the top-down reachability map and its annulus (Sec. VI-A).
+//! * [`trajectory`]: synchronized trapezoids, timed joint paths, Cartesian
+//!   waypoints to joint paths.
+//! * [`fri`]: the FRI 1.15 protobuf codec and the client state machine
+//!   (replies equal KUKA's official client on the golden fixtures).
+//! * [`safety`]: the envelope every command passes before the socket.
+//! * [`lifecycle`]: unconfigured -> inactive -> active (explicit arming),
+//!   the motion controller, stops, watchdog, dry run, the recording.
+//! * [`emulator`]: the robot side on loopback UDP with fault injection.
+//!
+//! ## Running a cell
+//! ```no_run
+//! use tightpack_hardware::fri::client::FriUdpClient;
+//! use tightpack_hardware::lifecycle::{Adapter, AdapterConfig};
+//! # fn main() -> tightpack_hardware::HwResult<()> {
+//! let mut adapter = Adapter::new();
+//! adapter.configure(AdapterConfig::default())?;
+//! let mut udp = FriUdpClient::bind("0.0.0.0:30200".parse().unwrap(), adapter)?;
+//! loop {
+//!     // One receive per robot cycle; the reply is sent inside `poll`.
+//!     udp.poll(std::time::Duration::from_millis(5))?;
+//!     // ... between polls: `udp.endpoint_mut().arm()`, then
+//!     // `controller_mut()?.move_cartesian(&waypoints)`, `set_suction(true)`,
+//!     // read `vacuum_ok()`, `motion_done()`, `stop()`.
+//! #   break;
+//! }
+//! # Ok(())
+//! # }
+//! ```
 #![warn(missing_docs)]
 // Joint math walks several parallel per-joint arrays (limits, positions,
 // velocities) at once: an index reads clearer than zipped iterators.
