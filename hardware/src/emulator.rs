@@ -435,10 +435,15 @@ impl FriEmulator {
             .iter()
             .find(|s| s.seq == m.header.reflected_sequence_counter)
             .copied();
+        // On time: it answers one of the messages of the current receive
+        // group (the last `receive_multiplier` messages).
+        let group = self.cfg.receive_multiplier as usize;
         let on_time = self
             .sent
-            .back()
-            .is_some_and(|s| s.seq == m.header.reflected_sequence_counter);
+            .iter()
+            .rev()
+            .take(group)
+            .any(|s| s.seq == m.header.reflected_sequence_counter);
         let cd = m.command_data.unwrap_or_default();
         let jp = cd.joint_position.unwrap_or_default();
         let is_echo = answered.is_some_and(|s| {
@@ -584,13 +589,15 @@ impl FriEmulator {
             let (_, b) = self.to_robot.pop_front().expect("front exists");
             self.process_reply(&b);
         }
-        if self.state != SessionState::Idle && !self.sent.is_empty() {
+        // One quality sample per receive group of `receive_multiplier` ticks.
+        let rm = u64::from(self.cfg.receive_multiplier);
+        if self.state != SessionState::Idle && !self.sent.is_empty() && self.tick % rm == 0 {
             self.history.push_back(self.answered_current);
             while self.history.len() > self.cfg.quality_window {
                 self.history.pop_front();
             }
+            self.answered_current = false;
         }
-        self.answered_current = false;
         self.update_quality();
         // 2. State machine.
         if let Some(level) = self.safety_pending.take() {

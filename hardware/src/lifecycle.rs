@@ -472,6 +472,11 @@ impl LbrApplication for Controller {
             cmd.hold("vacuum lost");
             return;
         }
+        if !ctx.will_reply {
+            // Nothing of this step is sent: keep the setpoint and the valve
+            // write for the next step that is.
+            return;
+        }
         if let Some(on) = self.valve_request {
             if !self.cfg.dry_run
                 && cmd

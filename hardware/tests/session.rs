@@ -354,3 +354,50 @@ fn udp_loopback_adapter_arms_and_moves() {
         assert!((q[i] - goal[i]).abs() < 1e-12, "joint {i}");
     }
 }
+
+#[test]
+fn receive_multiplier_three_commands_every_third_message() {
+    let emu_cfg = EmulatorConfig {
+        initial_q: home_q(),
+        send_period_ms: 4,
+        receive_multiplier: 3,
+        ..EmulatorConfig::default()
+    };
+    let mut r = Rig::with_emulator(emu_cfg, AdapterConfig::default());
+    r.bring_up();
+    let mut goal = home_q();
+    goal[1] += 0.1;
+    goal[4] -= 0.2;
+    let dur = r
+        .adapter
+        .controller_mut()
+        .unwrap()
+        .move_joints(&goal)
+        .unwrap();
+    let t0 = r.emu.tick_count();
+    assert!(r.run_until(3000, |r| r.adapter.controller().unwrap().motion_done()));
+    r.run_until(6, |_| false);
+    assert!(
+        r.adapter.controller().unwrap().stop().is_none(),
+        "{:?}",
+        r.adapter.controller().unwrap().stop()
+    );
+    let q = r.emu.joints();
+    for i in 0..7 {
+        assert!((q[i] - goal[i]).abs() < 1e-12, "joint {i}");
+    }
+    // The motion took its planned time at 12 ms per command, not a third of it.
+    let ticks = (r.emu.tick_count() - t0) as f64;
+    assert!(
+        ticks * 0.004 >= dur,
+        "{} s for a {dur} s plan",
+        ticks * 0.004
+    );
+    // One reply per three messages.
+    let replies = r.sent.len() as f64;
+    let messages = r.adapter.controller().unwrap().log().len() as f64;
+    assert!(
+        (replies / messages - 1.0 / 3.0).abs() < 0.01,
+        "{replies} / {messages}"
+    );
+}

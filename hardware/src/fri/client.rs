@@ -86,6 +86,11 @@ pub struct StepContext<'a> {
     pub state: SessionState,
     /// Command period (s): send period times receive multiplier.
     pub command_period_s: f64,
+    /// Whether this step's reply will be sent (receive multiplier). A
+    /// command computed in a step without reply is dropped, as with KUKA's
+    /// client; an application that streams setpoints should only consume
+    /// one when this is true.
+    pub will_reply: bool,
     /// Measured joint position.
     pub measured: Joints,
     /// The robot's commanded joint position (the last command it applied).
@@ -413,6 +418,7 @@ impl<A: LbrApplication> FriClient<A> {
             msg: &msg,
             state: new_state,
             command_period_s: f64::from(period_ms) * f64::from(rm.max(1)) * 1e-3,
+            will_reply: self.step_counter.saturating_add(1) >= rm,
             measured,
             commanded,
         };
@@ -464,6 +470,19 @@ impl<A: LbrApplication> FriClient<A> {
         out: &mut StepOutcome,
     ) -> (Vec<f64>, Vec<FriIoValue>) {
         let dt = ctx.command_period_s;
+        if !ctx.will_reply {
+            // The application is still called (its step counts), but nothing
+            // of this step reaches the wire, so the envelope is not advanced.
+            let mut cmd = Command {
+                joint_position: ctx.ipo().unwrap_or(ctx.commanded).to_vec(),
+                io_writes: Vec::new(),
+                registry: Vec::new(),
+                hold: None,
+                quiet: false,
+            };
+            self.app.command(ctx, &mut cmd);
+            return (Vec::new(), Vec::new());
+        }
         let hold = if ctx.safety_state() != SafetyState::NormalOperation {
             Some(HoldReason::SafetyStop(ctx.safety_state()))
         } else if ctx

@@ -179,13 +179,19 @@ pub struct Rig {
 
 impl Rig {
     pub fn new(faults: Faults, seed: u64, cfg: AdapterConfig) -> Self {
-        let emu = FriEmulator::new(EmulatorConfig {
-            initial_q: home_q(),
-            seed,
-            faults,
-            ..EmulatorConfig::default()
-        })
-        .expect("emulator");
+        Rig::with_emulator(
+            EmulatorConfig {
+                initial_q: home_q(),
+                seed,
+                faults,
+                ..EmulatorConfig::default()
+            },
+            cfg,
+        )
+    }
+
+    pub fn with_emulator(emu_cfg: EmulatorConfig, cfg: AdapterConfig) -> Self {
+        let emu = FriEmulator::new(emu_cfg).expect("emulator");
         let mut adapter = Adapter::new();
         adapter.configure(cfg).expect("configure");
         Rig {
