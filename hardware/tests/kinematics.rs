@@ -270,3 +270,45 @@ fn ik_rejects_bad_input_without_panicking() {
         )
         .is_err());
 }
+
+#[test]
+fn polyline_corners_stay_within_the_acceleration_limits() {
+    // An L-shaped transfer (up, across, down): the joint path has kinks at
+    // the corners; sampled at the 5 ms command period the finite-difference
+    // joint acceleration stays within the limits (5 % for sampling).
+    let m = IiwaModel::iiwa14();
+    let seed = [0.0, 0.6, 0.0, -1.4, 0.0, 1.1, 0.0];
+    let start = top_down_pose(Vector3::new(0.5, 0.3, 0.05), 0.0);
+    let q0 = m.ik_nearest(&start, &seed, 0.0, 0.05).unwrap().q;
+    let wps = [
+        top_down_pose(Vector3::new(0.5, 0.3, 0.25), 0.0),
+        top_down_pose(Vector3::new(0.5, -0.2, 0.25), 0.5),
+        top_down_pose(Vector3::new(0.5, -0.2, 0.05), 0.5),
+    ];
+    let path = cartesian_path(&m, &q0, &wps, &CartesianPathOptions::default()).unwrap();
+    let lim = JointLimits::iiwa14().with_margins(0.0, 0.5, 0.5).unwrap();
+    let dt = 0.005;
+    let traj = JointTrajectory::time_path(
+        &path.joints,
+        Some(&path.tool_points_m),
+        &PathLimits {
+            joints: lim,
+            cartesian_speed_mps: Some(0.25),
+            sample_period_s: Some(dt),
+        },
+    )
+    .unwrap();
+    let s = traj.resample(dt).unwrap();
+    let mut worst = 0.0f64;
+    let mut prev_v = [0.0; 7];
+    for w in s.windows(2) {
+        for i in 0..7 {
+            let v = (w[1][i] - w[0][i]) / dt;
+            worst = worst.max(((v - prev_v[i]) / dt).abs() / lim.acceleration_radps2[i]);
+            prev_v[i] = v;
+        }
+    }
+    assert!(worst <= 1.05, "worst acceleration / limit {worst}");
+    let (dp, _) = pose_error(&m.fk_tool(s.last().unwrap()), &wps[2]);
+    assert!(dp < 1e-9);
+}
