@@ -284,6 +284,12 @@ impl FriEmulator {
         self.commanded
     }
 
+    /// Tool pose of the arm (FK of [`FriEmulator::joints`]): what drives the
+    /// simulator's tool when rehearsing against a simulated cell.
+    pub fn tool_pose(&self, model: &crate::kinematics::IiwaModel) -> crate::kinematics::Pose {
+        model.fk_tool(&self.commanded)
+    }
+
     /// Every reply received so far.
     pub fn replies(&self) -> &[ReceivedReply] {
         &self.replies
@@ -477,7 +483,8 @@ impl FriEmulator {
                 self.echo_run = if ok { self.echo_run + 1 } else { 0 };
             }
             SessionState::CommandingActive
-                if answered_state == Some(SessionState::CommandingActive) =>
+                if answered_state == Some(SessionState::CommandingActive)
+                    && self.safety == SafetyState::NormalOperation =>
             {
                 self.apply_command(&jp);
                 for io in &cd.write_io_request {

@@ -29,10 +29,11 @@ use crate::safety::{EnvelopeConfig, SafetyEnvelope, Violation};
 use crate::trajectory::{
     cartesian_path, CartesianPathOptions, JointTrajectory, PathLimits, TrapezoidMove,
 };
+use serde::Serialize;
 use std::collections::VecDeque;
 
 /// Lifecycle states.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 pub enum Lifecycle {
     /// Not configured: no client.
     Unconfigured,
@@ -43,7 +44,7 @@ pub enum Lifecycle {
 }
 
 /// Why the adapter stopped.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub enum StopReason {
     /// The robot reported a safety stop.
     SafetyStop(SafetyState),
@@ -70,7 +71,7 @@ pub enum StopReason {
 }
 
 /// A latched stop.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct StopRecord {
     /// Why.
     pub reason: StopReason,
@@ -145,7 +146,7 @@ impl Default for AdapterConfig {
 }
 
 /// One controller cycle of the recording.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct CycleRecord {
     /// Cycle index.
     pub cycle: u64,
@@ -217,6 +218,19 @@ impl Controller {
     /// The recording, one record per answered message.
     pub fn log(&self) -> &[CycleRecord] {
         &self.log
+    }
+
+    /// The recording as JSON lines (one [`CycleRecord`] per line), for the
+    /// deploy command's `--record` directory.
+    pub fn log_jsonl(&self) -> HwResult<String> {
+        let mut out = String::new();
+        for r in &self.log {
+            let line = serde_json::to_string(r)
+                .map_err(|e| HwError::Io(format!("cannot serialize the recording: {e}")))?;
+            out.push_str(&line);
+            out.push('\n');
+        }
+        Ok(out)
     }
 
     /// Motions planned so far (also in dry-run), as sampled joint paths.

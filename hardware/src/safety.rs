@@ -95,7 +95,7 @@ impl EnvelopeConfig {
 }
 
 /// Why a command was refused.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub enum Violation {
     /// Not exactly 7 values.
     JointCount(usize),

@@ -401,3 +401,48 @@ fn receive_multiplier_three_commands_every_third_message() {
         "{replies} / {messages}"
     );
 }
+
+struct Jumper;
+impl LbrApplication for Jumper {
+    fn command(&mut self, ctx: &StepContext<'_>, cmd: &mut Command) {
+        let mut q = ctx.commanded;
+        q[0] += 0.05; // 10 rad/s at 5 ms
+        cmd.set_joint_position(&q);
+    }
+}
+
+#[test]
+fn emulator_refuses_commands_beyond_the_data_sheet() {
+    // Without a realistic envelope (the fixtures' wide one), the robot side
+    // catches the jump: the checks the fault tests rely on are live.
+    let mut emu = FriEmulator::new(EmulatorConfig {
+        initial_q: home_q(),
+        ..EmulatorConfig::default()
+    })
+    .unwrap();
+    let mut c = FriClient::new(Jumper, common::wide_envelope(), ClientOptions::default());
+    emu.open_session();
+    emu.start_motion();
+    for _ in 0..200 {
+        for d in emu.tick() {
+            if let Some(r) = c.step(&d).reply {
+                emu.deliver(&r);
+            }
+        }
+    }
+    assert!(emu.events().iter().any(|(_, e)| matches!(
+        e,
+        tightpack_hardware::emulator::RobotEvent::CommandRefused(_)
+    )));
+    assert_ne!(
+        emu.safety_state(),
+        tightpack_hardware::fri::codec::SafetyState::NormalOperation
+    );
+    assert_ne!(emu.state(), S::CommandingActive);
+    let m = IiwaModel::iiwa14();
+    let p = emu.tool_pose(&m).translation.vector;
+    assert!(
+        (p - td(0.5, 0.0, 0.35).translation.vector).norm() < 1e-9,
+        "the refused jump did not move the arm"
+    );
+}

@@ -41,7 +41,7 @@ use std::time::Duration;
 pub const DEFAULT_CLIENT_PORT: u16 = 30200;
 
 /// Why the client held instead of commanding.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub enum HoldReason {
     /// The robot reports a safety stop.
     SafetyStop(SafetyState),

@@ -33,7 +33,7 @@ pub const MAX_TRANSFORMATIONS: usize = 5;
 macro_rules! fri_enum {
     ($(#[$m:meta])* $name:ident { $($(#[$vm:meta])* $var:ident = $val:expr),+ $(,)? }) => {
         $(#[$m])*
-        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize)]
         pub enum $name { $($(#[$vm])* $var = $val),+ }
         impl $name {
             /// The enum value of a wire integer, `None` if unknown.
