@@ -786,6 +786,7 @@ pub struct UdpFriEmulator {
     socket: UdpSocket,
     client: SocketAddr,
     buf: Vec<u8>,
+    next_tick: Option<Instant>,
 }
 
 impl UdpFriEmulator {
@@ -805,7 +806,25 @@ impl UdpFriEmulator {
             socket,
             client,
             buf: vec![0u8; 65536],
+            next_tick: None,
         })
+    }
+
+    /// One tick in real time (for rehearsals with a client that runs on
+    /// its own clock): collect replies until the end of the send period,
+    /// then wait for the next period boundary. Returns the replies received.
+    pub fn cycle_realtime(&mut self) -> HwResult<usize> {
+        let period = Duration::from_millis(u64::from(self.emu.cfg.send_period_ms));
+        let start = *self.next_tick.get_or_insert_with(Instant::now);
+        let got = self.cycle(period.saturating_sub(start.elapsed()))?;
+        let next = start + period;
+        let now = Instant::now();
+        if next > now {
+            std::thread::sleep(next - now);
+        }
+        // A late cycle does not try to catch up (the real controller does not).
+        self.next_tick = Some(next.max(now));
+        Ok(got)
     }
 
     /// The emulator.

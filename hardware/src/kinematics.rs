@@ -454,7 +454,7 @@ impl IiwaModel {
 
     /// The solution nearest to `seed` (weighted joint distance plus a small
     /// pull towards `psi_pref_rad`), searched over all sign configurations
-    /// and arm angles (1° grid, then refined), keeping `margin_rad` inside the
+    /// and arm angles (2° grid, then refined by golden section), keeping `margin_rad` inside the
     /// position limits.
     pub fn ik_nearest(
         &self,
@@ -498,7 +498,7 @@ impl IiwaModel {
                 .contains(&q, margin_rad)
                 .then(|| (q, cost(&q, psi)))
         };
-        let steps = (psi_window_rad.to_degrees().ceil() as usize).clamp(1, 180);
+        let steps = ((0.5 * psi_window_rad.to_degrees()).ceil() as usize).clamp(1, 90);
         let dpsi = psi_window_rad / steps as f64;
         let mut best: Option<(IkSolution, f64)> = None;
         for &c in configs {

@@ -76,30 +76,28 @@ fn ik_reproduces_the_configuration_for_its_arm_angle_and_signs() {
 #[test]
 fn fk_of_ik_within_1e6_over_10000_random_reachable_poses() {
     // Poses come from random joints (so they are reachable); the IK only
-    // gets the pose and a fixed seed, and searches configurations and arm
-    // angles on its own.
+    // gets the pose and a fixed seed, and searches all eight sign
+    // configurations and the arm angle on its own.
     let m = IiwaModel::iiwa14();
     let mut rng = ChaCha8Rng::seed_from_u64(11);
     let seed = [0.0, 0.5, 0.0, -1.5, 0.0, 1.0, 0.0];
     let (mut worst_p, mut worst_r) = (0.0f64, 0.0f64);
+    let t0 = std::time::Instant::now();
     for _ in 0..10_000 {
         let q = random_q(&mut rng, &m.limits);
         let pose = m.fk_tool(&q);
         let sol = m
-            .ik_search(
-                &pose,
-                &seed,
-                0.0,
-                0.0,
-                &[ArmConfig::of(&q)],
-                std::f64::consts::PI,
-            )
+            .ik_nearest(&pose, &seed, 0.0, 0.0)
             .unwrap_or_else(|e| panic!("reachable pose refused: {e}"));
         assert!(m.limits.contains(&sol.q, 0.0));
         let (dp, dr) = pose_error(&m.fk_tool(&sol.q), &pose);
         worst_p = worst_p.max(dp);
         worst_r = worst_r.max(dr);
     }
+    eprintln!(
+        "FK(IK(x)) over 10,000 poses: worst {worst_p:.2e} m, {worst_r:.2e} rad, {:.1} s",
+        t0.elapsed().as_secs_f64()
+    );
     assert!(
         worst_p < 1e-6 && worst_r < 1e-6,
         "worst {worst_p} m, {worst_r} rad"

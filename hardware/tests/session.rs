@@ -341,8 +341,9 @@ fn udp_loopback_adapter_arms_and_moves() {
     let mut robot = UdpFriEmulator::bind(emu, "127.0.0.1:0".parse().unwrap(), client_addr).unwrap();
     robot.emulator_mut().open_session();
     robot.emulator_mut().start_motion();
+    // Real-time pacing at the 5 ms send period (about 2 s).
     for _ in 0..400 {
-        robot.cycle(Duration::from_millis(200)).unwrap();
+        robot.cycle_realtime().unwrap();
     }
     stop.store(true, Ordering::Relaxed);
     let udp = th.join().unwrap();
