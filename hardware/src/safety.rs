@@ -142,6 +142,8 @@ pub enum Violation {
     },
     /// The command period is not positive and finite.
     Period,
+    /// No reference position yet (the envelope was never reset).
+    NoReference,
 }
 
 impl std::fmt::Display for Violation {
@@ -183,6 +185,7 @@ impl std::fmt::Display for Violation {
                 write!(f, "tool speed {speed_mps:.3} m/s over the cap")
             }
             Violation::Period => write!(f, "invalid command period"),
+            Violation::NoReference => write!(f, "no reference position"),
         }
     }
 }
@@ -271,7 +274,7 @@ impl SafetyEnvelope {
             return Err(Violation::Period);
         }
         let q = self.check_static(proposed)?;
-        let prev = self.last_q.ok_or(Violation::Period)?;
+        let prev = self.last_q.ok_or(Violation::NoReference)?;
         let l = &self.cfg.limits;
         let mut v = [0.0; NUM_JOINTS];
         let mut t_stop = 0.0f64;

@@ -6,7 +6,6 @@ import java.util.concurrent.TimeUnit;
 import java.util.concurrent.TimeoutException;
 
 import javax.inject.Inject;
-import javax.inject.Named;
 
 import com.kuka.connectivity.fastRobotInterface.ClientCommandMode;
 import com.kuka.connectivity.fastRobotInterface.FRIConfiguration;
@@ -57,13 +56,14 @@ public class TightpackFriApp extends RoboticsAPIApplication {
     @Inject
     private VacuumIOGroup vacuum;
 
-    @Inject
-    @Named("tightpackClientIp")
-    private String clientIp;
-
     @Override
     public void run() {
-        String ip = (clientIp == null || clientIp.isEmpty()) ? DEFAULT_CLIENT_IP : clientIp;
+        // Process data "tightpackClientIp" (String), editable on the smartPAD.
+        String ip = DEFAULT_CLIENT_IP;
+        Object configured = getApplicationData().getProcessData("tightpackClientIp").getValue();
+        if (configured != null && !configured.toString().isEmpty()) {
+            ip = configured.toString();
+        }
         suction.setVacuumOn(false);
 
         JointPosition home = new JointPosition(
