@@ -218,3 +218,96 @@ fn no_command_outside_the_envelope_reaches_the_socket() {
     assert!(refused > 30_000, "refused {refused}");
     assert!(accepted > 10_000, "moving steps {accepted}");
 }
+
+#[test]
+fn envelope_rules_one_by_one() {
+    use tightpack_hardware::safety::Violation;
+    let cfg = EnvelopeConfig::default_cell();
+    let lim = cfg.limits;
+    let mut env = SafetyEnvelope::new(cfg).unwrap();
+    let home = home_q();
+    let dt = 0.005;
+    // No reference before reset.
+    assert_eq!(env.check(&home, dt), Err(Violation::NoReference));
+    env.reset(&home);
+    assert!(env.check(&home, dt).is_ok());
+    assert_eq!(env.check(&home[..6], dt), Err(Violation::JointCount(6)));
+    assert_eq!(env.check(&home, 0.0), Err(Violation::Period));
+    // Velocity is checked before acceleration: a step of 1.01 v_max dt is a
+    // velocity violation; 0.5 v_max dt from rest an acceleration one.
+    let mut q = home;
+    q[6] += 1.01 * lim.velocity_radps[6] * dt;
+    assert!(matches!(
+        env.check(&q, dt),
+        Err(Violation::Velocity { joint: 6, .. })
+    ));
+    let mut q = home;
+    q[6] += 0.5 * lim.velocity_radps[6] * dt;
+    assert!(matches!(
+        env.check(&q, dt),
+        Err(Violation::Acceleration { joint: 6, .. })
+    ));
+    // Accelerate joint 7 at 90 % of its limit and brake: every step passes,
+    // braking brings it to rest within v / a + one period.
+    let mut q = home;
+    let mut v = 0.0;
+    for _ in 0..40 {
+        v += 0.9 * lim.acceleration_radps2[6] * dt;
+        q[6] += v * dt;
+        let (sent, viol) = env.filter(&q, dt);
+        assert!(viol.is_none(), "{viol:?}");
+        assert_eq!(sent.unwrap(), q);
+    }
+    let v_top = env.last_velocity()[6];
+    let t_stop = v_top / lim.acceleration_radps2[6];
+    let mut steps = 0;
+    while !env.at_rest() {
+        let before = env.last_velocity()[6];
+        env.brake(dt).unwrap();
+        let after = env.last_velocity()[6];
+        assert!(
+            after <= before && (before - after) / dt <= lim.acceleration_radps2[6] * (1.0 + 1e-12)
+        );
+        steps += 1;
+        assert!(steps as f64 * dt <= t_stop + dt + 1e-12);
+    }
+    // Stopping distance: at 1 mrad from the joint 7 limit, moving towards it
+    // fast enough that braking overshoots, the command is refused.
+    let mut near = home;
+    near[6] = lim.position_rad[6] - 0.03;
+    env.reset(&near);
+    let mut q = near;
+    let mut refused = None;
+    let mut v = 0.0;
+    for _ in 0..200 {
+        v += 0.9 * lim.acceleration_radps2[6] * dt;
+        q[6] += v * dt;
+        if let (_, Some(vi)) = env.filter(&q, dt) {
+            refused = Some(vi);
+            break;
+        }
+    }
+    assert!(
+        matches!(
+            refused,
+            Some(Violation::StoppingDistance { joint: 6 })
+                | Some(Violation::Position { joint: 6, .. })
+        ),
+        "{refused:?}"
+    );
+    // Braking from there stays inside the limit.
+    for _ in 0..200 {
+        let q = env.brake(dt).unwrap();
+        assert!(q[6] <= lim.position_rad[6]);
+    }
+    // Workspace: the tool below the bin floors is refused.
+    let m = cfg.model;
+    let low = m
+        .ik_nearest(&common::td(0.5, 0.0, -0.01), &home, 0.0, 0.05)
+        .unwrap()
+        .q;
+    assert!(matches!(
+        env.check_static(&low),
+        Err(Violation::Workspace { .. })
+    ));
+}
