@@ -39,25 +39,75 @@ pub struct EnvelopeConfig {
     pub cartesian_speed_mps: f64,
 }
 
+/// An axis-aligned bin footprint, for [`EnvelopeConfig::around_bins`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct BinFootprint {
+    /// Centre of the bin floor in the robot base frame (m).
+    pub center_m: [f64; 3],
+    /// Inner size along x and y (m).
+    pub inner_size_m: [f64; 2],
+}
+
 impl EnvelopeConfig {
-    /// The envelope of the default cell: data-sheet limits with a 3° position
-    /// margin and 90 % of the velocity and acceleration limits; a box around
-    /// both bins of `config/cell.toml` (init bin centre (0.5, 0.27), goal bin
-    /// (0.5, -0.2), inner 0.30 m deep) with 0.15 m of clearance, from 5 mm
-    /// above the bin floors to 0.7 m; the tool speed capped at 0.25 m/s
-    /// (`tool.max_speed_mps`) plus 10 %.
-    pub fn default_cell() -> Self {
-        let model = IiwaModel::iiwa14();
-        let limits = JointLimits::iiwa14()
-            .with_margins(3f64.to_radians(), 0.9, 0.9)
-            .expect("constant margins are valid");
-        EnvelopeConfig {
-            model,
-            limits,
-            workspace_min_m: [0.2, -0.46, 0.005],
-            workspace_max_m: [0.8, 0.65, 0.7],
-            cartesian_speed_mps: 0.275,
+    /// A workspace box around the bins: their inner footprints grown by
+    /// `clearance_m` in x and y, from `floor_margin_m` above the lowest bin
+    /// floor to `top_m`; data-sheet limits with a 3° position margin and
+    /// 90 % of the velocity and acceleration limits; the tool speed capped
+    /// at `speed_cap_mps`.
+    pub fn around_bins(
+        bins: &[BinFootprint],
+        clearance_m: f64,
+        floor_margin_m: f64,
+        top_m: f64,
+        speed_cap_mps: f64,
+    ) -> HwResult<Self> {
+        if bins.is_empty() {
+            return Err(HwError::config("bins", 0, "at least one bin"));
         }
+        let mut lo = [f64::INFINITY; 3];
+        let mut hi = [f64::NEG_INFINITY; 3];
+        for b in bins {
+            for k in 0..2 {
+                lo[k] = lo[k].min(b.center_m[k] - 0.5 * b.inner_size_m[k] - clearance_m);
+                hi[k] = hi[k].max(b.center_m[k] + 0.5 * b.inner_size_m[k] + clearance_m);
+            }
+            lo[2] = lo[2].min(b.center_m[2] + floor_margin_m);
+        }
+        hi[2] = top_m;
+        let cfg = EnvelopeConfig {
+            model: IiwaModel::iiwa14(),
+            limits: JointLimits::iiwa14().with_margins(3f64.to_radians(), 0.9, 0.9)?,
+            workspace_min_m: lo,
+            workspace_max_m: hi,
+            cartesian_speed_mps: speed_cap_mps,
+        };
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// The envelope of the default cell (`config/cell.toml`): the box
+    /// [`EnvelopeConfig::around_bins`] of the init bin (centre (0.5, 0.27),
+    /// inner 0.30 x 0.45 m) and the goal bin ((0.5, -0.2), 0.30 x 0.22 m)
+    /// with 0.1 m of clearance, from 5 mm above the floors to 0.7 m; the tool
+    /// speed capped at `tool.max_speed_mps` = 0.25 m/s plus 10 %.
+    pub fn default_cell() -> Self {
+        EnvelopeConfig::around_bins(
+            &[
+                BinFootprint {
+                    center_m: [0.5, 0.27, 0.0],
+                    inner_size_m: [0.3, 0.45],
+                },
+                BinFootprint {
+                    center_m: [0.5, -0.2, 0.0],
+                    inner_size_m: [0.3, 0.22],
+                },
+            ],
+            0.1,
+            0.005,
+            0.7,
+            0.275,
+        )
+        .expect("the default cell's envelope is valid")
     }
 
     fn validate(&self) -> HwResult<()> {

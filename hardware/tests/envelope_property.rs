@@ -311,3 +311,29 @@ fn envelope_rules_one_by_one() {
         Err(Violation::Workspace { .. })
     ));
 }
+
+#[test]
+fn default_cell_box_surrounds_both_bins() {
+    let c = EnvelopeConfig::default_cell();
+    // Init bin x 0.35-0.65, y 0.045-0.495; goal bin y -0.31 - -0.09; plus 0.1 m.
+    let expect_lo = [0.25, -0.41, 0.005];
+    let expect_hi = [0.75, 0.595, 0.7];
+    for k in 0..3 {
+        assert!(
+            (c.workspace_min_m[k] - expect_lo[k]).abs() < 1e-12,
+            "min[{k}] {}",
+            c.workspace_min_m[k]
+        );
+        assert!(
+            (c.workspace_max_m[k] - expect_hi[k]).abs() < 1e-12,
+            "max[{k}] {}",
+            c.workspace_max_m[k]
+        );
+    }
+    assert!(
+        tightpack_hardware::safety::EnvelopeConfig::around_bins(&[], 0.1, 0.0, 0.7, 0.2).is_err()
+    );
+    // Home (0.5, 0, 0.35) lies inside.
+    let env = SafetyEnvelope::new(c).unwrap();
+    assert!(env.check_static(&home_q()).is_ok());
+}
