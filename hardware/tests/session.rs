@@ -341,9 +341,9 @@ fn udp_loopback_adapter_arms_and_moves() {
     let mut robot = UdpFriEmulator::bind(emu, "127.0.0.1:0".parse().unwrap(), client_addr).unwrap();
     robot.emulator_mut().open_session();
     robot.emulator_mut().start_motion();
-    // Real-time pacing at the 5 ms send period (about 2 s).
+    // Lock-step (each tick waits for its reply): robust on a loaded machine.
     for _ in 0..400 {
-        robot.cycle_realtime().unwrap();
+        robot.cycle(Duration::from_millis(200)).unwrap();
     }
     stop.store(true, Ordering::Relaxed);
     let udp = th.join().unwrap();
@@ -446,4 +446,41 @@ fn emulator_refuses_commands_beyond_the_data_sheet() {
         (p - td(0.5, 0.0, 0.35).translation.vector).norm() < 1e-9,
         "the refused jump did not move the arm"
     );
+}
+
+#[test]
+fn realtime_pacing_keeps_the_send_period() {
+    let client = FriClient::new(
+        Ramp { k: 0 },
+        SafetyEnvelope::new(EnvelopeConfig::default_cell()).unwrap(),
+        ClientOptions::default(),
+    );
+    let mut udp = FriUdpClient::bind("127.0.0.1:0".parse().unwrap(), client).unwrap();
+    let client_addr = udp.local_addr().unwrap();
+    let stop = Arc::new(AtomicBool::new(false));
+    let stop2 = stop.clone();
+    let th = std::thread::spawn(move || {
+        while !stop2.load(Ordering::Relaxed) {
+            let _ = udp.poll(Duration::from_millis(5));
+        }
+    });
+    let emu = FriEmulator::new(EmulatorConfig {
+        initial_q: home_q(),
+        ..EmulatorConfig::default()
+    })
+    .unwrap();
+    let mut robot = UdpFriEmulator::bind(emu, "127.0.0.1:0".parse().unwrap(), client_addr).unwrap();
+    robot.emulator_mut().open_session();
+    let t0 = std::time::Instant::now();
+    let mut replies = 0;
+    for _ in 0..100 {
+        replies += robot.cycle_realtime().unwrap();
+    }
+    let elapsed = t0.elapsed().as_secs_f64();
+    stop.store(true, Ordering::Relaxed);
+    th.join().unwrap();
+    // 100 periods of 5 ms: never faster than real time; replies arrive
+    // (some may be late on a loaded machine, so the bound is loose).
+    assert!(elapsed >= 0.495, "{elapsed} s");
+    assert!(replies > 30, "{replies} replies");
 }
