@@ -156,7 +156,9 @@ fn sign(b: bool) -> f64 {
 /// The suction tool: the cup tip sits `length_m` along the flange z axis. The
 /// tool frame (cup tip) has its z axis pointing back towards the flange, so
 /// that a top-down tool has its z axis pointing up (the cup sucks along -z),
-/// as the simulator's tool frame.
+/// as the simulator's tool frame. The tool frame is the flange frame turned
+/// half a turn about its y axis, so a top-down tool with yaw 0 over the +x
+/// axis has joint 7 near 0 (tool x = -flange x).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct SuctionTool {
     /// Distance from the flange to the cup tip along the flange z axis (m).
@@ -176,7 +178,7 @@ impl SuctionTool {
     pub fn flange_from_tool(&self) -> Pose {
         Isometry3::from_parts(
             Translation3::new(0.0, 0.0, self.length_m),
-            UnitQuaternion::from_axis_angle(&Vector3::x_axis(), PI),
+            UnitQuaternion::from_axis_angle(&Vector3::y_axis(), PI),
         )
     }
 }
@@ -391,7 +393,11 @@ impl IiwaModel {
         }
         let r07 = flange.rotation.to_rotation_matrix().into_inner();
         let z7 = r07.column(2).into_owned();
-        let (d3, d5, d7) = (self.shoulder_elbow_m, self.elbow_wrist_m, self.wrist_flange_m);
+        let (d3, d5, d7) = (
+            self.shoulder_elbow_m,
+            self.elbow_wrist_m,
+            self.wrist_flange_m,
+        );
         let s = self.shoulder();
         let w = Point3::from(t - z7 * d7);
         let sw = w - s;
@@ -448,7 +454,7 @@ impl IiwaModel {
 
     /// The solution nearest to `seed` (weighted joint distance plus a small
     /// pull towards `psi_pref_rad`), searched over all sign configurations
-    /// and arm angles (1° grid, then refined), keeping `margin_rad` inside the
+    /// and arm angles (2° grid, then refined by golden section), keeping `margin_rad` inside the
     /// position limits.
     pub fn ik_nearest(
         &self,
@@ -457,7 +463,14 @@ impl IiwaModel {
         psi_pref_rad: f64,
         margin_rad: f64,
     ) -> HwResult<IkSolution> {
-        self.ik_search(tool_pose, seed, psi_pref_rad, margin_rad, &ArmConfig::all(), PI)
+        self.ik_search(
+            tool_pose,
+            seed,
+            psi_pref_rad,
+            margin_rad,
+            &ArmConfig::all(),
+            PI,
+        )
     }
 
     /// As [`IiwaModel::ik_nearest`], restricted to the given configurations and
@@ -485,7 +498,7 @@ impl IiwaModel {
                 .contains(&q, margin_rad)
                 .then(|| (q, cost(&q, psi)))
         };
-        let steps = (psi_window_rad.to_degrees().ceil() as usize).clamp(1, 180);
+        let steps = ((0.5 * psi_window_rad.to_degrees()).ceil() as usize).clamp(1, 90);
         let dpsi = psi_window_rad / steps as f64;
         let mut best: Option<(IkSolution, f64)> = None;
         for &c in configs {
@@ -493,7 +506,14 @@ impl IiwaModel {
                 let psi = wrap_angle(psi_pref_rad + (k as f64 - steps as f64) * dpsi);
                 if let Some((q, f)) = eval(psi, c) {
                     if best.as_ref().is_none_or(|(_, bf)| f < *bf) {
-                        best = Some((IkSolution { q, psi_rad: psi, config: c }, f));
+                        best = Some((
+                            IkSolution {
+                                q,
+                                psi_rad: psi,
+                                config: c,
+                            },
+                            f,
+                        ));
                     }
                 }
             }
@@ -521,7 +541,11 @@ impl IiwaModel {
         let psi = 0.5 * (lo + hi);
         if let Some((q, fr)) = eval(psi, sol.config) {
             if fr < f {
-                sol = IkSolution { q, psi_rad: wrap_angle(psi), config: sol.config };
+                sol = IkSolution {
+                    q,
+                    psi_rad: wrap_angle(psi),
+                    config: sol.config,
+                };
             }
         }
         Ok(sol)
