@@ -174,7 +174,7 @@ pub enum ToolCommand {
 /// at most at the acceleration limit up to the speed cap and braking with
 /// `v <= sqrt(2 a d)` (discretized) so that it arrives at rest.
 /// (The braking law is the discrete-time one, so the arrival snap changes the
-/// velocity by less than two ticks of acceleration.)
+/// velocity by at most two ticks of acceleration.)
 #[derive(Debug, Clone, PartialEq)]
 pub struct ToolMotion {
     /// Current pose (world, cup tip frame).
@@ -346,7 +346,7 @@ mod tests {
             m.step(dt, &lim());
             let v = m.lin_vel_mps;
             assert!(v.norm() <= 0.25 + 1e-12);
-            // Acceleration bounded (the arrival snap brakes by under 2 a dt).
+            // Acceleration bounded (the arrival snap brakes by at most 2 a dt).
             assert!(
                 (v - prev_v).norm() <= 1.0 * dt + 1e-12,
                 "tick {ticks} v {v:?} prev {prev_v:?} p {:?}",
