@@ -348,7 +348,7 @@ mod tests {
             assert!(v.norm() <= 0.25 + 1e-12);
             // Acceleration bounded (the arrival snap brakes by at most 2 a dt).
             assert!(
-                (v - prev_v).norm() <= 1.0 * dt + 1e-12,
+                (v - prev_v).norm() <= 2.0 * dt + 1e-9,
                 "tick {ticks} v {v:?} prev {prev_v:?} p {:?}",
                 m.pose.translation
             );
