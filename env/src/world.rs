@@ -346,6 +346,20 @@ impl SimWorld {
             dt: p.dt_s as f32,
             num_solver_iterations: p.solver_iterations,
             length_unit: 0.1,
+            // Stiffer contacts than rapier's game defaults (30 Hz, 60 Hz
+            // against fixed bodies): a body resting under gravity sinks
+            // about g / (2 pi f)^2, i.e. 0.28 mm at 30 Hz but 0.07 mm at
+            // 60 Hz and 0.017 mm at 120 Hz, well below the millimetre
+            // tolerances of tight packing. Still far below the substep
+            // rate (960 Hz at dt = 1/240 s and 4 substeps).
+            contact_softness: rp::SpringCoefficients {
+                natural_frequency: 60.0,
+                damping_ratio: 10.0,
+            },
+            static_contact_softness: rp::SpringCoefficients {
+                natural_frequency: 120.0,
+                damping_ratio: 10.0,
+            },
             ..Default::default()
         };
         let mut bodies = rp::RigidBodySet::new();
