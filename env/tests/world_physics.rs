@@ -259,3 +259,38 @@ fn pressing_a_held_bar_into_the_floor_detaches_it() {
     assert_eq!(w.attached(), None);
     assert!(w.suction_active() && !w.vacuum_ok());
 }
+
+#[test]
+fn crushing_a_bar_with_the_tool_reports_possible_damage_once() {
+    let cfg = CellConfig::default();
+    let (mut w, top) = bar_under_tool(&cfg);
+    w.drain_events();
+    // Gentle contact (resting on the bar): no damage.
+    w.set_tool_target(top * Pose::translation(0.0, 0.0, -0.0012))
+        .unwrap();
+    w.step_n(240);
+    assert!(!w
+        .drain_events()
+        .iter()
+        .any(|e| matches!(e, SimEvent::PossibleDamage { .. })),);
+    // The kinematic tool drives 1 cm into the bar: the contact force rises
+    // far above the 40 N threshold.
+    w.set_tool_target(top * Pose::translation(0.0, 0.0, -0.01))
+        .unwrap();
+    w.step_n(240);
+    let dmg: Vec<_> = w
+        .drain_events()
+        .into_iter()
+        .filter_map(|e| match e {
+            SimEvent::PossibleDamage {
+                object, force_n, ..
+            } => Some((object, force_n)),
+            _ => None,
+        })
+        .collect();
+    assert!(!dmg.is_empty());
+    assert!(dmg.iter().all(|d| d.1 > cfg.tool.damage_force_n));
+    assert!(dmg.iter().any(|d| d.0 == Some(0)), "{dmg:?}");
+    // Reported when the force rises above the threshold, not every tick.
+    assert!(dmg.len() < 20, "{} events", dmg.len());
+}
