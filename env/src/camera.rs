@@ -349,7 +349,7 @@ impl DepthCamera {
     /// may lie outside the image.
     pub fn project(&self, p_world: &Point3<f64>) -> Option<(f64, f64, f64)> {
         let pc = self.rot.transpose() * (p_world.coords - self.eye);
-        if !(pc.z > 0.0) || !pc.iter().all(|x| x.is_finite()) {
+        if !pc.iter().all(|x| x.is_finite()) || pc.z <= 0.0 {
             return None;
         }
         Some((

@@ -121,7 +121,7 @@ fn tilted_camera_over_plane_matches_closed_form() {
                 }
                 None => (hgt / s, MASK_NONE),
             };
-            let (d, m) = if d >= 0.2 && d <= 1.5 {
+            let (d, m) = if (0.2..=1.5).contains(&d) {
                 (d, m)
             } else {
                 beyond += 1;
@@ -261,7 +261,8 @@ fn with_resolution_keeps_the_field_of_view() {
 #[test]
 fn bad_camera_configs_name_the_field() {
     let base = top_down_cfg(0.6, 64, 64);
-    let cases: Vec<(&str, Box<dyn Fn(&mut tightpack_env::config::CameraConfig)>)> = vec![
+    type Edit = Box<dyn Fn(&mut tightpack_env::config::CameraConfig)>;
+    let cases: Vec<(&str, Edit)> = vec![
         ("camera.up", Box::new(|c| c.up = [0.0, 0.0, 1.0])),
         ("camera.look_at_m", Box::new(|c| c.look_at_m = c.eye_m)),
         ("camera.fx", Box::new(|c| c.fx = f64::NAN)),
