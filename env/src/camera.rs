@@ -53,6 +53,7 @@ use crate::error::{TpError, TpResult};
 use crate::geom::{DepthFrame, PointCloud, Pose, SceneBox, MASK_NONE};
 use nalgebra::{Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 
 /// Pinhole intrinsics of one image size (pixels). See the module docs for the
 /// pixel-centre convention.
@@ -252,12 +253,6 @@ struct Face {
     mask: u16,
 }
 
-/// Why a frame has no returns at all.
-enum Blind {
-    /// The eye is inside a box or at/below the floor.
-    Enclosed,
-}
-
 impl DepthCamera {
     /// A camera from its configuration (validated; errors name the field as
     /// `camera.<field>`).
@@ -379,8 +374,11 @@ impl DepthCamera {
     }
 
     /// Render the boxes and the floor into `out` (resized if needed; no
-    /// allocation otherwise). `rng` is drawn from only when `opts.noise` is
-    /// set, in pixel order, so the same seed gives a bit-identical frame.
+    /// allocation otherwise), on the calling thread. With `opts.noise` one
+    /// 32-byte key is drawn from `rng` per frame and each image row draws its
+    /// noise from its own ChaCha8 stream of that key, so the same seed gives
+    /// a bit-identical frame, and [`Self::render_into_par`] gives the same
+    /// frame as this. Without noise `rng` is not touched.
     pub fn render_into(
         &self,
         boxes: &[SceneBox],
@@ -389,151 +387,241 @@ impl DepthCamera {
         stamp_s: f64,
         out: &mut DepthFrame,
     ) {
-        let n = self.intr.width * self.intr.height;
-        out.width = self.intr.width;
-        out.height = self.intr.height;
+        self.render_impl(boxes, opts, rng, stamp_s, out, false);
+    }
+
+    /// As [`Self::render_into`], with the image split into bands of rows
+    /// rendered in parallel on the current rayon pool (use
+    /// `ThreadPool::install` to choose one). The frame is bit-identical to
+    /// [`Self::render_into`]'s for any number of threads. Worth it for large
+    /// images rendered one at a time; batched environments should rather
+    /// parallelize across worlds.
+    pub fn render_into_par(
+        &self,
+        boxes: &[SceneBox],
+        opts: &RenderOptions,
+        rng: &mut ChaCha8Rng,
+        stamp_s: f64,
+        out: &mut DepthFrame,
+    ) {
+        self.render_impl(boxes, opts, rng, stamp_s, out, true);
+    }
+
+    fn render_impl(
+        &self,
+        boxes: &[SceneBox],
+        opts: &RenderOptions,
+        rng: &mut ChaCha8Rng,
+        stamp_s: f64,
+        out: &mut DepthFrame,
+        parallel: bool,
+    ) {
+        let (w, h) = (self.intr.width, self.intr.height);
+        out.width = w;
+        out.height = h;
         out.stamp_s = stamp_s;
-        out.depth_m.resize(n, 0.0);
-        out.mask.resize(n, MASK_NONE);
-        let grazing_cos = opts.noise.then(|| self.cfg.noise.grazing_dropout_rad.cos());
-        match self.rasterize(boxes, grazing_cos, &mut out.depth_m, &mut out.mask) {
-            Err(Blind::Enclosed) => {
-                out.depth_m.fill(0.0);
-                out.mask.fill(MASK_NONE);
+        out.depth_m.resize(w * h, 0.0);
+        out.mask.resize(w * h, MASK_NONE);
+        if self.enclosed(boxes) {
+            // Still draw the noise key, so that the rng advances the same
+            // way whatever the scene.
+            if opts.noise {
+                let _ = noise::frame_key(rng);
             }
-            Ok(()) => {
-                if opts.noise {
-                    noise::finish_noisy(self, opts.quantize, rng, out);
-                } else {
-                    self.finish_clean(opts.quantize, out);
-                }
-            }
+            out.depth_m.fill(0.0);
+            out.mask.fill(MASK_NONE);
+            return;
+        }
+        let gc2 = opts
+            .noise
+            .then(|| self.cfg.noise.grazing_dropout_rad.cos().powi(2));
+        // Every pixel's value is independent of the banding (the face set-up
+        // is recomputed identically per band), so any band size gives the
+        // same image.
+        let band_rows = if parallel {
+            h.div_ceil(4 * rayon::current_num_threads()).max(8)
+        } else {
+            h
+        };
+        let raster = |(bi, (d, m)): (usize, (&mut [f32], &mut [u16]))| {
+            self.raster_band(boxes, gc2, bi * band_rows, d, m);
+        };
+        if parallel {
+            out.depth_m
+                .par_chunks_mut(band_rows * w)
+                .zip(out.mask.par_chunks_mut(band_rows * w))
+                .enumerate()
+                .for_each(raster);
+        } else {
+            raster((0, (&mut out.depth_m[..], &mut out.mask[..])));
+        }
+        if opts.noise {
+            noise::finish_noisy(self, opts.quantize, rng, out, band_rows, parallel);
+        } else {
+            self.finish_clean(opts.quantize, out);
         }
     }
 
-    /// Exact depths of the nearest surfaces (m) into `depth` (`+inf` where
-    /// nothing is hit) and their mask ids. With `grazing_cos` set, a pixel
-    /// whose surface is seen at an incidence angle beyond the grazing limit
-    /// (cosine below `grazing_cos`) is stored with a negative sign.
-    fn rasterize(
+    /// Whether the eye is inside (or on) a box or at/below the floor: then
+    /// nothing is seen.
+    fn enclosed(&self, boxes: &[SceneBox]) -> bool {
+        self.eye.z <= 0.0
+            || boxes.iter().any(|b| {
+                box_frame(b).is_some_and(|(r, t, h)| {
+                    let o = r.transpose() * (self.eye - t);
+                    (0..3).all(|k| o[k].abs() <= h[k])
+                })
+            })
+    }
+
+    /// Exact depths of the nearest surfaces (m) of the image rows
+    /// `v_start..v_start + depth.len() / width` into `depth` (`+inf` where
+    /// nothing is hit) and their mask ids. With `gc2` (the squared cosine of
+    /// the grazing limit) set, a pixel whose surface is seen at an incidence
+    /// angle beyond the limit is stored with a negative sign. The eye must
+    /// not be enclosed (see [`Self::enclosed`]).
+    fn raster_band(
         &self,
         boxes: &[SceneBox],
-        grazing_cos: Option<f64>,
+        gc2: Option<f64>,
+        v_start: usize,
         depth: &mut [f32],
         mask: &mut [u16],
-    ) -> Result<(), Blind> {
+    ) {
         let Intrinsics {
             width,
-            height,
             fx,
             fy,
             cx,
             cy,
+            ..
         } = self.intr;
-        let gc2 = grazing_cos.map(|c| c * c);
+        let v_end = v_start + depth.len() / width;
         // Squared length of the camera ray (z = 1) of pixel (u, v).
         let ray_len2 = |u: f64, v: f64| {
             let x = (u - cx) / fx;
             let y = (v - cy) / fy;
             x * x + y * y + 1.0
         };
-        // Floor: the solid half-space z <= 0.
+        // Floor: the plane z = 0 seen from above. The world ray's z
+        // component is r2 . ((u - cx)/fx, (v - cy)/fy, 1); the approach speed
+        // to the floor is its negative, the depth eye_z / speed.
         let ez = self.eye.z;
-        if ez <= 0.0 {
-            return Err(Blind::Enclosed);
-        }
-        // World ray z component: r2 . ((u - cx)/fx, (v - cy)/fy, 1); the
-        // approach speed to the floor is its negative.
         let r2 = self.rot.row(2);
         let fd = Affine {
             c: -(r2[2] - r2[0] * cx / fx - r2[1] * cy / fy),
             cu: -r2[0] / fx,
             cv: -r2[1] / fy,
         };
-        for v in 0..height {
+        mask.fill(MASK_NONE);
+        for v in v_start..v_end {
             let vf = v as f64;
             let base = fd.row(vf);
-            let row = &mut depth[v * width..(v + 1) * width];
-            let mrow = &mut mask[v * width..(v + 1) * width];
-            for (u, (z, m)) in row.iter_mut().zip(mrow.iter_mut()).enumerate() {
-                let dd = base + fd.cu * u as f64;
-                *m = MASK_NONE;
-                *z = if dd > 0.0 {
-                    let t = (ez / dd) as f32;
-                    match gc2 {
-                        Some(c2) if dd * dd < c2 * ray_len2(u as f64, vf) => -t,
-                        _ => t,
+            let row = &mut depth[(v - v_start) * width..(v - v_start + 1) * width];
+            match gc2 {
+                None => {
+                    for (u, z) in row.iter_mut().enumerate() {
+                        let dd = base + fd.cu * u as f64;
+                        *z = if dd > 0.0 {
+                            (ez / dd) as f32
+                        } else {
+                            f32::INFINITY
+                        };
                     }
-                } else {
-                    f32::INFINITY
-                };
-            }
-        }
-        // Boxes.
-        for b in boxes {
-            let Some(rb) = box_frame(b) else { continue };
-            let (rb_m, tb, h) = rb;
-            let rbt = rb_m.transpose();
-            let o = rbt * (self.eye - tb);
-            if (0..3).all(|k| o[k].abs() <= h[k]) {
-                return Err(Blind::Enclosed);
-            }
-            // Box-local ray direction d(u, v) = c0 u + c1 v + c2.
-            let m = rbt * self.rot;
-            let c0 = m.column(0) / fx;
-            let c1 = m.column(1) / fy;
-            let c2 = m.column(2) - c0 * cx - c1 * cy;
-            let dl = |k: usize| Affine {
-                c: c2[k],
-                cu: c0[k],
-                cv: c1[k],
-            };
-            for k in 0..3 {
-                for s in [1.0f64, -1.0] {
-                    let g = s * o[k] - h[k];
-                    if g <= 0.0 {
-                        continue;
+                }
+                Some(c2) => {
+                    for (u, z) in row.iter_mut().enumerate() {
+                        let dd = base + fd.cu * u as f64;
+                        *z = if dd > 0.0 {
+                            let t = (ez / dd) as f32;
+                            if dd * dd < c2 * ray_len2(u as f64, vf) {
+                                -t
+                            } else {
+                                t
+                            }
+                        } else {
+                            f32::INFINITY
+                        };
                     }
-                    let (a, bb) = ((k + 1) % 3, (k + 2) % 3);
-                    let dk = dl(k);
-                    let d = Affine {
-                        c: -s * dk.c,
-                        cu: -s * dk.cu,
-                        cv: -s * dk.cv,
-                    };
-                    let e = |j: usize| {
-                        let dj = dl(j);
-                        Affine {
-                            c: o[j] * d.c + g * dj.c,
-                            cu: o[j] * d.cu + g * dj.cu,
-                            cv: o[j] * d.cv + g * dj.cv,
-                        }
-                    };
-                    // Face corners in the box frame -> pixel rectangle.
-                    let mut corner = Vector3::zeros();
-                    corner[k] = s * h[k];
-                    let rect = self.face_rect(&rb_m, &tb, corner, a, bb, h);
-                    let Some((u0, u1, v0, v1)) = rect else {
-                        continue;
-                    };
-                    let face = Face {
-                        d,
-                        ea: e(a),
-                        eb: e(bb),
-                        ha: h[a],
-                        hb: h[bb],
-                        g,
-                        u0,
-                        u1,
-                        v0,
-                        v1,
-                        mask: b.mask_id,
-                    };
-                    raster_face(&face, width, gc2, &ray_len2, depth, mask);
                 }
             }
         }
-        Ok(())
+        // Boxes, in list order (ties keep the earlier surface).
+        for b in boxes {
+            for face in self.box_faces(b).into_iter().flatten() {
+                let v0 = face.v0.max(v_start);
+                let v1 = face.v1.min(v_end - 1);
+                if v0 <= v1 {
+                    raster_face(&face, width, v_start, v0, v1, gc2, &ray_len2, depth, mask);
+                }
+            }
+        }
+    }
+
+    /// The faces of a box that face the eye (at most one per axis), prepared
+    /// for rasterization; `None` for hidden or off-image faces and for
+    /// boxes that are not drawable.
+    fn box_faces(&self, b: &SceneBox) -> [Option<Face>; 3] {
+        let mut faces = [None, None, None];
+        let Some((rb, tb, h)) = box_frame(b) else {
+            return faces;
+        };
+        let Intrinsics { fx, fy, cx, cy, .. } = self.intr;
+        let rbt = rb.transpose();
+        let o = rbt * (self.eye - tb);
+        // Box-local ray direction d(u, v) = c0 u + c1 v + c2.
+        let m = rbt * self.rot;
+        let c0 = m.column(0) / fx;
+        let c1 = m.column(1) / fy;
+        let c2 = m.column(2) - c0 * cx - c1 * cy;
+        let dl = |k: usize| Affine {
+            c: c2[k],
+            cu: c0[k],
+            cv: c1[k],
+        };
+        for (k, slot) in faces.iter_mut().enumerate() {
+            // The face on the eye's side of the slab along axis k, if the
+            // eye is outside that slab.
+            let s = if o[k] > 0.0 { 1.0 } else { -1.0 };
+            let g = s * o[k] - h[k];
+            if g <= 0.0 {
+                continue;
+            }
+            let (a, bb) = ((k + 1) % 3, (k + 2) % 3);
+            let dk = dl(k);
+            let d = Affine {
+                c: -s * dk.c,
+                cu: -s * dk.cu,
+                cv: -s * dk.cv,
+            };
+            let e = |j: usize| {
+                let dj = dl(j);
+                Affine {
+                    c: o[j] * d.c + g * dj.c,
+                    cu: o[j] * d.cu + g * dj.cu,
+                    cv: o[j] * d.cv + g * dj.cv,
+                }
+            };
+            let mut corner = Vector3::zeros();
+            corner[k] = s * h[k];
+            let Some((u0, u1, v0, v1)) = self.face_rect(&rb, &tb, corner, a, bb, h) else {
+                continue;
+            };
+            *slot = Some(Face {
+                d,
+                ea: e(a),
+                eb: e(bb),
+                ha: h[a],
+                hb: h[bb],
+                g,
+                u0,
+                u1,
+                v0,
+                v1,
+                mask: b.mask_id,
+            });
+        }
+        faces
     }
 
     /// The inclusive pixel rectangle that contains every pixel whose ray can
@@ -676,20 +764,25 @@ pub(crate) fn box_frame(b: &SceneBox) -> Option<(Matrix3<f64>, Vector3<f64>, Vec
     ok.then(|| (*b.pose.rotation.to_rotation_matrix().matrix(), t, h))
 }
 
-/// Rasterize one prepared face into the z-buffer.
+/// Rasterize one prepared face into the z-buffer of a band starting at row
+/// `v_start`, over the face's rows `v0..=v1` (inside the band).
 #[inline]
+#[allow(clippy::too_many_arguments)]
 fn raster_face(
     f: &Face,
     width: usize,
+    v_start: usize,
+    v0: usize,
+    v1: usize,
     gc2: Option<f64>,
     ray_len2: &impl Fn(f64, f64) -> f64,
     depth: &mut [f32],
     mask: &mut [u16],
 ) {
-    for v in f.v0..=f.v1 {
+    for v in v0..=v1 {
         let vf = v as f64;
         let (d0, a0, b0) = (f.d.row(vf), f.ea.row(vf), f.eb.row(vf));
-        let off = v * width;
+        let off = (v - v_start) * width;
         for u in f.u0..=f.u1 {
             let uf = u as f64;
             let d = d0 + f.d.cu * uf;
