@@ -23,7 +23,8 @@
 //!   orientations the one with the fewest cells (smallest footprint area,
 //!   hence the smallest hull) wins; ties go to the smaller perimeter, then
 //!   to the orientation with the larger full-layer capacity, then to
-//!   orientation 0. A full bin is the full `nx × ny` grid.
+//!   orientation 0, then to the smaller `gx`. A full bin is the full
+//!   `nx × ny` grid.
 //! * **Placement.** The grid is centred in the bin, layer `k` has its centre
 //!   at height `(k + ½) height` above the floor.
 //! * **Slot order** (what "the next available target pose" means, Sec. IV-A):
