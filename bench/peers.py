@@ -43,6 +43,10 @@ Scene fidelity, per engine (also written to the JSON under "settings"):
   lock-step with a barrier per tick; it only scales where the engine
   releases the GIL while stepping. B.2process_world_steps_per_s is the same
   with 2 processes (8 worlds each, not lock-stepped across processes).
+  For MuJoCo, B.rollout_{1,2}thread_world_steps_per_s use its own C++
+  threaded batch stepper (mujoco.rollout), the fastest way it offers.
+* Ratio table (--ours): for C, our depth fps is divided by the peer's
+  fastest depth method at that resolution.
 """
 
 from __future__ import annotations
@@ -405,6 +409,28 @@ class MujocoScene:
     def depth_methods(self):
         return {"mj_multiray": self.depth_rays}
 
+    def native_batch(self, n_worlds: int, steps: int) -> dict:
+        """B with MuJoCo's own threaded batch stepper (mujoco.rollout): each
+        world runs `steps` steps on a C++ thread pool with 1 and 2 threads
+        (no per-tick lock-step, no Python in the loop)."""
+        from mujoco import rollout
+
+        mj = self.mj
+        spec = mj.mjtState.mjSTATE_FULLPHYSICS
+        st = np.zeros(mj.mj_stateSize(self.m, spec))
+        mj.mj_getState(self.m, self.d, st, spec)
+        init = np.tile(st, (n_worlds, 1))
+        out = {}
+        for nthread in (1, 2):
+            datas = [mj.MjData(self.m) for _ in range(nthread)]
+            rollout.rollout(self.m, datas, init, nstep=10)  # warm-up
+            t0 = time.perf_counter()
+            rollout.rollout(self.m, datas, init, nstep=steps)
+            out[f"B.rollout_{nthread}thread_world_steps_per_s"] = (
+                n_worlds * steps / (time.perf_counter() - t0)
+            )
+        return out
+
     def depth_rays(self, w, h, _cache={}):
         key = (w, h)
         if key not in _cache:
@@ -550,11 +576,16 @@ def fig_b(cls, steps) -> dict:
     for p in ps:
         p.join()
     proc = 16 * steps / max(times)
-    return {
+    out = {
         "B.1thread_world_steps_per_s": one,
         "B.2thread_world_steps_per_s": two,
         "B.2process_world_steps_per_s": proc,
     }
+    if hasattr(cls, "native_batch"):
+        sc = cls()
+        out.update(sc.native_batch(16, steps))
+        sc.close()
+    return out
 
 
 def fig_c(cls, reps, resolutions) -> dict:
@@ -576,7 +607,23 @@ def fig_c(cls, reps, resolutions) -> dict:
     return out
 
 
-def fig_d(cls) -> dict:
+def fig_d(cls, reps: int) -> dict:
+    """D, repeated `reps` times from a fresh scene: median/min/max steps
+    per second of the timed push; the displacement of the first run (the
+    engines are deterministic, so every run gives the same)."""
+    runs = [push_once(cls) for _ in range(reps)]
+    sps = [r["D.steps_per_s"] for r in runs]
+    out = dict(runs[0])
+    out["D.steps_per_s"] = statistics.median(sps)
+    out["D.steps_per_s_min"] = min(sps)
+    out["D.steps_per_s_max"] = max(sps)
+    out["D.displacement_spread_m"] = max(r["D.displacement_m"] for r in runs) - min(
+        r["D.displacement_m"] for r in runs
+    )
+    return out
+
+
+def push_once(cls) -> dict:
     sc = cls()
     path = carry_path(EXTRA, [(0, 0, 0.16), (0.30, 0, 0.16), (0.30, 0, 0.016)], 0.2)
     for p in path:
@@ -616,7 +663,7 @@ def run_engine(name: str, quick: bool) -> dict:
     res.update(fig_a(cls, 1 if quick else 5))
     res.update(fig_b(cls, 60 if quick else 480))
     res.update(fig_c(cls, 3 if quick else 10, RESOLUTIONS[:2] if quick else RESOLUTIONS))
-    res.update(fig_d(cls))
+    res.update(fig_d(cls, 1 if quick else 5))
     return res
 
 
