@@ -600,10 +600,13 @@ impl Default for MetricsParams {
 pub struct EpisodeMetrics {
     /// [`volumetric_error_pct`] of the sensed cloud (%).
     pub volumetric_error_pct: f64,
-    /// Mean [`adi_m`] of the assigned slot-object pairs (mm); `None` when no
-    /// slot has an object.
+    /// Mean [`adi_m`] of the placements (mm): over the slots whose assigned
+    /// object ended inside the goal bin; `None` when there is none. (An
+    /// object left in the source bin is a failed transfer, not a placement
+    /// error of half a metre.)
     pub adi_mm_mean: Option<f64>,
-    /// Per slot: [`adi_m`] of its assigned object (mm), `None` if none.
+    /// Per slot: [`adi_m`] of its assigned object (mm), wherever that
+    /// object is; `None` if the slot has none.
     pub adi_mm_per_slot: Vec<Option<f64>>,
     /// Pose recall keyed by threshold in mm (`"5"`, `"10"`, `"20"`).
     pub pose_recall: BTreeMap<String, f64>,
@@ -646,7 +649,13 @@ impl EpisodeMetrics {
         let recall = recall_from(&matches, &thr);
         let ts = transfer_success(target, objects, params.eps_m)?;
         let adi_mm: Vec<Option<f64>> = matches.iter().map(|m| m.map(|m| m.adi_m * 1e3)).collect();
-        let got: Vec<f64> = adi_mm.iter().flatten().copied().collect();
+        // The ADI error of the placements: slots whose object was transferred.
+        let got: Vec<f64> = matches
+            .iter()
+            .flatten()
+            .filter(|m| ts.per_object[m.object])
+            .map(|m| m.adi_m * 1e3)
+            .collect();
         Ok(Self {
             volumetric_error_pct: vol,
             adi_mm_mean: (!got.is_empty()).then(|| got.iter().sum::<f64>() / got.len() as f64),

@@ -142,6 +142,17 @@ fn object_left_outside_the_goal_bin() {
         .unwrap();
     assert_eq!(m.objects_transferred, 7);
     assert_eq!(m.pose_recall["20"], 7.0 / 9.0);
+    // The mean ADI is over the 7 placements (all exact), not over the two
+    // objects that never arrived; those still appear per slot.
+    assert!(m.adi_mm_mean.unwrap() < 1e-9);
+    let far: Vec<f64> = m
+        .adi_mm_per_slot
+        .iter()
+        .flatten()
+        .copied()
+        .filter(|&d| d > 1.0)
+        .collect();
+    assert_eq!(far.len(), 2);
     // Fewer objects than slots: the missing slots have no match.
     let few = &objs[..4];
     let a = assign_slots(&t, few);
