@@ -32,7 +32,8 @@ Scene fidelity, per engine (also written to the JSON under "settings"):
 * Solvers at their defaults: Bullet sequential impulse (the parameters
   pybullet reports are written out); MuJoCo Newton, 100 iterations, Euler
   integrator, pyramidal cones. Sleeping off: Bullet's deactivation is
-  disabled on every body; MuJoCo does not sleep.
+  disabled on every body (A is also run with Bullet's sleeping on, as
+  A.sleeping_on_steps_per_s); MuJoCo does not sleep.
 * Depth (C): PyBullet getCameraImage with ER_TINY_RENDERER (the CPU
   renderer; segmentation off), the OpenGL depth buffer linearised to
   metric depth; PyBullet rayTestBatch (single thread, batches of at most
@@ -175,11 +176,13 @@ def carry_path(start, waypoints, speed_mps: float) -> list:
 
 class BulletScene:
     name = "pybullet"
+    can_sleep = True
 
-    def __init__(self):
+    def __init__(self, sleeping: bool = False):
         import pybullet as p
 
         self.p = p
+        self.sleeping = sleeping
         self.cid = p.connect(p.DIRECT)
         c = self.cid
         p.resetSimulation(physicsClientId=c)
@@ -215,7 +218,8 @@ class BulletScene:
         p.changeDynamics(
             b, -1, lateralFriction=self.mu, restitution=0.0, linearDamping=0.0,
             angularDamping=0.0, rollingFriction=0.0, spinningFriction=0.0,
-            activationState=p.ACTIVATION_STATE_DISABLE_SLEEPING,
+            activationState=(p.ACTIVATION_STATE_ENABLE_SLEEPING if self.sleeping
+                             else p.ACTIVATION_STATE_DISABLE_SLEEPING),
             physicsClientId=self.cid,
         )
 
@@ -300,9 +304,12 @@ class BulletScene:
 
     @staticmethod
     def version():
+        import importlib.metadata
+
         import pybullet as p
 
-        return {"pybullet_api": p.getAPIVersion()}
+        return {"pybullet": importlib.metadata.version("pybullet"),
+                "pybullet_api": p.getAPIVersion()}
 
     def settings(self):
         mu = math.sqrt(PAIR_FRICTION)
@@ -511,21 +518,27 @@ def fig_s(cls) -> dict:
 
 
 def fig_a(cls, reps) -> dict:
-    def run():
-        sc = cls()
+    """A with sleeping off; for an engine that can sleep (Bullet) also
+    with sleeping on, as A.sleeping_on_steps_per_s."""
+
+    def run(**kw):
+        sc = cls(**kw)
         t0 = time.perf_counter()
         sc.step(2400)
         dt = time.perf_counter() - t0
         sc.close()
         return dt
 
-    ts = [run() for _ in range(reps)]
-    sps = [2400 / t for t in ts]
-    return {
-        "A.steps_per_s": statistics.median(sps),
-        "A.steps_per_s_min": min(sps),
-        "A.steps_per_s_max": max(sps),
-    }
+    out = {}
+    variants = [("A.steps_per_s", {})]
+    if getattr(cls, "can_sleep", False):
+        variants.append(("A.sleeping_on_steps_per_s", {"sleeping": True}))
+    for key, kw in variants:
+        sps = [2400 / run(**kw) for _ in range(reps)]
+        out[key] = statistics.median(sps)
+        out[key + "_min"] = min(sps)
+        out[key + "_max"] = max(sps)
+    return out
 
 
 def _b_worker(cls_name, n_worlds, steps, q):
@@ -686,6 +699,44 @@ def agreement(engines: dict) -> dict:
     return out
 
 
+TABLE_KEYS = (
+    ["S.contact_points", "S.max_penetration_m", "S.max_grid_drift_m", "S.held_sag_m",
+     "A.steps_per_s", "A.sleeping_on_steps_per_s",
+     "B.1thread_world_steps_per_s", "B.2thread_world_steps_per_s",
+     "B.2process_world_steps_per_s", "B.rollout_1thread_world_steps_per_s",
+     "B.rollout_2thread_world_steps_per_s"]
+    + [f"C.{w}x{h}.{m}_fps" for w, h in RESOLUTIONS
+       for m in ("tinyrenderer", "raytestbatch", "mj_multiray")]
+    + ["D.steps_per_s", "D.displacement_m"]
+)
+
+
+def peers_table(result: dict) -> str:
+    """Markdown table of a peers.py JSON: median (min-max) per engine."""
+    engines = [e for e, r in result["engines"].items() if "error" not in r]
+
+    def fmt(v):
+        if v is None:
+            return "n/a"
+        if isinstance(v, float):
+            return f"{v:.0f}" if abs(v) >= 100 else f"{v:.3g}"
+        return str(v)
+
+    head = " | ".join(f"{e} {result['engines'][e]['version'].get(e, '')}" for e in engines)
+    lines = [f"| key | {head} |", "|---|" + "---|" * len(engines)]
+    for k in TABLE_KEYS:
+        row = []
+        for e in engines:
+            r = result["engines"][e]
+            cell = fmt(r.get(k))
+            if k + "_min" in r and r[k + "_min"] != r[k + "_max"]:
+                cell += f" ({fmt(r[k + '_min'])}-{fmt(r[k + '_max'])})"
+            row.append(cell)
+        if any(c != "n/a" for c in row):
+            lines.append(f"| `{k}` | " + " | ".join(row) + " |")
+    return "\n".join(lines)
+
+
 def flatten(d: dict, prefix: str = "") -> dict:
     """{"A": {"steps_per_s": 1}} -> {"A.steps_per_s": 1}; flat keys stay."""
     out = {}
@@ -734,7 +785,13 @@ def main(argv=None) -> int:
     ap.add_argument("--engines", default="pybullet,mujoco")
     ap.add_argument("--json", help="write the JSON here (default: stdout)")
     ap.add_argument("--ours", help="JSON of our figures: print a ratio table")
+    ap.add_argument("--table", metavar="PEERS_JSON",
+                    help="print the markdown table of an earlier run and exit")
     a = ap.parse_args(argv)
+    if a.table:
+        with open(a.table) as f:
+            print(peers_table(json.load(f)))
+        return 0
     out = {
         "scene": "soap-bin",
         "date_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
