@@ -18,6 +18,7 @@ pub mod config;
 pub mod error;
 pub mod geom;
 pub mod metrics;
+pub mod record;
 pub mod scenario;
 pub mod tool;
 pub mod world;
