@@ -14,6 +14,7 @@ import json
 import os
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +36,7 @@ except ImportError:  # the source tree, before the bindings are built
         "tightpack_datasets", ROOT / "python" / "tightpack" / "datasets.py"
     )
     datasets = importlib.util.module_from_spec(_spec)
+    sys.modules["tightpack_datasets"] = datasets  # dataclasses look the module up
     _spec.loader.exec_module(datasets)
 
 
@@ -90,7 +92,7 @@ def test_plain_mcap_reader_decodes_every_channel(demo):
     """The stock ``mcap`` reader + ``mcap-protobuf-support`` read the file (index and all)."""
     path, exp = demo
     with open(path, "rb") as f:
-        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        reader = make_reader(f, decoder_factories=[DecoderFactory(), datasets.JsonDecoderFactory()])
         summary = reader.get_summary()
         assert summary is not None and summary.statistics.message_count == exp["messages"]
         assert len(summary.chunk_indexes) > 0
@@ -100,6 +102,8 @@ def test_plain_mcap_reader_decodes_every_channel(demo):
             if channel.message_encoding == "protobuf":
                 assert schema.name.startswith("foxglove.")
                 assert type(decoded).DESCRIPTOR.full_name == schema.name
+            else:
+                assert channel.message_encoding == "json" and isinstance(decoded, dict)
         assert set(counts) == EXPECTED_TOPICS
         n = len(exp["steps"])
         assert counts["/camera/goal/depth"] == n and counts["/tf"] == 3 * n
@@ -223,7 +227,7 @@ def test_crashed_recording_reads_to_the_last_message(demo_crash):
     assert rec.meta["seed"] == "42"
     assert len(rec.topic("/action")) == len(exp["steps"]) == 7
     assert rec.topic("/metrics")[0].value == exp["metrics"]
-    # The stock reader also gets every message (it falls back to a linear scan).
+    # The dataset loader works on the crashed file too.
     ep = datasets.load_episode(path)
     assert ep.action.shape == (7, 3) and ep.done[-1]
 

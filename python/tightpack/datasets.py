@@ -18,19 +18,42 @@ from __future__ import annotations
 
 import json
 import os
+import struct
 from dataclasses import dataclass, field
 from typing import Any, Dict, Iterable, Iterator, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 from mcap import records as mcap_records
+from mcap.decoder import DecoderFactory as _McapDecoderFactory
 from mcap.exceptions import McapError
 from mcap.stream_reader import StreamReader
 from mcap_protobuf.decoder import DecoderFactory
 
 PathLike = Union[str, "os.PathLike[str]"]
 
+try:
+    from zstandard import ZstdError as _ZstdError
+except ImportError:  # zstandard is a dependency of mcap; keep the name defined
+    _ZstdError = RuntimeError
+
+#: What the stream reader raises at the first incomplete or damaged record.
+_TRUNCATION_ERRORS = (McapError, EOFError, ValueError, OSError, struct.error, RuntimeError, _ZstdError)
+
 #: Name of the metadata record written by the recorder.
 METADATA_NAME = "tightpack"
+
+
+class JsonDecoderFactory(_McapDecoderFactory):
+    """An ``mcap`` decoder factory for the ``json`` message encoding (the ``tightpack.*`` channels).
+
+    Use with the stock reader: ``make_reader(f, decoder_factories=[mcap_protobuf.decoder.DecoderFactory(),
+    JsonDecoderFactory()])``.
+    """
+
+    def decoder_for(self, message_encoding: str, schema: Optional[mcap_records.Schema]):
+        if message_encoding != "json":
+            return None
+        return lambda data: json.loads(data)
 
 
 @dataclass
@@ -105,7 +128,7 @@ def read_recording(path: PathLike, topics: Optional[Iterable[str]] = None) -> Re
                 r = next(records)
             except StopIteration:
                 break
-            except (McapError, EOFError, ValueError, OSError, ImportError, RuntimeError) as e:
+            except _TRUNCATION_ERRORS as e:
                 # The stream reader raises on the first incomplete or damaged
                 # record of a crashed file (EndOfFile, struct errors, zstd
                 # frame errors); everything before it is kept.
