@@ -17,7 +17,7 @@
 //! the object dimensions and the target arrangement ([`PackingTask`]).
 
 use crate::cell::{CameraId, Capture, Cell, CellError, Waypoint};
-use crate::correction::{self, CorrectionParams};
+use crate::correction::{CorrectionDecision, CorrectionParams, FineCorrection, SlotGoal};
 use crate::noise::{NoiseLevel, NoiseModel};
 use crate::perception::pick_point::select_pick_point_unaware;
 use crate::perception::pose::PoseParams;
@@ -25,7 +25,7 @@ use crate::perception::{estimate_cuboid_pose, select_pick_point, FaceUp, Organiz
 use crate::pick::{at_height, estimate_held, pick_at, segments_of, tool_at, tool_for_object, yaw_of, MotionParams};
 use crate::push::{self, PushParams};
 use crate::topple::{plan_topple, ToppleFailure, ToppleParams};
-use nalgebra::{Point3, Translation3, Vector3};
+use nalgebra::{Point3, Translation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::str::FromStr;
@@ -127,6 +127,8 @@ pub enum FailureReason {
     Cell(String),
     /// The step budget of the run was exhausted.
     StepBudget,
+    /// A fine-correction round hit its tick timeout.
+    CorrectionTimeout,
 }
 
 impl FailureReason {
@@ -146,6 +148,7 @@ impl FailureReason {
             Self::MotionTimeout => "motion_timeout".into(),
             Self::Cell(_) => "cell_error".into(),
             Self::StepBudget => "step_budget".into(),
+            Self::CorrectionTimeout => "correction_timeout".into(),
         }
     }
 }
@@ -378,8 +381,9 @@ pub struct PipelineParams {
     pub push: PushParams,
     /// FINECORRECTION.
     pub correction: CorrectionParams,
-    /// Fine corrections per placed object (Sec. VI-E: 4).
-    pub max_corrections_per_object: usize,
+    /// Tick timeout of one fine-correction round, as simulated/robot
+    /// seconds (converted with the cell's tick). Default 120.
+    pub correction_timeout_s: f64,
     /// Tilt of the target-face axis from vertical still accepted as a valid
     /// face (rad). Default: the cup's alignment tolerance.
     pub valid_face_tilt_rad: Option<f64>,
@@ -403,8 +407,11 @@ impl PipelineParams {
             pose: PoseParams::default(),
             topple: ToppleParams::default(),
             push: PushParams::paper(height, noise_m),
-            correction: CorrectionParams::default(),
-            max_corrections_per_object: 4,
+            correction: CorrectionParams {
+                cup_radius_m: task.cup_radius_m,
+                ..CorrectionParams::default()
+            },
+            correction_timeout_s: 120.0,
             valid_face_tilt_rad: None,
             min_segment_pixels: 200,
             settle_s: 0.4,
@@ -420,6 +427,7 @@ pub struct ScriptedPipeline {
     noise: NoiseModel,
     stats: PolicyStats,
     filled: Vec<bool>,
+    correction: Option<FineCorrection>,
 }
 
 impl ScriptedPipeline {
@@ -433,6 +441,7 @@ impl ScriptedPipeline {
             noise: NoiseModel::new(noise, 0),
             stats: PolicyStats::default(),
             filled: Vec::new(),
+            correction: None,
         }
     }
 
@@ -757,34 +766,61 @@ impl ScriptedPipeline {
         Ok(StepOutcome::Transferred { slot: slot_i })
     }
 
-    /// FINECORRECTION (Alg. 4) over the filled slots, at most
-    /// `max_corrections_per_object` actions for this placement.
+    /// FINECORRECTION (Alg. 4) after a placement: snapshot, act, repeat
+    /// until the cloud agrees with the target (NoError), the per-object
+    /// budget (4, Sec. VI-E) is spent, or the tick timeout passes. Actions are
+    /// executed per the correction module's contract: a tilt is a side push
+    /// with suction off; a pull is a suction drag with a yaw turn.
     fn fine_correct(&mut self, cell: &mut dyn Cell, task: &PackingTask) -> Result<(), FailureReason> {
         let m = self.params.motion;
-        let mut placed = task.target.clone();
-        placed.slots = task
+        let goals: Vec<SlotGoal> = task
             .target
             .slots
             .iter()
-            .zip(&self.filled)
-            .filter(|(_, f)| **f)
-            .map(|(s, _)| s.clone())
+            .map(|s| SlotGoal {
+                pose: s.pose,
+                size_m: s.size_m,
+            })
             .collect();
         let transit = task.transit_z_m();
-        for _ in 0..self.params.max_corrections_per_object {
-            self.go_home(cell, task)?;
-            let cap = cell.capture(CameraId::Goal)?;
-            let Some(action) = correction::fine_correction_step(&cap.cloud, &placed, &self.params.correction) else {
+        let deadline = cell.elapsed_ticks() + (self.params.correction_timeout_s / cell.tick_s()).ceil() as u64;
+        let fc = self
+            .correction
+            .get_or_insert_with(|| FineCorrection::new(self.params.correction.clone(), goals.len()));
+        loop {
+            if cell.elapsed_ticks() >= deadline {
+                self.stats.count(&FailureReason::CorrectionTimeout);
                 break;
+            }
+            // snapshot without the arm in view
+            let cur = cell.tool_pose();
+            let z = transit.max(cur.translation.z);
+            let home_high = at_height(&task.home, z);
+            cell.move_through(&[
+                Waypoint::new(at_height(&cur, z), m.approach_speed_mps.max(0.1)),
+                Waypoint::new(home_high, m.transit_speed_mps),
+            ])?;
+            let cap = cell.capture(CameraId::Goal)?;
+            let action = match fc.next_action_goals(&cap.cloud, &goals, &task.target.bin_pose) {
+                CorrectionDecision::Act(a) => a,
+                CorrectionDecision::Done => break,
+                CorrectionDecision::BudgetExhausted => break,
             };
             let start = tool_at(&Point3::from(action.start.translation.vector), yaw_of(&action.start));
-            let end = Pose::from_parts(Translation3::from(start.translation.vector + action.push_m), start.rotation);
+            let end_rot = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw_of(&start) + action.yaw_rad);
+            let end = Pose::from_parts(Translation3::from(start.translation.vector + action.push_m), end_rot);
             cell.move_through(&[
                 Waypoint::new(at_height(&start, transit), m.transit_speed_mps),
                 Waypoint::new(start, m.approach_speed_mps),
-                Waypoint::new(end, m.push_speed_mps),
-                Waypoint::new(at_height(&end, transit), m.approach_speed_mps),
             ])?;
+            if action.suction {
+                cell.suction(true)?;
+            }
+            cell.move_through(&[Waypoint::new(end, m.push_speed_mps)])?;
+            if action.suction {
+                cell.suction(false)?;
+            }
+            cell.move_through(&[Waypoint::new(at_height(&end, transit), m.approach_speed_mps)])?;
             cell.hold(self.params.settle_s)?;
             self.stats.corrections += 1;
         }
@@ -801,6 +837,7 @@ impl PackingPolicy for ScriptedPipeline {
         self.stats = PolicyStats::default();
         self.filled = vec![false; task.target.slots.len()];
         self.noise = NoiseModel::new(self.noise_level, seed);
+        self.correction = None;
     }
 
     fn step(&mut self, cell: &mut dyn Cell, task: &PackingTask) -> StepOutcome {

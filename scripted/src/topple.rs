@@ -53,8 +53,10 @@ pub struct ToppleParams {
     pub margin_m: f64,
     /// Step of the candidate positions (m). Default 0.01.
     pub search_step_m: f64,
-    /// Gap left between the object's bottom and the plane when lowering (m).
-    /// Default 0.002.
+    /// Height of the object's bottom above the plane when lowered (m);
+    /// negative presses the bottom onto the plane, the cup's compliance
+    /// absorbing it, so that the bottom edge grips and becomes the pivot.
+    /// Default -0.003.
     pub touch_gap_m: f64,
 }
 
@@ -66,7 +68,7 @@ impl Default for ToppleParams {
             flatness_m: 0.004,
             margin_m: 0.01,
             search_step_m: 0.01,
-            touch_gap_m: 0.002,
+            touch_gap_m: -0.003,
         }
     }
 }
@@ -270,7 +272,7 @@ pub fn plan_topple(
                 let dist = ((c[0] - cur.x).powi(2) + (c[1] - cur.y).powi(2)).sqrt();
                 let score = hi * 10.0 + dist;
                 if best.is_none_or(|b| score < b.0) {
-                    best = Some((score, c, sign, hi));
+                    best = Some((score, c, sign, 0.5 * (lo + hi)));
                 }
             }
         }
@@ -368,8 +370,11 @@ mod tests {
         assert!(plan.plane_z_m.abs() < 1e-9, "plane z {}", plan.plane_z_m);
         // the footprint avoids the pile (x > 0.02)
         assert!(plan.p_plane.translation.x < 0.02);
-        // bottom just above the plane: centre at z/2 + gap
-        assert!((plan.p_plane.translation.z - (0.034 + 0.002)).abs() < 1e-9);
+        // bottom pressed onto the plane: centre at z/2 + gap
+        assert!(
+            (plan.p_plane.translation.z - (0.034 + ToppleParams::default().touch_gap_m)).abs()
+                < 1e-9
+        );
         // the toppling direction is along the object's z axis (36 mm), horizontal
         assert!(plan.direction.z.abs() < 1e-12 && plan.direction.y.abs() > 0.999);
         let off = get_offset(0.036, 0.068, ToppleParams::default().eps_m);
