@@ -129,6 +129,14 @@ pub enum FailureReason {
     StepBudget,
     /// A fine-correction round hit its tick timeout.
     CorrectionTimeout,
+    /// The held object was knocked off the cup while being lowered or
+    /// pushed in the goal bin (counted as placed there).
+    KnockedOffInGoal,
+    /// No visible object offers a top-down pickable face (e.g. leaning on a
+    /// wall); it was nudged towards the bin centre.
+    Nudged,
+    /// A failed cup topple was followed by a rigid side-push topple.
+    PushToppled,
 }
 
 impl FailureReason {
@@ -149,6 +157,9 @@ impl FailureReason {
             Self::Cell(_) => "cell_error".into(),
             Self::StepBudget => "step_budget".into(),
             Self::CorrectionTimeout => "correction_timeout".into(),
+            Self::KnockedOffInGoal => "knocked_off_in_goal".into(),
+            Self::Nudged => "nudged".into(),
+            Self::PushToppled => "push_toppled".into(),
         }
     }
 }
@@ -428,6 +439,7 @@ pub struct ScriptedPipeline {
     stats: PolicyStats,
     filled: Vec<bool>,
     correction: Option<FineCorrection>,
+    topple_history: Vec<Vector3<f64>>,
 }
 
 impl ScriptedPipeline {
@@ -442,6 +454,7 @@ impl ScriptedPipeline {
             stats: PolicyStats::default(),
             filled: Vec::new(),
             correction: None,
+            topple_history: Vec::new(),
         }
     }
 
@@ -510,7 +523,9 @@ impl ScriptedPipeline {
                     return self.place_v5(cell, task);
                 }
             }
-            return Err(FailureReason::NoPickPoint);
+            // nothing graspable: press the highest object flatter
+            self.nudge(cell, task, &oc, &segs[0])?;
+            return Ok(StepOutcome::Progress(Some(FailureReason::Nudged)));
         }
         // Sec. IV-A: descending mean height; first object with a valid top
         // face; else (toppling versions) the highest object.
@@ -535,18 +550,31 @@ impl ScriptedPipeline {
         }
         let candidates: Vec<_> = if !valid.is_empty() {
             valid
-        } else if self.version.toppling() {
-            any
-        } else if any.is_empty() {
-            return Err(FailureReason::PoseEstimationFailed);
-        } else {
+        } else if !self.version.toppling() {
             // V4: nothing shows a permitted picking surface: declare failure
             return Ok(StepOutcome::Failed(FailureReason::NoValidFace));
+        } else if any.is_empty() {
+            // no top-down pickable face at all (objects leaning on a wall or
+            // on each other): press the highest point down so it lies flatter
+            self.nudge(cell, task, &oc, &segs[0])?;
+            return Ok(StepOutcome::Progress(Some(FailureReason::Nudged)));
+        } else {
+            // topple candidates, those already toppled in vain last (by
+            // position: a failed topple leaves the object where it was)
+            let mut any = any;
+            // stable: keeps the height order among equally tried ones
+            any.sort_by_key(|e| self.tried_topples(e));
+            any
         };
-        if candidates.is_empty() {
-            return Err(FailureReason::PoseEstimationFailed);
-        }
+        let n_valid = candidates.iter().filter(|e| e.face_up == target_face).count();
         for est in &candidates {
+            if n_valid == 0 && self.tried_topples(est) >= 1 {
+                // a cup topple of this object already failed: tip it with a
+                // rigid side push instead
+                if self.push_topple(cell, task, &cap, est)? {
+                    return Ok(StepOutcome::Progress(Some(FailureReason::PushToppled)));
+                }
+            }
             let Ok(pick) = select_pick_point(&oc, est, &pp) else { continue };
             // pick yaw: align the tool with the object's long horizontal axis
             // (any yaw works for a cup; this keeps the wrist turn small later)
@@ -604,6 +632,88 @@ impl ScriptedPipeline {
         self.place(cell, task, &tool_from_obj)
     }
 
+    /// How many topples were attempted at this object's position.
+    fn tried_topples(&self, e: &crate::perception::CuboidEstimate) -> usize {
+        let p = e.pose.translation.vector;
+        self.topple_history
+            .iter()
+            .filter(|q| (q.xy() - p.xy()).norm() < 0.04)
+            .count()
+    }
+
+    /// Tip an object onto the target face with a rigid side push at its top
+    /// (suction off): the fallback when the cup topple of Alg. 1 left it
+    /// unchanged. The direction is TOPPLE's (a flat landing area from the
+    /// point cloud); the tool strikes the upper third of the face opposite
+    /// the landing side and moves past the balance point. Returns false when
+    /// no direction has a flat landing area.
+    fn push_topple(&mut self, cell: &mut dyn Cell, task: &PackingTask, cap: &Capture, est: &crate::perception::CuboidEstimate) -> Result<bool, FailureReason> {
+        let m = self.params.motion;
+        let (region, _) = PackingTask::bin_region(&task.init_bin, 0.005);
+        let wall_top = task.init_bin.pose.xyz_m[2] + task.init_bin.wall_height_m;
+        let pts: Vec<Point3<f64>> = cap.cloud.points_m.clone();
+        let fake_tool = tool_at(&est.top_center_m, 0.0);
+        let plan = match plan_topple(&pts, &est.pose, &fake_tool, &task.size_m, task.target_face(), region, wall_top, &self.params.topple) {
+            Ok(p) => p,
+            Err(_) => return Ok(false),
+        };
+        // the object stays where it is: use its own position, TOPPLE's direction
+        let d = plan.direction;
+        let ranks = crate::perception::axis_by_rank(&task.size_m);
+        let (kv, _) = crate::perception::vertical_axis(&est.pose);
+        let kt = ranks[task.target_face().rank()];
+        let s_dim = task.size_m[kt];
+        let z_dim = task.size_m[kv];
+        let tool_half = 0.015 + 0.005;
+        let c = est.pose.translation.vector;
+        let top = est.top_center_m.z;
+        let h = top - z_dim / 3.0;
+        let sv = c - d * (s_dim / 2.0 + tool_half + 0.01);
+        let start = Point3::new(sv.x, sv.y, h);
+        let end = start + d * (tool_half + 0.01 + s_dim);
+        let transit = task.transit_z_m();
+        let a = tool_at(&start, 0.0);
+        let b = tool_at(&end, 0.0);
+        cell.move_through(&[
+            Waypoint::new(at_height(&cell.tool_pose(), transit), m.transit_speed_mps),
+            Waypoint::new(at_height(&a, transit), m.transit_speed_mps),
+            Waypoint::new(a, m.approach_speed_mps),
+            Waypoint::new(b, m.push_speed_mps),
+            Waypoint::new(at_height(&b, transit), m.approach_speed_mps),
+        ])?;
+        cell.hold(self.params.settle_s)?;
+        self.topple_history.push(c);
+        self.stats.topples += 1;
+        Ok(true)
+    }
+
+    /// Press down on the highest point of a segment that offers no
+    /// top-down pickable face (an object leaning on a wall slides down it and
+    /// lies flatter). Not in the paper: its pipeline has no answer for such
+    /// piles; this keeps the run going.
+    fn nudge(&mut self, cell: &mut dyn Cell, task: &PackingTask, oc: &OrganizedCloud, seg: &crate::perception::Segment) -> Result<(), FailureReason> {
+        let m = self.params.motion;
+        let mut top = seg.centroid_m;
+        for q in seg.points(oc) {
+            if q.z > top.z {
+                top = q;
+            }
+        }
+        let floor = task.init_bin.pose.xyz_m[2];
+        let low = (top.z - 0.03).max(floor + task.size_m.min() + 0.005);
+        let transit = task.transit_z_m();
+        let above = tool_at(&Point3::new(top.x, top.y, transit), 0.0);
+        cell.move_through(&[
+            Waypoint::new(at_height(&cell.tool_pose(), transit), m.transit_speed_mps),
+            Waypoint::new(above, m.transit_speed_mps),
+            Waypoint::new(at_height(&above, top.z + 0.01), m.approach_speed_mps),
+            Waypoint::new(at_height(&above, low), m.push_speed_mps),
+            Waypoint::new(above, m.approach_speed_mps),
+        ])?;
+        cell.hold(self.params.settle_s)?;
+        Ok(())
+    }
+
     fn drop_back(&mut self, cell: &mut dyn Cell, task: &PackingTask) -> Result<(), FailureReason> {
         let m = self.params.motion;
         let wall_top = task.init_bin.pose.xyz_m[2] + task.init_bin.wall_height_m;
@@ -647,6 +757,7 @@ impl ScriptedPipeline {
                 return Ok(StepOutcome::Progress(Some(FailureReason::ToppleNoPlane)));
             }
         };
+        self.topple_history.push(plan.p_plane.translation.vector);
         let z = tool.translation.z;
         // Alg. 1: move above p_plane, lower until the bottom touches the
         // plane, apply the offset, release
@@ -677,7 +788,16 @@ impl ScriptedPipeline {
         let goal_bottom = task.goal_bin.pose.xyz_m[2];
         let slot_h = vertical_extent_m(&slot, &task.target.slots[slot_i].size_m);
         let container_h = task.goal_bin.wall_height_m - (slot.translation.z - slot_h / 2.0 - goal_bottom);
-        let mut waypoints = vec![Waypoint::new(at_height(&cur, transit), m.transit_speed_mps)];
+        let (goal_region, _) = PackingTask::bin_region(&task.goal_bin, 0.0);
+        let above_goal = tool_at(
+            &Point3::new(
+                tool_target.translation.x.clamp(goal_region[0], goal_region[2]),
+                tool_target.translation.y.clamp(goal_region[1], goal_region[3]),
+                transit,
+            ),
+            yaw_of(&tool_target),
+        );
+        let mut waypoints = vec![Waypoint::new(above_goal, m.transit_speed_mps)];
         let mut pushed = false;
         if self.version.push_to_place() {
             // snapshot of the goal bin without the arm in view
@@ -716,11 +836,20 @@ impl ScriptedPipeline {
             ),
             tool_target.rotation,
         );
-        waypoints.push(Waypoint::new(final_tool, m.approach_speed_mps));
-        let out = cell.move_through(&waypoints)?;
+        // transit to above the goal bin first: losing the object there is a
+        // lost transfer; losing it while lowering or pushing in the goal bin
+        // means it was knocked off its cup next to its slot (a collision),
+        // and it is counted as placed there (Sec. VI-C, V3)
+        let out = cell.move_through(&waypoints[..1])?;
         if out.lost_object || !cell.vacuum_ok() {
             cell.suction(false)?;
             return Ok(StepOutcome::Progress(Some(FailureReason::LostObject)));
+        }
+        waypoints.remove(0);
+        waypoints.push(Waypoint::new(final_tool, m.approach_speed_mps));
+        let out = cell.move_through(&waypoints)?;
+        if out.lost_object || !cell.vacuum_ok() {
+            self.stats.count(&FailureReason::KnockedOffInGoal);
         }
         cell.suction(false)?;
         cell.hold(self.params.settle_s)?;
@@ -752,11 +881,14 @@ impl ScriptedPipeline {
         let out = cell.move_through(&[
             Waypoint::new(at_height(&cur, transit), m.transit_speed_mps),
             Waypoint::new(above, m.transit_speed_mps),
-            Waypoint::new(drop, m.approach_speed_mps),
         ])?;
         if out.lost_object || !cell.vacuum_ok() {
             cell.suction(false)?;
             return Ok(StepOutcome::Progress(Some(FailureReason::LostObject)));
+        }
+        let out = cell.move_through(&[Waypoint::new(drop, m.approach_speed_mps)])?;
+        if out.lost_object || !cell.vacuum_ok() {
+            self.stats.count(&FailureReason::KnockedOffInGoal);
         }
         cell.suction(false)?;
         cell.hold(self.params.settle_s)?;
@@ -838,6 +970,7 @@ impl PackingPolicy for ScriptedPipeline {
         self.filled = vec![false; task.target.slots.len()];
         self.noise = NoiseModel::new(self.noise_level, seed);
         self.correction = None;
+        self.topple_history.clear();
     }
 
     fn step(&mut self, cell: &mut dyn Cell, task: &PackingTask) -> StepOutcome {
