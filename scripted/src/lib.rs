@@ -9,7 +9,10 @@
 #![warn(missing_docs)]
 
 pub mod cell;
+pub mod correction;
+pub mod noise;
 pub mod perception;
 pub mod pick;
+pub mod push;
 pub mod robot_time;
 pub mod topple;
