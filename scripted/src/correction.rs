@@ -95,6 +95,12 @@ pub struct CorrectionParams {
     pub assoc_radius_m: f64,
     /// Plane-fit residual above which a point is trimmed (m).
     pub plane_trim_m: f64,
+    /// In each planar cell, points lower than the cell's top by more than
+    /// this are hidden surfaces (side faces) and dropped (m).
+    pub top_band_m: f64,
+    /// Segments narrower than this across their narrow axis are edge debris
+    /// (m).
+    pub min_segment_width_m: f64,
     /// Clearance between the tool cup and the object before a side push (m).
     pub push_clearance_m: f64,
     /// Radius of the tool cup (m), for placing side pushes.
@@ -120,7 +126,9 @@ impl Default for CorrectionParams {
             region_margin_m: 0.03,
             min_segment_voxels: 25,
             assoc_radius_m: 0.045,
-            plane_trim_m: 0.002,
+            plane_trim_m: 0.0012,
+            top_band_m: 0.002,
+            min_segment_width_m: 0.01,
             push_clearance_m: 0.004,
             cup_radius_m: 0.01,
             min_yaw_rad: 0.5_f64.to_radians(),
@@ -137,6 +145,7 @@ impl CorrectionParams {
             self.normal_radius_m,
             self.assoc_radius_m,
             self.plane_trim_m,
+            self.top_band_m,
         ];
         let nonneg = [
             self.normal_eps,
@@ -147,6 +156,7 @@ impl CorrectionParams {
             self.push_clearance_m,
             self.cup_radius_m,
             self.min_yaw_rad,
+            self.min_segment_width_m,
         ];
         pos.iter().all(|v| v.is_finite() && *v > 0.0)
             && nonneg.iter().all(|v| v.is_finite() && *v >= 0.0)
@@ -420,9 +430,11 @@ pub fn top_face_segments(
         .iter()
         .any(|&k| k != MASK_NONE && k != MASK_BIN && k != MASK_TOOL);
 
-    // Down-sample: mean point per (voxel, id).
+    // Keep what a camera above sees as the top surface: in each planar cell
+    // only the points within `top_band_m` of the cell's highest point (side
+    // faces lie below the top edge in the same column).
     let s = params.voxel_m;
-    let mut acc: HashMap<(Key, u16), (Vector3<f64>, usize)> = HashMap::new();
+    let mut kept: Vec<(Point3<f64>, u16)> = Vec::new();
     for (i, p) in cloud.points_m.iter().enumerate() {
         if !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()) {
             continue;
@@ -438,7 +450,21 @@ pub fn top_face_segments(
         if b.x < lo.x - m || b.x > hi.x + m || b.y < lo.y - m || b.y > hi.y + m {
             continue;
         }
-        let e = acc.entry((key(p, s), id)).or_insert((Vector3::zeros(), 0));
+        kept.push((*p, id));
+    }
+    let cell2 = |p: &Point3<f64>| ((p.x / s).floor() as i64, (p.y / s).floor() as i64);
+    let mut top: HashMap<(i64, i64), f64> = HashMap::new();
+    for (p, _) in &kept {
+        let e = top.entry(cell2(p)).or_insert(f64::NEG_INFINITY);
+        *e = e.max(p.z);
+    }
+    // Down-sample: mean point per (voxel, id).
+    let mut acc: HashMap<(Key, u16), (Vector3<f64>, usize)> = HashMap::new();
+    for (p, id) in &kept {
+        if p.z < top[&cell2(p)] - params.top_band_m {
+            continue;
+        }
+        let e = acc.entry((key(p, s), *id)).or_insert((Vector3::zeros(), 0));
         e.0 += p.coords;
         e.1 += 1;
     }
@@ -457,7 +483,7 @@ pub fn top_face_segments(
     let grid = Grid::new(pts.iter().map(|(p, _)| *p).collect(), r);
     let mut voxels: Vec<Vox> = Vec::with_capacity(pts.len());
     let mut nb = Vec::new();
-    for (i, (p, id)) in pts.iter().enumerate() {
+    for (p, id) in &pts {
         grid.within(p, r, &mut nb);
         nb.retain(|&j| pts[j].1 == *id);
         if nb.len() < 4 {
@@ -466,7 +492,6 @@ pub fn top_face_segments(
         let Some(n) = plane_normal(nb.iter().map(|&j| pts[j].0)) else {
             continue;
         };
-        let _ = i;
         if n.z >= params.side_face_min_nz {
             voxels.push(Vox {
                 p: *p,
@@ -489,6 +514,7 @@ pub fn top_face_segments(
     } else {
         region_grow(&voxels, params)
             .into_iter()
+            .flat_map(|g| split_by_slot(g, &voxels, &rects, params))
             .map(|v| (None, v))
             .collect()
     };
@@ -510,6 +536,9 @@ pub fn top_face_segments(
         let Some((c, n)) = plane_fit(&ps) else {
             continue;
         };
+        if planar_width(&ps, &c) < params.min_segment_width_m {
+            continue;
+        }
         let yaw = principal_yaw(&ps, &c);
         out.push(TopFaceSegment {
             mask,
@@ -599,6 +628,25 @@ fn plane_fit(ps: &[Point3<f64>]) -> Option<(Point3<f64>, Vector3<f64>)> {
     Some((Point3::from(c), n))
 }
 
+/// Width of the points' planar projection across its narrow principal axis
+/// (`sqrt(12 var)`, exact for a uniformly covered rectangle).
+fn planar_width(ps: &[Point3<f64>], c: &Point3<f64>) -> f64 {
+    let (mut sxx, mut syy, mut sxy) = (0.0, 0.0, 0.0);
+    for p in ps {
+        let dx = p.x - c.x;
+        let dy = p.y - c.y;
+        sxx += dx * dx;
+        syy += dy * dy;
+        sxy += dx * dy;
+    }
+    let n = ps.len().max(1) as f64;
+    let (sxx, syy, sxy) = (sxx / n, syy / n, sxy / n);
+    let tr = sxx + syy;
+    let det = sxx * syy - sxy * sxy;
+    let l2 = tr / 2.0 - (tr * tr / 4.0 - det).max(0.0).sqrt();
+    (12.0 * l2.max(0.0)).sqrt()
+}
+
 /// Yaw of the long in-plane axis of the points' planar projection, `None`
 /// when the two principal spreads differ by less than 10 %.
 fn principal_yaw(ps: &[Point3<f64>], c: &Point3<f64>) -> Option<f64> {
@@ -632,8 +680,10 @@ fn wrap_half_pi(a: f64) -> f64 {
     a
 }
 
-/// Region growing over voxels: neighbours within 1.5 voxels whose normals
-/// differ by less than 10° and heights by less than `plane_trim_m + voxel`.
+/// Region growing over voxels: neighbours within 1.5 voxels whose heights
+/// differ by less than `plane_trim_m + voxel` and whose normals are within
+/// 10° of the region's running mean normal (a pairwise test would chain
+/// through the blended normals where a tilted face meets a flat one).
 fn region_grow(voxels: &[Vox], params: &CorrectionParams) -> Vec<Vec<usize>> {
     let reach = 1.5 * params.voxel_m * 3f64.sqrt();
     let grid = Grid::new(voxels.iter().map(|v| v.p).collect(), reach);
@@ -649,24 +699,124 @@ fn region_grow(voxels: &[Vox], params: &CorrectionParams) -> Vec<Vec<usize>> {
         let id = out.len();
         let mut members = vec![seed];
         label[seed] = id;
+        let mut sum_n = voxels[seed].n;
         let mut head = 0;
         while head < members.len() {
             let i = members[head];
             head += 1;
             grid.within(&voxels[i].p, reach, &mut nb);
+            let mean = sum_n.normalize();
             for &j in &nb {
                 if label[j] == usize::MAX
-                    && voxels[i].n.dot(&voxels[j].n) >= cos_max
+                    && mean.dot(&voxels[j].n) >= cos_max
                     && (voxels[i].p.z - voxels[j].p.z).abs() <= dz_max
                 {
                     label[j] = id;
                     members.push(j);
+                    sum_n += voxels[j].n;
                 }
             }
         }
         out.push(members);
     }
-    out
+    absorb_small_regions(voxels, out, &grid, reach, params)
+}
+
+/// Edge voxels of a face, whose normals blend with the side faces, end up in
+/// small or narrow regions of their own: attach each to a neighbouring large
+/// region
+/// whose plane it lies on (within `plane_trim_m`).
+fn absorb_small_regions(
+    voxels: &[Vox],
+    regions: Vec<Vec<usize>>,
+    grid: &Grid,
+    reach: f64,
+    params: &CorrectionParams,
+) -> Vec<Vec<usize>> {
+    let big: Vec<bool> = regions
+        .iter()
+        .map(|r| {
+            if r.len() < params.min_segment_voxels {
+                return false;
+            }
+            let ps: Vec<Point3<f64>> = r.iter().map(|&i| voxels[i].p).collect();
+            let c = ps.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / ps.len() as f64;
+            planar_width(&ps, &Point3::from(c)) >= params.min_segment_width_m
+        })
+        .collect();
+    let mut label = vec![usize::MAX; voxels.len()];
+    let mut planes = vec![None; regions.len()];
+    for (k, r) in regions.iter().enumerate() {
+        for &i in r {
+            label[i] = k;
+        }
+        if big[k] {
+            let ps: Vec<Point3<f64>> = r.iter().map(|&i| voxels[i].p).collect();
+            planes[k] = plane_fit(&ps);
+        }
+    }
+    let mut out: Vec<Vec<usize>> = regions
+        .iter()
+        .enumerate()
+        .map(|(k, r)| if big[k] { r.clone() } else { Vec::new() })
+        .collect();
+    let mut nb = Vec::new();
+    for (k, r) in regions.iter().enumerate() {
+        if big[k] {
+            continue;
+        }
+        for &i in r {
+            grid.within(&voxels[i].p, reach, &mut nb);
+            let mut best: Option<(f64, usize)> = None;
+            for &j in &nb {
+                let t = label[j];
+                if let Some((c, n)) = planes[t] {
+                    let d = (voxels[i].p - c).dot(&n).abs();
+                    if d <= params.plane_trim_m && best.is_none_or(|b| d < b.0) {
+                        best = Some((d, t));
+                    }
+                }
+            }
+            match best {
+                Some((_, t)) => out[t].push(i),
+                None => out[k].push(i),
+            }
+        }
+    }
+    out.into_iter().filter(|r| !r.is_empty()).collect()
+}
+
+/// Touching, coplanar top faces (a tight grid seen without instance ids)
+/// grow into one region. A region with enough points near two or more slots
+/// is split by the nearest slot rectangle; a region over one slot stays whole
+/// (so a single object's offset stays visible).
+fn split_by_slot(
+    group: Vec<usize>,
+    voxels: &[Vox],
+    rects: &[Rect],
+    params: &CorrectionParams,
+) -> Vec<Vec<usize>> {
+    let mut parts: Vec<Vec<usize>> = vec![Vec::new(); rects.len()];
+    for &i in &group {
+        let q = Vector2::new(voxels[i].p.x, voxels[i].p.y);
+        let mut best = (f64::INFINITY, 0usize);
+        for (k, r) in rects.iter().enumerate() {
+            let d = r.dist(&q) + 1e-6 * (q - r.c).norm();
+            if d < best.0 {
+                best = (d, k);
+            }
+        }
+        parts[best.1].push(i);
+    }
+    let big = parts
+        .iter()
+        .filter(|p| p.len() >= params.min_segment_voxels)
+        .count();
+    if big <= 1 {
+        vec![group]
+    } else {
+        parts.into_iter().filter(|p| !p.is_empty()).collect()
+    }
 }
 
 /// HAUSDORFF(p̂, X): symmetric Hausdorff distance, in the plane, between the
@@ -894,7 +1044,7 @@ fn tilt_action(
             let id = cloud.mask.get(*i).copied().unwrap_or(MASK_NONE);
             id != MASK_TOOL
                 && p.z.is_finite()
-                && (p.x - sx).hypot(p.y - sy) <= params.cup_radius_m + params.push_clearance_m
+                && (p.x - sx).hypot(p.y - sy) <= params.cup_radius_m
                 && seg.mask.is_none_or(|m| m != id)
         })
         .map(|(_, p)| p.z)

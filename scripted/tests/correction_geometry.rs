@@ -1,0 +1,318 @@
+//! FINECORRECTION (Alg. 4) on synthetic point clouds of a 3x3 soap grid:
+//! a perfect arrangement needs nothing, a tilted bar gets a Tilt push along
+//! its projected normal, an offset bar a Pull of the offset towards its slot,
+//! a turned bar a Pull with a yaw; pivot ordering; the per-object budget.
+
+mod push_support;
+
+use nalgebra::{Point3, Vector3};
+use push_support::*;
+use tightpack_env::geom::pose_xyz_rpy;
+use tightpack_env::{PointCloud, Pose};
+use tightpack_scripted::correction::{
+    fine_correction_step_goals, top_face_segments, CorrectionDecision, CorrectionKind,
+    CorrectionParams, FineCorrection, PivotCorner, SlotGoal,
+};
+
+/// Slot index of grid cell (i, j): row-major from the (-x, -y) corner.
+fn idx(i: usize, j: usize) -> usize {
+    j * 3 + i
+}
+
+fn goals() -> Vec<SlotGoal> {
+    let mut g = Vec::new();
+    for j in 0..3 {
+        for i in 0..3 {
+            g.push(SlotGoal {
+                pose: grid_slot(i, j),
+                size_m: soap(),
+            });
+        }
+    }
+    g
+}
+
+/// The grid with some objects replaced (`None` = slot left empty).
+fn arrangement(over: &[((usize, usize), Option<Pose>)]) -> Vec<Pose> {
+    let mut out = Vec::new();
+    for j in 0..3 {
+        for i in 0..3 {
+            match over.iter().find(|(k, _)| *k == (i, j)) {
+                Some((_, Some(p))) => out.push(*p),
+                Some((_, None)) => {}
+                None => out.push(grid_slot(i, j)),
+            }
+        }
+    }
+    out
+}
+
+fn cloud_of(objects: &[Pose], mask_free: bool) -> PointCloud {
+    let mut c = scene_cloud(objects, 0.0015);
+    add_walls(&mut c, [0.36, 0.28], 0.11, 0.01, 0.002, mask_free);
+    if mask_free {
+        c.mask.iter_mut().for_each(|m| *m = 0);
+    }
+    c
+}
+
+fn step(
+    cloud: &PointCloud,
+    params: &CorrectionParams,
+) -> Option<tightpack_scripted::correction::CorrectionAction> {
+    fine_correction_step_goals(cloud, &goals(), &Pose::identity(), params)
+}
+
+/// A bar in slot `(2, 1)` with its -x end raised onto the neighbour in
+/// `(1, 1)` by a tilt of `deg` about y, its +x bottom edge on the floor.
+fn tilted_bar(deg: f64) -> Pose {
+    let t = deg.to_radians();
+    let (hx, hz) = (SOAP[0] / 2.0, SOAP[2] / 2.0);
+    let z = hx * t.sin() + hz * t.cos();
+    pose_xyz_rpy([SOAP[0] + 0.01, 0.0, z], [0.0, t, 0.0])
+}
+
+#[test]
+fn perfect_arrangement_needs_no_correction() {
+    for mask_free in [false, true] {
+        let cloud = cloud_of(&arrangement(&[]), mask_free);
+        let segs = top_face_segments(
+            &cloud,
+            &goals(),
+            &Pose::identity(),
+            &CorrectionParams::default(),
+        );
+        assert_eq!(segs.len(), 9, "mask_free {mask_free}");
+        for s in &segs {
+            assert!(s.normal.z > 0.9999, "{:?}", s.normal);
+            assert!((s.centre_m.z - SOAP[2]).abs() < 0.001, "{:?}", s.centre_m);
+        }
+        assert_eq!(
+            step(&cloud, &CorrectionParams::default()),
+            None,
+            "mask_free {mask_free}"
+        );
+    }
+}
+
+#[test]
+fn offset_bar_is_pulled_by_its_offset() {
+    for (d, mask_free) in [
+        (Vector3::new(0.02, 0.0, 0.0), false),
+        (Vector3::new(0.012, 0.016, 0.0), false),
+    ] {
+        // The corner bar (2, 2) pulled out of the grid by 2 cm.
+        let s = grid_slot(2, 2).translation.vector + d;
+        let cloud = cloud_of(
+            &arrangement(&[((2, 2), Some(resting(s.x, s.y, 0.0)))]),
+            mask_free,
+        );
+        let a = step(&cloud, &CorrectionParams::default()).expect("an action");
+        assert_eq!(a.kind, CorrectionKind::Pull);
+        assert_eq!(a.slot, idx(2, 2));
+        assert!(a.suction);
+        assert!(
+            (a.push_m + d).norm() < 0.002,
+            "push {:?} for offset {d:?}",
+            a.push_m
+        );
+        assert_eq!(a.push_m.z, 0.0);
+        assert!(a.yaw_rad.abs() < 1f64.to_radians(), "{a:?}");
+        // Hausdorff of a translated rectangle = the translation's length.
+        assert!((a.error - d.norm()).abs() < 0.0025, "beta {}", a.error);
+        // The tool starts on the top face centre.
+        let st = a.start.translation.vector;
+        assert!((st.xy() - s.xy()).norm() < 0.002 && (st.z - SOAP[2]).abs() < 1e-6);
+    }
+}
+
+#[test]
+fn turned_bar_is_pulled_with_a_yaw() {
+    let s = grid_slot(2, 2).translation.vector;
+    let cloud = cloud_of(
+        &arrangement(&[((2, 2), Some(resting(s.x, s.y, 8f64.to_radians())))]),
+        false,
+    );
+    let a = step(&cloud, &CorrectionParams::default()).expect("an action");
+    assert_eq!((a.kind, a.slot), (CorrectionKind::Pull, idx(2, 2)));
+    assert!(
+        (a.yaw_rad + 8f64.to_radians()).abs() < 1f64.to_radians(),
+        "yaw {}",
+        a.yaw_rad.to_degrees()
+    );
+    assert!(a.push_m.norm() < 0.002);
+    // 3° is within tau (corner shift under 5 mm): nothing to do.
+    let cloud = cloud_of(
+        &arrangement(&[((2, 2), Some(resting(s.x, s.y, 3f64.to_radians())))]),
+        false,
+    );
+    assert_eq!(step(&cloud, &CorrectionParams::default()), None);
+}
+
+#[test]
+fn small_offsets_within_tau_are_left_alone() {
+    let s = grid_slot(2, 2).translation.vector;
+    let cloud = cloud_of(
+        &arrangement(&[((2, 2), Some(resting(s.x + 0.004, s.y, 0.0)))]),
+        false,
+    );
+    assert_eq!(step(&cloud, &CorrectionParams::default()), None);
+    let tight = CorrectionParams {
+        tau_m: 0.003,
+        ..Default::default()
+    };
+    let a = step(&cloud, &tight).expect("4 mm > 3 mm");
+    assert_eq!((a.kind, a.slot), (CorrectionKind::Pull, idx(2, 2)));
+    assert!((a.push_m.x + 0.004).abs() < 0.0015, "{a:?}");
+}
+
+#[test]
+fn tilted_bar_is_pushed_along_its_projected_normal() {
+    for (deg, mask_free) in [(15.0, false), (22.0, false), (15.0, true)] {
+        let bar = tilted_bar(deg);
+        let cloud = cloud_of(&arrangement(&[((2, 1), Some(bar))]), mask_free);
+        let p = CorrectionParams::default();
+        let a = step(&cloud, &p).expect("an action");
+        assert_eq!(a.kind, CorrectionKind::Tilt, "{deg}° mask_free {mask_free}");
+        assert_eq!(a.slot, idx(2, 1));
+        assert!(!a.suction && a.yaw_rad == 0.0);
+        assert!(
+            (a.error - deg.to_radians()).abs() < 1f64.to_radians(),
+            "tilt {}",
+            a.error.to_degrees()
+        );
+        // Along +x (the face normal leans away from the raised end), by
+        // alpha * sin(tilt) plus the approach clearance.
+        let dir = a.push_m.normalize();
+        assert!(dir.x > 0.999, "direction {dir:?}");
+        let want = p.alpha_m * deg.to_radians().sin() + p.push_clearance_m;
+        assert!(
+            (a.push_m.norm() - want).abs() < 0.001,
+            "{} vs {want}",
+            a.push_m.norm()
+        );
+        // Start behind the raised (-x) end, below its top edge, above the
+        // neighbour it rests on.
+        let hi = bar * Point3::new(-SOAP[0] / 2.0, 0.0, SOAP[2] / 2.0);
+        let st = a.start.translation.vector;
+        assert!(
+            st.x < hi.x - p.cup_radius_m,
+            "start {st:?} raised edge {hi:?}"
+        );
+        assert!(st.x > hi.x - p.cup_radius_m - p.push_clearance_m - 0.004);
+        assert!(
+            st.z < hi.z && st.z >= SOAP[2] + 0.003 - 1e-9,
+            "start z {} edge {}",
+            st.z,
+            hi.z
+        );
+    }
+}
+
+#[test]
+fn pivot_order_decides_which_error_comes_first() {
+    let s = grid_slot(0, 0).translation.vector;
+    let objs = arrangement(&[
+        ((0, 0), Some(resting(s.x - 0.015, s.y, 0.0))),
+        ((2, 1), Some(tilted_bar(15.0))),
+    ]);
+    let cloud = cloud_of(&objs, false);
+    let near = CorrectionParams {
+        pivot: PivotCorner::MinXMinY,
+        ..Default::default()
+    };
+    assert_eq!(
+        step(&cloud, &near).map(|a| (a.kind, a.slot)),
+        Some((CorrectionKind::Pull, idx(0, 0)))
+    );
+    let far = CorrectionParams {
+        pivot: PivotCorner::MaxXMaxY,
+        ..Default::default()
+    };
+    assert_eq!(
+        step(&cloud, &far).map(|a| (a.kind, a.slot)),
+        Some((CorrectionKind::Tilt, idx(2, 1)))
+    );
+}
+
+#[test]
+fn empty_slots_are_not_corrected() {
+    // Only the first row placed, exactly: the other slots have no segment.
+    let objs = arrangement(&[
+        ((0, 1), None),
+        ((1, 1), None),
+        ((2, 1), None),
+        ((0, 2), None),
+        ((1, 2), None),
+        ((2, 2), None),
+    ]);
+    assert_eq!(
+        step(&cloud_of(&objs, false), &CorrectionParams::default()),
+        None
+    );
+}
+
+#[test]
+fn budget_of_four_per_object() {
+    let s = grid_slot(2, 2).translation.vector;
+    let cloud = cloud_of(
+        &arrangement(&[((2, 2), Some(resting(s.x + 0.02, s.y, 0.0)))]),
+        false,
+    );
+    let mut fc = FineCorrection::new(CorrectionParams::default(), 9);
+    for k in 0..4 {
+        match fc.next_action_goals(&cloud, &goals(), &Pose::identity()) {
+            CorrectionDecision::Act(a) => assert_eq!(a.slot, idx(2, 2), "round {k}"),
+            other => panic!("round {k}: {other:?}"),
+        }
+    }
+    assert_eq!(fc.counts()[idx(2, 2)], 4);
+    assert_eq!(fc.total(), 4);
+    assert_eq!(
+        fc.next_action_goals(&cloud, &goals(), &Pose::identity()),
+        CorrectionDecision::BudgetExhausted
+    );
+    let perfect = cloud_of(&arrangement(&[]), false);
+    assert_eq!(
+        fc.next_action_goals(&perfect, &goals(), &Pose::identity()),
+        CorrectionDecision::Done
+    );
+}
+
+#[test]
+fn bad_input_gives_no_action() {
+    let cloud = cloud_of(&arrangement(&[]), false);
+    let bad = CorrectionParams {
+        voxel_m: 0.0,
+        ..Default::default()
+    };
+    assert_eq!(step(&cloud, &bad), None);
+    let mut g = goals();
+    g[0].pose = pose_xyz_rpy([f64::NAN, 0.0, 0.0], [0.0; 3]);
+    // A slot with a non-finite pose is skipped (its bar matches no slot).
+    assert_eq!(
+        fine_correction_step_goals(&cloud, &g, &Pose::identity(), &CorrectionParams::default()),
+        None
+    );
+    let bad_bin = pose_xyz_rpy([0.0, f64::INFINITY, 0.0], [0.0; 3]);
+    assert_eq!(
+        fine_correction_step_goals(&cloud, &goals(), &bad_bin, &CorrectionParams::default()),
+        None
+    );
+    assert_eq!(
+        step(&PointCloud::default(), &CorrectionParams::default()),
+        None
+    );
+}
+
+#[test]
+fn deterministic() {
+    let s = grid_slot(1, 2).translation.vector;
+    let cloud = cloud_of(
+        &arrangement(&[((1, 2), Some(resting(s.x, s.y + 0.01, 0.1)))]),
+        true,
+    );
+    let a = step(&cloud, &CorrectionParams::default());
+    assert!(a.is_some());
+    assert_eq!(a, step(&cloud, &CorrectionParams::default()));
+}
