@@ -81,7 +81,11 @@ pub fn at_height(p: &Pose, z: f64) -> Pose {
 /// among the 180° yaw symmetric variants of `obj_target` so that the tool
 /// turns least from `current_tool_yaw`. Returns (tool pose, the chosen object
 /// target variant).
-pub fn tool_for_object(obj_target: &Pose, tool_from_obj: &Pose, current_tool_yaw: f64) -> (Pose, Pose) {
+pub fn tool_for_object(
+    obj_target: &Pose,
+    tool_from_obj: &Pose,
+    current_tool_yaw: f64,
+) -> (Pose, Pose) {
     // object yaw in the tool frame: yaw of the object's axis that should end
     // up along the target's x axis; use the rotation that maps obj -> tool.
     let rel_yaw = {
@@ -94,7 +98,11 @@ pub fn tool_for_object(obj_target: &Pose, tool_from_obj: &Pose, current_tool_yaw
     for k in 0..2 {
         let variant = Pose::from_parts(
             obj_target.translation,
-            obj_target.rotation * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), k as f64 * std::f64::consts::PI),
+            obj_target.rotation
+                * UnitQuaternion::from_axis_angle(
+                    &Vector3::z_axis(),
+                    k as f64 * std::f64::consts::PI,
+                ),
         );
         let yaw = yaw_of(&variant) - rel_yaw;
         let turn = wrap_pi(yaw - current_tool_yaw);
@@ -168,7 +176,10 @@ pub fn estimate_held(
         return Ok((None, cap));
     }
     let n = pixels.len() as f64;
-    let c = pixels.iter().fold(Vector3::zeros(), |a, &i| a + oc.points[i].coords) / n;
+    let c = pixels
+        .iter()
+        .fold(Vector3::zeros(), |a, &i| a + oc.points[i].coords)
+        / n;
     let seg = Segment {
         label: 1,
         pixels,
@@ -189,14 +200,20 @@ pub fn pick_at(
     lift_z_m: f64,
     m: &MotionParams,
 ) -> Result<bool, CellError> {
-    let above = tool_at(&Point3::new(point.x, point.y, point.z + m.approach_height_m), yaw_rad);
+    let above = tool_at(
+        &Point3::new(point.x, point.y, point.z + m.approach_height_m),
+        yaw_rad,
+    );
     let contact = tool_at(&Point3::new(point.x, point.y, point.z - m.press_m), yaw_rad);
     let lift = tool_at(&Point3::new(point.x, point.y, lift_z_m), yaw_rad);
     let cur = cell.tool_pose();
     let high = at_height(&cur, lift_z_m.max(cur.translation.z));
     cell.move_through(&[
         Waypoint::new(high, m.transit_speed_mps),
-        Waypoint::new(at_height(&above, lift_z_m.max(cur.translation.z)), m.transit_speed_mps),
+        Waypoint::new(
+            at_height(&above, lift_z_m.max(cur.translation.z)),
+            m.transit_speed_mps,
+        ),
         Waypoint::new(above, m.transit_speed_mps),
         Waypoint::new(contact, m.approach_speed_mps),
     ])?;

@@ -316,3 +316,50 @@ fn deterministic() {
     assert!(a.is_some());
     assert_eq!(a, step(&cloud, &CorrectionParams::default()));
 }
+
+/// Add depth-like noise: each point moves along z by the sum of three
+/// uniforms (about Gaussian, sigma `sigma_m`) and drops out with probability
+/// `dropout`.
+fn noisy(cloud: &PointCloud, seed: u64, sigma_m: f64, dropout: f64) -> PointCloud {
+    use rand::Rng;
+    let mut r = rng(seed);
+    let a = sigma_m; // sum of three U(-a, a) has sigma a
+    let mut out = PointCloud::default();
+    for (p, m) in cloud.points_m.iter().zip(&cloud.mask) {
+        if r.random_bool(dropout) {
+            continue;
+        }
+        let dz: f64 = (0..3).map(|_| r.random_range(-a..=a)).sum();
+        out.points_m.push(Point3::new(p.x, p.y, p.z + dz));
+        out.mask.push(*m);
+    }
+    out
+}
+
+#[test]
+fn robust_to_depth_noise_and_dropouts() {
+    // SR300 at 0.6 m: axial sigma about 0.55 mm; 5 % dropouts.
+    let perfect = cloud_of(&arrangement(&[]), false);
+    let s = grid_slot(2, 2).translation.vector;
+    let offset = cloud_of(
+        &arrangement(&[((2, 2), Some(resting(s.x + 0.02, s.y, 0.0)))]),
+        false,
+    );
+    let tilted = cloud_of(&arrangement(&[((2, 1), Some(tilted_bar(15.0)))]), false);
+    for seed in 0..10 {
+        let p = CorrectionParams::default();
+        assert_eq!(
+            step(&noisy(&perfect, seed, 0.00055, 0.05), &p),
+            None,
+            "seed {seed}"
+        );
+        let a = step(&noisy(&offset, seed, 0.00055, 0.05), &p).expect("offset");
+        assert_eq!((a.kind, a.slot), (CorrectionKind::Pull, idx(2, 2)));
+        assert!(
+            (a.push_m.x + 0.02).abs() < 0.002 && a.push_m.y.abs() < 0.002,
+            "{a:?}"
+        );
+        let t = step(&noisy(&tilted, seed, 0.00055, 0.05), &p).expect("tilt");
+        assert_eq!((t.kind, t.slot), (CorrectionKind::Tilt, idx(2, 1)));
+    }
+}
