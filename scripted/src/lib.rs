@@ -1,1 +1,3 @@
 //! Scripted packing pipeline (being written).
+
+pub mod gym;

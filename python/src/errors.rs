@@ -1,0 +1,63 @@
+//! The one place where core errors become Python exceptions.
+//!
+//! Each [`TpError`] variant maps to exactly one class of `tightpack.errors`
+//! (defined in Python so that they have docstrings, pickle by name and can
+//! also derive from the matching builtin: `ConfigError` is a `ValueError`,
+//! `NotFoundError` a `LookupError`, ...). The classes are looked up once and
+//! cached.
+
+use pyo3::exceptions::PyRuntimeError;
+use pyo3::prelude::*;
+use pyo3::sync::PyOnceLock;
+use pyo3::types::PyType;
+use tightpack_env::TpError;
+
+/// The `tightpack.errors` class name for each core error variant.
+pub fn class_name(e: &TpError) -> &'static str {
+    match e {
+        TpError::Config { .. } | TpError::Parse(_) => "ConfigError",
+        TpError::Scenario(_) => "ScenarioError",
+        TpError::Command(_) => "ActionError",
+        TpError::NotFound(_) => "NotFoundError",
+        TpError::Io(_) => "TightpackIOError",
+    }
+}
+
+fn error_class<'py>(py: Python<'py>, name: &'static str) -> PyResult<Bound<'py, PyType>> {
+    static MODULE: PyOnceLock<Py<PyModule>> = PyOnceLock::new();
+    let module = MODULE.get_or_try_init(py, || {
+        py.import("tightpack.errors").map(|m| m.unbind())
+    })?;
+    Ok(module.bind(py).getattr(name)?.cast_into::<PyType>()?)
+}
+
+/// Build the Python exception of the class named `name` in `tightpack.errors`.
+pub fn py_error(py: Python<'_>, name: &'static str, message: String) -> PyErr {
+    match error_class(py, name) {
+        Ok(cls) => PyErr::from_type(cls, message),
+        // Only reachable when the package is broken (errors.py missing).
+        Err(import_err) => PyRuntimeError::new_err(format!("{message} ({import_err})")),
+    }
+}
+
+/// Convert a core error to its Python exception.
+pub fn to_py(e: TpError) -> PyErr {
+    Python::attach(|py| py_error(py, class_name(&e), e.to_string()))
+}
+
+/// `?`-friendly conversion of core results.
+pub trait IntoPy<T> {
+    /// Map the error to its Python exception.
+    fn py(self) -> PyResult<T>;
+}
+
+impl<T> IntoPy<T> for Result<T, TpError> {
+    fn py(self) -> PyResult<T> {
+        self.map_err(to_py)
+    }
+}
+
+/// Raise `tightpack.errors.ActionError` with `message`.
+pub fn action_error(message: String) -> PyErr {
+    Python::attach(|py| py_error(py, "ActionError", message))
+}

@@ -1,0 +1,206 @@
+"""The ``tightpack`` command line.
+
+Subcommands:
+
+* ``envs`` — list the registered environment ids with their spaces.
+* ``train`` — train PPO/SAC on an env id from a hyperparameter file
+  (``[train]`` extra).
+* ``evaluate`` — run a policy (``random``, ``zero`` or an SB3 zip) on an env
+  id and print/write the metrics.
+* ``bench`` — vector-env steps/s per id at several batch sizes, against the
+  raw Rust batch (the Python overhead).
+
+Errors of the package (``TightpackError``) are printed as one line and exit
+with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any, Sequence
+
+__all__ = ["main", "build_parser"]
+
+
+def _json_arg(text: str) -> dict[str, Any]:
+    try:
+        v = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise argparse.ArgumentTypeError(f"not JSON: {e}") from e
+    if not isinstance(v, dict):
+        raise argparse.ArgumentTypeError("expected a JSON object")
+    return v
+
+
+def _table(rows: list[list[str]], header: list[str]) -> str:
+    widths = [max(len(str(x)) for x in col) for col in zip(header, *rows)]
+    line = "  ".join(h.ljust(w) for h, w in zip(header, widths))
+    sep = "  ".join("-" * w for w in widths)
+    body = ["  ".join(str(x).rjust(w) if i else str(x).ljust(w) for i, (x, w) in enumerate(zip(r, widths))) for r in rows]
+    return "\n".join([line, sep, *body])
+
+
+def _cmd_envs(args: argparse.Namespace) -> int:
+    from tightpack import _core
+
+    for env_id in _core.env_ids():
+        spec = _core.env_spec(env_id, json.dumps(args.env_kwargs))
+        print(env_id)
+        for f in spec["obs"]:
+            print(f"  obs {f['name']:<12} {f['dtype']:<8} {tuple(f['shape'])}")
+        print(f"  action {len(spec['action_low'])}: {', '.join(spec['action_names'])}")
+        print(f"  step {spec['step_period_s']:.3f} s, limit {spec['max_episode_steps']} steps")
+    return 0
+
+
+def _default_hyperparams(algo: str) -> Path:
+    # policies/hyperparams/<algo>.yaml of the source tree, from the CWD or
+    # next to the installed package's source checkout.
+    for base in (Path.cwd(), Path(__file__).resolve().parents[2]):
+        p = base / "policies" / "hyperparams" / f"{algo}.yaml"
+        if p.exists():
+            return p
+    from tightpack.errors import NotFoundError
+
+    raise NotFoundError(f"policies/hyperparams/{algo}.yaml not found; pass --hyperparams FILE")
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from tightpack.train import load_hyperparams, train
+
+    path = Path(args.hyperparams) if args.hyperparams else _default_hyperparams(args.algo)
+    hp = load_hyperparams(path, args.env)
+    if args.n_envs is not None:
+        hp["n_envs"] = args.n_envs
+    final = train(
+        args.env,
+        args.algo,
+        hp,
+        total_timesteps=args.timesteps,
+        seed=args.seed,
+        log_dir=args.log_dir,
+        eval_freq=args.eval_freq,
+        eval_episodes=args.eval_episodes,
+        checkpoint_freq=args.checkpoint_freq,
+        progress_bar=not args.no_progress,
+        device=args.device,
+        verbose=args.verbose,
+    )
+    print(f"saved {final}")
+    return 0
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from tightpack.train import evaluate
+
+    res = evaluate(
+        args.env,
+        args.policy,
+        episodes=args.episodes,
+        seed=args.seed,
+        num_envs=args.num_envs,
+        env_kwargs=args.env_kwargs,
+    )
+    rows = [
+        ["episodes", str(res["episodes"])],
+        ["mean_return", f"{res['mean_return']:.3f} ± {res['std_return']:.3f}"],
+        ["mean_length", f"{res['mean_length']:.1f}"],
+        ["success_rate", f"{res['success_rate']:.3f}"],
+        ["slots_filled_mean", f"{res['slots_filled_mean']:.2f}"],
+        ["slot_error_mm_mean", f"{res['slot_error_mm_mean']:.1f}"],
+        ["wall_time_s", f"{res['wall_time_s']:.2f}"],
+    ]
+    print(f"{res['env_id']}  policy={res['policy']}  seed={res['seed']}")
+    print(_table(rows, ["metric", "value"]))
+    if args.json:
+        Path(args.json).write_text(json.dumps(res, indent=2))
+    return 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from tightpack.bench import bench
+
+    ids = args.env or None
+    res = bench(ids, sizes=args.num_envs, steps=args.steps, num_threads=args.threads, env_kwargs=args.env_kwargs)
+    rows = [
+        [
+            r["env_id"],
+            str(r["num_envs"]),
+            f"{r['python_steps_per_s']:.0f}",
+            f"{r['rust_steps_per_s']:.0f}",
+            f"{100.0 * r['python_overhead']:.1f}%",
+        ]
+        for r in res["results"]
+    ]
+    print(_table(rows, ["env", "N", "vec env steps/s", "raw Rust steps/s", "Python overhead"]))
+    if args.json:
+        Path(args.json).write_text(json.dumps(res, indent=2))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``tightpack``."""
+    from tightpack import __version__
+
+    p = argparse.ArgumentParser(prog="tightpack", description="Robot tight-packing environments and tools.")
+    p.add_argument("--version", action="version", version=f"tightpack {__version__}")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    e = sub.add_parser("envs", help="list environment ids and their spaces")
+    e.add_argument("--env-kwargs", type=_json_arg, default={}, help="JSON object of env options")
+    e.set_defaults(func=_cmd_envs)
+
+    t = sub.add_parser("train", help="train an SB3 policy (needs the [train] extra)")
+    t.add_argument("--env", required=True, help="environment id")
+    t.add_argument("--algo", choices=["ppo", "sac"], default="ppo")
+    t.add_argument("--hyperparams", help="YAML file (default policies/hyperparams/ALGO.yaml)")
+    t.add_argument("--timesteps", type=int, help="total timesteps (default from the file)")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--n-envs", type=int)
+    t.add_argument("--log-dir", default="runs")
+    t.add_argument("--eval-freq", type=int, default=10_000)
+    t.add_argument("--eval-episodes", type=int, default=5)
+    t.add_argument("--checkpoint-freq", type=int, default=50_000)
+    t.add_argument("--device", default="auto")
+    t.add_argument("--no-progress", action="store_true", help="no progress bar")
+    t.add_argument("--verbose", type=int, default=0)
+    t.set_defaults(func=_cmd_train)
+
+    v = sub.add_parser("evaluate", help="evaluate a policy on an env id")
+    v.add_argument("--env", required=True)
+    v.add_argument("--policy", default="random", help="random, zero or PATH.zip")
+    v.add_argument("--episodes", type=int, default=10)
+    v.add_argument("--seed", type=int, default=0)
+    v.add_argument("--num-envs", type=int, default=8)
+    v.add_argument("--env-kwargs", type=_json_arg, default={})
+    v.add_argument("--json", help="write the metrics to this file")
+    v.set_defaults(func=_cmd_evaluate)
+
+    b = sub.add_parser("bench", help="vector-env steps/s and the Python overhead")
+    b.add_argument("--env", action="append", help="env id (repeatable; default all)")
+    b.add_argument("--num-envs", type=int, nargs="+", default=[1, 16, 64])
+    b.add_argument("--steps", type=int, default=50, help="steps per measurement")
+    b.add_argument("--threads", type=int, default=0, help="rayon threads (0 = all cores)")
+    b.add_argument("--env-kwargs", type=_json_arg, default={})
+    b.add_argument("--json", help="write the figures to this file")
+    b.set_defaults(func=_cmd_bench)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``tightpack`` console script."""
+    from tightpack.errors import TightpackError
+
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except TightpackError as e:
+        print(f"tightpack: error: {type(e).__name__}: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,328 @@
+//! `tightpack/PackMotion-v0`: tool-level control at `control_hz` (10 Hz).
+//!
+//! Action (all in [-1, 1]): tool Cartesian velocity x, y, z and yaw rate as
+//! fractions of the cell's limits (`tool.max_speed_mps`,
+//! `tool.max_yaw_rate_radps`), and suction (> 0 on, <= 0 off). The tool is
+//! kept inside a workspace box over both bins (velocity components pushing
+//! out of it are zeroed). The whole task — pick from the random pile in
+//! B_init, carry, place in the grid of B_goal (Sec. III) — is learnable here.
+//!
+//! Observation: `depth` (2 channels: B_init's camera, B_goal's camera),
+//! `proprio` (tool x, y, z, cos yaw, sin yaw, vx, vy, vz, suction, attached,
+//! vacuum-ok), `object_dims` (of the held object, else of the next slot's
+//! object; largest first), `target_slot` (x, y, z, cos yaw, sin yaw of the
+//! next slot not filled), `task` (fraction of slots filled, fraction of the
+//! step limit used).
+//!
+//! Reward terms (`info["reward/…"]`): slot_progress (reduction of the
+//! clipped mean slot error, ×10 over the whole task), reach (reduction of
+//! the tool's distance to the nearest object not yet in B_goal while nothing
+//! is held, ×2 per metre), success (+10), damage (−1 per contact above
+//! `tool.damage_force_n`), drop (−0.5 per object falling off the cup),
+//! failure (−5 when an object leaves both bins), time (−0.001 per step).
+//! Terminated on success, damage or an object outside both bins.
+
+use nalgebra::{Point3, Vector3};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use tightpack_env::arrangement::TargetArrangement;
+use tightpack_env::camera::DepthCamera;
+use tightpack_env::config::CellConfig;
+use tightpack_env::scenario::build_scenario;
+use tightpack_env::world::SimWorld;
+use tightpack_env::{SceneBox, TpError, TpResult};
+
+use super::common::{
+    count_events, finite, image_field, object_out_of_bins, progress, render_pair, slot_yaw, sorted_dims,
+    tool_yaw, vector_field, weights, EnvOptions, Progress, Sensor, SLOT_ERROR_CAP_M,
+};
+use super::{EnvSpec, FieldBuf, GymEnv, StepResult};
+
+/// The registered id.
+pub const ID: &str = "tightpack/PackMotion-v0";
+
+/// Names of the info vector entries, in order.
+pub const INFO_KEYS: [&str; 11] = [
+    "reward/slot_progress",
+    "reward/reach",
+    "reward/success",
+    "reward/damage",
+    "reward/drop",
+    "reward/failure",
+    "reward/time",
+    "slots_filled",
+    "slot_error_m",
+    "success",
+    "sim_time_s",
+];
+
+const RENDER_W: usize = 160;
+const RENDER_H: usize = 120;
+
+/// Tool workspace (world m): over both bins, below the cameras.
+const WS_MIN: [f64; 3] = [0.25, -0.40, 0.0];
+const WS_MAX: [f64; 3] = [0.75, 0.55, 0.45];
+
+/// The spec of `PackMotion-v0` under `opts`.
+pub fn spec(opts: &EnvOptions, cell: &CellConfig) -> EnvSpec {
+    let max_range = cell.goal_camera.max_range_m.max(cell.init_camera.max_range_m);
+    EnvSpec {
+        id: ID.into(),
+        obs: vec![
+            image_field("depth", 2, opts, max_range),
+            vector_field("proprio", 11, -10.0, 10.0),
+            vector_field("object_dims", 3, 0.0, 1.0),
+            vector_field("target_slot", 5, -10.0, 10.0),
+            vector_field("task", 2, 0.0, 1.0),
+        ],
+        action_low: vec![-1.0; 5],
+        action_high: vec![1.0; 5],
+        action_names: ["vx", "vy", "vz", "yaw_rate", "suction"].map(String::from).to_vec(),
+        info_keys: INFO_KEYS.map(String::from).to_vec(),
+        max_episode_steps: opts.max_episode_steps.unwrap_or(1500),
+        render_shape: [RENDER_H, 2 * RENDER_W, 3],
+        step_period_s: 1.0 / opts.control_hz,
+    }
+}
+
+/// One `PackMotion-v0` environment.
+pub struct PackMotion {
+    spec: EnvSpec,
+    opts: EnvOptions,
+    cell: CellConfig,
+    ticks_per_step: u64,
+    world: Option<SimWorld>,
+    target: Option<TargetArrangement>,
+    sensors: [Sensor; 2],
+    render_cams: [DepthCamera; 2],
+    rng: ChaCha8Rng,
+    boxes: Vec<SceneBox>,
+    prog: Progress,
+    reach_m: f64,
+    terms: [f64; 7],
+    steps: u32,
+    success: bool,
+}
+
+impl PackMotion {
+    /// Build from validated options.
+    pub fn new(opts: EnvOptions) -> TpResult<Self> {
+        let cell = opts.cell_config()?;
+        let spec = spec(&opts, &cell);
+        let dt = cell.physics.dt_s;
+        let ticks_per_step = ((1.0 / opts.control_hz) / dt).round().max(1.0) as u64;
+        let sensors = [
+            Sensor::new(&cell.init_camera, opts.image_size, opts.camera_noise)?,
+            Sensor::new(&cell.goal_camera, opts.image_size, opts.camera_noise)?,
+        ];
+        let render_cams = [
+            DepthCamera::new(&cell.init_camera)?.with_resolution(RENDER_W, RENDER_H)?,
+            DepthCamera::new(&cell.goal_camera)?.with_resolution(RENDER_W, RENDER_H)?,
+        ];
+        Ok(Self {
+            spec,
+            opts,
+            cell,
+            ticks_per_step,
+            world: None,
+            target: None,
+            sensors,
+            render_cams,
+            rng: ChaCha8Rng::seed_from_u64(0),
+            boxes: Vec::new(),
+            prog: Progress::default(),
+            reach_m: 0.0,
+            terms: [0.0; 7],
+            steps: 0,
+            success: false,
+        })
+    }
+
+    fn sense(&mut self) {
+        let Some(world) = &self.world else { return };
+        world.scene_boxes_into(&mut self.boxes);
+        let t = world.time_s();
+        for s in &mut self.sensors {
+            s.capture(&self.boxes, &mut self.rng, t);
+        }
+    }
+
+    /// Distance from the cup to the top centre of the nearest object not yet
+    /// inside B_goal (0 when there is none).
+    fn reach_distance(world: &SimWorld) -> f64 {
+        let tool = Point3::from(world.tool_pose().translation.vector);
+        let goal = world.config().goal_bin.clone();
+        let gp = goal.pose.pose();
+        (0..world.num_objects())
+            .filter(|&i| {
+                let p = Point3::from(world.object_pose(i).translation.vector);
+                let l = gp.inverse_transform_point(&p);
+                !(l.x.abs() <= 0.5 * goal.inner_size_m[0] && l.y.abs() <= 0.5 * goal.inner_size_m[1])
+            })
+            .map(|i| {
+                let pose = world.object_pose(i);
+                let half_h = 0.5 * world.object_info(i).size_m.min();
+                let top = Point3::from(pose.translation.vector) + Vector3::new(0.0, 0.0, half_h);
+                (top - tool).norm()
+            })
+            .fold(None, |acc: Option<f64>, d| Some(acc.map_or(d, |a| a.min(d))))
+            .unwrap_or(0.0)
+    }
+
+    fn world(&self) -> TpResult<&SimWorld> {
+        self.world
+            .as_ref()
+            .ok_or_else(|| TpError::Command(format!("{ID}: reset() before step()")))
+    }
+}
+
+impl GymEnv for PackMotion {
+    fn spec(&self) -> &EnvSpec {
+        &self.spec
+    }
+
+    fn reset(&mut self, seed: u64) -> TpResult<()> {
+        let sc = build_scenario(&self.cell, &self.opts.scenario, seed)?;
+        let mut world = sc.world;
+        world.drain_events();
+        self.rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5EED_0F_CA3E_4A);
+        self.prog = progress(&world, &sc.target, self.opts.success_tolerance_m);
+        self.reach_m = Self::reach_distance(&world);
+        self.world = Some(world);
+        self.target = Some(sc.target);
+        self.terms = [0.0; 7];
+        self.steps = 0;
+        self.success = false;
+        self.sense();
+        Ok(())
+    }
+
+    fn step(&mut self, action: &[f32]) -> TpResult<StepResult> {
+        self.world()?;
+        let ticks = self.ticks_per_step;
+        let tol = self.opts.success_tolerance_m;
+        let (Some(world), Some(target)) = (self.world.as_mut(), self.target.as_ref()) else {
+            unreachable!("checked above")
+        };
+        let tool_cfg = &world.config().tool;
+        let (max_v, max_w) = (tool_cfg.max_speed_mps, tool_cfg.max_yaw_rate_radps);
+        let p = world.tool_pose().translation.vector;
+        let mut v = Vector3::new(action[0] as f64, action[1] as f64, action[2] as f64) * max_v;
+        for k in 0..3 {
+            if (p[k] <= WS_MIN[k] && v[k] < 0.0) || (p[k] >= WS_MAX[k] && v[k] > 0.0) {
+                v[k] = 0.0;
+            }
+        }
+        world.set_tool_velocity(v, action[3] as f64 * max_w)?;
+        let want_suction = action[4] > 0.0;
+        if want_suction && !world.suction_active() {
+            world.suction_on();
+        } else if !want_suction && world.suction_active() {
+            world.suction_off();
+        }
+        world.step_n(ticks);
+        let ev = count_events(world);
+        let prog = progress(world, target, tol);
+        let reach = if world.attached().is_none() {
+            Self::reach_distance(world)
+        } else {
+            self.reach_m
+        };
+        let out = object_out_of_bins(world).is_some();
+        let success = prog.slots_filled == target.slots.len();
+        self.terms = [
+            weights::SLOT_PROGRESS * (self.prog.mean_clipped_error_m - prog.mean_clipped_error_m) / SLOT_ERROR_CAP_M,
+            2.0 * (self.reach_m - reach),
+            if success { weights::SUCCESS } else { 0.0 },
+            weights::DAMAGE * ev.damage as f64,
+            weights::DROP * ev.drops as f64,
+            if out { weights::FAILURE } else { 0.0 },
+            -0.001,
+        ];
+        self.prog = prog;
+        self.reach_m = reach;
+        self.steps += 1;
+        self.success = success;
+        self.sense();
+        Ok(StepResult {
+            reward: self.terms.iter().sum(),
+            terminated: success || out || ev.damage > 0,
+            truncated: false,
+        })
+    }
+
+    fn write_obs(&self, out: &mut [FieldBuf<'_>]) {
+        let (Some(world), Some(target)) = (&self.world, &self.target) else {
+            // Never reset: zeros (the batch refuses to step before reset).
+            for b in out.iter_mut() {
+                match b {
+                    FieldBuf::U8(s) => s.fill(0),
+                    FieldBuf::F32(s) => s.fill(0.0),
+                }
+            }
+            return;
+        };
+        self.sensors[0].write(&mut out[0], 0);
+        self.sensors[1].write(&mut out[0], 1);
+        let tool = world.tool_pose();
+        let (lin, _) = world.tool_velocity();
+        let yaw = tool_yaw(&tool);
+        let t = tool.translation.vector;
+        let proprio = [
+            finite(t.x),
+            finite(t.y),
+            finite(t.z),
+            finite(yaw.cos()),
+            finite(yaw.sin()),
+            finite(lin.x),
+            finite(lin.y),
+            finite(lin.z),
+            world.suction_active() as u8 as f32,
+            world.attached().is_some() as u8 as f32,
+            world.vacuum_ok() as u8 as f32,
+        ];
+        if let Some(s) = out[1].as_f32_mut() {
+            s.copy_from_slice(&proprio);
+        }
+        let slot = self.prog.next_slot.and_then(|j| target.slots.get(j));
+        let dims = match (world.attached(), slot) {
+            (Some(i), _) => sorted_dims(&world.object_info(i).size_m),
+            (None, Some(s)) => sorted_dims(&s.size_m),
+            (None, None) => [0.0; 3],
+        };
+        if let Some(s) = out[2].as_f32_mut() {
+            s.copy_from_slice(&dims);
+        }
+        let slot_v = match slot {
+            Some(s) => {
+                let p = s.pose.translation.vector;
+                let y = slot_yaw(&s.pose, &s.size_m);
+                [finite(p.x), finite(p.y), finite(p.z), finite(y.cos()), finite(y.sin())]
+            }
+            None => [0.0; 5],
+        };
+        if let Some(s) = out[3].as_f32_mut() {
+            s.copy_from_slice(&slot_v);
+        }
+        let n = target.slots.len().max(1) as f32;
+        if let Some(s) = out[4].as_f32_mut() {
+            s[0] = self.prog.slots_filled as f32 / n;
+            s[1] = (self.steps as f32 / self.spec.max_episode_steps as f32).min(1.0);
+        }
+    }
+
+    fn write_info(&self, out: &mut [f64]) {
+        out[..7].copy_from_slice(&self.terms);
+        out[7] = self.prog.slots_filled as f64;
+        out[8] = self.prog.mean_clipped_error_m;
+        out[9] = self.success as u8 as f64;
+        out[10] = self.world.as_ref().map_or(0.0, |w| w.time_s());
+    }
+
+    fn render_rgb(&self, out: &mut [u8]) {
+        match &self.world {
+            Some(w) => render_pair(w, &self.render_cams, out, RENDER_W, RENDER_H),
+            None => out.fill(0),
+        }
+    }
+}

@@ -1,0 +1,31 @@
+//! The registered environment ids and their constructors.
+
+use super::common::EnvOptions;
+use super::{motion, EnvSpec, GymEnv};
+use tightpack_env::{TpError, TpResult};
+
+/// Every id this crate can build.
+pub const ENV_IDS: &[&str] = &[motion::ID];
+
+/// Build one environment of `id` from JSON options (`"{}"` for defaults).
+pub fn make_env(id: &str, options_json: &str) -> TpResult<Box<dyn GymEnv>> {
+    let opts = EnvOptions::from_json(options_json)?;
+    match id {
+        motion::ID => Ok(Box::new(motion::PackMotion::new(opts)?)),
+        other => Err(unknown(other)),
+    }
+}
+
+/// The spec of `id` under the JSON options, without building a world.
+pub fn spec(id: &str, options_json: &str) -> TpResult<EnvSpec> {
+    let opts = EnvOptions::from_json(options_json)?;
+    let cell = opts.cell_config()?;
+    match id {
+        motion::ID => Ok(motion::spec(&opts, &cell)),
+        other => Err(unknown(other)),
+    }
+}
+
+fn unknown(id: &str) -> TpError {
+    TpError::NotFound(format!("environment id `{id}` (known: {})", ENV_IDS.join(", ")))
+}
