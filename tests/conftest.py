@@ -6,8 +6,8 @@ import pytest
 
 import tightpack
 
-#: Fast options: two objects, small images. Contracts do not depend on size.
-FAST = {"scenario": {"count": 2}, "image_size": 32}
+#: Fast options: two objects, small images (SB3's NatureCNN needs >= 36 px).
+FAST = {"scenario": {"count": 2}, "image_size": 40}
 
 
 @pytest.fixture(params=list(tightpack.ENV_IDS))

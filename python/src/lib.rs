@@ -241,7 +241,7 @@ impl Batch {
         let batch = &self.batch;
         py.detach(|| batch.render(index, &mut img)).py()?;
         let arr = numpy::PyArray1::from_vec(py, img);
-        Ok(arr.reshape(vec![h, w, c])?.into_dyn())
+        arr.reshape(vec![h, w, c])
     }
 }
 

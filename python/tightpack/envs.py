@@ -53,10 +53,11 @@ def spaces_from_spec(spec: dict[str, Any]) -> tuple[spaces.Dict, spaces.Box]:
     obs = {}
     for f in spec["obs"]:
         dtype = np.dtype(f["dtype"])
+        shape = tuple(f["shape"])
         obs[f["name"]] = spaces.Box(
-            low=np.array(f["low"], dtype=dtype),
-            high=np.array(f["high"], dtype=dtype),
-            shape=tuple(f["shape"]),
+            low=np.full(shape, f["low"], dtype=dtype),
+            high=np.full(shape, f["high"], dtype=dtype),
+            shape=shape,
             dtype=dtype,
         )
     action = spaces.Box(

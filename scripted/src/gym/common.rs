@@ -74,15 +74,23 @@ impl Default for EnvOptions {
 impl EnvOptions {
     /// Parse and validate the JSON options.
     pub fn from_json(json: &str) -> TpResult<Self> {
-        let o: EnvOptions = serde_json::from_str(json).map_err(|e| TpError::Parse(format!("env options: {e}")))?;
+        let o: EnvOptions =
+            serde_json::from_str(json).map_err(|e| TpError::Parse(format!("env options: {e}")))?;
         if !(8..=256).contains(&o.image_size) {
             return Err(TpError::config("image_size", o.image_size, "[8, 256]"));
         }
         if !(o.control_hz.is_finite() && o.control_hz >= 1.0 && o.control_hz <= 120.0) {
             return Err(TpError::config("control_hz", o.control_hz, "[1, 120]"));
         }
-        if !(o.success_tolerance_m.is_finite() && o.success_tolerance_m > 0.0 && o.success_tolerance_m <= 0.1) {
-            return Err(TpError::config("success_tolerance_m", o.success_tolerance_m, "(0, 0.1]"));
+        if !(o.success_tolerance_m.is_finite()
+            && o.success_tolerance_m > 0.0
+            && o.success_tolerance_m <= 0.1)
+        {
+            return Err(TpError::config(
+                "success_tolerance_m",
+                o.success_tolerance_m,
+                "(0, 0.1]",
+            ));
         }
         if o.max_episode_steps == Some(0) {
             return Err(TpError::config("max_episode_steps", 0, ">= 1"));
@@ -95,7 +103,8 @@ impl EnvOptions {
         match &self.cell {
             None => Ok(CellConfig::default()),
             Some(path) => {
-                let text = std::fs::read_to_string(path).map_err(|e| TpError::Io(format!("{path}: {e}")))?;
+                let text = std::fs::read_to_string(path)
+                    .map_err(|e| TpError::Io(format!("{path}: {e}")))?;
                 let cfg = CellConfig::from_toml_str(&text)?;
                 cfg.validate()?;
                 Ok(cfg)
@@ -177,7 +186,8 @@ impl Sensor {
 
     /// Render the current scene.
     pub fn capture(&mut self, boxes: &[SceneBox], rng: &mut ChaCha8Rng, stamp_s: f64) {
-        self.cam.render_into(boxes, &self.opts, rng, stamp_s, &mut self.frame);
+        self.cam
+            .render_into(boxes, &self.opts, rng, stamp_s, &mut self.frame);
     }
 
     /// The last frame.
@@ -260,7 +270,10 @@ pub fn progress(world: &SimWorld, target: &TargetArrangement, tol_m: f64) -> Pro
     let mut filled = 0;
     let mut next = None;
     for (j, s) in m.iter().enumerate() {
-        let e = s.map(|s| s.adi_m).filter(|e| e.is_finite()).unwrap_or(SLOT_ERROR_CAP_M);
+        let e = s
+            .map(|s| s.adi_m)
+            .filter(|e| e.is_finite())
+            .unwrap_or(SLOT_ERROR_CAP_M);
         sum += e.min(SLOT_ERROR_CAP_M);
         if e <= tol_m {
             filled += 1;

@@ -10,6 +10,9 @@
 //! environment untouched.
 
 pub mod batch;
+pub mod common;
+pub mod motion;
+pub mod registry;
 
 use tightpack_env::{TpError, TpResult};
 

@@ -33,8 +33,8 @@ use tightpack_env::world::SimWorld;
 use tightpack_env::{SceneBox, TpError, TpResult};
 
 use super::common::{
-    count_events, finite, image_field, object_out_of_bins, progress, render_pair, slot_yaw, sorted_dims,
-    tool_yaw, vector_field, weights, EnvOptions, Progress, Sensor, SLOT_ERROR_CAP_M,
+    count_events, finite, image_field, object_out_of_bins, progress, render_pair, slot_yaw,
+    sorted_dims, tool_yaw, vector_field, weights, EnvOptions, Progress, Sensor, SLOT_ERROR_CAP_M,
 };
 use super::{EnvSpec, FieldBuf, GymEnv, StepResult};
 
@@ -65,7 +65,10 @@ const WS_MAX: [f64; 3] = [0.75, 0.55, 0.45];
 
 /// The spec of `PackMotion-v0` under `opts`.
 pub fn spec(opts: &EnvOptions, cell: &CellConfig) -> EnvSpec {
-    let max_range = cell.goal_camera.max_range_m.max(cell.init_camera.max_range_m);
+    let max_range = cell
+        .goal_camera
+        .max_range_m
+        .max(cell.init_camera.max_range_m);
     EnvSpec {
         id: ID.into(),
         obs: vec![
@@ -77,7 +80,9 @@ pub fn spec(opts: &EnvOptions, cell: &CellConfig) -> EnvSpec {
         ],
         action_low: vec![-1.0; 5],
         action_high: vec![1.0; 5],
-        action_names: ["vx", "vy", "vz", "yaw_rate", "suction"].map(String::from).to_vec(),
+        action_names: ["vx", "vy", "vz", "yaw_rate", "suction"]
+            .map(String::from)
+            .to_vec(),
         info_keys: INFO_KEYS.map(String::from).to_vec(),
         max_episode_steps: opts.max_episode_steps.unwrap_or(1500),
         render_shape: [RENDER_H, 2 * RENDER_W, 3],
@@ -157,7 +162,8 @@ impl PackMotion {
             .filter(|&i| {
                 let p = Point3::from(world.object_pose(i).translation.vector);
                 let l = gp.inverse_transform_point(&p);
-                !(l.x.abs() <= 0.5 * goal.inner_size_m[0] && l.y.abs() <= 0.5 * goal.inner_size_m[1])
+                !(l.x.abs() <= 0.5 * goal.inner_size_m[0]
+                    && l.y.abs() <= 0.5 * goal.inner_size_m[1])
             })
             .map(|i| {
                 let pose = world.object_pose(i);
@@ -165,7 +171,9 @@ impl PackMotion {
                 let top = Point3::from(pose.translation.vector) + Vector3::new(0.0, 0.0, half_h);
                 (top - tool).norm()
             })
-            .fold(None, |acc: Option<f64>, d| Some(acc.map_or(d, |a| a.min(d))))
+            .fold(None, |acc: Option<f64>, d| {
+                Some(acc.map_or(d, |a| a.min(d)))
+            })
             .unwrap_or(0.0)
     }
 
@@ -231,7 +239,8 @@ impl GymEnv for PackMotion {
         let out = object_out_of_bins(world).is_some();
         let success = prog.slots_filled == target.slots.len();
         self.terms = [
-            weights::SLOT_PROGRESS * (self.prog.mean_clipped_error_m - prog.mean_clipped_error_m) / SLOT_ERROR_CAP_M,
+            weights::SLOT_PROGRESS * (self.prog.mean_clipped_error_m - prog.mean_clipped_error_m)
+                / SLOT_ERROR_CAP_M,
             2.0 * (self.reach_m - reach),
             if success { weights::SUCCESS } else { 0.0 },
             weights::DAMAGE * ev.damage as f64,
@@ -297,7 +306,13 @@ impl GymEnv for PackMotion {
             Some(s) => {
                 let p = s.pose.translation.vector;
                 let y = slot_yaw(&s.pose, &s.size_m);
-                [finite(p.x), finite(p.y), finite(p.z), finite(y.cos()), finite(y.sin())]
+                [
+                    finite(p.x),
+                    finite(p.y),
+                    finite(p.z),
+                    finite(y.cos()),
+                    finite(y.sin()),
+                ]
             }
             None => [0.0; 5],
         };

@@ -27,5 +27,8 @@ pub fn spec(id: &str, options_json: &str) -> TpResult<EnvSpec> {
 }
 
 fn unknown(id: &str) -> TpError {
-    TpError::NotFound(format!("environment id `{id}` (known: {})", ENV_IDS.join(", ")))
+    TpError::NotFound(format!(
+        "environment id `{id}` (known: {})",
+        ENV_IDS.join(", ")
+    ))
 }
