@@ -10,6 +10,7 @@
 
 pub mod cell;
 pub mod correction;
+pub mod gym;
 pub mod noise;
 pub mod perception;
 pub mod pick;
