@@ -1,1 +1,282 @@
-//! (being written)
+//! Seeded scenarios (Sec. III, VI-C/D): a random stable pile of `n` cuboids
+//! dropped into B_init and settled, and the target arrangement Â_goal in
+//! B_goal planned by [`crate::arrangement`] (a grid maximizing the count on
+//! the chosen stable face with minimal hull; several layers; heterogeneous
+//! catalogs through `mixed`). With `fit_goal_bin` the goal bin is made
+//! exactly the grid footprint (no clearance, Sec. VI-D).
+//!
+//! ```
+//! use tightpack_env::config::CellConfig;
+//! use tightpack_env::scenario::{build_scenario, ScenarioConfig};
+//! let sc = ScenarioConfig::from_toml_str("count = 3\n").unwrap();
+//! let s = build_scenario(&CellConfig::default(), &sc, 7).unwrap();
+//! assert_eq!(s.world.num_objects(), 3);
+//! assert_eq!(s.target.slots.len(), 3);
+//! ```
+
+use crate::arrangement::{plan_grid, plan_grid_fixed, plan_mixed, StableFace, TargetArrangement};
+use crate::config::{CellConfig, ObjectConfig};
+use crate::error::{TpError, TpResult};
+use crate::geom::Pose;
+use crate::world::SimWorld;
+use nalgebra::{Quaternion, Translation3, UnitQuaternion};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+/// One entry of a heterogeneous scenario.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MixedItem {
+    /// Catalog name.
+    pub object: String,
+    /// How many.
+    pub count: usize,
+    /// Resting face in the target arrangement. Default Wide.
+    #[serde(default = "default_face")]
+    pub face: StableFace,
+}
+
+fn default_face() -> StableFace {
+    StableFace::Wide
+}
+
+/// What to build. Every field may be omitted (defaults below); unknown
+/// fields are rejected.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ScenarioConfig {
+    /// Catalog name of the objects. Default "soap" (the paper's dove soap
+    /// bars, Sec. VI-A).
+    pub object: String,
+    /// Number of objects. Default 9 (the paper's 3×3 grid).
+    pub count: usize,
+    /// Resting face in the target arrangement. Default Wide.
+    pub face: StableFace,
+    /// Grid cells along the goal bin's (x, y); None = the grid that holds
+    /// `count` with minimal hull (auto). Default None.
+    pub grid: Option<[usize; 2]>,
+    /// Make the goal bin's inner size exactly the target footprint (no
+    /// clearance, Sec. VI-D). Default false.
+    pub fit_goal_bin: bool,
+    /// Heterogeneous catalog: when non-empty, replaces `object`/`count`/
+    /// `face`/`grid`; the target is a block per item. Default empty.
+    pub mixed: Vec<MixedItem>,
+    /// Fraction of the init bin's inner size over which object centres are
+    /// scattered. Default 1.0 (the whole bin, less each object's bounding
+    /// radius from the walls).
+    pub spread: f64,
+    /// Clearance between the bounding spheres of dropped objects and above
+    /// the floor at the drop (m). Default 0.003: a short drop, no initial
+    /// overlap.
+    pub drop_clearance_m: f64,
+}
+
+impl Default for ScenarioConfig {
+    fn default() -> Self {
+        Self {
+            object: "soap".into(),
+            count: 9,
+            face: StableFace::Wide,
+            grid: None,
+            fit_goal_bin: false,
+            mixed: Vec::new(),
+            spread: 1.0,
+            drop_clearance_m: 0.003,
+        }
+    }
+}
+
+impl ScenarioConfig {
+    /// Parse TOML (unknown fields rejected) and validate.
+    pub fn from_toml_str(s: &str) -> TpResult<Self> {
+        let c: Self = toml::from_str(s).map_err(|e| TpError::Parse(e.to_string()))?;
+        c.validate()?;
+        Ok(c)
+    }
+
+    /// Check the ranges; the error names the field.
+    pub fn validate(&self) -> TpResult<()> {
+        if self.mixed.is_empty() && !(1..=1000).contains(&self.count) {
+            return Err(TpError::config("scenario.count", self.count, "[1, 1000]"));
+        }
+        if let Some(g) = self.grid {
+            if g[0] == 0 || g[1] == 0 {
+                return Err(TpError::config(
+                    "scenario.grid",
+                    format!("{g:?}"),
+                    "both cells >= 1",
+                ));
+            }
+        }
+        for (i, m) in self.mixed.iter().enumerate() {
+            if !(1..=1000).contains(&m.count) {
+                return Err(TpError::config(
+                    format!("scenario.mixed[{i}].count"),
+                    m.count,
+                    "[1, 1000]",
+                ));
+            }
+        }
+        if !(self.spread.is_finite() && self.spread >= 0.0 && self.spread <= 1.0) {
+            return Err(TpError::config("scenario.spread", self.spread, "[0, 1]"));
+        }
+        if !(self.drop_clearance_m.is_finite()
+            && self.drop_clearance_m >= 0.0
+            && self.drop_clearance_m <= 0.1)
+        {
+            return Err(TpError::config(
+                "scenario.drop_clearance_m",
+                self.drop_clearance_m,
+                "[0, 0.1]",
+            ));
+        }
+        Ok(())
+    }
+
+    /// The (object, face, count) items of the scenario.
+    fn items(&self) -> Vec<(String, StableFace, usize)> {
+        if self.mixed.is_empty() {
+            vec![(self.object.clone(), self.face, self.count)]
+        } else {
+            self.mixed
+                .iter()
+                .map(|m| (m.object.clone(), m.face, m.count))
+                .collect()
+        }
+    }
+}
+
+/// A built scenario: the world with the settled pile in B_init, the target
+/// arrangement Â_goal, and the seed it came from.
+#[derive(Clone)]
+pub struct Scenario {
+    /// The world (its config is the cell, with the fitted goal bin if asked).
+    pub world: SimWorld,
+    /// Â_goal.
+    pub target: TargetArrangement,
+    /// The seed.
+    pub seed: u64,
+}
+
+/// A uniformly distributed random rotation (Shoemake's method), so that
+/// some objects land on their narrow side or end.
+fn uniform_rotation(rng: &mut ChaCha8Rng) -> UnitQuaternion<f64> {
+    let (u1, u2, u3): (f64, f64, f64) = (rng.random(), rng.random(), rng.random());
+    let tau = std::f64::consts::TAU;
+    let (a, b) = ((1.0 - u1).sqrt(), u1.sqrt());
+    UnitQuaternion::new_normalize(Quaternion::new(
+        b * (tau * u3).cos(),
+        a * (tau * u2).sin(),
+        a * (tau * u2).cos(),
+        b * (tau * u3).sin(),
+    ))
+}
+
+fn plan(cell: &CellConfig, sc: &ScenarioConfig) -> TpResult<TargetArrangement> {
+    let items = sc.items();
+    if sc.mixed.is_empty() {
+        let obj = cell.object(&sc.object)?;
+        match sc.grid {
+            None => plan_grid(&cell.goal_bin, obj, sc.face, sc.count),
+            Some(g) => plan_grid_fixed(&cell.goal_bin, obj, sc.face, sc.count, g),
+        }
+    } else {
+        let mut v: Vec<(ObjectConfig, StableFace, usize)> = Vec::new();
+        for (name, face, count) in items {
+            v.push((cell.object(&name)?.clone(), face, count));
+        }
+        plan_mixed(&cell.goal_bin, &v)
+    }
+}
+
+/// Build the scenario of `sc` in `cell` for `seed` (deterministic: the same
+/// inputs give a bit-identical world). The pile is made by dropping the
+/// objects, uniformly randomly oriented, from just above the floor and the
+/// objects already placed (bounding spheres kept `drop_clearance_m` apart),
+/// then settled for at most `physics.max_settle_s`.
+///
+/// Errors ([`TpError::Scenario`]): an object larger than a bin (it cannot
+/// lie on its wide face inside B_init), a pile over half of B_init's volume
+/// under its walls, a target arrangement that cannot hold the objects (from
+/// the planner), a pile that does not come to rest in time. Unknown catalog
+/// names give [`TpError::NotFound`]; bad fields [`TpError::Config`].
+pub fn build_scenario(cell: &CellConfig, sc: &ScenarioConfig, seed: u64) -> TpResult<Scenario> {
+    cell.validate()?;
+    sc.validate()?;
+    let mut cell = cell.clone();
+    let mut target = plan(&cell, sc)?;
+    if sc.fit_goal_bin {
+        cell.goal_bin.inner_size_m = target.footprint_m;
+        target = plan(&cell, sc)?;
+    }
+    // The pile.
+    let init = cell.init_bin.clone();
+    let mut objs: Vec<ObjectConfig> = Vec::new();
+    for (name, _, count) in sc.items() {
+        let o = cell.object(&name)?.clone();
+        let mut s = o.size_m;
+        s.sort_by(f64::total_cmp);
+        let (inner_lo, inner_hi) = (
+            init.inner_size_m[0].min(init.inner_size_m[1]),
+            init.inner_size_m[0].max(init.inner_size_m[1]),
+        );
+        if s[2] > inner_hi || s[1] > inner_lo {
+            return Err(TpError::Scenario(format!(
+                "object `{name}` ({:?} m) is larger than the init bin ({:?} m inner)",
+                o.size_m, init.inner_size_m
+            )));
+        }
+        objs.extend(std::iter::repeat_n(o, count));
+    }
+    let pile_volume: f64 = objs.iter().map(|o| o.size_m.iter().product::<f64>()).sum();
+    let bin_volume = init.inner_size_m[0] * init.inner_size_m[1] * init.wall_height_m;
+    if pile_volume > 0.5 * bin_volume {
+        return Err(TpError::Scenario(format!(
+            "a pile of {} objects ({pile_volume:.5} m³) exceeds half the init bin's volume \
+             ({bin_volume:.5} m³)",
+            objs.len()
+        )));
+    }
+    let mut world = SimWorld::new(&cell)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let bin_pose = init.pose.pose();
+    let clear = sc.drop_clearance_m;
+    // Placed bounding spheres: (bin-frame x, y, z, radius).
+    let mut spheres: Vec<[f64; 4]> = Vec::with_capacity(objs.len());
+    for o in &objs {
+        let r = 0.5 * o.size_m.iter().map(|x| x * x).sum::<f64>().sqrt();
+        let rot = uniform_rotation(&mut rng);
+        let mut xy = [0.0; 2];
+        for (k, c) in xy.iter_mut().enumerate() {
+            let room = (0.5 * init.inner_size_m[k] - r).max(0.0) * sc.spread;
+            let u: f64 = rng.random();
+            *c = (2.0 * u - 1.0) * room;
+        }
+        let mut z = r + clear;
+        for s in &spheres {
+            let d2 = (xy[0] - s[0]).powi(2) + (xy[1] - s[1]).powi(2);
+            let rr = r + s[3] + clear;
+            if d2 < rr * rr {
+                z = z.max(s[2] + (rr * rr - d2).sqrt());
+            }
+        }
+        spheres.push([xy[0], xy[1], z, r]);
+        let pose = bin_pose * Pose::from_parts(Translation3::new(xy[0], xy[1], z), rot);
+        world.add_object(&o.name, pose)?;
+    }
+    let max_ticks = (cell.physics.max_settle_s / cell.physics.dt_s).ceil() as u64;
+    if !world.settle(max_ticks) {
+        return Err(TpError::Scenario(format!(
+            "the pile of seed {seed} did not come to rest within {max_ticks} ticks \
+             (fastest point {:.4} m/s)",
+            world.max_object_speed_mps()
+        )));
+    }
+    world.drain_events();
+    Ok(Scenario {
+        world,
+        target,
+        seed,
+    })
+}
