@@ -1,7 +1,9 @@
 //! Depth-rendering throughput on the soap-bin reference scene
 //! (`shared/scenes/soap-bin.md`, figure C): frames per second of the fast
-//! box renderer (noise off, and noise + quantization on) and of generic
-//! parry ray casting, at 64x64, 320x240 and 640x480, single thread.
+//! box renderer (`fast`: noise off; `fast_noise`: noise + quantization on),
+//! of the row-parallel renderer on 2 threads with noise (`fast_noise_par2`),
+//! and of generic parry ray casting (`parry`), at 64x64, 320x240 and
+//! 640x480; single thread unless named.
 //!
 //! `cargo run --release -p tightpack-env --example depth_bench [-- --quick]`
 //! prints one JSON object with keys `C.<w>x<h>.<method>_fps` (median of the
@@ -73,12 +75,24 @@ fn soap_bin_camera(w: usize, h: usize) -> DepthCamera {
     DepthCamera::new(&cfg).expect("valid bench camera")
 }
 
-/// Frames per second of `frame`, median/min/max over `reps` repetitions of
-/// at least `min_time` each (after one warm-up repetition).
-fn fps(reps: usize, min_time: Duration, mut frame: impl FnMut()) -> (f64, f64, f64) {
+/// CPU time of the calling thread (s) from `/proc/thread-self/schedstat`
+/// (Linux), or `None` elsewhere. On a loaded machine this is a fairer
+/// measure of single-threaded work than the wall clock.
+fn thread_cpu_s() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    let ns: f64 = s.split_whitespace().next()?.parse().ok()?;
+    Some(ns * 1e-9)
+}
+
+/// Frames per second of `frame` by the wall clock (median, min, max over
+/// `reps` repetitions of at least `min_time` each, after one warm-up
+/// repetition) and by the thread's CPU time (median; NaN if unavailable).
+fn fps(reps: usize, min_time: Duration, mut frame: impl FnMut()) -> [f64; 4] {
     let mut rates = Vec::new();
+    let mut cpu_rates = Vec::new();
     for rep in 0..=reps {
         let start = Instant::now();
+        let cpu0 = thread_cpu_s();
         let mut n = 0u64;
         while n == 0 || start.elapsed() < min_time {
             frame();
@@ -86,10 +100,23 @@ fn fps(reps: usize, min_time: Duration, mut frame: impl FnMut()) -> (f64, f64, f
         }
         if rep > 0 {
             rates.push(n as f64 / start.elapsed().as_secs_f64());
+            if let (Some(a), Some(b)) = (cpu0, thread_cpu_s()) {
+                cpu_rates.push(n as f64 / (b - a).max(1e-9));
+            }
         }
     }
     rates.sort_by(|a, b| a.total_cmp(b));
-    (rates[rates.len() / 2], rates[0], rates[rates.len() - 1])
+    cpu_rates.sort_by(|a, b| a.total_cmp(b));
+    let cpu = cpu_rates
+        .get(cpu_rates.len() / 2)
+        .copied()
+        .unwrap_or(f64::NAN);
+    [
+        rates[rates.len() / 2],
+        rates[0],
+        rates[rates.len() - 1],
+        cpu,
+    ]
 }
 
 fn main() {
@@ -124,23 +151,40 @@ fn main() {
                 std::hint::black_box(&frame);
             }),
         ));
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .expect("a 2-thread pool");
+        results.push((
+            "fast_noise_par2",
+            fps(reps, min_time, || {
+                pool.install(|| cam.render_into_par(&boxes, &noisy, &mut rng, 0.0, &mut frame));
+                std::hint::black_box(&frame);
+            }),
+        ));
         results.push((
             "parry",
             fps(reps, min_time, || {
                 std::hint::black_box(cam.render_reference_parry(&boxes));
             }),
         ));
-        for (name, (med, lo, hi)) in results {
+        for (name, [med, lo, hi, cpu]) in results {
             let key = format!("C.{w}x{h}.{name}");
             out.insert(format!("{key}_fps"), med.into());
             out.insert(format!("{key}_fps_min"), lo.into());
             out.insert(format!("{key}_fps_max"), hi.into());
             out.insert(format!("{key}_ms_per_frame"), (1e3 / med).into());
-            eprintln!("{key}: {med:.0} fps ({:.4} ms/frame)", 1e3 / med);
+            if !name.contains("par") && cpu.is_finite() {
+                out.insert(format!("{key}_cpu_fps"), cpu.into());
+            }
+            eprintln!(
+                "{key}: {med:.0} fps wall ({:.4} ms/frame), {cpu:.0} fps by thread CPU time ({:.4} ms)",
+                1e3 / med,
+                1e3 / cpu
+            );
         }
     }
     out.insert("boxes".into(), boxes.len().into());
-    out.insert("threads".into(), 1.into());
     out.insert(
         "cores".into(),
         std::thread::available_parallelism()
