@@ -392,13 +392,12 @@ fn depth_16uc1_is_rounded_in_depth_units() {
     let units = decode_u16(&img.1.data);
     assert_eq!(units[0], u16::MAX);
     assert_eq!(units[7], 0, "no return stays 0");
-    for i in 1..f.depth_m.len() {
-        let expect = (f64::from(f.depth_m[i]) / unit_m).round() as u16;
-        assert_eq!(units[i], expect, "pixel {i}");
+    assert_eq!(units.len(), f.depth_m.len());
+    for (i, (&got, &d)) in units.iter().zip(&f.depth_m).enumerate().skip(1) {
+        let expect = (f64::from(d) / unit_m).round() as u16;
+        assert_eq!(got, expect, "pixel {i}");
         // Quantization error at most half a unit.
-        assert!(
-            (f64::from(units[i]) * unit_m - f64::from(f.depth_m[i])).abs() <= unit_m / 2.0 + 1e-9
-        );
+        assert!((f64::from(got) * unit_m - f64::from(d)).abs() <= unit_m / 2.0 + 1e-9);
     }
     std::fs::remove_file(&path).unwrap();
 }

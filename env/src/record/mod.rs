@@ -747,7 +747,7 @@ impl Recorder {
     ) -> TpResult<()> {
         check_name("camera", camera)?;
         check_pose("camera", world_from_camera)?;
-        let n = frame.width.checked_mul(frame.height).unwrap_or(usize::MAX);
+        let n = frame.width.saturating_mul(frame.height);
         if frame.width == 0
             || frame.height == 0
             || frame.depth_m.len() != n

@@ -21,12 +21,28 @@ use crate::error::{TpError, TpResult};
 use crate::geom::Pose;
 
 /// JSON schema of the `/replay/log` channel.
-pub const JSON_REPLAY_SCHEMA: &str = r#"{"title":"tightpack.ReplayRecord","type":"object","properties":{"tick":{"type":"integer","minimum":0},"op":{"type":"string","enum":["tool_target","tool_speed_limit","tool_velocity","suction_on","suction_off","snapshot","restore","add_object","add_pusher","pusher_velocity","state_hash"]},"xyz_m":{"type":"array","items":{"type":"number"}},"quat_xyzw":{"type":"array","items":{"type":"number"}},"speed_mps":{"type":"number"},"lin_mps":{"type":"array","items":{"type":"number"}},"yaw_rate_radps":{"type":"number"},"attached":{"type":"boolean"},"id":{"type":"integer"},"catalog":{"type":"string"},"half_extents_m":{"type":"array","items":{"type":"number"}},"index":{"type":"integer"},"hash":{"type":"string","description":"state_hash() as 16 lowercase hex digits"}},"required":["tick","op"]}"#;
+pub const JSON_REPLAY_SCHEMA: &str = r#"{"title":"tightpack.ReplayRecord","type":"object","properties":{"tick":{"type":"integer","minimum":0},"op":{"type":"string","enum":["begin","tool_target","tool_speed_limit","tool_velocity","suction_on","suction_off","snapshot","restore","add_object","add_pusher","pusher_velocity","state_hash"]},"xyz_m":{"type":"array","items":{"type":"number"}},"quat_xyzw":{"type":"array","items":{"type":"number"}},"speed_mps":{"type":"number"},"lin_mps":{"type":"array","items":{"type":"number"}},"yaw_rate_radps":{"type":"number"},"attached":{"type":"boolean"},"id":{"type":"integer"},"catalog":{"type":"string"},"init":{"type":"string"},"init_bin":{"type":"boolean"},"goal_bin":{"type":"boolean"},"static_walls":{"type":"boolean"},"half_extents_m":{"type":"array","items":{"type":"number"}},"index":{"type":"integer"},"hash":{"type":"string","description":"state_hash() as 16 lowercase hex digits"}},"required":["tick","op"]}"#;
 
 /// One entry of the command log.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "op", rename_all = "snake_case", deny_unknown_fields)]
 pub enum ReplayEntry {
+    /// The first record: how the world was built before the first command.
+    /// `init = "world"`: `SimWorld::with_layout(cell, layout)` with the
+    /// layout flags below (objects are added by logged commands).
+    Begin {
+        /// Initial-world kind (`world`).
+        init: String,
+        /// `WorldLayout::init_bin`.
+        #[serde(default)]
+        init_bin: bool,
+        /// `WorldLayout::goal_bin`.
+        #[serde(default)]
+        goal_bin: bool,
+        /// `WorldLayout::static_walls`.
+        #[serde(default)]
+        static_walls: bool,
+    },
     /// `SimWorld::set_tool_target(pose)`.
     ToolTarget {
         /// Translation (m).
