@@ -17,7 +17,7 @@
 //! the object dimensions and the target arrangement ([`PackingTask`]).
 
 use crate::cell::{CameraId, Capture, Cell, CellError, Waypoint};
-use crate::correction::{self, CorrectionParams};
+use crate::correction::{CorrectionDecision, CorrectionParams, FineCorrection, SlotGoal};
 use crate::noise::{NoiseLevel, NoiseModel};
 use crate::perception::pick_point::select_pick_point_unaware;
 use crate::perception::pose::PoseParams;
@@ -25,7 +25,7 @@ use crate::perception::{estimate_cuboid_pose, select_pick_point, FaceUp, Organiz
 use crate::pick::{at_height, estimate_held, pick_at, segments_of, tool_at, tool_for_object, yaw_of, MotionParams};
 use crate::push::{self, PushParams};
 use crate::topple::{plan_topple, ToppleFailure, ToppleParams};
-use nalgebra::{Point3, Translation3, Vector3};
+use nalgebra::{Point3, Translation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::str::FromStr;
@@ -127,6 +127,16 @@ pub enum FailureReason {
     Cell(String),
     /// The step budget of the run was exhausted.
     StepBudget,
+    /// A fine-correction round hit its tick timeout.
+    CorrectionTimeout,
+    /// The held object was knocked off the cup while being lowered or
+    /// pushed in the goal bin (counted as placed there).
+    KnockedOffInGoal,
+    /// No visible object offers a top-down pickable face (e.g. leaning on a
+    /// wall); it was nudged towards the bin centre.
+    Nudged,
+    /// A failed cup topple was followed by a rigid side-push topple.
+    PushToppled,
 }
 
 impl FailureReason {
@@ -146,6 +156,10 @@ impl FailureReason {
             Self::MotionTimeout => "motion_timeout".into(),
             Self::Cell(_) => "cell_error".into(),
             Self::StepBudget => "step_budget".into(),
+            Self::CorrectionTimeout => "correction_timeout".into(),
+            Self::KnockedOffInGoal => "knocked_off_in_goal".into(),
+            Self::Nudged => "nudged".into(),
+            Self::PushToppled => "push_toppled".into(),
         }
     }
 }
@@ -378,8 +392,9 @@ pub struct PipelineParams {
     pub push: PushParams,
     /// FINECORRECTION.
     pub correction: CorrectionParams,
-    /// Fine corrections per placed object (Sec. VI-E: 4).
-    pub max_corrections_per_object: usize,
+    /// Tick timeout of one fine-correction round, as simulated/robot
+    /// seconds (converted with the cell's tick). Default 120.
+    pub correction_timeout_s: f64,
     /// Tilt of the target-face axis from vertical still accepted as a valid
     /// face (rad). Default: the cup's alignment tolerance.
     pub valid_face_tilt_rad: Option<f64>,
@@ -403,8 +418,11 @@ impl PipelineParams {
             pose: PoseParams::default(),
             topple: ToppleParams::default(),
             push: PushParams::paper(height, noise_m),
-            correction: CorrectionParams::default(),
-            max_corrections_per_object: 4,
+            correction: CorrectionParams {
+                cup_radius_m: task.cup_radius_m,
+                ..CorrectionParams::default()
+            },
+            correction_timeout_s: 120.0,
             valid_face_tilt_rad: None,
             min_segment_pixels: 200,
             settle_s: 0.4,
@@ -420,6 +438,8 @@ pub struct ScriptedPipeline {
     noise: NoiseModel,
     stats: PolicyStats,
     filled: Vec<bool>,
+    correction: Option<FineCorrection>,
+    topple_history: Vec<Vector3<f64>>,
 }
 
 impl ScriptedPipeline {
@@ -433,6 +453,8 @@ impl ScriptedPipeline {
             noise: NoiseModel::new(noise, 0),
             stats: PolicyStats::default(),
             filled: Vec::new(),
+            correction: None,
+            topple_history: Vec::new(),
         }
     }
 
@@ -501,7 +523,9 @@ impl ScriptedPipeline {
                     return self.place_v5(cell, task);
                 }
             }
-            return Err(FailureReason::NoPickPoint);
+            // nothing graspable: press the highest object flatter
+            self.nudge(cell, task, &oc, &segs[0])?;
+            return Ok(StepOutcome::Progress(Some(FailureReason::Nudged)));
         }
         // Sec. IV-A: descending mean height; first object with a valid top
         // face; else (toppling versions) the highest object.
@@ -526,18 +550,31 @@ impl ScriptedPipeline {
         }
         let candidates: Vec<_> = if !valid.is_empty() {
             valid
-        } else if self.version.toppling() {
-            any
-        } else if any.is_empty() {
-            return Err(FailureReason::PoseEstimationFailed);
-        } else {
+        } else if !self.version.toppling() {
             // V4: nothing shows a permitted picking surface: declare failure
             return Ok(StepOutcome::Failed(FailureReason::NoValidFace));
+        } else if any.is_empty() {
+            // no top-down pickable face at all (objects leaning on a wall or
+            // on each other): press the highest point down so it lies flatter
+            self.nudge(cell, task, &oc, &segs[0])?;
+            return Ok(StepOutcome::Progress(Some(FailureReason::Nudged)));
+        } else {
+            // topple candidates, those already toppled in vain last (by
+            // position: a failed topple leaves the object where it was)
+            let mut any = any;
+            // stable: keeps the height order among equally tried ones
+            any.sort_by_key(|e| self.tried_topples(e));
+            any
         };
-        if candidates.is_empty() {
-            return Err(FailureReason::PoseEstimationFailed);
-        }
+        let n_valid = candidates.iter().filter(|e| e.face_up == target_face).count();
         for est in &candidates {
+            if n_valid == 0 && self.tried_topples(est) >= 1 {
+                // a cup topple of this object already failed: tip it with a
+                // rigid side push instead
+                if self.push_topple(cell, task, &cap, est)? {
+                    return Ok(StepOutcome::Progress(Some(FailureReason::PushToppled)));
+                }
+            }
             let Ok(pick) = select_pick_point(&oc, est, &pp) else { continue };
             // pick yaw: align the tool with the object's long horizontal axis
             // (any yaw works for a cup; this keeps the wrist turn small later)
@@ -595,6 +632,88 @@ impl ScriptedPipeline {
         self.place(cell, task, &tool_from_obj)
     }
 
+    /// How many topples were attempted at this object's position.
+    fn tried_topples(&self, e: &crate::perception::CuboidEstimate) -> usize {
+        let p = e.pose.translation.vector;
+        self.topple_history
+            .iter()
+            .filter(|q| (q.xy() - p.xy()).norm() < 0.04)
+            .count()
+    }
+
+    /// Tip an object onto the target face with a rigid side push at its top
+    /// (suction off): the fallback when the cup topple of Alg. 1 left it
+    /// unchanged. The direction is TOPPLE's (a flat landing area from the
+    /// point cloud); the tool strikes the upper third of the face opposite
+    /// the landing side and moves past the balance point. Returns false when
+    /// no direction has a flat landing area.
+    fn push_topple(&mut self, cell: &mut dyn Cell, task: &PackingTask, cap: &Capture, est: &crate::perception::CuboidEstimate) -> Result<bool, FailureReason> {
+        let m = self.params.motion;
+        let (region, _) = PackingTask::bin_region(&task.init_bin, 0.005);
+        let wall_top = task.init_bin.pose.xyz_m[2] + task.init_bin.wall_height_m;
+        let pts: Vec<Point3<f64>> = cap.cloud.points_m.clone();
+        let fake_tool = tool_at(&est.top_center_m, 0.0);
+        let plan = match plan_topple(&pts, &est.pose, &fake_tool, &task.size_m, task.target_face(), region, wall_top, &self.params.topple) {
+            Ok(p) => p,
+            Err(_) => return Ok(false),
+        };
+        // the object stays where it is: use its own position, TOPPLE's direction
+        let d = plan.direction;
+        let ranks = crate::perception::axis_by_rank(&task.size_m);
+        let (kv, _) = crate::perception::vertical_axis(&est.pose);
+        let kt = ranks[task.target_face().rank()];
+        let s_dim = task.size_m[kt];
+        let z_dim = task.size_m[kv];
+        let tool_half = 0.015 + 0.005;
+        let c = est.pose.translation.vector;
+        let top = est.top_center_m.z;
+        let h = top - z_dim / 3.0;
+        let sv = c - d * (s_dim / 2.0 + tool_half + 0.01);
+        let start = Point3::new(sv.x, sv.y, h);
+        let end = start + d * (tool_half + 0.01 + s_dim);
+        let transit = task.transit_z_m();
+        let a = tool_at(&start, 0.0);
+        let b = tool_at(&end, 0.0);
+        cell.move_through(&[
+            Waypoint::new(at_height(&cell.tool_pose(), transit), m.transit_speed_mps),
+            Waypoint::new(at_height(&a, transit), m.transit_speed_mps),
+            Waypoint::new(a, m.approach_speed_mps),
+            Waypoint::new(b, m.push_speed_mps),
+            Waypoint::new(at_height(&b, transit), m.approach_speed_mps),
+        ])?;
+        cell.hold(self.params.settle_s)?;
+        self.topple_history.push(c);
+        self.stats.topples += 1;
+        Ok(true)
+    }
+
+    /// Press down on the highest point of a segment that offers no
+    /// top-down pickable face (an object leaning on a wall slides down it and
+    /// lies flatter). Not in the paper: its pipeline has no answer for such
+    /// piles; this keeps the run going.
+    fn nudge(&mut self, cell: &mut dyn Cell, task: &PackingTask, oc: &OrganizedCloud, seg: &crate::perception::Segment) -> Result<(), FailureReason> {
+        let m = self.params.motion;
+        let mut top = seg.centroid_m;
+        for q in seg.points(oc) {
+            if q.z > top.z {
+                top = q;
+            }
+        }
+        let floor = task.init_bin.pose.xyz_m[2];
+        let low = (top.z - 0.03).max(floor + task.size_m.min() + 0.005);
+        let transit = task.transit_z_m();
+        let above = tool_at(&Point3::new(top.x, top.y, transit), 0.0);
+        cell.move_through(&[
+            Waypoint::new(at_height(&cell.tool_pose(), transit), m.transit_speed_mps),
+            Waypoint::new(above, m.transit_speed_mps),
+            Waypoint::new(at_height(&above, top.z + 0.01), m.approach_speed_mps),
+            Waypoint::new(at_height(&above, low), m.push_speed_mps),
+            Waypoint::new(above, m.approach_speed_mps),
+        ])?;
+        cell.hold(self.params.settle_s)?;
+        Ok(())
+    }
+
     fn drop_back(&mut self, cell: &mut dyn Cell, task: &PackingTask) -> Result<(), FailureReason> {
         let m = self.params.motion;
         let wall_top = task.init_bin.pose.xyz_m[2] + task.init_bin.wall_height_m;
@@ -638,6 +757,7 @@ impl ScriptedPipeline {
                 return Ok(StepOutcome::Progress(Some(FailureReason::ToppleNoPlane)));
             }
         };
+        self.topple_history.push(plan.p_plane.translation.vector);
         let z = tool.translation.z;
         // Alg. 1: move above p_plane, lower until the bottom touches the
         // plane, apply the offset, release
@@ -668,7 +788,16 @@ impl ScriptedPipeline {
         let goal_bottom = task.goal_bin.pose.xyz_m[2];
         let slot_h = vertical_extent_m(&slot, &task.target.slots[slot_i].size_m);
         let container_h = task.goal_bin.wall_height_m - (slot.translation.z - slot_h / 2.0 - goal_bottom);
-        let mut waypoints = vec![Waypoint::new(at_height(&cur, transit), m.transit_speed_mps)];
+        let (goal_region, _) = PackingTask::bin_region(&task.goal_bin, 0.0);
+        let above_goal = tool_at(
+            &Point3::new(
+                tool_target.translation.x.clamp(goal_region[0], goal_region[2]),
+                tool_target.translation.y.clamp(goal_region[1], goal_region[3]),
+                transit,
+            ),
+            yaw_of(&tool_target),
+        );
+        let mut waypoints = vec![Waypoint::new(above_goal, m.transit_speed_mps)];
         let mut pushed = false;
         if self.version.push_to_place() {
             // snapshot of the goal bin without the arm in view
@@ -707,11 +836,20 @@ impl ScriptedPipeline {
             ),
             tool_target.rotation,
         );
-        waypoints.push(Waypoint::new(final_tool, m.approach_speed_mps));
-        let out = cell.move_through(&waypoints)?;
+        // transit to above the goal bin first: losing the object there is a
+        // lost transfer; losing it while lowering or pushing in the goal bin
+        // means it was knocked off its cup next to its slot (a collision),
+        // and it is counted as placed there (Sec. VI-C, V3)
+        let out = cell.move_through(&waypoints[..1])?;
         if out.lost_object || !cell.vacuum_ok() {
             cell.suction(false)?;
             return Ok(StepOutcome::Progress(Some(FailureReason::LostObject)));
+        }
+        waypoints.remove(0);
+        waypoints.push(Waypoint::new(final_tool, m.approach_speed_mps));
+        let out = cell.move_through(&waypoints)?;
+        if out.lost_object || !cell.vacuum_ok() {
+            self.stats.count(&FailureReason::KnockedOffInGoal);
         }
         cell.suction(false)?;
         cell.hold(self.params.settle_s)?;
@@ -743,11 +881,14 @@ impl ScriptedPipeline {
         let out = cell.move_through(&[
             Waypoint::new(at_height(&cur, transit), m.transit_speed_mps),
             Waypoint::new(above, m.transit_speed_mps),
-            Waypoint::new(drop, m.approach_speed_mps),
         ])?;
         if out.lost_object || !cell.vacuum_ok() {
             cell.suction(false)?;
             return Ok(StepOutcome::Progress(Some(FailureReason::LostObject)));
+        }
+        let out = cell.move_through(&[Waypoint::new(drop, m.approach_speed_mps)])?;
+        if out.lost_object || !cell.vacuum_ok() {
+            self.stats.count(&FailureReason::KnockedOffInGoal);
         }
         cell.suction(false)?;
         cell.hold(self.params.settle_s)?;
@@ -757,34 +898,61 @@ impl ScriptedPipeline {
         Ok(StepOutcome::Transferred { slot: slot_i })
     }
 
-    /// FINECORRECTION (Alg. 4) over the filled slots, at most
-    /// `max_corrections_per_object` actions for this placement.
+    /// FINECORRECTION (Alg. 4) after a placement: snapshot, act, repeat
+    /// until the cloud agrees with the target (NoError), the per-object
+    /// budget (4, Sec. VI-E) is spent, or the tick timeout passes. Actions are
+    /// executed per the correction module's contract: a tilt is a side push
+    /// with suction off; a pull is a suction drag with a yaw turn.
     fn fine_correct(&mut self, cell: &mut dyn Cell, task: &PackingTask) -> Result<(), FailureReason> {
         let m = self.params.motion;
-        let mut placed = task.target.clone();
-        placed.slots = task
+        let goals: Vec<SlotGoal> = task
             .target
             .slots
             .iter()
-            .zip(&self.filled)
-            .filter(|(_, f)| **f)
-            .map(|(s, _)| s.clone())
+            .map(|s| SlotGoal {
+                pose: s.pose,
+                size_m: s.size_m,
+            })
             .collect();
         let transit = task.transit_z_m();
-        for _ in 0..self.params.max_corrections_per_object {
-            self.go_home(cell, task)?;
-            let cap = cell.capture(CameraId::Goal)?;
-            let Some(action) = correction::fine_correction_step(&cap.cloud, &placed, &self.params.correction) else {
+        let deadline = cell.elapsed_ticks() + (self.params.correction_timeout_s / cell.tick_s()).ceil() as u64;
+        let fc = self
+            .correction
+            .get_or_insert_with(|| FineCorrection::new(self.params.correction.clone(), goals.len()));
+        loop {
+            if cell.elapsed_ticks() >= deadline {
+                self.stats.count(&FailureReason::CorrectionTimeout);
                 break;
+            }
+            // snapshot without the arm in view
+            let cur = cell.tool_pose();
+            let z = transit.max(cur.translation.z);
+            let home_high = at_height(&task.home, z);
+            cell.move_through(&[
+                Waypoint::new(at_height(&cur, z), m.approach_speed_mps.max(0.1)),
+                Waypoint::new(home_high, m.transit_speed_mps),
+            ])?;
+            let cap = cell.capture(CameraId::Goal)?;
+            let action = match fc.next_action_goals(&cap.cloud, &goals, &task.target.bin_pose) {
+                CorrectionDecision::Act(a) => a,
+                CorrectionDecision::Done => break,
+                CorrectionDecision::BudgetExhausted => break,
             };
             let start = tool_at(&Point3::from(action.start.translation.vector), yaw_of(&action.start));
-            let end = Pose::from_parts(Translation3::from(start.translation.vector + action.push_m), start.rotation);
+            let end_rot = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw_of(&start) + action.yaw_rad);
+            let end = Pose::from_parts(Translation3::from(start.translation.vector + action.push_m), end_rot);
             cell.move_through(&[
                 Waypoint::new(at_height(&start, transit), m.transit_speed_mps),
                 Waypoint::new(start, m.approach_speed_mps),
-                Waypoint::new(end, m.push_speed_mps),
-                Waypoint::new(at_height(&end, transit), m.approach_speed_mps),
             ])?;
+            if action.suction {
+                cell.suction(true)?;
+            }
+            cell.move_through(&[Waypoint::new(end, m.push_speed_mps)])?;
+            if action.suction {
+                cell.suction(false)?;
+            }
+            cell.move_through(&[Waypoint::new(at_height(&end, transit), m.approach_speed_mps)])?;
             cell.hold(self.params.settle_s)?;
             self.stats.corrections += 1;
         }
@@ -801,6 +969,8 @@ impl PackingPolicy for ScriptedPipeline {
         self.stats = PolicyStats::default();
         self.filled = vec![false; task.target.slots.len()];
         self.noise = NoiseModel::new(self.noise_level, seed);
+        self.correction = None;
+        self.topple_history.clear();
     }
 
     fn step(&mut self, cell: &mut dyn Cell, task: &PackingTask) -> StepOutcome {

@@ -29,8 +29,8 @@
 use crate::error::{HwError, HwResult};
 use crate::fri::codec::{
     CommandData, CommandMessage, ConnectionQuality, DriveState, FriIoValue, IoDirection, IoType,
-    MessageHeader, MonitoringMessage, SafetyState, SessionState, COMMAND_MESSAGE_ID,
-    MAX_IO_VALUES, MONITORING_MESSAGE_ID,
+    MessageHeader, MonitoringMessage, SafetyState, SessionState, COMMAND_MESSAGE_ID, MAX_IO_VALUES,
+    MONITORING_MESSAGE_ID,
 };
 use crate::kinematics::{Joints, NUM_JOINTS};
 use crate::safety::{SafetyEnvelope, Violation};
@@ -41,7 +41,7 @@ use std::time::Duration;
 pub const DEFAULT_CLIENT_PORT: u16 = 30200;
 
 /// Why the client held instead of commanding.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub enum HoldReason {
     /// The robot reports a safety stop.
     SafetyStop(SafetyState),
@@ -49,6 +49,12 @@ pub enum HoldReason {
     DrivesNotActive,
     /// The connection quality is below the minimum.
     Quality(ConnectionQuality),
+    /// The robot's reflected counter lags our replies: our commands reach it
+    /// late or not at all.
+    LinkLatency {
+        /// Replies sent but not yet reflected.
+        lag: u32,
+    },
     /// The application asked to hold.
     Application(String),
 }
@@ -67,6 +73,8 @@ pub enum ClientEvent {
     /// The step's reply was not sent (receive multiplier); its command and
     /// IO writes were dropped.
     ReplySkipped,
+    /// No datagram for [`ClientOptions::timeout_cycles`] cycles.
+    ConnectionLost,
 }
 
 /// What the application sees in a step.
@@ -78,6 +86,11 @@ pub struct StepContext<'a> {
     pub state: SessionState,
     /// Command period (s): send period times receive multiplier.
     pub command_period_s: f64,
+    /// Whether this step's reply will be sent (receive multiplier). A
+    /// command computed in a step without reply is dropped, as with KUKA's
+    /// client; an application that streams setpoints should only consume
+    /// one when this is true.
+    pub will_reply: bool,
     /// Measured joint position.
     pub measured: Joints,
     /// The robot's commanded joint position (the last command it applied).
@@ -138,6 +151,7 @@ pub struct Command {
     io_writes: Vec<FriIoValue>,
     registry: Vec<(String, IoType, IoDirection)>,
     hold: Option<String>,
+    quiet: bool,
 }
 
 impl Command {
@@ -151,9 +165,15 @@ impl Command {
         &self.joint_position
     }
 
-    /// Ask the client to hold (brake, then stand still) this step.
+    /// Ask the client to hold (brake, then stand still) this step; reported
+    /// as [`ClientEvent::Held`].
     pub fn hold(&mut self, why: impl Into<String>) {
         self.hold = Some(why.into());
+    }
+
+    /// Brake / stand still without reporting an event (an idle step).
+    pub fn stand_still(&mut self) {
+        self.quiet = true;
     }
 
     fn push_io(&mut self, name: &str, ty: IoType, v: FriIoValue) -> HwResult<()> {
@@ -167,7 +187,9 @@ impl Command {
             )));
         }
         if self.io_writes.len() >= MAX_IO_VALUES {
-            return Err(HwError::Command("more than 10 IO writes in one step".into()));
+            return Err(HwError::Command(
+                "more than 10 IO writes in one step".into(),
+            ));
         }
         self.io_writes.push(v);
         Ok(())
@@ -175,7 +197,11 @@ impl Command {
 
     /// Write a BOOLEAN output (e.g. the suction valve).
     pub fn set_boolean_io(&mut self, name: &str, value: bool) -> HwResult<()> {
-        self.push_io(name, IoType::Boolean, FriIoValue::boolean_output(name, value))
+        self.push_io(
+            name,
+            IoType::Boolean,
+            FriIoValue::boolean_output(name, value),
+        )
     }
 
     /// Write a DIGITAL output.
@@ -221,6 +247,8 @@ pub trait LbrApplication {
     /// The client held instead of calling [`LbrApplication::command`], or
     /// replaced the command by a braking step.
     fn on_hold(&mut self, _ctx: &StepContext<'_>, _event: &ClientEvent) {}
+    /// No datagram arrived for [`ClientOptions::timeout_cycles`] cycles.
+    fn on_connection_lost(&mut self) {}
 }
 
 /// Options of the client.
@@ -229,12 +257,21 @@ pub struct ClientOptions {
     /// Lowest connection quality at which commands are still sent in
     /// COMMANDING_ACTIVE (below: brake and hold).
     pub min_quality: ConnectionQuality,
+    /// Largest tolerated lag (replies sent minus replies the robot reflects)
+    /// in COMMANDING_ACTIVE before holding.
+    pub max_reply_lag: u32,
+    /// Receive timeouts in a row that count as a lost connection.
+    pub timeout_cycles: u32,
 }
 
 impl Default for ClientOptions {
+    /// Hold below FAIR quality, at a lag of more than 3 replies; connection
+    /// lost after 10 silent cycles.
     fn default() -> Self {
         ClientOptions {
-            min_quality: ConnectionQuality::Good,
+            min_quality: ConnectionQuality::Fair,
+            max_reply_lag: 3,
+            timeout_cycles: 10,
         }
     }
 }
@@ -259,6 +296,7 @@ pub struct FriClient<A: LbrApplication> {
     sequence: u32,
     step_counter: u32,
     replies_sent: u64,
+    silent_cycles: u32,
 }
 
 fn to_joints(v: &[f64]) -> Option<Joints> {
@@ -281,6 +319,20 @@ impl<A: LbrApplication> FriClient<A> {
             sequence: 0,
             step_counter: 0,
             replies_sent: 0,
+            silent_cycles: 0,
+        }
+    }
+
+    /// A cycle passed without a datagram (the socket layer's receive
+    /// timeout). After [`ClientOptions::timeout_cycles`] in a row the
+    /// connection counts as lost: reported once, to the application too.
+    pub fn on_receive_timeout(&mut self) -> Option<ClientEvent> {
+        self.silent_cycles = self.silent_cycles.saturating_add(1);
+        if self.silent_cycles == self.options.timeout_cycles.max(1) {
+            self.app.on_connection_lost();
+            Some(ClientEvent::ConnectionLost)
+        } else {
+            None
         }
     }
 
@@ -311,6 +363,7 @@ impl<A: LbrApplication> FriClient<A> {
 
     /// Handle one received datagram.
     pub fn step(&mut self, datagram: &[u8]) -> StepOutcome {
+        self.silent_cycles = 0;
         let mut out = StepOutcome::default();
         let msg = match MonitoringMessage::decode(datagram) {
             Ok(m) => m,
@@ -350,7 +403,8 @@ impl<A: LbrApplication> FriClient<A> {
         };
         out.state = Some(new_state);
         if new_state != self.state {
-            out.events.push(ClientEvent::StateChange(self.state, new_state));
+            out.events
+                .push(ClientEvent::StateChange(self.state, new_state));
             self.app.on_state_change(self.state, new_state);
             if new_state == SessionState::CommandingActive {
                 self.envelope.reset(&commanded);
@@ -364,6 +418,7 @@ impl<A: LbrApplication> FriClient<A> {
             msg: &msg,
             state: new_state,
             command_period_s: f64::from(period_ms) * f64::from(rm.max(1)) * 1e-3,
+            will_reply: self.step_counter.saturating_add(1) >= rm,
             measured,
             commanded,
         };
@@ -415,6 +470,19 @@ impl<A: LbrApplication> FriClient<A> {
         out: &mut StepOutcome,
     ) -> (Vec<f64>, Vec<FriIoValue>) {
         let dt = ctx.command_period_s;
+        if !ctx.will_reply {
+            // The application is still called (its step counts), but nothing
+            // of this step reaches the wire, so the envelope is not advanced.
+            let mut cmd = Command {
+                joint_position: ctx.ipo().unwrap_or(ctx.commanded).to_vec(),
+                io_writes: Vec::new(),
+                registry: Vec::new(),
+                hold: None,
+                quiet: false,
+            };
+            self.app.command(ctx, &mut cmd);
+            return (Vec::new(), Vec::new());
+        }
         let hold = if ctx.safety_state() != SafetyState::NormalOperation {
             Some(HoldReason::SafetyStop(ctx.safety_state()))
         } else if ctx
@@ -426,6 +494,19 @@ impl<A: LbrApplication> FriClient<A> {
             Some(HoldReason::DrivesNotActive)
         } else if ctx.quality() < self.options.min_quality {
             Some(HoldReason::Quality(ctx.quality()))
+        } else if self.replies_sent > 0
+            && self
+                .sequence
+                .wrapping_sub(1)
+                .wrapping_sub(ctx.msg.header.reflected_sequence_counter)
+                > self.options.max_reply_lag
+        {
+            Some(HoldReason::LinkLatency {
+                lag: self
+                    .sequence
+                    .wrapping_sub(1)
+                    .wrapping_sub(ctx.msg.header.reflected_sequence_counter),
+            })
         } else {
             None
         };
@@ -445,6 +526,7 @@ impl<A: LbrApplication> FriClient<A> {
             io_writes: Vec::new(),
             registry,
             hold: None,
+            quiet: false,
         };
         let hold = match hold {
             Some(h) => Some(h),
@@ -453,6 +535,10 @@ impl<A: LbrApplication> FriClient<A> {
                 cmd.hold.take().map(HoldReason::Application)
             }
         };
+        if hold.is_none() && cmd.quiet {
+            let q = self.envelope.brake(dt).unwrap_or(ctx.commanded);
+            return (q.to_vec(), cmd.io_writes);
+        }
         if let Some(h) = hold {
             let ev = ClientEvent::Held(h);
             self.app.on_hold(ctx, &ev);
@@ -472,18 +558,37 @@ impl<A: LbrApplication> FriClient<A> {
     }
 }
 
-/// The client on a UDP socket: each received datagram is stepped and the
+/// Something that answers FRI monitoring datagrams: the bare
+/// [`FriClient`] or the lifecycle `Adapter` around it.
+pub trait FriEndpoint {
+    /// Handle one received datagram.
+    fn handle_datagram(&mut self, datagram: &[u8]) -> StepOutcome;
+    /// A receive period passed without a datagram.
+    fn handle_timeout(&mut self) -> Option<ClientEvent>;
+}
+
+impl<A: LbrApplication> FriEndpoint for FriClient<A> {
+    fn handle_datagram(&mut self, datagram: &[u8]) -> StepOutcome {
+        self.step(datagram)
+    }
+
+    fn handle_timeout(&mut self) -> Option<ClientEvent> {
+        self.on_receive_timeout()
+    }
+}
+
+/// A FRI endpoint on a UDP socket: each received datagram is stepped and the
 /// reply goes back to its source address.
-pub struct FriUdpClient<A: LbrApplication> {
+pub struct FriUdpClient<H: FriEndpoint> {
     socket: UdpSocket,
-    client: FriClient<A>,
+    client: H,
     buf: Vec<u8>,
     missed: u32,
 }
 
-impl<A: LbrApplication> FriUdpClient<A> {
+impl<H: FriEndpoint> FriUdpClient<H> {
     /// Bind to `addr` (the robot sends to this port; 30200 on a real cell).
-    pub fn bind(addr: SocketAddr, client: FriClient<A>) -> HwResult<Self> {
+    pub fn bind(addr: SocketAddr, client: H) -> HwResult<Self> {
         let socket = UdpSocket::bind(addr)?;
         Ok(FriUdpClient {
             socket,
@@ -498,13 +603,13 @@ impl<A: LbrApplication> FriUdpClient<A> {
         Ok(self.socket.local_addr()?)
     }
 
-    /// The protocol client.
-    pub fn client(&self) -> &FriClient<A> {
+    /// The endpoint (client or adapter).
+    pub fn endpoint(&self) -> &H {
         &self.client
     }
 
-    /// The protocol client, mutably.
-    pub fn client_mut(&mut self) -> &mut FriClient<A> {
+    /// The endpoint, mutably.
+    pub fn endpoint_mut(&mut self) -> &mut H {
         &mut self.client
     }
 
@@ -514,14 +619,16 @@ impl<A: LbrApplication> FriUdpClient<A> {
     }
 
     /// Wait up to `timeout` for one datagram and answer it. `Ok(None)` on
-    /// timeout (counted in [`FriUdpClient::missed_cycles`]).
+    /// timeout (counted in [`FriUdpClient::missed_cycles`]), or an outcome
+    /// carrying only [`ClientEvent::ConnectionLost`] when that timeout makes
+    /// the connection count as lost.
     pub fn poll(&mut self, timeout: Duration) -> HwResult<Option<StepOutcome>> {
         self.socket
             .set_read_timeout(Some(timeout.max(Duration::from_micros(1))))?;
         match self.socket.recv_from(&mut self.buf) {
             Ok((n, src)) => {
                 self.missed = 0;
-                let out = self.client.step(&self.buf[..n]);
+                let out = self.client.handle_datagram(&self.buf[..n]);
                 if let Some(r) = &out.reply {
                     self.socket.send_to(r, src)?;
                 }
@@ -532,7 +639,11 @@ impl<A: LbrApplication> FriUdpClient<A> {
                     || e.kind() == std::io::ErrorKind::TimedOut =>
             {
                 self.missed = self.missed.saturating_add(1);
-                Ok(None)
+                let ev = self.client.handle_timeout();
+                Ok(ev.map(|e| StepOutcome {
+                    events: vec![e],
+                    ..StepOutcome::default()
+                }))
             }
             Err(e) => Err(e.into()),
         }
