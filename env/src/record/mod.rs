@@ -42,6 +42,7 @@
 
 pub mod read;
 pub mod replay;
+pub mod world_log;
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
@@ -296,6 +297,17 @@ pub struct PinholeIntrinsics {
     pub cx: f64,
     /// Principal point y (px).
     pub cy: f64,
+}
+
+impl From<&crate::camera::Intrinsics> for PinholeIntrinsics {
+    fn from(k: &crate::camera::Intrinsics) -> Self {
+        Self {
+            fx: k.fx,
+            fy: k.fy,
+            cx: k.cx,
+            cy: k.cy,
+        }
+    }
 }
 
 /// One action of a policy step.

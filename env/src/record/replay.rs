@@ -17,6 +17,9 @@
 
 use serde::{Deserialize, Serialize};
 
+pub use super::read::{summary, FileSummary};
+pub use super::world_log::{verify, Mismatch, ReplayInit, ReplayLogger, VerifyReport};
+
 use crate::error::{TpError, TpResult};
 use crate::geom::Pose;
 
