@@ -547,6 +547,10 @@ impl Recorder {
             .library(format!("tightpack-env {}", env!("CARGO_PKG_VERSION")))
             .compression(options.compress.then_some(mcap::Compression::Zstd))
             .compression_level(1)
+            // Single-threaded zstd in the caller's thread: worker threads
+            // cost more than they gain on chunks of one message or one step,
+            // and batched envs already use every core.
+            .compression_threads(0)
             .chunk_size(chunk_size)
             .create(BufWriter::with_capacity(1 << 16, file))
             .map_err(mcap_err)?;
