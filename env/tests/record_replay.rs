@@ -308,3 +308,104 @@ fn tampered_recordings_fail_verification() {
     std::fs::remove_file(&plain).unwrap();
     std::fs::remove_file(&src).unwrap();
 }
+
+/// Ground-truth world state and a rendered depth frame read back exactly.
+#[test]
+fn world_state_and_rendered_depth_read_back_exactly() {
+    use foxglove::messages as fg;
+    use rand::SeedableRng;
+    use tightpack_env::camera::{DepthCamera, RenderOptions};
+    use tightpack_env::record::replay::log_world_state;
+    use tightpack_env::record::PinholeIntrinsics;
+
+    let cell = CellConfig::default();
+    let path = tmp("world-state");
+    let mut rec =
+        Recorder::create(&path, &RecordingMeta::sim(&cell, None, "state", 1, "none")).unwrap();
+    let mut w = SimWorld::new(&cell).unwrap();
+    let c = cell.init_bin.pose.xyz_m;
+    for i in 0..2 {
+        w.add_object(
+            "soap",
+            pose_xyz_rpy(
+                [c[0], c[1] - 0.05 + 0.1 * i as f64, 0.05],
+                [0.0, 0.0, 0.4 * i as f64],
+            ),
+        )
+        .unwrap();
+    }
+    let cam = DepthCamera::new(&cell.init_camera)
+        .unwrap()
+        .with_resolution(48, 36)
+        .unwrap();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let mut truth = Vec::new();
+    for _ in 0..3 {
+        w.step_n(40);
+        log_world_state(&mut rec, &w).unwrap();
+        let boxes = w.scene_boxes();
+        let f = cam.render(
+            &boxes,
+            &RenderOptions::from_config(&cell.init_camera),
+            &mut rng,
+            w.time_s(),
+        );
+        rec.log_depth(
+            "init",
+            &f,
+            &cam.world_from_camera(),
+            &PinholeIntrinsics::from(cam.intrinsics()),
+        )
+        .unwrap();
+        truth.push((
+            w.ticks(),
+            w.time_s(),
+            w.tool_pose(),
+            w.object_poses(),
+            boxes,
+            f,
+        ));
+    }
+    rec.finish().unwrap();
+    let c = read_file(&path).unwrap();
+    let tfs: Vec<(u64, fg::FrameTransforms)> = c
+        .decode::<fg::FrameTransforms>("/tf")
+        .unwrap()
+        .into_iter()
+        .filter(|(_, m)| m.transforms[0].child_frame_id == "tool")
+        .collect();
+    let scenes = c.decode::<fg::SceneUpdate>("/scene").unwrap();
+    let depths = c.decode::<fg::RawImage>("/camera/init/depth").unwrap();
+    assert_eq!((tfs.len(), scenes.len(), depths.len()), (3, 3, 3));
+    let pose_of = |t: &fg::FrameTransform| {
+        let (p, q) = (t.translation.unwrap(), t.rotation.unwrap());
+        [p.x, p.y, p.z, q.x, q.y, q.z, q.w]
+    };
+    let arr = |p: &tightpack_env::Pose| {
+        let (t, q) = (p.translation.vector, p.rotation.coords);
+        [t.x, t.y, t.z, q.x, q.y, q.z, q.w]
+    };
+    for (k, (_ticks, t_s, tool, objs, boxes, frame)) in truth.iter().enumerate() {
+        let ns = (t_s * 1e9).round() as u64;
+        assert_eq!(tfs[k].0, ns, "log time = world.time_s()");
+        let tr = &tfs[k].1.transforms;
+        assert_eq!(pose_of(&tr[0]), arr(tool));
+        for (i, p) in objs.iter().enumerate() {
+            assert_eq!(tr[i + 1].child_frame_id, format!("object_{i}"));
+            assert_eq!(pose_of(&tr[i + 1]), arr(p));
+        }
+        let ents = &scenes[k].1.entities;
+        assert_eq!(ents.len(), boxes.len());
+        for (e, b) in ents.iter().zip(boxes) {
+            let cube = &e.cubes[0];
+            let p = cube.pose.unwrap();
+            let (pp, pq) = (p.position.unwrap(), p.orientation.unwrap());
+            assert_eq!([pp.x, pp.y, pp.z, pq.x, pq.y, pq.z, pq.w], arr(&b.pose));
+            assert_eq!(cube.size.unwrap().z, 2.0 * b.half_extents_m.z);
+        }
+        let bytes: Vec<u8> = frame.depth_m.iter().flat_map(|d| d.to_le_bytes()).collect();
+        assert_eq!(depths[k].1.data.as_ref(), bytes.as_slice());
+        assert_eq!(depths[k].0, ns);
+    }
+    std::fs::remove_file(&path).unwrap();
+}

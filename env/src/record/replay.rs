@@ -18,7 +18,9 @@
 use serde::{Deserialize, Serialize};
 
 pub use super::read::{summary, FileSummary};
-pub use super::world_log::{verify, Mismatch, ReplayInit, ReplayLogger, VerifyReport};
+pub use super::world_log::{
+    log_world_state, verify, Mismatch, ReplayInit, ReplayLogger, VerifyReport,
+};
 
 use crate::error::{TpError, TpResult};
 use crate::geom::Pose;

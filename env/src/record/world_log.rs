@@ -250,6 +250,29 @@ impl ReplayLogger {
     }
 }
 
+/// Logs the world's ground-truth state at its current simulation time: one
+/// `/tf` message (`tool`, `object_{i}`, `bin_init`, `bin_goal`) and one
+/// `/scene` update of all scene boxes.
+pub fn log_world_state(rec: &mut Recorder, world: &SimWorld) -> TpResult<()> {
+    let t_s = world.time_s();
+    let cfg = world.config();
+    let mut names: Vec<String> = Vec::with_capacity(world.num_objects() + 3);
+    let mut poses: Vec<Pose> = Vec::with_capacity(world.num_objects() + 3);
+    names.push("tool".into());
+    poses.push(world.tool_pose());
+    for (i, p) in world.object_poses().into_iter().enumerate() {
+        names.push(format!("object_{i}"));
+        poses.push(p);
+    }
+    names.push("bin_init".into());
+    poses.push(cfg.init_bin.pose.pose());
+    names.push("bin_goal".into());
+    poses.push(cfg.goal_bin.pose.pose());
+    let tf: Vec<(&str, Pose)> = names.iter().map(String::as_str).zip(poses).collect();
+    rec.log_transforms(t_s, &tf)?;
+    rec.log_scene(t_s, &world.scene_boxes())
+}
+
 /// How the replayed world is built before the first command.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum ReplayInit {
