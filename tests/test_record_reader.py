@@ -294,3 +294,46 @@ def test_bad_arguments_are_refused(demo):
         datasets.McapEpisodes([path], batch_size=0)
     with pytest.raises(ValueError):
         datasets.load_episode(path, cameras=["nonexistent"])
+
+
+@pytest.fixture(scope="module")
+def world_demo(tmp_path_factory):
+    out = tmp_path_factory.mktemp("world")
+    if shutil.which("cargo") is None:
+        pytest.skip("cargo not available to write the demo recording")
+    cmd = ["cargo", "run", "-q", "--offline", "-p", "tightpack-env", "--example", "record_demo", "--", str(out), "--world", "--steps", "6"]
+    r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    return out / "world.mcap", json.loads((out / "world_expected.json").read_text())
+
+
+def test_simulated_world_recording_matches_the_simulator_state(world_demo):
+    """A real SimWorld episode: ground-truth poses, rendered depth and state hashes."""
+    path, exp = world_demo
+    rec = datasets.read_recording(path)
+    assert rec.finished and len(rec.messages) == exp["messages"]
+    body_tfs = [m for m in rec.topic("/tf") if m.value.transforms[0].child_frame_id == "tool"]
+    assert len(body_tfs) == len(exp["steps"])
+    for s, tf in zip(exp["steps"], body_tfs):
+        assert tf.log_time_ns == s["t_ns"], "log time = world.time_s()"
+        by = {t.child_frame_id: t for t in tf.value.transforms}
+        assert _pose(by["tool"].translation, by["tool"].rotation) == s["tool"]
+        for i, p in enumerate(s["objects"]):
+            assert _pose(by[f"object_{i}"].translation, by[f"object_{i}"].rotation) == p
+    for cam in ("init", "goal"):
+        frames = rec.topic(f"/camera/{cam}/depth")
+        assert len(frames) == len(exp["steps"])
+        for s, f in zip(exp["steps"], frames):
+            img = datasets.depth_image(f.value)
+            assert np.isfinite(img).all() and (img >= 0).all()
+            assert img.astype(np.float64).sum() == pytest.approx(s["depth_sum"][cam], rel=1e-12)
+    # The replay log: a begin record, the commands, and the world's state
+    # hashes at the logged ticks (the last one is the final state).
+    log = [m.value for m in rec.topic("/replay/log")]
+    assert log[0]["op"] == "begin" and log[0]["init"] == "world"
+    assert sum(r["op"] == "add_object" for r in log) == exp["num_objects"]
+    assert sum(r["op"] == "tool_velocity" for r in log) == len(exp["steps"])
+    hashes = [r for r in log if r["op"] == "state_hash"]
+    assert hashes[-1]["hash"] == exp["steps"][-1]["state_hash"]
+    assert hashes[-1]["tick"] == exp["steps"][-1]["tick"]
+    assert all(len(r["hash"]) == 16 for r in hashes)

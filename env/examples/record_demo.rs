@@ -5,7 +5,12 @@
 //! `cargo run -p tightpack-env --example record_demo -- OUT_DIR [--steps N] [--crash]`
 //!
 //! With `--crash` the process aborts after the last step without finishing
-//! the file (a crashed recording); `demo.mcap` then has no summary.
+//! the file (a crashed recording); `demo.mcap` then has no summary. With
+//! `--u16` depth is stored as 16UC1. With `--world` the recording is of a
+//! real simulated cell instead (`world.mcap`: soaps dropped into B_init,
+//! tool commands through the replay logger, rendered depth of both cameras,
+//! ground-truth transforms) and the sidecar `world_expected.json` holds the
+//! world's poses, depth sums and state hashes.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -73,6 +78,97 @@ fn pose_json(p: &Pose) -> serde_json::Value {
     json!([t.x, t.y, t.z, q.x, q.y, q.z, q.w])
 }
 
+/// The `--world` recording: a real SimWorld, rendered cameras, replay log.
+fn world_demo(out: &std::path::Path, steps: usize) -> TpResult<()> {
+    use rand::SeedableRng;
+    use tightpack_env::camera::{DepthCamera, RenderOptions};
+    use tightpack_env::record::replay::{log_world_state, ReplayInit, ReplayLogger};
+    use tightpack_env::world::{SimWorld, WorldLayout};
+
+    let cell = CellConfig::default();
+    let path = out.join("world.mcap");
+    let meta = RecordingMeta::sim(&cell, None, "world-demo", 9, "scripted-demo");
+    let mut rec = Recorder::create(&path, &meta)?;
+    let layout = WorldLayout::default();
+    let mut w = SimWorld::with_layout(&cell, layout)?;
+    let mut log = ReplayLogger::start(&w, &mut rec, ReplayInit::World(layout), 60)?;
+    let c = cell.init_bin.pose.xyz_m;
+    for i in 0..3 {
+        let p = pose_xyz_rpy(
+            [c[0] - 0.08 + 0.08 * i as f64, c[1], 0.03 + 0.02 * i as f64],
+            [0.0, 0.0, 0.3 * i as f64],
+        );
+        log.add_object(&mut w, &mut rec, "soap", p)?;
+    }
+    let cams = [
+        (
+            "init",
+            DepthCamera::new(&cell.init_camera)?.with_resolution(W, H)?,
+        ),
+        (
+            "goal",
+            DepthCamera::new(&cell.goal_camera)?.with_resolution(W, H)?,
+        ),
+    ];
+    let ropts = RenderOptions::from_config(&cell.init_camera);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+    let mut expected_steps = Vec::new();
+    for k in 0..steps {
+        let vel = Vector3::new(0.02, -0.01 * (k % 3) as f64, 0.0);
+        log.set_tool_velocity(&mut w, &mut rec, vel, 0.1)?;
+        log.step_n(&mut w, &mut rec, 48)?;
+        log_world_state(&mut rec, &w)?;
+        let boxes = w.scene_boxes();
+        let mut sums = BTreeMap::new();
+        for (name, cam) in &cams {
+            let f = cam.render(&boxes, &ropts, &mut rng, w.time_s());
+            sums.insert(
+                name.to_string(),
+                f.depth_m.iter().map(|&d| f64::from(d)).sum::<f64>(),
+            );
+            rec.log_depth(
+                name,
+                &f,
+                &cam.world_from_camera(),
+                &PinholeIntrinsics::from(cam.intrinsics()),
+            )?;
+        }
+        rec.log_action(
+            w.time_s(),
+            &ActionRecord {
+                step: k as u64,
+                abstraction: "velocity".into(),
+                vector: vec![vel.x, vel.y, vel.z, 0.1],
+                params: serde_json::Value::Null,
+            },
+        )?;
+        expected_steps.push(json!({
+            "t_ns": (w.time_s() * 1e9).round() as u64,
+            "tick": w.ticks(),
+            "tool": pose_json(&w.tool_pose()),
+            "objects": w.object_poses().iter().map(pose_json).collect::<Vec<_>>(),
+            "depth_sum": sums,
+            "state_hash": format!("{:016x}", w.state_hash()),
+        }));
+    }
+    log.finish(&w, &mut rec)?;
+    let s = rec.finish()?;
+    let expected =
+        json!({"steps": expected_steps, "messages": s.messages, "num_objects": w.num_objects()});
+    std::fs::write(
+        out.join("world_expected.json"),
+        serde_json::to_string_pretty(&expected)
+            .map_err(|e| tightpack_env::TpError::Io(e.to_string()))?,
+    )?;
+    println!(
+        "{} messages, {} bytes -> {}",
+        s.messages,
+        s.bytes,
+        s.path.display()
+    );
+    Ok(())
+}
+
 fn main() -> TpResult<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let out = PathBuf::from(
@@ -87,6 +183,10 @@ fn main() -> TpResult<()> {
         .and_then(|s| s.parse().ok())
         .unwrap_or(12);
     let crash = args.iter().any(|a| a == "--crash");
+    if args.iter().any(|a| a == "--world") {
+        std::fs::create_dir_all(&out)?;
+        return world_demo(&out, steps);
+    }
     let u16_depth = args.iter().any(|a| a == "--u16");
     std::fs::create_dir_all(&out)?;
     let path = out.join("demo.mcap");
