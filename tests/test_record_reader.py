@@ -337,3 +337,13 @@ def test_simulated_world_recording_matches_the_simulator_state(world_demo):
     assert hashes[-1]["hash"] == exp["steps"][-1]["state_hash"]
     assert hashes[-1]["tick"] == exp["steps"][-1]["tick"]
     assert all(len(r["hash"]) == 16 for r in hashes)
+
+
+def test_summary_text(demo, demo_crash):
+    text = datasets.summary(demo[0])
+    assert "finished (summary and index present)" in text
+    assert "seed = 42" in text and "attachment cell.toml" in text
+    n = len(demo[1]["steps"])
+    assert any(line.split()[:2] == ["/camera/goal/depth", str(n)] for line in text.splitlines())
+    crashed = datasets.summary(demo_crash[0])
+    assert "NOT finished" in crashed

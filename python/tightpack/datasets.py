@@ -408,3 +408,33 @@ class McapEpisodes:
             if self.drop_last and idx.size < self.batch_size:
                 break
             yield ({k: v[idx] for k, v in obs.items()}, act[idx], rew[idx], done[idx])
+
+
+def summary(path: PathLike) -> str:
+    """A human-readable summary of a recording (what ``tightpack replay FILE --summary`` prints).
+
+    Pure Python (no bindings needed): state (finished / crashed), metadata,
+    attachments and per-topic message counts, schemas and time ranges.
+    """
+    rec = read_recording(path)
+    if rec.finished:
+        state = "finished (summary and index present)"
+    elif rec.truncated:
+        state = f"NOT finished: read up to the last complete record ({rec.stop_reason})"
+    else:
+        state = "NOT finished: no summary"
+    lines = [f"{rec.path}", f"  size: {os.path.getsize(rec.path)} bytes, {state}"]
+    for name, kv in sorted(rec.metadata.items()):
+        lines.append(f"  metadata `{name}`:")
+        lines.extend(f"    {k} = {v}" for k, v in sorted(kv.items()))
+    for name, data in sorted(rec.attachments.items()):
+        lines.append(f"  attachment {name} ({len(data)} bytes)")
+    lines.append(f"  {len(rec.messages)} messages:")
+    per: Dict[str, List[Message]] = {}
+    for m in rec.messages:
+        per.setdefault(m.topic, []).append(m)
+    for topic, ms in sorted(per.items()):
+        t0 = min(m.log_time_ns for m in ms) * 1e-9
+        t1 = max(m.log_time_ns for m in ms) * 1e-9
+        lines.append(f"    {topic:<28} {len(ms):>6} msgs  {ms[0].schema_name:<28} t = {t0:.3f} .. {t1:.3f} s")
+    return "\n".join(lines)
