@@ -39,6 +39,15 @@
 //! unwinds through the writer's `Drop`, which finishes the file. A file ended
 //! by [`Recorder::finish`] has its summary section, chunk index and
 //! statistics.
+//!
+//! Cost (`examples/record_bench.rs`, 2 cameras, 60 ticks per step, one
+//! thread on a heavily loaded 2-core machine): at 64x64 recording takes
+//! about 1.2-1.9 ms per step, 15-20 % of a step, 0.6-2.3 MB per 40-step
+//! episode; at 640x480 32-70 ms per step (50-110 % of a step dominated by
+//! the 55 ms render), 26 MB (16UC1 + zstd) to 148 MB (32FC1 raw) per
+//! episode. Closing a chunk per message instead of per step costs within
+//! the measurement noise there; zstd costs more time than it saves at
+//! 640x480 only when disk space is not a concern.
 
 pub mod read;
 pub mod replay;
