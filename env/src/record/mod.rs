@@ -46,8 +46,9 @@
 //! episode; at 640x480 32-70 ms per step (50-110 % of a step dominated by
 //! the 55 ms render), 26 MB (16UC1 + zstd) to 148 MB (32FC1 raw) per
 //! episode. Closing a chunk per message instead of per step costs within
-//! the measurement noise there; zstd costs more time than it saves at
-//! 640x480 only when disk space is not a concern.
+//! the measurement noise. At 640x480 zstd shrinks an episode 5x (148 to
+//! 30 MB) for about 35 ms per step; `compress: false` is the fast option
+//! when disk space is plentiful.
 
 pub mod read;
 pub mod replay;
