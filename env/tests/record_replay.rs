@@ -409,3 +409,26 @@ fn world_state_and_rendered_depth_read_back_exactly() {
     }
     std::fs::remove_file(&path).unwrap();
 }
+
+/// A forged tick (far in the future, or not matching its log time) is
+/// reported without stepping through it.
+#[test]
+fn forged_ticks_are_reported_quickly() {
+    let src = tmp("replay-forge-src");
+    record_episode(&src, true);
+    let dst = tmp("replay-forge");
+    rewrite(&src, &dst, |k, r| {
+        if k == 2 {
+            r.tick = 1 << 40;
+        }
+    });
+    let t0 = std::time::Instant::now();
+    let r = verify(&dst).unwrap();
+    assert!(!r.ok() && r.mismatch.is_some(), "{r}");
+    assert!(
+        t0.elapsed().as_secs() < 30,
+        "no stepping through 2^40 ticks"
+    );
+    std::fs::remove_file(&dst).unwrap();
+    std::fs::remove_file(&src).unwrap();
+}

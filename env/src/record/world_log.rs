@@ -294,6 +294,11 @@ impl ReplayInit {
     }
 }
 
+/// Most ticks [`verify`] re-simulates between two records (11.6 h of
+/// simulated time at 240 Hz); a larger gap is reported as a mismatch instead
+/// of being stepped through.
+pub const MAX_REPLAY_GAP_TICKS: u64 = 10_000_000;
+
 /// The first difference found by [`verify`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct Mismatch {
@@ -367,6 +372,7 @@ pub fn verify(path: impl AsRef<Path>) -> TpResult<VerifyReport> {
         .topic(REPLAY_TOPIC)
         .map(|m| ReplayRecord::from_json(&m.data))
         .collect::<TpResult<_>>()?;
+    let log_ns: Vec<u64> = c.topic(REPLAY_TOPIC).map(|m| m.log_time_ns).collect();
     let mut report = VerifyReport {
         path: path.to_path_buf(),
         records: records.len() as u64,
@@ -418,7 +424,24 @@ pub fn verify(path: impl AsRef<Path>) -> TpResult<VerifyReport> {
             )));
             break;
         }
-        world.step_n(r.tick - world.ticks());
+        let gap = r.tick - world.ticks();
+        if gap > MAX_REPLAY_GAP_TICKS {
+            report.mismatch = Some(fail(format!(
+                "{gap} ticks without a record (more than {MAX_REPLAY_GAP_TICKS})"
+            )));
+            break;
+        }
+        // Records are logged at `world.time_s()`: the tick and the log time
+        // must agree (a cheap check before re-simulating a forged gap).
+        let expect_ns = (r.tick as f64 * world.dt_s() * 1e9).round() as u64;
+        if log_ns[i].abs_diff(expect_ns) > 1_000 {
+            report.mismatch = Some(fail(format!(
+                "tick {} is at {} ns of simulation time, the record is logged at {} ns",
+                r.tick, expect_ns, log_ns[i]
+            )));
+            break;
+        }
+        world.step_n(gap);
         report.final_tick = r.tick;
         let res = apply(&mut world, &r.entry, &mut snapshots);
         match res {
