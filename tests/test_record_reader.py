@@ -217,6 +217,11 @@ def test_u16_depth_is_in_depth_units(demo_u16, demo):
         exact = datasets.depth_image(r.value)
         assert np.abs(d - exact).max() <= unit / 2 + 1e-7
         assert (d == 0).sum() == (exact == 0).sum()
+    # The episode loader converts 16UC1 with the recorded unit.
+    ep = datasets.load_episode(path)
+    ref_ep = datasets.load_episode(demo[0])
+    assert ep.depth["goal"].dtype == np.float32 and ep.action.shape == (5, 3)
+    assert np.abs(ep.depth["goal"] - ref_ep.depth["goal"][:5]).max() <= unit / 2 + 1e-7
 
 
 def test_crashed_recording_reads_to_the_last_message(demo_crash):
