@@ -42,6 +42,7 @@ use crate::push::footprint;
 use nalgebra::{Matrix3, Point3, SymmetricEigen, Translation3, UnitQuaternion, Vector2, Vector3};
 use std::collections::HashMap;
 use std::f64::consts::PI;
+use tightpack_env::arrangement::TargetArrangement;
 use tightpack_env::geom::{MASK_BIN, MASK_NONE, MASK_TOOL};
 use tightpack_env::{PointCloud, Pose};
 
@@ -274,6 +275,17 @@ impl FineCorrection {
         self.counts.iter().sum()
     }
 
+    /// The next action for slots that still have budget (the action is
+    /// counted), or why there is none.
+    pub fn next_action(
+        &mut self,
+        cloud: &PointCloud,
+        target: &TargetArrangement,
+    ) -> CorrectionDecision {
+        let goals = goals_of(target);
+        self.next_action_goals(cloud, &goals, &target.bin_pose)
+    }
+
     /// [`FineCorrection::next_action`] on explicit slot goals.
     pub fn next_action_goals(
         &mut self,
@@ -298,6 +310,31 @@ impl FineCorrection {
             None => CorrectionDecision::BudgetExhausted,
         }
     }
+}
+
+/// The slots of an arrangement as [`SlotGoal`]s.
+pub fn goals_of(target: &TargetArrangement) -> Vec<SlotGoal> {
+    target
+        .slots
+        .iter()
+        .map(|s| SlotGoal {
+            pose: s.pose,
+            size_m: s.size_m,
+        })
+        .collect()
+}
+
+/// One pass of Alg. 4 (lines 2-13) against `target`: the first correction in
+/// pivot order, or `None` when every segment matched to a slot is flat and
+/// within `tau` of it. Invalid parameters or non-finite slot poses give
+/// `None` (nothing safe to do).
+pub fn fine_correction_step(
+    cloud: &PointCloud,
+    target: &TargetArrangement,
+    params: &CorrectionParams,
+) -> Option<CorrectionAction> {
+    let goals = goals_of(target);
+    correction_pass(cloud, &goals, &target.bin_pose, params, &|_| true)
 }
 
 /// [`fine_correction_step`] on explicit slot goals and the bin pose (whose z
