@@ -24,7 +24,7 @@ use crate::perception::pose::PoseParams;
 use crate::perception::{estimate_cuboid_pose, select_pick_point, FaceUp, OrganizedCloud, PickPointParams};
 use crate::pick::{at_height, estimate_held, pick_at, segments_of, tool_at, tool_for_object, yaw_of, MotionParams};
 use crate::push::{self, PushParams};
-use crate::topple::{plan_topple, ToppleFailure, ToppleParams};
+use crate::topple::{plan_topple, HeightMap, ToppleFailure, ToppleParams};
 use nalgebra::{Point3, Translation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -645,27 +645,47 @@ impl ScriptedPipeline {
     /// (suction off): the fallback when the cup topple of Alg. 1 left it
     /// unchanged. The direction is TOPPLE's (a flat landing area from the
     /// point cloud); the tool strikes the upper third of the face opposite
-    /// the landing side and moves past the balance point. Returns false when
-    /// no direction has a flat landing area.
+    /// the landing side (the lower of the two strips beside the object, from
+    /// the point cloud) and moves past the balance point. Returns false when
+    /// the object already shows the target face or no side can be assessed.
     fn push_topple(&mut self, cell: &mut dyn Cell, task: &PackingTask, cap: &Capture, est: &crate::perception::CuboidEstimate) -> Result<bool, FailureReason> {
         let m = self.params.motion;
-        let (region, _) = PackingTask::bin_region(&task.init_bin, 0.005);
+        let (region, _) = PackingTask::bin_region(&task.init_bin, 0.0);
         let wall_top = task.init_bin.pose.xyz_m[2] + task.init_bin.wall_height_m;
-        let pts: Vec<Point3<f64>> = cap.cloud.points_m.clone();
-        let fake_tool = tool_at(&est.top_center_m, 0.0);
-        let plan = match plan_topple(&pts, &est.pose, &fake_tool, &task.size_m, task.target_face(), region, wall_top, &self.params.topple) {
-            Ok(p) => p,
-            Err(_) => return Ok(false),
-        };
-        // the object stays where it is: use its own position, TOPPLE's direction
-        let d = plan.direction;
         let ranks = crate::perception::axis_by_rank(&task.size_m);
         let (kv, _) = crate::perception::vertical_axis(&est.pose);
         let kt = ranks[task.target_face().rank()];
+        if kv == kt {
+            return Ok(false);
+        }
         let s_dim = task.size_m[kt];
         let z_dim = task.size_m[kv];
-        let tool_half = 0.015 + 0.005;
+        let w_dim = task.size_m[3 - kv - kt];
+        let rm = est.pose.rotation.to_rotation_matrix();
+        let mut d: Vector3<f64> = rm.matrix().column(kt).into_owned();
+        d.z = 0.0;
+        if d.norm() < 1e-6 {
+            return Ok(false);
+        }
+        d = d.normalize();
+        // landing side: the lower of the two strips beside the object
+        let hm = HeightMap::from_points(cap.cloud.points_m.iter().copied(), region, 0.005, wall_top);
         let c = est.pose.translation.vector;
+        let strip = |sign: f64| -> f64 {
+            let mid = c + d * sign * (s_dim / 2.0 + 0.005 + z_dim / 2.0);
+            match hm.rect_stats([mid.x, mid.y], [d.x * sign, d.y * sign], [z_dim / 2.0, z_dim / 2.0], w_dim / 2.0) {
+                Some((_, hi, known)) if known > 0.3 => hi,
+                _ => f64::INFINITY,
+            }
+        };
+        let (hp, hn) = (strip(1.0), strip(-1.0));
+        if !hp.is_finite() && !hn.is_finite() {
+            return Ok(false);
+        }
+        if hn < hp {
+            d = -d;
+        }
+        let tool_half = 0.015 + 0.005;
         let top = est.top_center_m.z;
         let h = top - z_dim / 3.0;
         let sv = c - d * (s_dim / 2.0 + tool_half + 0.01);
@@ -752,6 +772,9 @@ impl ScriptedPipeline {
                 return self.place(cell, task, &tool_from_obj);
             }
             Err(_) => {
+                // remember where: the object lands back about here, and the
+                // next attempt on it is a rigid push-topple
+                self.topple_history.push(held_pose.translation.vector);
                 self.drop_back(cell, task)?;
                 self.stats.drops += 1;
                 return Ok(StepOutcome::Progress(Some(FailureReason::ToppleNoPlane)));

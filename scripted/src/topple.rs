@@ -265,7 +265,7 @@ pub fn plan_topple(
                 let Some((lo, hi, known)) = hm.rect_stats(c, a, ha, w / 2.0 + p.margin_m) else {
                     continue;
                 };
-                if known < 0.8 || hi - lo > p.flatness_m {
+                if known < 0.5 || hi - lo > p.flatness_m {
                     continue;
                 }
                 // prefer low planes (the floor), then short travel
