@@ -28,7 +28,11 @@ fn check_limits(l: &JointLimits) -> HwResult<()> {
             return Err(HwError::config(format!("velocity_radps[{i}]"), v, "> 0"));
         }
         if !(a.is_finite() && a > 0.0) {
-            return Err(HwError::config(format!("acceleration_radps2[{i}]"), a, "> 0"));
+            return Err(HwError::config(
+                format!("acceleration_radps2[{i}]"),
+                a,
+                "> 0",
+            ));
         }
     }
     Ok(())
@@ -119,6 +123,12 @@ pub struct PathLimits {
     pub joints: JointLimits,
     /// Cap on the tool speed (m/s), used when tool points are given.
     pub cartesian_speed_mps: Option<f64>,
+    /// Period at which the trajectory will be sampled (s). A kink of the
+    /// path at a knot changes the joint velocity within one sample, so the
+    /// path speed at a knot is capped to keep that change within half the
+    /// acceleration budget. `None`: the knots are assumed denser than the
+    /// samples (only the curvature term applies).
+    pub sample_period_s: Option<f64>,
 }
 
 /// A timed piecewise-linear joint path.
@@ -158,6 +168,11 @@ impl JointTrajectory {
         if let Some(v) = limits.cartesian_speed_mps {
             if !(v.is_finite() && v > 0.0) {
                 return Err(HwError::config("cartesian_speed_mps", v, "> 0"));
+            }
+        }
+        if let Some(v) = limits.sample_period_s {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(HwError::config("sample_period_s", v, "> 0"));
             }
         }
         // Drop repeated knots (zero-length segments).
@@ -202,7 +217,10 @@ impl JointTrajectory {
             if let (Some(vc), false) = (limits.cartesian_speed_mps, pts.is_empty()) {
                 let dp = (pts[k + 1] - pts[k]).norm();
                 if dp > 1e-15 {
-                    seg_v[k] = seg_v[k].min(vc * ds / dp);
+                    // The cap holds on the chord between knots; between them
+                    // the tool leaves the chord slightly (joint-space
+                    // interpolation), hence the 1 % reserve.
+                    seg_v[k] = seg_v[k].min(0.99 * vc * ds / dp);
                 }
             }
         }
@@ -213,9 +231,13 @@ impl JointTrajectory {
             let mut c = seg_v[k - 1].min(seg_v[k]);
             let ds_mean = 0.5 * (s[k + 1] - s[k - 1]);
             for i in 0..NUM_JOINTS {
-                let curv = (tangents[k][i] - tangents[k - 1][i]).abs() / ds_mean;
+                let kink = (tangents[k][i] - tangents[k - 1][i]).abs();
+                let curv = kink / ds_mean;
                 if curv > 1e-12 {
                     c = c.min((0.5 * jl.acceleration_radps2[i] / curv).sqrt());
+                    if let Some(dt) = limits.sample_period_s {
+                        c = c.min(0.5 * jl.acceleration_radps2[i] * dt / kink);
+                    }
                 }
             }
             cap[k] = c;
@@ -383,8 +405,7 @@ pub fn cartesian_path(
     };
     for (w, target) in waypoints.iter().enumerate() {
         let t = target.translation.vector;
-        if !t.iter().all(|v| v.is_finite())
-            || !target.rotation.coords.iter().all(|v| v.is_finite())
+        if !t.iter().all(|v| v.is_finite()) || !target.rotation.coords.iter().all(|v| v.is_finite())
         {
             return Err(HwError::Command(format!("waypoint {w} is not finite")));
         }
