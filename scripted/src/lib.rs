@@ -14,6 +14,8 @@ pub mod gym;
 pub mod noise;
 pub mod perception;
 pub mod pick;
+pub mod pipeline;
 pub mod push;
 pub mod robot_time;
+pub mod sim_cell;
 pub mod topple;

@@ -21,8 +21,12 @@ use crate::correction::{CorrectionDecision, CorrectionParams, FineCorrection, Sl
 use crate::noise::{NoiseLevel, NoiseModel};
 use crate::perception::pick_point::select_pick_point_unaware;
 use crate::perception::pose::PoseParams;
-use crate::perception::{estimate_cuboid_pose, select_pick_point, FaceUp, OrganizedCloud, PickPointParams};
-use crate::pick::{at_height, estimate_held, pick_at, segments_of, tool_at, tool_for_object, yaw_of, MotionParams};
+use crate::perception::{
+    estimate_cuboid_pose, select_pick_point, FaceUp, OrganizedCloud, PickPointParams,
+};
+use crate::pick::{
+    at_height, estimate_held, pick_at, segments_of, tool_at, tool_for_object, yaw_of, MotionParams,
+};
 use crate::push::{self, PushParams};
 use crate::topple::{plan_topple, HeightMap, ToppleFailure, ToppleParams};
 use nalgebra::{Point3, Translation3, UnitQuaternion, Vector3};
@@ -228,8 +232,12 @@ impl PackingTask {
                 )));
             }
             let local = gp.inverse() * Point3::from(s.pose.translation.vector);
-            if local.x.abs() > gb.inner_size_m[0] / 2.0 + 1e-6 || local.y.abs() > gb.inner_size_m[1] / 2.0 + 1e-6 {
-                return Err(TpError::Scenario(format!("slot {i} lies outside the goal bin")));
+            if local.x.abs() > gb.inner_size_m[0] / 2.0 + 1e-6
+                || local.y.abs() > gb.inner_size_m[1] / 2.0 + 1e-6
+            {
+                return Err(TpError::Scenario(format!(
+                    "slot {i} lies outside the goal bin"
+                )));
             }
         }
         let h = cell.robot.home_xyz_m;
@@ -259,7 +267,10 @@ impl PackingTask {
     /// the possibly yawed interior, shrunk by `margin_m`), and its floor z.
     pub fn bin_region(bin: &BinConfig, margin_m: f64) -> ([f64; 4], f64) {
         let p = bin.pose.pose();
-        let (hx, hy) = (bin.inner_size_m[0] / 2.0 - margin_m, bin.inner_size_m[1] / 2.0 - margin_m);
+        let (hx, hy) = (
+            bin.inner_size_m[0] / 2.0 - margin_m,
+            bin.inner_size_m[1] / 2.0 - margin_m,
+        );
         let mut r = [f64::MAX, f64::MAX, f64::MIN, f64::MIN];
         for (sx, sy) in [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)] {
             let q = p * Point3::new(sx * hx, sy * hy, 0.0);
@@ -345,7 +356,13 @@ pub struct RunLog {
 }
 
 /// Run a policy until done, failed, or `max_steps` steps.
-pub fn run_policy(policy: &mut dyn PackingPolicy, cell: &mut dyn Cell, task: &PackingTask, seed: u64, max_steps: usize) -> RunLog {
+pub fn run_policy(
+    policy: &mut dyn PackingPolicy,
+    cell: &mut dyn Cell,
+    task: &PackingTask,
+    seed: u64,
+    max_steps: usize,
+) -> RunLog {
     policy.reset(task, seed);
     let mut steps = 0;
     let mut terminal = None;
@@ -479,7 +496,9 @@ impl ScriptedPipeline {
     }
 
     fn valid_tilt(&self, task: &PackingTask) -> f64 {
-        self.params.valid_face_tilt_rad.unwrap_or(task.align_tolerance_rad)
+        self.params
+            .valid_face_tilt_rad
+            .unwrap_or(task.align_tolerance_rad)
     }
 
     fn go_home(&self, cell: &mut dyn Cell, task: &PackingTask) -> Result<(), CellError> {
@@ -495,7 +514,11 @@ impl ScriptedPipeline {
         Ok(())
     }
 
-    fn sense_and_pick(&mut self, cell: &mut dyn Cell, task: &PackingTask) -> Result<StepOutcome, FailureReason> {
+    fn sense_and_pick(
+        &mut self,
+        cell: &mut dyn Cell,
+        task: &PackingTask,
+    ) -> Result<StepOutcome, FailureReason> {
         let m = self.params.motion;
         let (region, floor) = PackingTask::bin_region(&task.init_bin, 0.0);
         self.go_home(cell, task)?;
@@ -534,7 +557,8 @@ impl ScriptedPipeline {
         let mut valid = Vec::new();
         let mut any = Vec::new();
         for seg in &segs {
-            let Ok(mut est) = estimate_cuboid_pose(&oc, seg, &task.size_m, &self.params.pose) else {
+            let Ok(mut est) = estimate_cuboid_pose(&oc, seg, &task.size_m, &self.params.pose)
+            else {
                 continue;
             };
             self.perturb(&mut est);
@@ -566,7 +590,10 @@ impl ScriptedPipeline {
             any.sort_by_key(|e| self.tried_topples(e));
             any
         };
-        let n_valid = candidates.iter().filter(|e| e.face_up == target_face).count();
+        let n_valid = candidates
+            .iter()
+            .filter(|e| e.face_up == target_face)
+            .count();
         for est in &candidates {
             if n_valid == 0 && self.tried_topples(est) >= 1 {
                 // a cup topple of this object already failed: tip it with a
@@ -575,12 +602,20 @@ impl ScriptedPipeline {
                     return Ok(StepOutcome::Progress(Some(FailureReason::PushToppled)));
                 }
             }
-            let Ok(pick) = select_pick_point(&oc, est, &pp) else { continue };
+            let Ok(pick) = select_pick_point(&oc, est, &pp) else {
+                continue;
+            };
             // pick yaw: align the tool with the object's long horizontal axis
             // (any yaw works for a cup; this keeps the wrist turn small later)
             let yaw = yaw_of(&est.pose);
             self.stats.picks += 1;
-            let ok = pick_at(cell, &pick.position_m, crate::pick::wrap_pi(yaw), transit, &m)?;
+            let ok = pick_at(
+                cell,
+                &pick.position_m,
+                crate::pick::wrap_pi(yaw),
+                transit,
+                &m,
+            )?;
             if !ok {
                 return Ok(StepOutcome::Progress(Some(FailureReason::PickFailed)));
             }
@@ -598,7 +633,14 @@ impl ScriptedPipeline {
         let (region, _floor) = PackingTask::bin_region(&task.init_bin, 0.0);
         let wall_top = task.init_bin.pose.xyz_m[2] + task.init_bin.wall_height_m;
         // post-pick pose check (Sec. IV-B)
-        let (held, cap) = estimate_held(cell, CameraId::Init, &task.size_m, region, wall_top + 0.005, &self.params.pose)?;
+        let (held, cap) = estimate_held(
+            cell,
+            CameraId::Init,
+            &task.size_m,
+            region,
+            wall_top + 0.005,
+            &self.params.pose,
+        )?;
         if !cell.vacuum_ok() {
             return Ok(StepOutcome::Progress(Some(FailureReason::LostObject)));
         }
@@ -613,7 +655,10 @@ impl ScriptedPipeline {
                 // assume the object moved rigidly with the tool from its
                 // pre-pick estimate (pick point at the tool tip)
                 let lift = tool.translation.vector - pre.top_center_m.coords;
-                Pose::from_parts(Translation3::from(pre.pose.translation.vector + lift), pre.pose.rotation)
+                Pose::from_parts(
+                    Translation3::from(pre.pose.translation.vector + lift),
+                    pre.pose.rotation,
+                )
             }
         };
         let (face, tilt) = crate::perception::face_up(&task.size_m, &held_pose);
@@ -648,7 +693,13 @@ impl ScriptedPipeline {
     /// the landing side (the lower of the two strips beside the object, from
     /// the point cloud) and moves past the balance point. Returns false when
     /// the object already shows the target face or no side can be assessed.
-    fn push_topple(&mut self, cell: &mut dyn Cell, task: &PackingTask, cap: &Capture, est: &crate::perception::CuboidEstimate) -> Result<bool, FailureReason> {
+    fn push_topple(
+        &mut self,
+        cell: &mut dyn Cell,
+        task: &PackingTask,
+        cap: &Capture,
+        est: &crate::perception::CuboidEstimate,
+    ) -> Result<bool, FailureReason> {
         let m = self.params.motion;
         let (region, _) = PackingTask::bin_region(&task.init_bin, 0.0);
         let wall_top = task.init_bin.pose.xyz_m[2] + task.init_bin.wall_height_m;
@@ -669,11 +720,17 @@ impl ScriptedPipeline {
         }
         d = d.normalize();
         // landing side: the lower of the two strips beside the object
-        let hm = HeightMap::from_points(cap.cloud.points_m.iter().copied(), region, 0.005, wall_top);
+        let hm =
+            HeightMap::from_points(cap.cloud.points_m.iter().copied(), region, 0.005, wall_top);
         let c = est.pose.translation.vector;
         let strip = |sign: f64| -> f64 {
             let mid = c + d * sign * (s_dim / 2.0 + 0.005 + z_dim / 2.0);
-            match hm.rect_stats([mid.x, mid.y], [d.x * sign, d.y * sign], [z_dim / 2.0, z_dim / 2.0], w_dim / 2.0) {
+            match hm.rect_stats(
+                [mid.x, mid.y],
+                [d.x * sign, d.y * sign],
+                [z_dim / 2.0, z_dim / 2.0],
+                w_dim / 2.0,
+            ) {
                 Some((_, hi, known)) if known > 0.3 => hi,
                 _ => f64::INFINITY,
             }
@@ -711,7 +768,13 @@ impl ScriptedPipeline {
     /// top-down pickable face (an object leaning on a wall slides down it and
     /// lies flatter). Not in the paper: its pipeline has no answer for such
     /// piles; this keeps the run going.
-    fn nudge(&mut self, cell: &mut dyn Cell, task: &PackingTask, oc: &OrganizedCloud, seg: &crate::perception::Segment) -> Result<(), FailureReason> {
+    fn nudge(
+        &mut self,
+        cell: &mut dyn Cell,
+        task: &PackingTask,
+        oc: &OrganizedCloud,
+        seg: &crate::perception::Segment,
+    ) -> Result<(), FailureReason> {
         let m = self.params.motion;
         let mut top = seg.centroid_m;
         for q in seg.points(oc) {
@@ -764,7 +827,16 @@ impl ScriptedPipeline {
             .filter(|(_, &k)| k != tightpack_env::geom::MASK_TOOL)
             .map(|(p, _)| *p)
             .collect();
-        let plan = match plan_topple(&pts, held_pose, tool, &task.size_m, task.target_face(), region, wall_top, &self.params.topple) {
+        let plan = match plan_topple(
+            &pts,
+            held_pose,
+            tool,
+            &task.size_m,
+            task.target_face(),
+            region,
+            wall_top,
+            &self.params.topple,
+        ) {
             Ok(p) => p,
             Err(ToppleFailure::NotNeeded) => {
                 // the face is right after all (tilt only): place it
@@ -790,14 +862,22 @@ impl ScriptedPipeline {
             Waypoint::new(plan.tool_offset, m.push_speed_mps),
         ])?;
         cell.suction(false)?;
-        let up = at_height(&plan.tool_offset, plan.tool_offset.translation.z + m.approach_height_m);
+        let up = at_height(
+            &plan.tool_offset,
+            plan.tool_offset.translation.z + m.approach_height_m,
+        );
         cell.move_through(&[Waypoint::new(up, m.approach_speed_mps)])?;
         cell.hold(self.params.settle_s)?;
         self.stats.topples += 1;
         Ok(StepOutcome::Progress(None))
     }
 
-    fn place(&mut self, cell: &mut dyn Cell, task: &PackingTask, tool_from_obj: &Pose) -> Result<StepOutcome, FailureReason> {
+    fn place(
+        &mut self,
+        cell: &mut dyn Cell,
+        task: &PackingTask,
+        tool_from_obj: &Pose,
+    ) -> Result<StepOutcome, FailureReason> {
         let m = self.params.motion;
         let Some(slot_i) = self.next_slot() else {
             return Ok(StepOutcome::Done);
@@ -810,12 +890,19 @@ impl ScriptedPipeline {
         let (tool_target, variant) = tool_for_object(&slot, tool_from_obj, yaw_of(&cur));
         let goal_bottom = task.goal_bin.pose.xyz_m[2];
         let slot_h = vertical_extent_m(&slot, &task.target.slots[slot_i].size_m);
-        let container_h = task.goal_bin.wall_height_m - (slot.translation.z - slot_h / 2.0 - goal_bottom);
+        let container_h =
+            task.goal_bin.wall_height_m - (slot.translation.z - slot_h / 2.0 - goal_bottom);
         let (goal_region, _) = PackingTask::bin_region(&task.goal_bin, 0.0);
         let above_goal = tool_at(
             &Point3::new(
-                tool_target.translation.x.clamp(goal_region[0], goal_region[2]),
-                tool_target.translation.y.clamp(goal_region[1], goal_region[3]),
+                tool_target
+                    .translation
+                    .x
+                    .clamp(goal_region[0], goal_region[2]),
+                tool_target
+                    .translation
+                    .y
+                    .clamp(goal_region[1], goal_region[3]),
                 transit,
             ),
             yaw_of(&tool_target),
@@ -825,9 +912,18 @@ impl ScriptedPipeline {
         if self.version.push_to_place() {
             // snapshot of the goal bin without the arm in view
             let here = cell.tool_pose();
-            cell.move_through(&[Waypoint::new(at_height(&here, transit), m.approach_speed_mps.max(0.1))])?;
+            cell.move_through(&[Waypoint::new(
+                at_height(&here, transit),
+                m.approach_speed_mps.max(0.1),
+            )])?;
             let gcap = cell.capture(CameraId::Goal)?;
-            match push::tight_push_place(&gcap.cloud, &variant, &task.size_m, container_h.max(0.01), &self.params.push) {
+            match push::tight_push_place(
+                &gcap.cloud,
+                &variant,
+                &task.size_m,
+                container_h.max(0.01),
+                &self.params.push,
+            ) {
                 Ok(plans) => {
                     for plan in &plans {
                         // same tool yaw as for the slot; object centre at the pre-push pose
@@ -836,26 +932,44 @@ impl ScriptedPipeline {
                             Translation3::from(plan.pre_push.translation.vector - off),
                             tool_target.rotation,
                         );
-                        let last_z = waypoints.last().map(|w| w.pose.translation.z).unwrap_or(transit);
-                        waypoints.push(Waypoint::new(at_height(&pre_tool, last_z.max(pre_tool.translation.z)), m.approach_speed_mps));
+                        let last_z = waypoints
+                            .last()
+                            .map(|w| w.pose.translation.z)
+                            .unwrap_or(transit);
+                        waypoints.push(Waypoint::new(
+                            at_height(&pre_tool, last_z.max(pre_tool.translation.z)),
+                            m.approach_speed_mps,
+                        ));
                         waypoints.push(Waypoint::new(pre_tool, m.approach_speed_mps));
-                        let end = Pose::from_parts(Translation3::from(pre_tool.translation.vector + plan.push_m), pre_tool.rotation);
+                        let end = Pose::from_parts(
+                            Translation3::from(pre_tool.translation.vector + plan.push_m),
+                            pre_tool.rotation,
+                        );
                         waypoints.push(Waypoint::new(end, m.push_speed_mps));
                     }
                     pushed = true;
                 }
                 Err(f) => {
-                    self.stats.count(&FailureReason::PushFailed(f.reason().to_string()));
+                    self.stats
+                        .count(&FailureReason::PushFailed(f.reason().to_string()));
                 }
             }
         }
         if !pushed {
-            waypoints.push(Waypoint::new(at_height(&tool_target, transit), m.transit_speed_mps));
+            waypoints.push(Waypoint::new(
+                at_height(&tool_target, transit),
+                m.transit_speed_mps,
+            ));
         }
         // final lowering onto the slot
         let final_tool = Pose::from_parts(
             Translation3::from(
-                waypoints.last().map(|w| w.pose.translation.vector).unwrap_or(tool_target.translation.vector).xy().push(tool_target.translation.z + m.place_gap_m),
+                waypoints
+                    .last()
+                    .map(|w| w.pose.translation.vector)
+                    .unwrap_or(tool_target.translation.vector)
+                    .xy()
+                    .push(tool_target.translation.z + m.place_gap_m),
             ),
             tool_target.rotation,
         );
@@ -886,7 +1000,11 @@ impl ScriptedPipeline {
         Ok(StepOutcome::Transferred { slot: slot_i })
     }
 
-    fn place_v5(&mut self, cell: &mut dyn Cell, task: &PackingTask) -> Result<StepOutcome, FailureReason> {
+    fn place_v5(
+        &mut self,
+        cell: &mut dyn Cell,
+        task: &PackingTask,
+    ) -> Result<StepOutcome, FailureReason> {
         let m = self.params.motion;
         let Some(slot_i) = self.next_slot() else {
             return Ok(StepOutcome::Done);
@@ -899,7 +1017,10 @@ impl ScriptedPipeline {
         let top = slot.pose.translation.z + vertical_extent_m(&slot.pose, &slot.size_m) / 2.0;
         let drop_z = top + task.size_m.max() + 0.01;
         let cur = cell.tool_pose();
-        let above = tool_at(&Point3::new(slot.pose.translation.x, slot.pose.translation.y, transit), yaw_of(&cur));
+        let above = tool_at(
+            &Point3::new(slot.pose.translation.x, slot.pose.translation.y, transit),
+            yaw_of(&cur),
+        );
         let drop = at_height(&above, drop_z);
         let out = cell.move_through(&[
             Waypoint::new(at_height(&cur, transit), m.transit_speed_mps),
@@ -926,7 +1047,11 @@ impl ScriptedPipeline {
     /// budget (4, Sec. VI-E) is spent, or the tick timeout passes. Actions are
     /// executed per the correction module's contract: a tilt is a side push
     /// with suction off; a pull is a suction drag with a yaw turn.
-    fn fine_correct(&mut self, cell: &mut dyn Cell, task: &PackingTask) -> Result<(), FailureReason> {
+    fn fine_correct(
+        &mut self,
+        cell: &mut dyn Cell,
+        task: &PackingTask,
+    ) -> Result<(), FailureReason> {
         let m = self.params.motion;
         let goals: Vec<SlotGoal> = task
             .target
@@ -938,10 +1063,11 @@ impl ScriptedPipeline {
             })
             .collect();
         let transit = task.transit_z_m();
-        let deadline = cell.elapsed_ticks() + (self.params.correction_timeout_s / cell.tick_s()).ceil() as u64;
-        let fc = self
-            .correction
-            .get_or_insert_with(|| FineCorrection::new(self.params.correction.clone(), goals.len()));
+        let deadline =
+            cell.elapsed_ticks() + (self.params.correction_timeout_s / cell.tick_s()).ceil() as u64;
+        let fc = self.correction.get_or_insert_with(|| {
+            FineCorrection::new(self.params.correction.clone(), goals.len())
+        });
         loop {
             if cell.elapsed_ticks() >= deadline {
                 self.stats.count(&FailureReason::CorrectionTimeout);
@@ -961,9 +1087,18 @@ impl ScriptedPipeline {
                 CorrectionDecision::Done => break,
                 CorrectionDecision::BudgetExhausted => break,
             };
-            let start = tool_at(&Point3::from(action.start.translation.vector), yaw_of(&action.start));
-            let end_rot = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw_of(&start) + action.yaw_rad);
-            let end = Pose::from_parts(Translation3::from(start.translation.vector + action.push_m), end_rot);
+            let start = tool_at(
+                &Point3::from(action.start.translation.vector),
+                yaw_of(&action.start),
+            );
+            let end_rot = UnitQuaternion::from_axis_angle(
+                &Vector3::z_axis(),
+                yaw_of(&start) + action.yaw_rad,
+            );
+            let end = Pose::from_parts(
+                Translation3::from(start.translation.vector + action.push_m),
+                end_rot,
+            );
             cell.move_through(&[
                 Waypoint::new(at_height(&start, transit), m.transit_speed_mps),
                 Waypoint::new(start, m.approach_speed_mps),
@@ -975,7 +1110,10 @@ impl ScriptedPipeline {
             if action.suction {
                 cell.suction(false)?;
             }
-            cell.move_through(&[Waypoint::new(at_height(&end, transit), m.approach_speed_mps)])?;
+            cell.move_through(&[Waypoint::new(
+                at_height(&end, transit),
+                m.approach_speed_mps,
+            )])?;
             cell.hold(self.params.settle_s)?;
             self.stats.corrections += 1;
         }

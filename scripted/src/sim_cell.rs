@@ -5,7 +5,10 @@
 //! Only this module touches the simulator; the policies above it see what a
 //! real cell would give them.
 
-use crate::cell::{validate_waypoints, CameraId, CameraIntrinsics, Capture, Cell, CellError, MotionOutcome, Waypoint};
+use crate::cell::{
+    validate_waypoints, CameraId, CameraIntrinsics, Capture, Cell, CellError, MotionOutcome,
+    Waypoint,
+};
 use crate::noise::{NoiseLevel, NoiseModel};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -117,7 +120,9 @@ impl SimCell {
     }
 
     fn apply_mask_errors(&mut self, mask: &mut [u16], w: usize, h: usize) {
-        let Some(e) = self.opts.segmentation_errors else { return };
+        let Some(e) = self.opts.segmentation_errors else {
+            return;
+        };
         let is_obj = |m: u16| m != MASK_NONE && m != MASK_BIN && m != MASK_TOOL;
         if e.miss_prob > 0.0 {
             let mut ids: Vec<u16> = mask.iter().copied().filter(|&m| is_obj(m)).collect();
@@ -125,7 +130,9 @@ impl SimCell {
             ids.dedup();
             for id in ids {
                 if self.mask_rng.random::<f64>() < e.miss_prob {
-                    mask.iter_mut().filter(|m| **m == id).for_each(|m| *m = MASK_NONE);
+                    mask.iter_mut()
+                        .filter(|m| **m == id)
+                        .for_each(|m| *m = MASK_NONE);
                 }
             }
         }
@@ -297,7 +304,9 @@ impl Cell for SimCell {
 
     fn hold(&mut self, duration_s: f64) -> Result<(), CellError> {
         if !(duration_s.is_finite() && duration_s >= 0.0) {
-            return Err(CellError::InvalidCommand(format!("hold duration {duration_s}")));
+            return Err(CellError::InvalidCommand(format!(
+                "hold duration {duration_s}"
+            )));
         }
         let n = (duration_s / self.world.dt_s()).round() as u64;
         self.world.step_n(n);
