@@ -176,15 +176,20 @@ def test_bad_actions_raise_action_error_and_the_env_keeps_working(env_id, case, 
     env.reset(seed=21)
     ref.reset(seed=21)
     acts = action_stream(env.action_space, 3, 2)
-    env.step(acts[0])
-    ref.step(acts[0])
+
+    def lockstep(a):
+        o1, r1, t1, tr1, _ = env.step(a)
+        o2, r2, t2, tr2, _ = ref.step(a)
+        assert equal_obs(o1, o2) and r1 == r2 and t1 == t2 and tr1 == tr2
+        if t1 or tr1:  # both ended: start their next episodes
+            assert equal_obs(env.reset()[0], ref.reset()[0])
+
+    lockstep(acts[0])
     with pytest.raises(ActionError, match=message):
         env.step(make_bad(acts[1]))
     # Nothing moved: the next steps equal those of an env that never saw it.
     for a in acts[1:]:
-        o1, r1, t1, tr1, _ = env.step(a)
-        o2, r2, t2, tr2, _ = ref.step(a)
-        assert equal_obs(o1, o2) and r1 == r2 and t1 == t2 and tr1 == tr2
+        lockstep(a)
 
 
 def test_out_of_range_error_names_the_component(env_id):

@@ -178,7 +178,8 @@ class TightpackEnv(gym.Env):
         self.observation_space, self.action_space = spaces_from_spec(self._core.spec)
         self.env_id = env_id
         self.max_episode_steps = int(self._core.spec["max_episode_steps"])
-        self.metadata = dict(self.metadata, render_fps=max(1, round(1.0 / self._core.spec["step_period_s"])))
+        period = float(self._core.spec["step_period_s"])  # 0 for event-driven ids (one step per placement)
+        self.metadata = dict(self.metadata, render_fps=max(1, round(1.0 / period)) if period > 0 else 1)
         self._needs_reset = True
         self._was_reset = False
 

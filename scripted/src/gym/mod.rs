@@ -12,6 +12,7 @@
 pub mod batch;
 pub mod common;
 pub mod motion;
+pub mod place;
 pub mod registry;
 
 use tightpack_env::{TpError, TpResult};

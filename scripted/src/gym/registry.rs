@@ -1,17 +1,18 @@
 //! The registered environment ids and their constructors.
 
 use super::common::EnvOptions;
-use super::{motion, EnvSpec, GymEnv};
+use super::{motion, place, EnvSpec, GymEnv};
 use tightpack_env::{TpError, TpResult};
 
 /// Every id this crate can build.
-pub const ENV_IDS: &[&str] = &[motion::ID];
+pub const ENV_IDS: &[&str] = &[place::ID, motion::ID];
 
 /// Build one environment of `id` from JSON options (`"{}"` for defaults).
 pub fn make_env(id: &str, options_json: &str) -> TpResult<Box<dyn GymEnv>> {
     let opts = EnvOptions::from_json(options_json)?;
     match id {
         motion::ID => Ok(Box::new(motion::PackMotion::new(opts)?)),
+        place::ID => Ok(Box::new(place::PackPlace::new(opts)?)),
         other => Err(unknown(other)),
     }
 }
@@ -22,6 +23,7 @@ pub fn spec(id: &str, options_json: &str) -> TpResult<EnvSpec> {
     let cell = opts.cell_config()?;
     match id {
         motion::ID => Ok(motion::spec(&opts, &cell)),
+        place::ID => Ok(place::spec(&opts, &cell)),
         other => Err(unknown(other)),
     }
 }
