@@ -69,6 +69,15 @@ def test_vec_monitor_and_vec_normalize(env_id):
     assert episodes >= 4
 
 
+PPO_IDS = [
+    "tightpack/PackMotion-v0",
+    # One PackPlace step is a whole pick-carry-place (about 0.1 s of CPU):
+    # 8192 of them take minutes on two cores.
+    pytest.param("tightpack/PackPlace-v0", marks=pytest.mark.slow),
+]
+
+
+@pytest.mark.parametrize("env_id", PPO_IDS)
 def test_ppo_runs_8192_steps(env_id, tmp_path):
     venv = VecMonitor(make_sb3_vec_env(env_id, num_envs=8, seed=0, max_episode_steps=64, **FAST))
     model = PPO(
