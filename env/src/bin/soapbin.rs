@@ -1,7 +1,6 @@
 //! The soap-bin reference benchmark (`shared/scenes/soap-bin.md`), built
 //! exactly to its specification on [`SimWorld`], printing the figures S, A,
-//! B, D as JSON with the specification's key names (C, the depth-camera
-//! figure, is left out: see the `notes` key).
+//! B, C, D as JSON with the specification's key names.
 //!
 //! `cargo run --release -p tightpack-env --bin soapbin [-- --quick]`
 //!
@@ -13,17 +12,25 @@
 //! - the extra cuboid is held by the project's suction tool (a kinematic
 //!   body) through the compliant cup (400 N/m): it sags by m g / k;
 //! - rapier: 4 solver iterations (substeps), `length_unit` 0.1, CCD off;
-//! - figures are reported with sleeping OFF (top level) and ON (`sleeping_on`).
+//! - figures are reported with sleeping OFF (top level) and ON (`sleeping_on`);
+//! - C renders the world's boxes after 1 s of settling with the project's
+//!   fast box renderer (`fast`, noise and quantization off, one thread),
+//!   camera per the specification (eye (0, 0, 0.6), straight down, image up
+//!   = +y, vertical FOV 55°, square pixels, range 0.05-2.0 m); the tool
+//!   (the kinematic holder) is not drawn, as in the specification.
 //!
 //! Each figure is the median of `reps` repetitions after one warm-up
 //! repetition, with min and max under `<key>_min` / `<key>_max`.
 
 use nalgebra::Vector3;
+use rand_chacha::rand_core::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 use serde_json::{json, Map, Value};
 use std::time::Instant;
 use tightpack_env::batch::{par_each, thread_pool};
-use tightpack_env::config::{BinConfig, CellConfig, ObjectConfig, PoseConfig};
-use tightpack_env::geom::{pose_xyz_rpy, Pose};
+use tightpack_env::camera::{DepthCamera, RenderOptions};
+use tightpack_env::config::{BinConfig, CameraConfig, CellConfig, ObjectConfig, PoseConfig};
+use tightpack_env::geom::{pose_xyz_rpy, BoxKind, Pose, SceneBox};
 use tightpack_env::world::{SimWorld, WorldLayout};
 use tightpack_env::TpResult;
 
@@ -155,6 +162,53 @@ fn figure_b(sleeping: bool, reps: usize, steps: u64, m: &mut Map<String, Value>)
     Ok(())
 }
 
+/// The specification's camera at `w` × `h` pixels.
+fn camera(w: usize, h: usize) -> TpResult<DepthCamera> {
+    let f = (h as f64 / 2.0) / 27.5f64.to_radians().tan();
+    DepthCamera::new(&CameraConfig {
+        eye_m: [0.0, 0.0, 0.6],
+        look_at_m: [0.0, 0.0, 0.0],
+        up: [0.0, 1.0, 0.0],
+        width: w,
+        height: h,
+        fx: f,
+        fy: f,
+        cx: (w as f64 - 1.0) / 2.0,
+        cy: (h as f64 - 1.0) / 2.0,
+        min_range_m: 0.05,
+        max_range_m: 2.0,
+        ..CameraConfig::default()
+    })
+}
+
+fn figure_c(sleeping: bool, reps: usize, m: &mut Map<String, Value>) -> TpResult<()> {
+    let mut w = scene(sleeping)?;
+    w.step_n(240);
+    let boxes: Vec<SceneBox> = w
+        .scene_boxes()
+        .into_iter()
+        .filter(|b| b.kind != BoxKind::Tool)
+        .collect();
+    for (wd, ht) in [(64usize, 64usize), (320, 240), (640, 480)] {
+        let cam = camera(wd, ht)?;
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let opts = RenderOptions::exact();
+        let mut frame = cam.render(&boxes, &opts, &mut rng, 0.0);
+        let v = repeat(reps, || {
+            let t = Instant::now();
+            let mut n = 0u64;
+            while n == 0 || t.elapsed().as_secs_f64() < 0.1 {
+                cam.render_into(&boxes, &opts, &mut rng, 0.0, &mut frame);
+                std::hint::black_box(&frame.depth_m);
+                n += 1;
+            }
+            Ok(n as f64 / t.elapsed().as_secs_f64())
+        })?;
+        put_stat(m, &format!("C.{wd}x{ht}.fast_fps"), v);
+    }
+    Ok(())
+}
+
 /// Move the tool to `target` and step until it arrives (bounded).
 fn move_tool(w: &mut SimWorld, target: Pose) -> TpResult<()> {
     w.set_tool_target(target)?;
@@ -223,6 +277,7 @@ fn figures(sleeping: bool, quick: bool) -> TpResult<Map<String, Value>> {
     figure_s(sleeping, &mut m)?;
     figure_a(sleeping, reps, &mut m)?;
     figure_b(sleeping, reps, b_steps, &mut m)?;
+    figure_c(sleeping, reps, &mut m)?;
     figure_d(sleeping, reps, &mut m)?;
     Ok(m)
 }
@@ -245,7 +300,7 @@ fn main() {
                 "holder": "suction tool, compliant cup 400 N/m (sag = m g / k)",
                 "solver_iterations": 4,
                 "length_unit": 0.1,
-                "notes": "C (depth fps) not measured by this binary",
+                "camera": "fast box renderer, noise off, 1 thread, tool not drawn",
             }),
         );
         Ok(Value::Object(top))
