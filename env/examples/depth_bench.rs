@@ -177,11 +177,15 @@ fn main() {
             if !name.contains("par") && cpu.is_finite() {
                 out.insert(format!("{key}_cpu_fps"), cpu.into());
             }
-            eprintln!(
-                "{key}: {med:.0} fps wall ({:.4} ms/frame), {cpu:.0} fps by thread CPU time ({:.4} ms)",
-                1e3 / med,
-                1e3 / cpu
-            );
+            if name.contains("par") {
+                eprintln!("{key}: {med:.0} fps wall ({:.4} ms/frame)", 1e3 / med);
+            } else {
+                eprintln!(
+                    "{key}: {med:.0} fps wall ({:.4} ms/frame), {cpu:.0} fps by thread CPU time ({:.4} ms)",
+                    1e3 / med,
+                    1e3 / cpu
+                );
+            }
         }
     }
     out.insert("boxes".into(), boxes.len().into());

@@ -134,6 +134,24 @@ impl RenderOptions {
 
 /// A pinhole depth camera rendering [`SceneBox`] scenes. Cheap to clone;
 /// `Send + Sync` (rendering takes `&self`).
+///
+/// ```
+/// use rand_chacha::{rand_core::SeedableRng, ChaCha8Rng};
+/// use tightpack_env::camera::{DepthCamera, RenderOptions};
+/// use tightpack_env::config::CameraConfig;
+/// let cfg = CameraConfig {
+///     eye_m: [0.0, 0.0, 0.6],
+///     look_at_m: [0.0, 0.0, 0.0],
+///     up: [0.0, 1.0, 0.0],
+///     ..CameraConfig::default()
+/// };
+/// let cam = DepthCamera::new(&cfg).unwrap().with_resolution(64, 64).unwrap();
+/// let mut rng = ChaCha8Rng::seed_from_u64(0);
+/// let frame = cam.render(&[], &RenderOptions::exact(), &mut rng, 0.0);
+/// // Straight down onto the floor: depth 0.6 m at every pixel.
+/// assert!(frame.depth_m.iter().all(|&d| (d - 0.6).abs() < 1e-6));
+/// assert_eq!(cam.point_cloud(&frame).points_m.len(), 64 * 64);
+/// ```
 #[derive(Debug, Clone, PartialEq)]
 pub struct DepthCamera {
     cfg: CameraConfig,
