@@ -432,3 +432,53 @@ fn forged_ticks_are_reported_quickly() {
     std::fs::remove_file(&dst).unwrap();
     std::fs::remove_file(&src).unwrap();
 }
+
+/// A recording that starts from `build_scenario(cell, sc, seed)` verifies;
+/// a different seed in its begin record rebuilds another pile and fails.
+#[test]
+fn scenario_recording_verifies() {
+    use tightpack_env::scenario::{build_scenario, ScenarioConfig};
+    let cell = CellConfig::default();
+    let sc = ScenarioConfig {
+        count: 3,
+        ..Default::default()
+    };
+    let seed = 17;
+    let path = tmp("scenario");
+    let meta = RecordingMeta::sim(
+        &cell,
+        Some(toml::to_string(&sc).unwrap()),
+        "soap-3",
+        seed,
+        "test",
+    );
+    let mut rec = Recorder::create(&path, &meta).unwrap();
+    let mut w = build_scenario(&cell, &sc, seed).unwrap().world;
+    let mut log = ReplayLogger::start(&w, &mut rec, ReplayInit::Scenario { seed }, 30).unwrap();
+    let p = w.object_pose(0).translation.vector;
+    log.set_tool_target(
+        &mut w,
+        &mut rec,
+        pose_xyz_rpy([p.x, p.y, p.z + 0.05], [0.0; 3]),
+    )
+    .unwrap();
+    log.step_n(&mut w, &mut rec, 200).unwrap();
+    log.suction_on(&mut w, &mut rec).unwrap();
+    log.step_n(&mut w, &mut rec, 60).unwrap();
+    log.finish(&w, &mut rec).unwrap();
+    rec.finish().unwrap();
+    let r = verify(&path).unwrap();
+    assert!(r.ok(), "{r}");
+    let dst = tmp("scenario-seed");
+    rewrite(&path, &dst, |k, r| {
+        if k == 0 {
+            if let ReplayEntry::Begin { seed, .. } = &mut r.entry {
+                *seed += 1;
+            }
+        }
+    });
+    let r2 = verify(&dst).unwrap();
+    assert!(r2.complete && !r2.ok() && r2.mismatch.is_some(), "{r2}");
+    std::fs::remove_file(&path).unwrap();
+    std::fs::remove_file(&dst).unwrap();
+}

@@ -26,7 +26,7 @@ use crate::error::{TpError, TpResult};
 use crate::geom::Pose;
 
 /// JSON schema of the `/replay/log` channel.
-pub const JSON_REPLAY_SCHEMA: &str = r#"{"title":"tightpack.ReplayRecord","type":"object","properties":{"tick":{"type":"integer","minimum":0},"op":{"type":"string","enum":["begin","tool_target","tool_speed_limit","tool_velocity","suction_on","suction_off","snapshot","restore","add_object","add_pusher","pusher_velocity","state_hash"]},"xyz_m":{"type":"array","items":{"type":"number"}},"quat_xyzw":{"type":"array","items":{"type":"number"}},"speed_mps":{"type":"number"},"lin_mps":{"type":"array","items":{"type":"number"}},"yaw_rate_radps":{"type":"number"},"attached":{"type":"boolean"},"id":{"type":"integer"},"catalog":{"type":"string"},"init":{"type":"string"},"init_bin":{"type":"boolean"},"goal_bin":{"type":"boolean"},"static_walls":{"type":"boolean"},"half_extents_m":{"type":"array","items":{"type":"number"}},"index":{"type":"integer"},"hash":{"type":"string","description":"state_hash() as 16 lowercase hex digits"}},"required":["tick","op"]}"#;
+pub const JSON_REPLAY_SCHEMA: &str = r#"{"title":"tightpack.ReplayRecord","type":"object","properties":{"tick":{"type":"integer","minimum":0},"op":{"type":"string","enum":["begin","tool_target","tool_speed_limit","tool_velocity","suction_on","suction_off","snapshot","restore","add_object","add_pusher","pusher_velocity","state_hash"]},"xyz_m":{"type":"array","items":{"type":"number"}},"quat_xyzw":{"type":"array","items":{"type":"number"}},"speed_mps":{"type":"number"},"lin_mps":{"type":"array","items":{"type":"number"}},"yaw_rate_radps":{"type":"number"},"attached":{"type":"boolean"},"id":{"type":"integer"},"catalog":{"type":"string"},"init":{"type":"string"},"init_bin":{"type":"boolean"},"goal_bin":{"type":"boolean"},"static_walls":{"type":"boolean"},"seed":{"type":"integer"},"half_extents_m":{"type":"array","items":{"type":"number"}},"index":{"type":"integer"},"hash":{"type":"string","description":"state_hash() as 16 lowercase hex digits"}},"required":["tick","op"]}"#;
 
 /// One entry of the command log.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -34,7 +34,8 @@ pub const JSON_REPLAY_SCHEMA: &str = r#"{"title":"tightpack.ReplayRecord","type"
 pub enum ReplayEntry {
     /// The first record: how the world was built before the first command.
     /// `init = "world"`: `SimWorld::with_layout(cell, layout)` with the
-    /// layout flags below (objects are added by logged commands).
+    /// layout flags below (objects are added by logged commands);
+    /// `init = "scenario"`: `build_scenario(cell, scenario.toml, seed)`.
     Begin {
         /// Initial-world kind (`world`).
         init: String,
@@ -47,6 +48,9 @@ pub enum ReplayEntry {
         /// `WorldLayout::static_walls`.
         #[serde(default)]
         static_walls: bool,
+        /// `init = "scenario"`: the seed passed to `build_scenario`.
+        #[serde(default)]
+        seed: u64,
     },
     /// `SimWorld::set_tool_target(pose)`.
     ToolTarget {

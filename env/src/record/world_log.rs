@@ -9,10 +9,11 @@ use nalgebra::Vector3;
 
 use super::read::read_file;
 use super::replay::{pose_parts, ReplayEntry, ReplayRecord};
-use super::{Recorder, CELL_ATTACHMENT, REPLAY_TOPIC};
+use super::{Recorder, CELL_ATTACHMENT, REPLAY_TOPIC, SCENARIO_ATTACHMENT};
 use crate::config::CellConfig;
 use crate::error::{TpError, TpResult};
 use crate::geom::Pose;
+use crate::scenario::{build_scenario, ScenarioConfig};
 use crate::world::{SimWorld, WorldLayout, WorldSnapshot};
 
 /// Logs every state-changing command applied to a world, and periodic state
@@ -279,6 +280,13 @@ pub enum ReplayInit {
     /// `SimWorld::with_layout(cell, layout)`: an empty cell; objects come
     /// from logged `add_object` commands.
     World(WorldLayout),
+    /// `scenario::build_scenario(cell, sc, seed).world`: the recording must
+    /// hold the *input* cell config (not `world.config()`, which differs with
+    /// `fit_goal_bin`) and the scenario config as attachments.
+    Scenario {
+        /// The scenario seed.
+        seed: u64,
+    },
 }
 
 impl ReplayInit {
@@ -289,6 +297,14 @@ impl ReplayInit {
                 init_bin: l.init_bin,
                 goal_bin: l.goal_bin,
                 static_walls: l.static_walls,
+                seed: 0,
+            },
+            ReplayInit::Scenario { seed } => ReplayEntry::Begin {
+                init: "scenario".into(),
+                init_bin: false,
+                goal_bin: false,
+                static_walls: false,
+                seed: *seed,
             },
         }
     }
@@ -394,6 +410,7 @@ pub fn verify(path: impl AsRef<Path>) -> TpResult<VerifyReport> {
             init_bin,
             goal_bin,
             static_walls,
+            ..
         } if init == "world" => SimWorld::with_layout(
             &cell,
             WorldLayout {
@@ -402,6 +419,10 @@ pub fn verify(path: impl AsRef<Path>) -> TpResult<VerifyReport> {
                 static_walls: *static_walls,
             },
         )?,
+        ReplayEntry::Begin { init, seed, .. } if init == "scenario" => {
+            let sc = ScenarioConfig::from_toml_str(c.attachment_text(SCENARIO_ATTACHMENT)?)?;
+            build_scenario(&cell, &sc, *seed)?.world
+        }
         other => {
             return Err(TpError::NotFound(format!(
                 "{}: the replay log must start with a `begin` record, got {other:?}",
