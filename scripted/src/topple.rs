@@ -129,7 +129,7 @@ impl HeightMap {
         let ny = (((region_xy[3] - region_xy[1]) / cell).ceil().max(1.0) as usize).min(4000);
         let mut h = vec![f64::NAN; nx * ny];
         for p in pts {
-            if !(p.z <= max_z_m) || p.x < region_xy[0] || p.y < region_xy[1] {
+            if p.z.is_nan() || p.z > max_z_m || p.x < region_xy[0] || p.y < region_xy[1] {
                 continue;
             }
             let ix = ((p.x - region_xy[0]) / cell) as usize;

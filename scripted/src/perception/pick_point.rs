@@ -106,6 +106,7 @@ impl Grid {
 
 /// Core search over the points `pixels` of a plane (point `origin`, normal
 /// `n`, in-plane axes `e1, e2`), scored by distance to `center`.
+#[allow(clippy::too_many_arguments)]
 fn search(
     oc: &OrganizedCloud,
     pixels: &[usize],

@@ -365,6 +365,9 @@ fn kabsch(a: &[Point3<f64>], b: &[Point3<f64>]) -> Option<Pose> {
     Some(Pose::from_parts(t.into(), rot))
 }
 
+/// A planar face: its pixels, a point on it, its unit normal.
+pub type PlanarFace = (Vec<usize>, Point3<f64>, Vector3<f64>);
+
 /// The dominant planar face of a segment: its pixels, a point on it (the
 /// inliers' centroid) and its unit normal (towards the camera). Normal voting
 /// over a deterministic subsample, then three rounds of least-squares plane
@@ -373,7 +376,7 @@ pub fn dominant_face(
     oc: &OrganizedCloud,
     seg: &Segment,
     p: &PoseParams,
-) -> Result<(Vec<usize>, Point3<f64>, Vector3<f64>), PoseFailure> {
+) -> Result<PlanarFace, PoseFailure> {
     let with_n: Vec<(usize, Vector3<f64>)> = seg
         .pixels
         .iter()
