@@ -217,6 +217,11 @@ def test_u16_depth_is_in_depth_units(demo_u16, demo):
         exact = datasets.depth_image(r.value)
         assert np.abs(d - exact).max() <= unit / 2 + 1e-7
         assert (d == 0).sum() == (exact == 0).sum()
+    # The episode loader converts 16UC1 with the recorded unit.
+    ep = datasets.load_episode(path)
+    ref_ep = datasets.load_episode(demo[0])
+    assert ep.depth["goal"].dtype == np.float32 and ep.action.shape == (5, 3)
+    assert np.abs(ep.depth["goal"] - ref_ep.depth["goal"][:5]).max() <= unit / 2 + 1e-7
 
 
 def test_crashed_recording_reads_to_the_last_message(demo_crash):
@@ -294,3 +299,56 @@ def test_bad_arguments_are_refused(demo):
         datasets.McapEpisodes([path], batch_size=0)
     with pytest.raises(ValueError):
         datasets.load_episode(path, cameras=["nonexistent"])
+
+
+@pytest.fixture(scope="module")
+def world_demo(tmp_path_factory):
+    out = tmp_path_factory.mktemp("world")
+    if shutil.which("cargo") is None:
+        pytest.skip("cargo not available to write the demo recording")
+    cmd = ["cargo", "run", "-q", "--offline", "-p", "tightpack-env", "--example", "record_demo", "--", str(out), "--world", "--steps", "6"]
+    r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    return out / "world.mcap", json.loads((out / "world_expected.json").read_text())
+
+
+def test_simulated_world_recording_matches_the_simulator_state(world_demo):
+    """A real SimWorld episode: ground-truth poses, rendered depth and state hashes."""
+    path, exp = world_demo
+    rec = datasets.read_recording(path)
+    assert rec.finished and len(rec.messages) == exp["messages"]
+    body_tfs = [m for m in rec.topic("/tf") if m.value.transforms[0].child_frame_id == "tool"]
+    assert len(body_tfs) == len(exp["steps"])
+    for s, tf in zip(exp["steps"], body_tfs):
+        assert tf.log_time_ns == s["t_ns"], "log time = world.time_s()"
+        by = {t.child_frame_id: t for t in tf.value.transforms}
+        assert _pose(by["tool"].translation, by["tool"].rotation) == s["tool"]
+        for i, p in enumerate(s["objects"]):
+            assert _pose(by[f"object_{i}"].translation, by[f"object_{i}"].rotation) == p
+    for cam in ("init", "goal"):
+        frames = rec.topic(f"/camera/{cam}/depth")
+        assert len(frames) == len(exp["steps"])
+        for s, f in zip(exp["steps"], frames):
+            img = datasets.depth_image(f.value)
+            assert np.isfinite(img).all() and (img >= 0).all()
+            assert img.astype(np.float64).sum() == pytest.approx(s["depth_sum"][cam], rel=1e-12)
+    # The replay log: a begin record, the commands, and the world's state
+    # hashes at the logged ticks (the last one is the final state).
+    log = [m.value for m in rec.topic("/replay/log")]
+    assert log[0]["op"] == "begin" and log[0]["init"] == "world"
+    assert sum(r["op"] == "add_object" for r in log) == exp["num_objects"]
+    assert sum(r["op"] == "tool_velocity" for r in log) == len(exp["steps"])
+    hashes = [r for r in log if r["op"] == "state_hash"]
+    assert hashes[-1]["hash"] == exp["steps"][-1]["state_hash"]
+    assert hashes[-1]["tick"] == exp["steps"][-1]["tick"]
+    assert all(len(r["hash"]) == 16 for r in hashes)
+
+
+def test_summary_text(demo, demo_crash):
+    text = datasets.summary(demo[0])
+    assert "finished (summary and index present)" in text
+    assert "seed = 42" in text and "attachment cell.toml" in text
+    n = len(demo[1]["steps"])
+    assert any(line.split()[:2] == ["/camera/goal/depth", str(n)] for line in text.splitlines())
+    crashed = datasets.summary(demo_crash[0])
+    assert "NOT finished" in crashed

@@ -39,9 +39,20 @@
 //! unwinds through the writer's `Drop`, which finishes the file. A file ended
 //! by [`Recorder::finish`] has its summary section, chunk index and
 //! statistics.
+//!
+//! Cost (`examples/record_bench.rs`, 2 cameras, 60 ticks per step, one
+//! thread on a heavily loaded 2-core machine): at 64x64 recording takes
+//! about 1.2-1.9 ms per step, 15-20 % of a step, 0.6-2.3 MB per 40-step
+//! episode; at 640x480 32-70 ms per step (50-110 % of a step dominated by
+//! the 55 ms render), 26 MB (16UC1 + zstd) to 148 MB (32FC1 raw) per
+//! episode. Closing a chunk per message instead of per step costs within
+//! the measurement noise. At 640x480 zstd shrinks an episode 5x (148 to
+//! 30 MB) for about 35 ms per step; `compress: false` is the fast option
+//! when disk space is plentiful.
 
 pub mod read;
 pub mod replay;
+pub mod world_log;
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
@@ -298,6 +309,17 @@ pub struct PinholeIntrinsics {
     pub cy: f64,
 }
 
+impl From<&crate::camera::Intrinsics> for PinholeIntrinsics {
+    fn from(k: &crate::camera::Intrinsics) -> Self {
+        Self {
+            fx: k.fx,
+            fy: k.fy,
+            cx: k.cx,
+            cy: k.cy,
+        }
+    }
+}
+
 /// One action of a policy step.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ActionRecord {
@@ -535,6 +557,10 @@ impl Recorder {
             .library(format!("tightpack-env {}", env!("CARGO_PKG_VERSION")))
             .compression(options.compress.then_some(mcap::Compression::Zstd))
             .compression_level(1)
+            // Single-threaded zstd in the caller's thread: worker threads
+            // cost more than they gain on chunks of one message or one step,
+            // and batched envs already use every core.
+            .compression_threads(0)
             .chunk_size(chunk_size)
             .create(BufWriter::with_capacity(1 << 16, file))
             .map_err(mcap_err)?;
@@ -747,7 +773,7 @@ impl Recorder {
     ) -> TpResult<()> {
         check_name("camera", camera)?;
         check_pose("camera", world_from_camera)?;
-        let n = frame.width.checked_mul(frame.height).unwrap_or(usize::MAX);
+        let n = frame.width.saturating_mul(frame.height);
         if frame.width == 0
             || frame.height == 0
             || frame.depth_m.len() != n
