@@ -5,7 +5,9 @@
 
 use crate::cell::{CameraId, Cell, Waypoint};
 use crate::noise::NoiseLevel;
-use crate::pipeline::{run_policy, PackingTask, PipelineParams, PipelineVersion, RunLog, ScriptedPipeline};
+use crate::pipeline::{
+    run_policy, PackingTask, PipelineParams, PipelineVersion, RunLog, ScriptedPipeline,
+};
 use crate::robot_time::{RobotTime, RobotTimeParams, TimedCell};
 use crate::sim_cell::{SegmentationErrors, SimCell, SimCellOptions};
 use serde::{Deserialize, Serialize};
@@ -190,7 +192,10 @@ pub fn aggregate(cfg: &EvalConfig, results: Vec<EpisodeResult>) -> EvalReport {
             *failures.entry(k.clone()).or_insert(0) += v;
         }
     }
-    let adi: Vec<f64> = results.iter().filter_map(|r| r.metrics.adi_mm_mean).collect();
+    let adi: Vec<f64> = results
+        .iter()
+        .filter_map(|r| r.metrics.adi_mm_mean)
+        .collect();
     EvalReport {
         pipeline: cfg.pipeline.name().into(),
         noise: cfg.noise.name().into(),
@@ -200,7 +205,11 @@ pub fn aggregate(cfg: &EvalConfig, results: Vec<EpisodeResult>) -> EvalReport {
         slots_filled_rate: filled as f64 / slots.max(1) as f64,
         all_slots_filled_rate: mean(&|r| if r.metrics.success { 1.0 } else { 0.0 }),
         volumetric_error_pct: mean(&|r| r.metrics.volumetric_error_pct),
-        adi_mm_mean: if adi.is_empty() { 0.0 } else { adi.iter().sum::<f64>() / adi.len() as f64 },
+        adi_mm_mean: if adi.is_empty() {
+            0.0
+        } else {
+            adi.iter().sum::<f64>() / adi.len() as f64
+        },
         pose_recall: recall,
         topples_per_bin: mean(&|r| r.log.stats.topples as f64),
         corrections_per_bin: mean(&|r| r.log.stats.corrections as f64),

@@ -10,6 +10,7 @@
 
 pub mod cell;
 pub mod correction;
+pub mod eval;
 pub mod gym;
 pub mod noise;
 pub mod perception;
