@@ -143,7 +143,7 @@ pub fn run_episode(cfg: &EvalConfig, seed: u64) -> TpResult<EpisodeResult> {
     let max_steps = cfg.max_steps.unwrap_or(6 * task.count.max(1));
     let log = run_policy(&mut policy, &mut cell, &task, seed, max_steps);
     // final observation without the arm in view
-    let _ = cell.inner_mut().world_mut().suction_off();
+    cell.inner_mut().world_mut().suction_off();
     let home = task.home;
     let _ = cell.move_through(&[Waypoint::new(home, 0.25)]);
     let _ = cell.hold(0.5);
