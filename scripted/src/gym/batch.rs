@@ -421,6 +421,27 @@ impl GymBatch {
         results.into_iter().collect()
     }
 
+    /// The scripted baseline's actions for every environment (`num_envs *
+    /// action_dim`), computed in parallel; an error for ids without one.
+    pub fn baseline_actions(&mut self, out: &mut [f32]) -> TpResult<()> {
+        let a = self.spec.action_dim();
+        check_len("baseline actions", out.len(), self.num_envs() * a)?;
+        let run = |(env, row): (&mut Box<dyn GymEnv>, &mut [f32])| env.baseline_action(row);
+        let jobs: Vec<_> = self.envs.iter_mut().zip(out.chunks_mut(a)).collect();
+        let ok: Vec<bool> = match &self.pool {
+            Some(pool) => pool.install(|| jobs.into_par_iter().map(run).collect()),
+            None => jobs.into_iter().map(run).collect(),
+        };
+        if ok.iter().all(|&b| b) {
+            Ok(())
+        } else {
+            Err(TpError::NotFound(format!(
+                "a scripted baseline policy for {}",
+                self.spec.id
+            )))
+        }
+    }
+
     /// Draw environment `i`'s shaded image into `out` (`render_shape`).
     pub fn render(&self, i: usize, out: &mut [u8]) -> TpResult<()> {
         let env = self

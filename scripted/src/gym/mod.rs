@@ -218,6 +218,14 @@ pub trait GymEnv: Send + Sync {
     fn write_info(&self, out: &mut [f64]);
     /// Draw a shaded image `render_shape` (row-major RGB) a person can read.
     fn render_rgb(&self, out: &mut [u8]);
+    /// The scripted baseline's action for the current state, in the action
+    /// space of this id (for `PackPlace-v0`: what ADAPTIVEPUSH decides).
+    /// Returns false, leaving `out` untouched, for ids without a scripted
+    /// baseline. Must not change what later steps observe.
+    fn baseline_action(&mut self, out: &mut [f32]) -> bool {
+        let _ = out;
+        false
+    }
 }
 
 /// The seed of episode `k` of an environment whose episode 0 was seeded with

@@ -158,6 +158,9 @@ pub struct PackPlace {
     steps: u32,
     success: bool,
     picked: bool,
+    /// B_goal camera at pick resolution, for the scripted baseline.
+    goal_pick_cam: DepthCamera,
+    baseline_rng: ChaCha8Rng,
     /// Segments (mask ids) whose pick failed since the last successful pick.
     failed: Vec<u16>,
     last_pick: Option<u16>,
@@ -216,6 +219,7 @@ impl PackPlace {
             DepthCamera::new(&cell.init_camera)?.with_resolution(RENDER_W, RENDER_H)?,
             DepthCamera::new(&cell.goal_camera)?.with_resolution(RENDER_W, RENDER_H)?,
         ];
+        let goal_pick_cam = DepthCamera::new(&cell.goal_camera)?.with_resolution(PICK_W, PICK_H)?;
         Ok(Self {
             spec,
             opts,
@@ -235,6 +239,8 @@ impl PackPlace {
             picked: false,
             failed: Vec::new(),
             last_pick: None,
+            goal_pick_cam,
+            baseline_rng: ChaCha8Rng::seed_from_u64(1),
         })
     }
 
@@ -427,6 +433,7 @@ impl GymEnv for PackPlace {
         let mut world = sc.world;
         world.drain_events();
         self.rng = ChaCha8Rng::seed_from_u64(seed ^ 0x91AC_E5EE_D000_0001);
+        self.baseline_rng = ChaCha8Rng::seed_from_u64(seed ^ 0xBA5E_11E0_0000_0002);
         self.prog = progress(&world, &sc.target, self.opts.success_tolerance_m);
         self.world = Some(world);
         self.target = Some(sc.target);
@@ -567,6 +574,54 @@ impl GymEnv for PackPlace {
             Some(w) => render_pair(w, &self.render_cams, out, RENDER_W, RENDER_H),
             None => out.fill(0),
         }
+    }
+
+    /// ADAPTIVEPUSH (Alg. 2, `crate::push::adaptive_push`) on a capture of
+    /// B_goal: the pre-push offset and push vector it plans for the next
+    /// slot, its raise (a quarter of the object height, Sec. VI-E), no yaw
+    /// correction; mapped into the action box (clipped). When it finds no
+    /// collision-free pre-push pose: lower straight onto the slot. Uses its
+    /// own noise stream, so asking does not change later observations.
+    fn baseline_action(&mut self, out: &mut [f32]) -> bool {
+        let (Some(world), Some(target)) = (&self.world, &self.target) else {
+            return false;
+        };
+        out.fill(0.0);
+        let Some(slot) = self.prog.next_slot.and_then(|j| target.slots.get(j)) else {
+            return true;
+        };
+        world.scene_boxes_into(&mut self.boxes);
+        let frame = self.goal_pick_cam.render(
+            &self.boxes,
+            &self.pick_opts,
+            &mut self.baseline_rng,
+            world.time_s(),
+        );
+        let cloud = self.goal_pick_cam.point_cloud(&frame);
+        let r = slot.pose.rotation.to_rotation_matrix();
+        let slot_h: f64 = (0..3).map(|k| (r[(2, k)] * slot.size_m[k]).abs()).sum();
+        let params = crate::push::PushParams::paper(slot_h, 0.01);
+        let sy = slot_yaw(&slot.pose, &slot.size_m);
+        let to_slot = |v: Vector3<f64>| {
+            [
+                sy.cos() * v.x + sy.sin() * v.y,
+                -sy.sin() * v.x + sy.cos() * v.y,
+            ]
+        };
+        let raise = match crate::push::adaptive_push(&cloud, &slot.pose, &slot.size_m, &params) {
+            Ok(plan) => {
+                let off = to_slot(plan.pre_push.translation.vector - slot.pose.translation.vector);
+                let push = to_slot(plan.push_m);
+                out[0] = (off[0] / 0.03).clamp(-1.0, 1.0) as f32;
+                out[1] = (off[1] / 0.03).clamp(-1.0, 1.0) as f32;
+                out[3] = (push[0] / 0.04).clamp(-1.0, 1.0) as f32;
+                out[4] = (push[1] / 0.04).clamp(-1.0, 1.0) as f32;
+                plan.pre_push.translation.z - slot.pose.translation.z
+            }
+            Err(_) => params.raise_m,
+        };
+        out[2] = (raise / 0.02 - 1.0).clamp(-1.0, 1.0) as f32;
+        true
     }
 }
 
