@@ -234,6 +234,17 @@ impl Batch {
         py.detach(|| batch.step(actions, autoreset, &mut out)).py()
     }
 
+    /// The scripted baseline's actions `(num_envs, action_dim)` for the
+    /// current states (`NotFoundError` for ids without a baseline).
+    fn baseline_actions<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f32>>> {
+        let n = self.batch.num_envs();
+        let a = self.batch.spec().action_dim();
+        let mut out = vec![0f32; n * a];
+        let batch = &mut self.batch;
+        py.detach(|| batch.baseline_actions(&mut out)).py()?;
+        numpy::PyArray1::from_vec(py, out).reshape(vec![n, a])
+    }
+
     /// A shaded RGB image `(h, w, 3)` of environment `index`.
     fn render<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyArrayDyn<u8>>> {
         let [h, w, c] = self.batch.spec().render_shape;

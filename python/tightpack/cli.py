@@ -171,7 +171,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     v = sub.add_parser("evaluate", help="evaluate a policy on an env id")
     v.add_argument("--env", required=True)
-    v.add_argument("--policy", default="random", help="random, zero or PATH.zip")
+    v.add_argument("--policy", default="random", help="random, zero, scripted (the id's scripted baseline) or PATH.zip")
     v.add_argument("--episodes", type=int, default=10)
     v.add_argument("--seed", type=int, default=0)
     v.add_argument("--num-envs", type=int, default=8)

@@ -163,8 +163,10 @@ def evaluate(
     deterministic: bool = True,
     env_kwargs: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Run ``episodes`` episodes of ``policy`` (``"random"``, ``"zero"`` or the
-    path of an SB3 model zip) on ``env_id`` and report the metrics.
+    """Run ``episodes`` episodes of ``policy`` (``"random"``, ``"zero"``,
+    ``"scripted"`` — the id's scripted baseline, ADAPTIVEPUSH for
+    ``PackPlace-v0`` — or the path of an SB3 model zip) on ``env_id`` and
+    report the metrics.
 
     Episodes are assigned round-robin to ``min(num_envs, episodes)`` envs
     seeded ``seed + i``, so the result does not depend on timing.
@@ -177,10 +179,10 @@ def evaluate(
     quota = [episodes // n + (1 if i < episodes % n else 0) for i in range(n)]
     model = None
     rng = np.random.default_rng(seed)
-    if policy not in ("random", "zero"):
+    if policy not in ("random", "zero", "scripted"):
         path = Path(policy)
         if not path.exists():
-            raise ConfigError(f"policy {policy!r}: not 'random', 'zero' or an existing model zip")
+            raise ConfigError(f"policy {policy!r}: not 'random', 'zero', 'scripted' or an existing model zip")
         from stable_baselines3.common.base_class import BaseAlgorithm
 
         model = _load_model(path)
@@ -196,6 +198,8 @@ def evaluate(
         if model is not None:
             actions, _ = model.predict(obs, deterministic=deterministic)
             actions = np.clip(np.asarray(actions, dtype=np.float32), low, high)
+        elif policy == "scripted":
+            actions = venv.unwrapped._core.batch.baseline_actions()
         elif policy == "random":
             actions = rng.uniform(low, high, size=(n, len(low))).astype(np.float32)
         else:
