@@ -25,9 +25,8 @@ pub fn class_name(e: &TpError) -> &'static str {
 
 fn error_class<'py>(py: Python<'py>, name: &'static str) -> PyResult<Bound<'py, PyType>> {
     static MODULE: PyOnceLock<Py<PyModule>> = PyOnceLock::new();
-    let module = MODULE.get_or_try_init(py, || {
-        py.import("tightpack.errors").map(|m| m.unbind())
-    })?;
+    let module =
+        MODULE.get_or_try_init(py, || py.import("tightpack.errors").map(|m| m.unbind()))?;
     Ok(module.bind(py).getattr(name)?.cast_into::<PyType>()?)
 }
 

@@ -126,7 +126,13 @@ struct Batch {
 impl Batch {
     #[new]
     #[pyo3(signature = (env_id, num_envs, num_threads = 0, options_json = "{}"))]
-    fn new(py: Python<'_>, env_id: &str, num_envs: usize, num_threads: usize, options_json: &str) -> PyResult<Self> {
+    fn new(
+        py: Python<'_>,
+        env_id: &str,
+        num_envs: usize,
+        num_threads: usize,
+        options_json: &str,
+    ) -> PyResult<Self> {
         let batch = py
             .detach(|| {
                 let envs = (0..num_envs)
@@ -135,7 +141,10 @@ impl Batch {
                 GymBatch::new(envs, num_threads)
             })
             .py()?;
-        Ok(Self { batch, buffers: None })
+        Ok(Self {
+            batch,
+            buffers: None,
+        })
     }
 
     /// Number of environments.
@@ -208,7 +217,12 @@ impl Batch {
     /// Step every environment with `actions` (float32, C-contiguous,
     /// `(num_envs, action_dim)`); with `autoreset`, ended episodes restart in
     /// the same step (their last obs/info go to the final buffers).
-    fn step(&mut self, py: Python<'_>, actions: Bound<'_, PyArrayDyn<f32>>, autoreset: bool) -> PyResult<()> {
+    fn step(
+        &mut self,
+        py: Python<'_>,
+        actions: Bound<'_, PyArrayDyn<f32>>,
+        autoreset: bool,
+    ) -> PyResult<()> {
         let bufs = self.buffers.as_ref().ok_or_else(not_bound)?;
         let actions_r = actions.try_readonly()?;
         let actions = actions_r
@@ -257,7 +271,9 @@ impl Batch {
 }
 
 fn not_bound() -> PyErr {
-    errors::to_py(TpError::Command("Batch.bind() must be called before reset/step".into()))
+    errors::to_py(TpError::Command(
+        "Batch.bind() must be called before reset/step".into(),
+    ))
 }
 
 /// The registered environment ids.
@@ -269,7 +285,11 @@ fn env_ids() -> Vec<String> {
 /// The spec of `env_id` under `options_json`, without building a batch.
 #[pyfunction]
 #[pyo3(signature = (env_id, options_json = "{}"))]
-fn env_spec<'py>(py: Python<'py>, env_id: &str, options_json: &str) -> PyResult<Bound<'py, PyDict>> {
+fn env_spec<'py>(
+    py: Python<'py>,
+    env_id: &str,
+    options_json: &str,
+) -> PyResult<Bound<'py, PyDict>> {
     let spec = py.detach(|| registry::spec(env_id, options_json)).py()?;
     spec_dict(py, &spec)
 }
