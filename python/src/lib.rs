@@ -349,6 +349,63 @@ fn _raise_core_error(kind: &str, message: String) -> PyResult<()> {
     Err(errors::to_py(e))
 }
 
+/// Run the scripted pipeline `pipeline` (`v1`..`v5`) on `episodes` seeded
+/// scenarios (seed `seed + i`) in parallel; returns `(report_json, table)`.
+/// `cell_toml` / `scenario_toml` override the defaults; `record_dir` writes one
+/// MCAP recording per episode. The GIL is released while the episodes run.
+#[pyfunction]
+#[pyo3(signature = (pipeline, noise, episodes, seed = 0, threads = 0, cell_toml = None, scenario_toml = None, record_dir = None, provide_mask = true))]
+#[allow(clippy::too_many_arguments)]
+fn evaluate_scripted(
+    py: Python<'_>,
+    pipeline: &str,
+    noise: &str,
+    episodes: usize,
+    seed: u64,
+    threads: usize,
+    cell_toml: Option<String>,
+    scenario_toml: Option<String>,
+    record_dir: Option<String>,
+    provide_mask: bool,
+) -> PyResult<(String, String)> {
+    use tightpack_scripted::eval::{evaluate, format_table, EvalConfig};
+    py.detach(|| -> Result<(String, String), TpError> {
+        let version = pipeline
+            .parse()
+            .map_err(|_| TpError::config("pipeline", pipeline, "v1, v2, v3, v4, v5"))?;
+        let level = noise
+            .parse()
+            .map_err(|_| TpError::config("noise", noise, "none, low, high"))?;
+        let mut cfg = EvalConfig::new(version, level, episodes, seed);
+        cfg.threads = if threads == 0 {
+            std::thread::available_parallelism().map_or(1, |n| n.get())
+        } else {
+            threads
+        };
+        if let Some(t) = cell_toml {
+            cfg.cell = tightpack_env::CellConfig::from_toml_str(&t)?;
+        }
+        if let Some(t) = scenario_toml {
+            cfg.scenario = tightpack_env::scenario::ScenarioConfig::from_toml_str(&t)?;
+        }
+        cfg.record_dir = record_dir.map(std::path::PathBuf::from);
+        cfg.provide_mask = provide_mask;
+        let report = evaluate(&cfg)?;
+        let table = format_table(std::slice::from_ref(&report));
+        let json = serde_json::to_string(&report).map_err(|e| TpError::Io(e.to_string()))?;
+        Ok((json, table))
+    })
+    .py()
+}
+
+/// A printable summary of an MCAP recording (channels, message counts,
+/// metadata, attachments, time range).
+#[pyfunction]
+fn recording_summary(py: Python<'_>, path: &str) -> PyResult<String> {
+    py.detach(|| tightpack_env::record::read::summary(path).map(|s| s.to_string()))
+        .py()
+}
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
@@ -356,6 +413,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(env_ids, m)?)?;
     m.add_function(wrap_pyfunction!(env_spec, m)?)?;
     m.add_function(wrap_pyfunction!(bench_raw, m)?)?;
+    m.add_function(wrap_pyfunction!(evaluate_scripted, m)?)?;
+    m.add_function(wrap_pyfunction!(recording_summary, m)?)?;
     m.add_function(wrap_pyfunction!(_raise_core_error, m)?)?;
     Ok(())
 }

@@ -34,3 +34,20 @@ def env_ids() -> list[str]: ...
 def env_spec(env_id: str, options_json: str = "{}") -> dict[str, Any]: ...
 def _raise_core_error(kind: str, message: str) -> None: ...
 def bench_raw(env_id: str, num_envs: int, steps: int, num_threads: int = 0, options_json: str = "{}", seed: int = 0) -> float: ...
+
+
+def evaluate_scripted(
+    pipeline: str,
+    noise: str,
+    episodes: int,
+    seed: int = 0,
+    threads: int = 0,
+    cell_toml: str | None = None,
+    scenario_toml: str | None = None,
+    record_dir: str | None = None,
+    provide_mask: bool = True,
+) -> tuple[str, str]:
+    """Run the scripted pipeline; returns (report JSON, table)."""
+
+def recording_summary(path: str) -> str:
+    """A printable summary of an MCAP recording."""

@@ -7,6 +7,10 @@ Subcommands:
   (``[train]`` extra).
 * ``evaluate`` — run a policy (``random``, ``zero`` or an SB3 zip) on an env
   id and print/write the metrics.
+* ``eval`` — run the paper's scripted pipeline (V1-V5) on seeded random
+  piles in simulation and report the paper's metrics, optionally recording
+  every episode as MCAP.
+* ``replay`` — summarize an MCAP recording.
 * ``bench`` — vector-env steps/s per id at several batch sizes, against the
   raw Rust batch (the Python overhead).
 
@@ -141,6 +145,43 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_eval(args: argparse.Namespace) -> int:
+    from tightpack import _core
+
+    cell = Path(args.cell).read_text() if args.cell else None
+    scenario = Path(args.scenario).read_text() if args.scenario else None
+    if args.count is not None:
+        scenario = (scenario or "") + f"\ncount = {args.count}\n"
+    reports = []
+    pipelines = ["v1", "v2", "v3", "v4", "v5"] if args.pipeline == "all" else [args.pipeline]
+    for pl in pipelines:
+        record = str(Path(args.record) / pl) if args.record else None
+        if not args.quiet:
+            print(f"tightpack eval: {pl}, {args.episodes} episodes, noise {args.noise} ...", file=sys.stderr, flush=True)
+        text, table = _core.evaluate_scripted(
+            pl, args.noise, args.episodes, args.seed, args.threads, cell, scenario, record, not args.no_mask
+        )
+        rep = json.loads(text)
+        if not args.per_episode:
+            rep.pop("per_episode", None)
+        reports.append(rep)
+        print(table)
+        if record:
+            print(f"recordings: {record}/episode_*.mcap")
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(reports[0] if len(reports) == 1 else reports, indent=2))
+        print(f"metrics: {args.json}")
+    return 0
+
+
+def _cmd_replay(args: argparse.Namespace) -> int:
+    from tightpack import _core
+
+    print(_core.recording_summary(args.file))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``tightpack``."""
     from tightpack import __version__
@@ -178,6 +219,27 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--env-kwargs", type=_json_arg, default={})
     v.add_argument("--json", help="write the metrics to this file")
     v.set_defaults(func=_cmd_evaluate)
+
+    ev = sub.add_parser("eval", help="run the scripted pipeline V1-V5 in simulation and report the paper's metrics")
+    ev.add_argument("--pipeline", choices=["v1", "v2", "v3", "v4", "v5", "all"], default="v1")
+    ev.add_argument("--episodes", type=int, default=20)
+    ev.add_argument("--seed", type=int, default=0, help="base seed; episode i uses seed + i")
+    ev.add_argument("--noise", choices=["none", "low", "high"], default="low", help="Sec. VI-E noise level")
+    ev.add_argument("--scenario", help="scenario TOML file (default: 9 soap bars, 3x3 grid)")
+    ev.add_argument("--cell", help="cell TOML file (default: config/cell.toml)")
+    ev.add_argument("--count", type=int, help="override the scenario's object count")
+    ev.add_argument("--threads", type=int, default=0, help="worker threads (0 = all cores)")
+    ev.add_argument("--no-mask", action="store_true", help="geometric segmentation instead of the renderer's mask")
+    ev.add_argument("--record", help="folder for one MCAP recording per episode")
+    ev.add_argument("--json", help="write the report to this file")
+    ev.add_argument("--per-episode", action="store_true", help="keep per-episode results in the JSON")
+    ev.add_argument("--quiet", action="store_true")
+    ev.set_defaults(func=_cmd_eval)
+
+    rp = sub.add_parser("replay", help="summarize an MCAP recording")
+    rp.add_argument("file")
+    rp.add_argument("--summary", action="store_true", default=True, help="print what is in the file (default)")
+    rp.set_defaults(func=_cmd_replay)
 
     b = sub.add_parser("bench", help="vector-env steps/s and the Python overhead")
     b.add_argument("--env", action="append", help="env id (repeatable; default all)")

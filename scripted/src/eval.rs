@@ -14,6 +14,7 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use tightpack_env::config::CellConfig;
 use tightpack_env::metrics::{EpisodeMetrics, MetricsParams, PlacedObject};
+use tightpack_env::record::{Recorder, RecordingMeta};
 use tightpack_env::scenario::{build_scenario, ScenarioConfig};
 use tightpack_env::{TpError, TpResult};
 
@@ -44,6 +45,11 @@ pub struct EvalConfig {
     pub metrics: MetricsParams,
     /// Real-robot time model.
     pub robot_time: RobotTimeParams,
+    /// Write one MCAP recording per episode into this folder
+    /// (`episode_<seed>.mcap`), or none.
+    pub record_dir: Option<std::path::PathBuf>,
+    /// Ticks between recorded world states (default 24: 10 Hz at 1/240 s).
+    pub record_every_ticks: u64,
 }
 
 impl EvalConfig {
@@ -62,6 +68,8 @@ impl EvalConfig {
             segmentation_errors: None,
             metrics: MetricsParams::default(),
             robot_time: RobotTimeParams::default(),
+            record_dir: None,
+            record_every_ticks: 24,
         }
     }
 }
@@ -136,7 +144,20 @@ pub fn run_episode(cfg: &EvalConfig, seed: u64) -> TpResult<EpisodeResult> {
         segmentation_errors: cfg.segmentation_errors,
         ..SimCellOptions::default()
     };
-    let sim = SimCell::new(sc.world, opts)?;
+    let mut sim = SimCell::new(sc.world, opts)?;
+    if let Some(dir) = &cfg.record_dir {
+        std::fs::create_dir_all(dir)?;
+        let scenario_toml = toml::to_string(&cfg.scenario).ok();
+        let meta = RecordingMeta::sim(
+            &cfg.cell,
+            scenario_toml,
+            &cfg.scenario.object,
+            seed,
+            &format!("scripted-{}", cfg.pipeline.name()),
+        );
+        let rec = Recorder::create(dir.join(format!("episode_{seed:06}.mcap")), &meta)?;
+        sim.attach_recorder(rec, cfg.record_every_ticks);
+    }
     let mut cell = TimedCell::new(sim, cfg.robot_time);
     let params = PipelineParams::paper(&task, cfg.noise);
     let mut policy = ScriptedPipeline::new(cfg.pipeline, params, cfg.noise);
@@ -160,6 +181,21 @@ pub fn run_episode(cfg: &EvalConfig, seed: u64) -> TpResult<EpisodeResult> {
         })
         .collect();
     let metrics = EpisodeMetrics::compute(&cap.cloud, &task.target, &objects, &cfg.metrics)?;
+    if let Some((mut rec, err)) = cell.inner_mut().take_recorder() {
+        if let Some(e) = err {
+            return Err(e);
+        }
+        let t_s = cell.inner().world().time_s();
+        rec.log_point_cloud("goal", t_s, &cap.cloud)?;
+        rec.log_json(
+            "/episode/log",
+            t_s,
+            &serde_json::to_value(&log).map_err(|e| TpError::Io(e.to_string()))?,
+        )?;
+        rec.log_metrics(t_s, &metrics)?;
+        rec.finish()?;
+    }
+    let world = cell.inner().world();
     Ok(EpisodeResult {
         seed,
         metrics,

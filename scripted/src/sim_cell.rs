@@ -14,8 +14,10 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tightpack_env::camera::{DepthCamera, RenderOptions};
 use tightpack_env::geom::{Pose, SceneBox, MASK_BIN, MASK_NONE, MASK_TOOL};
+use tightpack_env::record::world_log::log_world_state;
+use tightpack_env::record::{PinholeIntrinsics, Recorder};
 use tightpack_env::world::{SimEvent, SimWorld};
-use tightpack_env::TpResult;
+use tightpack_env::{TpError, TpResult};
 
 /// Errors injected into the renderer's instance mask, standing in for an
 /// imperfect learned segmenter.
@@ -71,6 +73,16 @@ pub struct SimCell {
     mask_rng: ChaCha8Rng,
     boxes: Vec<SceneBox>,
     stopped: bool,
+    recording: Option<Recording>,
+}
+
+/// An attached episode recorder: world state every `every_ticks` ticks and
+/// every captured depth frame.
+struct Recording {
+    rec: Recorder,
+    every_ticks: u64,
+    last_tick: u64,
+    error: Option<TpError>,
 }
 
 impl SimCell {
@@ -93,6 +105,7 @@ impl SimCell {
             mask_rng,
             boxes: Vec::new(),
             stopped: false,
+            recording: None,
         })
     }
 
@@ -109,6 +122,47 @@ impl SimCell {
     /// Unwrap the world.
     pub fn into_world(self) -> SimWorld {
         self.world
+    }
+
+    /// Record the episode into `rec`: the world state (transforms and scene
+    /// cubes) every `every_ticks` simulation ticks, and every depth frame the
+    /// cell captures. Log times are simulation time.
+    pub fn attach_recorder(&mut self, rec: Recorder, every_ticks: u64) {
+        self.recording = Some(Recording {
+            rec,
+            every_ticks: every_ticks.max(1),
+            last_tick: 0,
+            error: None,
+        });
+        self.record_state(true);
+    }
+
+    /// Detach the recorder, returning it with the first error recording hit
+    /// (recording never interrupts the episode).
+    pub fn take_recorder(&mut self) -> Option<(Recorder, Option<TpError>)> {
+        self.record_state(true);
+        self.recording.take().map(|r| (r.rec, r.error))
+    }
+
+    fn record_state(&mut self, force: bool) {
+        let Some(r) = self.recording.as_mut() else {
+            return;
+        };
+        let t = self.world.ticks();
+        if !force && t < r.last_tick + r.every_ticks {
+            return;
+        }
+        r.last_tick = t;
+        if let Err(e) = log_world_state(&mut r.rec, &self.world) {
+            r.error.get_or_insert(e);
+        }
+    }
+
+    fn step_world(&mut self, n: u64) {
+        for _ in 0..n {
+            self.world.step();
+            self.record_state(false);
+        }
     }
 
     /// The camera of `id`.
@@ -210,7 +264,7 @@ impl Cell for SimCell {
                         ticks: self.world.ticks() - start_ticks,
                     });
                 }
-                self.world.step();
+                self.step_world(1);
                 spent += 1;
                 let now = self.world.tool_pose();
                 path += (now.translation.vector - prev.translation.vector).norm();
@@ -234,12 +288,12 @@ impl Cell for SimCell {
         if on {
             let ok = self.world.suction_on();
             // let the cup spring pull the face onto the cup
-            self.world.step_n(12);
+            self.step_world(12);
             let _ = self.drain_lost();
             Ok(ok && self.world.vacuum_ok())
         } else {
             self.world.suction_off();
-            self.world.step_n(2);
+            self.step_world(2);
             let _ = self.drain_lost();
             Ok(false)
         }
@@ -289,6 +343,20 @@ impl Cell for SimCell {
             CameraId::Goal => &self.goal_cam,
         };
         let cloud = cam.point_cloud(&frame);
+        if let Some(r) = self.recording.as_mut() {
+            let name = match camera {
+                CameraId::Init => "init",
+                CameraId::Goal => "goal",
+            };
+            if let Err(e) = r.rec.log_depth(
+                name,
+                &frame,
+                &world_from_camera,
+                &PinholeIntrinsics::from(&k),
+            ) {
+                r.error.get_or_insert(e);
+            }
+        }
         if cloud.points_m.is_empty() {
             return Err(CellError::CameraUnavailable(camera));
         }
@@ -309,7 +377,7 @@ impl Cell for SimCell {
             )));
         }
         let n = (duration_s / self.world.dt_s()).round() as u64;
-        self.world.step_n(n);
+        self.step_world(n);
         let _ = self.drain_lost();
         Ok(())
     }
