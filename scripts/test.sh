@@ -16,6 +16,7 @@ fi
 python -m pip install -q --upgrade pip
 python -m pip install -q "maturin>=1.9,<2"
 
+mkdir -p "$root/target"
 echo "== cargo test (Rust core: env, scripted, hardware)"
 cargo test --workspace --exclude tightpack-py 2>&1 | tee "$root/target/cargo-test.log" | grep -E "^(test result|running|error|failures|---- )|panicked|FAILED" || true
 if grep -qE "^test result: FAILED|^error(\[|:)" "$root/target/cargo-test.log"; then
