@@ -10,7 +10,7 @@
 use nalgebra::{Point3, Vector3};
 use rand_chacha::ChaCha8Rng;
 use serde::Deserialize;
-use tightpack_env::arrangement::TargetArrangement;
+use tightpack_env::arrangement::{Slot, TargetArrangement};
 use tightpack_env::camera::{DepthCamera, RenderOptions};
 use tightpack_env::config::{CameraConfig, CellConfig};
 use tightpack_env::geom::{MASK_BIN, MASK_NONE, MASK_TOOL};
@@ -444,4 +444,39 @@ fn hue(i: usize) -> [f64; 3] {
         _ => (1.0, 0.0, x),
     };
     [0.25 + 0.7 * r, 0.25 + 0.7 * g, 0.25 + 0.7 * b]
+}
+
+/// Write the observation fields shared by every id: `slot` (field 3: the next
+/// slot's x, y, z in m and cos/sin of its yaw; zeros when none is left) and
+/// `progress` (field 4: fraction of slots filled, fraction of the step limit
+/// used).
+pub fn write_slot_progress(
+    out: &mut [FieldBuf<'_>],
+    slot: Option<&Slot>,
+    slots_filled: usize,
+    num_slots: usize,
+    steps: u32,
+    max_steps: u32,
+) {
+    let slot_v = match slot {
+        Some(s) => {
+            let p = s.pose.translation.vector;
+            let y = slot_yaw(&s.pose, &s.size_m);
+            [
+                finite(p.x),
+                finite(p.y),
+                finite(p.z),
+                finite(y.cos()),
+                finite(y.sin()),
+            ]
+        }
+        None => [0.0; 5],
+    };
+    if let Some(s) = out[3].as_f32_mut() {
+        s.copy_from_slice(&slot_v);
+    }
+    if let Some(s) = out[4].as_f32_mut() {
+        s[0] = slots_filled as f32 / num_slots.max(1) as f32;
+        s[1] = (steps as f32 / max_steps.max(1) as f32).min(1.0);
+    }
 }

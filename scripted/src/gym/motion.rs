@@ -33,8 +33,9 @@ use tightpack_env::world::SimWorld;
 use tightpack_env::{SceneBox, TpError, TpResult};
 
 use super::common::{
-    count_events, finite, image_field, object_out_of_bins, progress, render_pair, slot_yaw,
-    sorted_dims, tool_yaw, vector_field, weights, EnvOptions, Progress, Sensor, SLOT_ERROR_CAP_M,
+    count_events, finite, image_field, object_out_of_bins, progress, render_pair, sorted_dims,
+    tool_yaw, vector_field, weights, write_slot_progress, EnvOptions, Progress, Sensor,
+    SLOT_ERROR_CAP_M,
 };
 use super::{EnvSpec, FieldBuf, GymEnv, StepResult};
 
@@ -302,28 +303,14 @@ impl GymEnv for PackMotion {
         if let Some(s) = out[2].as_f32_mut() {
             s.copy_from_slice(&dims);
         }
-        let slot_v = match slot {
-            Some(s) => {
-                let p = s.pose.translation.vector;
-                let y = slot_yaw(&s.pose, &s.size_m);
-                [
-                    finite(p.x),
-                    finite(p.y),
-                    finite(p.z),
-                    finite(y.cos()),
-                    finite(y.sin()),
-                ]
-            }
-            None => [0.0; 5],
-        };
-        if let Some(s) = out[3].as_f32_mut() {
-            s.copy_from_slice(&slot_v);
-        }
-        let n = target.slots.len().max(1) as f32;
-        if let Some(s) = out[4].as_f32_mut() {
-            s[0] = self.prog.slots_filled as f32 / n;
-            s[1] = (self.steps as f32 / self.spec.max_episode_steps as f32).min(1.0);
-        }
+        write_slot_progress(
+            out,
+            slot,
+            self.prog.slots_filled,
+            target.slots.len(),
+            self.steps,
+            self.spec.max_episode_steps,
+        );
     }
 
     fn write_info(&self, out: &mut [f64]) {
