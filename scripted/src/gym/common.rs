@@ -480,3 +480,39 @@ pub fn write_slot_progress(
         s[1] = (steps as f32 / max_steps.max(1) as f32).min(1.0);
     }
 }
+
+/// Fill every field with zeros (an env observed before its first reset).
+pub fn zero_fields(out: &mut [FieldBuf<'_>]) {
+    for b in out.iter_mut() {
+        match b {
+            FieldBuf::U8(s) => s.fill(0),
+            FieldBuf::F32(s) => s.fill(0.0),
+        }
+    }
+}
+
+/// Write the `proprio` field shared by every id: tool position (m), cos/sin
+/// of the tool yaw, tool linear velocity (m/s), suction on, attached,
+/// vacuum ok.
+pub fn write_proprio(out: &mut FieldBuf<'_>, world: &SimWorld) {
+    let tool = world.tool_pose();
+    let (lin, _) = world.tool_velocity();
+    let yaw = tool_yaw(&tool);
+    let t = tool.translation.vector;
+    let proprio = [
+        finite(t.x),
+        finite(t.y),
+        finite(t.z),
+        finite(yaw.cos()),
+        finite(yaw.sin()),
+        finite(lin.x),
+        finite(lin.y),
+        finite(lin.z),
+        world.suction_active() as u8 as f32,
+        world.attached().is_some() as u8 as f32,
+        world.vacuum_ok() as u8 as f32,
+    ];
+    if let Some(s) = out.as_f32_mut() {
+        s.copy_from_slice(&proprio);
+    }
+}

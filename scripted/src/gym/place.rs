@@ -39,9 +39,9 @@ use tightpack_env::world::SimWorld;
 use tightpack_env::{Pose, SceneBox, TpError, TpResult};
 
 use super::common::{
-    count_events, finite, image_field, object_out_of_bins, progress, render_pair, slot_yaw,
-    sorted_dims, tool_yaw, vector_field, weights, write_slot_progress, EnvOptions, EventCounts,
-    Progress, Sensor, SLOT_ERROR_CAP_M,
+    count_events, image_field, object_out_of_bins, progress, render_pair, slot_yaw, sorted_dims,
+    tool_yaw, vector_field, weights, write_proprio, write_slot_progress, zero_fields, EnvOptions,
+    EventCounts, Progress, Sensor, SLOT_ERROR_CAP_M,
 };
 use super::{EnvSpec, FieldBuf, GymEnv, StepResult};
 
@@ -502,35 +502,12 @@ impl GymEnv for PackPlace {
 
     fn write_obs(&self, out: &mut [FieldBuf<'_>]) {
         let (Some(world), Some(target)) = (&self.world, &self.target) else {
-            for b in out.iter_mut() {
-                match b {
-                    FieldBuf::U8(s) => s.fill(0),
-                    FieldBuf::F32(s) => s.fill(0.0),
-                }
-            }
+            // Never reset: zeros (the batch refuses to step before reset).
+            zero_fields(out);
             return;
         };
         self.goal_sensor.write(&mut out[0], 0);
-        let tool = world.tool_pose();
-        let (lin, _) = world.tool_velocity();
-        let yaw = tool_yaw(&tool);
-        let t = tool.translation.vector;
-        let proprio = [
-            finite(t.x),
-            finite(t.y),
-            finite(t.z),
-            finite(yaw.cos()),
-            finite(yaw.sin()),
-            finite(lin.x),
-            finite(lin.y),
-            finite(lin.z),
-            world.suction_active() as u8 as f32,
-            world.attached().is_some() as u8 as f32,
-            world.vacuum_ok() as u8 as f32,
-        ];
-        if let Some(s) = out[1].as_f32_mut() {
-            s.copy_from_slice(&proprio);
-        }
+        write_proprio(&mut out[1], world);
         let slot = self.prog.next_slot.and_then(|j| target.slots.get(j));
         let dims = slot.map_or([0.0; 3], |s| sorted_dims(&s.size_m));
         if let Some(s) = out[2].as_f32_mut() {
