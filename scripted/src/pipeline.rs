@@ -856,11 +856,16 @@ impl ScriptedPipeline {
         let z = tool.translation.z;
         // Alg. 1: move above p_plane, lower until the bottom touches the
         // plane, apply the offset, release
-        cell.move_through(&[
+        let mut wps = vec![
             Waypoint::new(at_height(&plan.tool_plane, z), m.transit_speed_mps),
             Waypoint::new(plan.tool_plane, m.approach_speed_mps),
-            Waypoint::new(plan.tool_offset, m.push_speed_mps),
-        ])?;
+        ];
+        wps.extend(
+            plan.tool_arc
+                .iter()
+                .map(|p| Waypoint::new(*p, m.push_speed_mps)),
+        );
+        cell.move_through(&wps)?;
         cell.suction(false)?;
         let up = at_height(
             &plan.tool_offset,

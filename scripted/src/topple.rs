@@ -11,9 +11,26 @@
 //! `θ = atan(s / z)`, `Δx = s/2 + z sin θ - (s/2) cos θ + ε`,
 //! `Δz = z cos θ + (s/2) sin θ - z`: the pick point rotated by θ about the
 //! support edge, i.e. until the centre of mass is above the edge, plus ε.
+//!
+//! APPLYOFFSET: the paper moves the cup by (Δx, Δz) and lets the cup's
+//! bending compliance take up the object's rotation θ. Measured in this
+//! world (`examples/topple_direct.rs`): a straight lateral move slides the
+//! bar instead of tipping it (the cup's bending spring resists more than the
+//! friction at the bottom edge can hold), and the cup's ±0.5 rad travel is
+//! barely above the wide-face balance angle (0.487 rad) and far below the
+//! narrow-face one (1.084 rad). So the cup here follows the *arc* whose chord
+//! is (Δx, Δz): the pick point rotated about the support edge by
+//! `θ + ε / r` (`r` the edge-to-pick-point distance, so that ε is still the
+//! distance travelled past the balance point), in `arc_steps` waypoints, and
+//! the tool itself turns by `tool_tilt_fraction` of that rotation about the
+//! same edge axis. With `tool_tilt_fraction = 0` this is the paper's pure
+//! translation (the cup bends by the whole θ); with the default 1 the tool
+//! turns with the object and the cup's compliance only absorbs the error of
+//! the estimated edge. The end point of the arc with ε = 0 is exactly
+//! GETOFFSET's (Δx, Δz) (tested).
 
 use crate::perception::{axis_by_rank, vertical_axis, FaceUp};
-use nalgebra::{Point3, Translation3, Vector3};
+use nalgebra::{Point3, Translation3, UnitQuaternion, Vector3};
 use tightpack_env::geom::Pose;
 
 /// GETOFFSET's output.
@@ -25,6 +42,8 @@ pub struct ToppleOffset {
     pub dx_m: f64,
     /// Vertical motion of the cup (m, up positive).
     pub dz_m: f64,
+    /// The ε included in `dx_m` (m).
+    pub eps_m: f64,
 }
 
 /// GETOFFSET (Alg. 1 line 6, Sec. IV-B), exactly as in the paper.
@@ -36,6 +55,7 @@ pub fn get_offset(s_m: f64, z_m: f64, eps_m: f64) -> ToppleOffset {
         theta_rad: theta,
         dx_m: dx,
         dz_m: dz,
+        eps_m,
     }
 }
 
@@ -58,6 +78,12 @@ pub struct ToppleParams {
     /// absorbing it, so that the bottom edge grips and becomes the pivot.
     /// Default -0.003.
     pub touch_gap_m: f64,
+    /// Waypoints along the toppling arc (APPLYOFFSET). Default 6.
+    pub arc_steps: usize,
+    /// Fraction of the object's rotation the tool's own orientation follows
+    /// along the arc (0 = pure translation, the cup bends by all of it;
+    /// 1 = the tool turns with the object). Default 1.
+    pub tool_tilt_fraction: f64,
 }
 
 impl Default for ToppleParams {
@@ -69,6 +95,8 @@ impl Default for ToppleParams {
             margin_m: 0.01,
             search_step_m: 0.01,
             touch_gap_m: -0.003,
+            arc_steps: 6,
+            tool_tilt_fraction: 1.0,
         }
     }
 }
@@ -94,8 +122,15 @@ pub struct TopplePlan {
     pub p_plane: Pose,
     /// Tool pose at `p_plane` (the held object's tool transform applied).
     pub tool_plane: Pose,
-    /// Tool pose after APPLYOFFSET.
+    /// Tool pose after APPLYOFFSET (the last waypoint of `tool_arc`).
     pub tool_offset: Pose,
+    /// APPLYOFFSET's waypoints: the tool along the arc about the support
+    /// edge, from just after `tool_plane` to `tool_offset`.
+    pub tool_arc: Vec<Pose>,
+    /// The support edge's midpoint (world, on the plane): the pivot.
+    pub pivot_m: Point3<f64>,
+    /// Total rotation about the edge, `θ + ε / r` (rad).
+    pub rotation_rad: f64,
     /// Unit horizontal toppling direction (world).
     pub direction: Vector3<f64>,
     /// GETOFFSET's values.
@@ -189,6 +224,37 @@ impl HeightMap {
         }
         (known > 0).then_some((lo, hi, known as f64 / tot.max(1) as f64))
     }
+}
+
+/// APPLYOFFSET: the tool waypoints that rotate the held object about the
+/// horizontal edge through `pivot` (axis `z × dir`, so the top moves along
+/// `dir`) by `θ + ε / r`, starting from `tool_plane`; returns them and the
+/// total rotation (rad). See the module docs.
+pub fn apply_offset(
+    tool_plane: &Pose,
+    pivot: &Point3<f64>,
+    dir: &Vector3<f64>,
+    off: &ToppleOffset,
+    p: &ToppleParams,
+) -> (Vec<Pose>, f64) {
+    let axis = nalgebra::Unit::new_normalize(Vector3::z().cross(dir));
+    let arm = tool_plane.translation.vector - pivot.coords;
+    let r = arm.norm().max(1e-6);
+    // ε in GETOFFSET is a distance past the balance point: as an angle
+    let total = off.theta_rad + off.eps_m / r;
+    let n = p.arc_steps.max(1);
+    let tilt = p.tool_tilt_fraction.clamp(0.0, 1.0);
+    let waypoints = (1..=n)
+        .map(|k| {
+            let f = k as f64 / n as f64;
+            let turn = UnitQuaternion::from_axis_angle(&axis, total * f);
+            let pos = pivot.coords + turn * arm;
+            let rot =
+                UnitQuaternion::from_axis_angle(&axis, total * f * tilt) * tool_plane.rotation;
+            Pose::from_parts(Translation3::from(pos), rot)
+        })
+        .collect();
+    (waypoints, total)
 }
 
 /// Plan a topple (Alg. 1) for a held object.
@@ -285,17 +351,17 @@ pub fn plan_topple(
         held_pose.rotation,
     );
     let tool_plane = p_plane * tool_from_obj.inverse();
-    // APPLYOFFSET (Alg. 1 line 7)
-    let tool_offset = Pose::from_parts(
-        Translation3::from(
-            tool_plane.translation.vector + dir * off.dx_m + Vector3::z() * off.dz_m,
-        ),
-        tool_plane.rotation,
-    );
+    // APPLYOFFSET (Alg. 1 line 7): along the arc about the support edge
+    let pivot = Point3::from(Vector3::new(c[0], c[1], plane_z) + dir * (s / 2.0));
+    let (tool_arc, rotation) = apply_offset(&tool_plane, &pivot, &dir, &off, p);
+    let tool_offset = *tool_arc.last().unwrap_or(&tool_plane);
     Ok(TopplePlan {
         p_plane,
         tool_plane,
         tool_offset,
+        tool_arc,
+        pivot_m: pivot,
+        rotation_rad: rotation,
         direction: dir,
         offset: off,
         plane_z_m: plane_z,
@@ -331,6 +397,29 @@ mod tests {
         // golden numbers
         assert!((o.dx_m - 0.033_908_18).abs() < 1e-8, "{}", o.dx_m);
         assert!((o.dz_m - 0.000_519_56).abs() < 1e-8, "{}", o.dz_m);
+    }
+
+    #[test]
+    fn arc_end_is_getoffset_without_eps() {
+        // pick point at the top-face centre, above the support edge's centre
+        let (s, z) = (0.036, 0.068);
+        let tool_plane = pose_xyz_rpy([0.0, 0.0, z], [0.0; 3]);
+        let pivot = Point3::new(s / 2.0, 0.0, 0.0);
+        let off = get_offset(s, z, 0.0);
+        for tilt in [0.0, 0.5, 1.0] {
+            let p = ToppleParams {
+                tool_tilt_fraction: tilt,
+                ..ToppleParams::default()
+            };
+            let (arc, total) = apply_offset(&tool_plane, &pivot, &Vector3::x(), &off, &p);
+            assert_eq!(total, off.theta_rad);
+            let d = arc.last().unwrap().translation.vector - tool_plane.translation.vector;
+            assert!((d.x - off.dx_m).abs() < 1e-12, "{d:?} {off:?}");
+            assert!((d.z - off.dz_m).abs() < 1e-12);
+            assert!(d.y.abs() < 1e-15);
+            let turned = (arc.last().unwrap().rotation * Vector3::z()).x.asin();
+            assert!((turned - tilt * total).abs() < 1e-9);
+        }
     }
 
     fn floor_cloud(step: f64) -> Vec<Point3<f64>> {
@@ -377,10 +466,24 @@ mod tests {
         );
         // the toppling direction is along the object's z axis (36 mm), horizontal
         assert!(plan.direction.z.abs() < 1e-12 && plan.direction.y.abs() > 0.999);
+        // the pivot is the bottom edge on the plane, s/2 ahead of the centre
+        let to_pivot = plan.pivot_m.coords - plan.p_plane.translation.vector;
+        assert!((to_pivot.dot(&plan.direction) - 0.018).abs() < 1e-12);
+        assert!(plan.pivot_m.z.abs() < 1e-9);
+        // every arc waypoint keeps its distance to the pivot edge, the last
+        // one turned by theta + eps / r; the tool turns with the object
+        let arm0 = plan.tool_plane.translation.vector - plan.pivot_m.coords;
         let off = get_offset(0.036, 0.068, ToppleParams::default().eps_m);
-        let dv = plan.tool_offset.translation.vector - plan.tool_plane.translation.vector;
-        assert!((dv.dot(&plan.direction) - off.dx_m).abs() < 1e-12);
-        assert!((dv.z - off.dz_m).abs() < 1e-12);
+        assert!((plan.rotation_rad - (off.theta_rad + off.eps_m / arm0.norm())).abs() < 1e-12);
+        assert_eq!(plan.tool_arc.len(), ToppleParams::default().arc_steps);
+        for w in &plan.tool_arc {
+            let arm = w.translation.vector - plan.pivot_m.coords;
+            assert!((arm.norm() - arm0.norm()).abs() < 1e-12);
+        }
+        let last = plan.tool_arc.last().unwrap();
+        assert_eq!(*last, plan.tool_offset);
+        let tilt = (plan.tool_plane.rotation.inverse() * last.rotation).angle();
+        assert!((tilt - plan.rotation_rad).abs() < 1e-9, "{tilt}");
         // the tool keeps its transform to the object
         let t = plan.tool_plane.inverse() * plan.p_plane;
         let t0 = tool.inverse() * held;

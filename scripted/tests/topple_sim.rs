@@ -3,8 +3,11 @@
 //! the post-pick check, toppled, and must end wide face up; and the reverse,
 //! a narrow-face target (Sec. VI-D "narrow-face reorientation").
 //!
-//! Default: 10 (6) seeded trials per direction; the acceptance criterion's
-//! 100 trials are `#[ignore]`d (`-- --ignored --nocapture`).
+//! The acceptance criterion: 100 seeded trials per direction under `low`
+//! noise (the bar's position and yaw drawn per seed), ≥ 95 %. Measured
+//! 2026-12-14: narrow → wide 100/100 within three pipeline steps (97/100 in
+//! one step, Alg. 1 alone), wide → narrow 100/100 (99/100 in one step).
+//! `-- --nocapture` prints the rates.
 
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
@@ -28,6 +31,7 @@ fn trial(
     target: StableFace,
     want: FaceUp,
     steps: usize,
+    noise: NoiseLevel,
 ) -> (FaceUp, usize) {
     let cfg = CellConfig::default();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -58,8 +62,8 @@ fn trial(
     .unwrap();
     let mut policy = ScriptedPipeline::new(
         PipelineVersion::V2,
-        PipelineParams::paper(&task, NoiseLevel::None),
-        NoiseLevel::None,
+        PipelineParams::paper(&task, noise),
+        noise,
     );
     policy.reset(&task, seed);
     let size: Vector3<f64> = cell.world().object_info(i).size_m;
@@ -83,7 +87,7 @@ fn rate(n: u64, start: FaceUp, target: StableFace, want: FaceUp, steps: usize) -
     let mut ok = 0;
     let mut topples = 0;
     for s in 0..n {
-        let (f, t) = trial(500 + s, start, target, want, steps);
+        let (f, t) = trial(500 + s, start, target, want, steps, NoiseLevel::Low);
         topples += t;
         if f == want {
             ok += 1;
@@ -91,40 +95,29 @@ fn rate(n: u64, start: FaceUp, target: StableFace, want: FaceUp, steps: usize) -
     }
     let r = ok as f64 / n as f64;
     println!(
-        "{start:?} -> {want:?}: {ok}/{n} ({:.0} %), {topples} topples",
+        "{start:?} -> {want:?} within {steps} step(s): {ok}/{n} ({:.0} %), {topples} topples",
         r * 100.0
     );
     r
 }
 
-/// The pipeline's toppling: Alg. 1 with the cup first, then (the cup
-/// topple having left the bar as it was) the rigid push-topple fallback.
+/// The pipeline's toppling (Alg. 1, retried by the pipeline if the first
+/// topple did not expose the face): a bar on its narrow side ends wide face
+/// up in >= 95 % of 100 seeded trials.
 #[test]
-fn narrow_to_wide_pipeline() {
-    assert!(rate(10, FaceUp::Narrow, StableFace::Wide, FaceUp::Wide, 3) >= 0.9);
-}
-
-/// Alg. 1 alone (one step). In the current world the cup's angular spring
-/// (0.5 N m/rad, ±0.5 rad travel) keeps the bar upright: it slides instead
-/// of pivoting, and falls back on release (measured 0/10). Ignored until the
-/// cup model allows the bending a real bellows cup does.
-#[test]
-#[ignore = "fails in the current world: cup angular compliance too stiff for Alg. 1"]
-fn narrow_to_wide_alg1_only() {
-    assert!(rate(10, FaceUp::Narrow, StableFace::Wide, FaceUp::Wide, 1) >= 0.9);
-}
-
-/// Onto the narrow face (balance at atan(68/36) = 62°): neither the cup
-/// topple nor the side push achieves it in the current world (measured 0/6).
-#[test]
-#[ignore = "fails in the current world: narrow-face toppling not achieved (0/6)"]
-fn wide_to_narrow_target_pipeline() {
-    let r = rate(6, FaceUp::Wide, StableFace::Narrow, FaceUp::Narrow, 3);
-    assert!(r >= 0.5, "narrow-face target topple rate {r}");
-}
-
-#[test]
-#[ignore = "100 trials: minutes in the dev profile"]
 fn narrow_to_wide_100() {
     assert!(rate(100, FaceUp::Narrow, StableFace::Wide, FaceUp::Wide, 3) >= 0.95);
+}
+
+/// Alg. 1 alone: one topple, no retry.
+#[test]
+fn narrow_to_wide_alg1_only() {
+    assert!(rate(20, FaceUp::Narrow, StableFace::Wide, FaceUp::Wide, 1) >= 0.9);
+}
+
+/// Onto the narrow face (balance at atan(68/36) = 62 degrees, beyond the
+/// cup's 0.5 rad travel: the tool turns with the object along the arc).
+#[test]
+fn wide_to_narrow_target_100() {
+    assert!(rate(100, FaceUp::Wide, StableFace::Narrow, FaceUp::Narrow, 3) >= 0.95);
 }
