@@ -22,14 +22,21 @@
 //!
 //! ## Walls in TIGHTPUSHPLACE
 //! Alg. 3 first plans at the target raised by the container height `H` with
-//! `h = 0`: the box then hangs level with the rim, above every placed object,
-//! so the only points that can meet it are those of the walls. Wall points
+//! `h = 0`, "clear of the surrounding objects, but still alongside the
+//! container wall". Here `H` is the height that clears the placed objects
+//! near the slot, from the cloud (the highest non-wall point within reach of
+//! the expanded box, plus [`PushParams::high_clearance_m`]), capped at the
+//! container height. (At the full container height the box would hang level
+//! with the rim: with walls that have a flat rim, an object that noise puts
+//! a few mm over a wall then lands on the rim when lowered and is knocked off
+//! the cup, measured once per V1 episode before this change.) Alongside the
+//! walls, the only points that can meet the box are those of the walls. Wall points
 //! (mask [`MASK_BIN`], or points in a column whose top reaches the rim, see
 //! [`classify_wall_points`]) are rigid obstacles there from
 //! [`PushParams::wall_rim_tolerance_m`] below the box bottom upwards (the rim
-//! is level with the box bottom): the expanded box is pushed off the walls towards the bin centre and the
+//! is level with or above the box bottom): the expanded box is pushed off the walls towards the bin centre and the
 //! returned push vector points *into* the walls, which is the first push of
-//! Alg. 3 (the compliant walls yield under the object's lower edge). The second
+//! Alg. 3 (the compliant walls yield where the object meets them). The second
 //! plan, at the target with `h`, treats the walls as compliant: a wall point
 //! above the box bottom blocks only if it lies deeper than [`PushParams::wall_yield_m`] inside the
 //! object's true (unexpanded) footprint, so the pre-push pose may lean into a
@@ -77,6 +84,10 @@ pub struct PushParams {
     /// A point column whose top is within this of the rim is a wall column
     /// ([`classify_wall_points`], m).
     pub wall_rim_tolerance_m: f64,
+    /// TIGHTPUSHPLACE's first plan hangs the box this far above the highest
+    /// placed object near the slot (m, capped at the container height).
+    /// Default 0.01.
+    pub high_clearance_m: f64,
 }
 
 impl Default for PushParams {
@@ -94,6 +105,7 @@ impl Default for PushParams {
             max_height_above_box_m: f64::INFINITY,
             wall_yield_m: 0.006,
             wall_rim_tolerance_m: 0.01,
+            high_clearance_m: 0.01,
         }
     }
 }
@@ -588,11 +600,42 @@ pub fn classify_wall_points(cloud: &PointCloud, rim_z_m: f64, rim_tolerance_m: f
         .collect()
 }
 
+/// The raise of TIGHTPUSHPLACE's first plan: the highest non-wall, non-tool
+/// point within reach of the expanded box above the target's bottom, plus
+/// `high_clearance_m`, at most `container_height_m`.
+fn high_raise_m(
+    cloud: &PointCloud,
+    walls: &[bool],
+    target: &Pose,
+    fp: &Footprint,
+    bottom: f64,
+    container_height_m: f64,
+    params: &PushParams,
+) -> f64 {
+    let c = target.translation.vector;
+    let reach = fp.half_m[0].hypot(fp.half_m[1]) + params.expansion_m + params.max_offset_m;
+    let mut top = bottom;
+    for (i, p) in cloud.points_m.iter().enumerate() {
+        if !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite())
+            || walls.get(i).copied().unwrap_or(false)
+            || cloud.mask.get(i).copied() == Some(MASK_TOOL)
+        {
+            continue;
+        }
+        if (p.x - c.x).hypot(p.y - c.y) <= reach && p.z > top {
+            top = p.z;
+        }
+    }
+    ((top - bottom).max(0.0) + params.high_clearance_m).min(container_height_m)
+}
+
 /// TIGHTPUSHPLACE (Alg. 3): two push plans for a low-clearance container.
 ///
 /// `container_height_m` is `H`, the height of the container's rim above the
-/// target's bottom face (the wall height for the first layer). Plan 0 is
-/// ADAPTIVEPUSH at the target raised by `H` with `h = 0`, the walls rigid:
+/// target's bottom face (the wall height for the first layer); it is used to
+/// find the wall points, and caps the first plan's raise, which clears the
+/// placed objects near the slot (module docs). Plan 0 is
+/// ADAPTIVEPUSH at that raised target with `h = 0`, the walls rigid:
 /// for a slot along the walls its push goes into them. Plan 1 is ADAPTIVEPUSH
 /// at the target with `params.raise_m`, the walls compliant (see the module
 /// docs). A plan whose push is zero is still returned (the caller may skip
@@ -614,9 +657,11 @@ pub fn tight_push_place(
     let bottom = target.translation.vector.z - fp.height_m / 2.0;
     let rim_z = bottom + container_height_m;
     let walls = classify_wall_points(cloud, rim_z, params.wall_rim_tolerance_m);
-    // Line 1: p_high <- RAISE(target, H); line 2: ADAPTIVEPUSH(X, p_high, eps, 0).
+    // Line 1: p_high <- RAISE(target, H), H clearing the placed objects near
+    // the slot (module docs); line 2: ADAPTIVEPUSH(X, p_high, eps, 0).
+    let raise_high = high_raise_m(cloud, &walls, target, &fp, bottom, container_height_m, params);
     let high = Pose::from_parts(
-        Translation3::from(target.translation.vector + Vector3::new(0.0, 0.0, container_height_m)),
+        Translation3::from(target.translation.vector + Vector3::new(0.0, 0.0, raise_high)),
         target.rotation,
     );
     let first_params = PushParams {

@@ -55,8 +55,9 @@ fn first_push_goes_into_the_walls_of_a_corner_slot() {
             .unwrap_or_else(|e| panic!("mask_free {mask_free}: {e}"));
         assert_eq!(plans.len(), 2);
         let high = &plans[0];
-        // Line 1-2: at the target raised by H, h = 0.
-        let z = target.translation.vector.z + WALL_H;
+        // Line 1-2: at the target raised clear of the neighbours (their tops
+        // 36 mm above the target's bottom) by the clearance, h = 0.
+        let z = target.translation.vector.z + SOAP[2] + p.high_clearance_m;
         assert!((high.pre_push.translation.vector.z - z).abs() < 1e-12);
         assert!((high.end.translation.vector.z - z).abs() < 1e-12);
         // The expanded box is pushed off the +x and +y walls, so the push
