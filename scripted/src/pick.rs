@@ -145,35 +145,47 @@ pub fn segments_of(
 
 /// Post-pick pose check (Sec. IV-B): capture the source bin with the object
 /// held at `tool`, find the held object's segment (the highest segment near
-/// the tool's xy, above `above_z_m`) and estimate its pose.
+/// the tool's xy, above `above_z_m`; points in the tool body's column of
+/// radius `tool_body_radius_m` above the cup are the tool's) and estimate its pose; also report how
+/// much of that segment lies outside the estimated box (a second object
+/// lifted along).
 pub fn estimate_held(
     cell: &mut dyn Cell,
     camera: CameraId,
     size_m: &Vector3<f64>,
     region_xy: [f64; 4],
     above_z_m: f64,
+    tool_body_radius_m: f64,
     pose_params: &PoseParams,
-) -> Result<(Option<CuboidEstimate>, Capture), CellError> {
+) -> Result<HeldView, CellError> {
     let cap = cell.capture(camera)?;
     let oc = OrganizedCloud::from_capture(&cap);
     let tool = cell.tool_pose();
     let reach = size_m.norm();
     // the held object is above everything else: take all points above
-    // `above_z_m` near the tool as one segment (robust to missing masks)
+    // `above_z_m` near the tool as one segment (robust to missing masks),
+    // up to an object's size above the cup (an object riding on the held
+    // one is then in it), except the tool's own column above the cup
     let mut pixels = Vec::new();
+    let tool_clear = tool_body_radius_m + 0.005;
     for i in 0..oc.points.len() {
         if !oc.valid[i] || oc.mask[i] == tightpack_env::geom::MASK_TOOL {
             continue;
         }
         let p = oc.points[i];
         let dxy = ((p.x - tool.translation.x).powi(2) + (p.y - tool.translation.y).powi(2)).sqrt();
-        if p.z > above_z_m && p.z < tool.translation.z + 0.005 && dxy < reach {
+        let tool_column = p.z >= tool.translation.z + 0.005 && dxy < tool_clear;
+        if p.z > above_z_m && p.z < tool.translation.z + reach && dxy < reach && !tool_column {
             pixels.push(i);
         }
     }
     let _ = region_xy;
     if pixels.len() < 50 {
-        return Ok((None, cap));
+        return Ok(HeldView {
+            estimate: None,
+            capture: cap,
+            outside_fraction: 0.0,
+        });
     }
     let n = pixels.len() as f64;
     let c = pixels
@@ -187,7 +199,44 @@ pub fn estimate_held(
         centroid_m: Point3::from(c),
     };
     let est = estimate_cuboid_pose(&oc, &seg, size_m, pose_params).ok();
-    Ok((est, cap))
+    // no single box explains the points: count them all as outside
+    let outside_fraction = est.as_ref().map_or(1.0, |e| {
+        let half = size_m / 2.0;
+        let inv = e.pose.inverse();
+        let out = seg
+            .pixels
+            .iter()
+            .filter(|&&i| {
+                let q = inv * oc.points[i];
+                (0..3).any(|k| q[k].abs() > half[k] + HELD_OUTSIDE_MARGIN_M)
+            })
+            .count();
+        out as f64 / seg.pixels.len() as f64
+    });
+    Ok(HeldView {
+        estimate: est,
+        capture: cap,
+        outside_fraction,
+    })
+}
+
+/// A held-segment point farther than this outside the estimated box counts
+/// as not belonging to the held object (m).
+pub const HELD_OUTSIDE_MARGIN_M: f64 = 0.008;
+
+/// What the post-pick check saw.
+#[derive(Debug, Clone)]
+pub struct HeldView {
+    /// The held object's estimated pose, if its segment was found.
+    pub estimate: Option<CuboidEstimate>,
+    /// The capture it was estimated from.
+    pub capture: Capture,
+    /// Fraction of the held segment's points lying more than
+    /// [`HELD_OUTSIDE_MARGIN_M`] outside the estimated box: near 0 for one
+    /// object, large when a second object was lifted with it (e.g. one that
+    /// leaned on it and rides along). 1 when the segment has points but no
+    /// single box fits them; 0 when there is no segment.
+    pub outside_fraction: f64,
 }
 
 /// Approach a pick point from above, press, switch suction on and lift to

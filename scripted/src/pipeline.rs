@@ -120,6 +120,9 @@ pub enum FailureReason {
     WrongFace,
     /// The held object could not be seen after the pick.
     HeldNotSeen,
+    /// The post-pick check saw a second object lifted with the held one
+    /// (it leaned on it); both were put back.
+    DoubleLift,
     /// TOPPLE found no toppling plane.
     ToppleNoPlane,
     /// ADAPTIVEPUSH / TIGHTPUSHPLACE failed (with the push's reason); the
@@ -155,6 +158,7 @@ impl FailureReason {
             Self::LostObject => "lost_object".into(),
             Self::WrongFace => "wrong_face".into(),
             Self::HeldNotSeen => "held_not_seen".into(),
+            Self::DoubleLift => "double_lift".into(),
             Self::ToppleNoPlane => "topple_no_plane".into(),
             Self::PushFailed(r) => format!("push_failed:{r}"),
             Self::MotionTimeout => "motion_timeout".into(),
@@ -202,6 +206,9 @@ pub struct PackingTask {
     pub goal_bin: BinConfig,
     /// Suction cup radius (m).
     pub cup_radius_m: f64,
+    /// Radius of the tool body above the cup (m): perception ignores points
+    /// within it of the tool axis, the tool's own.
+    pub tool_body_radius_m: f64,
     /// Largest cup/face misalignment for a pick (rad).
     pub align_tolerance_rad: f64,
     /// Tool home pose (out of both cameras' views).
@@ -249,6 +256,7 @@ impl PackingTask {
             init_bin: cell.init_bin.clone(),
             goal_bin: cell.goal_bin.clone(),
             cup_radius_m: cell.tool.cup_radius_m,
+            tool_body_radius_m: cell.tool.body_radius_m,
             align_tolerance_rad: cell.tool.align_tolerance_rad,
             home: tool_at(&Point3::new(h[0], h[1], h[2]), 0.0),
         })
@@ -417,6 +425,10 @@ pub struct PipelineParams {
     pub valid_face_tilt_rad: Option<f64>,
     /// Minimum segment size (px). Default 200.
     pub min_segment_pixels: usize,
+    /// Post-pick check: above this fraction of the held segment outside the
+    /// estimated box, a second object was lifted along (both are put back).
+    /// Default 0.15.
+    pub max_held_outside_fraction: f64,
     /// Settling time after a release (s). Default 0.4.
     pub settle_s: f64,
 }
@@ -442,6 +454,7 @@ impl PipelineParams {
             correction_timeout_s: 120.0,
             valid_face_tilt_rad: None,
             min_segment_pixels: 200,
+            max_held_outside_fraction: 0.15,
             settle_s: 0.4,
         }
     }
@@ -457,6 +470,8 @@ pub struct ScriptedPipeline {
     filled: Vec<bool>,
     correction: Option<FineCorrection>,
     topple_history: Vec<Vector3<f64>>,
+    /// Where a pick lifted a second object along (cleared by a transfer).
+    buried: Vec<Vector3<f64>>,
 }
 
 impl ScriptedPipeline {
@@ -472,6 +487,7 @@ impl ScriptedPipeline {
             filled: Vec::new(),
             correction: None,
             topple_history: Vec::new(),
+            buried: Vec::new(),
         }
     }
 
@@ -572,6 +588,18 @@ impl ScriptedPipeline {
                 any.push(est);
             }
         }
+        // objects under another one (a double lift there) go last, after
+        // the topple candidates
+        let is_buried = |e: &crate::perception::CuboidEstimate| {
+            self.buried
+                .iter()
+                .any(|b| (b.xy() - e.pose.translation.vector.xy()).norm() < 0.03)
+        };
+        if !any.is_empty() && valid.iter().all(is_buried) && self.version.toppling() {
+            any.extend(valid.drain(..));
+        } else {
+            valid.sort_by_key(|e| is_buried(e));
+        }
         let candidates: Vec<_> = if !valid.is_empty() {
             valid
         } else if !self.version.toppling() {
@@ -633,16 +661,32 @@ impl ScriptedPipeline {
         let (region, _floor) = PackingTask::bin_region(&task.init_bin, 0.0);
         let wall_top = task.init_bin.pose.xyz_m[2] + task.init_bin.wall_height_m;
         // post-pick pose check (Sec. IV-B)
-        let (held, cap) = estimate_held(
+        let view = estimate_held(
             cell,
             CameraId::Init,
             &task.size_m,
             region,
             wall_top + 0.005,
+            task.tool_body_radius_m,
             &self.params.pose,
         )?;
+        let (held, cap) = (view.estimate, view.capture);
         if !cell.vacuum_ok() {
             return Ok(StepOutcome::Progress(Some(FailureReason::LostObject)));
+        }
+        if view.outside_fraction > self.params.max_held_outside_fraction {
+            // a second object came up with the held one (it lies on it):
+            // set the held one down where it was, and pick something else
+            // (the one on top) first
+            let m = self.params.motion;
+            let cur = cell.tool_pose();
+            let down = at_height(&cur, pre.top_center_m.z + 0.003);
+            cell.move_through(&[Waypoint::new(down, m.approach_speed_mps)])?;
+            cell.suction(false)?;
+            cell.move_through(&[Waypoint::new(cur, m.approach_speed_mps)])?;
+            self.buried.push(pre.pose.translation.vector);
+            self.stats.drops += 1;
+            return Ok(StepOutcome::Progress(Some(FailureReason::DoubleLift)));
         }
         let tool = cell.tool_pose();
         let held_pose = match held {
@@ -998,6 +1042,7 @@ impl ScriptedPipeline {
         let up = at_height(&final_tool, transit);
         cell.move_through(&[Waypoint::new(up, m.approach_speed_mps)])?;
         self.filled[slot_i] = true;
+        self.buried.clear();
         self.stats.transfers += 1;
         if self.version.fine_correction() {
             self.fine_correct(cell, task)?;
@@ -1043,6 +1088,7 @@ impl ScriptedPipeline {
         cell.hold(self.params.settle_s)?;
         cell.move_through(&[Waypoint::new(above, m.approach_speed_mps)])?;
         self.filled[slot_i] = true;
+        self.buried.clear();
         self.stats.transfers += 1;
         Ok(StepOutcome::Transferred { slot: slot_i })
     }
@@ -1137,6 +1183,7 @@ impl PackingPolicy for ScriptedPipeline {
         self.noise = NoiseModel::new(self.noise_level, seed);
         self.correction = None;
         self.topple_history.clear();
+        self.buried.clear();
     }
 
     fn step(&mut self, cell: &mut dyn Cell, task: &PackingTask) -> StepOutcome {

@@ -659,7 +659,15 @@ pub fn tight_push_place(
     let walls = classify_wall_points(cloud, rim_z, params.wall_rim_tolerance_m);
     // Line 1: p_high <- RAISE(target, H), H clearing the placed objects near
     // the slot (module docs); line 2: ADAPTIVEPUSH(X, p_high, eps, 0).
-    let raise_high = high_raise_m(cloud, &walls, target, &fp, bottom, container_height_m, params);
+    let raise_high = high_raise_m(
+        cloud,
+        &walls,
+        target,
+        &fp,
+        bottom,
+        container_height_m,
+        params,
+    );
     let high = Pose::from_parts(
         Translation3::from(target.translation.vector + Vector3::new(0.0, 0.0, raise_high)),
         target.rotation,
