@@ -126,6 +126,11 @@ pub struct ToolConfig {
     /// Holding force of the vacuum (N): a load above it detaches the object.
     /// Default 12 N (a 20 mm cup at about -40 kPa).
     pub holding_force_n: f64,
+    /// Time constant of the low-pass filter on the cup load that the
+    /// holding force is compared with (s). Default 0.02: a seal fails under
+    /// a sustained pull, not under the one-tick impulse of the cup's travel
+    /// stop. 0 compares the raw per-tick load.
+    pub detach_filter_s: f64,
     /// Maximum angle between the cup axis and the face normal for a pick
     /// (rad). Default 0.26 (15°).
     pub align_tolerance_rad: f64,
@@ -152,6 +157,7 @@ impl Default for ToolConfig {
             cup_linear_damping_nspm: 8.0,
             cup_angular_damping_nmsprad: 0.01,
             holding_force_n: 12.0,
+            detach_filter_s: 0.02,
             align_tolerance_rad: 0.26,
             contact_tolerance_m: 0.004,
             damage_force_n: 40.0,
@@ -500,6 +506,7 @@ impl CellConfig {
             1e3,
         )?;
         check_positive("tool.holding_force_n", t.holding_force_n, 1e4)?;
+        check_range("tool.detach_filter_s", t.detach_filter_s, 0.0, 1.0)?;
         check_positive("tool.align_tolerance_rad", t.align_tolerance_rad, 1.0)?;
         check_positive("tool.contact_tolerance_m", t.contact_tolerance_m, 0.05)?;
         check_positive("tool.damage_force_n", t.damage_force_n, 1e5)?;

@@ -18,9 +18,13 @@
 //!   with all six DoFs free, a force-based spring motor on each (config
 //!   stiffness/damping, implicit and stable) and a limit of
 //!   ±`cup_linear_travel_m` / ±`cup_angular_travel_rad` on each (the travel
-//!   stops). The cup load (for detachment above `holding_force_n`) is the
-//!   force the joint transmits: motor + limit impulses of the last solver
-//!   substep divided by the substep length.
+//!   stops). The cup load is the force the joint transmits: motor + limit
+//!   impulses of the last solver substep divided by the substep length; the
+//!   object detaches when that load, low-pass filtered with the time
+//!   constant `detach_filter_s`, exceeds `holding_force_n` (a seal fails
+//!   under a sustained pull; the travel stop's one-tick impulses, measured
+//!   at 9-13 N while carrying an off-centre pick at 0.25 m/s, do not break
+//!   it).
 //! - **Tool** as a finger: the kinematic tool body carries a box collider
 //!   (what the renderer draws is what collides), so TOPPLE and the fine
 //!   correction push objects with it.
@@ -235,6 +239,8 @@ struct Grip {
     /// The cup frame on the object (object local): where the tool frame sits
     /// at zero cup deflection.
     frame_local: Pose,
+    /// The cup load low-pass filtered over `tool.detach_filter_s` (N).
+    load_filtered_n: f64,
 }
 
 #[derive(Debug, Clone)]
@@ -735,14 +741,25 @@ impl SimWorld {
             now.push(key);
         }
         self.damage_pairs = now;
-        // Cup load: detach above the holding force.
+        // Cup load: detach when its low-pass filtered value exceeds the
+        // holding force.
         if let Some(load) = self.cup_load_n() {
-            if load > self.cfg.tool.holding_force_n {
+            let tau = self.cfg.tool.detach_filter_s;
+            let a = if tau > 0.0 {
+                (self.cfg.physics.dt_s / tau).min(1.0)
+            } else {
+                1.0
+            };
+            let over = self.tool.grip.as_mut().is_some_and(|g| {
+                g.load_filtered_n += a * (load - g.load_filtered_n);
+                g.load_filtered_n > self.cfg.tool.holding_force_n
+            });
+            if over {
                 if let Some(g) = self.tool.grip.take() {
                     self.joints.remove(g.joint, true);
                     self.events.push(SimEvent::Detached {
                         object: g.object,
-                        load_n: load,
+                        load_n: g.load_filtered_n,
                         t_s,
                     });
                 }
@@ -943,6 +960,7 @@ impl SimWorld {
             object: i,
             joint,
             frame_local,
+            load_filtered_n: 0.0,
         });
         self.events.push(SimEvent::Attached {
             object: i,
@@ -1159,6 +1177,10 @@ impl SimWorld {
             .chain(m.ang_vel_radps.iter())
         {
             eat(x.to_bits());
+        }
+        if let Some(g) = &self.tool.grip {
+            eat(g.object as u64);
+            eat(g.load_filtered_n.to_bits());
         }
         h
     }

@@ -2,7 +2,7 @@
 //! and after it every object's face, bin and offset from its nearest slot
 //! (ground truth, for debugging the pipeline; the policy never sees it).
 //!
-//! `cargo run -p tightpack-scripted --example episode_trace -- [--pipeline v1] [--seed 0] [--noise low]`
+//! `cargo run -p tightpack-scripted --example episode_trace -- [--pipeline v1] [--seed 0] [--noise low] [--init]` (`--init`: the source bin's objects too)
 use std::str::FromStr;
 use tightpack_env::config::CellConfig;
 use tightpack_env::scenario::{build_scenario, ScenarioConfig};
@@ -58,6 +58,13 @@ fn main() {
                 && (t.y - ib[1]).abs() < cfg.init_bin.inner_size_m[1] / 2.0;
             if !in_goal && !in_init {
                 println!("   obj {i}: OUTSIDE both bins at {:.3?}", t.as_slice());
+            }
+            if in_init && args.iter().any(|a| a == "--init") {
+                println!(
+                    "   init obj {i}: {face:?} tilt {:.1} deg at {:.3?}",
+                    tilt.to_degrees(),
+                    t.as_slice()
+                );
             }
             if !in_goal {
                 continue;

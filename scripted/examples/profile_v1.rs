@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 use tightpack_env::config::CellConfig;
 use tightpack_env::scenario::{build_scenario, ScenarioConfig};
 use tightpack_env::Pose;
-use tightpack_scripted::cell::{Capture, CameraId, Cell, CellError, MotionOutcome, Waypoint};
+use tightpack_scripted::cell::{CameraId, Capture, Cell, CellError, MotionOutcome, Waypoint};
 use tightpack_scripted::noise::NoiseLevel;
 use tightpack_scripted::pipeline::{
     run_policy, PackingTask, PipelineParams, PipelineVersion, ScriptedPipeline,
@@ -108,9 +108,19 @@ fn main() {
     let total = t1.elapsed();
     let ticks = cell.inner.elapsed_ticks();
     let cell_s = (cell.motion + cell.capture + cell.hold + cell.other).as_secs_f64();
-    println!("{} seed {seed} noise {noise}: completed {}", version.name(), log.completed);
-    println!("scenario build (settling the pile): {:.3} s", t_scene.as_secs_f64());
-    println!("episode wall time:                  {:.3} s", total.as_secs_f64());
+    println!(
+        "{} seed {seed} noise {noise}: completed {}",
+        version.name(),
+        log.completed
+    );
+    println!(
+        "scenario build (settling the pile): {:.3} s",
+        t_scene.as_secs_f64()
+    );
+    println!(
+        "episode wall time:                  {:.3} s",
+        total.as_secs_f64()
+    );
     println!(
         "  physics while moving: {:.3} s, holding: {:.3} s, suction: {:.3} s ({ticks} ticks, {:.0} ticks/s)",
         cell.motion.as_secs_f64(),

@@ -601,7 +601,14 @@ impl ScriptedPipeline {
             valid.sort_by_key(|e| is_buried(e));
         }
         let candidates: Vec<_> = if !valid.is_empty() {
-            valid
+            // valid faces first; if none of them offers a pick point (e.g.
+            // covered by a leaning neighbour), the topple candidates
+            let mut c = valid;
+            if self.version.toppling() {
+                any.sort_by_key(|e| self.tried_topples(e));
+                c.extend(any);
+            }
+            c
         } else if !self.version.toppling() {
             // V4: nothing shows a permitted picking surface: declare failure
             return Ok(StepOutcome::Failed(FailureReason::NoValidFace));
@@ -649,7 +656,11 @@ impl ScriptedPipeline {
             }
             return self.after_pick(cell, task, est);
         }
-        Err(FailureReason::NoPickPoint)
+        // no candidate offers a pick point: press the highest object so the
+        // pile changes (a bar leaning on another lies flatter or slides off)
+        self.stats.count(&FailureReason::NoPickPoint);
+        self.nudge(cell, task, &oc, &segs[0])?;
+        Ok(StepOutcome::Progress(Some(FailureReason::Nudged)))
     }
 
     fn after_pick(

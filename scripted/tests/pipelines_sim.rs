@@ -62,27 +62,20 @@ fn filled_within(cell: &SimCell, task: &PackingTask, eps_m: f64) -> usize {
         .count()
 }
 
-/// V1 on a random pile of 9 bars, low noise: every object is transferred
-/// and at least 8 of the 9 slots hold an object within 10 mm ADI (Eq. 1,
-/// ground truth). Filling all 9 is the acceptance target but not reached on
-/// this seed yet (one bar ends 42 mm off): see `v1_fills_every_slot`.
+/// V1 on random piles of 9 bars, low noise: every object is transferred
+/// and every slot holds an object within 10 mm ADI (Eq. 1, ground truth).
+/// (The 20-episode acceptance run over the eval scenarios is the `eval`
+/// example; see NOTES.md for its figures.)
 #[test]
-fn v1_low_noise_transfers_all_and_fills_most_slots() {
-    let (log, cell, task) = run(PipelineVersion::V1, 1);
-    println!("{log:?}");
-    assert!(log.completed, "{:?}", log.terminal_failure);
-    assert_eq!(log.stats.transfers, 9);
-    let filled = filled_within(&cell, &task, 0.01);
-    println!("slots within 10 mm: {filled}/9");
-    assert!(filled >= 8, "{filled}/9 slots within 10 mm");
-}
-
-#[test]
-#[ignore = "not yet met: one of 9 slots ends 42 mm off on seed 1"]
-fn v1_fills_every_slot() {
-    let (log, cell, task) = run(PipelineVersion::V1, 1);
-    assert!(log.completed);
-    assert_eq!(filled_within(&cell, &task, 0.01), 9);
+fn v1_low_noise_fills_every_slot() {
+    for seed in [1, 2] {
+        let (log, cell, task) = run(PipelineVersion::V1, seed);
+        println!("seed {seed}: {log:?}");
+        assert!(log.completed, "seed {seed}: {:?}", log.terminal_failure);
+        assert_eq!(log.stats.transfers, 9, "seed {seed}");
+        let filled = filled_within(&cell, &task, 0.01);
+        assert_eq!(filled, 9, "seed {seed}: {filled}/9 slots within 10 mm");
+    }
 }
 
 /// Three bars standing on their narrow faces: no valid (wide) face visible.
