@@ -596,7 +596,7 @@ impl ScriptedPipeline {
                 .any(|b| (b.xy() - e.pose.translation.vector.xy()).norm() < 0.03)
         };
         if !any.is_empty() && valid.iter().all(is_buried) && self.version.toppling() {
-            any.extend(valid.drain(..));
+            any.append(&mut valid);
         } else {
             valid.sort_by_key(|e| is_buried(e));
         }
