@@ -356,8 +356,12 @@ pub struct PhysicsConfig {
     pub solver_iterations: usize,
     /// Gravity along z (m/s²). Default -9.81.
     pub gravity_z_mps2: f64,
-    /// Let bodies at rest sleep. Default false: figures comparable to engines
-    /// that do not sleep, and no wake-up surprises in contact-rich pushes.
+    /// Let bodies at rest sleep (rapier's deterministic sleeping: a body
+    /// touched by a moving one wakes up). Default true: a scripted V1 bin
+    /// steps about 10x faster (most of the 9 bars and the 8 spring-mounted
+    /// walls are at rest most of the time). The soap-bin benchmark reports
+    /// its figures with sleeping off (comparable to engines that do not
+    /// sleep) and on.
     pub sleeping: bool,
     /// Speed under which an object counts as at rest (m/s). Default 0.002.
     pub rest_speed_mps: f64,
@@ -371,7 +375,7 @@ impl Default for PhysicsConfig {
             dt_s: 1.0 / 240.0,
             solver_iterations: 4,
             gravity_z_mps2: -9.81,
-            sleeping: false,
+            sleeping: true,
             rest_speed_mps: 0.002,
             max_settle_s: 6.0,
         }
