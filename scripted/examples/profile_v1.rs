@@ -2,7 +2,7 @@
 //! while moving/holding, rendering while capturing) against the pipeline's
 //! own computation (perception, planning), timed by a wrapping cell.
 //!
-//! `cargo run --release -p tightpack-scripted --example profile_v1 -- [--pipeline v1] [--seed 0] [--noise low] [--sleeping]`
+//! `cargo run --release -p tightpack-scripted --example profile_v1 -- [--pipeline v1] [--seed 0] [--noise low] [--no-sleeping]`
 use std::str::FromStr;
 use std::time::{Duration, Instant};
 use tightpack_env::config::CellConfig;
@@ -80,7 +80,7 @@ fn main() {
     let seed: u64 = get("--seed").map_or(0, |s| s.parse().unwrap());
     let noise = NoiseLevel::from_str(&get("--noise").unwrap_or("low".into())).unwrap();
     let mut cfg = CellConfig::default();
-    cfg.physics.sleeping = args.iter().any(|a| a == "--sleeping");
+    cfg.physics.sleeping = !args.iter().any(|a| a == "--no-sleeping");
     let scfg = ScenarioConfig::default();
     let t0 = Instant::now();
     let sc = build_scenario(&cfg, &scfg, seed).unwrap();
