@@ -4,7 +4,7 @@
 
 use tightpack_scripted::eval::{evaluate, format_table, EvalConfig};
 use tightpack_scripted::noise::NoiseLevel;
-use tightpack_scripted::pipeline::PipelineVersion;
+use tightpack_scripted::pipeline::{FailureReason, PipelineVersion};
 
 #[test]
 fn eval_is_deterministic_and_thread_independent() {
@@ -50,8 +50,14 @@ fn zero_episodes_is_an_error() {
     assert!(evaluate(&cfg).is_err());
 }
 
+/// The acceptance run of issue 3 (Sec. VI-C): 20 seeded piles of 9 bars,
+/// low noise. Measured 2026-12-14 (release, `eval --pipeline all --episodes
+/// 20 --seed 0 --noise low`, bench/results/eval-2026-12-14-low-20.json): V1
+/// fills every slot in 20/20, recall@10 1.00, volumetric error 0.01 % <
+/// V2 1.07 % < V3 4.48 %; V5 transfers 0.91 with ADI 60 mm (the worst); V4
+/// fails with no_valid_face on 20/20 piles where V1 completes.
 #[test]
-#[ignore = "20 episodes x 5 pipelines: long; run the eval example instead"]
+#[ignore = "20 episodes x 5 pipelines: about 4 min in release, 20+ min in the dev profile"]
 fn acceptance_20_episodes() {
     let mut reports = Vec::new();
     for v in PipelineVersion::ALL {
@@ -64,4 +70,22 @@ fn acceptance_20_episodes() {
     assert!(reports[0].pose_recall["10"] >= 0.95);
     assert!(reports[0].volumetric_error_pct < reports[1].volumetric_error_pct);
     assert!(reports[1].volumetric_error_pct < reports[2].volumetric_error_pct);
+    // V5 transfers objects, with the worst accuracy of all
+    assert!(reports[4].transfer_success_rate > 0.5);
+    for r in &reports[..4] {
+        assert!(reports[4].adi_mm_mean > r.adi_mm_mean, "{}", r.pipeline);
+    }
+    // V4 declares failure (no valid face) on piles V1 completes
+    let v4_failed: Vec<u64> = reports[3]
+        .per_episode
+        .iter()
+        .filter(|e| e.log.terminal_failure == Some(FailureReason::NoValidFace))
+        .map(|e| e.seed)
+        .collect();
+    assert!(!v4_failed.is_empty());
+    for e in &reports[0].per_episode {
+        if v4_failed.contains(&e.seed) {
+            assert!(e.log.completed, "V1 seed {}", e.seed);
+        }
+    }
 }
