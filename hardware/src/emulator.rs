@@ -313,6 +313,26 @@ impl FriEmulator {
             .map(|v| v.1)
     }
 
+    /// Whether the suction valve output is set.
+    pub fn valve_open(&self) -> bool {
+        self.digital_io(IO_VALVE).unwrap_or(0) != 0
+    }
+
+    /// Whether a part is under the cup (as last set).
+    pub fn part_present(&self) -> bool {
+        self.part_present
+    }
+
+    /// Send period (s).
+    pub fn send_period_s(&self) -> f64 {
+        f64::from(self.cfg.send_period_ms) * 1e-3
+    }
+
+    /// Whether the cable was pulled ([`FriEmulator::disconnect`]).
+    pub fn is_disconnected(&self) -> bool {
+        self.disconnected
+    }
+
     /// Open an FRI session (IDLE -> MONITORING_WAIT).
     pub fn open_session(&mut self) {
         if self.state == SessionState::Idle {
@@ -835,6 +855,53 @@ impl UdpFriEmulator {
     /// The emulator, mutably (to inject faults and drive the robot app).
     pub fn emulator_mut(&mut self) -> &mut FriEmulator {
         &mut self.emu
+    }
+
+    /// The first half of [`UdpFriEmulator::cycle`], for a client stepped in
+    /// lockstep on the same thread: one tick, its datagrams sent to the
+    /// client. Returns how many were sent (0 when lost, stalled or
+    /// disconnected).
+    pub fn send_tick(&mut self) -> HwResult<usize> {
+        let out = self.emu.tick();
+        for d in &out {
+            self.socket.send_to(d, self.client)?;
+        }
+        Ok(out.len())
+    }
+
+    /// The second half of [`UdpFriEmulator::cycle`]: receive up to `n`
+    /// replies, waiting at most `wait` in total; each goes through the fault
+    /// layer. Returns the number received.
+    pub fn collect(&mut self, n: usize, wait: Duration) -> HwResult<usize> {
+        let deadline = Instant::now() + wait;
+        let mut got = 0;
+        while got < n {
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                break;
+            }
+            self.socket.set_read_timeout(Some(left))?;
+            match self.socket.recv_from(&mut self.buf) {
+                Ok((k, _)) => {
+                    let d = self.buf[..k].to_vec();
+                    self.emu.deliver(&d);
+                    got += 1;
+                }
+                Err(e)
+                    if e.kind() == std::io::ErrorKind::WouldBlock
+                        || e.kind() == std::io::ErrorKind::TimedOut =>
+                {
+                    break
+                }
+                Err(e) => return Err(e.into()),
+            }
+        }
+        Ok(got)
+    }
+
+    /// The emulator's own address.
+    pub fn local_addr(&self) -> HwResult<SocketAddr> {
+        Ok(self.socket.local_addr()?)
     }
 
     /// One tick: send this tick's datagrams, then collect replies for up to

@@ -22,6 +22,10 @@
 //! * [`lifecycle`]: unconfigured -> inactive -> active (explicit arming),
 //!   the motion controller, stops, watchdog, dry run, the recording.
 //! * [`emulator`]: the robot side on loopback UDP with fault injection.
+//! * [`cell`]: [`cell::HardwareCell`], the scripted `Cell` contract over
+//!   IK, trajectories, the envelope, the FRI client and a depth source.
+//! * [`emulated`]: the emulated cell (emulator arm driving the simulator's
+//!   tool, emulated cameras rendering the simulator).
 //!
 //! ## Running a cell
 //! ```no_run
@@ -47,6 +51,10 @@
 // velocities) at once: an index reads clearer than zipped iterators.
 #![allow(clippy::needless_range_loop)]
 
+pub mod cell;
+pub mod config;
+pub mod deploy;
+pub mod emulated;
 pub mod emulator;
 pub mod error;
 pub mod fri;

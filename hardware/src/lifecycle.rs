@@ -127,8 +127,8 @@ pub struct AdapterConfig {
 
 impl Default for AdapterConfig {
     /// The default cell's envelope; planning at 50 % of the data-sheet
-    /// velocity and acceleration limits; 0.2 m/s tool speed; watchdog 20
-    /// cycles (100 ms at 5 ms).
+    /// velocity and acceleration limits, 5° inside the position limits;
+    /// 0.2 m/s tool speed; watchdog 20 cycles (100 ms at 5 ms).
     fn default() -> Self {
         AdapterConfig {
             envelope: EnvelopeConfig::default_cell(),
@@ -137,7 +137,12 @@ impl Default for AdapterConfig {
                 .with_margins(0.0, 0.5, 0.5)
                 .expect("constant factors are valid"),
             cartesian_speed_mps: 0.2,
-            cartesian: CartesianPathOptions::default(),
+            // Plans keep 2° more than the envelope's 3° position margin, so
+            // that no planned sample (nor its braking point) is refused.
+            cartesian: CartesianPathOptions {
+                margin_rad: 5f64.to_radians(),
+                ..CartesianPathOptions::default()
+            },
             watchdog_cycles: 20,
             vacuum: VacuumConfig::default(),
             dry_run: false,

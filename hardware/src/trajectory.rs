@@ -186,6 +186,16 @@ impl JointTrajectory {
                 }
             }
         }
+        if ks.len() == 2 {
+            // One segment starting and ending at rest: a midpoint knot gives
+            // the profile room to accelerate and brake.
+            let mid: Joints = std::array::from_fn(|i| 0.5 * (ks[0][i] + ks[1][i]));
+            ks.insert(1, mid);
+            if !pts.is_empty() {
+                let m = 0.5 * (pts[0] + pts[1]);
+                pts.insert(1, m);
+            }
+        }
         let n = ks.len();
         let mut s = vec![0.0; n];
         for k in 1..n {

@@ -13,6 +13,7 @@ use tightpack_env::TpError;
 use tightpack_scripted::gym::batch::{BatchOut, GymBatch, OwnedBuffers};
 use tightpack_scripted::gym::{registry, Dtype, EnvSpec, FieldBuf};
 
+mod deploy;
 mod errors;
 use errors::{action_error, IntoPy};
 
@@ -415,6 +416,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(bench_raw, m)?)?;
     m.add_function(wrap_pyfunction!(evaluate_scripted, m)?)?;
     m.add_function(wrap_pyfunction!(recording_summary, m)?)?;
+    m.add_function(wrap_pyfunction!(deploy::deploy_policy, m)?)?;
     m.add_function(wrap_pyfunction!(_raise_core_error, m)?)?;
     Ok(())
 }

@@ -139,6 +139,71 @@ pub enum CellError {
     /// A device-level failure (communication, driver).
     #[error("device error: {0}")]
     Device(String),
+    /// The real cell (or its emulator) stopped on a fault: a safety stop, a
+    /// lost connection, lost vacuum, the watchdog. The arm was braked in the
+    /// cycle the fault was detected; nothing moves until it is cleared.
+    #[error("cell fault: {0}")]
+    Fault(CellFault),
+}
+
+/// What kind of fault stopped a real cell (see [`CellError::Fault`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FaultKind {
+    /// The robot controller reported a safety stop.
+    SafetyStop,
+    /// No datagram from the robot for the client's timeout.
+    ConnectionLost,
+    /// The vacuum broke down while a part was held.
+    VacuumLost,
+    /// The setpoint stream starved for the watchdog's cycles.
+    Watchdog,
+    /// The link degraded (connection quality, reply lag) or the session left
+    /// commanding.
+    LinkDegraded,
+    /// A command was refused by the safety envelope.
+    Envelope,
+    /// A stop requested by the operator or the caller.
+    Operator,
+}
+
+impl FaultKind {
+    /// A short stable name (`safety_stop`, `vacuum_lost`, ...).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::SafetyStop => "safety_stop",
+            Self::ConnectionLost => "connection_lost",
+            Self::VacuumLost => "vacuum_lost",
+            Self::Watchdog => "watchdog",
+            Self::LinkDegraded => "link_degraded",
+            Self::Envelope => "envelope",
+            Self::Operator => "operator",
+        }
+    }
+}
+
+/// A fault of a real cell: its kind, the control cycle at which it was
+/// detected and a human-readable detail.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct CellFault {
+    /// The kind.
+    pub kind: FaultKind,
+    /// Control cycle (tick) at which it was detected.
+    pub cycle: u64,
+    /// What the device reported.
+    pub detail: String,
+}
+
+impl std::fmt::Display for CellFault {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} at cycle {}: {}",
+            self.kind.name(),
+            self.cycle,
+            self.detail
+        )
+    }
 }
 
 /// The contract between policies and a packing cell (simulated or real).

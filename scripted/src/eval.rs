@@ -13,9 +13,11 @@ use crate::sim_cell::{SegmentationErrors, SimCell, SimCellOptions};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use tightpack_env::config::CellConfig;
+use tightpack_env::geom::PointCloud;
 use tightpack_env::metrics::{EpisodeMetrics, MetricsParams, PlacedObject};
 use tightpack_env::record::{Recorder, RecordingMeta};
 use tightpack_env::scenario::{build_scenario, ScenarioConfig};
+use tightpack_env::world::SimWorld;
 use tightpack_env::{TpError, TpResult};
 
 /// What to evaluate.
@@ -132,6 +134,47 @@ pub struct EvalReport {
     pub per_episode: Vec<EpisodeResult>,
 }
 
+/// Run the scripted pipeline of `cfg` (version, noise, step budget) on any
+/// [`Cell`] for `task`: the one policy loop shared by simulation
+/// ([`run_episode`]) and the hardware adapter's deploy command.
+pub fn run_scripted(
+    cfg: &EvalConfig,
+    cell: &mut dyn Cell,
+    task: &PackingTask,
+    seed: u64,
+) -> RunLog {
+    let params = PipelineParams::paper(task, cfg.noise);
+    let mut policy = ScriptedPipeline::new(cfg.pipeline, params, cfg.noise);
+    let max_steps = cfg.max_steps.unwrap_or(6 * task.count.max(1));
+    run_policy(&mut policy, cell, task, seed, max_steps)
+}
+
+/// Move the tool home (out of both cameras' views) and let the bin settle
+/// before the final observation of an episode. Errors are ignored: the final
+/// capture is taken wherever the tool ended.
+pub fn return_home(cell: &mut dyn Cell, task: &PackingTask) {
+    let _ = cell.move_through(&[Waypoint::new(task.home, 0.25)]);
+    let _ = cell.hold(0.5);
+}
+
+/// The paper's metrics of a final goal-camera `cloud`, with the pose metrics
+/// from the ground truth of `world` (simulation or an emulated cell only).
+pub fn world_metrics(
+    world: &SimWorld,
+    cloud: &PointCloud,
+    task: &PackingTask,
+    params: &MetricsParams,
+) -> TpResult<EpisodeMetrics> {
+    let objects: Vec<PlacedObject> = (0..world.num_objects())
+        .map(|i| PlacedObject {
+            catalog: world.object_info(i).catalog.clone(),
+            size_m: world.object_info(i).size_m,
+            pose: world.object_pose(i),
+        })
+        .collect();
+    EpisodeMetrics::compute(cloud, &task.target, &objects, params)
+}
+
 /// Run one episode with seed `seed`.
 pub fn run_episode(cfg: &EvalConfig, seed: u64) -> TpResult<EpisodeResult> {
     let t0 = std::time::Instant::now();
@@ -159,28 +202,15 @@ pub fn run_episode(cfg: &EvalConfig, seed: u64) -> TpResult<EpisodeResult> {
         sim.attach_recorder(rec, cfg.record_every_ticks);
     }
     let mut cell = TimedCell::new(sim, cfg.robot_time);
-    let params = PipelineParams::paper(&task, cfg.noise);
-    let mut policy = ScriptedPipeline::new(cfg.pipeline, params, cfg.noise);
-    let max_steps = cfg.max_steps.unwrap_or(6 * task.count.max(1));
-    let log = run_policy(&mut policy, &mut cell, &task, seed, max_steps);
+    let log = run_scripted(cfg, &mut cell, &task, seed);
     // final observation without the arm in view
     cell.inner_mut().world_mut().suction_off();
-    let home = task.home;
-    let _ = cell.move_through(&[Waypoint::new(home, 0.25)]);
-    let _ = cell.hold(0.5);
+    return_home(&mut cell, &task);
     let cap = cell
         .inner_mut()
         .capture(CameraId::Goal)
         .map_err(|e| TpError::Scenario(format!("final capture: {e}")))?;
-    let world = cell.inner().world();
-    let objects: Vec<PlacedObject> = (0..world.num_objects())
-        .map(|i| PlacedObject {
-            catalog: world.object_info(i).catalog.clone(),
-            size_m: world.object_info(i).size_m,
-            pose: world.object_pose(i),
-        })
-        .collect();
-    let metrics = EpisodeMetrics::compute(&cap.cloud, &task.target, &objects, &cfg.metrics)?;
+    let metrics = world_metrics(cell.inner().world(), &cap.cloud, &task, &cfg.metrics)?;
     if let Some((mut rec, err)) = cell.inner_mut().take_recorder() {
         if let Some(e) = err {
             return Err(e);

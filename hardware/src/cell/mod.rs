@@ -1,0 +1,841 @@
+//! [`HardwareCell`]: the [`Cell`] contract over the real stack.
+//!
+//! A motion is a list of Cartesian tool waypoints (world frame); each
+//! segment is turned into a joint path by IK at 2 mm / 0.01 rad steps
+//! ([`crate::trajectory::cartesian_path`]), time-parameterized within the
+//! planning limits and the segment's speed, sampled at the FRI command
+//! period and streamed one sample per cycle by the adapter's controller;
+//! every sample passes the safety envelope inside the FRI client before it
+//! reaches the socket. Suction is the BOOLEAN valve output of the FRI
+//! session, the vacuum the analog pressure input.
+//!
+//! Lifecycle: nothing moves unless the adapter is Active (armed by
+//! [`HardwareCell::bring_up`]); in dry-run mode motions are planned and
+//! recorded, the robot stands still and the valve is never written.
+//!
+//! Faults: a safety stop, a lost connection, lost vacuum while holding, the
+//! watchdog, a degraded link or an envelope refusal latch a stop in the
+//! adapter, whose reply to the very message that revealed it already
+//! brakes; the cell keeps the link serviced until the arm is at rest and
+//! returns [`CellError::Fault`] with the [`FaultKind`], then refuses every
+//! further command with the same error. With
+//! [`VacuumLostPolicy::Report`] a vacuum loss instead ends the motion (the
+//! arm brakes within the cycle as well), re-arms, and is reported as
+//! `lost_object` as the simulator does.
+
+pub mod depth;
+pub mod link;
+
+use crate::error::HwError;
+use crate::kinematics::pose_error;
+use crate::lifecycle::{Adapter, Lifecycle, StopReason, StopRecord};
+use depth::{to_capture, DepthSource};
+use link::RobotLink;
+use serde::{Deserialize, Serialize};
+use tightpack_env::geom::Pose;
+use tightpack_env::record::{PinholeIntrinsics, Recorder};
+use tightpack_env::{TpError, TpResult};
+use tightpack_scripted::cell::{
+    validate_waypoints, CameraId, Capture, Cell, CellError, CellFault, FaultKind, MotionOutcome,
+    Waypoint,
+};
+
+/// What a vacuum loss while holding a part does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum VacuumLostPolicy {
+    /// Brake and stop the cell with [`FaultKind::VacuumLost`] (default: a
+    /// part that fell off may lie anywhere; a person looks first).
+    #[default]
+    Stop,
+    /// Brake, end the motion, re-arm and report `lost_object` to the
+    /// policy (as the simulator does), recording the event.
+    Report,
+}
+
+/// Options of a [`HardwareCell`]; defaults per field.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HardwareCellOptions {
+    /// Robot base pose in the world (`robot.base_pose` of the cell config).
+    /// Default identity.
+    pub world_from_base: Pose,
+    /// Cycles a motion may take: `planned * factor + margin`. Default 2.
+    pub motion_timeout_factor: f64,
+    /// See `motion_timeout_factor` (s). Default 1.0.
+    pub motion_timeout_margin_s: f64,
+    /// Most cycles to wait after a motion for whatever follows the arm to
+    /// catch up ([`RobotLink::settled`]). Default 400 (2 s at 5 ms).
+    pub settle_cycles: u64,
+    /// Wait after opening the valve before reading the vacuum (s). Default
+    /// 0.06 (the simulator waits 12 ticks of 1/240 s).
+    pub suction_settle_s: f64,
+    /// Wait after closing the valve (s). Default 0.01.
+    pub release_settle_s: f64,
+    /// Most time to reach COMMANDING_ACTIVE in [`HardwareCell::bring_up`]
+    /// (s). Default 10.
+    pub bring_up_timeout_s: f64,
+    /// Most cycles to service the link while the arm brakes after a fault.
+    /// Default 400.
+    pub brake_cycles: u64,
+    /// Reaction to a vacuum loss while holding. Default [`VacuumLostPolicy::Stop`].
+    pub vacuum_lost: VacuumLostPolicy,
+    /// A motion counts as reached when the final tool pose is within this
+    /// of the last waypoint (m). Default 1e-3.
+    pub reach_tolerance_m: f64,
+    /// Expected command period (s) until the robot reports its own.
+    /// Default 0.005.
+    pub tick_s: f64,
+    /// When a waypoint is out of reach (joint 7 spans ±175°, so not every
+    /// tool yaw is), try it turned by half a turn about the vertical: the
+    /// suction cup is round and the packed cuboids look the same after a
+    /// half turn, so the outcome is the same. Once turned, the rest of the
+    /// motion stays turned. `tool_pose` always reports the true pose.
+    /// Default true.
+    pub half_turn_yaw: bool,
+}
+
+impl Default for HardwareCellOptions {
+    fn default() -> Self {
+        HardwareCellOptions {
+            world_from_base: Pose::identity(),
+            motion_timeout_factor: 2.0,
+            motion_timeout_margin_s: 1.0,
+            settle_cycles: 400,
+            suction_settle_s: 0.06,
+            release_settle_s: 0.01,
+            bring_up_timeout_s: 10.0,
+            brake_cycles: 400,
+            vacuum_lost: VacuumLostPolicy::Stop,
+            reach_tolerance_m: 1e-3,
+            tick_s: 0.005,
+            half_turn_yaw: true,
+        }
+    }
+}
+
+/// The fault kind of a latched stop of the adapter.
+pub fn fault_of(stop: &StopRecord) -> CellFault {
+    use crate::fri::client::HoldReason;
+    let (kind, detail) = match &stop.reason {
+        StopReason::SafetyStop(s) => (FaultKind::SafetyStop, format!("robot safety state {s:?}")),
+        StopReason::ConnectionLost => (
+            FaultKind::ConnectionLost,
+            "no datagram from the robot for the client's timeout".to_string(),
+        ),
+        StopReason::VacuumLost { pressure } => (
+            FaultKind::VacuumLost,
+            format!("vacuum pressure {pressure:.3} bar while holding a part"),
+        ),
+        StopReason::LeftCommanding(s) => (
+            FaultKind::LinkDegraded,
+            format!("the session left COMMANDING_ACTIVE for {s:?}"),
+        ),
+        StopReason::Envelope(v) => (FaultKind::Envelope, v.to_string()),
+        StopReason::ClientHold(HoldReason::SafetyStop(s)) => {
+            (FaultKind::SafetyStop, format!("robot safety state {s:?}"))
+        }
+        StopReason::ClientHold(h) => (FaultKind::LinkDegraded, format!("{h:?}")),
+        StopReason::Watchdog { cycles } => (
+            FaultKind::Watchdog,
+            format!("no setpoint for {cycles} command cycles"),
+        ),
+        StopReason::Operator(w) => (FaultKind::Operator, w.clone()),
+    };
+    CellFault {
+        kind,
+        cycle: stop.cycle,
+        detail,
+    }
+}
+
+/// Intermediate tool poses (base frame) from `a` to `b` on a cylindrical
+/// arc around the base z axis: radius, azimuth, height and the tool yaw
+/// relative to the azimuth change linearly (2 cm or 0.02 rad apart). `None`
+/// when an end is within 5 cm of the axis.
+pub fn base_arc(a: &Pose, b: &Pose) -> Option<Vec<Pose>> {
+    use crate::kinematics::wrap_angle;
+    use nalgebra::{Translation3, UnitQuaternion, Vector3};
+    let (pa, pb) = (a.translation.vector, b.translation.vector);
+    let (ra, rb) = (pa.xy().norm(), pb.xy().norm());
+    if ra < 0.05 || rb < 0.05 {
+        return None;
+    }
+    let (aa, ab) = (pa.y.atan2(pa.x), pb.y.atan2(pb.x));
+    let daz = wrap_angle(ab - aa);
+    // the rotation left after removing the azimuth turn, interpolated
+    let za = Vector3::z_axis();
+    let rel_a = UnitQuaternion::from_axis_angle(&za, -aa) * a.rotation;
+    let rel_b = UnitQuaternion::from_axis_angle(&za, -ab) * b.rotation;
+    let len = (daz.abs() * ra.max(rb))
+        .max((rb - ra).abs())
+        .max((pb.z - pa.z).abs());
+    let n = ((len / 0.02).max(rel_a.angle_to(&rel_b) / 0.02).ceil() as usize).clamp(1, 10_000);
+    let mut out = Vec::with_capacity(n);
+    for k in 1..=n {
+        let f = k as f64 / n as f64;
+        let (r, az, z) = (ra + f * (rb - ra), aa + f * daz, pa.z + f * (pb.z - pa.z));
+        let rel = rel_a.try_slerp(&rel_b, f, 1e-12).unwrap_or(rel_b);
+        out.push(Pose::from_parts(
+            Translation3::new(r * az.cos(), r * az.sin(), z),
+            UnitQuaternion::from_axis_angle(&za, az) * rel,
+        ));
+    }
+    if let Some(l) = out.last_mut() {
+        *l = *b;
+    }
+    Some(out)
+}
+
+fn plan_error(e: HwError) -> CellError {
+    match e {
+        HwError::Unreachable(m) => CellError::Unreachable(m),
+        HwError::Config { .. } | HwError::Command(_) => CellError::InvalidCommand(e.to_string()),
+        other => CellError::Device(other.to_string()),
+    }
+}
+
+/// Called with the recorder and the cell time (s) at every recorded state,
+/// e.g. to log the emulated world's ground truth.
+pub type StateLogger = Box<dyn FnMut(&mut Recorder, f64) -> TpResult<()> + Send>;
+
+struct CellRecording {
+    rec: Recorder,
+    every_cycles: u64,
+    last_cycle: Option<u64>,
+    error: Option<TpError>,
+    extra: Option<StateLogger>,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Snapshot {
+    tool_b: Option<Pose>,
+    vacuum_ok: bool,
+    lifecycle: Lifecycle,
+}
+
+/// The real packing cell (or its emulation) behind the [`Cell`] contract.
+pub struct HardwareCell<L: RobotLink, D: DepthSource> {
+    link: L,
+    depth: D,
+    opts: HardwareCellOptions,
+    base_from_world: Pose,
+    snap: Snapshot,
+    fault: Option<CellFault>,
+    faults_reported: Vec<CellFault>,
+    stopped: bool,
+    lost: bool,
+    recording: Option<CellRecording>,
+    dry_run: bool,
+    motions: u64,
+}
+
+impl<L: RobotLink, D: DepthSource> HardwareCell<L, D> {
+    /// A cell over a link whose adapter is configured, and a depth source.
+    /// Call [`HardwareCell::bring_up`] before moving.
+    pub fn new(link: L, depth: D, opts: HardwareCellOptions) -> Result<Self, CellError> {
+        for (f, v, ok) in [
+            (
+                "motion_timeout_factor",
+                opts.motion_timeout_factor,
+                opts.motion_timeout_factor >= 1.0,
+            ),
+            (
+                "motion_timeout_margin_s",
+                opts.motion_timeout_margin_s,
+                opts.motion_timeout_margin_s >= 0.0,
+            ),
+            (
+                "suction_settle_s",
+                opts.suction_settle_s,
+                opts.suction_settle_s >= 0.0,
+            ),
+            (
+                "release_settle_s",
+                opts.release_settle_s,
+                opts.release_settle_s >= 0.0,
+            ),
+            (
+                "bring_up_timeout_s",
+                opts.bring_up_timeout_s,
+                opts.bring_up_timeout_s > 0.0,
+            ),
+            (
+                "reach_tolerance_m",
+                opts.reach_tolerance_m,
+                opts.reach_tolerance_m > 0.0,
+            ),
+            (
+                "tick_s",
+                opts.tick_s,
+                opts.tick_s > 0.0 && opts.tick_s <= 0.1,
+            ),
+        ] {
+            if !(v.is_finite() && ok) {
+                return Err(CellError::InvalidCommand(format!(
+                    "hardware cell option `{f}` = {v} out of range"
+                )));
+            }
+        }
+        let dry_run = link.read_adapter(|a| a.controller().map(|c| c.config().dry_run));
+        let dry_run = dry_run.map_err(|e| CellError::Device(e.to_string()))?;
+        let mut cell = HardwareCell {
+            link,
+            depth,
+            base_from_world: opts.world_from_base.inverse(),
+            opts,
+            snap: Snapshot {
+                tool_b: None,
+                vacuum_ok: false,
+                lifecycle: Lifecycle::Inactive,
+            },
+            fault: None,
+            faults_reported: Vec::new(),
+            stopped: false,
+            lost: false,
+            recording: None,
+            dry_run,
+            motions: 0,
+        };
+        cell.refresh();
+        Ok(cell)
+    }
+
+    /// Wait for the robot's COMMANDING_ACTIVE (the robot application starts
+    /// the FRI overlay) and arm the adapter. Errors: the robot did not get
+    /// there in `bring_up_timeout_s`, or arming was refused (latched stop,
+    /// outside the envelope).
+    pub fn bring_up(&mut self) -> Result<(), CellError> {
+        use crate::fri::codec::SessionState;
+        let max = (self.opts.bring_up_timeout_s / self.opts.tick_s).ceil() as u64;
+        for _ in 0..max {
+            let st = self
+                .link
+                .read_adapter(|a| a.fri().map(|f| f.state()).unwrap_or(SessionState::Idle));
+            if st == SessionState::CommandingActive {
+                // one more cycle so that the controller has the robot state
+                self.cycle()?;
+                let r = self.link.with_adapter(|a| a.arm());
+                self.refresh();
+                return r.map_err(|e| CellError::Device(e.to_string()));
+            }
+            self.cycle()?;
+        }
+        Err(CellError::Device(format!(
+            "the robot did not reach COMMANDING_ACTIVE within {} s",
+            self.opts.bring_up_timeout_s
+        )))
+    }
+
+    /// The link (fault injection, the adapter's recording).
+    pub fn link(&self) -> &L {
+        &self.link
+    }
+
+    /// The link, mutably.
+    pub fn link_mut(&mut self) -> &mut L {
+        &mut self.link
+    }
+
+    /// The depth source.
+    pub fn depth_mut(&mut self) -> &mut D {
+        &mut self.depth
+    }
+
+    /// The fault that stopped the cell, if any.
+    pub fn fault(&self) -> Option<&CellFault> {
+        self.fault.as_ref()
+    }
+
+    /// Every fault seen, including vacuum losses reported as `lost_object`.
+    pub fn faults(&self) -> &[CellFault] {
+        &self.faults_reported
+    }
+
+    /// Whether motions only plan (dry run).
+    pub fn dry_run(&self) -> bool {
+        self.dry_run
+    }
+
+    /// Motions commanded so far (waypoint segments).
+    pub fn motions(&self) -> u64 {
+        self.motions
+    }
+
+    /// Record into `rec`: the tool pose and the controller state every
+    /// `every_cycles` cycles, every client event, motion, fault and capture;
+    /// `extra` adds more at each recorded state (the emulated world).
+    pub fn attach_recorder(
+        &mut self,
+        rec: Recorder,
+        every_cycles: u64,
+        extra: Option<StateLogger>,
+    ) {
+        self.recording = Some(CellRecording {
+            rec,
+            every_cycles: every_cycles.max(1),
+            last_cycle: None,
+            error: None,
+            extra,
+        });
+        self.record_state(true);
+    }
+
+    /// Detach the recorder with the first error recording hit (recording
+    /// never interrupts the run).
+    pub fn take_recorder(&mut self) -> Option<(Recorder, Option<TpError>)> {
+        self.record_state(true);
+        self.recording.take().map(|r| (r.rec, r.error))
+    }
+
+    fn now_s(&self) -> f64 {
+        self.link.cycles() as f64 * self.opts.tick_s
+    }
+
+    fn log_json(&mut self, topic: &str, v: serde_json::Value) {
+        let t = self.now_s();
+        if let Some(r) = self.recording.as_mut() {
+            if let Err(e) = r.rec.log_json(topic, t, &v) {
+                r.error.get_or_insert(e);
+            }
+        }
+    }
+
+    fn record_state(&mut self, force: bool) {
+        let cyc = self.link.cycles();
+        let t = self.now_s();
+        let due = match self.recording.as_ref() {
+            None => return,
+            Some(r) => force || r.last_cycle.is_none_or(|l| cyc >= l + r.every_cycles),
+        };
+        if !due {
+            return;
+        }
+        let state = self.link.read_adapter(|a| {
+            let fri = a.fri().ok()?;
+            let c = fri.app();
+            let last = c.log().last();
+            Some(serde_json::json!({
+                "cycle": cyc,
+                "fri_state": format!("{:?}", fri.state()),
+                "lifecycle": format!("{:?}", a.lifecycle()),
+                "measured_rad": last.map(|r| r.measured.to_vec()),
+                "commanded_rad": c.commanded().map(|q| q.to_vec()),
+                "vacuum_ok": c.vacuum_ok(),
+                "valve_open": c.valve_open(),
+                "pressure_bar": last.and_then(|r| r.pressure),
+            }))
+        });
+        let tool = self.tool_pose();
+        let Some(r) = self.recording.as_mut() else {
+            return;
+        };
+        r.last_cycle = Some(cyc);
+        let mut res = r.rec.log_transforms(t, &[("tool", tool)]);
+        if let (Ok(()), Some(s)) = (&res, state) {
+            res = r.rec.log_json("/hardware/state", t, &s);
+        }
+        if let (Ok(()), Some(f)) = (&res, r.extra.as_mut()) {
+            res = f(&mut r.rec, t);
+        }
+        if let Err(e) = res {
+            r.error.get_or_insert(e);
+        }
+    }
+
+    fn refresh(&mut self) {
+        self.snap = self.link.read_adapter(|a| {
+            let c = a.controller().ok();
+            Snapshot {
+                tool_b: c.and_then(|c| c.tool_pose()),
+                vacuum_ok: c.is_some_and(|c| c.vacuum_ok()),
+                lifecycle: a.lifecycle(),
+            }
+        });
+    }
+
+    /// One robot cycle; client events go to the recording.
+    fn cycle(&mut self) -> Result<(), CellError> {
+        self.link
+            .wait_cycle()
+            .map_err(|e| CellError::Device(e.to_string()))?;
+        self.refresh();
+        let events = self.link.drain_events();
+        if self.recording.is_some() {
+            for (c, e) in events {
+                use crate::fri::client::ClientEvent;
+                if matches!(e, ClientEvent::ReplySkipped) {
+                    continue;
+                }
+                self.log_json(
+                    "/hardware/events",
+                    serde_json::json!({"cycle": c, "event": format!("{e:?}")}),
+                );
+            }
+        }
+        self.record_state(false);
+        Ok(())
+    }
+
+    /// One cycle, then the fault check.
+    fn step(&mut self) -> Result<(), CellError> {
+        self.cycle()?;
+        self.check()
+    }
+
+    fn latched(&self) -> Option<StopRecord> {
+        self.link
+            .read_adapter(|a| a.controller().ok().and_then(|c| c.stop().cloned()))
+    }
+
+    /// Keep the link serviced until the arm is at rest, the robot left
+    /// commanding (it brakes on its own) or the link is gone (bounded).
+    fn brake_out(&mut self) {
+        use crate::fri::codec::SessionState;
+        for _ in 0..self.opts.brake_cycles {
+            let done = self.link.read_adapter(|a| {
+                let Ok(f) = a.fri() else { return true };
+                let gone = f
+                    .app()
+                    .stop()
+                    .is_some_and(|s| s.reason == StopReason::ConnectionLost);
+                gone || f.envelope().at_rest() || f.state() != SessionState::CommandingActive
+            });
+            if done {
+                break;
+            }
+            if self.cycle().is_err() {
+                break;
+            }
+        }
+    }
+
+    /// Turn a latched stop into the cell's state: a fault (returned), or a
+    /// reported vacuum loss (re-armed, `lost` set).
+    fn check(&mut self) -> Result<(), CellError> {
+        if self.stopped {
+            return Err(CellError::Stopped);
+        }
+        if let Some(f) = &self.fault {
+            return Err(CellError::Fault(f.clone()));
+        }
+        let Some(stop) = self.latched() else {
+            return Ok(());
+        };
+        let mut fault = fault_of(&stop);
+        // the cell's clock (robot cycles, message or not); the controller's
+        // own count of answered messages goes into the detail
+        fault.detail = format!("{} (controller cycle {})", fault.detail, fault.cycle);
+        fault.cycle = self.link.cycles();
+        self.faults_reported.push(fault.clone());
+        self.log_json(
+            "/hardware/fault",
+            serde_json::to_value(&fault).unwrap_or_default(),
+        );
+        self.brake_out();
+        if fault.kind == FaultKind::VacuumLost && self.opts.vacuum_lost == VacuumLostPolicy::Report
+        {
+            let rearmed = self.link.with_adapter(|a| {
+                a.clear_stop()?;
+                a.arm()
+            });
+            self.refresh();
+            if rearmed.is_ok() {
+                self.lost = true;
+                return Ok(());
+            }
+        }
+        self.fault = Some(fault.clone());
+        Err(CellError::Fault(fault))
+    }
+
+    fn guard(&mut self) -> Result<(), CellError> {
+        self.check()?;
+        if self.snap.lifecycle != Lifecycle::Active {
+            return Err(CellError::Device(format!(
+                "the adapter is {:?}, not armed (call bring_up)",
+                self.snap.lifecycle
+            )));
+        }
+        Ok(())
+    }
+
+    fn wait_cycles(&mut self, duration_s: f64) -> Result<(), CellError> {
+        let n = (duration_s / self.opts.tick_s).round() as u64;
+        for _ in 0..n {
+            self.step()?;
+        }
+        Ok(())
+    }
+
+    fn motion_done(&self) -> bool {
+        self.link
+            .read_adapter(|a| a.controller().map(|c| c.motion_done()).unwrap_or(true))
+    }
+
+    /// Run one planned segment to its end.
+    fn run_segment(
+        &mut self,
+        target_b: &Pose,
+        speed_mps: f64,
+        turned: bool,
+        path: &mut f64,
+    ) -> Result<Pose, CellError> {
+        let (t, d, v) = self.plan_segment(target_b, speed_mps, turned)?;
+        self.start_segment(&t, v, d, path)?;
+        Ok(t)
+    }
+
+    /// Plan one segment, or its half-turned twin when allowed and needed;
+    /// returns the target actually planned.
+    fn plan_segment(
+        &mut self,
+        target_b: &Pose,
+        speed_mps: f64,
+        turned: bool,
+    ) -> Result<(Pose, f64, f64), CellError> {
+        let cap = self.link.read_adapter(|a| {
+            a.controller()
+                .map(|c| c.config().cartesian_speed_mps)
+                .unwrap_or(0.0)
+        });
+        let v = speed_mps.min(cap);
+        let half = |p: &Pose| {
+            let up = self.base_from_world.rotation * nalgebra::Vector3::z_axis();
+            Pose::from_parts(
+                p.translation,
+                nalgebra::UnitQuaternion::from_axis_angle(&up, std::f64::consts::PI) * p.rotation,
+            )
+        };
+        let mut order = vec![*target_b];
+        if self.opts.half_turn_yaw {
+            if turned {
+                order.insert(0, half(target_b));
+            } else {
+                order.push(half(target_b));
+            }
+        }
+        let start = self.snap.tool_b;
+        let mut first_err = None;
+        // straight lines first, then arcs around the base (a straight line
+        // between the bins passes inside the inner radius of the annulus)
+        for arc in [false, true] {
+            for t in &order {
+                let wps = match (arc, start) {
+                    (false, _) => vec![*t],
+                    (true, Some(s0)) => match base_arc(&s0, t) {
+                        Some(w) => w,
+                        None => continue,
+                    },
+                    (true, None) => continue,
+                };
+                let r = self.link.with_adapter(|a| {
+                    a.controller_mut()
+                        .and_then(|c| c.move_cartesian_at(&wps, v))
+                });
+                match r {
+                    Ok(d) => return Ok((*t, d, v)),
+                    Err(e @ HwError::Unreachable(_)) => {
+                        first_err.get_or_insert(e);
+                    }
+                    Err(e) => {
+                        self.check()?;
+                        return Err(plan_error(e));
+                    }
+                }
+            }
+        }
+        self.check()?;
+        Err(plan_error(
+            first_err.unwrap_or_else(|| HwError::Unreachable("no plan".into())),
+        ))
+    }
+
+    fn start_segment(
+        &mut self,
+        target_b: &Pose,
+        v: f64,
+        duration_s: f64,
+        path: &mut f64,
+    ) -> Result<(), CellError> {
+        self.motions += 1;
+        let t = target_b.translation.vector;
+        self.log_json(
+            "/hardware/motion",
+            serde_json::json!({
+                "target_base_m": [t.x, t.y, t.z],
+                "speed_mps": v,
+                "planned_s": duration_s,
+                "dry_run": self.dry_run,
+            }),
+        );
+        let budget = ((duration_s * self.opts.motion_timeout_factor
+            + self.opts.motion_timeout_margin_s)
+            / self.opts.tick_s)
+            .ceil() as u64;
+        let mut spent = 0u64;
+        let mut prev = self.snap.tool_b;
+        while !self.motion_done() {
+            if spent >= budget {
+                let _ = self.link.with_adapter(|a| a.disarm());
+                self.brake_out();
+                let _ = self.link.with_adapter(|a| a.arm());
+                self.refresh();
+                return Err(CellError::MotionTimeout { ticks: spent });
+            }
+            self.step()?;
+            spent += 1;
+            if let (Some(a), Some(b)) = (prev, self.snap.tool_b) {
+                *path += (b.translation.vector - a.translation.vector).norm();
+            }
+            prev = self.snap.tool_b;
+            if self.lost {
+                return Ok(());
+            }
+        }
+        let mut s = 0;
+        while !self.link.settled() && s < self.opts.settle_cycles {
+            self.step()?;
+            s += 1;
+        }
+        Ok(())
+    }
+}
+
+impl<L: RobotLink, D: DepthSource> Cell for HardwareCell<L, D> {
+    fn move_through(&mut self, waypoints: &[Waypoint]) -> Result<MotionOutcome, CellError> {
+        self.guard()?;
+        validate_waypoints(waypoints)?;
+        let start = self.link.cycles();
+        let vac0 = self.snap.vacuum_ok;
+        self.lost = false;
+        let mut path = 0.0;
+        let mut last = None;
+        let mut turned = false;
+        for w in waypoints {
+            let target_b = self.base_from_world * w.pose;
+            let planned = self.run_segment(&target_b, w.speed_mps, turned, &mut path)?;
+            turned = planned != target_b;
+            last = Some(planned);
+            if self.lost {
+                break;
+            }
+        }
+        let lost = std::mem::take(&mut self.lost);
+        let reached = !lost
+            && !self.dry_run
+            && match (last, self.snap.tool_b) {
+                (Some(t), Some(p)) => pose_error(&p, &t).0 <= self.opts.reach_tolerance_m,
+                _ => false,
+            };
+        Ok(MotionOutcome {
+            reached,
+            ticks: self.link.cycles() - start,
+            final_pose: self.tool_pose(),
+            path_length_m: path,
+            lost_object: lost || (vac0 && !self.snap.vacuum_ok),
+        })
+    }
+
+    fn suction(&mut self, on: bool) -> Result<bool, CellError> {
+        if on {
+            self.guard()?;
+        } else {
+            self.check()?;
+        }
+        self.link
+            .with_adapter(|a| a.controller_mut().and_then(|c| c.set_suction(on)))
+            .map_err(|e| CellError::Device(e.to_string()))?;
+        self.log_json(
+            "/hardware/suction",
+            serde_json::json!({"on": on, "dry_run": self.dry_run}),
+        );
+        let mut n = 0;
+        while self
+            .link
+            .read_adapter(|a| a.controller().map(|c| c.suction_pending()).unwrap_or(false))
+        {
+            if n >= 200 {
+                return Err(CellError::Device(
+                    "the valve write found no command cycle in 200 cycles".into(),
+                ));
+            }
+            self.step()?;
+            n += 1;
+        }
+        self.wait_cycles(if on {
+            self.opts.suction_settle_s
+        } else {
+            self.opts.release_settle_s
+        })?;
+        Ok(on && self.snap.vacuum_ok)
+    }
+
+    fn vacuum_ok(&self) -> bool {
+        self.snap.vacuum_ok
+    }
+
+    fn capture(&mut self, camera: CameraId) -> Result<Capture, CellError> {
+        let t = self.now_s();
+        let img = self.depth.grab(camera, t)?;
+        let cap = to_capture(camera, img)?;
+        if let Some(r) = self.recording.as_mut() {
+            let name = match camera {
+                CameraId::Init => "init",
+                CameraId::Goal => "goal",
+            };
+            let k = PinholeIntrinsics {
+                fx: cap.intrinsics.fx,
+                fy: cap.intrinsics.fy,
+                cx: cap.intrinsics.cx,
+                cy: cap.intrinsics.cy,
+            };
+            let mut frame = cap.frame.clone();
+            frame.stamp_s = t;
+            if let Err(e) = r.rec.log_depth(name, &frame, &cap.world_from_camera, &k) {
+                r.error.get_or_insert(e);
+            }
+        }
+        Ok(cap)
+    }
+
+    fn hold(&mut self, duration_s: f64) -> Result<(), CellError> {
+        if !(duration_s.is_finite() && duration_s >= 0.0) {
+            return Err(CellError::InvalidCommand(format!(
+                "hold duration {duration_s} s, allowed [0, inf)"
+            )));
+        }
+        self.check()?;
+        self.wait_cycles(duration_s)
+    }
+
+    fn stop(&mut self) {
+        let _ = self.link.with_adapter(|a| a.stop("Cell::stop"));
+        self.brake_out();
+        self.stopped = true;
+        self.log_json(
+            "/hardware/fault",
+            serde_json::json!({"kind": "operator", "detail": "Cell::stop"}),
+        );
+    }
+
+    fn tool_pose(&self) -> Pose {
+        match self.snap.tool_b {
+            Some(p) => self.opts.world_from_base * p,
+            None => self.opts.world_from_base,
+        }
+    }
+
+    fn elapsed_ticks(&self) -> u64 {
+        self.link.cycles()
+    }
+
+    fn tick_s(&self) -> f64 {
+        self.opts.tick_s
+    }
+}
+
+/// A configured adapter's full cycle recording as JSON lines (for the
+/// deploy command's record folder).
+pub fn adapter_log_jsonl(adapter: &Adapter) -> Result<String, HwError> {
+    adapter.controller()?.log_jsonl()
+}

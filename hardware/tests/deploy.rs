@@ -1,0 +1,184 @@
+//! `deploy` against the emulated cell: the scripted pipeline through the
+//! whole hardware stack (IK, trajectories, envelope, FRI client on loopback
+//! UDP, emulator arm driving the simulator, emulated cameras) packs the bin
+//! like the pure simulation of the same seed; faults mid-transfer end the
+//! run with a typed reason and a complete recording.
+
+use tightpack_env::config::CellConfig;
+use tightpack_env::record::read::read_file;
+use tightpack_env::scenario::ScenarioConfig;
+use tightpack_hardware::deploy::{deploy_emulated, DeployConfig, DeployPolicy, DeployReport};
+use tightpack_hardware::emulated::{FaultTrigger, InjectedFault, ScheduledFault};
+use tightpack_scripted::eval::{run_episode, EvalConfig};
+use tightpack_scripted::noise::NoiseLevel;
+use tightpack_scripted::pipeline::PipelineVersion;
+
+fn scenario(count: usize) -> ScenarioConfig {
+    ScenarioConfig {
+        count,
+        ..ScenarioConfig::default()
+    }
+}
+
+/// The default cell with the goal bin (and its camera) 6 cm further from
+/// the base: in the default cell the goal grid's slot nearest to the base
+/// lies 0.425 m from the base axis, inside the iiwa's top-down inner reach
+/// with the joint margins (0.45 m, `cargo run -p tightpack-hardware
+/// --example reachability`), which the simulator's free-floating tool
+/// ignores.
+fn reachable_cell() -> CellConfig {
+    let mut c = CellConfig::default();
+    c.goal_bin.pose.xyz_m[0] += 0.06;
+    c.goal_camera.eye_m[0] += 0.06;
+    c.goal_camera.look_at_m[0] += 0.06;
+    c
+}
+
+fn deploy(count: usize, seed: u64, version: PipelineVersion) -> DeployReport {
+    let mut cfg = DeployConfig::new(DeployPolicy::Scripted(version), seed);
+    cfg.cell = reachable_cell();
+    cfg.scenario = scenario(count);
+    cfg.emulate = true;
+    deploy_emulated(&cfg).expect("deploy")
+}
+
+fn sim(
+    count: usize,
+    seed: u64,
+    version: PipelineVersion,
+) -> tightpack_scripted::eval::EpisodeResult {
+    let mut cfg = EvalConfig::new(version, NoiseLevel::None, 1, seed);
+    cfg.cell = reachable_cell();
+    cfg.scenario = scenario(count);
+    run_episode(&cfg, seed).expect("sim episode")
+}
+
+fn compare(count: usize, seed: u64) {
+    let t0 = std::time::Instant::now();
+    let s = sim(count, seed, PipelineVersion::V1);
+    let t1 = t0.elapsed();
+    let d = deploy(count, seed, PipelineVersion::V1);
+    eprintln!(
+        "sim: {:.1}s filled {}/{} vol {:.2}% transfers {} log {:?}",
+        t1.as_secs_f64(),
+        s.metrics.slots_filled,
+        s.metrics.num_slots,
+        s.metrics.volumetric_error_pct,
+        s.metrics.objects_transferred,
+        s.log
+    );
+    let e = &d.metrics.per_episode[0];
+    eprintln!(
+        "deploy: {:.1}s filled {}/{} vol {:.2}% transfers {} log {:?} info {:?}",
+        (t0.elapsed() - t1).as_secs_f64(),
+        e.metrics.slots_filled,
+        e.metrics.num_slots,
+        e.metrics.volumetric_error_pct,
+        e.metrics.objects_transferred,
+        e.log,
+        d.deploy
+    );
+    assert!(d.deploy.fault.is_none(), "{:?}", d.deploy.fault);
+    assert!(d.deploy.ground_truth_metrics);
+    assert!(e.metrics.slots_filled + 1 >= s.metrics.slots_filled);
+    assert!(e.metrics.objects_transferred + 1 >= s.metrics.objects_transferred);
+    assert!(
+        (e.metrics.volumetric_error_pct - s.metrics.volumetric_error_pct).abs() <= 12.0,
+        "volumetric error {} vs {}",
+        e.metrics.volumetric_error_pct,
+        s.metrics.volumetric_error_pct
+    );
+}
+
+/// Fast variant: two soap bars, seed 0 (a few seconds in the dev profile).
+#[test]
+fn deploy_v1_two_objects_matches_simulation() {
+    compare(2, 0);
+}
+
+/// The acceptance run: the 3x3 soap grid (9 bars), seed 0.
+#[test]
+#[ignore = "slow: a full V1 bin through the emulated cell and in simulation (about a minute in the dev profile)"]
+fn deploy_v1_soap_grid_matches_simulation() {
+    compare(9, 0);
+}
+
+fn temp_dir(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("tightpack-deploy-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+/// A fault injected 0.5 s after the first pick (the part is being lifted
+/// towards the goal bin) ends the run with its typed reason, detected
+/// within `max_delay` robot cycles of the injection, and a complete
+/// recording that holds it.
+fn fault_run(fault: InjectedFault, name: &str, kind: &str, max_delay: u64) {
+    let dir = temp_dir(name);
+    let mut cfg = DeployConfig::new(DeployPolicy::Scripted(PipelineVersion::V2), 1);
+    cfg.scenario = scenario(1);
+    cfg.emulate = true;
+    cfg.record_dir = Some(dir.clone());
+    cfg.faults = vec![ScheduledFault {
+        fault,
+        trigger: FaultTrigger::HeldFor(100),
+    }];
+    let r = deploy_emulated(&cfg).expect("deploy");
+    let info = &r.deploy;
+    eprintln!("{info:?}");
+    assert_eq!(
+        info.failure_reason.as_deref(),
+        Some(&*format!("fault:{kind}"))
+    );
+    let f = info.fault.as_ref().expect("fault");
+    assert_eq!(f.kind.name(), kind);
+    let (t_inj, _) = info.injected[0];
+    assert!(
+        f.cycle >= t_inj && f.cycle <= t_inj + max_delay,
+        "detected at {} after injection at {t_inj}",
+        f.cycle
+    );
+    assert!(!info.completed);
+    assert_eq!(r.metrics.per_episode[0].metrics.objects_transferred, 0);
+    // the recording is complete and holds the fault, the log and the metrics
+    let rec = read_file(info.recording.as_ref().expect("recording")).expect("readable");
+    assert!(rec.finished, "recording finished");
+    let faults = rec.json("/hardware/fault").unwrap();
+    assert_eq!(faults.len(), 1);
+    assert_eq!(faults[0].1["kind"], kind);
+    assert_eq!(rec.json("/metrics").unwrap().len(), 1);
+    assert_eq!(rec.json("/deploy/info").unwrap().len(), 1);
+    assert!(rec.json("/hardware/state").unwrap().len() > 10);
+    assert!(rec.topic("/tf").count() > 10);
+    // the FRI cycle log ends after the fault: the arm was braked to rest
+    let text = std::fs::read_to_string(info.fri_log.as_ref().unwrap()).unwrap();
+    let stops = text
+        .lines()
+        .filter(|l| l.contains("\"stop\":") && !l.contains("\"stop\":null"))
+        .count();
+    assert_eq!(stops, 1, "one latched stop in the cycle log");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn safety_stop_mid_transfer_is_a_typed_failure_with_a_complete_recording() {
+    // reported in the next message, braked in the reply to it
+    fault_run(InjectedFault::SafetyStop, "safety", "safety_stop", 2);
+}
+
+#[test]
+fn vacuum_lost_mid_transfer_is_a_typed_failure_with_a_complete_recording() {
+    // the pressure rises in the next message; braked in the reply to it
+    fault_run(InjectedFault::VacuumLost, "vacuum", "vacuum_lost", 2);
+}
+
+#[test]
+fn disconnect_mid_transfer_is_a_typed_failure_with_a_complete_recording() {
+    // detected after the client's 10 silent cycles
+    fault_run(
+        InjectedFault::Disconnect,
+        "disconnect",
+        "connection_lost",
+        12,
+    );
+}

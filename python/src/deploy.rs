@@ -1,0 +1,170 @@
+//! `tightpack._core.deploy`: run a policy on the real cell or the emulated
+//! one (`tightpack deploy`), and the bridge that lets a Python camera (the
+//! SR300 through pyrealsense2) be the cell's depth source.
+
+use crate::errors::IntoPy;
+use nalgebra::{Matrix3, Rotation3, Translation3, UnitQuaternion};
+use numpy::{PyReadonlyArray2, PyUntypedArrayMethods};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use tightpack_env::geom::{DepthFrame, Pose};
+use tightpack_env::TpError;
+use tightpack_hardware::cell::depth::{DepthImage, DepthSource};
+use tightpack_hardware::config::{split_cell_toml, HardwareConfig};
+use tightpack_hardware::deploy::{deploy, DeployConfig, DeployPolicy};
+use tightpack_hardware::emulated::ScheduledFault;
+use tightpack_scripted::cell::{CameraId, CameraIntrinsics, CellError};
+
+/// A Python object with `capture(camera: str, stamp_s: float) -> dict` (keys
+/// `depth_m` (H x W float32, metres, 0 = no return), `intrinsics` (`width`,
+/// `height`, `fx`, `fy`, `cx`, `cy`), `world_from_camera` (4 x 4)).
+struct PyDepthSource {
+    obj: Py<PyAny>,
+}
+
+fn pose_of(m: &[Vec<f64>]) -> Result<Pose, String> {
+    if m.len() != 4 || m.iter().any(|r| r.len() != 4) {
+        return Err("world_from_camera must be 4 x 4".into());
+    }
+    if m.iter().flatten().any(|v| !v.is_finite()) {
+        return Err("world_from_camera is not finite".into());
+    }
+    let r = Matrix3::from_fn(|i, j| m[i][j]);
+    if (r.transpose() * r - Matrix3::identity()).abs().max() > 1e-6 || r.determinant() < 0.0 {
+        return Err("world_from_camera's rotation is not a rotation (1e-6)".into());
+    }
+    let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
+    Ok(Pose::from_parts(
+        Translation3::new(m[0][3], m[1][3], m[2][3]),
+        q,
+    ))
+}
+
+impl PyDepthSource {
+    fn grab_py(&self, py: Python<'_>, camera: CameraId, stamp_s: f64) -> PyResult<Result<DepthImage, String>> {
+        let name = match camera {
+            CameraId::Init => "init",
+            CameraId::Goal => "goal",
+        };
+        let out = self.obj.bind(py).call_method1("capture", (name, stamp_s))?;
+        let d = out.cast::<PyDict>()?;
+        let get = |k: &str| -> PyResult<Bound<'_, PyAny>> {
+            d.get_item(k)?
+                .ok_or_else(|| pyo3::exceptions::PyKeyError::new_err(k.to_string()))
+        };
+        let depth: PyReadonlyArray2<'_, f32> = get("depth_m")?.extract()?;
+        let shape = depth.shape().to_vec();
+        let (h, w) = (shape[0], shape[1]);
+        let depth_m: Vec<f32> = depth.as_array().iter().copied().collect();
+        let k = get("intrinsics")?;
+        let kd = k.cast::<PyDict>()?;
+        let f = |key: &str| -> PyResult<f64> {
+            kd.get_item(key)?
+                .ok_or_else(|| pyo3::exceptions::PyKeyError::new_err(key.to_string()))?
+                .extract()
+        };
+        let intrinsics = CameraIntrinsics {
+            width: f("width")? as usize,
+            height: f("height")? as usize,
+            fx: f("fx")?,
+            fy: f("fy")?,
+            cx: f("cx")?,
+            cy: f("cy")?,
+        };
+        let m: Vec<Vec<f64>> = get("world_from_camera")?.extract()?;
+        let world_from_camera = match pose_of(&m) {
+            Ok(p) => p,
+            Err(e) => return Ok(Err(e)),
+        };
+        Ok(Ok(DepthImage {
+            frame: DepthFrame {
+                width: w,
+                height: h,
+                mask: vec![0; depth_m.len()],
+                depth_m,
+                stamp_s,
+            },
+            intrinsics,
+            world_from_camera,
+            has_mask: false,
+            cloud: None,
+        }))
+    }
+}
+
+impl DepthSource for PyDepthSource {
+    fn grab(&mut self, camera: CameraId, stamp_s: f64) -> Result<DepthImage, CellError> {
+        Python::attach(|py| match self.grab_py(py, camera, stamp_s) {
+            Ok(Ok(img)) => Ok(img),
+            Ok(Err(e)) => Err(CellError::Device(format!("camera {camera:?}: {e}"))),
+            Err(e) => Err(CellError::Device(format!("camera {camera:?}: {e}"))),
+        })
+    }
+}
+
+/// Deploy `policy` (`scripted-v1` .. `scripted-v5`; `PATH.zip` is refused:
+/// not supported on hardware yet) on the cell and return the report JSON
+/// (the keys of `evaluate_scripted` plus `deploy`). `cell_toml` may carry a
+/// `[hardware]` section; `hardware_toml` (fields at the top level) replaces
+/// it. With `emulate` the emulated cell runs on loopback; otherwise the FRI
+/// client answers the robot and `camera` provides the depth frames.
+/// `faults_json` injects robot-side faults in emulation (a JSON list of
+/// `{"fault": "safety_stop"|"vacuum_lost"|"disconnect", "trigger":
+/// {"held_for": N} | {"at_cycle": N}}`). The GIL is released while the cell
+/// runs (re-acquired for each camera capture).
+#[pyfunction]
+#[pyo3(signature = (policy, cell_toml = None, hardware_toml = None, scenario_toml = None, seed = 0, noise = "none", dry_run = false, record_dir = None, emulate = false, camera = None, faults_json = None))]
+#[allow(clippy::too_many_arguments)]
+pub fn deploy_policy(
+    py: Python<'_>,
+    policy: &str,
+    cell_toml: Option<String>,
+    hardware_toml: Option<String>,
+    scenario_toml: Option<String>,
+    seed: u64,
+    noise: &str,
+    dry_run: bool,
+    record_dir: Option<String>,
+    emulate: bool,
+    camera: Option<Py<PyAny>>,
+    faults_json: Option<String>,
+) -> PyResult<String> {
+    let depth: Option<Box<dyn DepthSource + Send>> =
+        camera.map(|obj| Box::new(PyDepthSource { obj }) as Box<dyn DepthSource + Send>);
+    py.detach(move || -> Result<String, TpError> {
+        let policy: DeployPolicy = policy.parse()?;
+        let mut cfg = DeployConfig::new(policy, seed);
+        if let Some(t) = cell_toml {
+            let (cell, hw) = split_cell_toml(&t)?;
+            cfg.cell = cell;
+            cfg.hardware = hw;
+        }
+        if let Some(t) = hardware_toml {
+            cfg.hardware = HardwareConfig::from_toml_str(&t)?;
+        }
+        if let Some(t) = scenario_toml {
+            cfg.scenario = tightpack_env::scenario::ScenarioConfig::from_toml_str(&t)?;
+        }
+        cfg.noise = noise
+            .parse()
+            .map_err(|_| TpError::config("noise", noise, "none, low, high"))?;
+        cfg.dry_run = dry_run;
+        cfg.record_dir = record_dir.map(std::path::PathBuf::from);
+        cfg.emulate = emulate;
+        if let Some(j) = faults_json {
+            let f: Vec<ScheduledFault> = serde_json::from_str(&j)
+                .map_err(|e| TpError::config("faults", e, "a JSON list of scheduled faults"))?;
+            if !emulate && !f.is_empty() {
+                return Err(TpError::config(
+                    "faults",
+                    "given",
+                    "only with emulate (faults are injected by the emulator)",
+                ));
+            }
+            cfg.faults = f;
+        }
+        let report = deploy(&cfg, depth)?;
+        serde_json::to_string(&report).map_err(|e| TpError::Io(e.to_string()))
+    })
+    .py()
+}
