@@ -474,6 +474,9 @@ fn finish(
             return Err(e);
         }
         let t = out.cycles as f64 * out.tick_s;
+        if let Some(c) = &out.cloud {
+            rec.log_point_cloud("goal", t, c)?;
+        }
         rec.log_json(
             "/episode/log",
             t,

@@ -940,6 +940,29 @@ impl UdpFriEmulator {
                 Err(e) => return Err(e.into()),
             }
         }
+        // A reply that came after the previous period's deadline is still
+        // queued: take it too (late, so not on time), or every later reply
+        // would stay one period behind.
+        got += self.drain_queued()?;
         Ok(got)
+    }
+
+    /// Deliver every datagram already queued on the socket, without waiting.
+    fn drain_queued(&mut self) -> HwResult<usize> {
+        self.socket.set_nonblocking(true)?;
+        let mut got = 0;
+        let r = loop {
+            match self.socket.recv_from(&mut self.buf) {
+                Ok((k, _)) => {
+                    let d = self.buf[..k].to_vec();
+                    self.emu.deliver(&d);
+                    got += 1;
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break Ok(got),
+                Err(e) => break Err(e.into()),
+            }
+        };
+        self.socket.set_nonblocking(false)?;
+        r
     }
 }

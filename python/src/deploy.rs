@@ -41,7 +41,12 @@ fn pose_of(m: &[Vec<f64>]) -> Result<Pose, String> {
 }
 
 impl PyDepthSource {
-    fn grab_py(&self, py: Python<'_>, camera: CameraId, stamp_s: f64) -> PyResult<Result<DepthImage, String>> {
+    fn grab_py(
+        &self,
+        py: Python<'_>,
+        camera: CameraId,
+        stamp_s: f64,
+    ) -> PyResult<Result<DepthImage, String>> {
         let name = match camera {
             CameraId::Init => "init",
             CameraId::Goal => "goal",

@@ -1,6 +1,6 @@
 """Type stubs of the Rust extension module ``tightpack._core``."""
 
-from typing import Any, Sequence
+from typing import Any, Protocol, Sequence
 
 import numpy as np
 import numpy.typing as npt
@@ -51,3 +51,29 @@ def evaluate_scripted(
 
 def recording_summary(path: str) -> str:
     """A printable summary of an MCAP recording."""
+
+class DepthCamera(Protocol):
+    """What ``deploy_policy`` accepts as ``camera`` (e.g.
+    ``tightpack.hardware.SR300Cameras``): ``capture(camera, stamp_s)`` returns
+    ``{"depth_m": float32 H x W, "intrinsics": {width, height, fx, fy, cx, cy},
+    "world_from_camera": 4 x 4}`` for camera ``"init"`` or ``"goal"``."""
+
+    def capture(self, camera: str, stamp_s: float) -> dict[str, Any]: ...
+
+def deploy_policy(
+    policy: str,
+    cell_toml: str | None = None,
+    hardware_toml: str | None = None,
+    scenario_toml: str | None = None,
+    seed: int = 0,
+    noise: str = "none",
+    dry_run: bool = False,
+    record_dir: str | None = None,
+    emulate: bool = False,
+    camera: DepthCamera | None = None,
+    faults_json: str | None = None,
+) -> str:
+    """Run ``scripted-v1`` .. ``scripted-v5`` on the real cell (FRI client,
+    ``camera``) or the emulated one (``emulate``); returns the report JSON
+    (the keys of ``evaluate_scripted`` plus ``deploy``). ``PATH.zip`` SB3
+    policies are refused (not supported on hardware yet)."""

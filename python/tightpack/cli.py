@@ -11,6 +11,9 @@ Subcommands:
   piles in simulation and report the paper's metrics, optionally recording
   every episode as MCAP.
 * ``replay`` — summarize an MCAP recording.
+* ``deploy`` — run a scripted pipeline on the real cell (FRI client, SR300
+  cameras) or, with ``--emulate``, on the emulated cell on loopback, with
+  the same metrics JSON as ``eval``.
 * ``bench`` — vector-env steps/s per id at several batch sizes, against the
   raw Rust batch (the Python overhead).
 
@@ -182,6 +185,80 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     return 0
 
 
+_FAULTS = ("safety_stop", "vacuum_lost", "disconnect")
+
+
+def _fault_arg(text: str) -> dict[str, Any]:
+    """``KIND@HELD_CYCLES`` (after a part was held that long) or
+    ``KIND@cycle=N``."""
+    kind, _, when = text.partition("@")
+    if kind not in _FAULTS:
+        raise argparse.ArgumentTypeError(f"fault `{kind}`, allowed {', '.join(_FAULTS)}")
+    try:
+        if when.startswith("cycle="):
+            trigger: dict[str, int] = {"at_cycle": int(when[6:])}
+        else:
+            trigger = {"held_for": int(when or "200")}
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(f"`{text}`: expected KIND@N or KIND@cycle=N") from e
+    if next(iter(trigger.values())) < 0:
+        raise argparse.ArgumentTypeError(f"`{text}`: cycles must be >= 0")
+    return {"fault": kind, "trigger": trigger}
+
+
+def _cmd_deploy(args: argparse.Namespace) -> int:
+    from tightpack import _core
+
+    cell = Path(args.cell).read_text()
+    hardware = Path(args.hardware).read_text() if args.hardware else None
+    scenario = Path(args.scenario).read_text() if args.scenario else None
+    if args.count is not None:
+        scenario = (scenario or "") + f"\ncount = {args.count}\n"
+    camera = None
+    if not args.emulate:
+        if args.inject:
+            from tightpack.errors import ConfigError
+
+            raise ConfigError("--inject needs --emulate (faults are injected by the robot emulator)")
+        if not args.camera_calibration:
+            from tightpack.errors import ConfigError
+
+            raise ConfigError("the real cell needs --camera-calibration FILE (or --emulate)")
+        from tightpack.hardware import SR300Cameras
+
+        camera = SR300Cameras.open(args.camera_calibration)
+    faults = json.dumps(args.inject) if args.inject else None
+    if not args.quiet:
+        where = "emulated cell" if args.emulate else "robot"
+        print(f"tightpack deploy: {args.policy} on the {where}{' (dry run)' if args.dry_run else ''} ...", file=sys.stderr, flush=True)
+    text = _core.deploy_policy(
+        args.policy, cell, hardware, scenario, args.seed, args.noise, args.dry_run, args.record, args.emulate, camera, faults
+    )
+    rep = json.loads(text)
+    d = rep["deploy"]
+    ep = rep["per_episode"][0]["metrics"]
+    rows = [
+        ["mode", d["mode"] + (" (dry run)" if d["dry_run"] else "")],
+        ["completed", str(d["completed"])],
+        ["failure_reason", str(d["failure_reason"])],
+        ["slots_filled", f"{ep['slots_filled']}/{ep['num_slots']}" if d["ground_truth_metrics"] else "n/a (no ground truth)"],
+        ["volumetric_error_pct", f"{rep['volumetric_error_pct']:.2f}"],
+        ["robot_time_s", f"{d['robot_time_s']:.1f}"],
+        ["motions", str(d["motions"])],
+    ]
+    print(_table(rows, ["deploy", "value"]))
+    print(d["note"])
+    if d["recording"]:
+        print(f"recording: {d['recording']}")
+    if not args.per_episode:
+        rep.pop("per_episode", None)
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(rep, indent=2))
+        print(f"metrics: {args.json}")
+    return 0 if d["fault"] is None else 3
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``tightpack``."""
     from tightpack import __version__
@@ -240,6 +317,24 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("file")
     rp.add_argument("--summary", action="store_true", default=True, help="print what is in the file (default)")
     rp.set_defaults(func=_cmd_replay)
+
+    dp = sub.add_parser("deploy", help="run a policy on the real cell, or on the emulated one (--emulate)")
+    dp.add_argument("--cell", required=True, help="cell TOML file (may carry a [hardware] section)")
+    dp.add_argument("--hardware", help="hardware settings TOML (default: the cell's [hardware], else config/hardware.toml's defaults)")
+    dp.add_argument("--policy", required=True, help="scripted-v1 .. scripted-v5 (PATH.zip SB3 policies are not supported on hardware yet)")
+    dp.add_argument("--scenario", help="scenario TOML file (object, count, target; in emulation also the pile)")
+    dp.add_argument("--count", type=int, help="override the scenario's object count")
+    dp.add_argument("--seed", type=int, default=0, help="the pile in emulation; the pipeline's own noise")
+    dp.add_argument("--noise", choices=["none", "low", "high"], default="none", help="injected perception noise (Sec. VI-E)")
+    dp.add_argument("--dry-run", action="store_true", help="plan and record every motion, never move or switch the valve")
+    dp.add_argument("--record", help="folder for the MCAP recording and the FRI cycle log")
+    dp.add_argument("--emulate", action="store_true", help="the emulated cell on loopback (FRI emulator driving the simulator)")
+    dp.add_argument("--inject", action="append", type=_fault_arg, metavar="KIND@N", help="emulation: inject safety_stop, vacuum_lost or disconnect once a part was held N cycles (KIND@cycle=N: at cycle N); repeatable")
+    dp.add_argument("--camera-calibration", help="real cell: the SR300 calibration JSON (tightpack.hardware.CellCalibration)")
+    dp.add_argument("--json", help="write the report to this file")
+    dp.add_argument("--per-episode", action="store_true", help="keep the per-episode results in the JSON")
+    dp.add_argument("--quiet", action="store_true")
+    dp.set_defaults(func=_cmd_deploy)
 
     b = sub.add_parser("bench", help="vector-env steps/s and the Python overhead")
     b.add_argument("--env", action="append", help="env id (repeatable; default all)")

@@ -550,6 +550,7 @@ impl<L: RobotLink, D: DepthSource> HardwareCell<L, D> {
 
     fn guard(&mut self) -> Result<(), CellError> {
         self.check()?;
+        self.refresh();
         if self.snap.lifecycle != Lifecycle::Active {
             return Err(CellError::Device(format!(
                 "the adapter is {:?}, not armed (call bring_up)",
