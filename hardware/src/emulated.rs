@@ -50,7 +50,8 @@ fn lock(w: &SharedWorld) -> MutexGuard<'_, SimWorld> {
 pub enum InjectedFault {
     /// A safety stop (level 1) reported by the controller.
     SafetyStop,
-    /// The vacuum breaks down: the part falls off the cup.
+    /// The vacuum breaks down: the part falls off the cup (the seal is
+    /// good again once the valve has been closed).
     VacuumLost,
     /// The cable is pulled: nothing is sent or received any more.
     Disconnect,
@@ -210,10 +211,14 @@ impl RobotSide for EmulatedRobot {
         let target = self.world_from_base * self.model.fk_tool(&q);
         let mut w = lock(&self.world);
         if valve != self.valve {
-            if valve && !self.vacuum_broken {
+            if valve {
                 w.suction_on();
-            } else if !valve {
+            } else {
                 w.suction_off();
+                if self.vacuum_broken {
+                    self.vacuum_broken = false;
+                    self.emu.emulator_mut().set_vacuum_lost(false);
+                }
             }
             self.valve = valve;
         }

@@ -402,6 +402,57 @@ impl Controller {
         Ok(traj.duration_s())
     }
 
+    /// Move along the straight line in joint space to `goal` with the tool
+    /// speed (FK at 0.01 rad joint steps) capped at `speed_mps` (at most the
+    /// configured one) and the planning limits (Active only). Returns the
+    /// planned duration (s).
+    pub fn move_joint_line(&mut self, goal: &Joints, speed_mps: f64) -> HwResult<f64> {
+        if !(speed_mps.is_finite() && speed_mps > 0.0 && speed_mps <= self.cfg.cartesian_speed_mps)
+        {
+            return Err(HwError::config(
+                "speed_mps",
+                speed_mps,
+                format!("(0, {}]", self.cfg.cartesian_speed_mps),
+            ));
+        }
+        self.require_active("move_joint_line")?;
+        let start = self.start_from()?;
+        let env = SafetyEnvelope::new(self.cfg.envelope)?;
+        env.check_static(goal)
+            .map_err(|v| HwError::Command(format!("goal outside the envelope: {v}")))?;
+        let model = self.cfg.envelope.model;
+        let span = (0..7)
+            .map(|i| (goal[i] - start[i]).abs())
+            .fold(0.0, f64::max);
+        let n = ((span / 0.01).ceil() as usize).clamp(1, 100_000);
+        let knots: Vec<Joints> = (0..=n)
+            .map(|k| {
+                let f = k as f64 / n as f64;
+                std::array::from_fn(|i| start[i] + f * (goal[i] - start[i]))
+            })
+            .collect();
+        let pts: Vec<_> = knots
+            .iter()
+            .map(|q| model.fk_tool(q).translation.vector)
+            .collect();
+        let dt = self.period_s()?;
+        let traj = JointTrajectory::time_path(
+            &knots,
+            Some(&pts),
+            &PathLimits {
+                joints: self.cfg.planning,
+                cartesian_speed_mps: Some(speed_mps),
+                sample_period_s: Some(dt),
+            },
+        )?;
+        let mut q = traj.resample(dt)?;
+        if !q.is_empty() {
+            q.remove(0);
+        }
+        self.begin(q);
+        Ok(traj.duration_s())
+    }
+
     fn begin(&mut self, q: Vec<Joints>) {
         self.planned.push(q.clone());
         self.motion = Some(Motion::Samples { q, next: 0 });

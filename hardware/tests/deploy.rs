@@ -20,18 +20,23 @@ fn scenario(count: usize) -> ScenarioConfig {
     }
 }
 
-/// The default cell with the goal bin (and its camera) 6 cm further from
-/// the base: in the default cell the goal grid's slot nearest to the base
-/// lies 0.425 m from the base axis, inside the iiwa's top-down inner reach
-/// with the joint margins (0.45 m, `cargo run -p tightpack-hardware
-/// --example reachability`), which the simulator's free-floating tool
-/// ignores.
+/// `config/cell-deploy.toml`: the default cell with the goal bin (and its
+/// camera) 6 cm further from the base. In the default cell the goal grid's
+/// slot nearest to the base lies 0.425 m from the base axis, inside the
+/// iiwa's top-down inner reach with the joint margins (0.45 m), which the
+/// simulator's free-floating tool ignores: there the emulated deploy of seed
+/// 0 fills 7 of 9 slots and ends with `unreachable`.
 fn reachable_cell() -> CellConfig {
-    let mut c = CellConfig::default();
-    c.goal_bin.pose.xyz_m[0] += 0.06;
-    c.goal_camera.eye_m[0] += 0.06;
-    c.goal_camera.look_at_m[0] += 0.06;
-    c
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../config/cell-deploy.toml");
+    let text = std::fs::read_to_string(path).expect("config/cell-deploy.toml");
+    let (cell, hw) = tightpack_hardware::config::split_cell_toml(&text).expect("parses");
+    assert_eq!(hw, tightpack_hardware::config::HardwareConfig::default());
+    let mut d = CellConfig::default();
+    d.goal_bin.pose.xyz_m[0] = 0.56;
+    d.goal_camera.eye_m[0] = 0.61;
+    d.goal_camera.look_at_m[0] = 0.56;
+    assert_eq!(cell, d, "only the goal bin and its camera moved");
+    cell
 }
 
 fn deploy(count: usize, seed: u64, version: PipelineVersion) -> DeployReport {
@@ -181,4 +186,29 @@ fn disconnect_mid_transfer_is_a_typed_failure_with_a_complete_recording() {
         "connection_lost",
         12,
     );
+}
+
+/// With `vacuum_lost = "report"` a vacuum loss mid-transfer brakes the arm
+/// (the fault is recorded) but the run goes on: the motion ends with
+/// `lost_object`, the adapter re-arms, the pipeline picks the bar again.
+#[test]
+fn vacuum_loss_reported_as_lost_object_lets_the_run_go_on() {
+    let mut cfg = DeployConfig::new(DeployPolicy::Scripted(PipelineVersion::V2), 1);
+    cfg.scenario = scenario(1);
+    cfg.emulate = true;
+    cfg.hardware.vacuum_lost = tightpack_hardware::cell::VacuumLostPolicy::Report;
+    cfg.faults = vec![ScheduledFault {
+        fault: InjectedFault::VacuumLost,
+        trigger: FaultTrigger::HeldFor(100),
+    }];
+    let r = deploy_emulated(&cfg).expect("deploy");
+    let d = &r.deploy;
+    eprintln!("{d:?} {:?}", r.metrics.per_episode[0].log);
+    assert!(d.fault.is_none(), "{:?}", d.fault);
+    assert_eq!(d.faults.len(), 1);
+    assert_eq!(d.faults[0].kind.name(), "vacuum_lost");
+    let log = &r.metrics.per_episode[0].log;
+    assert!(log.stats.picks >= 2, "picked again: {log:?}");
+    assert!(log.completed, "{log:?}");
+    assert_eq!(r.metrics.per_episode[0].metrics.objects_transferred, 1);
 }

@@ -310,3 +310,42 @@ fn polyline_corners_stay_within_the_acceleration_limits() {
     let (dp, _) = pose_error(&m.fk_tool(s.last().unwrap()), &wps[2]);
     assert!(dp < 1e-9);
 }
+
+#[test]
+fn a_single_short_segment_is_timed_from_rest_to_rest() {
+    // One IK step (a 1 mm move): two knots, both at rest. It used to fail
+    // with "path cannot be timed"; it now takes the minimum-time bang-bang
+    // profile of the slowest joint and stays within the limits.
+    let m = IiwaModel::iiwa14();
+    let seed = [0.0, 0.6, 0.0, -1.4, 0.0, 1.1, 0.0];
+    let start = top_down_pose(Vector3::new(0.5, 0.0, 0.3), 0.0);
+    let q0 = m.ik_nearest(&start, &seed, 0.0, 0.05).unwrap().q;
+    let goal = top_down_pose(Vector3::new(0.5, 0.0, 0.299), 0.0);
+    let path = cartesian_path(&m, &q0, &[goal], &CartesianPathOptions::default()).unwrap();
+    assert_eq!(path.joints.len(), 2);
+    let lim = JointLimits::iiwa14().with_margins(0.0, 0.5, 0.5).unwrap();
+    let dt = 0.005;
+    let traj = JointTrajectory::time_path(
+        &path.joints,
+        Some(&path.tool_points_m),
+        &PathLimits {
+            joints: lim,
+            cartesian_speed_mps: Some(0.25),
+            sample_period_s: Some(dt),
+        },
+    )
+    .unwrap();
+    assert!(traj.duration_s() > 0.0 && traj.duration_s() < 0.5);
+    let s = traj.resample(dt).unwrap();
+    let (dp, _) = pose_error(&m.fk_tool(s.last().unwrap()), &goal);
+    assert!(dp < 1e-9);
+    let mut prev_v = [0.0; 7];
+    for w in s.windows(2) {
+        for i in 0..7 {
+            let v = (w[1][i] - w[0][i]) / dt;
+            assert!(v.abs() <= lim.velocity_radps[i] * 1.0001);
+            assert!(((v - prev_v[i]) / dt).abs() <= lim.acceleration_radps2[i] * 1.05);
+            prev_v[i] = v;
+        }
+    }
+}

@@ -40,6 +40,10 @@ use tightpack_scripted::cell::{
     Waypoint,
 };
 
+/// Largest distance of the tool from the straight segment on a joint-space
+/// fallback motion (m).
+const JOINT_FALLBACK_MAX_DEVIATION_M: f64 = 0.03;
+
 /// What a vacuum loss while holding a part does.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
@@ -88,10 +92,18 @@ pub struct HardwareCellOptions {
     /// When a waypoint is out of reach (joint 7 spans ±175°, so not every
     /// tool yaw is), try it turned by half a turn about the vertical: the
     /// suction cup is round and the packed cuboids look the same after a
-    /// half turn, so the outcome is the same. Once turned, the rest of the
-    /// motion stays turned. `tool_pose` always reports the true pose.
+    /// half turn, so the outcome is the same. Only while no part is held
+    /// (a held part swung round may hit a wall); once turned, the rest of
+    /// the motion stays turned. `tool_pose` always reports the true pose.
     /// Default true.
     pub half_turn_yaw: bool,
+    /// When neither a straight line nor an arc around the base stays inside
+    /// the joint limits, move along the straight line in joint space
+    /// instead, if the tool (FK, checked at 64 points) then never dips more
+    /// than this below the lower end of the segment, never strays more than
+    /// 3 cm from the straight segment and stays inside the envelope's
+    /// workspace box (m). `None` disables. Default 0.01.
+    pub joint_fallback_max_dip_m: Option<f64>,
 }
 
 impl Default for HardwareCellOptions {
@@ -109,6 +121,7 @@ impl Default for HardwareCellOptions {
             reach_tolerance_m: 1e-3,
             tick_s: 0.005,
             half_turn_yaw: true,
+            joint_fallback_max_dip_m: Some(0.01),
         }
     }
 }
@@ -608,7 +621,9 @@ impl<L: RobotLink, D: DepthSource> HardwareCell<L, D> {
             )
         };
         let mut order = vec![*target_b];
-        if self.opts.half_turn_yaw {
+        // a held part is never swung round by half a turn (it may hit a
+        // wall); the empty round cup is the same after one
+        if self.opts.half_turn_yaw && (turned || !self.snap.vacuum_ok) {
             if turned {
                 order.insert(0, half(target_b));
             } else {
@@ -645,10 +660,65 @@ impl<L: RobotLink, D: DepthSource> HardwareCell<L, D> {
                 }
             }
         }
+        if let Some(dip) = self.opts.joint_fallback_max_dip_m {
+            for t in &order {
+                match self.joint_line(t, v, dip) {
+                    Some(Ok(d)) => return Ok((*t, d, v)),
+                    Some(Err(e)) => {
+                        self.check()?;
+                        return Err(plan_error(e));
+                    }
+                    None => {}
+                }
+            }
+        }
         self.check()?;
         Err(plan_error(
             first_err.unwrap_or_else(|| HwError::Unreachable("no plan".into())),
         ))
+    }
+
+    /// The joint-space fallback: `None` when there is no IK solution for
+    /// `target_b` or the joint line would dip or leave the workspace box.
+    fn joint_line(
+        &mut self,
+        target_b: &Pose,
+        v: f64,
+        max_dip_m: f64,
+    ) -> Option<Result<f64, HwError>> {
+        self.link.with_adapter(|a| {
+            let c = a.controller_mut().ok()?;
+            let q0 = c.commanded()?;
+            let cfg = c.config();
+            let (model, env, margin) = (cfg.envelope.model, cfg.envelope, cfg.cartesian.margin_rad);
+            let sol = model
+                .ik_nearest(target_b, &q0, model.arm_angle(&q0), margin)
+                .ok()?;
+            let p0 = model.fk_tool(&q0).translation.vector;
+            let p1 = target_b.translation.vector;
+            let low = p0.z.min(p1.z) - max_dip_m;
+            let seg = p1 - p0;
+            for k in 0..=64 {
+                let f = k as f64 / 64.0;
+                let q: crate::Joints = std::array::from_fn(|i| q0[i] + f * (sol.q[i] - q0[i]));
+                let p = model.fk_tool(&q).translation.vector;
+                // distance from the straight segment
+                let u = if seg.norm() > 1e-9 {
+                    ((p - p0).dot(&seg) / seg.norm_squared()).clamp(0.0, 1.0)
+                } else {
+                    0.0
+                };
+                let off = (p - (p0 + seg * u)).norm();
+                if p.z < low
+                    || off > JOINT_FALLBACK_MAX_DEVIATION_M
+                    || (0..3)
+                        .any(|i| p[i] < env.workspace_min_m[i] || p[i] > env.workspace_max_m[i])
+                {
+                    return None;
+                }
+            }
+            Some(c.move_joint_line(&sol.q, v))
+        })
     }
 
     fn start_segment(
