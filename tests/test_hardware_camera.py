@@ -186,3 +186,30 @@ def test_software_device_recording_plays_back_into_the_observation(tmp_path) -> 
             src2.read()
     finally:
         src2.close()
+
+
+def test_python_camera_through_the_cells_bridge() -> None:
+    """What the Rust cell receives from a Python camera: the depth
+    deprojected with the calibration into world points (pixel centres at
+    integer coordinates), bad depths dropped."""
+    from tightpack import _core
+
+    counts = np.zeros((K.height, K.width), dtype=np.uint16)
+    counts[240, 320] = 4000  # 0.5 m
+    counts[10, 20] = 8000  # 1.0 m
+    g = golden_world_from_camera()
+    cam = SR300Camera(StaticFrameSource([DepthFrame(counts, SR300_DEPTH_UNIT_M, K)]), CameraCalibration(K, g))
+    pts = np.array(_core._capture_through_bridge(SR300Cameras(cam, cam), "init")).reshape(-1, 3)
+    assert pts.shape == (2, 3)
+    for (v, u, z), p in zip([(10, 20, 1.0), (240, 320, 0.5)], pts):
+        pc = np.array([(u - K.cx) / K.fx * z, (v - K.cy) / K.fy * z, z])
+        assert np.allclose(p, g[:3, :3] @ pc + g[:3, 3], atol=1e-6)
+
+    class Broken:
+        def capture(self, camera: str, stamp_s: float) -> dict:
+            return {"depth_m": np.zeros((2, 2), np.float32), "intrinsics": K.as_dict(), "world_from_camera": np.eye(4).tolist()}
+
+    from tightpack.errors import TightpackIOError
+
+    with pytest.raises(TightpackIOError, match="intrinsics 640x480 for a 2x2 frame"):
+        _core._capture_through_bridge(Broken(), "goal")

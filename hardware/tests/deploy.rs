@@ -212,3 +212,73 @@ fn vacuum_loss_reported_as_lost_object_lets_the_run_go_on() {
     assert!(log.completed, "{log:?}");
     assert_eq!(r.metrics.per_episode[0].metrics.objects_transferred, 1);
 }
+
+/// The real-cell path end to end on loopback: `deploy_real` binds the FRI
+/// client (its own thread), brings the robot up and arms, runs the policy
+/// (no step budget here: the real-time motions would take minutes) and the
+/// final observation, and reports the real cell's metrics (volumetric
+/// error only, no ground truth). The robot is the emulator in real time.
+#[test]
+fn deploy_real_against_a_realtime_emulator() {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::Arc;
+    use tightpack_env::scenario::build_scenario;
+    use tightpack_hardware::emulated::{home_joints, SimDepthSource};
+    use tightpack_hardware::emulator::{EmulatorConfig, FriEmulator, UdpFriEmulator};
+    use tightpack_hardware::fri::codec::SessionState;
+    use tightpack_hardware::kinematics::IiwaModel;
+
+    let port = 20_000 + (std::process::id() % 20_000) as u16;
+    let client: std::net::SocketAddr = format!("127.0.0.1:{port}").parse().unwrap();
+    let mut cfg = DeployConfig::new(DeployPolicy::Scripted(PipelineVersion::V1), 0);
+    cfg.scenario = scenario(2);
+    cfg.hardware.fri_bind = client.to_string();
+    cfg.max_steps = Some(0);
+    // the cameras see a simulated pile (nothing moves it: the robot is only
+    // the emulator here)
+    let sc = build_scenario(&cfg.cell, &cfg.scenario, 0).unwrap();
+    let world = Arc::new(std::sync::Mutex::new(sc.world));
+    let depth = SimDepthSource::new(world, 0, false, true).unwrap();
+    let q0 = home_joints(
+        &IiwaModel::iiwa14(),
+        &tightpack_env::geom::Pose::identity(),
+        &tightpack_env::geom::pose_xyz_rpy(cfg.cell.robot.home_xyz_m, [0.0; 3]),
+    )
+    .unwrap();
+    let emu = FriEmulator::new(EmulatorConfig {
+        initial_q: q0,
+        ..EmulatorConfig::default()
+    })
+    .unwrap();
+    let mut udp = UdpFriEmulator::bind(emu, "127.0.0.1:0".parse().unwrap(), client).unwrap();
+    let quit = Arc::new(AtomicBool::new(false));
+    let q2 = quit.clone();
+    let robot = std::thread::spawn(move || {
+        let mut started = false;
+        while !q2.load(Ordering::Relaxed) {
+            let e = udp.emulator_mut();
+            match e.state() {
+                SessionState::Idle => e.open_session(),
+                SessionState::MonitoringReady if !started => {
+                    e.start_motion();
+                    started = true;
+                }
+                _ => {}
+            }
+            udp.cycle_realtime().unwrap();
+        }
+    });
+    let r = tightpack_hardware::deploy::deploy_real(&cfg, Box::new(depth));
+    quit.store(true, Ordering::Relaxed);
+    robot.join().unwrap();
+    let r = r.expect("deploy_real");
+    let d = &r.deploy;
+    eprintln!("{d:?}");
+    assert_eq!(d.mode, "real");
+    assert!(!d.ground_truth_metrics);
+    assert!(d.fault.is_none(), "{:?}", d.fault);
+    assert_eq!(d.failure_reason.as_deref(), Some("step_budget"));
+    assert!(d.motions >= 1, "the final move home ran");
+    // the pile is still in the source bin: the goal bin is empty
+    assert!(r.metrics.volumetric_error_pct > 95.0);
+}

@@ -173,3 +173,32 @@ pub fn deploy_policy(
     })
     .py()
 }
+
+/// Capture once from a Python `camera` through the same bridge and checks
+/// the cell uses (`deploy_policy(camera=...)`): returns the world-frame
+/// points of the capture (N x 3, pixel order) as a flat list. For tests.
+#[pyfunction]
+pub fn _capture_through_bridge(camera: Py<PyAny>, name: &str) -> PyResult<Vec<f64>> {
+    let id = match name {
+        "init" => CameraId::Init,
+        "goal" => CameraId::Goal,
+        other => {
+            return Err(crate::errors::to_py(TpError::config(
+                "camera",
+                other,
+                "init, goal",
+            )))
+        }
+    };
+    let mut src = PyDepthSource { obj: camera };
+    let cap = src
+        .grab(id, 0.0)
+        .and_then(|img| tightpack_hardware::cell::depth::to_capture(id, img))
+        .map_err(|e| crate::errors::to_py(TpError::Io(e.to_string())))?;
+    Ok(cap
+        .cloud
+        .points_m
+        .iter()
+        .flat_map(|p| [p.x, p.y, p.z])
+        .collect())
+}

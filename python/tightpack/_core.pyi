@@ -77,3 +77,7 @@ def deploy_policy(
     ``camera``) or the emulated one (``emulate``); returns the report JSON
     (the keys of ``evaluate_scripted`` plus ``deploy``). ``PATH.zip`` SB3
     policies are refused (not supported on hardware yet)."""
+
+def _capture_through_bridge(camera: DepthCamera, name: str) -> list[float]:
+    """One capture of ``camera`` through the cell's bridge and checks: the
+    world-frame points (flat, x y z per valid pixel). For tests."""
