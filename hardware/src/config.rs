@@ -445,8 +445,18 @@ impl HardwareConfig {
             },
             dry_run,
         };
+        let wall_top = [&cell.init_bin, &cell.goal_bin]
+            .iter()
+            .map(|b| b.pose.xyz_m[2] + b.wall_height_m)
+            .fold(f64::NEG_INFINITY, f64::max);
+        let largest = cell
+            .objects
+            .iter()
+            .flat_map(|o| o.size_m)
+            .fold(0.0, f64::max);
         let opts = HardwareCellOptions {
             world_from_base: cell.robot.base_pose.pose(),
+            swing_min_z_m: wall_top + largest + 0.02,
             motion_timeout_factor: self.motion_timeout_factor,
             suction_settle_s: self.suction_settle_s,
             bring_up_timeout_s: self.bring_up_timeout_s,

@@ -293,10 +293,11 @@ pub fn deploy_emulated(cfg: &DeployConfig) -> TpResult<DeployReport> {
     let eval = cfg.eval_config(version);
     let sc = build_scenario(&cfg.cell, &cfg.scenario, cfg.seed)?;
     let task = PackingTask::new(&cfg.cell, &cfg.scenario.object, sc.target.clone())?;
-    let (adapter, opts) = cfg
+    let (adapter, mut opts) = cfg
         .hardware
         .adapter(sc.world.config(), cfg.dry_run)
         .map_err(to_tp)?;
+    opts.swing_min_z_m = swing_min_z(&task);
     let em = &cfg.hardware.emulator;
     let emu = EmulationOptions {
         seed: cfg.seed,
@@ -358,10 +359,11 @@ pub fn deploy_real(
     // the target arrangement (the pile itself is the real one)
     let sc = build_scenario(&cfg.cell, &cfg.scenario, cfg.seed)?;
     let task = PackingTask::new(&cfg.cell, &cfg.scenario.object, sc.target.clone())?;
-    let (adapter_cfg, opts) = cfg
+    let (adapter_cfg, mut opts) = cfg
         .hardware
         .adapter(sc.world.config(), cfg.dry_run)
         .map_err(to_tp)?;
+    opts.swing_min_z_m = swing_min_z(&task);
     let mut adapter = Adapter::new();
     adapter.configure(adapter_cfg).map_err(to_tp)?;
     let addr = cfg
@@ -408,6 +410,12 @@ pub fn deploy_real(
          slots, ADI, pose recall and transfer success need ground truth and read 0 here",
         recording,
     )
+}
+
+/// A held object may be swung round above the bins' walls plus the object's
+/// largest dimension plus 2 cm (the pipeline's transit height is 1 cm higher).
+fn swing_min_z(task: &PackingTask) -> f64 {
+    task.transit_z_m() - 0.01
 }
 
 fn scripted_version(cfg: &DeployConfig) -> TpResult<PipelineVersion> {

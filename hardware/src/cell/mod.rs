@@ -44,6 +44,10 @@ use tightpack_scripted::cell::{
 /// fallback motion (m).
 const JOINT_FALLBACK_MAX_DEVIATION_M: f64 = 0.03;
 
+/// Largest deviation of the tool orientation from the interpolated one on a
+/// joint-space fallback motion (rad, 3°).
+const JOINT_FALLBACK_MAX_TURN_RAD: f64 = 0.052;
+
 /// What a vacuum loss while holding a part does.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
@@ -92,17 +96,25 @@ pub struct HardwareCellOptions {
     /// When a waypoint is out of reach (joint 7 spans ±175°, so not every
     /// tool yaw is), try it turned by half a turn about the vertical: the
     /// suction cup is round and the packed cuboids look the same after a
-    /// half turn, so the outcome is the same. Only while no part is held
-    /// (a held part swung round may hit a wall); once turned, the rest of
-    /// the motion stays turned. `tool_pose` always reports the true pose.
+    /// half turn, so the outcome is the same. The twin needing less wrist
+    /// turn from the current pose is tried first (so a turned tool stays
+    /// turned); a held part is swung round by the extra half turn only when
+    /// both ends of the segment are at or above `swing_min_z_m` (lower it
+    /// may hit a wall). `tool_pose` always reports the true pose.
     /// Default true.
     pub half_turn_yaw: bool,
+    /// Lowest tool height (world z, m) at which a held part may be swung
+    /// round (see `half_turn_yaw`). Default infinity (never);
+    /// [`crate::config::HardwareConfig::adapter`] sets the bins' wall top
+    /// plus the largest catalog object plus 2 cm.
+    pub swing_min_z_m: f64,
     /// When neither a straight line nor an arc around the base stays inside
     /// the joint limits, move along the straight line in joint space
     /// instead, if the tool (FK, checked at 64 points) then never dips more
     /// than this below the lower end of the segment, never strays more than
-    /// 3 cm from the straight segment and stays inside the envelope's
-    /// workspace box (m). `None` disables. Default 0.01.
+    /// 3 cm from the straight segment nor turns more than 3° from the
+    /// interpolated orientation, and stays inside the envelope's workspace
+    /// box (m). `None` disables. Default 0.01.
     pub joint_fallback_max_dip_m: Option<f64>,
 }
 
@@ -121,6 +133,7 @@ impl Default for HardwareCellOptions {
             reach_tolerance_m: 1e-3,
             tick_s: 0.005,
             half_turn_yaw: true,
+            swing_min_z_m: f64::INFINITY,
             joint_fallback_max_dip_m: Some(0.01),
         }
     }
@@ -591,10 +604,9 @@ impl<L: RobotLink, D: DepthSource> HardwareCell<L, D> {
         &mut self,
         target_b: &Pose,
         speed_mps: f64,
-        turned: bool,
         path: &mut f64,
     ) -> Result<Pose, CellError> {
-        let (t, d, v) = self.plan_segment(target_b, speed_mps, turned)?;
+        let (t, d, v) = self.plan_segment(target_b, speed_mps)?;
         self.start_segment(&t, v, d, path)?;
         Ok(t)
     }
@@ -605,7 +617,6 @@ impl<L: RobotLink, D: DepthSource> HardwareCell<L, D> {
         &mut self,
         target_b: &Pose,
         speed_mps: f64,
-        turned: bool,
     ) -> Result<(Pose, f64, f64), CellError> {
         let cap = self.link.read_adapter(|a| {
             a.controller()
@@ -621,13 +632,29 @@ impl<L: RobotLink, D: DepthSource> HardwareCell<L, D> {
             )
         };
         let mut order = vec![*target_b];
-        // a held part is never swung round by half a turn (it may hit a
-        // wall); the empty round cup is the same after one
-        if self.opts.half_turn_yaw && (turned || !self.snap.vacuum_ok) {
-            if turned {
-                order.insert(0, half(target_b));
-            } else {
-                order.push(half(target_b));
+        if self.opts.half_turn_yaw {
+            // The twin needing less wrist turn goes first. A held part is
+            // swung round by the extra half turn only clear of the bins (it
+            // may hit a wall); the empty round cup is the same after one.
+            let other = half(target_b);
+            let turn = |t: &Pose| {
+                self.snap
+                    .tool_b
+                    .map_or(0.0, |p| p.rotation.angle_to(&t.rotation))
+            };
+            let high =
+                |p: &Pose| (self.opts.world_from_base * p).translation.z >= self.opts.swing_min_z_m;
+            let closer = turn(&other) + 1e-9 < turn(target_b);
+            let clear = !self.snap.vacuum_ok
+                || (self.snap.tool_b.is_some_and(|p| high(&p)) && high(target_b));
+            if closer {
+                order.insert(0, other);
+                if !clear {
+                    // a held part is not swung round at all here
+                    order.truncate(1);
+                }
+            } else if clear {
+                order.push(other);
             }
         }
         let start = self.snap.tool_b;
@@ -698,10 +725,20 @@ impl<L: RobotLink, D: DepthSource> HardwareCell<L, D> {
             let p1 = target_b.translation.vector;
             let low = p0.z.min(p1.z) - max_dip_m;
             let seg = p1 - p0;
+            let r0 = model.fk_tool(&q0).rotation;
             for k in 0..=64 {
                 let f = k as f64 / 64.0;
                 let q: crate::Joints = std::array::from_fn(|i| q0[i] + f * (sol.q[i] - q0[i]));
-                let p = model.fk_tool(&q).translation.vector;
+                let pose = model.fk_tool(&q);
+                let p = pose.translation.vector;
+                // the tool keeps to the interpolated orientation (a held part
+                // is not tilted or swung)
+                let r = r0
+                    .try_slerp(&target_b.rotation, f, 1e-9)
+                    .unwrap_or(target_b.rotation);
+                if pose.rotation.angle_to(&r) > JOINT_FALLBACK_MAX_TURN_RAD {
+                    return None;
+                }
                 // distance from the straight segment
                 let u = if seg.norm() > 1e-9 {
                     ((p - p0).dot(&seg) / seg.norm_squared()).clamp(0.0, 1.0)
@@ -781,11 +818,9 @@ impl<L: RobotLink, D: DepthSource> Cell for HardwareCell<L, D> {
         self.lost = false;
         let mut path = 0.0;
         let mut last = None;
-        let mut turned = false;
         for w in waypoints {
             let target_b = self.base_from_world * w.pose;
-            let planned = self.run_segment(&target_b, w.speed_mps, turned, &mut path)?;
-            turned = planned != target_b;
+            let planned = self.run_segment(&target_b, w.speed_mps, &mut path)?;
             last = Some(planned);
             if self.lost {
                 break;
