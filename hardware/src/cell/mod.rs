@@ -6,7 +6,10 @@
 //! planning limits and the segment's speed, sampled at the FRI command
 //! period and streamed one sample per cycle by the adapter's controller;
 //! every sample passes the safety envelope inside the FRI client before it
-//! reaches the socket. Suction is the BOOLEAN valve output of the FRI
+//! reaches the socket. Where the straight line leaves the joint limits the
+//! cell tries the half-turned twin of the target (the round cup), an arc
+//! around the base, and a bounded joint-space line, in that order
+//! ([`HardwareCellOptions`]). Suction is the BOOLEAN valve output of the FRI
 //! session, the vacuum the analog pressure input.
 //!
 //! Lifecycle: nothing moves unless the adapter is Active (armed by
