@@ -7,6 +7,17 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$(pwd)
 
+# The SR300 tests read pyrealsense2 software-device recordings; the wheel
+# needs the system's libusb-1.0 (Debian: libusb-1.0-0). Installed when we can
+# (root with apt), otherwise those tests skip with the reason.
+if ! ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then
+  if [ "$(id -u)" = "0" ] && command -v apt-get >/dev/null; then
+    (apt-get install -y -q libusb-1.0-0 >/dev/null 2>&1 || \
+      (apt-get update -q >/dev/null 2>&1 && apt-get install -y -q libusb-1.0-0 >/dev/null 2>&1)) || \
+      echo "note: could not install libusb-1.0-0; the SR300 recording tests will skip"
+  fi
+fi
+
 # A project-local virtual environment: nothing outside the checkout changes.
 if [ ! -x .venv/bin/python ]; then
   python3 -m venv .venv
@@ -24,7 +35,7 @@ if grep -qE "^test result: FAILED|^error(\[|:)" "$root/target/cargo-test.log"; t
 fi
 
 echo "== build the Python package in place (dev profile, shares cargo's artifacts)"
-maturin develop -q --extras test,train
+maturin develop -q --extras test,train,hardware
 
 echo "== pytest"
 markers="not slow"
