@@ -14,6 +14,7 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use tightpack_env::config::CellConfig;
 use tightpack_env::metrics::{EpisodeMetrics, MetricsParams, PlacedObject};
+use tightpack_env::record::replay::ReplayInit;
 use tightpack_env::record::{Recorder, RecordingMeta};
 use tightpack_env::scenario::{build_scenario, ScenarioConfig};
 use tightpack_env::{TpError, TpResult};
@@ -46,9 +47,11 @@ pub struct EvalConfig {
     /// Real-robot time model.
     pub robot_time: RobotTimeParams,
     /// Write one MCAP recording per episode into this folder
-    /// (`episode_<seed>.mcap`), or none.
+    /// (`episode_<seed>.mcap`, with the `/replay/log` that
+    /// `tightpack replay FILE --verify` re-simulates), or none.
     pub record_dir: Option<std::path::PathBuf>,
-    /// Ticks between recorded world states (default 24: 10 Hz at 1/240 s).
+    /// Ticks between recorded world states and replay state hashes
+    /// (default 24: 10 Hz at 1/240 s).
     pub record_every_ticks: u64,
 }
 
@@ -147,16 +150,22 @@ pub fn run_episode(cfg: &EvalConfig, seed: u64) -> TpResult<EpisodeResult> {
     let mut sim = SimCell::new(sc.world, opts)?;
     if let Some(dir) = &cfg.record_dir {
         std::fs::create_dir_all(dir)?;
-        let scenario_toml = toml::to_string(&cfg.scenario).ok();
-        let meta = RecordingMeta::sim(
+        let scenario_toml = toml::to_string(&cfg.scenario)
+            .map_err(|e| TpError::Io(format!("scenario as TOML: {e}")))?;
+        let mut meta = RecordingMeta::sim(
             &cfg.cell,
-            scenario_toml,
+            Some(scenario_toml),
             &cfg.scenario.object,
             seed,
             &format!("scripted-{}", cfg.pipeline.name()),
         );
+        meta.extra
+            .insert("pipeline".into(), cfg.pipeline.name().into());
+        meta.extra.insert("noise".into(), cfg.noise.name().into());
         let rec = Recorder::create(dir.join(format!("episode_{seed:06}.mcap")), &meta)?;
-        sim.attach_recorder(rec, cfg.record_every_ticks);
+        // The world is as build_scenario returned it: `replay --verify`
+        // rebuilds it from the attachments and this seed.
+        sim.attach_replay_recorder(rec, cfg.record_every_ticks, ReplayInit::Scenario { seed })?;
     }
     let mut cell = TimedCell::new(sim, cfg.robot_time);
     let params = PipelineParams::paper(&task, cfg.noise);
@@ -164,7 +173,7 @@ pub fn run_episode(cfg: &EvalConfig, seed: u64) -> TpResult<EpisodeResult> {
     let max_steps = cfg.max_steps.unwrap_or(6 * task.count.max(1));
     let log = run_policy(&mut policy, &mut cell, &task, seed, max_steps);
     // final observation without the arm in view
-    cell.inner_mut().world_mut().suction_off();
+    cell.inner_mut().release_suction();
     let home = task.home;
     let _ = cell.move_through(&[Waypoint::new(home, 0.25)]);
     let _ = cell.hold(0.5);

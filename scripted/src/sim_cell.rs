@@ -4,6 +4,20 @@
 //!
 //! Only this module touches the simulator; the policies above it see what a
 //! real cell would give them.
+//!
+//! # Recording and replay
+//! [`SimCell::attach_replay_recorder`] records the episode so that
+//! `tightpack replay FILE --verify` can re-simulate it: every command the
+//! cell applies to the world (tool speed limits and targets, with the
+//! execution noise already applied, suction on/off with its result) goes
+//! through a [`ReplayLogger`] onto `/replay/log`, with the world's
+//! `state_hash()` every `every_ticks` ticks. Between two commands the world
+//! only steps, so the log plus the recorded cell config, scenario and seed
+//! determine the world's trajectory. Captures read the world but never
+//! change it (the sensor and mask noise streams are the cell's own, not the
+//! world's), so they need no log entry; the depth frames themselves are
+//! recorded on the camera channels. Without a recorder none of this runs
+//! (one `Option` check per command and tick).
 
 use crate::cell::{
     validate_waypoints, CameraId, CameraIntrinsics, Capture, Cell, CellError, MotionOutcome,
@@ -14,6 +28,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tightpack_env::camera::{DepthCamera, RenderOptions};
 use tightpack_env::geom::{Pose, SceneBox, MASK_BIN, MASK_NONE, MASK_TOOL};
+use tightpack_env::record::replay::{ReplayEntry, ReplayInit, ReplayLogger};
 use tightpack_env::record::world_log::log_world_state;
 use tightpack_env::record::{PinholeIntrinsics, Recorder};
 use tightpack_env::world::{SimEvent, SimWorld};
@@ -77,12 +92,22 @@ pub struct SimCell {
 }
 
 /// An attached episode recorder: world state every `every_ticks` ticks and
-/// every captured depth frame.
+/// every captured depth frame; with `replay`, the world-command log.
 struct Recording {
     rec: Recorder,
     every_ticks: u64,
     last_tick: u64,
     error: Option<TpError>,
+    replay: Option<ReplayLogger>,
+}
+
+impl Recording {
+    /// Keeps the first error; a failed replay log stops (the file can no
+    /// longer be verified, and the error is reported by `take_recorder`).
+    fn fail(&mut self, e: TpError) {
+        self.replay = None;
+        self.error.get_or_insert(e);
+    }
 }
 
 impl SimCell {
@@ -133,15 +158,120 @@ impl SimCell {
             every_ticks: every_ticks.max(1),
             last_tick: 0,
             error: None,
+            replay: None,
         });
         self.record_state(true);
     }
 
+    /// Like [`SimCell::attach_recorder`], and also log every world command
+    /// and the world's state hash every `every_ticks` ticks on
+    /// `/replay/log`, so that `record::replay::verify` can re-simulate the
+    /// episode. The world must still be in the state `init` describes (for
+    /// [`ReplayInit::Scenario`]: as `build_scenario` returned it, and the
+    /// recording must carry the input cell and scenario TOML). Errors only if
+    /// the first records cannot be written.
+    ///
+    /// While it is attached, change the world only through the cell (not
+    /// [`SimCell::world_mut`]), or verification will report a divergence.
+    pub fn attach_replay_recorder(
+        &mut self,
+        mut rec: Recorder,
+        every_ticks: u64,
+        init: ReplayInit,
+    ) -> TpResult<()> {
+        let every_ticks = every_ticks.max(1);
+        let replay = ReplayLogger::start(&self.world, &mut rec, init, every_ticks)?;
+        self.recording = Some(Recording {
+            rec,
+            every_ticks,
+            last_tick: 0,
+            error: None,
+            replay: Some(replay),
+        });
+        self.record_state(true);
+        Ok(())
+    }
+
     /// Detach the recorder, returning it with the first error recording hit
-    /// (recording never interrupts the episode).
+    /// (recording never interrupts the episode). A replay log gets its final
+    /// state hash.
     pub fn take_recorder(&mut self) -> Option<(Recorder, Option<TpError>)> {
         self.record_state(true);
-        self.recording.take().map(|r| (r.rec, r.error))
+        let mut r = self.recording.take()?;
+        if let Some(lg) = r.replay.take() {
+            if let Err(e) = lg.finish(&self.world, &mut r.rec) {
+                r.fail(e);
+            }
+        }
+        Some((r.rec, r.error))
+    }
+
+    /// Whether a recorder with a replay log is attached and healthy.
+    pub fn replay_logging(&self) -> bool {
+        self.recording.as_ref().is_some_and(|r| r.replay.is_some())
+    }
+
+    /// Switch the vacuum off without stepping (e.g. before a final
+    /// observation), logged like every other world command.
+    pub fn release_suction(&mut self) {
+        self.replay_before();
+        self.world.suction_off();
+        self.replay_logged(ReplayEntry::SuctionOff);
+    }
+
+    /// Logs a due state hash before a world command (replay log only).
+    fn replay_before(&mut self) {
+        let Some(r) = self.recording.as_mut() else {
+            return;
+        };
+        if let Some(lg) = r.replay.as_mut() {
+            if let Err(e) = lg.before_command(&self.world, &mut r.rec) {
+                r.fail(e);
+            }
+        }
+    }
+
+    /// Logs a world command the world accepted (replay log only).
+    fn replay_logged(&mut self, entry: ReplayEntry) {
+        let Some(r) = self.recording.as_mut() else {
+            return;
+        };
+        if let Some(lg) = r.replay.as_mut() {
+            if let Err(e) = lg.logged(&self.world, &mut r.rec, entry) {
+                r.fail(e);
+            }
+        }
+    }
+
+    fn set_speed_limit(&mut self, v: f64) -> TpResult<()> {
+        self.replay_before();
+        self.world.set_tool_speed_limit(v)?;
+        self.replay_logged(ReplayEntry::ToolSpeedLimit { speed_mps: v });
+        Ok(())
+    }
+
+    fn set_target(&mut self, pose: Pose) -> TpResult<()> {
+        self.replay_before();
+        self.world.set_tool_target(pose)?;
+        if self.recording.is_some() {
+            // An accepted target is finite, so the entry builds.
+            match ReplayEntry::tool_target(&pose) {
+                Ok(e) => self.replay_logged(e),
+                Err(e) => {
+                    if let Some(r) = self.recording.as_mut() {
+                        r.fail(e)
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn suction_on_logged(&mut self) -> bool {
+        self.replay_before();
+        let attached = self.world.suction_on();
+        self.replay_logged(ReplayEntry::SuctionOn { attached });
+        attached
     }
 
     fn record_state(&mut self, force: bool) {
@@ -161,7 +291,14 @@ impl SimCell {
     fn step_world(&mut self, n: u64) {
         for _ in 0..n {
             self.world.step();
-            self.record_state(false);
+            if let Some(r) = self.recording.as_mut() {
+                if let Some(lg) = r.replay.as_mut() {
+                    if let Err(e) = lg.after_step(&self.world, &mut r.rec) {
+                        r.fail(e);
+                    }
+                }
+                self.record_state(false);
+            }
         }
     }
 
@@ -248,11 +385,9 @@ impl Cell for SimCell {
             let dist = (target.translation.vector - from.translation.vector).norm();
             let dyaw = from.rotation.angle_to(&target.rotation);
             let v = w.speed_mps.min(max_speed);
-            self.world
-                .set_tool_speed_limit(v)
+            self.set_speed_limit(v)
                 .map_err(|e| CellError::InvalidCommand(e.to_string()))?;
-            self.world
-                .set_tool_target(target)
+            self.set_target(target)
                 .map_err(|e| CellError::InvalidCommand(e.to_string()))?;
             let nominal_s = dist / v + dyaw / max_yaw + 2.0 * v / accel + 0.1;
             let budget = ((nominal_s * self.opts.timeout_factor + 0.5) / dt).ceil() as u64;
@@ -286,13 +421,13 @@ impl Cell for SimCell {
             return Err(CellError::Stopped);
         }
         if on {
-            let ok = self.world.suction_on();
+            let ok = self.suction_on_logged();
             // let the cup spring pull the face onto the cup
             self.step_world(12);
             let _ = self.drain_lost();
             Ok(ok && self.world.vacuum_ok())
         } else {
-            self.world.suction_off();
+            self.release_suction();
             self.step_world(2);
             let _ = self.drain_lost();
             Ok(false)
@@ -384,7 +519,7 @@ impl Cell for SimCell {
 
     fn stop(&mut self) {
         let p = self.world.tool_pose();
-        let _ = self.world.set_tool_target(p);
+        let _ = self.set_target(p);
         self.stopped = true;
     }
 

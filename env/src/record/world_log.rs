@@ -69,6 +69,47 @@ impl ReplayLogger {
         Ok(())
     }
 
+    /// Low-level API for callers that apply commands themselves (e.g. a
+    /// cell that must not let a failed log write change the episode): call
+    /// `before_command` right before applying a command to the world, then,
+    /// if the world accepted it, [`ReplayLogger::logged`] with its entry.
+    /// Logs a state hash if one is due.
+    pub fn before_command(&mut self, world: &SimWorld, rec: &mut Recorder) -> TpResult<()> {
+        self.maybe_hash(world, rec)
+    }
+
+    /// Logs `entry` as applied to `world` at its current tick (see
+    /// [`ReplayLogger::before_command`]). Snapshot and restore entries must
+    /// go through [`ReplayLogger::snapshot`] / [`ReplayLogger::restore`].
+    pub fn logged(
+        &mut self,
+        world: &SimWorld,
+        rec: &mut Recorder,
+        entry: ReplayEntry,
+    ) -> TpResult<()> {
+        if matches!(
+            entry,
+            ReplayEntry::Begin { .. } | ReplayEntry::Snapshot { .. } | ReplayEntry::Restore { .. }
+        ) {
+            return Err(TpError::Command(format!(
+                "{entry:?} cannot be logged through ReplayLogger::logged"
+            )));
+        }
+        self.log(world, rec, entry)
+    }
+
+    /// Call after stepping the world directly: logs a state hash if one is
+    /// due (hashes then fall on every `hash_every_ticks`-th tick when the
+    /// world is stepped one tick at a time).
+    pub fn after_step(&mut self, world: &SimWorld, rec: &mut Recorder) -> TpResult<()> {
+        self.maybe_hash(world, rec)
+    }
+
+    /// Ticks between logged state hashes.
+    pub fn hash_every_ticks(&self) -> u64 {
+        self.hash_every_ticks
+    }
+
     /// Logs the world's state hash now.
     pub fn checkpoint(&mut self, world: &SimWorld, rec: &mut Recorder) -> TpResult<()> {
         self.last_hash_tick = world.ticks();
@@ -339,6 +380,8 @@ pub struct VerifyReport {
     pub hashes_checked: u64,
     /// Tick of the last record processed.
     pub final_tick: u64,
+    /// Tick of the last state hash that matched (`None` before the first).
+    pub last_match_tick: Option<u64>,
     /// The file is finished and undamaged.
     pub complete: bool,
     /// The first difference, if any.
@@ -370,7 +413,15 @@ impl fmt::Display for VerifyReport {
             writeln!(f, "  the file is not finished or is damaged")?;
         }
         if let Some(m) = &self.mismatch {
-            writeln!(f, "  record {} (tick {}): {}", m.record, m.tick, m.what)?;
+            writeln!(
+                f,
+                "  first divergence at tick {} (record {}): {}",
+                m.tick, m.record, m.what
+            )?;
+            match self.last_match_tick {
+                Some(t) => writeln!(f, "  the state last matched the recording at tick {t}")?,
+                None => writeln!(f, "  no recorded state matched")?,
+            }
         }
         Ok(())
     }
@@ -395,6 +446,7 @@ pub fn verify(path: impl AsRef<Path>) -> TpResult<VerifyReport> {
         commands: 0,
         hashes_checked: 0,
         final_tick: 0,
+        last_match_tick: None,
         complete: c.finished && !c.truncated,
         mismatch: None,
     };
@@ -476,6 +528,7 @@ pub fn verify(path: impl AsRef<Path>) -> TpResult<VerifyReport> {
                     break;
                 }
                 report.hashes_checked += 1;
+                report.last_match_tick = Some(r.tick);
             }
             Err(what) => {
                 report.mismatch = Some(fail(what));
