@@ -11,6 +11,7 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 use tightpack_env::TpError;
 use tightpack_scripted::gym::batch::{BatchOut, GymBatch, OwnedBuffers};
+use tightpack_scripted::gym::record::RolloutConfig;
 use tightpack_scripted::gym::{registry, Dtype, EnvSpec, FieldBuf};
 
 mod errors;
@@ -115,7 +116,9 @@ fn spec_dict<'py>(py: Python<'py>, spec: &EnvSpec) -> PyResult<Bound<'py, PyDict
 /// `num_envs` environments of one id, stepped in parallel into numpy arrays.
 ///
 /// `options_json` is a JSON object of the environment's options (unknown keys
-/// are a `ConfigError` naming them).
+/// are a `ConfigError` naming them). `record_dir` records every episode of
+/// every environment as one MCAP file in that folder
+/// (`tightpack_scripted::gym::record`).
 #[pyclass(module = "tightpack._core")]
 struct Batch {
     batch: GymBatch,
@@ -125,20 +128,26 @@ struct Batch {
 #[pymethods]
 impl Batch {
     #[new]
-    #[pyo3(signature = (env_id, num_envs, num_threads = 0, options_json = "{}"))]
+    #[pyo3(signature = (env_id, num_envs, num_threads = 0, options_json = "{}", record_dir = None))]
     fn new(
         py: Python<'_>,
         env_id: &str,
         num_envs: usize,
         num_threads: usize,
         options_json: &str,
+        record_dir: Option<String>,
     ) -> PyResult<Self> {
         let batch = py
             .detach(|| {
                 let envs = (0..num_envs)
                     .map(|_| registry::make_env(env_id, options_json))
                     .collect::<Result<Vec<_>, _>>()?;
-                GymBatch::new(envs, num_threads)
+                let mut batch = GymBatch::new(envs, num_threads)?;
+                if let Some(dir) = record_dir {
+                    let cfg = RolloutConfig::new(dir, batch.spec(), options_json)?;
+                    batch.record_to(cfg)?;
+                }
+                Ok::<_, TpError>(batch)
             })
             .py()?;
         Ok(Self {
@@ -257,6 +266,14 @@ impl Batch {
         let batch = &mut self.batch;
         py.detach(|| batch.baseline_actions(&mut out)).py()?;
         numpy::PyArray1::from_vec(py, out).reshape(vec![n, a])
+    }
+
+    /// Finish the open rollout recordings (if any) and stop recording;
+    /// returns the paths of the files it finished.
+    fn stop_recording(&mut self, py: Python<'_>) -> PyResult<Vec<String>> {
+        let batch = &mut self.batch;
+        let paths = py.detach(|| batch.stop_recording()).py()?;
+        Ok(paths.iter().map(|p| p.display().to_string()).collect())
     }
 
     /// A shaded RGB image `(h, w, 3)` of environment `index`.
@@ -406,6 +423,16 @@ fn recording_summary(py: Python<'_>, path: &str) -> PyResult<String> {
         .py()
 }
 
+/// Re-simulate a recording from its recorded cell config, scenario, seed
+/// and `/replay/log`, comparing every recorded state hash bit for bit.
+/// Returns `(ok, report)`; a file without a replay log or configuration is a
+/// `NotFoundError`. The GIL is released while it runs.
+#[pyfunction]
+fn verify_recording(py: Python<'_>, path: &str) -> PyResult<(bool, String)> {
+    py.detach(|| tightpack_env::record::replay::verify(path).map(|r| (r.ok(), r.to_string())))
+        .py()
+}
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
@@ -415,6 +442,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(bench_raw, m)?)?;
     m.add_function(wrap_pyfunction!(evaluate_scripted, m)?)?;
     m.add_function(wrap_pyfunction!(recording_summary, m)?)?;
+    m.add_function(wrap_pyfunction!(verify_recording, m)?)?;
     m.add_function(wrap_pyfunction!(_raise_core_error, m)?)?;
     Ok(())
 }

@@ -10,7 +10,8 @@ Subcommands:
 * ``eval`` — run the paper's scripted pipeline (V1-V5) on seeded random
   piles in simulation and report the paper's metrics, optionally recording
   every episode as MCAP.
-* ``replay`` — summarize an MCAP recording.
+* ``replay`` — summarize an MCAP recording (``--summary``) and/or verify it
+  by re-simulation (``--verify``: exit status 1 when the state diverges).
 * ``bench`` — vector-env steps/s per id at several batch sizes, against the
   raw Rust batch (the Python overhead).
 
@@ -178,7 +179,12 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 def _cmd_replay(args: argparse.Namespace) -> int:
     from tightpack import _core
 
-    print(_core.recording_summary(args.file))
+    if args.summary or not args.verify:
+        print(_core.recording_summary(args.file))
+    if args.verify:
+        ok, report = _core.verify_recording(args.file)
+        print(report, end="" if report.endswith("\n") else "\n")
+        return 0 if ok else 1
     return 0
 
 
@@ -236,9 +242,15 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--quiet", action="store_true")
     ev.set_defaults(func=_cmd_eval)
 
-    rp = sub.add_parser("replay", help="summarize an MCAP recording")
+    rp = sub.add_parser("replay", help="summarize an MCAP recording or verify it by re-simulation")
     rp.add_argument("file")
-    rp.add_argument("--summary", action="store_true", default=True, help="print what is in the file (default)")
+    rp.add_argument("--summary", action="store_true", help="print what is in the file (the default without --verify)")
+    rp.add_argument(
+        "--verify",
+        action="store_true",
+        help="re-simulate from the recorded config, seed and commands and compare the state bit for bit "
+        "(exit status 1 naming the first diverging tick when it differs)",
+    )
     rp.set_defaults(func=_cmd_replay)
 
     b = sub.add_parser("bench", help="vector-env steps/s and the Python overhead")

@@ -258,10 +258,102 @@ class Episode:
     done: np.ndarray
     #: (T,) int64 step indices from the action messages.
     step: np.ndarray
+    #: Rollout recordings (``record_dir`` of the gym envs): per observation
+    #: field, (T, *shape) arrays of the observation each action answered,
+    #: exactly as the env returned them (dtype of the field). Empty for
+    #: scripted-pipeline recordings (those use ``depth`` / ``mask``).
+    observation: Dict[str, np.ndarray] = field(default_factory=dict)
+    #: Rollout recordings: the observation after the last recorded step
+    #: (the terminal one when the episode ended), or None.
+    final_observation: Optional[Dict[str, np.ndarray]] = None
+    #: Rollout recordings: (T,) float64 per reward term (``info["reward/<term>"]``).
+    reward_terms: Dict[str, np.ndarray] = field(default_factory=dict)
+    #: Rollout recordings: (T,) bool terminated / truncated as recorded.
+    terminated: Optional[np.ndarray] = None
+    truncated: Optional[np.ndarray] = None
+
+
+#: ``recording_kind`` metadata of rollout recordings (gym envs with ``record_dir``).
+ROLLOUT_KIND = "rollout"
+
+
+def raw_image_array(msg: Any) -> np.ndarray:
+    """A decoded ``foxglove.RawImage`` (``mono8``, ``mono16``, ``16UC1``, ``32FC1``) as an (H, W) array of its dtype."""
+    kinds = {"mono8": ("u1", 1), "mono16": ("<u2", 2), "16UC1": ("<u2", 2), "32FC1": ("<f4", 4)}
+    if msg.encoding not in kinds:
+        raise ValueError(f"unsupported image encoding: {msg.encoding}")
+    dt, bpp = kinds[msg.encoding]
+    return _rows(msg, dt, bpp)
+
+
+def _load_rollout(rec: Recording) -> Episode:
+    meta = rec.meta
+    spec = json.loads(meta["obs_spec"])
+    images = {f["name"]: rec.topic(f"/observation/{f['name']}") for f in spec if f["is_image"]}
+    obs: Dict[int, Dict[str, np.ndarray]] = {}
+    for j, m in enumerate(rec.topic("/observation")):
+        o: Dict[str, np.ndarray] = {}
+        for f in spec:
+            name, dt, shape = f["name"], np.dtype(f["dtype"]), tuple(f["shape"])
+            if f["is_image"]:
+                if j >= len(images[name]):
+                    break  # a crashed file: the images of the last observation are missing
+                o[name] = raw_image_array(images[name][j].value).astype(dt, copy=False).reshape(shape)
+            else:
+                # float32 values are stored as their exact float64 widening
+                o[name] = np.asarray(m.value["fields"][name], dtype=np.float64).astype(dt).reshape(shape)
+        if len(o) == len(spec):
+            obs[int(m.value["step"])] = o
+    rewards = {int(m.value["step"]): m.value for m in rec.topic("/reward")}
+    steps = [int(a.value["step"]) for a in rec.topic("/action")]
+    acts = {int(a.value["step"]): a.value for a in rec.topic("/action")}
+    steps = [k for k in steps if k in obs]
+    names = [f["name"] for f in spec]
+    term_names = sorted({t for r in rewards.values() for t in r["terms"]})
+    act = [np.asarray(acts[k]["vector"], dtype=np.float64) for k in steps]
+    rew = [float(rewards[k]["reward"]) if k in rewards else 0.0 for k in steps]
+    term = [bool(rewards[k]["terminated"]) if k in rewards else False for k in steps]
+    trunc = [bool(rewards[k]["truncated"]) if k in rewards else False for k in steps]
+    done = [a or b for a, b in zip(term, trunc)]
+    if done:
+        done[-1] = True
+    n_act = len(json.loads(meta.get("action_names", "[]")))
+    observation = {
+        n: (
+            np.stack([obs[k][n] for k in steps])
+            if steps
+            else np.zeros((0, *f["shape"]), dtype=np.dtype(f["dtype"]))
+        )
+        for n, f in zip(names, spec)
+    }
+    last = steps[-1] + 1 if steps else 0
+    return Episode(
+        path=rec.path,
+        depth={},
+        mask={},
+        action=np.stack(act) if act else np.zeros((0, n_act)),
+        reward=np.asarray(rew, dtype=np.float64),
+        done=np.asarray(done, dtype=bool),
+        step=np.asarray(steps, dtype=np.int64),
+        observation=observation,
+        final_observation=obs.get(last),
+        reward_terms={
+            t: np.asarray([float(rewards[k]["terms"].get(t, 0.0)) if k in rewards else 0.0 for k in steps])
+            for t in term_names
+        },
+        terminated=np.asarray(term, dtype=bool),
+        truncated=np.asarray(trunc, dtype=bool),
+    )
 
 
 def load_episode(path: PathLike, cameras: Optional[Sequence[str]] = None) -> Episode:
     """Aligns one recording's actions with the latest depth frame of each camera.
+
+    Rollout recordings (gym envs with ``record_dir``, metadata
+    ``recording_kind = rollout``) are aligned by step instead: step ``k``
+    pairs observation ``k`` (the one action ``k`` answered) with action,
+    reward, terms and done flags of step ``k``, all exactly as the env
+    returned them; ``cameras`` is ignored for them.
 
     Step ``k`` pairs the ``/action`` message of step ``k`` with, per camera,
     the last ``/camera/{name}/depth`` (and mask) frame whose log time is at or
@@ -270,6 +362,8 @@ def load_episode(path: PathLike, cameras: Optional[Sequence[str]] = None) -> Epi
     """
     rec = read_recording(path)
     meta = rec.metadata.get(METADATA_NAME, {})
+    if meta.get("recording_kind") == ROLLOUT_KIND:
+        return _load_rollout(rec)
     unit = float(meta["depth_unit_m"]) if "depth_unit_m" in meta else None
     if cameras is None:
         cameras = sorted(
@@ -335,7 +429,10 @@ class McapEpisodes:
     """Behaviour-cloning batches ``(observation, action, reward, done)`` from recordings.
 
     ``observation`` is a dict ``{"depth_<camera>": (B, H, W) float32 metres,
-    "mask_<camera>": (B, H, W) uint16}``; ``action`` (B, A) float64, ``reward``
+    "mask_<camera>": (B, H, W) uint16}`` for scripted-pipeline recordings,
+    and the env's own observation dict ``{field: (B, *shape) array of the
+    field's dtype}`` for rollout recordings (``record_dir`` of the gym envs;
+    all paths must then be rollouts of one env id and options); ``action`` (B, A) float64, ``reward``
     (B,) float64, ``done`` (B,) bool. Steps are taken in file and step order,
     or shuffled with a seeded generator (``shuffle=True``); the last batch
     may be smaller unless ``drop_last``.
@@ -379,6 +476,15 @@ class McapEpisodes:
         if not eps:
             raise ValueError("the recordings hold no aligned steps")
         obs: Dict[str, np.ndarray] = {}
+        rollouts = {bool(e.observation) for e in eps}
+        if len(rollouts) > 1:
+            raise ValueError("rollout and scripted-pipeline recordings cannot be mixed in one McapEpisodes")
+        if rollouts == {True}:
+            for name in eps[0].observation:
+                shapes = {(e.observation[name].shape[1:], e.observation[name].dtype) for e in eps if name in e.observation}
+                if len(shapes) != 1 or any(name not in e.observation for e in eps):
+                    raise ValueError(f"observation field `{name}` differs between recordings: {sorted(map(str, shapes))}")
+                obs[name] = np.concatenate([e.observation[name] for e in eps])
         for cam in eps[0].depth:
             shapes = {e.depth[cam].shape[1:] for e in eps}
             if len(shapes) != 1:

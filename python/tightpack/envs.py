@@ -13,6 +13,12 @@ TOML), ``scenario`` (dict of scenario fields), ``image_size`` (64),
 ``image_dtype`` (``"uint8"`` or ``"float32"``), ``max_episode_steps``,
 ``control_hz`` (10), ``camera_noise`` (True), ``success_tolerance_m`` (0.01).
 
+Recording: ``record_dir=DIR`` (handled here, not by the core's options)
+writes every episode of every environment as one MCAP file into ``DIR``
+(observations, actions, rewards and their terms, done flags; read back
+with :class:`tightpack.datasets.McapEpisodes`). A file is finished when its
+episode ends, at the next reset, or at ``close()``.
+
 Seeding: ``reset(seed=s)`` starts environment ``i`` of a vector env at seed
 ``s + i`` (the single env at ``s``); ``reset()`` moves on to the next episode
 of each environment's own seed stream, as do automatic resets. Rollouts are
@@ -109,7 +115,10 @@ class BatchCore:
             from tightpack.errors import ConfigError
 
             raise ConfigError(f"num_envs must be >= 1, got {num_envs}")
-        self.batch = _core.Batch(env_id, int(num_envs), int(num_threads), _dumps(options))
+        options = dict(options)
+        record_dir = options.pop("record_dir", None)
+        self.record_dir: str | None = None if record_dir is None else str(record_dir)
+        self.batch = _core.Batch(env_id, int(num_envs), int(num_threads), _dumps(options), self.record_dir)
         self.spec: dict[str, Any] = self.batch.spec
         self.num_envs = int(num_envs)
         self.names = [f["name"] for f in self.spec["obs"]]
@@ -162,6 +171,12 @@ class BatchCore:
         row = (self.final_info if final else self.info)[i]
         return {k: float(v) for k, v in zip(self.info_keys, row)}
 
+    def close(self) -> list[str]:
+        """Finish the open episode recordings (``record_dir``); returns their paths."""
+        if self.record_dir is None:
+            return []
+        return list(self.batch.stop_recording())
+
 
 class TightpackEnv(gym.Env):
     """One tightpack environment (see the module doc for options and seeding)."""
@@ -213,6 +228,10 @@ class TightpackEnv(gym.Env):
         if self.render_mode != "rgb_array":
             return None
         return self._core.batch.render(0)
+
+    def close(self) -> None:
+        self._core.close()
+        super().close()
 
 
 class TightpackVectorEnv(VectorEnv):
@@ -307,3 +326,6 @@ class TightpackVectorEnv(VectorEnv):
         if self.render_mode != "rgb_array":
             return None
         return tuple(self._core.batch.render(i) for i in range(self.num_envs))
+
+    def close_extras(self, **kwargs: Any) -> None:
+        self._core.close()

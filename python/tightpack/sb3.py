@@ -79,7 +79,7 @@ class TightpackSB3VecEnv(VecEnv):
         return c.obs_copy(), c.reward.copy(), dones.copy(), infos
 
     def close(self) -> None:
-        pass
+        self._core.close()  # finishes rollout recordings (record_dir)
 
     def get_images(self) -> Sequence[np.ndarray | None]:
         if self.render_mode != "rgb_array":

@@ -867,6 +867,59 @@ impl Recorder {
         self.write_proto(TF_TOPIC, ns, &tf)
     }
 
+    /// Logs an arbitrary image as a `foxglove.RawImage` on `topic` at `t_s`
+    /// (e.g. a gym observation field): `data` holds `height` rows of `width`
+    /// pixels of `encoding` (`mono8`, `mono16`, `16UC1`, `32FC1`, `rgb8`),
+    /// tightly packed, little endian. A size mismatch or an unknown
+    /// encoding is a [`TpError::Command`].
+    pub fn log_raw_image(
+        &mut self,
+        topic: &str,
+        t_s: f64,
+        frame_id: &str,
+        width: u32,
+        height: u32,
+        encoding: &str,
+        data: Vec<u8>,
+    ) -> TpResult<()> {
+        if !topic.starts_with('/') || topic.len() < 2 {
+            return Err(TpError::Command(format!(
+                "topic `{topic}` must start with `/`"
+            )));
+        }
+        let bpp: u32 = match encoding {
+            "mono8" => 1,
+            "mono16" | "16UC1" => 2,
+            "rgb8" => 3,
+            "32FC1" => 4,
+            other => {
+                return Err(TpError::Command(format!(
+                    "image encoding `{other}` (allowed: mono8, mono16, 16UC1, rgb8, 32FC1)"
+                )))
+            }
+        };
+        let step = width.checked_mul(bpp);
+        let want = step.and_then(|s| (s as usize).checked_mul(height as usize));
+        if width == 0 || height == 0 || want != Some(data.len()) {
+            return Err(TpError::Command(format!(
+                "{encoding} image {width}x{height} needs {} bytes, got {}",
+                want.map_or("too many".to_string(), |n| n.to_string()),
+                data.len()
+            )));
+        }
+        let ns = log_time_ns(t_s)?;
+        let img = fg::RawImage {
+            timestamp: Some(timestamp(ns)),
+            frame_id: frame_id.to_string(),
+            width,
+            height,
+            encoding: encoding.to_string(),
+            step: step.unwrap_or(0),
+            data: data.into(),
+        };
+        self.write_proto(topic, ns, &img)
+    }
+
     /// Logs a world-frame point cloud of camera `camera` at `t_s`. Points
     /// are stored as f32 (`x`, `y`, `z` at byte 0, 4, 8) with the instance id
     /// as u16 at byte 12, stride 16 bytes. Non-finite points are a

@@ -13,6 +13,7 @@
 //! (to the next seed of its own stream, [`episode_seed`]) and the returned
 //! observation row is the new episode's first.
 
+use super::record::{EpisodeRecorder, RolloutConfig};
 use super::{episode_seed, Dtype, EnvSpec, FieldBuf, GymEnv};
 use rayon::prelude::*;
 use tightpack_env::{TpError, TpResult};
@@ -47,10 +48,63 @@ pub struct GymBatch {
     steps: Vec<u32>,
     needs_reset: Vec<bool>,
     ever_reset: bool,
+    recording: Option<BatchRecording>,
+}
+
+/// Rollout recording of a batch ([`GymBatch::record_to`]): the shared
+/// configuration and each env's open episode file.
+struct BatchRecording {
+    cfg: RolloutConfig,
+    envs: Vec<Option<EpisodeRecorder>>,
+}
+
+/// One env's recording slot, handed to the per-env job.
+type RecSlot<'a> = Option<(&'a RolloutConfig, &'a mut Option<EpisodeRecorder>)>;
+
+/// Splits the batch recording into per-env slots (`None`s when off).
+fn rec_slots(rec: &mut Option<BatchRecording>, n: usize) -> Vec<RecSlot<'_>> {
+    match rec {
+        Some(r) => {
+            let cfg = &r.cfg;
+            r.envs.iter_mut().map(|e| Some((cfg, e))).collect()
+        }
+        None => (0..n).map(|_| None).collect(),
+    }
+}
+
+fn rec_err(index: usize, e: TpError) -> TpError {
+    TpError::Io(format!(
+        "env {index}: rollout recording failed (the env stepped normally; recording of this episode stopped): {e}"
+    ))
+}
+
+/// Closes env `index`'s open episode file (if any) and opens the next one
+/// with the env's first observation and info.
+fn rec_restart(
+    slot: &mut RecSlot<'_>,
+    index: usize,
+    episode: u64,
+    seed: u64,
+    obs: &[FieldBuf<'_>],
+    info: &[f64],
+) -> TpResult<()> {
+    let Some((cfg, open)) = slot else {
+        return Ok(());
+    };
+    let finished = open.take().map(EpisodeRecorder::finish);
+    **open = Some(
+        EpisodeRecorder::start(cfg, index, episode, seed, obs, info)
+            .map_err(|e| rec_err(index, e))?,
+    );
+    match finished {
+        Some(Err(e)) => Err(rec_err(index, e)),
+        _ => Ok(()),
+    }
 }
 
 struct ResetJob<'a> {
     index: usize,
+    rec: RecSlot<'a>,
     env: &'a mut Box<dyn GymEnv>,
     obs: Vec<FieldBuf<'a>>,
     info: &'a mut [f64],
@@ -61,6 +115,8 @@ struct ResetJob<'a> {
 }
 
 struct Row<'a> {
+    index: usize,
+    rec: RecSlot<'a>,
     env: &'a mut Box<dyn GymEnv>,
     action: &'a [f32],
     obs: Vec<FieldBuf<'a>>,
@@ -178,7 +234,39 @@ impl GymBatch {
             steps: vec![0; n],
             needs_reset: vec![true; n],
             ever_reset: false,
+            recording: None,
         })
+    }
+
+    /// Record every episode of every env from now on, one MCAP file per
+    /// episode (see [`super::record`]); the files of episodes in progress
+    /// start at their next reset. Replaces an earlier recording (its open
+    /// files are finished).
+    pub fn record_to(&mut self, cfg: RolloutConfig) -> TpResult<()> {
+        let old = self.stop_recording();
+        self.recording = Some(BatchRecording {
+            cfg,
+            envs: (0..self.num_envs()).map(|_| None).collect(),
+        });
+        old.map(|_| ())
+    }
+
+    /// Stop recording: finishes the open episode files and returns their
+    /// paths (the first error if one could not be finished).
+    pub fn stop_recording(&mut self) -> TpResult<Vec<std::path::PathBuf>> {
+        let Some(r) = self.recording.take() else {
+            return Ok(Vec::new());
+        };
+        r.envs
+            .into_iter()
+            .flatten()
+            .map(EpisodeRecorder::finish)
+            .collect()
+    }
+
+    /// Whether rollouts are being recorded.
+    pub fn recording(&self) -> bool {
+        self.recording.is_some()
     }
 
     /// The spec shared by all environments.
@@ -215,6 +303,7 @@ impl GymBatch {
         let mut obs_rows = split_rows(obs, &self.spec, n);
         let mut jobs: Vec<ResetJob<'_>> = Vec::with_capacity(n);
         let mut it_info = info.chunks_mut(k.max(1));
+        let mut it_rec = rec_slots(&mut self.recording, n).into_iter();
         for (index, ((((env, obs), base), episode), (steps, needs))) in self
             .envs
             .iter_mut()
@@ -227,6 +316,7 @@ impl GymBatch {
             let info = it_info.next().unwrap_or_default();
             jobs.push(ResetJob {
                 index,
+                rec: it_rec.next().flatten(),
                 env,
                 obs,
                 info,
@@ -247,6 +337,8 @@ impl GymBatch {
                 None => *j.episode = 0,
             }
             let ResetJob {
+                index,
+                mut rec,
                 env,
                 mut obs,
                 info,
@@ -254,14 +346,14 @@ impl GymBatch {
                 episode,
                 steps,
                 needs,
-                ..
             } = j;
-            env.reset(episode_seed(*base, *episode))?;
+            let seed = episode_seed(*base, *episode);
+            env.reset(seed)?;
             *steps = 0;
             *needs = false;
             env.write_obs(&mut obs);
             env.write_info(&mut info[..k]);
-            Ok(())
+            rec_restart(&mut rec, index, *episode, seed, &obs, &info[..k])
         };
         let results: Vec<TpResult<()>> = match &self.pool {
             Some(pool) => pool.install(|| jobs.into_par_iter().map(run).collect()),
@@ -321,6 +413,7 @@ impl GymBatch {
         let mut it_steps = self.steps.iter_mut();
         let mut it_episode = self.episode.iter_mut();
         let mut it_needs = self.needs_reset.iter_mut();
+        let mut it_rec = rec_slots(&mut self.recording, n).into_iter();
         for i in 0..n {
             // Every iterator has exactly n items (checked above).
             let (
@@ -351,6 +444,8 @@ impl GymBatch {
                 unreachable!("buffer lengths checked")
             };
             rows.push(Row {
+                index: i,
+                rec: it_rec.next().flatten(),
                 env,
                 action: &actions[i * a..(i + 1) * a],
                 obs,
@@ -368,6 +463,8 @@ impl GymBatch {
         }
         let run = |r: Row<'_>| -> TpResult<()> {
             let Row {
+                index,
+                mut rec,
                 env,
                 action,
                 mut obs,
@@ -386,12 +483,21 @@ impl GymBatch {
                 // Only reachable with autoreset, after a reset-less end
                 // (an earlier step without autoreset): start the next episode.
                 *episode += 1;
-                env.reset(episode_seed(base_seed, *episode))?;
+                let seed = episode_seed(base_seed, *episode);
+                env.reset(seed)?;
                 *steps = 0;
                 *needs_reset = false;
+                if rec.is_some() {
+                    // The recording starts with the first observation (the
+                    // rows are overwritten below).
+                    env.write_obs(&mut obs);
+                    env.write_info(info);
+                    rec_restart(&mut rec, index, *episode, seed, &obs, info)?;
+                }
             }
             let res = env.step(action)?;
             *steps += 1;
+            let step_index = u64::from(*steps - 1);
             let term = res.terminated;
             let trunc = !term && (res.truncated || *steps >= max_steps);
             *reward = if res.reward.is_finite() {
@@ -401,9 +507,21 @@ impl GymBatch {
             };
             *terminated = term;
             *truncated = trunc;
+            let mut rec_result = Ok(());
             if (term || trunc) && autoreset {
                 env.write_obs(&mut final_obs);
                 env.write_info(final_info);
+                if let Some((cfg, open)) = rec.as_mut() {
+                    if let Some(mut r) = open.take() {
+                        rec_result = r
+                            .log_step(
+                                cfg, step_index, action, *reward, term, trunc, &final_obs,
+                                final_info,
+                            )
+                            .and_then(|()| r.finish().map(|_| ()))
+                            .map_err(|e| rec_err(index, e));
+                    }
+                }
                 *episode += 1;
                 env.reset(episode_seed(base_seed, *episode))?;
                 *steps = 0;
@@ -412,7 +530,25 @@ impl GymBatch {
             }
             env.write_obs(&mut obs);
             env.write_info(info);
-            Ok(())
+            if let Some((cfg, open)) = rec.as_mut() {
+                if (term || trunc) && autoreset {
+                    let seed = episode_seed(base_seed, *episode);
+                    let started = rec_restart(&mut rec, index, *episode, seed, &obs, info);
+                    rec_result = rec_result.and(started);
+                } else if let Some(mut r) = open.take() {
+                    let logged = r
+                        .log_step(cfg, step_index, action, *reward, term, trunc, &obs, info)
+                        .map_err(|e| rec_err(index, e));
+                    if logged.is_ok() && !(term || trunc) {
+                        **open = Some(r);
+                    } else if logged.is_ok() {
+                        rec_result = r.finish().map(|_| ()).map_err(|e| rec_err(index, e));
+                    } else {
+                        rec_result = logged;
+                    }
+                }
+            }
+            rec_result
         };
         let results: Vec<TpResult<()>> = match &self.pool {
             Some(pool) => pool.install(|| rows.into_par_iter().map(run).collect()),

@@ -13,6 +13,7 @@ pub mod batch;
 pub mod common;
 pub mod motion;
 pub mod place;
+pub mod record;
 pub mod registry;
 
 use tightpack_env::{TpError, TpResult};
