@@ -1,6 +1,9 @@
 //! Recording overhead and size per episode (issue 6 benchmark figure).
 //!
-//! `cargo run --release -p tightpack-env --example record_bench [-- STEPS]`
+//! `cargo run --release -p tightpack-env --example record_bench [-- STEPS] [--json FILE]`
+//!
+//! With `--json FILE` the table is also written as JSON (one row per
+//! configuration, plus the load average before and after the run).
 //!
 //! The episode is STEPS policy steps (default 40) of a real simulated cell:
 //! nine soaps dropped into B_init; each step moves the tool with a velocity
@@ -162,10 +165,15 @@ fn episode(
 }
 
 fn main() -> TpResult<()> {
-    let steps: usize = std::env::args()
-        .nth(1)
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(40);
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let steps: usize = args.first().and_then(|s| s.parse().ok()).unwrap_or(40);
+    let json_out = args
+        .iter()
+        .position(|a| a == "--json")
+        .and_then(|i| args.get(i + 1))
+        .map(std::path::PathBuf::from);
+    let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+    let mut rows: Vec<serde_json::Value> = Vec::new();
     let cell = CellConfig::default();
     let dir = std::env::temp_dir().join(format!("tp-record-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
@@ -225,15 +233,28 @@ fn main() -> TpResult<()> {
             let t = best.expect("two runs");
             let n = steps as f64;
             let step_s = (t.sim_s + t.render_s) / n;
+            let flush_name = match flush {
+                FlushPolicy::EveryMessage => "every msg",
+                FlushPolicy::ChunkBytes(_) => "every step",
+            };
+            rows.push(serde_json::json!({
+                "depth": format!("{w}x{h}"),
+                "encoding": enc.image_encoding(),
+                "zstd": compress,
+                "flush": flush_name,
+                "sim_ms_per_step": t.sim_s / n * 1e3,
+                "render_ms_per_step": t.render_s / n * 1e3,
+                "record_ms_per_step": t.record_s / n * 1e3,
+                "overhead_pct": 100.0 * (t.record_s / n) / step_s,
+                "mb_per_episode": t.bytes as f64 / 1e6,
+                "steps_per_episode": steps,
+            }));
             println!(
                 "{:<8} {:<6} {:<5} {:<11} {:>8.2} {:>9.2} {:>10.3} {:>8.1}% {:>10.2}",
                 format!("{w}x{h}"),
                 enc.image_encoding(),
                 compress,
-                match flush {
-                    FlushPolicy::EveryMessage => "every msg".to_string(),
-                    FlushPolicy::ChunkBytes(_) => "every step".to_string(),
-                },
+                flush_name,
                 t.sim_s / n * 1e3,
                 t.render_s / n * 1e3,
                 t.record_s / n * 1e3,
@@ -251,5 +272,19 @@ fn main() -> TpResult<()> {
         );
     }
     std::fs::remove_dir_all(&dir)?;
+    if let Some(p) = json_out {
+        let end = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+        let doc = serde_json::json!({
+            "ticks_per_step": TICKS_PER_STEP,
+            "cameras": 2,
+            "objects": 9,
+            "threads": 1,
+            "load_avg_start": load.trim(),
+            "load_avg_end": end.trim(),
+            "results": rows,
+        });
+        std::fs::write(&p, serde_json::to_string_pretty(&doc).unwrap_or_default())?;
+        println!("wrote {}", p.display());
+    }
     Ok(())
 }

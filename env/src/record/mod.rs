@@ -20,6 +20,12 @@
 //! | `/metrics` | JSON, schema `tightpack.Metrics` | the final episode metrics |
 //! | `/replay/log` | JSON, schema `tightpack.ReplayRecord` | world commands and state hashes ([`replay`]) |
 //!
+//! Rollout recordings of the gym envs (`record_dir=`) use `/action`,
+//! `/reward`, and add `/observation` (JSON), `/observation/{field}`
+//! (`foxglove.RawImage`) and `/info` (JSON); see
+//! `tightpack_scripted::gym::record`. `tightpack eval --record` recordings
+//! carry the `/replay/log` that [`replay::verify`] re-simulates.
+//!
 //! Metadata record `tightpack` (format version, scenario name, seed, source,
 //! policy, crate versions, depth encoding, time base) and attachments
 //! `cell.toml` and `scenario.toml` are written when the file is created, so a
@@ -507,6 +513,23 @@ fn scene_color(kind: BoxKind) -> fg::Color {
     }
 }
 
+/// An image for [`Recorder::log_raw_image`]: `height` rows of `width`
+/// pixels of `encoding` (`mono8`, `mono16`, `16UC1`, `32FC1`, `rgb8`),
+/// tightly packed, little endian.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RawImageData<'a> {
+    /// Frame id of the image.
+    pub frame_id: &'a str,
+    /// Width (px).
+    pub width: u32,
+    /// Height (px).
+    pub height: u32,
+    /// Pixel encoding.
+    pub encoding: &'a str,
+    /// Pixel bytes (`width * height * bytes per pixel`).
+    pub data: Vec<u8>,
+}
+
 /// Writes one episode to one MCAP file. See the [module docs](self) for the
 /// channel layout, time base and crash-safety guarantees.
 pub struct Recorder {
@@ -868,20 +891,21 @@ impl Recorder {
     }
 
     /// Logs an arbitrary image as a `foxglove.RawImage` on `topic` at `t_s`
-    /// (e.g. a gym observation field): `data` holds `height` rows of `width`
-    /// pixels of `encoding` (`mono8`, `mono16`, `16UC1`, `32FC1`, `rgb8`),
-    /// tightly packed, little endian. A size mismatch or an unknown
+    /// (e.g. a gym observation field). A size mismatch or an unknown
     /// encoding is a [`TpError::Command`].
     pub fn log_raw_image(
         &mut self,
         topic: &str,
         t_s: f64,
-        frame_id: &str,
-        width: u32,
-        height: u32,
-        encoding: &str,
-        data: Vec<u8>,
+        image: RawImageData<'_>,
     ) -> TpResult<()> {
+        let RawImageData {
+            frame_id,
+            width,
+            height,
+            encoding,
+            data,
+        } = image;
         if !topic.starts_with('/') || topic.len() < 2 {
             return Err(TpError::Command(format!(
                 "topic `{topic}` must start with `/`"

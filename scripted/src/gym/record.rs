@@ -32,7 +32,7 @@ use std::path::{Path, PathBuf};
 
 use super::common::EnvOptions;
 use super::{EnvSpec, FieldBuf};
-use tightpack_env::record::{ActionRecord, Recorder, RecordingMeta, RewardRecord};
+use tightpack_env::record::{ActionRecord, RawImageData, Recorder, RecordingMeta, RewardRecord};
 use tightpack_env::{TpError, TpResult};
 
 /// Topic of the non-image observation fields (and the step index of the
@@ -228,11 +228,13 @@ impl EpisodeRecorder {
             self.rec.log_raw_image(
                 &observation_image_topic(&f.name),
                 t_s,
-                &f.name,
-                width as u32,
-                height as u32,
-                encoding,
-                data,
+                RawImageData {
+                    frame_id: &f.name,
+                    width: width as u32,
+                    height: height as u32,
+                    encoding,
+                    data,
+                },
             )?;
         }
         Ok(())
