@@ -61,15 +61,15 @@ struct BatchRecording {
 /// One env's recording slot, handed to the per-env job.
 type RecSlot<'a> = Option<(&'a RolloutConfig, &'a mut Option<EpisodeRecorder>)>;
 
-/// Splits the batch recording into per-env slots (`None`s when off).
-fn rec_slots(rec: &mut Option<BatchRecording>, n: usize) -> Vec<RecSlot<'_>> {
-    match rec {
-        Some(r) => {
-            let cfg = &r.cfg;
-            r.envs.iter_mut().map(|e| Some((cfg, e))).collect()
-        }
-        None => (0..n).map(|_| None).collect(),
-    }
+/// The batch recording's per-env slots, in env order (`None` when off: no
+/// allocation, nothing per env).
+fn rec_slots(
+    rec: &mut Option<BatchRecording>,
+) -> Option<impl Iterator<Item = (&RolloutConfig, &mut Option<EpisodeRecorder>)>> {
+    rec.as_mut().map(|r| {
+        let cfg = &r.cfg;
+        r.envs.iter_mut().map(move |e| (cfg, e))
+    })
 }
 
 fn rec_err(index: usize, e: TpError) -> TpError {
@@ -303,7 +303,7 @@ impl GymBatch {
         let mut obs_rows = split_rows(obs, &self.spec, n);
         let mut jobs: Vec<ResetJob<'_>> = Vec::with_capacity(n);
         let mut it_info = info.chunks_mut(k.max(1));
-        let mut it_rec = rec_slots(&mut self.recording, n).into_iter();
+        let mut it_rec = rec_slots(&mut self.recording);
         for (index, ((((env, obs), base), episode), (steps, needs))) in self
             .envs
             .iter_mut()
@@ -316,7 +316,7 @@ impl GymBatch {
             let info = it_info.next().unwrap_or_default();
             jobs.push(ResetJob {
                 index,
-                rec: it_rec.next().flatten(),
+                rec: it_rec.as_mut().and_then(Iterator::next),
                 env,
                 obs,
                 info,
@@ -413,7 +413,7 @@ impl GymBatch {
         let mut it_steps = self.steps.iter_mut();
         let mut it_episode = self.episode.iter_mut();
         let mut it_needs = self.needs_reset.iter_mut();
-        let mut it_rec = rec_slots(&mut self.recording, n).into_iter();
+        let mut it_rec = rec_slots(&mut self.recording);
         for i in 0..n {
             // Every iterator has exactly n items (checked above).
             let (
@@ -445,7 +445,7 @@ impl GymBatch {
             };
             rows.push(Row {
                 index: i,
-                rec: it_rec.next().flatten(),
+                rec: it_rec.as_mut().and_then(Iterator::next),
                 env,
                 action: &actions[i * a..(i + 1) * a],
                 obs,
