@@ -24,15 +24,18 @@
 //!
 //! A file is finished (summary and index) when its episode ends, when the
 //! env is reset before the end, or when the batch is dropped; a crash leaves
-//! it readable up to its last complete message (the recorder flushes each
-//! message).
+//! it readable up to its last complete step (each step's messages go into
+//! one chunk that is handed to the operating system at the end of the step,
+//! which costs a fifth of flushing every message).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use super::common::EnvOptions;
 use super::{EnvSpec, FieldBuf};
-use tightpack_env::record::{ActionRecord, RawImageData, Recorder, RecordingMeta, RewardRecord};
+use tightpack_env::record::{
+    ActionRecord, FlushPolicy, RawImageData, RecordOptions, Recorder, RecordingMeta, RewardRecord,
+};
 use tightpack_env::{TpError, TpResult};
 
 /// Topic of the non-image observation fields (and the step index of the
@@ -168,11 +171,18 @@ impl EpisodeRecorder {
         info: &[f64],
     ) -> TpResult<Self> {
         let path = cfg.path(env_index, episode, seed);
-        let rec = Recorder::create(&path, &cfg.meta(env_index, episode, seed))?;
+        let opts = RecordOptions {
+            compress: true,
+            // one chunk per step, closed by `flush` at the end of the step
+            flush: FlushPolicy::ChunkBytes(64 << 20),
+            ..RecordOptions::default()
+        };
+        let rec = Recorder::create_with_options(&path, &cfg.meta(env_index, episode, seed), opts)?;
         let mut me = Self { rec, last_t_s: 0.0 };
         let t = me.time(cfg, info, 0);
         me.log_obs(cfg, t, 0, obs)?;
         me.log_info(t, 0, &cfg.spec.info_keys, info)?;
+        me.rec.flush()?;
         Ok(me)
     }
 
@@ -315,7 +325,8 @@ impl EpisodeRecorder {
             },
         )?;
         self.log_info(t, step + 1, &cfg.spec.info_keys, info)?;
-        self.log_obs(cfg, t, step + 1, obs)
+        self.log_obs(cfg, t, step + 1, obs)?;
+        self.rec.flush()
     }
 
     /// Finishes the file (summary and index).
