@@ -174,6 +174,17 @@ def test_single_env_rollouts_read_back_exactly(tmp_path):
     terms = {t: np.concatenate([e.reward_terms[t] for e in eps]) for t in eps[0].reward_terms}
     for t in want_terms[0]:
         np.testing.assert_array_equal(terms[t], [w[t] for w in want_terms])
+    # a file cut mid-way (a killed run) reads back as a prefix of the episode
+    cut = tmp_path / "cut" / files[0].name
+    cut.parent.mkdir()
+    raw = files[0].read_bytes()
+    cut.write_bytes(raw[: int(len(raw) * 0.7)])
+    part = load_episode(cut)
+    n = part.action.shape[0]
+    assert 1 <= n <= eps[0].action.shape[0]
+    np.testing.assert_array_equal(part.action, eps[0].action[:n])
+    _same_obs(part.observation, {k: v[:n] for k, v in eps[0].observation.items()})
+    assert not read_recording(cut).finished
     # batches are the same rows
     batches = list(data)
     assert sum(b[1].shape[0] for b in batches) == len(want_act)
