@@ -20,6 +20,12 @@
 //! | `/metrics` | JSON, schema `tightpack.Metrics` | the final episode metrics |
 //! | `/replay/log` | JSON, schema `tightpack.ReplayRecord` | world commands and state hashes ([`replay`]) |
 //!
+//! Rollout recordings of the gym envs (`record_dir=`) use `/action`,
+//! `/reward`, and add `/observation` (JSON), `/observation/{field}`
+//! (`foxglove.RawImage`) and `/info` (JSON); see
+//! `tightpack_scripted::gym::record`. `tightpack eval --record` recordings
+//! carry the `/replay/log` that [`replay::verify`] re-simulates.
+//!
 //! Metadata record `tightpack` (format version, scenario name, seed, source,
 //! policy, crate versions, depth encoding, time base) and attachments
 //! `cell.toml` and `scenario.toml` are written when the file is created, so a
@@ -507,6 +513,23 @@ fn scene_color(kind: BoxKind) -> fg::Color {
     }
 }
 
+/// An image for [`Recorder::log_raw_image`]: `height` rows of `width`
+/// pixels of `encoding` (`mono8`, `mono16`, `16UC1`, `32FC1`, `rgb8`),
+/// tightly packed, little endian.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RawImageData<'a> {
+    /// Frame id of the image.
+    pub frame_id: &'a str,
+    /// Width (px).
+    pub width: u32,
+    /// Height (px).
+    pub height: u32,
+    /// Pixel encoding.
+    pub encoding: &'a str,
+    /// Pixel bytes (`width * height * bytes per pixel`).
+    pub data: Vec<u8>,
+}
+
 /// Writes one episode to one MCAP file. See the [module docs](self) for the
 /// channel layout, time base and crash-safety guarantees.
 pub struct Recorder {
@@ -865,6 +888,60 @@ impl Recorder {
             transforms: vec![fg_transform(ns, &frame_id, world_from_camera)],
         };
         self.write_proto(TF_TOPIC, ns, &tf)
+    }
+
+    /// Logs an arbitrary image as a `foxglove.RawImage` on `topic` at `t_s`
+    /// (e.g. a gym observation field). A size mismatch or an unknown
+    /// encoding is a [`TpError::Command`].
+    pub fn log_raw_image(
+        &mut self,
+        topic: &str,
+        t_s: f64,
+        image: RawImageData<'_>,
+    ) -> TpResult<()> {
+        let RawImageData {
+            frame_id,
+            width,
+            height,
+            encoding,
+            data,
+        } = image;
+        if !topic.starts_with('/') || topic.len() < 2 {
+            return Err(TpError::Command(format!(
+                "topic `{topic}` must start with `/`"
+            )));
+        }
+        let bpp: u32 = match encoding {
+            "mono8" => 1,
+            "mono16" | "16UC1" => 2,
+            "rgb8" => 3,
+            "32FC1" => 4,
+            other => {
+                return Err(TpError::Command(format!(
+                    "image encoding `{other}` (allowed: mono8, mono16, 16UC1, rgb8, 32FC1)"
+                )))
+            }
+        };
+        let step = width.checked_mul(bpp);
+        let want = step.and_then(|s| (s as usize).checked_mul(height as usize));
+        if width == 0 || height == 0 || want != Some(data.len()) {
+            return Err(TpError::Command(format!(
+                "{encoding} image {width}x{height} needs {} bytes, got {}",
+                want.map_or("too many".to_string(), |n| n.to_string()),
+                data.len()
+            )));
+        }
+        let ns = log_time_ns(t_s)?;
+        let img = fg::RawImage {
+            timestamp: Some(timestamp(ns)),
+            frame_id: frame_id.to_string(),
+            width,
+            height,
+            encoding: encoding.to_string(),
+            step: step.unwrap_or(0),
+            data: data.into(),
+        };
+        self.write_proto(topic, ns, &img)
     }
 
     /// Logs a world-frame point cloud of camera `camera` at `t_s`. Points
