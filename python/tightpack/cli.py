@@ -128,18 +128,26 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     from tightpack.bench import bench
 
     ids = args.env or None
-    res = bench(ids, sizes=args.num_envs, steps=args.steps, num_threads=args.threads, env_kwargs=args.env_kwargs)
+    res = bench(
+        ids,
+        sizes=args.num_envs,
+        steps=args.steps,
+        threads=args.threads,
+        env_kwargs=args.env_kwargs,
+        event_steps=args.event_steps,
+    )
     rows = [
         [
             r["env_id"],
             str(r["num_envs"]),
+            str(r["threads"]),
             f"{r['python_steps_per_s']:.0f}",
             f"{r['rust_steps_per_s']:.0f}",
             f"{100.0 * r['python_overhead']:.1f}%",
         ]
         for r in res["results"]
     ]
-    print(_table(rows, ["env", "N", "vec env steps/s", "raw Rust steps/s", "Python overhead"]))
+    print(_table(rows, ["env", "N", "threads", "vec env steps/s", "raw Rust steps/s", "Python overhead"]))
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=2))
     return 0
@@ -212,7 +220,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     v = sub.add_parser("evaluate", help="evaluate a policy on an env id")
     v.add_argument("--env", required=True)
-    v.add_argument("--policy", default="random", help="random, zero, scripted (the id's scripted baseline) or PATH.zip")
+    v.add_argument("--policy", default="random", help="random, zero, scripted-v1 (the V1 pipeline's decisions in the id's action space; alias scripted) or PATH.zip")
     v.add_argument("--episodes", type=int, default=10)
     v.add_argument("--seed", type=int, default=0)
     v.add_argument("--num-envs", type=int, default=8)
@@ -245,7 +253,10 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--env", action="append", help="env id (repeatable; default all)")
     b.add_argument("--num-envs", type=int, nargs="+", default=[1, 16, 64])
     b.add_argument("--steps", type=int, default=50, help="steps per measurement")
-    b.add_argument("--threads", type=int, default=0, help="rayon threads (0 = all cores)")
+    b.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="rayon threads (0 = all cores)")
+    b.add_argument(
+        "--event-steps", type=int, default=2, help="steps per measurement of the ids whose step is a whole primitive"
+    )
     b.add_argument("--env-kwargs", type=_json_arg, default={})
     b.add_argument("--json", help="write the figures to this file")
     b.set_defaults(func=_cmd_bench)

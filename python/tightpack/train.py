@@ -153,6 +153,10 @@ class EpisodeStats(dict):
     """Per-episode figures: ``return``, ``length``, ``success``, ``slots_filled``."""
 
 
+#: Names of the scripted baseline policy (``baseline_actions`` of the core).
+SCRIPTED_POLICIES: tuple[str, ...] = ("scripted-v1", "scripted")
+
+
 def evaluate(
     env_id: str,
     policy: str,
@@ -164,9 +168,11 @@ def evaluate(
     env_kwargs: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Run ``episodes`` episodes of ``policy`` (``"random"``, ``"zero"``,
-    ``"scripted"`` — the id's scripted baseline, ADAPTIVEPUSH for
-    ``PackPlace-v0`` — or the path of an SB3 model zip) on ``env_id`` and
-    report the metrics.
+    ``"scripted-v1"`` — the V1 pipeline's own decisions in the id's action
+    space: ADAPTIVEPUSH's parameters for ``PackPlace-v0``, V1's primitive
+    choice for ``PackPrimitive-v0``, the zero residual (V1 exactly) for
+    ``PackResidual-v0``; ``"scripted"`` is the same — or the path of an SB3
+    model zip) on ``env_id`` and report the metrics.
 
     Episodes are assigned round-robin to ``min(num_envs, episodes)`` envs
     seeded ``seed + i``, so the result does not depend on timing.
@@ -179,10 +185,12 @@ def evaluate(
     quota = [episodes // n + (1 if i < episodes % n else 0) for i in range(n)]
     model = None
     rng = np.random.default_rng(seed)
-    if policy not in ("random", "zero", "scripted"):
+    if policy not in ("random", "zero", *SCRIPTED_POLICIES):
         path = Path(policy)
         if not path.exists():
-            raise ConfigError(f"policy {policy!r}: not 'random', 'zero', 'scripted' or an existing model zip")
+            raise ConfigError(
+                f"policy {policy!r}: not 'random', 'zero', 'scripted-v1' ('scripted') or an existing model zip"
+            )
         from stable_baselines3.common.base_class import BaseAlgorithm
 
         model = _load_model(path)
@@ -198,7 +206,7 @@ def evaluate(
         if model is not None:
             actions, _ = model.predict(obs, deterministic=deterministic)
             actions = np.clip(np.asarray(actions, dtype=np.float32), low, high)
-        elif policy == "scripted":
+        elif policy in SCRIPTED_POLICIES:
             actions = venv.unwrapped._core.batch.baseline_actions()
         elif policy == "random":
             actions = rng.uniform(low, high, size=(n, len(low))).astype(np.float32)

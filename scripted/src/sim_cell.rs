@@ -74,6 +74,18 @@ pub struct SimCell {
     boxes: Vec<SceneBox>,
     stopped: bool,
     recording: Option<Recording>,
+    events: CellEventCounts,
+}
+
+/// World events a [`SimCell`] has seen since it was created (its motions
+/// drain the world's event queue; these counters keep what they drained, for
+/// rewards and metrics — never for a policy).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct CellEventCounts {
+    /// Contacts above `tool.damage_force_n` (`SimEvent::PossibleDamage`).
+    pub possible_damage: u64,
+    /// Objects that fell off the cup (`SimEvent::Detached`).
+    pub detached: u64,
 }
 
 /// An attached episode recorder: world state every `every_ticks` ticks and
@@ -106,6 +118,7 @@ impl SimCell {
             boxes: Vec::new(),
             stopped: false,
             recording: None,
+            events: CellEventCounts::default(),
         })
     }
 
@@ -220,10 +233,25 @@ impl SimCell {
     }
 
     fn drain_lost(&mut self) -> bool {
-        self.world
-            .drain_events()
-            .iter()
-            .any(|e| matches!(e, SimEvent::Detached { .. }))
+        let mut lost = false;
+        for e in self.world.drain_events() {
+            match e {
+                SimEvent::Detached { .. } => {
+                    lost = true;
+                    self.events.detached += 1;
+                }
+                SimEvent::PossibleDamage { .. } => self.events.possible_damage += 1,
+                _ => {}
+            }
+        }
+        lost
+    }
+
+    /// The world events this cell's motions have drained so far (ground
+    /// truth: for rewards and metrics only).
+    /// Every `Cell` call drains the queue before it returns.
+    pub fn event_counts(&self) -> CellEventCounts {
+        self.events
     }
 }
 

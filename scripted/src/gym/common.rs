@@ -54,6 +54,12 @@ pub struct EnvOptions {
     /// A slot counts as filled when an object is within this ADI (m) of it
     /// (0.01, the paper's ε of Sec. III).
     pub success_tolerance_m: f64,
+    /// Noise level of Sec. VI-E (`"none"`, `"low"`, `"high"`; `"low"`) for
+    /// the ids that run the scripted primitives on a `SimCell`
+    /// (`PackPlace-v0`, `PackPrimitive-v0`, `PackResidual-v0`): execution
+    /// noise on every commanded motion and perception noise on the pose
+    /// estimates, as in `tightpack eval --noise`.
+    pub noise: crate::noise::NoiseLevel,
 }
 
 impl Default for EnvOptions {
@@ -67,6 +73,7 @@ impl Default for EnvOptions {
             control_hz: 10.0,
             camera_noise: true,
             success_tolerance_m: 0.01,
+            noise: crate::noise::NoiseLevel::Low,
         }
     }
 }

@@ -10,10 +10,13 @@
 //! environment untouched.
 
 pub mod batch;
+pub mod cell_core;
 pub mod common;
 pub mod motion;
 pub mod place;
+pub mod primitive;
 pub mod registry;
+pub mod residual;
 
 use tightpack_env::{TpError, TpResult};
 

@@ -1,11 +1,11 @@
 //! The registered environment ids and their constructors.
 
 use super::common::EnvOptions;
-use super::{motion, place, EnvSpec, GymEnv};
+use super::{motion, place, primitive, residual, EnvSpec, GymEnv};
 use tightpack_env::{TpError, TpResult};
 
 /// Every id this crate can build.
-pub const ENV_IDS: &[&str] = &[place::ID, motion::ID];
+pub const ENV_IDS: &[&str] = &[place::ID, motion::ID, primitive::ID, residual::ID];
 
 /// Build one environment of `id` from JSON options (`"{}"` for defaults).
 pub fn make_env(id: &str, options_json: &str) -> TpResult<Box<dyn GymEnv>> {
@@ -13,6 +13,8 @@ pub fn make_env(id: &str, options_json: &str) -> TpResult<Box<dyn GymEnv>> {
     match id {
         motion::ID => Ok(Box::new(motion::PackMotion::new(opts)?)),
         place::ID => Ok(Box::new(place::PackPlace::new(opts)?)),
+        primitive::ID => Ok(Box::new(primitive::PackPrimitive::new(opts)?)),
+        residual::ID => Ok(Box::new(residual::PackResidual::new(opts)?)),
         other => Err(unknown(other)),
     }
 }
@@ -24,6 +26,8 @@ pub fn spec(id: &str, options_json: &str) -> TpResult<EnvSpec> {
     match id {
         motion::ID => Ok(motion::spec(&opts, &cell)),
         place::ID => Ok(place::spec(&opts, &cell)),
+        primitive::ID => Ok(primitive::spec(&opts, &cell)),
+        residual::ID => Ok(residual::spec(&opts, &cell)),
         other => Err(unknown(other)),
     }
 }

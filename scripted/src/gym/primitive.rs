@@ -1,0 +1,686 @@
+//! `tightpack/PackPrimitive-v0`: each step chooses one of the paper's
+//! primitives and sets its continuous parameters; the primitive runs on the
+//! [`SimCell`](crate::sim_cell::SimCell) through the scripted crate's
+//! functions, from sensor data only.
+//!
+//! | primitive | what runs |
+//! |---|---|
+//! | 0 `pick_place` | sense B_init (segmentation, cuboid pose estimation, Sec. IV-A), pick a candidate showing the slot's face ([`pick_at`]), post-pick pose check ([`estimate_held`], Sec. IV-B), carry, and place with the ADAPTIVEPUSH parameters ([`place_motion`], as in `PackPlace-v0`) into the next slot |
+//! | 1 `topple` | sense B_init, pick a candidate showing another face, TOPPLE it (Alg. 1, [`plan_topple`]) with the given GETOFFSET ε |
+//! | 2 `push` | FINECORRECTION's tilt push (Alg. 4 lines 5-9, [`fine_correction_step_goals`]) on a placed object, plus a residual on the push |
+//! | 3 `pull` | FINECORRECTION's pull (lines 10-13) on a placed object, plus a residual on the drag and its yaw |
+//!
+//! ## Action encoding
+//! gymnasium's natural space here is `Dict(Discrete(4), Box(...))`, which
+//! stable-baselines3 cannot train on (its algorithms take one `Box`,
+//! `Discrete`, `MultiDiscrete` or `MultiBinary` action space). The action is
+//! therefore one `Box` in [-1, 1]^15: components 0-3 are scores, the
+//! primitive is their argmax (the first on ties); the other components are
+//! continuous parameters, each used by the primitive(s) it names. A Gaussian
+//! policy (PPO, SAC) learns the scores like any other output, and the
+//! parameters stay continuous — a `MultiDiscrete` encoding would have to
+//! discretize them.
+//!
+//! | index | name | used by | meaning |
+//! |---|---|---|---|
+//! | 0-3 | `score_pick_place`, `score_topple`, `score_push`, `score_pull` | — | the primitive is the argmax |
+//! | 4 | `target` | all | which candidate: index ⌊(t+1)/2 · k⌋ of the k candidates (B_init objects by descending height; placed slots in placement order) |
+//! | 5-10 | `offset_x` … `yaw_correction` | pick_place | as `PackPlace-v0` ([`PlaceParams::from_action`]) |
+//! | 11 | `topple_eps` | topple | GETOFFSET's ε = 8 mm · (1 + 0.75 t): 2..14 mm |
+//! | 12, 13 | `correct_x`, `correct_y` | push, pull | added to FINECORRECTION's planar motion, ±1 cm, world frame |
+//! | 14 | `correct_yaw` | pull | added to the pull's yaw turn, ±0.2 rad |
+//!
+//! A primitive with nothing to act on (no candidate, FINECORRECTION finding
+//! no error of its kind on the chosen slot) does nothing and costs the
+//! `no_op` term. The scripted baseline in this space
+//! ([`GymEnv::baseline_action`], `--policy scripted-v1`) follows V1: correct
+//! a placed object FINECORRECTION finds wrong (at most 4 times per object),
+//! else pick and place an object showing the slot's face with ADAPTIVEPUSH's
+//! parameters, else topple the highest object.
+//!
+//! Observation: `depth` (2 channels: B_init, B_goal, arm out of view),
+//! `proprio`, `object_dims`, `target_slot` (the next slot not placed),
+//! `task`. Reward terms: slot_progress, success, damage, drop, failure, time
+//! (−0.01), no_op (−0.2). Terminated on success, damage or an object outside
+//! both bins; truncated after `4 × count` steps by default.
+
+use nalgebra::{Point3, Translation3, UnitQuaternion, Vector3};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use tightpack_env::config::CellConfig;
+use tightpack_env::geom::MASK_TOOL;
+use tightpack_env::{Pose, SceneBox, TpError, TpResult};
+
+use super::cell_core::{
+    capture_without_arm, info_keys, obs_fields, place_motion, CellCore, PlaceParams,
+};
+use super::common::{slot_yaw, EnvOptions};
+use super::{EnvSpec, FieldBuf, GymEnv, StepResult};
+use crate::cell::{CameraId, Capture, Cell, CellError, Waypoint};
+use crate::correction::{fine_correction_step_goals, CorrectionAction, CorrectionKind, SlotGoal};
+use crate::noise::NoiseModel;
+use crate::perception::{
+    estimate_cuboid_pose, face_up, select_pick_point, CuboidEstimate, OrganizedCloud,
+    PickPointParams,
+};
+use crate::pick::{
+    at_height, estimate_held, pick_at, segments_of, tool_at, tool_for_object, wrap_pi, yaw_of,
+    MotionParams,
+};
+use crate::pipeline::{PackingTask, PipelineParams};
+use crate::topple::{plan_topple, ToppleParams};
+
+/// The registered id.
+pub const ID: &str = "tightpack/PackPrimitive-v0";
+
+/// The primitives, in score order.
+pub const PRIMITIVES: [&str; 4] = ["pick_place", "topple", "push", "pull"];
+
+/// This id's reward terms after the base ones.
+pub const EXTRA_TERMS: [&str; 1] = ["reward/no_op"];
+/// This id's statistics after the base ones: the primitive chosen (index
+/// into [`PRIMITIVES`]), whether it acted, whether it placed an object.
+pub const EXTRA_STATS: [&str; 3] = ["primitive", "acted", "placed"];
+
+/// Penalty of a primitive with nothing to act on.
+pub const NO_OP_PENALTY: f64 = -0.2;
+/// Bound of the correction residual (m) and of its yaw (rad).
+pub const CORRECT_BOUNDS: [f64; 2] = [0.01, 0.2];
+/// Corrections per placed object the scripted baseline allows (Sec. VI-E).
+pub const BASELINE_CORRECTIONS: usize = 4;
+
+const ACTION_NAMES: [&str; 15] = [
+    "score_pick_place",
+    "score_topple",
+    "score_push",
+    "score_pull",
+    "target",
+    "offset_x",
+    "offset_y",
+    "raise",
+    "push_x",
+    "push_y",
+    "yaw_correction",
+    "topple_eps",
+    "correct_x",
+    "correct_y",
+    "correct_yaw",
+];
+
+/// The spec of `PackPrimitive-v0` under `opts`.
+pub fn spec(opts: &EnvOptions, cell: &CellConfig) -> EnvSpec {
+    EnvSpec {
+        id: ID.into(),
+        obs: obs_fields(opts, cell, &[CameraId::Init, CameraId::Goal]),
+        action_low: vec![-1.0; ACTION_NAMES.len()],
+        action_high: vec![1.0; ACTION_NAMES.len()],
+        action_names: ACTION_NAMES.map(String::from).to_vec(),
+        info_keys: info_keys(&EXTRA_TERMS, &EXTRA_STATS),
+        max_episode_steps: opts
+            .max_episode_steps
+            .unwrap_or(4 * opts.scenario.count.max(1) as u32),
+        render_shape: CellCore::render_shape(),
+        step_period_s: 0.0,
+    }
+}
+
+/// The primitive a validated action chooses (argmax of the scores, the
+/// first on ties).
+pub fn chosen_primitive(a: &[f32]) -> usize {
+    let mut best = 0;
+    for k in 1..PRIMITIVES.len() {
+        if a[k] > a[best] {
+            best = k;
+        }
+    }
+    best
+}
+
+/// Candidate index `⌊(t+1)/2 · k⌋` (clamped) of `k` candidates.
+pub fn candidate_index(t: f32, k: usize) -> usize {
+    let x = ((t as f64 + 1.0) / 2.0 * k as f64).floor();
+    (x.max(0.0) as usize).min(k.saturating_sub(1))
+}
+
+/// The `target` value that selects candidate `i` of `k` (its bin's centre).
+pub fn candidate_value(i: usize, k: usize) -> f32 {
+    ((2.0 * (i as f64 + 0.5) / k.max(1) as f64) - 1.0) as f32
+}
+
+/// What a primitive did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Did {
+    /// Nothing to act on.
+    NoOp,
+    /// It moved the arm (toppled, pushed, failed a pick, dropped back).
+    Acted,
+    /// It placed an object into slot `.0`.
+    Placed(usize),
+}
+
+/// Sensed B_init: the estimates a top-down pick can reach, split by whether
+/// they show the target face.
+struct InitView {
+    oc: OrganizedCloud,
+    valid: Vec<CuboidEstimate>,
+    other: Vec<CuboidEstimate>,
+}
+
+fn sense_init(
+    cap: &Capture,
+    task: &PackingTask,
+    pp: &PipelineParams,
+    noise: Option<&mut NoiseModel>,
+) -> InitView {
+    let (region, floor) = PackingTask::bin_region(&task.init_bin, 0.0);
+    let oc = OrganizedCloud::from_capture(cap);
+    let segs = segments_of(cap, &oc, floor, region, pp.min_segment_pixels);
+    let target_face = task.target_face();
+    let tilt_ok = pp.valid_face_tilt_rad.unwrap_or(task.align_tolerance_rad);
+    let (mut valid, mut other) = (Vec::new(), Vec::new());
+    let mut noise = noise;
+    for seg in &segs {
+        let Ok(mut est) = estimate_cuboid_pose(&oc, seg, &task.size_m, &pp.pose) else {
+            continue;
+        };
+        if let Some(n) = noise.as_deref_mut() {
+            perturb(n, &mut est);
+        }
+        if est.top_normal.z.clamp(-1.0, 1.0).acos() > task.align_tolerance_rad {
+            continue;
+        }
+        if est.face_up == target_face && est.tilt_rad <= tilt_ok {
+            valid.push(est);
+        } else {
+            other.push(est);
+        }
+    }
+    InitView { oc, valid, other }
+}
+
+/// The pipeline's perception noise on an estimate (Sec. VI-E).
+fn perturb(noise: &mut NoiseModel, est: &mut CuboidEstimate) {
+    if noise.level() == crate::noise::NoiseLevel::None {
+        return;
+    }
+    let old = est.pose;
+    est.pose = noise.perturb_pose(&old);
+    let delta = est.pose * old.inverse();
+    est.top_center_m = delta * est.top_center_m;
+    est.top_normal = delta.rotation * est.top_normal;
+}
+
+/// The correction FINECORRECTION finds for one placed slot, if any.
+fn correction_for(
+    cap: &Capture,
+    task: &PackingTask,
+    slot: usize,
+    pp: &PipelineParams,
+) -> Option<CorrectionAction> {
+    let s = &task.target.slots[slot];
+    let goal = [SlotGoal {
+        pose: s.pose,
+        size_m: s.size_m,
+    }];
+    fine_correction_step_goals(&cap.cloud, &goal, &task.target.bin_pose, &pp.correction)
+}
+
+/// One `PackPrimitive-v0` environment.
+pub struct PackPrimitive {
+    core: CellCore,
+    params: Option<PipelineParams>,
+    noise: NoiseModel,
+    baseline_rng: ChaCha8Rng,
+    boxes: Vec<SceneBox>,
+    /// Slots in placement order.
+    order: Vec<usize>,
+    /// Corrections per slot (the baseline's budget).
+    corrections: Vec<usize>,
+    stats: [f64; 3],
+}
+
+impl PackPrimitive {
+    /// Build from validated options.
+    pub fn new(opts: EnvOptions) -> TpResult<Self> {
+        let cell = opts.cell_config()?;
+        let spec = spec(&opts, &cell);
+        let noise = NoiseModel::new(opts.noise, 0);
+        Ok(Self {
+            core: CellCore::new(spec, opts, cell, &[CameraId::Init, CameraId::Goal])?,
+            params: None,
+            noise,
+            baseline_rng: ChaCha8Rng::seed_from_u64(2),
+            boxes: Vec::new(),
+            order: Vec::new(),
+            corrections: Vec::new(),
+            stats: [0.0; 3],
+        })
+    }
+
+    fn run(&mut self, prim: usize, a: &[f32]) -> Result<Did, CellError> {
+        let Some(pp) = self.params.clone() else {
+            return Ok(Did::NoOp);
+        };
+        let next = self.core.next_slot();
+        let order = self.order.clone();
+        let (Some(sim), Some(task)) = (self.core.sim.as_mut(), self.core.task.as_ref()) else {
+            return Ok(Did::NoOp);
+        };
+        if (prim == 0 && next.is_none()) || (prim >= 2 && order.is_empty()) {
+            return Ok(Did::NoOp);
+        }
+        let cell: &mut dyn Cell = sim;
+        let m = pp.motion;
+        go_home(cell, task, &m)?;
+        match prim {
+            0 | 1 => {
+                let slot_i = next.unwrap_or_default();
+                let cap = cell.capture(CameraId::Init)?;
+                let view = sense_init(&cap, task, &pp, Some(&mut self.noise));
+                let cands = if prim == 0 { &view.valid } else { &view.other };
+                if cands.is_empty() {
+                    return Ok(Did::NoOp);
+                }
+                let est = &cands[candidate_index(a[4], cands.len())];
+                let pick_p = PickPointParams::for_cup(task.cup_radius_m);
+                let Ok(pick) = select_pick_point(&view.oc, est, &pick_p) else {
+                    return Ok(Did::NoOp);
+                };
+                let transit = task.transit_z_m();
+                if !pick_at(
+                    cell,
+                    &pick.position_m,
+                    wrap_pi(yaw_of(&est.pose)),
+                    transit,
+                    &m,
+                )? {
+                    return Ok(Did::Acted);
+                }
+                let (region, _) = PackingTask::bin_region(&task.init_bin, 0.0);
+                let wall_top = task.init_bin.pose.xyz_m[2] + task.init_bin.wall_height_m;
+                let (held, hcap) = estimate_held(
+                    cell,
+                    CameraId::Init,
+                    &task.size_m,
+                    region,
+                    wall_top + 0.005,
+                    &pp.pose,
+                )?;
+                if !cell.vacuum_ok() {
+                    return Ok(Did::Acted);
+                }
+                let tool = cell.tool_pose();
+                let held_pose = match held {
+                    Some(mut h) => {
+                        perturb(&mut self.noise, &mut h);
+                        h.pose
+                    }
+                    None => {
+                        let lift = tool.translation.vector - est.top_center_m.coords;
+                        Pose::from_parts(
+                            Translation3::from(est.pose.translation.vector + lift),
+                            est.pose.rotation,
+                        )
+                    }
+                };
+                let (face, tilt) = face_up(&task.size_m, &held_pose);
+                let right = face == task.target_face()
+                    && tilt <= pp.valid_face_tilt_rad.unwrap_or(task.align_tolerance_rad) + 0.15;
+                if prim == 0 {
+                    if !right {
+                        drop_back(cell, task, &pp)?;
+                        return Ok(Did::Acted);
+                    }
+                    let p = PlaceParams::from_action(&a[5..11]);
+                    place(cell, task, &pp, slot_i, &(tool.inverse() * held_pose), &p)?;
+                    Ok(Did::Placed(slot_i))
+                } else {
+                    let eps = 0.008 * (1.0 + 0.75 * a[11] as f64);
+                    topple(cell, task, &pp, &hcap, &held_pose, &tool, eps)?;
+                    Ok(Did::Acted)
+                }
+            }
+            _ => {
+                let slot = order[candidate_index(a[4], order.len())];
+                let cap = cell.capture(CameraId::Goal)?;
+                let Some(mut act) = correction_for(&cap, task, slot, &pp) else {
+                    return Ok(Did::NoOp);
+                };
+                let want = if prim == 2 {
+                    CorrectionKind::Tilt
+                } else {
+                    CorrectionKind::Pull
+                };
+                if act.kind != want {
+                    return Ok(Did::NoOp);
+                }
+                act.push_m += Vector3::new(
+                    CORRECT_BOUNDS[0] * a[12] as f64,
+                    CORRECT_BOUNDS[0] * a[13] as f64,
+                    0.0,
+                );
+                if act.kind == CorrectionKind::Pull {
+                    act.yaw_rad += CORRECT_BOUNDS[1] * a[14] as f64;
+                }
+                correct(cell, task, &pp, &act)?;
+                if let Some(c) = self.corrections.get_mut(slot) {
+                    *c += 1;
+                }
+                Ok(Did::Acted)
+            }
+        }
+    }
+}
+
+/// Up to the transit height, then to home (out of both cameras' views).
+fn go_home(cell: &mut dyn Cell, task: &PackingTask, m: &MotionParams) -> Result<(), CellError> {
+    let z = task.transit_z_m();
+    let cur = cell.tool_pose();
+    let up = at_height(&cur, z.max(cur.translation.z));
+    let home = at_height(&task.home, z.max(task.home.translation.z));
+    cell.move_through(&[
+        Waypoint::new(up, m.approach_speed_mps.max(0.1)),
+        Waypoint::new(home, m.transit_speed_mps),
+    ])?;
+    Ok(())
+}
+
+/// Lower a held object back into B_init and release it (V4's naive topple).
+fn drop_back(
+    cell: &mut dyn Cell,
+    task: &PackingTask,
+    pp: &PipelineParams,
+) -> Result<(), CellError> {
+    let wall_top = task.init_bin.pose.xyz_m[2] + task.init_bin.wall_height_m;
+    let low = at_height(&cell.tool_pose(), wall_top + task.size_m.max() * 0.5);
+    cell.move_through(&[Waypoint::new(low, pp.motion.approach_speed_mps)])?;
+    cell.suction(false)?;
+    cell.hold(pp.settle_s)?;
+    Ok(())
+}
+
+/// Carry the held object over slot `slot_i` and place it with `p`.
+fn place(
+    cell: &mut dyn Cell,
+    task: &PackingTask,
+    pp: &PipelineParams,
+    slot_i: usize,
+    tool_from_obj: &Pose,
+    p: &PlaceParams,
+) -> Result<(), CellError> {
+    let m = pp.motion;
+    let slot = &task.target.slots[slot_i];
+    let transit = task.transit_z_m();
+    let cur = cell.tool_pose();
+    let (tool_target, _) = tool_for_object(&slot.pose, tool_from_obj, yaw_of(&cur));
+    let release = at_height(&tool_target, tool_target.translation.z + m.place_gap_m);
+    let (g, _) = PackingTask::bin_region(&task.goal_bin, 0.0);
+    let t = tool_target.translation.vector;
+    let above = tool_at(
+        &Point3::new(t.x.clamp(g[0], g[2]), t.y.clamp(g[1], g[3]), transit),
+        yaw_of(&tool_target),
+    );
+    let out = cell.move_through(&[
+        Waypoint::new(
+            at_height(&cur, transit.max(cur.translation.z)),
+            m.approach_speed_mps.max(0.1),
+        ),
+        Waypoint::new(above, m.transit_speed_mps),
+    ])?;
+    if out.lost_object || !cell.vacuum_ok() {
+        cell.suction(false)?;
+        return Ok(());
+    }
+    let w = place_motion(&release, slot_yaw(&slot.pose, &slot.size_m), p, transit, &m);
+    let end = w.last().map_or(release, |w| w.pose);
+    cell.move_through(&w)?;
+    cell.suction(false)?;
+    cell.hold(pp.settle_s)?;
+    cell.move_through(&[Waypoint::new(
+        at_height(&end, transit),
+        m.approach_speed_mps,
+    )])?;
+    Ok(())
+}
+
+/// TOPPLE (Alg. 1) of the held object, as the pipeline runs it, with
+/// GETOFFSET's ε = `eps_m`; without a toppling plane: drop it back.
+fn topple(
+    cell: &mut dyn Cell,
+    task: &PackingTask,
+    pp: &PipelineParams,
+    cap: &Capture,
+    held_pose: &Pose,
+    tool: &Pose,
+    eps_m: f64,
+) -> Result<(), CellError> {
+    let m = pp.motion;
+    let (region, _) = PackingTask::bin_region(&task.init_bin, 0.005);
+    let wall_top = task.init_bin.pose.xyz_m[2] + task.init_bin.wall_height_m;
+    let pts: Vec<Point3<f64>> = cap
+        .cloud
+        .points_m
+        .iter()
+        .zip(&cap.cloud.mask)
+        .filter(|(_, &k)| k != MASK_TOOL)
+        .map(|(p, _)| *p)
+        .collect();
+    let params = ToppleParams { eps_m, ..pp.topple };
+    let Ok(plan) = plan_topple(
+        &pts,
+        held_pose,
+        tool,
+        &task.size_m,
+        task.target_face(),
+        region,
+        wall_top,
+        &params,
+    ) else {
+        return drop_back(cell, task, pp);
+    };
+    let z = tool.translation.z;
+    cell.move_through(&[
+        Waypoint::new(at_height(&plan.tool_plane, z), m.transit_speed_mps),
+        Waypoint::new(plan.tool_plane, m.approach_speed_mps),
+        Waypoint::new(plan.tool_offset, m.push_speed_mps),
+    ])?;
+    cell.suction(false)?;
+    let up = at_height(
+        &plan.tool_offset,
+        plan.tool_offset.translation.z + m.approach_height_m,
+    );
+    cell.move_through(&[Waypoint::new(up, m.approach_speed_mps)])?;
+    cell.hold(pp.settle_s)?;
+    Ok(())
+}
+
+/// Execute a correction per the correction module's contract (a tilt is a
+/// side push with suction off; a pull is a suction drag with a yaw turn).
+fn correct(
+    cell: &mut dyn Cell,
+    task: &PackingTask,
+    pp: &PipelineParams,
+    a: &CorrectionAction,
+) -> Result<(), CellError> {
+    let m = pp.motion;
+    let transit = task.transit_z_m();
+    let start = tool_at(&Point3::from(a.start.translation.vector), yaw_of(&a.start));
+    let end = Pose::from_parts(
+        Translation3::from(start.translation.vector + a.push_m),
+        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw_of(&start) + a.yaw_rad),
+    );
+    cell.move_through(&[
+        Waypoint::new(at_height(&start, transit), m.transit_speed_mps),
+        Waypoint::new(start, m.approach_speed_mps),
+    ])?;
+    if a.suction {
+        cell.suction(true)?;
+    }
+    cell.move_through(&[Waypoint::new(end, m.push_speed_mps)])?;
+    if a.suction {
+        cell.suction(false)?;
+    }
+    cell.move_through(&[Waypoint::new(
+        at_height(&end, transit),
+        m.approach_speed_mps,
+    )])?;
+    cell.hold(pp.settle_s)?;
+    Ok(())
+}
+
+impl GymEnv for PackPrimitive {
+    fn spec(&self) -> &EnvSpec {
+        &self.core.spec
+    }
+
+    fn reset(&mut self, seed: u64) -> TpResult<()> {
+        self.core.reset(seed)?;
+        let task = self.core.task.as_ref().expect("set by reset");
+        self.params = Some(PipelineParams::paper(task, self.core.opts.noise));
+        self.noise = NoiseModel::new(self.core.opts.noise, seed);
+        self.baseline_rng = ChaCha8Rng::seed_from_u64(seed ^ 0xBA5E_11E0_0000_0004);
+        self.order.clear();
+        self.corrections = vec![0; task.target.slots.len()];
+        self.stats = [0.0; 3];
+        Ok(())
+    }
+
+    fn step(&mut self, action: &[f32]) -> TpResult<StepResult> {
+        if self.core.sim.is_none() {
+            return Err(TpError::Command(format!("{ID}: reset() before step()")));
+        }
+        let prim = chosen_primitive(action);
+        let did = match self.run(prim, action) {
+            Ok(d) => d,
+            // a motion timeout or unreachable pose: the primitive acted and
+            // failed; the vacuum is released so the next step starts clean
+            Err(CellError::MotionTimeout { .. }) | Err(CellError::Unreachable(_)) => {
+                if let Some(sim) = self.core.sim.as_mut() {
+                    let _ = sim.suction(false);
+                }
+                Did::Acted
+            }
+            Err(e) => return Err(TpError::Command(format!("{ID}: {e}"))),
+        };
+        if let Did::Placed(j) = did {
+            self.core.placed[j] = true;
+            self.order.push(j);
+        }
+        self.stats = [
+            prim as f64,
+            (did != Did::NoOp) as u8 as f64,
+            matches!(did, Did::Placed(_)) as u8 as f64,
+        ];
+        let no_op = if did == Did::NoOp { NO_OP_PENALTY } else { 0.0 };
+        Ok(self.core.end_step(&[no_op], false))
+    }
+
+    fn write_obs(&self, out: &mut [FieldBuf<'_>]) {
+        self.core.write_obs(out);
+    }
+
+    fn write_info(&self, out: &mut [f64]) {
+        self.core.write_info(out, &self.stats);
+    }
+
+    fn render_rgb(&self, out: &mut [u8]) {
+        self.core.render_rgb(out);
+    }
+
+    /// V1's decision in this action space (see the module docs), on
+    /// captures taken with the arm out of view on the baseline's own noise
+    /// stream (asking does not change what later steps observe).
+    fn baseline_action(&mut self, out: &mut [f32]) -> bool {
+        let (Some(sim), Some(task), Some(pp)) = (&self.core.sim, &self.core.task, &self.params)
+        else {
+            return false;
+        };
+        out.fill(0.0);
+        let choose = |out: &mut [f32], prim: usize, i: usize, k: usize| {
+            for (j, s) in out[..4].iter_mut().enumerate() {
+                *s = if j == prim { 1.0 } else { -1.0 };
+            }
+            out[4] = candidate_value(i, k);
+        };
+        let goal =
+            capture_without_arm(sim, CameraId::Goal, &mut self.baseline_rng, &mut self.boxes);
+        for (i, &slot) in self.order.iter().enumerate() {
+            if self.corrections[slot] >= BASELINE_CORRECTIONS {
+                continue;
+            }
+            if let Some(a) = correction_for(&goal, task, slot, pp) {
+                let prim = if a.kind == CorrectionKind::Tilt { 2 } else { 3 };
+                choose(out, prim, i, self.order.len());
+                return true;
+            }
+        }
+        let init =
+            capture_without_arm(sim, CameraId::Init, &mut self.baseline_rng, &mut self.boxes);
+        let view = sense_init(&init, task, pp, None);
+        if !view.valid.is_empty() || view.other.is_empty() {
+            choose(out, 0, 0, view.valid.len().max(1));
+            if let Some(slot) = self.core.next_slot_ref() {
+                let noise_m = self.core.opts.noise.max_translation_m();
+                PlaceParams::adaptive_push(&goal, slot, noise_m).to_action(&mut out[5..11]);
+            }
+        } else {
+            choose(out, 1, 0, view.other.len());
+        }
+        true
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::gym::registry::make_env;
+
+    #[test]
+    fn the_encoding_selects_primitives_and_candidates() {
+        let mut a = [0.0f32; 15];
+        assert_eq!(chosen_primitive(&a), 0, "ties go to the first");
+        a[2] = 0.5;
+        assert_eq!(chosen_primitive(&a), 2);
+        a[3] = 0.9;
+        assert_eq!(chosen_primitive(&a), 3);
+        assert_eq!(candidate_index(-1.0, 3), 0);
+        assert_eq!(candidate_index(1.0, 3), 2);
+        assert_eq!(candidate_index(0.0, 3), 1);
+        assert_eq!(candidate_index(0.5, 0), 0);
+        for k in 1..6 {
+            for i in 0..k {
+                assert_eq!(candidate_index(candidate_value(i, k), k), i);
+            }
+        }
+    }
+
+    /// The scripted baseline, acting in this space, fills slots; a
+    /// correction chosen with nothing placed is a no-op.
+    #[test]
+    fn baseline_fills_slots_and_empty_corrections_are_no_ops() {
+        let mut env = make_env(ID, r#"{"scenario": {"count": 2}, "image_size": 16}"#).unwrap();
+        env.reset(1).unwrap();
+        let keys = env.spec().info_keys.clone();
+        let at = |k: &str| keys.iter().position(|x| x == k).unwrap();
+        let mut info = vec![0.0; keys.len()];
+        let mut push = [0.0f32; 15];
+        push[2] = 1.0;
+        env.step(&push).unwrap();
+        env.write_info(&mut info);
+        assert_eq!(info[at("acted")], 0.0);
+        assert_eq!(info[at("reward/no_op")], NO_OP_PENALTY);
+        let mut placed = 0.0;
+        for _ in 0..8 {
+            let mut a = [0.0f32; 15];
+            assert!(env.baseline_action(&mut a));
+            let r = env.step(&a).unwrap();
+            env.write_info(&mut info);
+            placed += info[at("placed")];
+            if r.terminated {
+                break;
+            }
+        }
+        assert!(placed >= 1.0, "nothing placed");
+        assert!(info[at("slots_filled")] >= 1.0, "{info:?}");
+    }
+}

@@ -1,0 +1,281 @@
+//! `tightpack/PackResidual-v0`: the scripted plan plus a learned bounded
+//! residual on its waypoints.
+//!
+//! One step is one step of the full scripted pipeline (V1 of Sec. VI-C:
+//! sense, pick, TOPPLE or TIGHTPUSHPLACE placement, FINECORRECTION;
+//! [`crate::pipeline::ScriptedPipeline`]) on the
+//! [`SimCell`](crate::sim_cell::SimCell), from sensor data only. Every
+//! waypoint the pipeline commands passes through [`GymCell`] with the action's
+//! residual ([`Residual`]) added:
+//!
+//! | index | name | bound | added to |
+//! |---|---|---|---|
+//! | 0, 1 | `place_x`, `place_y` | ±1.5 cm | every waypoint while the object is held over B_goal (carry, pre-push, pushes, release), in the frame of the next slot |
+//! | 2 | `place_z` | ±1 cm | those of them below the transit height (pre-push and release heights) |
+//! | 3 | `place_yaw` | ±0.1 rad | the tool yaw of every placement waypoint |
+//! | 4, 5 | `pick_x`, `pick_y` | ±1 cm | every waypoint over B_init while nothing is held (pick approach and contact, pushes of the pile), world frame |
+//! | 6, 7 | `correct_x`, `correct_y` | ±1 cm | the fine-correction waypoints below the transit height over B_goal (after the release), world frame |
+//!
+//! (action components in [-1, 1], scaled by [`RESIDUAL_BOUNDS`]). The zero
+//! action passes every command through untouched: a zero-residual rollout is
+//! bit-identical to the scripted V1 pipeline on the same seed
+//! (`tightpack eval --pipeline v1`, tested), which is this id's scripted
+//! baseline (`tightpack evaluate --policy scripted-v1`).
+//!
+//! Observation: `depth` (2 channels: B_init, B_goal, arm out of view),
+//! `proprio`, `object_dims`, `target_slot` (the pipeline's next slot),
+//! `task`. Reward terms: slot_progress, success, damage, drop, failure, time
+//! (−0.01 per step). Terminated on success, damage, an object outside both
+//! bins, or the pipeline done or giving up; truncated after `6 × count`
+//! steps (eval's budget) by default.
+
+use tightpack_env::config::CellConfig;
+use tightpack_env::{TpError, TpResult};
+
+use super::cell_core::{info_keys, obs_fields, CellCore, GymCell, Intercept, Residual};
+use super::common::{slot_yaw, EnvOptions};
+use super::{EnvSpec, FieldBuf, GymEnv, StepResult};
+use crate::cell::CameraId;
+use crate::pipeline::{
+    PackingPolicy, PipelineParams, PipelineVersion, ScriptedPipeline, StepOutcome,
+};
+
+/// The registered id.
+pub const ID: &str = "tightpack/PackResidual-v0";
+
+/// This id's statistics after the base ones: transfers, topples and fine
+/// corrections in this step (the pipeline's counters).
+pub const EXTRA_STATS: [&str; 3] = ["transfers", "topples", "corrections"];
+
+/// Bound of each action component in SI units (m, m, m, rad, m, m, m, m).
+pub const RESIDUAL_BOUNDS: [f64; 8] = [0.015, 0.015, 0.01, 0.1, 0.01, 0.01, 0.01, 0.01];
+
+/// The residual a validated action in [-1, 1]^8 stands for.
+pub fn residual_from_action(a: &[f32]) -> Residual {
+    let v = |i: usize| a[i] as f64 * RESIDUAL_BOUNDS[i];
+    Residual {
+        place_xy_m: [v(0), v(1)],
+        place_z_m: v(2),
+        place_yaw_rad: v(3),
+        pick_xy_m: [v(4), v(5)],
+        correct_xy_m: [v(6), v(7)],
+    }
+}
+
+/// The spec of `PackResidual-v0` under `opts`.
+pub fn spec(opts: &EnvOptions, cell: &CellConfig) -> EnvSpec {
+    EnvSpec {
+        id: ID.into(),
+        obs: obs_fields(opts, cell, &[CameraId::Init, CameraId::Goal]),
+        action_low: vec![-1.0; 8],
+        action_high: vec![1.0; 8],
+        action_names: [
+            "place_x",
+            "place_y",
+            "place_z",
+            "place_yaw",
+            "pick_x",
+            "pick_y",
+            "correct_x",
+            "correct_y",
+        ]
+        .map(String::from)
+        .to_vec(),
+        info_keys: info_keys(&[], &EXTRA_STATS),
+        max_episode_steps: opts
+            .max_episode_steps
+            .unwrap_or(6 * opts.scenario.count.max(1) as u32),
+        render_shape: CellCore::render_shape(),
+        step_period_s: 0.0,
+    }
+}
+
+/// One `PackResidual-v0` environment.
+pub struct PackResidual {
+    core: CellCore,
+    pipeline: Option<ScriptedPipeline>,
+    stats: [f64; 3],
+}
+
+impl PackResidual {
+    /// Build from validated options.
+    pub fn new(opts: EnvOptions) -> TpResult<Self> {
+        let cell = opts.cell_config()?;
+        let spec = spec(&opts, &cell);
+        Ok(Self {
+            core: CellCore::new(spec, opts, cell, &[CameraId::Init, CameraId::Goal])?,
+            pipeline: None,
+            stats: [0.0; 3],
+        })
+    }
+}
+
+impl GymEnv for PackResidual {
+    fn spec(&self) -> &EnvSpec {
+        &self.core.spec
+    }
+
+    fn reset(&mut self, seed: u64) -> TpResult<()> {
+        self.core.reset(seed)?;
+        let task = self.core.task.as_ref().expect("set by reset");
+        let noise = self.core.opts.noise;
+        // exactly what `eval::run_episode` builds for this seed
+        let mut p = ScriptedPipeline::new(
+            PipelineVersion::V1,
+            PipelineParams::paper(task, noise),
+            noise,
+        );
+        p.reset(task, seed);
+        self.pipeline = Some(p);
+        self.stats = [0.0; 3];
+        Ok(())
+    }
+
+    fn step(&mut self, action: &[f32]) -> TpResult<StepResult> {
+        let residual = residual_from_action(action);
+        let sy = self
+            .core
+            .next_slot_ref()
+            .map_or(0.0, |s| slot_yaw(&s.pose, &s.size_m));
+        let pipe = self
+            .pipeline
+            .as_mut()
+            .ok_or_else(|| TpError::Command(format!("{ID}: reset() before step()")))?;
+        let before = pipe.stats();
+        let (sim, task) = self.core.parts()?;
+        let mut cell = GymCell::new(
+            sim,
+            task,
+            Intercept::Residual {
+                residual,
+                slot_yaw_rad: sy,
+            },
+        );
+        let out = pipe.step(&mut cell, task);
+        let after = pipe.stats();
+        let done = matches!(out, StepOutcome::Done | StepOutcome::Failed(_));
+        if let StepOutcome::Transferred { slot } = out {
+            self.core.placed[slot] = true;
+        }
+        self.stats = [
+            (after.transfers - before.transfers) as f64,
+            (after.topples - before.topples) as f64,
+            (after.corrections - before.corrections) as f64,
+        ];
+        Ok(self.core.end_step(&[], done))
+    }
+
+    fn write_obs(&self, out: &mut [FieldBuf<'_>]) {
+        self.core.write_obs(out);
+    }
+
+    fn write_info(&self, out: &mut [f64]) {
+        self.core.write_info(out, &self.stats);
+    }
+
+    fn render_rgb(&self, out: &mut [u8]) {
+        self.core.render_rgb(out);
+    }
+
+    /// The scripted plan itself: the zero residual.
+    fn baseline_action(&mut self, out: &mut [f32]) -> bool {
+        if self.core.sim.is_none() {
+            return false;
+        }
+        out.fill(0.0);
+        true
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pipeline::PackingTask;
+    use crate::sim_cell::{SimCell, SimCellOptions};
+    use tightpack_env::scenario::build_scenario;
+
+    #[test]
+    fn residual_scaling_matches_the_documented_bounds() {
+        let r = residual_from_action(&[1.0, -1.0, 0.5, -1.0, 1.0, 0.0, -1.0, 1.0]);
+        assert_eq!(r.place_xy_m, [0.015, -0.015]);
+        assert_eq!(r.place_z_m, 0.005);
+        assert_eq!(r.place_yaw_rad, -0.1);
+        assert_eq!(r.pick_xy_m, [0.01, 0.0]);
+        assert_eq!(r.correct_xy_m, [-0.01, 0.01]);
+        assert!(residual_from_action(&[0.0; 8]).is_zero());
+    }
+
+    /// The zero residual reproduces the scripted V1 pipeline exactly: the
+    /// same world state (bit for bit) after every step as `run_policy` on
+    /// the cell `eval::run_episode` builds for the seed.
+    #[test]
+    fn zero_residual_rollout_is_the_scripted_pipeline() {
+        let json = r#"{"scenario": {"count": 2}, "image_size": 16, "noise": "low"}"#;
+        let opts = EnvOptions::from_json(json).unwrap();
+        let seed = 3;
+        let mut env = PackResidual::new(opts.clone()).unwrap();
+        env.reset(seed).unwrap();
+        // the reference: the pipeline straight on a SimCell, as eval does
+        let cell = opts.cell_config().unwrap();
+        let sc = build_scenario(&cell, &opts.scenario, seed).unwrap();
+        let task = PackingTask::new(&cell, &opts.scenario.object, sc.target).unwrap();
+        let mut world = sc.world;
+        world.drain_events();
+        let mut sim = SimCell::new(
+            world,
+            SimCellOptions {
+                noise: opts.noise,
+                seed,
+                provide_mask: true,
+                ..SimCellOptions::default()
+            },
+        )
+        .unwrap();
+        let mut pipe = ScriptedPipeline::new(
+            PipelineVersion::V1,
+            PipelineParams::paper(&task, opts.noise),
+            opts.noise,
+        );
+        pipe.reset(&task, seed);
+        let mut transfers = 0;
+        for step in 0..6 {
+            let r = env.step(&[0.0; 8]).unwrap();
+            let out = pipe.step(&mut sim, &task);
+            let a = env.core.sim.as_ref().unwrap().world().state_hash();
+            assert_eq!(a, sim.world().state_hash(), "step {step}: {out:?}");
+            transfers += matches!(out, StepOutcome::Transferred { .. }) as usize;
+            if r.terminated {
+                break;
+            }
+        }
+        assert!(transfers >= 1);
+    }
+
+    /// A placement residual changes the rollout only once something is
+    /// placed (the pick is the same), and then it does.
+    #[test]
+    fn a_placement_residual_moves_the_placement() {
+        let json = r#"{"scenario": {"count": 1}, "image_size": 16, "noise": "none"}"#;
+        let mut a = make(json);
+        let mut b = make(json);
+        let mut act = [0.0f32; 8];
+        act[0] = 1.0; // 1.5 cm along the slot's x
+        for _ in 0..4 {
+            a.step(&[0.0; 8]).unwrap();
+            b.step(&act).unwrap();
+            let (wa, wb) = (a.core.sim.as_ref().unwrap(), b.core.sim.as_ref().unwrap());
+            if a.stats[0] > 0.0 {
+                assert_ne!(wa.world().state_hash(), wb.world().state_hash());
+                return;
+            }
+            assert_eq!(wa.world().state_hash(), wb.world().state_hash());
+        }
+        panic!("nothing placed in 4 steps");
+    }
+
+    fn make(json: &str) -> PackResidual {
+        let mut e = PackResidual::new(EnvOptions::from_json(json).unwrap()).unwrap();
+        e.reset(5).unwrap();
+        e
+    }
+}
