@@ -13,7 +13,7 @@ import tightpack
 from tightpack.envs import TightpackEnv, TightpackVectorEnv
 from tightpack.errors import ActionError, TightpackError
 
-from conftest import FAST
+from conftest import EVENT_IDS, FAST, n_steps
 
 
 def equal_obs(a: dict, b: dict) -> bool:
@@ -72,7 +72,13 @@ def test_make_vec_builds_the_native_vector_env(env_id):
 def test_reward_is_the_sum_of_its_terms(env_id):
     env = TightpackEnv(env_id, **FAST)
     env.reset(seed=5)
-    for a in action_stream(env.action_space, 10, 0):
+    keys = env._core.info_keys
+    terms_keys = [k for k in keys if k.startswith("reward/")]
+    # Terms first, then statistics; every id reports the metric-based terms.
+    assert keys[: len(terms_keys)] == terms_keys
+    assert {"reward/slot_progress", "reward/success", "reward/damage", "reward/failure"} <= set(terms_keys)
+    assert {"slots_filled", "slot_error_m", "success"} <= set(keys)
+    for a in action_stream(env.action_space, n_steps(env_id, 10, 4), 0):
         _, r, term, trunc, info = env.step(a)
         terms = sum(v for k, v in info.items() if k.startswith("reward/"))
         assert r == pytest.approx(terms, rel=1e-5, abs=1e-6)
@@ -128,7 +134,7 @@ def column(trace, i):
 
 
 def test_determinism_across_batch_sizes_and_thread_counts(env_id):
-    steps = 8
+    steps = n_steps(env_id, 8, 3)
     big = rollout(env_id, 8, 2, 100, steps)
     big4 = rollout(env_id, 8, 4, 100, steps)
     for a, b in zip(big, big4):
@@ -188,7 +194,7 @@ def test_bad_actions_raise_action_error_and_the_env_keeps_working(env_id, case, 
     with pytest.raises(ActionError, match=message):
         env.step(make_bad(acts[1]))
     # Nothing moved: the next steps equal those of an env that never saw it.
-    for a in acts[1:]:
+    for a in acts[1 : n_steps(env_id, 3, 2)]:
         lockstep(a)
 
 
@@ -219,11 +225,14 @@ def test_step_before_reset_is_an_error(env_id):
 
 
 def test_step_limit_truncates(env_id):
-    env = TightpackEnv(env_id, max_episode_steps=3, **FAST)
+    # Four objects: a primitive-level id cannot finish them in three steps.
+    env = TightpackEnv(env_id, max_episode_steps=3, **{**FAST, "scenario": {"count": 4}})
     env.reset(seed=2)
     zero = np.zeros(env.action_space.shape, dtype=np.float32)
     for t in range(1, 4):
-        _, _, term, trunc, _ = env.step(zero)
+        # The scripted baseline where there is one (it avoids damage), else zeros.
+        a = env._core.batch.baseline_actions()[0] if env_id in EVENT_IDS else zero
+        _, _, term, trunc, _ = env.step(a)
         if term:
             pytest.skip("episode terminated before the limit (damage or success)")
         assert trunc == (t == 3)
@@ -247,4 +256,11 @@ def test_render_rgb_array_is_a_readable_image(env_id):
 
 
 def test_all_ids_listed():
-    assert "tightpack/PackMotion-v0" in tightpack.ENV_IDS
+    assert set(tightpack.ENV_IDS) == {
+        "tightpack/PackMotion-v0",
+        "tightpack/PackPlace-v0",
+        "tightpack/PackPrimitive-v0",
+        "tightpack/PackResidual-v0",
+    }
+    for env_id in tightpack.ENV_IDS:
+        assert env_id in gym.registry

@@ -16,7 +16,7 @@ from stable_baselines3.common.vec_env import VecMonitor, VecNormalize  # noqa: E
 from tightpack.envs import TightpackEnv  # noqa: E402
 from tightpack.sb3 import TightpackSB3VecEnv, make_sb3_vec_env  # noqa: E402
 
-from conftest import FAST  # noqa: E402
+from conftest import EVENT_IDS, FAST  # noqa: E402
 
 pytestmark = pytest.mark.train
 
@@ -69,27 +69,34 @@ def test_vec_monitor_and_vec_normalize(env_id):
     assert episodes >= 4
 
 
+def make_ppo(venv, n_steps: int):
+    return PPO(
+        "MultiInputPolicy",
+        venv,
+        n_steps=n_steps,
+        batch_size=min(256, n_steps * venv.num_envs),
+        n_epochs=1,
+        seed=0,
+        device="cpu",
+        policy_kwargs={"net_arch": [32, 32]},
+    )
+
+
+# One step of the ids built on the scripted primitives is a whole pick,
+# carry and placement (0.1-0.5 s of CPU): 8192 of them take 15-60 minutes on
+# two cores, so their 8192-step runs are slow tests and the default run
+# trains them for 256 steps (PPO's whole loop: rollouts with same-step
+# autoreset, updates, save/load).
 PPO_IDS = [
     "tightpack/PackMotion-v0",
-    # One PackPlace step is a whole pick-carry-place (about 0.1 s of CPU):
-    # 8192 of them take minutes on two cores.
-    pytest.param("tightpack/PackPlace-v0", marks=pytest.mark.slow),
+    *(pytest.param(i, marks=pytest.mark.slow) for i in sorted(EVENT_IDS)),
 ]
 
 
 @pytest.mark.parametrize("env_id", PPO_IDS)
 def test_ppo_runs_8192_steps(env_id, tmp_path):
     venv = VecMonitor(make_sb3_vec_env(env_id, num_envs=8, seed=0, max_episode_steps=64, **FAST))
-    model = PPO(
-        "MultiInputPolicy",
-        venv,
-        n_steps=128,
-        batch_size=256,
-        n_epochs=1,
-        seed=0,
-        device="cpu",
-        policy_kwargs={"net_arch": [32, 32]},
-    )
+    model = make_ppo(venv, 128)
     model.learn(total_timesteps=8192)
     assert model.num_timesteps >= 8192
     path = tmp_path / "ppo.zip"
@@ -98,3 +105,43 @@ def test_ppo_runs_8192_steps(env_id, tmp_path):
     obs = venv.reset()
     a, _ = loaded.predict(obs, deterministic=True)
     assert a.shape == (8, *venv.action_space.shape)
+
+
+@pytest.mark.parametrize("env_id", sorted(EVENT_IDS))
+def test_ppo_trains_on_the_primitive_level_ids(env_id, tmp_path):
+    venv = VecMonitor(make_sb3_vec_env(env_id, num_envs=4, seed=0, **FAST))
+    model = make_ppo(venv, 32)
+    model.learn(total_timesteps=256)
+    assert model.num_timesteps >= 256
+    # Episodes finished and VecMonitor saw their returns.
+    assert len(model.ep_info_buffer) >= 1
+    assert all(np.isfinite(e["r"]) for e in model.ep_info_buffer)
+    model.save(tmp_path / "ppo.zip")
+    loaded = PPO.load(tmp_path / "ppo.zip", device="cpu")
+    obs = venv.reset()
+    a, _ = loaded.predict(obs, deterministic=True)
+    assert a.shape == (4, *venv.action_space.shape)
+    assert np.all(a >= -1.0) and np.all(a <= 1.0)  # predict clips to the Box
+
+
+@pytest.mark.slow
+def test_ppo_on_packplace_beats_random(tmp_path):
+    """PPO trained briefly on PackPlace-v0 (2 soap bars) beats uniformly
+    random placement parameters in mean return over 16 fixed seeds."""
+    from tightpack.train import evaluate
+
+    place = "tightpack/PackPlace-v0"
+    venv = VecMonitor(make_sb3_vec_env(place, num_envs=8, seed=0, **FAST))
+    model = make_ppo(venv, 64)
+    model.learn(total_timesteps=1024)
+    path = tmp_path / "ppo_place.zip"
+    model.save(path)
+    kw = dict(episodes=16, seed=1000, num_envs=8, env_kwargs=FAST)
+    learned = evaluate(place, str(path), **kw)
+    random = evaluate(place, "random", **kw)
+    print(
+        f"PPO mean return {learned['mean_return']:.3f} (slots {learned['slots_filled_mean']:.2f}), "
+        f"random {random['mean_return']:.3f} (slots {random['slots_filled_mean']:.2f})"
+    )
+    assert learned["episodes"] == random["episodes"] == 16
+    assert learned["mean_return"] > random["mean_return"]

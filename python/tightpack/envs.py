@@ -11,7 +11,25 @@ keyword arguments forwarded to the core (unknown ones raise
 :class:`~tightpack.errors.ConfigError` naming them): ``cell`` (path of a cell
 TOML), ``scenario`` (dict of scenario fields), ``image_size`` (64),
 ``image_dtype`` (``"uint8"`` or ``"float32"``), ``max_episode_steps``,
-``control_hz`` (10), ``camera_noise`` (True), ``success_tolerance_m`` (0.01).
+``control_hz`` (10), ``camera_noise`` (True), ``success_tolerance_m`` (0.01),
+``noise`` (``"low"``; the Sec. VI-E execution and perception noise of the ids
+that run the scripted primitives: ``"none"``, ``"low"``, ``"high"``).
+
+The ids:
+
+* ``tightpack/PackMotion-v0`` — tool velocity (x, y, z, yaw) and suction at 10 Hz.
+* ``tightpack/PackPlace-v0`` — one step places the next object: the scripted
+  pipeline (V2) picks, topples when needed and carries it; the action sets
+  ADAPTIVEPUSH's parameters (pre-push offset, raise, push, yaw correction).
+* ``tightpack/PackPrimitive-v0`` — one step runs one primitive (pick-place
+  with adaptive push, topple, fine-correction push, pull) with continuous
+  parameters; a ``Box`` whose first four components select the primitive by
+  argmax (SB3 trains on it directly).
+* ``tightpack/PackResidual-v0`` — one step of the V1 pipeline with a bounded
+  residual on its waypoints; the zero action is the scripted pipeline exactly.
+
+The Rust modules ``scripted/src/gym/{place,primitive,residual}.rs`` document
+each action component with its units and bounds.
 
 Seeding: ``reset(seed=s)`` starts environment ``i`` of a vector env at seed
 ``s + i`` (the single env at ``s``); ``reset()`` moves on to the next episode

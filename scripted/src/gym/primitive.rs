@@ -68,7 +68,7 @@ use crate::pick::{
     MotionParams,
 };
 use crate::pipeline::{PackingTask, PipelineParams};
-use crate::topple::{plan_topple, ToppleParams};
+use crate::topple::{plan_topple, HeightMap, ToppleParams};
 
 /// The registered id.
 pub const ID: &str = "tightpack/PackPrimitive-v0";
@@ -159,7 +159,8 @@ enum Did {
 }
 
 /// Sensed B_init: the estimates a top-down pick can reach, split by whether
-/// they show the target face.
+/// the target face is the upper one (tilted or not: the post-pick check
+/// decides whether a tilted one is placed).
 struct InitView {
     oc: OrganizedCloud,
     valid: Vec<CuboidEstimate>,
@@ -176,7 +177,6 @@ fn sense_init(
     let oc = OrganizedCloud::from_capture(cap);
     let segs = segments_of(cap, &oc, floor, region, pp.min_segment_pixels);
     let target_face = task.target_face();
-    let tilt_ok = pp.valid_face_tilt_rad.unwrap_or(task.align_tolerance_rad);
     let (mut valid, mut other) = (Vec::new(), Vec::new());
     let mut noise = noise;
     for seg in &segs {
@@ -189,7 +189,7 @@ fn sense_init(
         if est.top_normal.z.clamp(-1.0, 1.0).acos() > task.align_tolerance_rad {
             continue;
         }
-        if est.face_up == target_face && est.tilt_rad <= tilt_ok {
+        if est.face_up == target_face {
             valid.push(est);
         } else {
             other.push(est);
@@ -236,6 +236,8 @@ pub struct PackPrimitive {
     order: Vec<usize>,
     /// Corrections per slot (the baseline's budget).
     corrections: Vec<usize>,
+    /// Where cup topples were tried (sensed positions).
+    topple_history: Vec<Vector3<f64>>,
     stats: [f64; 3],
 }
 
@@ -253,6 +255,7 @@ impl PackPrimitive {
             boxes: Vec::new(),
             order: Vec::new(),
             corrections: Vec::new(),
+            topple_history: Vec::new(),
             stats: [0.0; 3],
         })
     }
@@ -282,6 +285,14 @@ impl PackPrimitive {
                     return Ok(Did::NoOp);
                 }
                 let est = &cands[candidate_index(a[4], cands.len())];
+                if prim == 1 && tried_topples(&self.topple_history, est) >= 1 {
+                    // a cup topple of this object already failed: tip it
+                    // with a rigid side push instead (as the pipeline does)
+                    if push_topple(cell, task, &pp, &cap, est)? {
+                        self.topple_history.push(est.pose.translation.vector);
+                        return Ok(Did::Acted);
+                    }
+                }
                 let pick_p = PickPointParams::for_cup(task.cup_radius_m);
                 let Ok(pick) = select_pick_point(&view.oc, est, &pick_p) else {
                     return Ok(Did::NoOp);
@@ -336,7 +347,8 @@ impl PackPrimitive {
                     Ok(Did::Placed(slot_i))
                 } else {
                     let eps = 0.008 * (1.0 + 0.75 * a[11] as f64);
-                    topple(cell, task, &pp, &hcap, &held_pose, &tool, eps)?;
+                    let at = topple(cell, task, &pp, &hcap, &held_pose, &tool, eps)?;
+                    self.topple_history.push(at);
                     Ok(Did::Acted)
                 }
             }
@@ -453,7 +465,7 @@ fn topple(
     held_pose: &Pose,
     tool: &Pose,
     eps_m: f64,
-) -> Result<(), CellError> {
+) -> Result<Vector3<f64>, CellError> {
     let m = pp.motion;
     let (region, _) = PackingTask::bin_region(&task.init_bin, 0.005);
     let wall_top = task.init_bin.pose.xyz_m[2] + task.init_bin.wall_height_m;
@@ -476,7 +488,9 @@ fn topple(
         wall_top,
         &params,
     ) else {
-        return drop_back(cell, task, pp);
+        // the object lands back about where it was held
+        drop_back(cell, task, pp)?;
+        return Ok(held_pose.translation.vector);
     };
     let z = tool.translation.z;
     cell.move_through(&[
@@ -491,7 +505,87 @@ fn topple(
     );
     cell.move_through(&[Waypoint::new(up, m.approach_speed_mps)])?;
     cell.hold(pp.settle_s)?;
-    Ok(())
+    Ok(plan.p_plane.translation.vector)
+}
+
+/// Cup topples attempted near this object's position (within 4 cm).
+fn tried_topples(history: &[Vector3<f64>], e: &CuboidEstimate) -> usize {
+    let p = e.pose.translation.vector;
+    history
+        .iter()
+        .filter(|q| (q.xy() - p.xy()).norm() < 0.04)
+        .count()
+}
+
+/// The pipeline's fallback after a failed cup topple (the geometry of
+/// `ScriptedPipeline`'s private rigid push topple): with suction off,
+/// strike the upper third of the face opposite the landing side — the
+/// lower of the two strips beside the object in the point cloud — and move
+/// past the balance point. False when the object already shows the target
+/// face or no side can be assessed.
+fn push_topple(
+    cell: &mut dyn Cell,
+    task: &PackingTask,
+    pp: &PipelineParams,
+    cap: &Capture,
+    est: &CuboidEstimate,
+) -> Result<bool, CellError> {
+    let m = pp.motion;
+    let (region, _) = PackingTask::bin_region(&task.init_bin, 0.0);
+    let wall_top = task.init_bin.pose.xyz_m[2] + task.init_bin.wall_height_m;
+    let ranks = crate::perception::axis_by_rank(&task.size_m);
+    let (kv, _) = crate::perception::vertical_axis(&est.pose);
+    let kt = ranks[task.target_face().rank()];
+    if kv == kt {
+        return Ok(false);
+    }
+    let s_dim = task.size_m[kt];
+    let z_dim = task.size_m[kv];
+    let w_dim = task.size_m[3 - kv - kt];
+    let rm = est.pose.rotation.to_rotation_matrix();
+    let mut d: Vector3<f64> = rm.matrix().column(kt).into_owned();
+    d.z = 0.0;
+    if d.norm() < 1e-6 {
+        return Ok(false);
+    }
+    d = d.normalize();
+    let hm = HeightMap::from_points(cap.cloud.points_m.iter().copied(), region, 0.005, wall_top);
+    let c = est.pose.translation.vector;
+    let strip = |sign: f64| -> f64 {
+        let mid = c + d * sign * (s_dim / 2.0 + 0.005 + z_dim / 2.0);
+        match hm.rect_stats(
+            [mid.x, mid.y],
+            [d.x * sign, d.y * sign],
+            [z_dim / 2.0, z_dim / 2.0],
+            w_dim / 2.0,
+        ) {
+            Some((_, hi, known)) if known > 0.3 => hi,
+            _ => f64::INFINITY,
+        }
+    };
+    let (hp, hn) = (strip(1.0), strip(-1.0));
+    if !hp.is_finite() && !hn.is_finite() {
+        return Ok(false);
+    }
+    if hn < hp {
+        d = -d;
+    }
+    let tool_half = 0.015 + 0.005;
+    let h = est.top_center_m.z - z_dim / 3.0;
+    let sv = c - d * (s_dim / 2.0 + tool_half + 0.01);
+    let start = Point3::new(sv.x, sv.y, h);
+    let end = start + d * (tool_half + 0.01 + s_dim);
+    let transit = task.transit_z_m();
+    let (a, b) = (tool_at(&start, 0.0), tool_at(&end, 0.0));
+    cell.move_through(&[
+        Waypoint::new(at_height(&cell.tool_pose(), transit), m.transit_speed_mps),
+        Waypoint::new(at_height(&a, transit), m.transit_speed_mps),
+        Waypoint::new(a, m.approach_speed_mps),
+        Waypoint::new(b, m.push_speed_mps),
+        Waypoint::new(at_height(&b, transit), m.approach_speed_mps),
+    ])?;
+    cell.hold(pp.settle_s)?;
+    Ok(true)
 }
 
 /// Execute a correction per the correction module's contract (a tilt is a
@@ -541,6 +635,7 @@ impl GymEnv for PackPrimitive {
         self.baseline_rng = ChaCha8Rng::seed_from_u64(seed ^ 0xBA5E_11E0_0000_0004);
         self.order.clear();
         self.corrections = vec![0; task.target.slots.len()];
+        self.topple_history.clear();
         self.stats = [0.0; 3];
         Ok(())
     }
