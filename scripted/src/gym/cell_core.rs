@@ -322,10 +322,12 @@ impl CellCore {
 /// A capture of `cam` as the cell's camera would take it with the arm out
 /// of view (tool boxes left out), on the caller's noise stream: what a
 /// baseline policy looks at before a step without moving the arm or
-/// touching the cell's own sensor stream.
+/// touching the cell's own sensor stream. `noise`: the camera's noise model
+/// (else exact depth), as the cell's `sensor_noise`.
 pub fn capture_without_arm(
     sim: &SimCell,
     camera: CameraId,
+    noise: bool,
     rng: &mut ChaCha8Rng,
     boxes: &mut Vec<SceneBox>,
 ) -> Capture {
@@ -333,7 +335,11 @@ pub fn capture_without_arm(
     world.scene_boxes_into(boxes);
     boxes.retain(|b| b.mask_id != MASK_TOOL);
     let cam = sim.camera(camera);
-    let ro = RenderOptions::from_config(cam.config());
+    let ro = if noise {
+        RenderOptions::from_config(cam.config())
+    } else {
+        RenderOptions::exact()
+    };
     let frame = cam.render(boxes, &ro, rng, world.time_s());
     let k = *cam.intrinsics();
     let cloud = cam.point_cloud(&frame);

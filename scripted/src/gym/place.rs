@@ -207,7 +207,13 @@ impl GymEnv for PackPlace {
         let Some(slot) = self.core.next_slot_ref() else {
             return true;
         };
-        let cap = capture_without_arm(sim, CameraId::Goal, &mut self.baseline_rng, &mut self.boxes);
+        let cap = capture_without_arm(
+            sim,
+            CameraId::Goal,
+            self.core.opts.camera_noise,
+            &mut self.baseline_rng,
+            &mut self.boxes,
+        );
         let noise_m = self.core.opts.noise.max_translation_m();
         PlaceParams::adaptive_push(&cap, slot, noise_m).to_action(out);
         true

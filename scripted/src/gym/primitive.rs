@@ -343,8 +343,11 @@ impl PackPrimitive {
                         return Ok(Did::Acted);
                     }
                     let p = PlaceParams::from_action(&a[5..11]);
-                    place(cell, task, &pp, slot_i, &(tool.inverse() * held_pose), &p)?;
-                    Ok(Did::Placed(slot_i))
+                    if place(cell, task, &pp, slot_i, &(tool.inverse() * held_pose), &p)? {
+                        Ok(Did::Placed(slot_i))
+                    } else {
+                        Ok(Did::Acted)
+                    }
                 } else {
                     let eps = 0.008 * (1.0 + 0.75 * a[11] as f64);
                     let at = topple(cell, task, &pp, &hcap, &held_pose, &tool, eps)?;
@@ -411,7 +414,8 @@ fn drop_back(
     Ok(())
 }
 
-/// Carry the held object over slot `slot_i` and place it with `p`.
+/// Carry the held object over slot `slot_i` and place it with `p`; false
+/// when the object was lost on the way (nothing placed).
 fn place(
     cell: &mut dyn Cell,
     task: &PackingTask,
@@ -419,7 +423,7 @@ fn place(
     slot_i: usize,
     tool_from_obj: &Pose,
     p: &PlaceParams,
-) -> Result<(), CellError> {
+) -> Result<bool, CellError> {
     let m = pp.motion;
     let slot = &task.target.slots[slot_i];
     let transit = task.transit_z_m();
@@ -441,7 +445,7 @@ fn place(
     ])?;
     if out.lost_object || !cell.vacuum_ok() {
         cell.suction(false)?;
-        return Ok(());
+        return Ok(false);
     }
     let w = place_motion(&release, slot_yaw(&slot.pose, &slot.size_m), p, transit, &m);
     let end = w.last().map_or(release, |w| w.pose);
@@ -452,7 +456,7 @@ fn place(
         at_height(&end, transit),
         m.approach_speed_mps,
     )])?;
-    Ok(())
+    Ok(true)
 }
 
 /// TOPPLE (Alg. 1) of the held object, as the pipeline runs it, with
@@ -697,8 +701,13 @@ impl GymEnv for PackPrimitive {
             }
             out[4] = candidate_value(i, k);
         };
-        let goal =
-            capture_without_arm(sim, CameraId::Goal, &mut self.baseline_rng, &mut self.boxes);
+        let goal = capture_without_arm(
+            sim,
+            CameraId::Goal,
+            self.core.opts.camera_noise,
+            &mut self.baseline_rng,
+            &mut self.boxes,
+        );
         for (i, &slot) in self.order.iter().enumerate() {
             if self.corrections[slot] >= BASELINE_CORRECTIONS {
                 continue;
@@ -709,8 +718,13 @@ impl GymEnv for PackPrimitive {
                 return true;
             }
         }
-        let init =
-            capture_without_arm(sim, CameraId::Init, &mut self.baseline_rng, &mut self.boxes);
+        let init = capture_without_arm(
+            sim,
+            CameraId::Init,
+            self.core.opts.camera_noise,
+            &mut self.baseline_rng,
+            &mut self.boxes,
+        );
         let view = sense_init(&init, task, pp, None);
         if !view.valid.is_empty() || view.other.is_empty() {
             choose(out, 0, 0, view.valid.len().max(1));
