@@ -10,11 +10,14 @@
 //! environment untouched.
 
 pub mod batch;
+pub mod cell_core;
 pub mod common;
 pub mod motion;
 pub mod place;
+pub mod primitive;
 pub mod record;
 pub mod registry;
+pub mod residual;
 
 use tightpack_env::{TpError, TpResult};
 
