@@ -264,3 +264,23 @@ def test_all_ids_listed():
     }
     for env_id in tightpack.ENV_IDS:
         assert env_id in gym.registry
+
+
+def test_bench_covers_ids_sizes_and_thread_counts():
+    from tightpack.bench import bench
+
+    res = bench(
+        ["tightpack/PackMotion-v0", "tightpack/PackResidual-v0"],
+        sizes=(1, 2),
+        steps=3,
+        threads=(1, 2),
+        env_kwargs=FAST,
+        event_steps=1,
+    )
+    rows = res["results"]
+    assert {(r["env_id"], r["num_envs"], r["threads"]) for r in rows} == {
+        (i, n, t) for i in ("tightpack/PackMotion-v0", "tightpack/PackResidual-v0") for n in (1, 2) for t in (1, 2)
+    }
+    for r in rows:
+        assert r["steps"] == (1 if r["env_id"] in EVENT_IDS else 3)
+        assert r["python_steps_per_s"] > 0 and r["rust_steps_per_s"] > 0 and r["python_overhead"] >= 0

@@ -124,6 +124,12 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _rate(v: float) -> str:
+    """Steps/s with two significant digits below 100 (a primitive-level
+    step takes a fraction of a second)."""
+    return f"{v:.0f}" if v >= 100 else f"{v:.2g}" if v >= 10 else f"{v:.2f}"
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from tightpack.bench import bench
 
@@ -141,8 +147,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
             r["env_id"],
             str(r["num_envs"]),
             str(r["threads"]),
-            f"{r['python_steps_per_s']:.0f}",
-            f"{r['rust_steps_per_s']:.0f}",
+            _rate(r["python_steps_per_s"]),
+            _rate(r["rust_steps_per_s"]),
             f"{100.0 * r['python_overhead']:.1f}%",
         ]
         for r in res["results"]
