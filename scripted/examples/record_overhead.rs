@@ -11,7 +11,10 @@
 //!   9-bar scene (seed 0), with and without the recorder (world state at
 //!   10 Hz, every depth frame, the replay log): wall time, overhead, MB.
 //!
-//! `cargo run --release -p tightpack-scripted --example record_overhead -- [--steps N] [--json FILE] [--no-pipelines]`
+//! `cargo run --release -p tightpack-scripted --example record_overhead -- [--steps N] [--reps R] [--json FILE] [--no-pipelines]`
+//!
+//! Rollout figures are the best of R (5) interleaved runs each; pipeline
+//! figures are one run each.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -73,6 +76,7 @@ fn main() -> TpResult<()> {
             .cloned()
     };
     let steps: u32 = arg("--steps").and_then(|s| s.parse().ok()).unwrap_or(300);
+    let reps: usize = arg("--reps").and_then(|s| s.parse().ok()).unwrap_or(5);
     let json_out = arg("--json").map(PathBuf::from);
     let pipelines = !args.iter().any(|a| a == "--no-pipelines");
     let tmp = std::env::temp_dir().join(format!("tp-record-overhead-{}", std::process::id()));
@@ -85,9 +89,9 @@ fn main() -> TpResult<()> {
         "rollouts (1 env)", "plain ms", "recorded ms", "overhead", "MB/episode"
     );
     for size in [64usize, 256] {
-        // best of 3 for each, interleaved
+        // best of `reps` for each, interleaved
         let (mut plain, mut rec, mut bytes) = (f64::INFINITY, f64::INFINITY, 0);
-        for _ in 0..3 {
+        for _ in 0..reps {
             plain = plain.min(rollout(size, steps, None)?.0);
             let (s, b) = rollout(size, steps, Some(&tmp.join("rollout")))?;
             rec = rec.min(s);
@@ -144,7 +148,7 @@ fn main() -> TpResult<()> {
     if let Some(p) = json_out {
         let doc = serde_json::json!({
             "load_avg_start": load.trim(), "load_avg_end": load_end.trim(),
-            "threads": 1, "results": rows,
+            "threads": 1, "rollout_reps": reps, "results": rows,
         });
         std::fs::write(&p, serde_json::to_string_pretty(&doc).unwrap_or_default())?;
         println!("wrote {}", p.display());
