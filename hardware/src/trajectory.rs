@@ -12,9 +12,7 @@
 //!   curvature at the knots, and an optional Cartesian speed cap.
 
 use crate::error::{HwError, HwResult};
-use crate::kinematics::{
-    pose_error, wrap_angle, ArmConfig, IiwaModel, JointLimits, Joints, Pose, NUM_JOINTS,
-};
+use crate::kinematics::{pose_error, ArmConfig, IiwaModel, JointLimits, Joints, Pose, NUM_JOINTS};
 use nalgebra::Vector3;
 
 fn all_finite(q: &Joints) -> bool {
@@ -381,11 +379,75 @@ pub struct CartesianPath {
     pub psi_rad: Vec<f64>,
 }
 
+/// Largest joint change between two joint vectors (rad). Joints do not
+/// wrap (every limit is below half a turn), so this is the plain difference.
+fn max_joint_change(a: &Joints, b: &Joints) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max)
+}
+
+/// Levels of halving a Cartesian step whose joint change is too large (a
+/// step near a wrist or elbow singularity, where the joints turn fast for a
+/// small tool motion, becomes up to 16 finer knots).
+const MAX_STEP_HALVINGS: u32 = 4;
+
+/// One IK knot of a Cartesian path continuing from `q` (arm angle `psi`):
+/// the previous knot's sign configuration and arm angle first; when that
+/// leaves the limits or changes a joint by more than `max_joint_step_rad`
+/// (near a singularity a fixed arm angle makes the wrist spin), the solution
+/// nearest to `q` over every sign configuration (a joint crossing zero
+/// changes the configuration continuously) and the arm angles within
+/// `psi_window_rad`, i.e. the redundancy moves the elbow to keep the wrist
+/// away from the singularity. `Err` with the reason when neither is within
+/// the step.
+fn path_knot(
+    model: &IiwaModel,
+    pose: &Pose,
+    q: &Joints,
+    psi: f64,
+    opts: &CartesianPathOptions,
+) -> Result<Joints, String> {
+    let fixed = model
+        .ik_tool(pose, psi, ArmConfig::of(q), q)
+        .ok()
+        .filter(|qn| model.limits.contains(qn, opts.margin_rad));
+    if let Some(qn) = fixed {
+        if max_joint_change(&qn, q) <= opts.max_joint_step_rad {
+            return Ok(qn);
+        }
+    }
+    match model.ik_search(
+        pose,
+        q,
+        psi,
+        opts.margin_rad,
+        &ArmConfig::all(),
+        opts.psi_window_rad,
+    ) {
+        Ok(sol) => {
+            let jump = max_joint_change(&sol.q, q);
+            if jump <= opts.max_joint_step_rad {
+                Ok(sol.q)
+            } else {
+                Err(format!("joint jump {jump:.3} rad (singularity)"))
+            }
+        }
+        Err(e) => Err(e.to_string()),
+    }
+}
+
 /// Turn tool waypoints into a joint path starting at `start`: each segment is
 /// interpolated (position linearly, orientation by slerp) with knots at most
 /// `step_m` / `step_rad` apart; each knot keeps the previous knot's sign
-/// configuration and arm angle (a continuous redundancy), searching a window
-/// of arm angles only when the limits require it.
+/// configuration and arm angle (a continuous redundancy) where that stays
+/// inside the limits and within `max_joint_step_rad` of the previous knot,
+/// and otherwise takes the nearest solution over all configurations and the
+/// arm angles within `psi_window_rad` (see the options). A step whose joint
+/// change is still too large is halved, up to 4 times, before the path
+/// fails: near a singularity the knots get denser and the timing slows the
+/// tool down instead of the joints jumping.
 pub fn cartesian_path(
     model: &IiwaModel,
     start: &Joints,
@@ -406,7 +468,6 @@ pub fn cartesian_path(
     }
     let mut q = *start;
     let mut prev_pose = model.fk_tool(start);
-    let config = ArmConfig::of(start);
     let mut psi = model.arm_angle(start);
     let mut out = CartesianPath {
         joints: vec![q],
@@ -424,47 +485,47 @@ pub fn cartesian_path(
         if n > 1_000_000 {
             return Err(HwError::Command(format!("waypoint {w} too far")));
         }
-        for k in 1..=n {
-            let f = k as f64 / n as f64;
+        let at = |f: f64| {
             let p = prev_pose.translation.vector.lerp(&t, f);
             let r = prev_pose
                 .rotation
                 .try_slerp(&target.rotation, f, 1e-12)
                 .unwrap_or(target.rotation);
-            let pose = Pose::from_parts(p.into(), r);
-            let sol = match model.ik_tool(&pose, psi, config, &q) {
-                Ok(qn) if model.limits.contains(&qn, opts.margin_rad) => qn,
-                _ => {
-                    model
-                        .ik_search(
-                            &pose,
-                            &q,
-                            psi,
-                            opts.margin_rad,
-                            &[config],
-                            opts.psi_window_rad,
-                        )
-                        .map_err(|e| {
-                            HwError::Unreachable(format!("waypoint {w}, step {k}/{n}: {e}"))
-                        })?
-                        .q
+            Pose::from_parts(p.into(), r)
+        };
+        for k in 1..=n {
+            // the step from (k-1)/n to k/n, in 2^level sub-steps
+            let mut level = 0u32;
+            let mut done = 0u32; // sub-steps of the current level done
+            let f0 = (k - 1) as f64 / n as f64;
+            let df = 1.0 / n as f64;
+            loop {
+                let parts = 1u32 << level;
+                if done == parts {
+                    break;
                 }
-            };
-            let jump = sol
-                .iter()
-                .zip(&q)
-                .map(|(a, b)| wrap_angle(a - b).abs())
-                .fold(0.0, f64::max);
-            if jump > opts.max_joint_step_rad {
-                return Err(HwError::Unreachable(format!(
-                    "waypoint {w}, step {k}/{n}: joint jump {jump:.3} rad (singularity)"
-                )));
+                let f = f0 + df * f64::from(done + 1) / f64::from(parts);
+                let pose = at(f);
+                match path_knot(model, &pose, &q, psi, opts) {
+                    Ok(sol) => {
+                        q = sol;
+                        psi = model.arm_angle(&q);
+                        out.joints.push(q);
+                        out.tool_points_m.push(pose.translation.vector);
+                        out.psi_rad.push(psi);
+                        done += 1;
+                    }
+                    Err(e) if level >= MAX_STEP_HALVINGS => {
+                        return Err(HwError::Unreachable(format!(
+                            "waypoint {w}, step {k}/{n}: {e}"
+                        )));
+                    }
+                    Err(_) => {
+                        level += 1;
+                        done *= 2;
+                    }
+                }
             }
-            q = sol;
-            psi = model.arm_angle(&q);
-            out.joints.push(q);
-            out.tool_points_m.push(p);
-            out.psi_rad.push(psi);
         }
         prev_pose = *target;
     }

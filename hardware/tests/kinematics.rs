@@ -349,3 +349,70 @@ fn a_single_short_segment_is_timed_from_rest_to_rest() {
         }
     }
 }
+
+/// A tilted tool next to the wrist singularity (`q6` = -0.07 rad): one
+/// 0.04 rad step of a topple's arc (recorded in the emulated deploy of V1,
+/// seed 1). Keeping the arm angle fixed there spins joints 5 and 7 by 0.17
+/// rad per 0.01 rad of tool turn, which used to fail the path as a
+/// "singularity"; the path now takes the arm angle (and, where a joint
+/// crosses zero, the sign configuration) nearest to the previous knot, so
+/// every knot is on the interpolated pose, inside the limits and within
+/// the joint step.
+#[test]
+fn a_tilted_path_past_the_wrist_singularity_uses_the_arm_angle() {
+    use nalgebra::{Quaternion, Translation3, UnitQuaternion};
+    use tightpack_hardware::kinematics::Pose;
+    let m = IiwaModel::iiwa14();
+    let q0 = [
+        0.15942782247493417,
+        0.7822933896274409,
+        0.33838931636151426,
+        -1.9739699086208942,
+        0.6815294918243813,
+        -0.06931388121540887,
+        0.47869265273855505,
+    ];
+    let p0 = m.fk_tool(&q0);
+    let arc_end = Pose::from_parts(
+        Translation3::new(0.4947967425409818, 0.2723161768996528, 0.0667151948157898),
+        UnitQuaternion::from_quaternion(Quaternion::new(
+            -0.8755857982161696,
+            -0.2726020699350021,
+            0.11614990253822048,
+            0.3815059915252568,
+        )),
+    );
+    let f = 0.4;
+    let goal = Pose::from_parts(
+        p0.translation
+            .vector
+            .lerp(&arc_end.translation.vector, f)
+            .into(),
+        p0.rotation.slerp(&arc_end.rotation, f),
+    );
+    // the deploy's options: 5° inside the limits, the whole arm-angle circle
+    let opts = CartesianPathOptions {
+        margin_rad: 5f64.to_radians(),
+        psi_window_rad: std::f64::consts::PI,
+        ..CartesianPathOptions::default()
+    };
+    let path = cartesian_path(&m, &q0, &[goal], &opts).unwrap();
+    // knots at most 0.01 rad of tool turn apart, maybe halved near the singularity
+    let (_, turn) = pose_error(&p0, &goal);
+    assert!(path.joints.len() > (turn / opts.step_rad).ceil() as usize);
+    for w in path.joints.windows(2) {
+        let jump = (0..7)
+            .map(|i| (w[1][i] - w[0][i]).abs())
+            .fold(0.0, f64::max);
+        assert!(jump <= opts.max_joint_step_rad, "joint step {jump}");
+        assert!(m.limits.contains(&w[1], opts.margin_rad));
+    }
+    for (q, p) in path.joints.iter().zip(&path.tool_points_m) {
+        assert!((m.fk_tool(q).translation.vector - p).norm() < 1e-9);
+    }
+    let (dp, dr) = pose_error(&m.fk_tool(path.joints.last().unwrap()), &goal);
+    assert!(dp < 1e-9 && dr < 1e-9, "{dp} {dr}");
+    // the arm angle moved the elbow (the fixed-angle solution would not do)
+    let dpsi = (path.psi_rad.last().unwrap() - path.psi_rad[0]).abs();
+    assert!(dpsi > 0.01, "arm angle change {dpsi}");
+}
