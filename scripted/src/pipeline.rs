@@ -922,9 +922,18 @@ impl ScriptedPipeline {
         );
         cell.move_through(&wps)?;
         cell.suction(false)?;
-        let up = at_height(
-            &plan.tool_offset,
-            plan.tool_offset.translation.z + m.approach_height_m,
+        // lift the released cup straight up while turning it back to the
+        // orientation it held the object in at the plane (the tip rises, so
+        // the un-tilt swings only the tool body above the fallen object):
+        // a tool kept tilted by up to 1.2 rad while rising leaves a real
+        // arm's wrist range near the edge of its reach
+        let up = Pose::from_parts(
+            at_height(
+                &plan.tool_offset,
+                plan.tool_offset.translation.z + m.approach_height_m,
+            )
+            .translation,
+            plan.tool_plane.rotation,
         );
         cell.move_through(&[Waypoint::new(up, m.approach_speed_mps)])?;
         cell.hold(self.params.settle_s)?;
