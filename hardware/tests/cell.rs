@@ -278,3 +278,30 @@ fn realtime_link_against_a_realtime_emulator() {
         Err(CellError::CameraUnavailable(CameraId::Init))
     );
 }
+
+/// `can_reach` plans without moving: a soap bar toppled towards the base
+/// (the tool tilted 0.6 rad that way, tip 7 cm above the floor, 0.57 m out:
+/// V1 deploy seed 1) needs the elbow within 3° of its limit and is refused;
+/// the same topple away from the base, or a top-down pose, is reachable. A
+/// list fails when one of its poses does.
+#[test]
+fn can_reach_refuses_a_tool_tilted_towards_the_base_near_the_inner_reach() {
+    use nalgebra::{Unit, UnitQuaternion, Vector3};
+    let (cell, _world) = cell_with(AdapterConfig::default());
+    let (ticks, pose0) = (cell.elapsed_ticks(), cell.tool_pose());
+    let tip = Vector3::new(0.4948, 0.2723, 0.0667);
+    let radial = Vector3::new(tip.x, tip.y, 0.0).normalize();
+    // turning about z x radial by +angle tilts the tool's z axis outwards
+    let axis = Unit::new_normalize(Vector3::z().cross(&radial));
+    let tilted =
+        |angle: f64| Pose::from_parts(tip.into(), UnitQuaternion::from_axis_angle(&axis, angle));
+    let top_down = pose_xyz_rpy([tip.x, tip.y, 0.15], [0.0; 3]);
+    assert!(cell.can_reach(&[top_down]));
+    assert!(cell.can_reach(&[top_down, tilted(0.6)]));
+    assert!(!cell.can_reach(&[tilted(-0.6)]));
+    assert!(!cell.can_reach(&[top_down, tilted(-0.6)]));
+    assert!(cell.can_reach(&[]));
+    // nothing moved
+    assert_eq!(cell.elapsed_ticks(), ticks);
+    assert_eq!(cell.tool_pose(), pose0);
+}

@@ -230,6 +230,14 @@ pub trait Cell {
     fn elapsed_ticks(&self) -> u64;
     /// Seconds per control tick (used to turn tick budgets into durations).
     fn tick_s(&self) -> f64;
+    /// Whether the cell could move the tool from its current state through
+    /// these poses (world frame, in order) within its arm's limits; moves
+    /// nothing. Policies use it to choose among alternative plans (e.g. the
+    /// toppling direction). Default `true`: the simulator's free-floating
+    /// tool reaches every pose.
+    fn can_reach(&self, _poses: &[Pose]) -> bool {
+        true
+    }
 }
 
 /// Validate a waypoint list: non-empty, finite poses, positive finite speeds.

@@ -28,7 +28,7 @@ use crate::pick::{
     at_height, estimate_held, pick_at, segments_of, tool_at, tool_for_object, yaw_of, MotionParams,
 };
 use crate::push::{self, PushParams};
-use crate::topple::{plan_topple, HeightMap, ToppleFailure, ToppleParams};
+use crate::topple::{plan_topple_where, HeightMap, ToppleFailure, ToppleParams, TopplePlan};
 use nalgebra::{Point3, Translation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -882,7 +882,25 @@ impl ScriptedPipeline {
             .filter(|(_, &k)| k != tightpack_env::geom::MASK_TOOL)
             .map(|(p, _)| *p)
             .collect();
-        let plan = match plan_topple(
+        // after the release the cup rises straight up, turning back to the
+        // orientation it held the object in at the plane (the tip rises, so
+        // the un-tilt swings only the tool body above the fallen object): a
+        // tool kept tilted by up to 1.2 rad while rising leaves a real arm's
+        // wrist range near the edge of its reach
+        let lift = |plan: &TopplePlan| {
+            Pose::from_parts(
+                at_height(
+                    &plan.tool_offset,
+                    plan.tool_offset.translation.z + m.approach_height_m,
+                )
+                .translation,
+                plan.tool_plane.rotation,
+            )
+        };
+        // the best plane whose motion the cell's arm can execute (a real
+        // arm tilting the tool towards its base reaches its elbow limit)
+        let reach = &*cell;
+        let plan = match plan_topple_where(
             &pts,
             held_pose,
             tool,
@@ -891,6 +909,13 @@ impl ScriptedPipeline {
             region,
             wall_top,
             &self.params.topple,
+            &mut |plan| {
+                let mut poses = Vec::with_capacity(plan.tool_arc.len() + 2);
+                poses.push(plan.tool_plane);
+                poses.extend_from_slice(&plan.tool_arc);
+                poses.push(lift(plan));
+                reach.can_reach(&poses)
+            },
         ) {
             Ok(p) => p,
             Err(ToppleFailure::NotNeeded) => {
@@ -922,20 +947,7 @@ impl ScriptedPipeline {
         );
         cell.move_through(&wps)?;
         cell.suction(false)?;
-        // lift the released cup straight up while turning it back to the
-        // orientation it held the object in at the plane (the tip rises, so
-        // the un-tilt swings only the tool body above the fallen object):
-        // a tool kept tilted by up to 1.2 rad while rising leaves a real
-        // arm's wrist range near the edge of its reach
-        let up = Pose::from_parts(
-            at_height(
-                &plan.tool_offset,
-                plan.tool_offset.translation.z + m.approach_height_m,
-            )
-            .translation,
-            plan.tool_plane.rotation,
-        );
-        cell.move_through(&[Waypoint::new(up, m.approach_speed_mps)])?;
+        cell.move_through(&[Waypoint::new(lift(&plan), m.approach_speed_mps)])?;
         cell.hold(self.params.settle_s)?;
         self.stats.topples += 1;
         Ok(StepOutcome::Progress(None))

@@ -196,6 +196,9 @@ impl<C: Cell> Cell for TimedCell<C> {
     fn tick_s(&self) -> f64 {
         self.inner.tick_s()
     }
+    fn can_reach(&self, poses: &[Pose]) -> bool {
+        self.inner.can_reach(poses)
+    }
 }
 
 #[cfg(test)]

@@ -277,6 +277,41 @@ pub fn plan_topple(
     hold_exclude_z_m: f64,
     p: &ToppleParams,
 ) -> Result<TopplePlan, ToppleFailure> {
+    plan_topple_where(
+        cloud_pts,
+        held_pose,
+        tool_pose,
+        size_m,
+        target,
+        region_xy,
+        hold_exclude_z_m,
+        p,
+        &mut |_| true,
+    )
+}
+
+/// Most candidate plans [`plan_topple_where`] offers to `accept` before it
+/// returns the best one regardless.
+pub const MAX_REJECTED_TOPPLE_PLANS: usize = 64;
+
+/// As [`plan_topple`], taking the best-scoring plan that `accept` accepts
+/// (e.g. one the cell's arm can execute, [`crate::cell::Cell::can_reach`]).
+/// The candidates are tried best first; when `accept` refuses
+/// [`MAX_REJECTED_TOPPLE_PLANS`] of them, or all, the best one is returned
+/// (what [`plan_topple`] returns). With an `accept` that takes every plan
+/// this is [`plan_topple`].
+#[allow(clippy::too_many_arguments)]
+pub fn plan_topple_where(
+    cloud_pts: &[Point3<f64>],
+    held_pose: &Pose,
+    tool_pose: &Pose,
+    size_m: &Vector3<f64>,
+    target: FaceUp,
+    region_xy: [f64; 4],
+    hold_exclude_z_m: f64,
+    p: &ToppleParams,
+    accept: &mut dyn FnMut(&TopplePlan) -> bool,
+) -> Result<TopplePlan, ToppleFailure> {
     let finite = |q: &Pose| {
         q.translation.vector.iter().all(|x| x.is_finite())
             && q.rotation.coords.iter().all(|x| x.is_finite())
@@ -313,8 +348,9 @@ pub fn plan_topple(
     );
     let tool_from_obj = tool_pose.inverse() * held_pose;
     let cur = held_pose.translation.vector;
-    // candidate centres over the region, both toppling signs
-    let mut best: Option<(f64, [f64; 2], f64, f64)> = None; // (score, xy, sign, plane z)
+    // candidate centres over the region, both toppling signs:
+    // (score, xy, sign, plane z)
+    let mut cands: Vec<(f64, [f64; 2], f64, f64)> = Vec::new();
     let nxs = ((region_xy[2] - region_xy[0]) / p.search_step_m).floor() as usize;
     let nys = ((region_xy[3] - region_xy[1]) / p.search_step_m).floor() as usize;
     for iy in 0..=nys {
@@ -337,36 +373,59 @@ pub fn plan_topple(
                 // prefer low planes (the floor), then short travel
                 let dist = ((c[0] - cur.x).powi(2) + (c[1] - cur.y).powi(2)).sqrt();
                 let score = hi * 10.0 + dist;
-                if best.is_none_or(|b| score < b.0) {
-                    best = Some((score, c, sign, 0.5 * (lo + hi)));
-                }
+                cands.push((score, c, sign, 0.5 * (lo + hi)));
             }
         }
     }
-    let (_, c, sign, plane_z) = best.ok_or(ToppleFailure::NoPlane)?;
-    let dir = d * sign;
-    // p_plane: same rotation, bottom just above the plane (Alg. 1 lines 3-4)
-    let p_plane = Pose::from_parts(
-        Translation3::new(c[0], c[1], plane_z + z / 2.0 + p.touch_gap_m),
-        held_pose.rotation,
-    );
-    let tool_plane = p_plane * tool_from_obj.inverse();
-    // APPLYOFFSET (Alg. 1 line 7): along the arc about the support edge
-    let pivot = Point3::from(Vector3::new(c[0], c[1], plane_z) + dir * (s / 2.0));
-    let (tool_arc, rotation) = apply_offset(&tool_plane, &pivot, &dir, &off, p);
-    let tool_offset = *tool_arc.last().unwrap_or(&tool_plane);
-    Ok(TopplePlan {
-        p_plane,
-        tool_plane,
-        tool_offset,
-        tool_arc,
-        pivot_m: pivot,
-        rotation_rad: rotation,
-        direction: dir,
-        offset: off,
-        plane_z_m: plane_z,
-        result_face: target,
-    })
+    let build = |(_, c, sign, plane_z): (f64, [f64; 2], f64, f64)| -> TopplePlan {
+        let dir = d * sign;
+        // p_plane: same rotation, bottom just above the plane (Alg. 1 lines 3-4)
+        let p_plane = Pose::from_parts(
+            Translation3::new(c[0], c[1], plane_z + z / 2.0 + p.touch_gap_m),
+            held_pose.rotation,
+        );
+        let tool_plane = p_plane * tool_from_obj.inverse();
+        // APPLYOFFSET (Alg. 1 line 7): along the arc about the support edge
+        let pivot = Point3::from(Vector3::new(c[0], c[1], plane_z) + dir * (s / 2.0));
+        let (tool_arc, rotation) = apply_offset(&tool_plane, &pivot, &dir, &off, p);
+        let tool_offset = *tool_arc.last().unwrap_or(&tool_plane);
+        TopplePlan {
+            p_plane,
+            tool_plane,
+            tool_offset,
+            tool_arc,
+            pivot_m: pivot,
+            rotation_rad: rotation,
+            direction: dir,
+            offset: off,
+            plane_z_m: plane_z,
+            result_face: target,
+        }
+    };
+    // the lowest score first, the earliest candidate among equal ones
+    let best_of = |cands: &[(f64, [f64; 2], f64, f64)]| -> Option<usize> {
+        let mut best: Option<usize> = None;
+        for (k, cand) in cands.iter().enumerate() {
+            if best.is_none_or(|b| cand.0 < cands[b].0) {
+                best = Some(k);
+            }
+        }
+        best
+    };
+    let first = best_of(&cands).ok_or(ToppleFailure::NoPlane)?;
+    let first_plan = build(cands[first]);
+    if accept(&first_plan) {
+        return Ok(first_plan);
+    }
+    cands.remove(first);
+    for _ in 1..MAX_REJECTED_TOPPLE_PLANS {
+        let Some(k) = best_of(&cands) else { break };
+        let plan = build(cands.remove(k));
+        if accept(&plan) {
+            return Ok(plan);
+        }
+    }
+    Ok(first_plan)
 }
 
 #[cfg(test)]
@@ -522,5 +581,60 @@ mod tests {
             &ToppleParams::default(),
         );
         assert_eq!(r, Err(ToppleFailure::NoPlane));
+    }
+
+    /// `plan_topple_where` takes the best plan its filter accepts: with a
+    /// filter that accepts all it is `plan_topple`; refusing one toppling
+    /// direction (as a real arm that cannot tilt the tool towards its base
+    /// does) gives the best plan in the other direction; refusing all gives
+    /// the best plan after `MAX_REJECTED_TOPPLE_PLANS` offers.
+    #[test]
+    fn plan_where_skips_refused_plans() {
+        let size = Vector3::new(0.095, 0.068, 0.036);
+        let held = pose_xyz_rpy([0.05, 0.0, 0.2], [std::f64::consts::FRAC_PI_2, 0.0, 0.0]);
+        let tool = pose_xyz_rpy([0.05, 0.0, 0.234], [0.0; 3]);
+        let cloud = floor_cloud(0.003);
+        let region = [-0.15, -0.2, 0.15, 0.2];
+        let p = ToppleParams::default();
+        let plan_with = |accept: &mut dyn FnMut(&TopplePlan) -> bool| {
+            plan_topple_where(
+                &cloud,
+                &held,
+                &tool,
+                &size,
+                FaceUp::Wide,
+                region,
+                0.15,
+                &p,
+                accept,
+            )
+            .unwrap()
+        };
+        let best =
+            plan_topple(&cloud, &held, &tool, &size, FaceUp::Wide, region, 0.15, &p).unwrap();
+        let mut offers = 0;
+        assert_eq!(
+            plan_with(&mut |_| {
+                offers += 1;
+                true
+            }),
+            best
+        );
+        assert_eq!(offers, 1);
+        // refuse the best plan's direction
+        let dir = best.direction;
+        let other = plan_with(&mut |q| q.direction.dot(&dir) < 0.0);
+        assert!(other.direction.dot(&dir) < -0.999);
+        assert!(other.plane_z_m.abs() < 1e-9);
+        // refuse everything: the best plan after the bounded number of offers
+        let mut offers = 0;
+        assert_eq!(
+            plan_with(&mut |_| {
+                offers += 1;
+                false
+            }),
+            best
+        );
+        assert_eq!(offers, MAX_REJECTED_TOPPLE_PLANS);
     }
 }

@@ -941,6 +941,37 @@ impl<L: RobotLink, D: DepthSource> Cell for HardwareCell<L, D> {
     fn tick_s(&self) -> f64 {
         self.opts.tick_s
     }
+
+    /// The first pose by IK nearest to the commanded joints, then the
+    /// Cartesian path through the rest (the planner's interpolation, arm
+    /// angle and margins; no fallbacks): `false` when either leaves the
+    /// joint limits or jumps.
+    fn can_reach(&self, poses: &[Pose]) -> bool {
+        let Some((first, rest)) = poses.split_first() else {
+            return true;
+        };
+        let b = |p: &Pose| self.base_from_world * p;
+        self.link.read_adapter(|a| {
+            let Ok(c) = a.controller() else {
+                return false;
+            };
+            let Some(q0) = c.commanded() else {
+                return false;
+            };
+            let cfg = c.config();
+            let model = cfg.envelope.model;
+            let Ok(sol) = model.ik_nearest(
+                &b(first),
+                &q0,
+                model.arm_angle(&q0),
+                cfg.cartesian.margin_rad,
+            ) else {
+                return false;
+            };
+            let rest: Vec<Pose> = rest.iter().map(b).collect();
+            crate::trajectory::cartesian_path(&model, &sol.q, &rest, &cfg.cartesian).is_ok()
+        })
+    }
 }
 
 /// A configured adapter's full cycle recording as JSON lines (for the
