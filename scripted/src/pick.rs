@@ -239,6 +239,22 @@ pub struct HeldView {
     pub outside_fraction: f64,
 }
 
+/// The tool pose straight above the current one at height `z_m` (or the
+/// current height, if higher), keeping the tool's orientation (a topple
+/// leaves the empty cup tilted) where the cell can reach it, else turned
+/// back to top-down with the same yaw: a real arm rising far out with a
+/// tilted tool reaches its wrist limit. The simulator reaches every pose,
+/// so there the orientation is always kept.
+pub fn rise_from_current(cell: &dyn Cell, z_m: f64) -> Pose {
+    let cur = cell.tool_pose();
+    let up = at_height(&cur, z_m.max(cur.translation.z));
+    if cell.can_reach(&[cur, up]) {
+        up
+    } else {
+        tool_at(&Point3::from(up.translation.vector), yaw_of(&cur))
+    }
+}
+
 /// Approach a pick point from above, press, switch suction on and lift to
 /// `lift_z_m`. Returns whether the vacuum sealed (the tool is lifted either
 /// way; suction is switched off again on failure).
@@ -256,7 +272,7 @@ pub fn pick_at(
     let contact = tool_at(&Point3::new(point.x, point.y, point.z - m.press_m), yaw_rad);
     let lift = tool_at(&Point3::new(point.x, point.y, lift_z_m), yaw_rad);
     let cur = cell.tool_pose();
-    let high = at_height(&cur, lift_z_m.max(cur.translation.z));
+    let high = rise_from_current(cell, lift_z_m);
     cell.move_through(&[
         Waypoint::new(high, m.transit_speed_mps),
         Waypoint::new(

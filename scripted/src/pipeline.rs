@@ -25,7 +25,8 @@ use crate::perception::{
     estimate_cuboid_pose, select_pick_point, FaceUp, OrganizedCloud, PickPointParams,
 };
 use crate::pick::{
-    at_height, estimate_held, pick_at, segments_of, tool_at, tool_for_object, yaw_of, MotionParams,
+    at_height, estimate_held, pick_at, rise_from_current, segments_of, tool_at, tool_for_object,
+    yaw_of, MotionParams,
 };
 use crate::push::{self, PushParams};
 use crate::topple::{plan_topple_where, HeightMap, ToppleFailure, ToppleParams, TopplePlan};
@@ -520,8 +521,7 @@ impl ScriptedPipeline {
     fn go_home(&self, cell: &mut dyn Cell, task: &PackingTask) -> Result<(), CellError> {
         let m = &self.params.motion;
         let z = task.transit_z_m();
-        let cur = cell.tool_pose();
-        let up = at_height(&cur, z.max(cur.translation.z));
+        let up = rise_from_current(cell, z);
         let home_high = at_height(&task.home, z.max(task.home.translation.z));
         cell.move_through(&[
             Waypoint::new(up, m.approach_speed_mps.max(0.1)),
@@ -882,23 +882,24 @@ impl ScriptedPipeline {
             .filter(|(_, &k)| k != tightpack_env::geom::MASK_TOOL)
             .map(|(p, _)| *p)
             .collect();
-        // after the release the cup rises straight up, turning back to the
-        // orientation it held the object in at the plane (the tip rises, so
-        // the un-tilt swings only the tool body above the fallen object): a
-        // tool kept tilted by up to 1.2 rad while rising leaves a real arm's
-        // wrist range near the edge of its reach
-        let lift = |plan: &TopplePlan| {
-            Pose::from_parts(
-                at_height(
-                    &plan.tool_offset,
-                    plan.tool_offset.translation.z + m.approach_height_m,
-                )
-                .translation,
-                plan.tool_plane.rotation,
+        // after the release the cup rises straight up keeping the tilt; a
+        // cell whose arm cannot (a tilted tool rising far out reaches the
+        // wrist limit) turns it back to the orientation it held the object
+        // in at the plane while rising (the tip rises, so only the tool body
+        // swings above the fallen object). Un-tilting always would change
+        // the simulated episodes (V1 lost a slot in the 20-episode eval).
+        let lift_tilted = |plan: &TopplePlan| {
+            at_height(
+                &plan.tool_offset,
+                plan.tool_offset.translation.z + m.approach_height_m,
             )
         };
-        // the best plane whose motion the cell's arm can execute (a real
-        // arm tilting the tool towards its base reaches its elbow limit)
+        let lift_upright = |plan: &TopplePlan| {
+            Pose::from_parts(lift_tilted(plan).translation, plan.tool_plane.rotation)
+        };
+        // the best plane whose motion, a lift included, the cell's arm can
+        // execute (a real arm tilting the tool towards its base reaches its
+        // elbow limit)
         let reach = &*cell;
         let plan = match plan_topple_where(
             &pts,
@@ -913,8 +914,12 @@ impl ScriptedPipeline {
                 let mut poses = Vec::with_capacity(plan.tool_arc.len() + 2);
                 poses.push(plan.tool_plane);
                 poses.extend_from_slice(&plan.tool_arc);
-                poses.push(lift(plan));
-                reach.can_reach(&poses)
+                poses.push(lift_tilted(plan));
+                reach.can_reach(&poses) || {
+                    poses.pop();
+                    poses.push(lift_upright(plan));
+                    reach.can_reach(&poses)
+                }
             },
         ) {
             Ok(p) => p,
@@ -947,7 +952,11 @@ impl ScriptedPipeline {
         );
         cell.move_through(&wps)?;
         cell.suction(false)?;
-        cell.move_through(&[Waypoint::new(lift(&plan), m.approach_speed_mps)])?;
+        let mut up = lift_tilted(&plan);
+        if !cell.can_reach(&[cell.tool_pose(), up]) {
+            up = lift_upright(&plan);
+        }
+        cell.move_through(&[Waypoint::new(up, m.approach_speed_mps)])?;
         cell.hold(self.params.settle_s)?;
         self.stats.topples += 1;
         Ok(StepOutcome::Progress(None))
