@@ -969,17 +969,7 @@ impl<L: RobotLink, D: DepthSource> Cell for HardwareCell<L, D> {
                 return false;
             };
             let rest: Vec<Pose> = rest.iter().map(b).collect();
-            let r = crate::trajectory::cartesian_path(&model, &sol.q, &rest, &cfg.cartesian);
-            if std::env::var_os("TP_HW_DEBUG").is_some() {
-                eprintln!(
-                    "DIAG can_reach n={} q0 {:?} sol {:?} -> {:?}",
-                    poses.len(),
-                    q0,
-                    sol.q,
-                    r.as_ref().err()
-                );
-            }
-            r.is_ok()
+            crate::trajectory::cartesian_path(&model, &sol.q, &rest, &cfg.cartesian).is_ok()
         })
     }
 }
