@@ -741,13 +741,7 @@ impl ScriptedPipeline {
             .count()
     }
 
-    /// Tip an object onto the target face with a rigid side push at its top
-    /// (suction off): the fallback when the cup topple of Alg. 1 left it
-    /// unchanged. The direction is TOPPLE's (a flat landing area from the
-    /// point cloud); the tool strikes the upper third of the face opposite
-    /// the landing side (the lower of the two strips beside the object, from
-    /// the point cloud) and moves past the balance point. Returns false when
-    /// the object already shows the target face or no side can be assessed.
+    /// [`push_topple`], remembered as a topple of this object.
     fn push_topple(
         &mut self,
         cell: &mut dyn Cell,
@@ -755,66 +749,10 @@ impl ScriptedPipeline {
         cap: &Capture,
         est: &crate::perception::CuboidEstimate,
     ) -> Result<bool, FailureReason> {
-        let m = self.params.motion;
-        let (region, _) = PackingTask::bin_region(&task.init_bin, 0.0);
-        let wall_top = task.init_bin.pose.xyz_m[2] + task.init_bin.wall_height_m;
-        let ranks = crate::perception::axis_by_rank(&task.size_m);
-        let (kv, _) = crate::perception::vertical_axis(&est.pose);
-        let kt = ranks[task.target_face().rank()];
-        if kv == kt {
+        if !push_topple(cell, task, &self.params, cap, est)? {
             return Ok(false);
         }
-        let s_dim = task.size_m[kt];
-        let z_dim = task.size_m[kv];
-        let w_dim = task.size_m[3 - kv - kt];
-        let rm = est.pose.rotation.to_rotation_matrix();
-        let mut d: Vector3<f64> = rm.matrix().column(kt).into_owned();
-        d.z = 0.0;
-        if d.norm() < 1e-6 {
-            return Ok(false);
-        }
-        d = d.normalize();
-        // landing side: the lower of the two strips beside the object
-        let hm =
-            HeightMap::from_points(cap.cloud.points_m.iter().copied(), region, 0.005, wall_top);
-        let c = est.pose.translation.vector;
-        let strip = |sign: f64| -> f64 {
-            let mid = c + d * sign * (s_dim / 2.0 + 0.005 + z_dim / 2.0);
-            match hm.rect_stats(
-                [mid.x, mid.y],
-                [d.x * sign, d.y * sign],
-                [z_dim / 2.0, z_dim / 2.0],
-                w_dim / 2.0,
-            ) {
-                Some((_, hi, known)) if known > 0.3 => hi,
-                _ => f64::INFINITY,
-            }
-        };
-        let (hp, hn) = (strip(1.0), strip(-1.0));
-        if !hp.is_finite() && !hn.is_finite() {
-            return Ok(false);
-        }
-        if hn < hp {
-            d = -d;
-        }
-        let tool_half = 0.015 + 0.005;
-        let top = est.top_center_m.z;
-        let h = top - z_dim / 3.0;
-        let sv = c - d * (s_dim / 2.0 + tool_half + 0.01);
-        let start = Point3::new(sv.x, sv.y, h);
-        let end = start + d * (tool_half + 0.01 + s_dim);
-        let transit = task.transit_z_m();
-        let a = tool_at(&start, 0.0);
-        let b = tool_at(&end, 0.0);
-        cell.move_through(&[
-            Waypoint::new(at_height(&cell.tool_pose(), transit), m.transit_speed_mps),
-            Waypoint::new(at_height(&a, transit), m.transit_speed_mps),
-            Waypoint::new(a, m.approach_speed_mps),
-            Waypoint::new(b, m.push_speed_mps),
-            Waypoint::new(at_height(&b, transit), m.approach_speed_mps),
-        ])?;
-        cell.hold(self.params.settle_s)?;
-        self.topple_history.push(c);
+        self.topple_history.push(est.pose.translation.vector);
         self.stats.topples += 1;
         Ok(true)
     }
@@ -1211,6 +1149,77 @@ impl ScriptedPipeline {
         }
         Ok(())
     }
+}
+
+/// The rigid push topple, the fallback after a failed cup topple: with
+/// suction off, strike the upper third of the face opposite the landing side
+/// (the lower of the two strips beside the object in the point cloud `cap`)
+/// and move past the balance point. False when the object already shows the
+/// target face or no side can be assessed.
+pub fn push_topple(
+    cell: &mut dyn Cell,
+    task: &PackingTask,
+    params: &PipelineParams,
+    cap: &Capture,
+    est: &crate::perception::CuboidEstimate,
+) -> Result<bool, CellError> {
+    let m = params.motion;
+    let (region, _) = PackingTask::bin_region(&task.init_bin, 0.0);
+    let wall_top = task.init_bin.pose.xyz_m[2] + task.init_bin.wall_height_m;
+    let ranks = crate::perception::axis_by_rank(&task.size_m);
+    let (kv, _) = crate::perception::vertical_axis(&est.pose);
+    let kt = ranks[task.target_face().rank()];
+    if kv == kt {
+        return Ok(false);
+    }
+    let s_dim = task.size_m[kt];
+    let z_dim = task.size_m[kv];
+    let w_dim = task.size_m[3 - kv - kt];
+    let rm = est.pose.rotation.to_rotation_matrix();
+    let mut d: Vector3<f64> = rm.matrix().column(kt).into_owned();
+    d.z = 0.0;
+    if d.norm() < 1e-6 {
+        return Ok(false);
+    }
+    d = d.normalize();
+    // landing side: the lower of the two strips beside the object
+    let hm = HeightMap::from_points(cap.cloud.points_m.iter().copied(), region, 0.005, wall_top);
+    let c = est.pose.translation.vector;
+    let strip = |sign: f64| -> f64 {
+        let mid = c + d * sign * (s_dim / 2.0 + 0.005 + z_dim / 2.0);
+        match hm.rect_stats(
+            [mid.x, mid.y],
+            [d.x * sign, d.y * sign],
+            [z_dim / 2.0, z_dim / 2.0],
+            w_dim / 2.0,
+        ) {
+            Some((_, hi, known)) if known > 0.3 => hi,
+            _ => f64::INFINITY,
+        }
+    };
+    let (hp, hn) = (strip(1.0), strip(-1.0));
+    if !hp.is_finite() && !hn.is_finite() {
+        return Ok(false);
+    }
+    if hn < hp {
+        d = -d;
+    }
+    let tool_half = 0.015 + 0.005;
+    let h = est.top_center_m.z - z_dim / 3.0;
+    let sv = c - d * (s_dim / 2.0 + tool_half + 0.01);
+    let start = Point3::new(sv.x, sv.y, h);
+    let end = start + d * (tool_half + 0.01 + s_dim);
+    let transit = task.transit_z_m();
+    let (a, b) = (tool_at(&start, 0.0), tool_at(&end, 0.0));
+    cell.move_through(&[
+        Waypoint::new(at_height(&cell.tool_pose(), transit), m.transit_speed_mps),
+        Waypoint::new(at_height(&a, transit), m.transit_speed_mps),
+        Waypoint::new(a, m.approach_speed_mps),
+        Waypoint::new(b, m.push_speed_mps),
+        Waypoint::new(at_height(&b, transit), m.approach_speed_mps),
+    ])?;
+    cell.hold(params.settle_s)?;
+    Ok(true)
 }
 
 impl PackingPolicy for ScriptedPipeline {

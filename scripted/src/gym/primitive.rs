@@ -68,7 +68,7 @@ use crate::pick::{
     MotionParams,
 };
 use crate::pipeline::{PackingTask, PipelineParams};
-use crate::topple::{plan_topple, HeightMap, ToppleParams};
+use crate::topple::{plan_topple, ToppleParams};
 
 /// The registered id.
 pub const ID: &str = "tightpack/PackPrimitive-v0";
@@ -288,7 +288,7 @@ impl PackPrimitive {
                 if prim == 1 && tried_topples(&self.topple_history, est) >= 1 {
                     // a cup topple of this object already failed: tip it
                     // with a rigid side push instead (as the pipeline does)
-                    if push_topple(cell, task, &pp, &cap, est)? {
+                    if crate::pipeline::push_topple(cell, task, &pp, &cap, est)? {
                         self.topple_history.push(est.pose.translation.vector);
                         return Ok(Did::Acted);
                     }
@@ -521,77 +521,6 @@ fn tried_topples(history: &[Vector3<f64>], e: &CuboidEstimate) -> usize {
         .iter()
         .filter(|q| (q.xy() - p.xy()).norm() < 0.04)
         .count()
-}
-
-/// The pipeline's fallback after a failed cup topple (the geometry of
-/// `ScriptedPipeline`'s private rigid push topple): with suction off,
-/// strike the upper third of the face opposite the landing side — the
-/// lower of the two strips beside the object in the point cloud — and move
-/// past the balance point. False when the object already shows the target
-/// face or no side can be assessed.
-fn push_topple(
-    cell: &mut dyn Cell,
-    task: &PackingTask,
-    pp: &PipelineParams,
-    cap: &Capture,
-    est: &CuboidEstimate,
-) -> Result<bool, CellError> {
-    let m = pp.motion;
-    let (region, _) = PackingTask::bin_region(&task.init_bin, 0.0);
-    let wall_top = task.init_bin.pose.xyz_m[2] + task.init_bin.wall_height_m;
-    let ranks = crate::perception::axis_by_rank(&task.size_m);
-    let (kv, _) = crate::perception::vertical_axis(&est.pose);
-    let kt = ranks[task.target_face().rank()];
-    if kv == kt {
-        return Ok(false);
-    }
-    let s_dim = task.size_m[kt];
-    let z_dim = task.size_m[kv];
-    let w_dim = task.size_m[3 - kv - kt];
-    let rm = est.pose.rotation.to_rotation_matrix();
-    let mut d: Vector3<f64> = rm.matrix().column(kt).into_owned();
-    d.z = 0.0;
-    if d.norm() < 1e-6 {
-        return Ok(false);
-    }
-    d = d.normalize();
-    let hm = HeightMap::from_points(cap.cloud.points_m.iter().copied(), region, 0.005, wall_top);
-    let c = est.pose.translation.vector;
-    let strip = |sign: f64| -> f64 {
-        let mid = c + d * sign * (s_dim / 2.0 + 0.005 + z_dim / 2.0);
-        match hm.rect_stats(
-            [mid.x, mid.y],
-            [d.x * sign, d.y * sign],
-            [z_dim / 2.0, z_dim / 2.0],
-            w_dim / 2.0,
-        ) {
-            Some((_, hi, known)) if known > 0.3 => hi,
-            _ => f64::INFINITY,
-        }
-    };
-    let (hp, hn) = (strip(1.0), strip(-1.0));
-    if !hp.is_finite() && !hn.is_finite() {
-        return Ok(false);
-    }
-    if hn < hp {
-        d = -d;
-    }
-    let tool_half = 0.015 + 0.005;
-    let h = est.top_center_m.z - z_dim / 3.0;
-    let sv = c - d * (s_dim / 2.0 + tool_half + 0.01);
-    let start = Point3::new(sv.x, sv.y, h);
-    let end = start + d * (tool_half + 0.01 + s_dim);
-    let transit = task.transit_z_m();
-    let (a, b) = (tool_at(&start, 0.0), tool_at(&end, 0.0));
-    cell.move_through(&[
-        Waypoint::new(at_height(&cell.tool_pose(), transit), m.transit_speed_mps),
-        Waypoint::new(at_height(&a, transit), m.transit_speed_mps),
-        Waypoint::new(a, m.approach_speed_mps),
-        Waypoint::new(b, m.push_speed_mps),
-        Waypoint::new(at_height(&b, transit), m.approach_speed_mps),
-    ])?;
-    cell.hold(pp.settle_s)?;
-    Ok(true)
 }
 
 /// Execute a correction per the correction module's contract (a tilt is a
