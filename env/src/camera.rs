@@ -739,6 +739,9 @@ impl DepthCamera {
         }
         out.points_m.clear();
         out.mask.clear();
+        // one allocation for a fresh cloud instead of repeated growth
+        out.points_m.reserve(n);
+        out.mask.reserve(n);
         let w = self.intr.width;
         for (i, (&z, &m)) in frame.depth_m.iter().zip(frame.mask.iter()).enumerate() {
             if z > 0.0 && z.is_finite() {

@@ -40,7 +40,10 @@
 
 use crate::push::footprint;
 use nalgebra::{Matrix3, Point3, SymmetricEigen, Translation3, UnitQuaternion, Vector2, Vector3};
-use std::collections::HashMap;
+// FxHash: the grids below hash small integer keys millions of times per
+// correction; SipHash's DoS resistance buys nothing here, and no result
+// depends on iteration order (keys are sorted where order matters).
+use rustc_hash::FxHashMap as HashMap;
 use std::f64::consts::PI;
 use tightpack_env::arrangement::TargetArrangement;
 use tightpack_env::geom::{MASK_BIN, MASK_NONE, MASK_TOOL};
@@ -298,11 +301,15 @@ impl FineCorrection {
         }
         let max = self.params.max_per_object;
         let counts = self.counts.clone();
-        let free = correction_pass(cloud, goals, bin_pose, &self.params, &|_| true);
+        // TOPFACESEGMENTS once; both passes read the same segments.
+        let segs = top_face_segments(cloud, goals, bin_pose, &self.params);
+        let free = correction_pass_on(cloud, &segs, goals, bin_pose, &self.params, &|_| true);
         if free.is_none() {
             return CorrectionDecision::Done;
         }
-        match correction_pass(cloud, goals, bin_pose, &self.params, &|s| counts[s] < max) {
+        match correction_pass_on(cloud, &segs, goals, bin_pose, &self.params, &|s| {
+            counts[s] < max
+        }) {
             Some(a) => {
                 self.counts[a.slot] += 1;
                 CorrectionDecision::Act(a)
@@ -490,13 +497,13 @@ pub fn top_face_segments(
         kept.push((*p, id));
     }
     let cell2 = |p: &Point3<f64>| ((p.x / s).floor() as i64, (p.y / s).floor() as i64);
-    let mut top: HashMap<(i64, i64), f64> = HashMap::new();
+    let mut top: HashMap<(i64, i64), f64> = HashMap::default();
     for (p, _) in &kept {
         let e = top.entry(cell2(p)).or_insert(f64::NEG_INFINITY);
         *e = e.max(p.z);
     }
     // Down-sample: mean point per (voxel, id).
-    let mut acc: HashMap<(Key, u16), (Vector3<f64>, usize)> = HashMap::new();
+    let mut acc: HashMap<(Key, u16), (Vector3<f64>, usize)> = HashMap::default();
     for (p, id) in &kept {
         if p.z < top[&cell2(p)] - params.top_band_m {
             continue;
@@ -520,13 +527,16 @@ pub fn top_face_segments(
     let grid = Grid::new(pts.iter().map(|(p, _)| *p).collect(), r);
     let mut voxels: Vec<Vox> = Vec::with_capacity(pts.len());
     let mut nb = Vec::new();
+    let mut scratch: Vec<Point3<f64>> = Vec::new();
     for (p, id) in &pts {
         grid.within(p, r, &mut nb);
         nb.retain(|&j| pts[j].1 == *id);
         if nb.len() < 4 {
             continue;
         }
-        let Some(n) = plane_normal(nb.iter().map(|&j| pts[j].0)) else {
+        scratch.clear();
+        scratch.extend(nb.iter().map(|&j| pts[j].0));
+        let Some((_, n)) = plane_fit(&scratch) else {
             continue;
         };
         if n.z >= params.side_face_min_nz {
@@ -540,7 +550,7 @@ pub fn top_face_segments(
 
     // Group.
     let groups: Vec<(Option<u16>, Vec<usize>)> = if has_ids {
-        let mut by: HashMap<u16, Vec<usize>> = HashMap::new();
+        let mut by: HashMap<u16, Vec<usize>> = HashMap::default();
         for (i, v) in voxels.iter().enumerate() {
             by.entry(v.mask).or_default().push(i);
         }
@@ -602,7 +612,7 @@ struct Grid {
 
 impl Grid {
     fn new(pts: Vec<Point3<f64>>, cell: f64) -> Self {
-        let mut map: HashMap<Key, Vec<usize>> = HashMap::new();
+        let mut map: HashMap<Key, Vec<usize>> = HashMap::default();
         for (i, p) in pts.iter().enumerate() {
             map.entry(key(p, cell)).or_default().push(i);
         }
@@ -627,12 +637,6 @@ impl Grid {
         }
         out.sort_unstable();
     }
-}
-
-/// Unit normal (up) of the least-squares plane through points.
-fn plane_normal(it: impl Iterator<Item = Point3<f64>>) -> Option<Vector3<f64>> {
-    let ps: Vec<Point3<f64>> = it.collect();
-    plane_fit(&ps).map(|(_, n)| n)
 }
 
 /// Centroid and unit up-normal of the least-squares plane.
@@ -864,7 +868,7 @@ fn hausdorff(rect: &Rect, pts: &[Point3<f64>], step: f64) -> f64 {
     let mut h = xy.iter().map(|p| rect.dist(p)).fold(0.0, f64::max);
     // Directed footprint -> points, with a planar grid of the points.
     let cell = (4.0 * step).max(1e-4);
-    let mut map: HashMap<(i64, i64), Vec<usize>> = HashMap::new();
+    let mut map: HashMap<(i64, i64), Vec<usize>> = HashMap::default();
     for (i, p) in xy.iter().enumerate() {
         map.entry(((p.x / cell).floor() as i64, (p.y / cell).floor() as i64))
             .or_default()
@@ -996,13 +1000,25 @@ fn correction_pass(
     params: &CorrectionParams,
     allowed: &dyn Fn(usize) -> bool,
 ) -> Option<CorrectionAction> {
+    // Line 2: TOPFACESEGMENTS.
+    let segs = top_face_segments(cloud, goals, bin_pose, params);
+    correction_pass_on(cloud, &segs, goals, bin_pose, params, allowed)
+}
+
+/// Alg. 4 lines 3-13 on already computed top-face segments.
+fn correction_pass_on(
+    cloud: &PointCloud,
+    segs: &[TopFaceSegment],
+    goals: &[SlotGoal],
+    bin_pose: &Pose,
+    params: &CorrectionParams,
+    allowed: &dyn Fn(usize) -> bool,
+) -> Option<CorrectionAction> {
     if !params.valid() || !pose_ok(bin_pose) {
         return None;
     }
     let rects: Vec<Option<Rect>> = goals.iter().map(Rect::of).collect();
-    // Line 2: TOPFACESEGMENTS.
-    let segs = top_face_segments(cloud, goals, bin_pose, params);
-    let mut pairs = associate(&segs, &rects, params);
+    let mut pairs = associate(segs, &rects, params);
     // Line 3: SORTBYDISTANCE to x_pivot.
     let pivot = pivot_point(&rects, bin_pose, params.pivot);
     pairs.sort_by(|a, b| {

@@ -159,23 +159,26 @@ pub fn estimate_held(
     pose_params: &PoseParams,
 ) -> Result<HeldView, CellError> {
     let cap = cell.capture(camera)?;
-    let oc = OrganizedCloud::from_capture(&cap);
     let tool = cell.tool_pose();
     let reach = size_m.norm();
     // the held object is above everything else: take all points above
     // `above_z_m` near the tool as one segment (robust to missing masks),
     // up to an object's size above the cup (an object riding on the held
     // one is then in it), except the tool's own column above the cup
-    let mut pixels = Vec::new();
     let tool_clear = tool_body_radius_m + 0.005;
+    let held = |p: &Point3<f64>| {
+        let dxy = ((p.x - tool.translation.x).powi(2) + (p.y - tool.translation.y).powi(2)).sqrt();
+        let tool_column = p.z >= tool.translation.z + 0.005 && dxy < tool_clear;
+        p.z > above_z_m && p.z < tool.translation.z + reach && dxy < reach && !tool_column
+    };
+    // normals only where the held segment can be
+    let oc = OrganizedCloud::from_capture_where(&cap, |_, p| held(p));
+    let mut pixels = Vec::new();
     for i in 0..oc.points.len() {
         if !oc.valid[i] || oc.mask[i] == tightpack_env::geom::MASK_TOOL {
             continue;
         }
-        let p = oc.points[i];
-        let dxy = ((p.x - tool.translation.x).powi(2) + (p.y - tool.translation.y).powi(2)).sqrt();
-        let tool_column = p.z >= tool.translation.z + 0.005 && dxy < tool_clear;
-        if p.z > above_z_m && p.z < tool.translation.z + reach && dxy < reach && !tool_column {
+        if held(&oc.points[i]) {
             pixels.push(i);
         }
     }

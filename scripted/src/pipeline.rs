@@ -539,7 +539,17 @@ impl ScriptedPipeline {
         let (region, floor) = PackingTask::bin_region(&task.init_bin, 0.0);
         self.go_home(cell, task)?;
         let cap = cell.capture(CameraId::Init)?;
-        let oc = OrganizedCloud::from_capture(&cap);
+        // Normals only around the source bin: a segment kept by
+        // `segments_of` lies in `region` (geometric) or has its centroid
+        // there (mask), and no visible point of a box is farther than its
+        // diagonal from that centroid.
+        let grow = task.size_m.norm();
+        let oc = OrganizedCloud::from_capture_where(&cap, |_, p| {
+            p.x >= region[0] - grow
+                && p.y >= region[1] - grow
+                && p.x <= region[2] + grow
+                && p.y <= region[3] + grow
+        });
         let segs = segments_of(&cap, &oc, floor, region, self.params.min_segment_pixels);
         if segs.is_empty() {
             return Err(FailureReason::NoObjectsSeen);

@@ -38,6 +38,9 @@ pub struct OrganizedCloud {
     pub normals: Vec<Option<Vector3<f64>>>,
     /// Camera centre in the world (m).
     pub eye: Point3<f64>,
+    /// Distance of each valid pixel's point from the eye (m), cached for the
+    /// continuity test.
+    range_m: Vec<f64>,
 }
 
 /// Depth jump (relative to depth) above which two neighbouring pixels are
@@ -48,6 +51,16 @@ impl OrganizedCloud {
     /// Deproject a capture and estimate normals from 2-pixel central
     /// differences (skipping depth discontinuities).
     pub fn from_capture(cap: &Capture) -> Self {
+        Self::from_capture_where(cap, |_, _| true)
+    }
+
+    /// [`OrganizedCloud::from_capture`] with normals estimated only at the
+    /// pixels where `keep(pixel, world point)` holds (`None` elsewhere):
+    /// every point is deprojected, so the normals that are estimated equal
+    /// those of `from_capture` exactly. Perception that reads normals only
+    /// inside a region (the source bin, the held object) uses this to skip
+    /// the rest of the 640x480 frame.
+    pub fn from_capture_where(cap: &Capture, keep: impl Fn(usize, &Point3<f64>) -> bool) -> Self {
         let (w, h) = (cap.frame.width, cap.frame.height);
         let n = w * h;
         let mut points = vec![Point3::origin(); n];
@@ -66,6 +79,7 @@ impl OrganizedCloud {
             vec![0; n]
         };
         let eye = Point3::from(cap.world_from_camera.translation.vector);
+        let range_m = points.iter().map(|p| (p - eye).norm()).collect();
         let mut oc = Self {
             width: w,
             height: h,
@@ -74,14 +88,23 @@ impl OrganizedCloud {
             mask,
             normals: vec![None; n],
             eye,
+            range_m,
         };
-        oc.normals = (0..n).map(|i| oc.estimate_normal(i, 2)).collect();
+        oc.normals = (0..n)
+            .map(|i| {
+                if oc.valid[i] && keep(i, &oc.points[i]) {
+                    oc.estimate_normal(i, 2)
+                } else {
+                    None
+                }
+            })
+            .collect();
         oc
     }
 
     /// Depth of pixel `i` from the camera (distance to the eye).
     fn range(&self, i: usize) -> f64 {
-        (self.points[i] - self.eye).norm()
+        self.range_m[i]
     }
 
     /// Whether pixels `a` and `b` are both valid and on a continuous surface.

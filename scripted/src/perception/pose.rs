@@ -461,6 +461,24 @@ pub fn estimate_cuboid_pose(
     let across2 = Vector2::new(-dir2.y, dir2.x);
     let cc = c + e1 * rect.center.x + e2 * rect.center.y;
     let mut occ = [[false; 2]; 2]; // [axis][0: +side, 1: -side]
+                                   // Only points whose projection on the face plane lies within the
+                                   // outline grown by the 15 mm band can count below: one pass over the
+                                   // frame collects them (a superset, with slack for rounding), and the
+                                   // four side tests run on that short list.
+    let reach = {
+        let r = rect.size[0].max(rect.size[1]) / 2.0 + 0.015;
+        (2.0 * r * r).sqrt() + 1e-6
+    };
+    let near: Vec<usize> = (0..oc.points.len())
+        .filter(|&i| {
+            if !oc.valid[i] {
+                return false;
+            }
+            let d = oc.points[i] - cc;
+            let (a, b) = (d.dot(&e1), d.dot(&e2));
+            a * a + b * b <= reach * reach
+        })
+        .collect();
     for (axis, d2) in [(0usize, dir2), (1usize, across2)] {
         let other = if axis == 0 { across2 } else { dir2 };
         let half = rect.size[axis] / 2.0;
@@ -469,10 +487,7 @@ pub fn estimate_cuboid_pose(
         let e3_other = e1 * other.x + e2 * other.y;
         for (si, sign) in [(0usize, 1.0f64), (1usize, -1.0f64)] {
             let (mut higher, mut lower) = (0usize, 0usize);
-            for i in 0..oc.points.len() {
-                if !oc.valid[i] {
-                    continue;
-                }
+            for &i in &near {
                 let d = oc.points[i] - cc;
                 let s = d.dot(&e3_dir) * sign - half;
                 if !(0.001..=0.015).contains(&s) || d.dot(&e3_other).abs() > other_half {
