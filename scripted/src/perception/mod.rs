@@ -117,6 +117,12 @@ impl OrganizedCloud {
         (ra - rb).abs() <= RELATIVE_JUMP * ra.max(0.1)
     }
 
+    /// The normal at pixel `i` from central differences over `k` pixels
+    /// (towards the camera), `None` at a discontinuity or an invalid pixel.
+    pub fn normal_at(&self, i: usize, k: usize) -> Option<Vector3<f64>> {
+        self.estimate_normal(i, k)
+    }
+
     fn estimate_normal(&self, i: usize, k: usize) -> Option<Vector3<f64>> {
         if !self.valid[i] {
             return None;

@@ -88,6 +88,12 @@ pub struct GeometricSegmentParams {
     pub max_normal_angle_rad: f64,
     /// Minimum segment size (px). Default 150.
     pub min_pixels: usize,
+    /// Baseline (px) of the central differences behind the normals the
+    /// segmenter compares. Default 4: with the SR300's axial noise the
+    /// 2-pixel normals of [`OrganizedCloud`] scatter by more than
+    /// `max_normal_angle_rad` on a flat face, and a pile's top faces break
+    /// into thousands of fragments (seen as 0 transfers in `eval --no-mask`).
+    pub normal_step_px: usize,
 }
 
 impl GeometricSegmentParams {
@@ -100,6 +106,7 @@ impl GeometricSegmentParams {
             region_xy_m,
             max_normal_angle_rad: 0.25,
             min_pixels: 150,
+            normal_step_px: 4,
         }
     }
 }
@@ -111,19 +118,25 @@ impl GeometricSegmentParams {
 /// patch; small regions are dropped. Ordered by descending mean z.
 pub fn geometric_segments(oc: &OrganizedCloud, p: &GeometricSegmentParams) -> Vec<Segment> {
     let n = oc.points.len();
-    let fg: Vec<bool> = (0..n)
+    let step = p.normal_step_px.max(1);
+    let normals: Vec<Option<Vector3<f64>>> = (0..n)
         .map(|i| {
             let q = &oc.points[i];
-            oc.valid[i]
+            let inside = oc.valid[i]
                 && oc.mask[i] != MASK_TOOL
                 && q.z > p.floor_z_m + p.floor_margin_m
                 && q.x >= p.region_xy_m[0]
                 && q.y >= p.region_xy_m[1]
                 && q.x <= p.region_xy_m[2]
-                && q.y <= p.region_xy_m[3]
-                && oc.normals[i].is_some()
+                && q.y <= p.region_xy_m[3];
+            if inside {
+                oc.normal_at(i, step)
+            } else {
+                None
+            }
         })
         .collect();
+    let fg: Vec<bool> = normals.iter().map(Option::is_some).collect();
     let cos_max = p.max_normal_angle_rad.cos();
     let mut label = vec![u32::MAX; n];
     let mut segs = Vec::new();
@@ -140,7 +153,7 @@ pub fn geometric_segments(oc: &OrganizedCloud, p: &GeometricSegmentParams) -> Ve
         let mut sum_n = Vector3::zeros();
         while let Some(i) = stack.pop() {
             px.push(i);
-            let ni = oc.normals[i].unwrap_or_else(Vector3::z);
+            let ni = normals[i].unwrap_or_else(Vector3::z);
             sum_n += ni;
             let mean_n = sum_n.normalize();
             let (u, v) = (i % oc.width, i / oc.width);
@@ -164,7 +177,7 @@ pub fn geometric_segments(oc: &OrganizedCloud, p: &GeometricSegmentParams) -> Ve
                 if !oc.continuous(i, j) {
                     continue;
                 }
-                let nj = match oc.normals[j] {
+                let nj = match normals[j] {
                     Some(v) => v,
                     None => continue,
                 };
