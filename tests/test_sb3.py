@@ -4,6 +4,8 @@ PPO training runs."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -83,45 +85,35 @@ def make_ppo(venv, n_steps: int):
 
 
 # One step of the ids built on the scripted primitives is a whole pick,
-# carry and placement (0.1-0.5 s of CPU): 8192 of them take 15-60 minutes on
-# two cores, so their 8192-step runs are slow tests and the default run
-# trains them for 256 steps (PPO's whole loop: rollouts with same-step
-# autoreset, updates, save/load).
-PPO_IDS = [
-    "tightpack/PackMotion-v0",
-    *(pytest.param(i, marks=pytest.mark.slow) for i in sorted(EVENT_IDS)),
-]
+# carry and placement (or topple, or correction). They train on
+# config/cell-fast.toml (the default cell with the cameras at 320x240, which
+# halves the perception cost) with two bars: 8192 steps then take 1-10 minutes
+# each on two cores (PackResidual, a whole V1 pipeline step per env step, is
+# the slowest).
+FAST_CELL = str(Path(__file__).resolve().parents[1] / "config" / "cell-fast.toml")
 
 
-@pytest.mark.parametrize("env_id", PPO_IDS)
+def ppo_options(env_id: str) -> dict:
+    return dict(FAST, cell=FAST_CELL) if env_id in EVENT_IDS else dict(FAST)
+
+
+@pytest.mark.parametrize("env_id", ["tightpack/PackMotion-v0", *sorted(EVENT_IDS)])
 def test_ppo_runs_8192_steps(env_id, tmp_path):
-    venv = VecMonitor(make_sb3_vec_env(env_id, num_envs=8, seed=0, max_episode_steps=64, **FAST))
+    limit = 16 if env_id in EVENT_IDS else 64
+    venv = VecMonitor(make_sb3_vec_env(env_id, num_envs=8, seed=0, max_episode_steps=limit, **ppo_options(env_id)))
     model = make_ppo(venv, 128)
     model.learn(total_timesteps=8192)
     assert model.num_timesteps >= 8192
+    # Episodes finished (same-step autoreset) and VecMonitor saw their returns.
+    assert len(model.ep_info_buffer) >= 8
+    assert all(np.isfinite(e["r"]) and e["l"] <= limit for e in model.ep_info_buffer)
     path = tmp_path / "ppo.zip"
     model.save(path)
     loaded = PPO.load(path, device="cpu")
     obs = venv.reset()
     a, _ = loaded.predict(obs, deterministic=True)
     assert a.shape == (8, *venv.action_space.shape)
-
-
-@pytest.mark.parametrize("env_id", sorted(EVENT_IDS))
-def test_ppo_trains_on_the_primitive_level_ids(env_id, tmp_path):
-    venv = VecMonitor(make_sb3_vec_env(env_id, num_envs=4, seed=0, **FAST))
-    model = make_ppo(venv, 32)
-    model.learn(total_timesteps=256)
-    assert model.num_timesteps >= 256
-    # Episodes finished and VecMonitor saw their returns.
-    assert len(model.ep_info_buffer) >= 1
-    assert all(np.isfinite(e["r"]) for e in model.ep_info_buffer)
-    model.save(tmp_path / "ppo.zip")
-    loaded = PPO.load(tmp_path / "ppo.zip", device="cpu")
-    obs = venv.reset()
-    a, _ = loaded.predict(obs, deterministic=True)
-    assert a.shape == (4, *venv.action_space.shape)
-    assert np.all(a >= -1.0) and np.all(a <= 1.0)  # predict clips to the Box
+    assert np.all(a >= venv.action_space.low) and np.all(a <= venv.action_space.high)  # predict clips to the Box
 
 
 @pytest.mark.slow

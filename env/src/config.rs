@@ -20,6 +20,10 @@ use serde::{Deserialize, Serialize};
 /// The default cell, as shipped in `config/cell.toml` (kept identical by a test).
 pub const DEFAULT_CELL_TOML: &str = include_str!("../../config/cell.toml");
 
+/// `config/cell-fast.toml`: the default cell with both cameras in the
+/// SR300's 320x240 mode (kept so by a test), for fast training and tests.
+pub const FAST_CELL_TOML: &str = include_str!("../../config/cell-fast.toml");
+
 /// A pose in TOML: translation (m) and roll-pitch-yaw (rad).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -685,6 +689,24 @@ mod tests {
     fn shipped_file_equals_default() {
         let shipped = CellConfig::from_toml_str(DEFAULT_CELL_TOML).unwrap();
         assert_eq!(shipped, CellConfig::default());
+    }
+
+    /// `config/cell-fast.toml` is the default cell with both cameras in the
+    /// SR300's 320x240 mode (same field of view) and nothing else changed.
+    #[test]
+    fn fast_cell_is_the_default_at_half_resolution() {
+        let fast = CellConfig::from_toml_str(FAST_CELL_TOML).unwrap();
+        let mut want = CellConfig::default();
+        for cam in [&mut want.init_camera, &mut want.goal_camera] {
+            cam.width /= 2;
+            cam.height /= 2;
+            cam.fx /= 2.0;
+            cam.fy /= 2.0;
+            // pixel-centre convention: cx = (width - 1) / 2
+            cam.cx = (cam.cx + 0.5) / 2.0 - 0.5;
+            cam.cy = (cam.cy + 0.5) / 2.0 - 0.5;
+        }
+        assert_eq!(fast, want);
     }
 
     #[test]

@@ -312,6 +312,42 @@ fn env_spec<'py>(
     spec_dict(py, &spec)
 }
 
+/// The soap-bin reference benchmark (`shared/scenes/soap-bin.md`) as JSON:
+/// figures S, A, B, C, D with sleeping off at the top level and on under
+/// `sleeping_on` (the `soapbin` binary's output). `quick`: 2 repetitions.
+#[pyfunction]
+#[pyo3(signature = (quick = false))]
+fn bench_soapbin(py: Python<'_>, quick: bool) -> PyResult<String> {
+    py.detach(|| -> Result<String, TpError> {
+        let v = tightpack_env::soapbin::figures_json(quick)?;
+        Ok(v.to_string())
+    })
+    .py()
+}
+
+/// The text of a cell TOML shipped with the package: `"default"`
+/// (`config/cell.toml`) or `"fast"` (`config/cell-fast.toml`, the cameras at
+/// 320x240).
+#[pyfunction]
+fn builtin_cell_toml(name: &str) -> PyResult<&'static str> {
+    match name {
+        "default" => Ok(tightpack_env::config::DEFAULT_CELL_TOML),
+        "fast" => Ok(tightpack_env::config::FAST_CELL_TOML),
+        other => Err(TpError::config("name", other, "default, fast")).py(),
+    }
+}
+
+/// Whether this extension was built with the release profile (`"release"`)
+/// or a development profile (`"debug"`): benchmark reports say which.
+#[pyfunction]
+fn build_profile() -> &'static str {
+    if cfg!(debug_assertions) {
+        "debug"
+    } else {
+        "release"
+    }
+}
+
 /// Env-steps per second of the raw Rust batch: `num_envs` envs reset with
 /// seeds `seed + i`, then `steps` batch steps with the mid-range action and
 /// autoreset, into Rust-owned buffers (the reference for the Python overhead).
@@ -441,6 +477,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(env_ids, m)?)?;
     m.add_function(wrap_pyfunction!(env_spec, m)?)?;
     m.add_function(wrap_pyfunction!(bench_raw, m)?)?;
+    m.add_function(wrap_pyfunction!(bench_soapbin, m)?)?;
+    m.add_function(wrap_pyfunction!(build_profile, m)?)?;
+    m.add_function(wrap_pyfunction!(builtin_cell_toml, m)?)?;
     m.add_function(wrap_pyfunction!(evaluate_scripted, m)?)?;
     m.add_function(wrap_pyfunction!(recording_summary, m)?)?;
     m.add_function(wrap_pyfunction!(deploy::deploy_policy, m)?)?;

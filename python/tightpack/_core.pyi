@@ -39,6 +39,21 @@ def _raise_core_error(kind: str, message: str) -> None: ...
 def bench_raw(env_id: str, num_envs: int, steps: int, num_threads: int = 0, options_json: str = "{}", seed: int = 0) -> float: ...
 
 
+def bench_soapbin(quick: bool = False) -> str:
+    """The soap-bin benchmark figures (S, A, B, C, D; sleeping off and on) as JSON."""
+    ...
+
+
+def builtin_cell_toml(name: str) -> str:
+    """The text of a shipped cell TOML: ``"default"`` or ``"fast"`` (cameras at 320x240)."""
+    ...
+
+
+def build_profile() -> str:
+    """``"release"`` or ``"debug"``: the cargo profile this extension was built with."""
+    ...
+
+
 def evaluate_scripted(
     pipeline: str,
     noise: str,

@@ -135,31 +135,46 @@ def _rate(v: float) -> str:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from tightpack.bench import bench
+    from tightpack import bench as B
 
     ids = args.env or None
-    res = bench(
-        ids,
-        sizes=args.num_envs,
-        steps=args.steps,
-        threads=args.threads,
-        env_kwargs=args.env_kwargs,
-        event_steps=args.event_steps,
-    )
-    rows = [
-        [
-            r["env_id"],
-            str(r["num_envs"]),
-            str(r["threads"]),
-            _rate(r["python_steps_per_s"]),
-            _rate(r["rust_steps_per_s"]),
-            f"{100.0 * r['python_overhead']:.1f}%",
+    if args.vector_env_only:
+        res = B.bench(
+            ids,
+            sizes=args.num_envs,
+            steps=args.steps,
+            threads=args.threads,
+            env_kwargs=args.env_kwargs,
+            event_steps=args.event_steps,
+            reps=args.reps,
+        )
+        rows = [
+            [
+                r["env_id"],
+                str(r["num_envs"]),
+                str(r["threads"]),
+                _rate(r["python_steps_per_s"]),
+                _rate(r["rust_steps_per_s"]),
+                f"{100.0 * r['python_overhead']:.1f}%",
+            ]
+            for r in res["results"]
         ]
-        for r in res["results"]
-    ]
-    print(_table(rows, ["env", "N", "threads", "vec env steps/s", "raw Rust steps/s", "Python overhead"]))
+        print(_table(rows, ["env", "N", "threads", "vec env steps/s", "raw Rust steps/s", "Python overhead"]))
+        if args.json:
+            Path(args.json).write_text(json.dumps(res, indent=2))
+        return 0
+
+    def say(msg: str) -> None:
+        if not args.quiet:
+            print(f"[bench] {msg}", file=sys.stderr, flush=True)
+
+    report = B.run(quick=args.quick, peers=args.peers, env_ids=ids, v1_episodes=args.v1_episodes, progress=say)
+    md = B.markdown(report)
+    print(md)
     if args.json:
-        Path(args.json).write_text(json.dumps(res, indent=2))
+        Path(args.json).write_text(json.dumps(report, indent=2, sort_keys=True) + "\n")
+    if args.markdown:
+        Path(args.markdown).write_text(md)
     return 0
 
 
@@ -362,16 +377,32 @@ def build_parser() -> argparse.ArgumentParser:
     dp.add_argument("--quiet", action="store_true")
     dp.set_defaults(func=_cmd_deploy)
 
-    b = sub.add_parser("bench", help="vector-env steps/s and the Python overhead")
+    b = sub.add_parser(
+        "bench",
+        help="every performance figure: soap-bin scene, depth, vector envs, V1 bin, memory (+ peers)",
+        description="Every figure of issue 5 in one run (see tightpack.bench): the soap-bin scene's S, A, B, C, D "
+        "(sleeping off and on), depth fps with the noise model, vector-env steps/s for every id at N = 1, 16, 64 "
+        "with 1 and 2 threads and the Python overhead, the wall time of a full V1 bin on one thread, memory per env; "
+        "with --peers the same scene in PyBullet and MuJoCo and the ratios; then the targets table.",
+    )
+    b.add_argument("--quick", action="store_true", help="a short run for CI (under a minute in a release build)")
+    b.add_argument("--peers", action="store_true", help="also run PyBullet and MuJoCo (the .[peers] extra)")
     b.add_argument("--env", action="append", help="env id (repeatable; default all)")
+    b.add_argument("--v1-episodes", type=int, help="V1 bins to time (default 5, quick 1)")
+    b.add_argument("--json", help="write the report to this file")
+    b.add_argument("--markdown", help="write the markdown tables to this file")
+    b.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    b.add_argument(
+        "--vector-env-only", action="store_true", help="only the vector-env table, with the options below"
+    )
     b.add_argument("--num-envs", type=int, nargs="+", default=[1, 16, 64])
     b.add_argument("--steps", type=int, default=50, help="steps per measurement")
     b.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="rayon threads (0 = all cores)")
     b.add_argument(
         "--event-steps", type=int, default=2, help="steps per measurement of the ids whose step is a whole primitive"
     )
+    b.add_argument("--reps", type=int, default=3, help="timed repetitions per measurement")
     b.add_argument("--env-kwargs", type=_json_arg, default={})
-    b.add_argument("--json", help="write the figures to this file")
     b.set_defaults(func=_cmd_bench)
     return p
 

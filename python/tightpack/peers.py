@@ -1,10 +1,12 @@
-#!/usr/bin/env python3
 """The soap-bin reference scene (shared/scenes/soap-bin.md) in PyBullet and
 MuJoCo: the same figures S, A, B, C, D as `tightpack bench`, with the same
 key names, as JSON.
 
-    python bench/peers.py [--quick] [--engines pybullet,mujoco] [--json out.json]
-                          [--ours ours.json]
+    python -m tightpack.peers [--quick] [--engines pybullet,mujoco] [--json out.json]
+                              [--ours ours.json]
+
+(`python bench/peers.py` is the same; `tightpack bench --peers` runs it in
+the same run as our figures and adds the ratio table and the targets.)
 
 Needs the optional extra `.[peers]` (pybullet and mujoco, pinned). With
 `--ours`, a JSON of our own figures with the same flat keys (either flat or
@@ -792,27 +794,11 @@ def main(argv=None) -> int:
         with open(a.table) as f:
             print(peers_table(json.load(f)))
         return 0
-    out = {
-        "scene": "soap-bin",
-        "date_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-        "machine": {
-            "cpu_count": os.cpu_count(),
-            "platform": platform.platform(),
-            "processor": platform.processor(),
-            "python": sys.version.split()[0],
-            "loadavg_1_5_15": list(os.getloadavg()),
-        },
-        "quick": a.quick,
-        "engines": {},
-    }
-    for name in [e.strip() for e in a.engines.split(",") if e.strip()]:
+    names = [e.strip() for e in a.engines.split(",") if e.strip()]
+    for name in names:
         if name not in ENGINES:
             ap.error(f"unknown engine {name!r}; known: {sorted(ENGINES)}")
-        try:
-            out["engines"][name] = run_engine(name, a.quick)
-        except ImportError as e:
-            out["engines"][name] = {"error": f"not installed ({e}); pip install '.[peers]'"}
-    out["agreement"] = agreement(out["engines"])
+    out = run(names, a.quick)
     text = json.dumps(out, indent=2, sort_keys=True)
     if a.json:
         with open(a.json, "w") as f:
@@ -826,6 +812,31 @@ def main(argv=None) -> int:
         peers = {k: v for k, v in out["engines"].items() if "error" not in v}
         print(ratio_table(ours, peers))
     return 0
+
+
+def run(names=("pybullet", "mujoco"), quick: bool = False) -> dict:
+    """Every figure for each engine in ``names`` (an engine that is not
+    installed gets an ``error`` entry) and the scenes' agreement block."""
+    out = {
+        "scene": "soap-bin",
+        "date_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "machine": {
+            "cpu_count": os.cpu_count(),
+            "platform": platform.platform(),
+            "processor": platform.processor(),
+            "python": sys.version.split()[0],
+            "loadavg_1_5_15": list(os.getloadavg()),
+        },
+        "quick": quick,
+        "engines": {},
+    }
+    for name in names:
+        try:
+            out["engines"][name] = run_engine(name, quick)
+        except ImportError as e:
+            out["engines"][name] = {"error": f"not installed ({e}); pip install '.[peers]'"}
+    out["agreement"] = agreement(out["engines"])
+    return out
 
 
 if __name__ == "__main__":
