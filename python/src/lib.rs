@@ -6,6 +6,13 @@
 //! `reset`/`step` then fills those arrays in place (no copies) with the GIL
 //! released (`py.detach`) while rayon steps the worlds.
 
+/// Rust allocations of the extension (frames, clouds, worlds) go through
+/// mimalloc: glibc returns the pages of the ~20 MB per-capture buffers to the
+/// kernel on every free and faults them in again (about 8 % of a V1 bin).
+/// Python and numpy objects keep Python's allocator.
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 use numpy::{PyArrayDyn, PyArrayMethods, PyReadwriteArrayDyn, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};

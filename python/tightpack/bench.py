@@ -188,9 +188,11 @@ venv.reset(seed=0)
 after_reset = rss()
 mid = (venv.single_action_space.low + venv.single_action_space.high) / 2
 venv.step(np.tile(mid.astype(np.float32), (n, 1)))
-import resource
-print(json.dumps({"rss_before": before, "rss_after": after_reset, "rss_after_step": rss(),
-                  "peak_rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}))
+# VmHWM: this process's own high-water mark (ru_maxrss would carry the
+# parent's peak across exec on Linux)
+with open("/proc/self/status") as f:
+    hwm = next(int(l.split()[1]) * 1024 for l in f if l.startswith("VmHWM:"))
+print(json.dumps({"rss_before": before, "rss_after": after_reset, "rss_after_step": rss(), "peak_rss": hwm}))
 """
 
 

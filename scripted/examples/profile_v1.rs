@@ -3,6 +3,9 @@
 //! own computation (perception, planning), timed by a wrapping cell.
 //!
 //! `cargo run --release -p tightpack-scripted --example profile_v1 -- [--pipeline v1] [--seed 0] [--noise low] [--no-sleeping]`
+/// The allocator of the Python extension (see python/src/lib.rs).
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 use std::str::FromStr;
 use std::time::{Duration, Instant};
 use tightpack_env::config::CellConfig;
