@@ -171,6 +171,25 @@ pub struct CycleRecord {
     pub stop: Option<StopReason>,
 }
 
+/// A motion planned but not commanded: the joint setpoints, one per
+/// command period (the start excluded).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlannedMotion {
+    /// The joints the plan starts from.
+    pub start: Joints,
+    /// The setpoints.
+    pub samples: Vec<Joints>,
+    /// Planned duration (s).
+    pub duration_s: f64,
+}
+
+impl PlannedMotion {
+    /// The joints at the end of the plan.
+    pub fn end(&self) -> Joints {
+        self.samples.last().copied().unwrap_or(self.start)
+    }
+}
+
 enum Motion {
     Samples { q: Vec<Joints>, next: usize },
     Stream,
@@ -372,6 +391,16 @@ impl Controller {
     /// As [`Controller::move_cartesian`] with a tool speed (m/s) of at most
     /// the configured one (the Cell contract's per-motion speed limit).
     pub fn move_cartesian_at(&mut self, waypoints: &[Pose], speed_mps: f64) -> HwResult<f64> {
+        self.check_speed(speed_mps)?;
+        self.require_active("move_cartesian")?;
+        let start = self.start_from()?;
+        let plan = self.plan_cartesian_from(&start, waypoints, speed_mps)?;
+        let d = plan.duration_s;
+        self.execute(plan)?;
+        Ok(d)
+    }
+
+    fn check_speed(&self, speed_mps: f64) -> HwResult<()> {
         if !(speed_mps.is_finite() && speed_mps > 0.0 && speed_mps <= self.cfg.cartesian_speed_mps)
         {
             return Err(HwError::config(
@@ -380,14 +409,37 @@ impl Controller {
                 format!("(0, {}]", self.cfg.cartesian_speed_mps),
             ));
         }
-        self.require_active("move_cartesian")?;
-        let start = self.start_from()?;
+        Ok(())
+    }
+
+    /// Plan, without commanding anything, the Cartesian path from the
+    /// joints `start` through tool waypoints (base frame) at a tool speed of
+    /// at most `speed_mps` (at most the configured one) within the planning
+    /// limits, sampled at the command period. Any lifecycle state (it only
+    /// needs the robot's command period).
+    pub fn plan_cartesian_from(
+        &self,
+        start: &Joints,
+        waypoints: &[Pose],
+        speed_mps: f64,
+    ) -> HwResult<PlannedMotion> {
+        self.check_speed(speed_mps)?;
         let model = self.cfg.envelope.model;
-        let path = cartesian_path(&model, &start, waypoints, &self.cfg.cartesian)?;
+        let path = cartesian_path(&model, start, waypoints, &self.cfg.cartesian)?;
+        self.timed(start, &path.joints, &path.tool_points_m, speed_mps)
+    }
+
+    fn timed(
+        &self,
+        start: &Joints,
+        knots: &[Joints],
+        tool_points_m: &[nalgebra::Vector3<f64>],
+        speed_mps: f64,
+    ) -> HwResult<PlannedMotion> {
         let dt = self.period_s()?;
         let traj = JointTrajectory::time_path(
-            &path.joints,
-            Some(&path.tool_points_m),
+            knots,
+            Some(tool_points_m),
             &PathLimits {
                 joints: self.cfg.planning,
                 cartesian_speed_mps: Some(speed_mps),
@@ -398,8 +450,11 @@ impl Controller {
         if !q.is_empty() {
             q.remove(0);
         }
-        self.begin(q);
-        Ok(traj.duration_s())
+        Ok(PlannedMotion {
+            start: *start,
+            samples: q,
+            duration_s: traj.duration_s(),
+        })
     }
 
     /// Move along the straight line in joint space to `goal` with the tool
@@ -407,16 +462,24 @@ impl Controller {
     /// configured one) and the planning limits (Active only). Returns the
     /// planned duration (s).
     pub fn move_joint_line(&mut self, goal: &Joints, speed_mps: f64) -> HwResult<f64> {
-        if !(speed_mps.is_finite() && speed_mps > 0.0 && speed_mps <= self.cfg.cartesian_speed_mps)
-        {
-            return Err(HwError::config(
-                "speed_mps",
-                speed_mps,
-                format!("(0, {}]", self.cfg.cartesian_speed_mps),
-            ));
-        }
+        self.check_speed(speed_mps)?;
         self.require_active("move_joint_line")?;
         let start = self.start_from()?;
+        let plan = self.plan_joint_line_from(&start, goal, speed_mps)?;
+        let d = plan.duration_s;
+        self.execute(plan)?;
+        Ok(d)
+    }
+
+    /// Plan, without commanding anything, [`Controller::move_joint_line`]'s
+    /// motion from the joints `start`.
+    pub fn plan_joint_line_from(
+        &self,
+        start: &Joints,
+        goal: &Joints,
+        speed_mps: f64,
+    ) -> HwResult<PlannedMotion> {
+        self.check_speed(speed_mps)?;
         let env = SafetyEnvelope::new(self.cfg.envelope)?;
         env.check_static(goal)
             .map_err(|v| HwError::Command(format!("goal outside the envelope: {v}")))?;
@@ -435,22 +498,45 @@ impl Controller {
             .iter()
             .map(|q| model.fk_tool(q).translation.vector)
             .collect();
+        self.timed(start, &knots, &pts, speed_mps)
+    }
+
+    /// Whether every sample of `plan`, streamed from rest at its start one
+    /// per command period, passes the safety envelope (position, velocity,
+    /// acceleration, stopping distance, workspace box, Cartesian speed):
+    /// the first violation otherwise. The FRI client checks every command
+    /// again on its way out; this lets a caller refuse a plan before
+    /// anything moves.
+    pub fn check_plan(&self, plan: &PlannedMotion) -> HwResult<Result<(), Violation>> {
         let dt = self.period_s()?;
-        let traj = JointTrajectory::time_path(
-            &knots,
-            Some(&pts),
-            &PathLimits {
-                joints: self.cfg.planning,
-                cartesian_speed_mps: Some(speed_mps),
-                sample_period_s: Some(dt),
-            },
-        )?;
-        let mut q = traj.resample(dt)?;
-        if !q.is_empty() {
-            q.remove(0);
+        let mut env = SafetyEnvelope::new(self.cfg.envelope)?;
+        env.reset(&plan.start);
+        for q in &plan.samples {
+            if let (_, Some(v)) = env.filter(q, dt) {
+                return Ok(Err(v));
+            }
         }
-        self.begin(q);
-        Ok(traj.duration_s())
+        Ok(Ok(()))
+    }
+
+    /// Start streaming a planned motion (Active only, no motion in
+    /// progress). Outside dry-run mode the plan must start at the robot's
+    /// commanded joints (within 1e-9 rad).
+    pub fn execute(&mut self, plan: PlannedMotion) -> HwResult<()> {
+        self.require_active("execute a planned motion")?;
+        if !self.cfg.dry_run {
+            let q = self.start_from()?;
+            let off = (0..7)
+                .map(|i| (q[i] - plan.start[i]).abs())
+                .fold(0.0, f64::max);
+            if off.is_nan() || off > 1e-9 {
+                return Err(HwError::Command(format!(
+                    "the plan starts {off:.3e} rad from the commanded joints"
+                )));
+            }
+        }
+        self.begin(plan.samples);
+        Ok(())
     }
 
     fn begin(&mut self, q: Vec<Joints>) {

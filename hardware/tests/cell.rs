@@ -136,6 +136,39 @@ fn out_of_reach_and_out_of_envelope_targets_are_refused_before_moving() {
     }
 }
 
+/// A motion is planned whole before any of it is commanded: with a
+/// reachable first waypoint and an unreachable second one, the cell returns
+/// `Unreachable` naming the waypoint, and nothing moved (no segment was
+/// started, the tool and the simulator's tool are where they were). The
+/// cell is not stopped: the next reachable motion runs.
+#[test]
+fn an_unreachable_waypoint_refuses_the_whole_motion_before_anything_moves() {
+    let (mut cell, world) = cell_with(AdapterConfig::default());
+    let home = cell.tool_pose();
+    let planned0 = cell
+        .link()
+        .read_adapter(|a| a.controller().unwrap().planned().len());
+    let near = pose_xyz_rpy([0.5, 0.2, 0.25], [0.0; 3]);
+    let far = pose_xyz_rpy([1.3, 0.0, 0.25], [0.0; 3]); // beyond the arm
+    let e = cell
+        .move_through(&[Waypoint::new(near, 0.2), Waypoint::new(far, 0.2)])
+        .unwrap_err();
+    match &e {
+        CellError::Unreachable(m) => assert!(m.contains("waypoint 2 of 2"), "{m}"),
+        other => panic!("{other:?}"),
+    }
+    let planned1 = cell
+        .link()
+        .read_adapter(|a| a.controller().unwrap().planned().len());
+    assert_eq!(planned1, planned0, "no segment was commanded");
+    assert_eq!(cell.tool_pose(), home);
+    let w = world.lock().unwrap().tool_pose();
+    assert!((w.translation.vector - home.translation.vector).norm() < 1e-6);
+    assert!(cell.fault().is_none());
+    let out = cell.move_through(&[Waypoint::new(near, 0.2)]).unwrap();
+    assert!(out.reached);
+}
+
 #[test]
 fn starved_setpoint_stream_is_a_watchdog_fault() {
     let (mut cell, _) = cell_with(AdapterConfig::default());

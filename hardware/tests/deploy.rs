@@ -289,3 +289,47 @@ fn deploy_real_against_a_realtime_emulator() {
     // the pile is still in the source bin: the goal bin is empty
     assert!(r.metrics.volumetric_error_pct > 95.0);
 }
+
+/// The default cell (`config/cell.toml`): the goal grid's row nearest to the
+/// base and part of B_init lie inside the arm's inner top-down reach. The
+/// cell refuses those motions before anything moves
+/// (`CellError::Unreachable`) and the pipeline goes on with the next
+/// candidate or slot (counted as `unreachable`) instead of ending the run.
+#[test]
+fn default_cell_deploy_goes_on_past_unreachable_targets() {
+    let mut cfg = DeployConfig::new(DeployPolicy::Scripted(PipelineVersion::V1), 0);
+    cfg.scenario = scenario(9);
+    cfg.emulate = true;
+    let r = deploy_emulated(&cfg).expect("deploy");
+    let e = &r.metrics.per_episode[0];
+    eprintln!(
+        "filled {}/{} transfers {} vol {:.2}% log {:?} info {:?}",
+        e.metrics.slots_filled,
+        e.metrics.num_slots,
+        e.metrics.objects_transferred,
+        e.metrics.volumetric_error_pct,
+        e.log,
+        r.deploy
+    );
+    assert!(r.deploy.fault.is_none(), "{:?}", r.deploy.fault);
+    let unreachable = e
+        .log
+        .stats
+        .failures
+        .get("unreachable")
+        .copied()
+        .unwrap_or(0);
+    assert!(unreachable >= 1, "{:?}", e.log.stats.failures);
+    assert!(
+        !e.log.stats.failures.contains_key("cell_error"),
+        "{:?}",
+        e.log.stats.failures
+    );
+    // measured: 8 of 9 slots (seed 0); the ninth, the slot nearest to the
+    // base, is out of reach and the run ends `unreachable`
+    assert!(e.metrics.slots_filled >= 7, "{}", e.metrics.slots_filled);
+    assert_eq!(
+        e.log.terminal_failure,
+        Some(tightpack_scripted::pipeline::FailureReason::Unreachable)
+    );
+}

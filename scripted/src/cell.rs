@@ -121,7 +121,11 @@ pub enum CellError {
     /// A waypoint or parameter was not finite or out of range; nothing moved.
     #[error("invalid command: {0}")]
     InvalidCommand(String),
-    /// A commanded pose is outside the reachable workspace.
+    /// A commanded pose is out of the arm's reach, or no motion through the
+    /// waypoints stays within the joint limits and the safety envelope: the
+    /// cell found no feasible plan. Raised before anything moves (a cell
+    /// plans a whole [`Cell::move_through`] before commanding any of it), so
+    /// a policy may try another target; not a fault.
     #[error("unreachable pose: {0}")]
     Unreachable(String),
     /// The motion did not converge within its tick budget.

@@ -131,6 +131,10 @@ pub enum FailureReason {
     PushFailed(String),
     /// A motion timed out.
     MotionTimeout,
+    /// The cell refused a motion before moving: a target out of the arm's
+    /// reach or without a feasible plan ([`CellError::Unreachable`]). The
+    /// pipeline tries the next pick candidate or slot; not terminal.
+    Unreachable,
     /// Another cell error.
     Cell(String),
     /// The step budget of the run was exhausted.
@@ -163,6 +167,7 @@ impl FailureReason {
             Self::ToppleNoPlane => "topple_no_plane".into(),
             Self::PushFailed(r) => format!("push_failed:{r}"),
             Self::MotionTimeout => "motion_timeout".into(),
+            Self::Unreachable => "unreachable".into(),
             Self::Cell(_) => "cell_error".into(),
             Self::StepBudget => "step_budget".into(),
             Self::CorrectionTimeout => "correction_timeout".into(),
@@ -177,6 +182,7 @@ impl From<CellError> for FailureReason {
     fn from(e: CellError) -> Self {
         match e {
             CellError::MotionTimeout { .. } => FailureReason::MotionTimeout,
+            CellError::Unreachable(_) => FailureReason::Unreachable,
             other => FailureReason::Cell(other.to_string()),
         }
     }
@@ -473,6 +479,9 @@ pub struct ScriptedPipeline {
     topple_history: Vec<Vector3<f64>>,
     /// Where a pick lifted a second object along (cleared by a transfer).
     buried: Vec<Vector3<f64>>,
+    /// Slots a placement motion was refused for (out of the arm's reach):
+    /// skipped for the rest of the run.
+    unreachable_slots: Vec<bool>,
 }
 
 impl ScriptedPipeline {
@@ -489,6 +498,7 @@ impl ScriptedPipeline {
             correction: None,
             topple_history: Vec::new(),
             buried: Vec::new(),
+            unreachable_slots: Vec::new(),
         }
     }
 
@@ -497,8 +507,10 @@ impl ScriptedPipeline {
         self.version
     }
 
+    /// The first slot neither filled nor refused as out of reach.
     fn next_slot(&self) -> Option<usize> {
-        self.filled.iter().position(|f| !f)
+        (0..self.filled.len())
+            .find(|&i| !self.filled[i] && !self.unreachable_slots.get(i).copied().unwrap_or(false))
     }
 
     fn perturb(&mut self, est: &mut crate::perception::CuboidEstimate) {
@@ -549,18 +561,34 @@ impl ScriptedPipeline {
         if !self.version.pose_aware() {
             // V5: pose-unaware pick at a locally graspable point of the
             // highest segment that has one
+            let mut unreachable = false;
             for seg in &segs {
                 if let Ok(pick) = select_pick_point_unaware(&oc, seg, &pp) {
                     if pick.normal.z.clamp(-1.0, 1.0).acos() > task.align_tolerance_rad {
                         continue;
                     }
                     self.stats.picks += 1;
-                    let ok = pick_at(cell, &pick.position_m, 0.0, transit, &m)?;
+                    let before = cell.tool_pose();
+                    let ok = match pick_at(cell, &pick.position_m, 0.0, transit, &m) {
+                        Ok(ok) => ok,
+                        Err(CellError::Unreachable(_)) if unmoved(cell, &before) => {
+                            // refused before moving: the next segment
+                            self.stats.picks -= 1;
+                            self.stats.count(&FailureReason::Unreachable);
+                            unreachable = true;
+                            continue;
+                        }
+                        Err(e) => return Err(e.into()),
+                    };
                     if !ok {
                         return Ok(StepOutcome::Progress(Some(FailureReason::PickFailed)));
                     }
-                    return self.place_v5(cell, task);
+                    return self.place_any(cell, task, None);
                 }
+            }
+            if unreachable {
+                // counted per refused candidate
+                return Ok(StepOutcome::Progress(Some(FailureReason::Unreachable)));
             }
             // nothing graspable: press the highest object flatter
             self.nudge(cell, task, &oc, &segs[0])?;
@@ -629,12 +657,21 @@ impl ScriptedPipeline {
             .iter()
             .filter(|e| e.face_up == target_face)
             .count();
+        let mut unreachable = false;
         for est in &candidates {
             if n_valid == 0 && self.tried_topples(est) >= 1 {
                 // a cup topple of this object already failed: tip it with a
                 // rigid side push instead
-                if self.push_topple(cell, task, &cap, est)? {
-                    return Ok(StepOutcome::Progress(Some(FailureReason::PushToppled)));
+                match self.push_topple(cell, task, &cap, est) {
+                    Ok(true) => return Ok(StepOutcome::Progress(Some(FailureReason::PushToppled))),
+                    Ok(false) => {}
+                    // refused before moving (push_topple commands one
+                    // motion): try the cup pick instead
+                    Err(FailureReason::Unreachable) => {
+                        self.stats.count(&FailureReason::Unreachable);
+                        unreachable = true;
+                    }
+                    Err(e) => return Err(e),
                 }
             }
             let Ok(pick) = select_pick_point(&oc, est, &pp) else {
@@ -644,17 +681,33 @@ impl ScriptedPipeline {
             // (any yaw works for a cup; this keeps the wrist turn small later)
             let yaw = yaw_of(&est.pose);
             self.stats.picks += 1;
-            let ok = pick_at(
+            let before = cell.tool_pose();
+            let ok = match pick_at(
                 cell,
                 &pick.position_m,
                 crate::pick::wrap_pi(yaw),
                 transit,
                 &m,
-            )?;
+            ) {
+                Ok(ok) => ok,
+                Err(CellError::Unreachable(_)) if unmoved(cell, &before) => {
+                    // the cell refused the approach before moving (out of
+                    // the arm's reach): the next candidate
+                    self.stats.picks -= 1;
+                    self.stats.count(&FailureReason::Unreachable);
+                    unreachable = true;
+                    continue;
+                }
+                Err(e) => return Err(e.into()),
+            };
             if !ok {
                 return Ok(StepOutcome::Progress(Some(FailureReason::PickFailed)));
             }
             return self.after_pick(cell, task, est);
+        }
+        if unreachable {
+            // counted per refused candidate
+            return Ok(StepOutcome::Progress(Some(FailureReason::Unreachable)));
         }
         // no candidate offers a pick point: press the highest object so the
         // pile changes (a bar leaning on another lies flatter or slides off)
@@ -729,7 +782,7 @@ impl ScriptedPipeline {
             return Ok(StepOutcome::Progress(Some(FailureReason::WrongFace)));
         }
         let tool_from_obj = tool.inverse() * held_pose;
-        self.place(cell, task, &tool_from_obj)
+        self.place_any(cell, task, Some(&tool_from_obj))
     }
 
     /// How many topples were attempted at this object's position.
@@ -864,7 +917,7 @@ impl ScriptedPipeline {
             Err(ToppleFailure::NotNeeded) => {
                 // the face is right after all (tilt only): place it
                 let tool_from_obj = tool.inverse() * held_pose;
-                return self.place(cell, task, &tool_from_obj);
+                return self.place_any(cell, task, Some(&tool_from_obj));
             }
             Err(_) => {
                 // remember where: the object lands back about here, and the
@@ -888,7 +941,17 @@ impl ScriptedPipeline {
                 .iter()
                 .map(|p| Waypoint::new(*p, m.push_speed_mps)),
         );
-        cell.move_through(&wps)?;
+        match cell.move_through(&wps) {
+            Ok(_) => {}
+            Err(CellError::Unreachable(_)) => {
+                // refused before moving: as without a plane, put it back
+                self.stats.count(&FailureReason::Unreachable);
+                self.drop_back(cell, task)?;
+                self.stats.drops += 1;
+                return Ok(StepOutcome::Progress(Some(FailureReason::Unreachable)));
+            }
+            Err(e) => return Err(e.into()),
+        }
         cell.suction(false)?;
         let mut up = lift_tilted(&plan);
         if !cell.can_reach(&[cell.tool_pose(), up]) {
@@ -900,16 +963,71 @@ impl ScriptedPipeline {
         Ok(StepOutcome::Progress(None))
     }
 
-    fn place(
+    /// Place the held object into the next slot ([`Self::place_in`]; V5:
+    /// [`Self::place_v5_in`] when `tool_from_obj` is `None`). A slot whose
+    /// placement motion the cell refuses before moving (out of the arm's
+    /// reach) is skipped for the rest of the run and the next one tried;
+    /// with none left the object is put back into B_init and the run ends
+    /// (`unreachable`).
+    fn place_any(
+        &mut self,
+        cell: &mut dyn Cell,
+        task: &PackingTask,
+        tool_from_obj: Option<&Pose>,
+    ) -> Result<StepOutcome, FailureReason> {
+        loop {
+            let Some(slot_i) = self.next_slot() else {
+                if self.filled.iter().all(|f| *f) {
+                    return Ok(StepOutcome::Done);
+                }
+                self.put_back(cell, task)?;
+                return Ok(StepOutcome::Failed(FailureReason::Unreachable));
+            };
+            let placed = match tool_from_obj {
+                Some(t) => self.place_in(cell, task, t, slot_i)?,
+                None => self.place_v5_in(cell, task, slot_i)?,
+            };
+            match placed {
+                Some(out) => return Ok(out),
+                None => {
+                    self.stats.count(&FailureReason::Unreachable);
+                    if self.unreachable_slots.len() != self.filled.len() {
+                        self.unreachable_slots = vec![false; self.filled.len()];
+                    }
+                    self.unreachable_slots[slot_i] = true;
+                }
+            }
+        }
+    }
+
+    /// Carry the held object back over B_init at the transit height and
+    /// drop it there.
+    fn put_back(&mut self, cell: &mut dyn Cell, task: &PackingTask) -> Result<(), FailureReason> {
+        let m = self.params.motion;
+        let transit = task.transit_z_m();
+        let c = task.init_bin.pose.xyz_m;
+        let cur = cell.tool_pose();
+        let over = tool_at(&Point3::new(c[0], c[1], transit), yaw_of(&cur));
+        cell.move_through(&[
+            Waypoint::new(at_height(&cur, transit), m.approach_speed_mps.max(0.1)),
+            Waypoint::new(over, m.transit_speed_mps),
+        ])?;
+        self.drop_back(cell, task)?;
+        self.stats.drops += 1;
+        Ok(())
+    }
+
+    /// Place the held object into slot `slot_i`. `Ok(None)`: the cell
+    /// refused the transit over B_goal or the lowering into the slot before
+    /// moving (the object is still held at the transit height).
+    fn place_in(
         &mut self,
         cell: &mut dyn Cell,
         task: &PackingTask,
         tool_from_obj: &Pose,
-    ) -> Result<StepOutcome, FailureReason> {
+        slot_i: usize,
+    ) -> Result<Option<StepOutcome>, FailureReason> {
         let m = self.params.motion;
-        let Some(slot_i) = self.next_slot() else {
-            return Ok(StepOutcome::Done);
-        };
         let slot = task.target.slots[slot_i].pose;
         let transit = task.transit_z_m();
         let cur = cell.tool_pose();
@@ -1005,14 +1123,20 @@ impl ScriptedPipeline {
         // lost transfer; losing it while lowering or pushing in the goal bin
         // means it was knocked off its cup next to its slot (a collision),
         // and it is counted as placed there (Sec. VI-C, V3)
-        let out = cell.move_through(&waypoints[..1])?;
+        let out = match cell.move_through(&waypoints[..1]) {
+            Err(CellError::Unreachable(_)) => return Ok(None),
+            r => r?,
+        };
         if out.lost_object || !cell.vacuum_ok() {
             cell.suction(false)?;
-            return Ok(StepOutcome::Progress(Some(FailureReason::LostObject)));
+            return Ok(Some(StepOutcome::Progress(Some(FailureReason::LostObject))));
         }
         waypoints.remove(0);
         waypoints.push(Waypoint::new(final_tool, m.approach_speed_mps));
-        let out = cell.move_through(&waypoints)?;
+        let out = match cell.move_through(&waypoints) {
+            Err(CellError::Unreachable(_)) => return Ok(None),
+            r => r?,
+        };
         if out.lost_object || !cell.vacuum_ok() {
             self.stats.count(&FailureReason::KnockedOffInGoal);
         }
@@ -1026,18 +1150,17 @@ impl ScriptedPipeline {
         if self.version.fine_correction() {
             self.fine_correct(cell, task)?;
         }
-        Ok(StepOutcome::Transferred { slot: slot_i })
+        Ok(Some(StepOutcome::Transferred { slot: slot_i }))
     }
 
-    fn place_v5(
+    /// V5's drop over slot `slot_i`; `Ok(None)` as for [`Self::place_in`].
+    fn place_v5_in(
         &mut self,
         cell: &mut dyn Cell,
         task: &PackingTask,
-    ) -> Result<StepOutcome, FailureReason> {
+        slot_i: usize,
+    ) -> Result<Option<StepOutcome>, FailureReason> {
         let m = self.params.motion;
-        let Some(slot_i) = self.next_slot() else {
-            return Ok(StepOutcome::Done);
-        };
         let slot = &task.target.slots[slot_i];
         let transit = task.transit_z_m();
         // drop from an end-effector pose raised above the slot centre so that
@@ -1051,15 +1174,21 @@ impl ScriptedPipeline {
             yaw_of(&cur),
         );
         let drop = at_height(&above, drop_z);
-        let out = cell.move_through(&[
+        let out = match cell.move_through(&[
             Waypoint::new(at_height(&cur, transit), m.transit_speed_mps),
             Waypoint::new(above, m.transit_speed_mps),
-        ])?;
+        ]) {
+            Err(CellError::Unreachable(_)) => return Ok(None),
+            r => r?,
+        };
         if out.lost_object || !cell.vacuum_ok() {
             cell.suction(false)?;
-            return Ok(StepOutcome::Progress(Some(FailureReason::LostObject)));
+            return Ok(Some(StepOutcome::Progress(Some(FailureReason::LostObject))));
         }
-        let out = cell.move_through(&[Waypoint::new(drop, m.approach_speed_mps)])?;
+        let out = match cell.move_through(&[Waypoint::new(drop, m.approach_speed_mps)]) {
+            Err(CellError::Unreachable(_)) => return Ok(None),
+            r => r?,
+        };
         if out.lost_object || !cell.vacuum_ok() {
             self.stats.count(&FailureReason::KnockedOffInGoal);
         }
@@ -1069,7 +1198,7 @@ impl ScriptedPipeline {
         self.filled[slot_i] = true;
         self.buried.clear();
         self.stats.transfers += 1;
-        Ok(StepOutcome::Transferred { slot: slot_i })
+        Ok(Some(StepOutcome::Transferred { slot: slot_i }))
     }
 
     /// FINECORRECTION (Alg. 4) after a placement: snapshot, act, repeat
@@ -1107,10 +1236,17 @@ impl ScriptedPipeline {
             let cur = cell.tool_pose();
             let z = transit.max(cur.translation.z);
             let home_high = at_height(&task.home, z);
-            cell.move_through(&[
+            match cell.move_through(&[
                 Waypoint::new(at_height(&cur, z), m.approach_speed_mps.max(0.1)),
                 Waypoint::new(home_high, m.transit_speed_mps),
-            ])?;
+            ]) {
+                Ok(_) => {}
+                Err(CellError::Unreachable(_)) => {
+                    self.stats.count(&FailureReason::Unreachable);
+                    break;
+                }
+                Err(e) => return Err(e.into()),
+            }
             let cap = cell.capture(CameraId::Goal)?;
             let action = match fc.next_action_goals(&cap.cloud, &goals, &task.target.bin_pose) {
                 CorrectionDecision::Act(a) => a,
@@ -1129,26 +1265,56 @@ impl ScriptedPipeline {
                 Translation3::from(start.translation.vector + action.push_m),
                 end_rot,
             );
-            cell.move_through(&[
-                Waypoint::new(at_height(&start, transit), m.transit_speed_mps),
-                Waypoint::new(start, m.approach_speed_mps),
-            ])?;
-            if action.suction {
-                cell.suction(true)?;
+            match correction_motions(cell, &start, &end, action.suction, transit, &m) {
+                Ok(()) => {}
+                Err(CellError::Unreachable(_)) => {
+                    // a correction the arm cannot execute (refused before
+                    // that motion moved): stop correcting this placement
+                    if action.suction {
+                        cell.suction(false)?;
+                    }
+                    self.stats.count(&FailureReason::Unreachable);
+                    break;
+                }
+                Err(e) => return Err(e.into()),
             }
-            cell.move_through(&[Waypoint::new(end, m.push_speed_mps)])?;
-            if action.suction {
-                cell.suction(false)?;
-            }
-            cell.move_through(&[Waypoint::new(
-                at_height(&end, transit),
-                m.approach_speed_mps,
-            )])?;
             cell.hold(self.params.settle_s)?;
             self.stats.corrections += 1;
         }
         Ok(())
     }
+}
+
+/// The motions of one fine-correction action: over `start` at the transit
+/// height, down to it, (suction on,) to `end`, (suction off,) up again.
+fn correction_motions(
+    cell: &mut dyn Cell,
+    start: &Pose,
+    end: &Pose,
+    suction: bool,
+    transit: f64,
+    m: &MotionParams,
+) -> Result<(), CellError> {
+    cell.move_through(&[
+        Waypoint::new(at_height(start, transit), m.transit_speed_mps),
+        Waypoint::new(*start, m.approach_speed_mps),
+    ])?;
+    if suction {
+        cell.suction(true)?;
+    }
+    cell.move_through(&[Waypoint::new(*end, m.push_speed_mps)])?;
+    if suction {
+        cell.suction(false)?;
+    }
+    cell.move_through(&[Waypoint::new(at_height(end, transit), m.approach_speed_mps)])?;
+    Ok(())
+}
+
+/// Whether the tool is still at `before` (a refused motion moved nothing).
+fn unmoved(cell: &dyn Cell, before: &Pose) -> bool {
+    let now = cell.tool_pose();
+    (now.translation.vector - before.translation.vector).norm() <= 1e-9
+        && now.rotation.angle_to(&before.rotation) <= 1e-9
 }
 
 /// The rigid push topple, the fallback after a failed cup topple: with
@@ -1234,6 +1400,7 @@ impl PackingPolicy for ScriptedPipeline {
         self.correction = None;
         self.topple_history.clear();
         self.buried.clear();
+        self.unreachable_slots = vec![false; task.target.slots.len()];
     }
 
     fn step(&mut self, cell: &mut dyn Cell, task: &PackingTask) -> StepOutcome {
@@ -1241,11 +1408,18 @@ impl PackingPolicy for ScriptedPipeline {
             self.filled = vec![false; task.target.slots.len()];
         }
         if self.next_slot().is_none() {
-            return StepOutcome::Done;
+            if self.filled.iter().all(|f| *f) {
+                return StepOutcome::Done;
+            }
+            // every slot left was refused as out of the arm's reach
+            return StepOutcome::Failed(FailureReason::Unreachable);
         }
         match self.sense_and_pick(cell, task) {
             Ok(StepOutcome::Progress(Some(r))) => {
-                self.stats.count(&r);
+                // refusals are counted where they happened
+                if r != FailureReason::Unreachable {
+                    self.stats.count(&r);
+                }
                 if cell.vacuum_ok() {
                     let _ = cell.suction(false);
                 }

@@ -31,7 +31,7 @@ pub mod link;
 
 use crate::error::HwError;
 use crate::kinematics::pose_error;
-use crate::lifecycle::{Adapter, Lifecycle, StopReason, StopRecord};
+use crate::lifecycle::{Adapter, Lifecycle, PlannedMotion, StopReason, StopRecord};
 use depth::{to_capture, DepthSource};
 use link::RobotLink;
 use serde::{Deserialize, Serialize};
@@ -240,6 +240,14 @@ struct Snapshot {
     tool_b: Option<Pose>,
     vacuum_ok: bool,
     lifecycle: Lifecycle,
+}
+
+/// One planned segment of a motion.
+struct Segment {
+    /// The target actually planned (base frame; maybe the half-turned twin).
+    target_b: Pose,
+    plan: PlannedMotion,
+    speed_mps: f64,
 }
 
 /// The real packing cell (or its emulation) behind the [`Cell`] contract.
@@ -602,31 +610,58 @@ impl<L: RobotLink, D: DepthSource> HardwareCell<L, D> {
             .read_adapter(|a| a.controller().map(|c| c.motion_done()).unwrap_or(true))
     }
 
-    /// Run one planned segment to its end.
-    fn run_segment(
-        &mut self,
-        target_b: &Pose,
-        speed_mps: f64,
-        path: &mut f64,
-    ) -> Result<Pose, CellError> {
-        let (t, d, v) = self.plan_segment(target_b, speed_mps)?;
-        self.start_segment(&t, v, d, path)?;
-        Ok(t)
+    /// Plan a whole motion before any of it is commanded: each segment from
+    /// the joints the previous one ends at. [`CellError::Unreachable`]
+    /// (naming the waypoint) when a segment has no plan within the joint
+    /// limits and the envelope; nothing has moved then.
+    fn plan_motion(&mut self, waypoints: &[Waypoint]) -> Result<Vec<Segment>, CellError> {
+        let Some(mut q) = self
+            .link
+            .read_adapter(|a| a.controller().ok().and_then(|c| c.commanded()))
+        else {
+            return Err(CellError::Device("no robot state yet".into()));
+        };
+        let n = waypoints.len();
+        let mut out = Vec::with_capacity(n);
+        for (i, w) in waypoints.iter().enumerate() {
+            let target_b = self.base_from_world * w.pose;
+            let seg = self
+                .plan_segment(&q, &target_b, w.speed_mps)
+                .map_err(|e| match e {
+                    CellError::Unreachable(m) => CellError::Unreachable(format!(
+                        "waypoint {} of {n} (nothing moved): {m}",
+                        i + 1
+                    )),
+                    other => other,
+                })?;
+            q = seg.plan.end();
+            out.push(seg);
+        }
+        Ok(out)
     }
 
-    /// Plan one segment, or its half-turned twin when allowed and needed;
-    /// returns the target actually planned.
+    /// Plan one segment from the joints `q0`, or its half-turned twin when
+    /// allowed and needed, by a straight line, an arc around the base or
+    /// the joint-space fallback; the plan must pass the envelope.
     fn plan_segment(
         &mut self,
+        q0: &crate::Joints,
         target_b: &Pose,
         speed_mps: f64,
-    ) -> Result<(Pose, f64, f64), CellError> {
-        let cap = self.link.read_adapter(|a| {
-            a.controller()
-                .map(|c| c.config().cartesian_speed_mps)
-                .unwrap_or(0.0)
+    ) -> Result<Segment, CellError> {
+        let (cap, model) = self.link.read_adapter(|a| {
+            a.controller().map_or((0.0, None), |c| {
+                (
+                    c.config().cartesian_speed_mps,
+                    Some(c.config().envelope.model),
+                )
+            })
         });
+        let Some(model) = model else {
+            return Err(CellError::Device("the adapter is not configured".into()));
+        };
         let v = speed_mps.min(cap);
+        let tool0 = model.fk_tool(q0);
         let half = |p: &Pose| {
             let up = self.base_from_world.rotation * nalgebra::Vector3::z_axis();
             Pose::from_parts(
@@ -640,16 +675,11 @@ impl<L: RobotLink, D: DepthSource> HardwareCell<L, D> {
             // swung round by the extra half turn only clear of the bins (it
             // may hit a wall); the empty round cup is the same after one.
             let other = half(target_b);
-            let turn = |t: &Pose| {
-                self.snap
-                    .tool_b
-                    .map_or(0.0, |p| p.rotation.angle_to(&t.rotation))
-            };
+            let turn = |t: &Pose| tool0.rotation.angle_to(&t.rotation);
             let high =
                 |p: &Pose| (self.opts.world_from_base * p).translation.z >= self.opts.swing_min_z_m;
             let closer = turn(&other) + 1e-9 < turn(target_b);
-            let clear = !self.snap.vacuum_ok
-                || (self.snap.tool_b.is_some_and(|p| high(&p)) && high(target_b));
+            let clear = !self.snap.vacuum_ok || (high(&tool0) && high(target_b));
             if closer {
                 order.insert(0, other);
                 if !clear {
@@ -660,26 +690,37 @@ impl<L: RobotLink, D: DepthSource> HardwareCell<L, D> {
                 order.push(other);
             }
         }
-        let start = self.snap.tool_b;
         let mut first_err = None;
         // straight lines first, then arcs around the base (a straight line
         // between the bins passes inside the inner radius of the annulus)
         for arc in [false, true] {
             for t in &order {
-                let wps = match (arc, start) {
-                    (false, _) => vec![*t],
-                    (true, Some(s0)) => match base_arc(&s0, t) {
+                let wps = if arc {
+                    match base_arc(&tool0, t) {
                         Some(w) => w,
                         None => continue,
-                    },
-                    (true, None) => continue,
+                    }
+                } else {
+                    vec![*t]
                 };
-                let r = self.link.with_adapter(|a| {
-                    a.controller_mut()
-                        .and_then(|c| c.move_cartesian_at(&wps, v))
+                let r = self.link.read_adapter(|a| {
+                    let c = a.controller()?;
+                    let plan = c.plan_cartesian_from(q0, &wps, v)?;
+                    match c.check_plan(&plan)? {
+                        Ok(()) => Ok(plan),
+                        Err(viol) => Err(HwError::Unreachable(format!(
+                            "the planned path leaves the safety envelope: {viol}"
+                        ))),
+                    }
                 });
                 match r {
-                    Ok(d) => return Ok((*t, d, v)),
+                    Ok(plan) => {
+                        return Ok(Segment {
+                            target_b: *t,
+                            plan,
+                            speed_mps: v,
+                        })
+                    }
                     Err(e @ HwError::Unreachable(_)) => {
                         first_err.get_or_insert(e);
                     }
@@ -692,8 +733,17 @@ impl<L: RobotLink, D: DepthSource> HardwareCell<L, D> {
         }
         if let Some(dip) = self.opts.joint_fallback_max_dip_m {
             for t in &order {
-                match self.joint_line(t, v, dip) {
-                    Some(Ok(d)) => return Ok((*t, d, v)),
+                match self.joint_line(q0, t, v, dip) {
+                    Some(Ok(plan)) => {
+                        return Ok(Segment {
+                            target_b: *t,
+                            plan,
+                            speed_mps: v,
+                        })
+                    }
+                    Some(Err(e @ HwError::Unreachable(_))) => {
+                        first_err.get_or_insert(e);
+                    }
                     Some(Err(e)) => {
                         self.check()?;
                         return Err(plan_error(e));
@@ -708,17 +758,19 @@ impl<L: RobotLink, D: DepthSource> HardwareCell<L, D> {
         ))
     }
 
-    /// The joint-space fallback: `None` when there is no IK solution for
-    /// `target_b` or the joint line would dip or leave the workspace box.
+    /// The joint-space fallback from `q0`: `None` when there is no IK
+    /// solution for `target_b` or the joint line would dip or leave the
+    /// workspace box.
     fn joint_line(
-        &mut self,
+        &self,
+        q0: &crate::Joints,
         target_b: &Pose,
         v: f64,
         max_dip_m: f64,
-    ) -> Option<Result<f64, HwError>> {
-        self.link.with_adapter(|a| {
-            let c = a.controller_mut().ok()?;
-            let q0 = c.commanded()?;
+    ) -> Option<Result<PlannedMotion, HwError>> {
+        let q0 = *q0;
+        self.link.read_adapter(|a| {
+            let c = a.controller().ok()?;
             let cfg = c.config();
             let (model, env, margin) = (cfg.envelope.model, cfg.envelope, cfg.cartesian.margin_rad);
             let sol = model
@@ -757,8 +809,38 @@ impl<L: RobotLink, D: DepthSource> HardwareCell<L, D> {
                     return None;
                 }
             }
-            Some(c.move_joint_line(&sol.q, v))
+            Some(c.plan_joint_line_from(&q0, &sol.q, v).and_then(
+                |plan| match c.check_plan(&plan)? {
+                    Ok(()) => Ok(plan),
+                    Err(viol) => Err(HwError::Unreachable(format!(
+                        "the joint-space fallback leaves the safety envelope: {viol}"
+                    ))),
+                },
+            ))
         })
+    }
+
+    /// Command a planned segment and run it to its end. Where the arm is
+    /// not where the plan starts (the robot missed commands), the segment
+    /// is planned again from where it is.
+    fn run_planned(&mut self, mut seg: Segment, path: &mut f64) -> Result<Pose, CellError> {
+        let here = self
+            .link
+            .read_adapter(|a| a.controller().ok().and_then(|c| c.commanded()));
+        if let Some(q) = here {
+            let off = (0..7)
+                .map(|i| (q[i] - seg.plan.start[i]).abs())
+                .fold(0.0, f64::max);
+            if !self.dry_run && off > 1e-9 {
+                seg = self.plan_segment(&q, &seg.target_b, seg.speed_mps)?;
+            }
+        }
+        let (t, v, d) = (seg.target_b, seg.speed_mps, seg.plan.duration_s);
+        self.link
+            .with_adapter(|a| a.controller_mut().and_then(|c| c.execute(seg.plan)))
+            .map_err(plan_error)?;
+        self.start_segment(&t, v, d, path)?;
+        Ok(t)
     }
 
     fn start_segment(
@@ -821,9 +903,10 @@ impl<L: RobotLink, D: DepthSource> Cell for HardwareCell<L, D> {
         self.lost = false;
         let mut path = 0.0;
         let mut last = None;
-        for w in waypoints {
-            let target_b = self.base_from_world * w.pose;
-            let planned = self.run_segment(&target_b, w.speed_mps, &mut path)?;
+        // every segment is planned before the first is commanded
+        let plans = self.plan_motion(waypoints)?;
+        for seg in plans {
+            let planned = self.run_planned(seg, &mut path)?;
             last = Some(planned);
             if self.lost {
                 break;
