@@ -55,7 +55,7 @@ def test_dry_run_moves_nothing(tmp_path: Path) -> None:
 
 
 def test_bad_input_names_the_field() -> None:
-    with pytest.raises(ConfigError, match="not supported on the hardware cell yet"):
+    with pytest.raises(ConfigError, match="tightpack deploy --env"):
         _core.deploy_policy("policies/ppo.zip", emulate=True)
     with pytest.raises(ConfigError, match="policy"):
         _core.deploy_policy("scripted-v9", emulate=True)

@@ -43,8 +43,9 @@ use tightpack_scripted::robot_time::TimedCell;
 pub enum DeployPolicy {
     /// A scripted pipeline (`scripted-v1` .. `scripted-v5`).
     Scripted(PipelineVersion),
-    /// A trained SB3 policy (`PATH.zip`): not supported on the hardware
-    /// cell yet.
+    /// A trained SB3 policy (`PATH.zip`): deployed in its env's action space
+    /// through [`crate::policy_env::CellPlaceEnv`] (the policy runs in
+    /// Python); [`deploy`] itself runs scripted pipelines only.
     Sb3(PathBuf),
 }
 
@@ -205,7 +206,7 @@ struct Outcome {
     injected: Vec<(u64, String)>,
 }
 
-fn recording_meta(cfg: &DeployConfig, mode: &str) -> RecordingMeta {
+pub(crate) fn recording_meta(cfg: &DeployConfig, mode: &str) -> RecordingMeta {
     let mut extra = BTreeMap::new();
     extra.insert("deploy_mode".to_string(), mode.to_string());
     extra.insert("dry_run".to_string(), cfg.dry_run.to_string());
@@ -259,7 +260,7 @@ fn run_on<L: RobotLink, D: DepthSource>(
     }
 }
 
-fn attach(
+pub(crate) fn attach(
     cfg: &DeployConfig,
     cell: &mut HardwareCell<impl RobotLink, impl DepthSource>,
     mode: &str,
@@ -291,6 +292,65 @@ pub fn deploy_emulated(cfg: &DeployConfig) -> TpResult<DeployReport> {
     let version = scripted_version(cfg)?;
     let t0 = std::time::Instant::now();
     let eval = cfg.eval_config(version);
+    let (cell, world, task, recording) = build_emulated(cfg)?;
+    let out = run_on(cfg, &eval, cell, &task, emulated_extract);
+    let metrics = match &out.cloud {
+        Some(c) => {
+            let w = world.lock().unwrap_or_else(|p| p.into_inner());
+            Some(world_metrics(&w, c, &task, &eval.metrics)?)
+        }
+        None => None,
+    };
+    let sim_time_s = world.lock().unwrap_or_else(|p| p.into_inner()).time_s();
+    finish(
+        cfg,
+        &eval,
+        &task,
+        out,
+        metrics,
+        sim_time_s,
+        t0,
+        "emulated",
+        true,
+        EMULATED_NOTE,
+        recording,
+    )
+}
+
+/// How to read an emulated deploy's metrics.
+pub(crate) const EMULATED_NOTE: &str =
+    "emulated cell: pose metrics from the simulator's ground truth";
+
+/// How to read a real deploy's metrics.
+pub(crate) const REAL_NOTE: &str =
+    "real cell: only volumetric_error_pct (from the sensed goal cloud) is measured; \
+     slots, ADI, pose recall and transfer success need ground truth and read 0 here";
+
+/// The FRI cycle log and the fired faults of an emulated cell's link.
+pub(crate) fn emulated_extract(
+    l: &crate::cell::link::LockstepLink<crate::emulated::EmulatedRobot>,
+) -> (Option<String>, Vec<(u64, String)>) {
+    let fired = l
+        .robot()
+        .fired()
+        .iter()
+        .map(|(t, f)| (*t, format!("{f:?}")))
+        .collect();
+    (l.read_adapter(|a| adapter_log_jsonl(a).ok()), fired)
+}
+
+/// The emulated cell of `cfg` (its scenario's pile for `cfg.seed`), brought
+/// up and armed, with the recorder attached when `cfg.record_dir` is set:
+/// the cell, the shared world (ground truth), the task and the recording's
+/// path.
+pub(crate) fn build_emulated(
+    cfg: &DeployConfig,
+) -> TpResult<(
+    crate::emulated::EmulatedCell,
+    SharedWorld,
+    PackingTask,
+    Option<String>,
+)> {
     let sc = build_scenario(&cfg.cell, &cfg.scenario, cfg.seed)?;
     let task = PackingTask::new(&cfg.cell, &cfg.scenario.object, sc.target.clone())?;
     let (adapter, mut opts) = cfg
@@ -314,48 +374,17 @@ pub fn deploy_emulated(cfg: &DeployConfig) -> TpResult<DeployReport> {
     let (mut cell, world) = emulated_cell(sc.world, adapter, opts, &emu)
         .map_err(|e| TpError::Io(format!("emulated cell: {e}")))?;
     let recording = attach(cfg, &mut cell, "emulated", Some(world.clone()))?;
-    let out = run_on(cfg, &eval, cell, &task, |l| {
-        let fired = l
-            .robot()
-            .fired()
-            .iter()
-            .map(|(t, f)| (*t, format!("{f:?}")))
-            .collect();
-        (l.read_adapter(|a| adapter_log_jsonl(a).ok()), fired)
-    });
-    let metrics = match &out.cloud {
-        Some(c) => {
-            let w = world.lock().unwrap_or_else(|p| p.into_inner());
-            Some(world_metrics(&w, c, &task, &eval.metrics)?)
-        }
-        None => None,
-    };
-    let sim_time_s = world.lock().unwrap_or_else(|p| p.into_inner()).time_s();
-    finish(
-        cfg,
-        &eval,
-        &task,
-        out,
-        metrics,
-        sim_time_s,
-        t0,
-        "emulated",
-        true,
-        "emulated cell: pose metrics from the simulator's ground truth",
-        recording,
-    )
+    Ok((cell, world, task, recording))
 }
 
-/// Deploy on the real cell: the FRI client on `hardware.fri_bind` answering
-/// the robot controller on its own thread, cameras from `depth` (the SR300
-/// through the Python bindings). The robot application must be running.
-pub fn deploy_real(
+/// The real cell: the cell with the FRI client on `hardware.fri_bind` (its
+/// own thread) and `depth`, brought up and armed, the recorder attached
+/// when `cfg.record_dir` is set; the task (the target of the scenario; the
+/// pile is the real one) and the recording's path.
+pub(crate) fn build_real(
     cfg: &DeployConfig,
     depth: Box<dyn DepthSource + Send>,
-) -> TpResult<DeployReport> {
-    let version = scripted_version(cfg)?;
-    let t0 = std::time::Instant::now();
-    let eval = cfg.eval_config(version);
+) -> TpResult<(RealCell, PackingTask, Option<String>)> {
     // the target arrangement (the pile itself is the real one)
     let sc = build_scenario(&cfg.cell, &cfg.scenario, cfg.seed)?;
     let task = PackingTask::new(&cfg.cell, &cfg.scenario.object, sc.target.clone())?;
@@ -383,6 +412,23 @@ pub fn deploy_real(
     cell.bring_up()
         .map_err(|e| TpError::Io(format!("bring-up: {e}")))?;
     let recording = attach(cfg, &mut cell, "real", None)?;
+    Ok((cell, task, recording))
+}
+
+/// The real cell's type: the realtime FRI link and a boxed depth source.
+pub type RealCell = HardwareCell<RealtimeLink, Box<dyn DepthSource + Send>>;
+
+/// Deploy on the real cell: the FRI client on `hardware.fri_bind` answering
+/// the robot controller on its own thread, cameras from `depth` (the SR300
+/// through the Python bindings). The robot application must be running.
+pub fn deploy_real(
+    cfg: &DeployConfig,
+    depth: Box<dyn DepthSource + Send>,
+) -> TpResult<DeployReport> {
+    let version = scripted_version(cfg)?;
+    let t0 = std::time::Instant::now();
+    let eval = cfg.eval_config(version);
+    let (cell, task, recording) = build_real(cfg, depth)?;
     let out = run_on(cfg, &eval, cell, &task, |l| {
         (l.read_adapter(|a| adapter_log_jsonl(a).ok()), Vec::new())
     });
@@ -397,24 +443,13 @@ pub fn deploy_real(
     };
     let robot_s = out.cycles as f64 * out.tick_s;
     finish(
-        cfg,
-        &eval,
-        &task,
-        out,
-        metrics,
-        robot_s,
-        t0,
-        "real",
-        false,
-        "real cell: only volumetric_error_pct (from the sensed goal cloud) is measured; \
-         slots, ADI, pose recall and transfer success need ground truth and read 0 here",
-        recording,
+        cfg, &eval, &task, out, metrics, robot_s, t0, "real", false, REAL_NOTE, recording,
     )
 }
 
 /// A held object may be swung round above the bins' walls plus the object's
 /// largest dimension plus 2 cm (the pipeline's transit height is 1 cm higher).
-fn swing_min_z(task: &PackingTask) -> f64 {
+pub(crate) fn swing_min_z(task: &PackingTask) -> f64 {
     task.transit_z_m() - 0.01
 }
 
@@ -424,7 +459,8 @@ fn scripted_version(cfg: &DeployConfig) -> TpResult<PipelineVersion> {
         DeployPolicy::Sb3(p) => Err(TpError::config(
             "policy",
             p.display(),
-            "scripted-v1 .. scripted-v5 (SB3 PATH.zip policies are not supported on the hardware cell yet)",
+            "scripted-v1 .. scripted-v5 (an SB3 PATH.zip policy runs in its env's action space: \
+             `tightpack deploy --env tightpack/PackPlace-v0`, policy_env::CellPlaceEnv)",
         )),
     }
 }

@@ -36,6 +36,7 @@ use tightpack_env::camera::{DepthCamera, RenderOptions};
 use tightpack_env::geom::{Pose, SceneBox, MASK_NONE, MASK_TOOL};
 use tightpack_env::world::{SimEvent, SimWorld};
 use tightpack_scripted::cell::{CameraId, CameraIntrinsics, CellError};
+use tightpack_scripted::sim_cell::CellEventCounts;
 
 /// The simulator world shared by the emulated robot and cameras.
 pub type SharedWorld = Arc<Mutex<SimWorld>>;
@@ -123,6 +124,7 @@ pub struct EmulatedRobot {
     fired: Vec<(u64, InjectedFault)>,
     reply_wait: Duration,
     vacuum_broken: bool,
+    events: CellEventCounts,
 }
 
 impl EmulatedRobot {
@@ -134,6 +136,12 @@ impl EmulatedRobot {
     /// The emulator, mutably (inject faults directly).
     pub fn emulator_mut(&mut self) -> &mut FriEmulator {
         self.emu.emulator_mut()
+    }
+
+    /// The simulator's events so far (objects that fell off the cup,
+    /// contacts above the damage force): ground truth, for metrics only.
+    pub fn event_counts(&self) -> CellEventCounts {
+        self.events
     }
 
     /// The shared world.
@@ -229,11 +237,15 @@ impl RobotSide for EmulatedRobot {
             w.step();
         }
         // the pipeline's own vacuum supervision reads the pressure; the
-        // events themselves are not needed here
-        let _ = w
-            .drain_events()
-            .iter()
-            .any(|e| matches!(e, SimEvent::Detached { .. }));
+        // events are only tallied (ground truth for a deployed policy's
+        // reward terms, never shown to it)
+        for e in w.drain_events() {
+            match e {
+                SimEvent::Detached { .. } => self.events.detached += 1,
+                SimEvent::PossibleDamage { .. } => self.events.possible_damage += 1,
+                _ => {}
+            }
+        }
         let present = w.vacuum_ok();
         self.held_cycles = if w.attached().is_some() {
             self.held_cycles + 1
@@ -383,6 +395,7 @@ pub fn emulated_cell(
         fired: Vec::new(),
         reply_wait: Duration::from_secs(2),
         vacuum_broken: false,
+        events: CellEventCounts::default(),
     };
     let link = LockstepLink::new(udp, robot, Duration::from_secs(2));
     let depth = SimDepthSource::new(

@@ -26,6 +26,8 @@
 //!   IK, trajectories, the envelope, the FRI client and a depth source.
 //! * [`emulated`]: the emulated cell (emulator arm driving the simulator's
 //!   tool, emulated cameras rendering the simulator).
+//! * [`policy_env`]: a learned `PackPlace-v0` policy on the cell (the env
+//!   step over the hardware cell, observations from its cameras).
 //!
 //! ## Running a cell
 //! ```no_run
@@ -60,6 +62,7 @@ pub mod error;
 pub mod fri;
 pub mod kinematics;
 pub mod lifecycle;
+pub mod policy_env;
 pub mod reach;
 pub mod safety;
 pub mod trajectory;

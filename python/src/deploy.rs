@@ -4,6 +4,7 @@
 
 use crate::errors::IntoPy;
 use nalgebra::{Matrix3, Rotation3, Translation3, UnitQuaternion};
+use numpy::{PyArray1, PyArrayMethods};
 use numpy::{PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -13,7 +14,11 @@ use tightpack_hardware::cell::depth::{DepthImage, DepthSource};
 use tightpack_hardware::config::{split_cell_toml, HardwareConfig};
 use tightpack_hardware::deploy::{deploy, DeployConfig, DeployPolicy};
 use tightpack_hardware::emulated::ScheduledFault;
+use tightpack_hardware::policy_env::CellPlaceEnv;
 use tightpack_scripted::cell::{CameraId, CameraIntrinsics, CellError};
+use tightpack_scripted::gym::batch::OwnedBuffers;
+use tightpack_scripted::gym::common::EnvOptions;
+use tightpack_scripted::gym::{Dtype, EnvSpec};
 
 /// A Python object with `capture(camera: str, stamp_s: float) -> dict` (keys
 /// `depth_m` (H x W float32, metres, 0 = no return), `intrinsics` (`width`,
@@ -138,40 +143,238 @@ pub fn deploy_policy(
         camera.map(|obj| Box::new(PyDepthSource { obj }) as Box<dyn DepthSource + Send>);
     py.detach(move || -> Result<String, TpError> {
         let policy: DeployPolicy = policy.parse()?;
-        let mut cfg = DeployConfig::new(policy, seed);
-        if let Some(t) = cell_toml {
-            let (cell, hw) = split_cell_toml(&t)?;
-            cfg.cell = cell;
-            cfg.hardware = hw;
-        }
-        if let Some(t) = hardware_toml {
-            cfg.hardware = HardwareConfig::from_toml_str(&t)?;
-        }
-        if let Some(t) = scenario_toml {
-            cfg.scenario = tightpack_env::scenario::ScenarioConfig::from_toml_str(&t)?;
-        }
-        cfg.noise = noise
-            .parse()
-            .map_err(|_| TpError::config("noise", noise, "none, low, high"))?;
-        cfg.dry_run = dry_run;
-        cfg.record_dir = record_dir.map(std::path::PathBuf::from);
-        cfg.emulate = emulate;
-        if let Some(j) = faults_json {
-            let f: Vec<ScheduledFault> = serde_json::from_str(&j)
-                .map_err(|e| TpError::config("faults", e, "a JSON list of scheduled faults"))?;
-            if !emulate && !f.is_empty() {
-                return Err(TpError::config(
-                    "faults",
-                    "given",
-                    "only with emulate (faults are injected by the emulator)",
-                ));
-            }
-            cfg.faults = f;
-        }
+        let cfg = deploy_config(
+            policy,
+            DeployArgs {
+                cell_toml,
+                hardware_toml,
+                scenario_toml,
+                seed,
+                noise,
+                dry_run,
+                record_dir,
+                emulate,
+                faults_json,
+            },
+        )?;
         let report = deploy(&cfg, depth)?;
         serde_json::to_string(&report).map_err(|e| TpError::Io(e.to_string()))
     })
     .py()
+}
+
+/// The deploy options shared by `deploy_policy` and `CellPolicyEnv`.
+struct DeployArgs<'a> {
+    cell_toml: Option<String>,
+    hardware_toml: Option<String>,
+    scenario_toml: Option<String>,
+    seed: u64,
+    noise: &'a str,
+    dry_run: bool,
+    record_dir: Option<String>,
+    emulate: bool,
+    faults_json: Option<String>,
+}
+
+fn deploy_config(policy: DeployPolicy, a: DeployArgs<'_>) -> Result<DeployConfig, TpError> {
+    let mut cfg = DeployConfig::new(policy, a.seed);
+    if let Some(t) = a.cell_toml {
+        let (cell, hw) = split_cell_toml(&t)?;
+        cfg.cell = cell;
+        cfg.hardware = hw;
+    }
+    if let Some(t) = a.hardware_toml {
+        cfg.hardware = HardwareConfig::from_toml_str(&t)?;
+    }
+    if let Some(t) = a.scenario_toml {
+        cfg.scenario = tightpack_env::scenario::ScenarioConfig::from_toml_str(&t)?;
+    }
+    cfg.noise = a
+        .noise
+        .parse()
+        .map_err(|_| TpError::config("noise", a.noise, "none, low, high"))?;
+    cfg.dry_run = a.dry_run;
+    cfg.record_dir = a.record_dir.map(std::path::PathBuf::from);
+    cfg.emulate = a.emulate;
+    if let Some(j) = a.faults_json {
+        let f: Vec<ScheduledFault> = serde_json::from_str(&j)
+            .map_err(|e| TpError::config("faults", e, "a JSON list of scheduled faults"))?;
+        if !a.emulate && !f.is_empty() {
+            return Err(TpError::config(
+                "faults",
+                "given",
+                "only with emulate (faults are injected by the emulator)",
+            ));
+        }
+        cfg.faults = f;
+    }
+    Ok(cfg)
+}
+
+/// `PackPlace-v0` on the cell, for a learned policy (`tightpack deploy
+/// --policy PATH.zip --env tightpack/PackPlace-v0`): one episode on the
+/// emulated cell (`emulate`) or the real one (`camera` the SR300s). The
+/// observation comes from the cell's goal camera (arm moved home), never
+/// from simulator ground truth; rewards and the info statistics come from
+/// the simulator behind the emulated cell (on the real cell only the
+/// time and pick-fail terms). `env_kwargs_json`: the training's env options
+/// (image size and dtype, step limit, success tolerance); the cell, the
+/// scenario and the noise level are the deploy's. Other arguments as for
+/// `deploy_policy`; `policy_name` names the policy in reports.
+#[pyclass(module = "tightpack._core", unsendable)]
+pub struct CellPolicyEnv {
+    env: Option<CellPlaceEnv>,
+    buf: OwnedBuffers,
+    info: Vec<f64>,
+    spec: EnvSpec,
+}
+
+impl CellPolicyEnv {
+    fn env(&mut self) -> PyResult<&mut CellPlaceEnv> {
+        self.env.as_mut().ok_or_else(|| {
+            crate::errors::to_py(TpError::Command(
+                "CellPolicyEnv: finish() was called already".into(),
+            ))
+        })
+    }
+}
+
+#[pymethods]
+impl CellPolicyEnv {
+    #[new]
+    #[pyo3(signature = (env_id, env_kwargs_json = "{}", cell_toml = None, hardware_toml = None, scenario_toml = None, seed = 0, noise = "none", dry_run = false, record_dir = None, emulate = false, camera = None, faults_json = None, policy_name = "policy.zip"))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        env_id: &str,
+        env_kwargs_json: &str,
+        cell_toml: Option<String>,
+        hardware_toml: Option<String>,
+        scenario_toml: Option<String>,
+        seed: u64,
+        noise: &str,
+        dry_run: bool,
+        record_dir: Option<String>,
+        emulate: bool,
+        camera: Option<Py<PyAny>>,
+        faults_json: Option<String>,
+        policy_name: &str,
+    ) -> PyResult<Self> {
+        let depth: Option<Box<dyn DepthSource + Send>> =
+            camera.map(|obj| Box::new(PyDepthSource { obj }) as Box<dyn DepthSource + Send>);
+        let env = (|| -> Result<CellPlaceEnv, TpError> {
+            let opts = EnvOptions::from_json(env_kwargs_json)?;
+            let cfg = deploy_config(
+                DeployPolicy::Sb3(policy_name.into()),
+                DeployArgs {
+                    cell_toml,
+                    hardware_toml,
+                    scenario_toml,
+                    seed,
+                    noise,
+                    dry_run,
+                    record_dir,
+                    emulate,
+                    faults_json,
+                },
+            )?;
+            CellPlaceEnv::new(env_id, opts, &cfg, depth)
+        })()
+        .py()?;
+        let spec = env.spec().clone();
+        Ok(CellPolicyEnv {
+            buf: OwnedBuffers::new(&spec, 1),
+            info: vec![0.0; spec.info_keys.len()],
+            env: Some(env),
+            spec,
+        })
+    }
+
+    /// The spec dict (as `tightpack._core.env_spec`).
+    fn spec<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        crate::spec_dict(py, &self.spec)
+    }
+
+    /// The current observation: a dict of numpy arrays (fresh copies) in
+    /// the spec's shapes and dtypes.
+    fn observe<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let spec = self.spec.clone();
+        let env = self.env.as_ref().ok_or_else(|| {
+            crate::errors::to_py(TpError::Command(
+                "CellPolicyEnv: finish() was called already".into(),
+            ))
+        })?;
+        env.write_obs(&mut self.buf.obs_views(&spec));
+        let d = PyDict::new(py);
+        for (i, f) in spec.obs.iter().enumerate() {
+            match f.dtype {
+                Dtype::U8 => {
+                    let a = PyArray1::from_slice(py, &self.buf.u8_fields[i])
+                        .reshape(f.shape.clone())?;
+                    d.set_item(&f.name, a)?;
+                }
+                Dtype::F32 => {
+                    let a = PyArray1::from_slice(py, &self.buf.f32_fields[i])
+                        .reshape(f.shape.clone())?;
+                    d.set_item(&f.name, a)?;
+                }
+            }
+        }
+        Ok(d)
+    }
+
+    /// One step with a float32 action of the spec's length: `(reward,
+    /// terminated, truncated, info)` with `info` a dict over the spec's
+    /// `info_keys`. Bad actions raise `ActionError`-like core errors.
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        action: Vec<f32>,
+    ) -> PyResult<(f64, bool, bool, Bound<'py, PyDict>)> {
+        let mut info = std::mem::take(&mut self.info);
+        let env = self.env()?;
+        let r = env.step(&action).py();
+        if r.is_ok() {
+            env.write_info(&mut info);
+        }
+        self.info = info;
+        let r = r?;
+        let d = PyDict::new(py);
+        for (k, v) in self.spec.info_keys.iter().zip(&self.info) {
+            d.set_item(k, *v)?;
+        }
+        Ok((r.reward, r.terminated, r.truncated, d))
+    }
+
+    /// ADAPTIVEPUSH's own action for the next slot from the cell's last goal
+    /// capture (the scripted baseline of this action space).
+    fn baseline_action(&mut self) -> PyResult<Vec<f32>> {
+        let n = self.spec.action_dim();
+        let env = self.env()?;
+        let mut a = vec![0.0f32; n];
+        if !env.baseline_action(&mut a) {
+            return Err(crate::errors::to_py(TpError::Command(
+                "CellPolicyEnv: no goal capture for the baseline".into(),
+            )));
+        }
+        Ok(a)
+    }
+
+    /// Whether the episode ended.
+    fn ended(&self) -> bool {
+        self.env.as_ref().is_none_or(|e| e.ended())
+    }
+
+    /// End the episode (release, home, final capture, metrics, recording):
+    /// the report JSON (`deploy`, `final_metrics`, `pipeline`, `steps`).
+    fn finish(&mut self) -> PyResult<String> {
+        let env = self.env.take().ok_or_else(|| {
+            crate::errors::to_py(TpError::Command(
+                "CellPolicyEnv: finish() was called already".into(),
+            ))
+        })?;
+        let rep = env.finish().py()?;
+        serde_json::to_string(&rep).map_err(|e| crate::errors::to_py(TpError::Io(e.to_string())))
+    }
 }
 
 /// Capture once from a Python `camera` through the same bridge and checks

@@ -444,6 +444,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(evaluate_scripted, m)?)?;
     m.add_function(wrap_pyfunction!(recording_summary, m)?)?;
     m.add_function(wrap_pyfunction!(deploy::deploy_policy, m)?)?;
+    m.add_class::<deploy::CellPolicyEnv>()?;
     m.add_function(wrap_pyfunction!(deploy::_capture_through_bridge, m)?)?;
     m.add_function(wrap_pyfunction!(verify_recording, m)?)?;
     m.add_function(wrap_pyfunction!(_raise_core_error, m)?)?;

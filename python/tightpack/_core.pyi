@@ -79,7 +79,47 @@ def deploy_policy(
     """Run ``scripted-v1`` .. ``scripted-v5`` on the real cell (FRI client,
     ``camera``) or the emulated one (``emulate``); returns the report JSON
     (the keys of ``evaluate_scripted`` plus ``deploy``). ``PATH.zip`` SB3
-    policies are refused (not supported on hardware yet)."""
+    policies are refused here: they run through :class:`CellPolicyEnv`
+    (``tightpack deploy --env``)."""
+
+class CellPolicyEnv:
+    """``tightpack/PackPlace-v0`` on the cell for a learned policy (one
+    episode): the emulated cell (``emulate``) or the real one (``camera``).
+    Observations come from the cell's goal camera with the arm moved home
+    (never simulator ground truth); rewards and the info statistics from the
+    simulator behind the emulated cell (on the real cell only the time and
+    pick-fail terms). ``env_kwargs_json``: the training's env options; the
+    cell, scenario and noise are the deploy's (as for ``deploy_policy``)."""
+
+    def __init__(
+        self,
+        env_id: str,
+        env_kwargs_json: str = "{}",
+        cell_toml: str | None = None,
+        hardware_toml: str | None = None,
+        scenario_toml: str | None = None,
+        seed: int = 0,
+        noise: str = "none",
+        dry_run: bool = False,
+        record_dir: str | None = None,
+        emulate: bool = False,
+        camera: DepthCamera | None = None,
+        faults_json: str | None = None,
+        policy_name: str = "policy.zip",
+    ) -> None: ...
+    def spec(self) -> dict[str, Any]:
+        """The spec dict (as ``env_spec``)."""
+    def observe(self) -> dict[str, np.ndarray]:
+        """The current observation (fresh arrays in the spec's shapes)."""
+    def step(self, action: list[float]) -> tuple[float, bool, bool, dict[str, float]]:
+        """One step: ``(reward, terminated, truncated, info)``."""
+    def baseline_action(self) -> list[float]:
+        """ADAPTIVEPUSH's action for the next slot from the last goal capture."""
+    def ended(self) -> bool:
+        """Whether the episode ended."""
+    def finish(self) -> str:
+        """End the episode; the report JSON (``deploy``, ``final_metrics``,
+        ``pipeline``, ``steps``)."""
 
 def _capture_through_bridge(camera: DepthCamera, name: str) -> list[float]:
     """One capture of ``camera`` through the cell's bridge and checks: the

@@ -14,7 +14,9 @@ Subcommands:
   by re-simulation (``--verify``: exit status 1 when the state diverges).
 * ``deploy`` — run a scripted pipeline on the real cell (FRI client, SR300
   cameras) or, with ``--emulate``, on the emulated cell on loopback, with
-  the same metrics JSON as ``eval``.
+  the same metrics JSON as ``eval``; with ``--env tightpack/PackPlace-v0
+  --policy PATH.zip`` a trained SB3 policy, with the metrics JSON of
+  ``evaluate`` plus ``deploy``.
 * ``bench`` — vector-env steps/s per id at several batch sizes, against the
   raw Rust batch (the Python overhead).
 
@@ -251,6 +253,8 @@ def _cmd_deploy(args: argparse.Namespace) -> int:
     if not args.quiet:
         where = "emulated cell" if args.emulate else "robot"
         print(f"tightpack deploy: {args.policy} on the {where}{' (dry run)' if args.dry_run else ''} ...", file=sys.stderr, flush=True)
+    if args.env or args.policy.endswith(".zip"):
+        return _deploy_env_policy(args, cell, hardware, scenario, camera, faults)
     text = _core.deploy_policy(
         args.policy, cell, hardware, scenario, args.seed, args.noise, args.dry_run, args.record, args.emulate, camera, faults
     )
@@ -277,6 +281,54 @@ def _cmd_deploy(args: argparse.Namespace) -> int:
         Path(args.json).write_text(json.dumps(rep, indent=2))
         print(f"metrics: {args.json}")
     return 0 if d["fault"] is None else 3
+
+
+def _deploy_env_policy(
+    args: argparse.Namespace, cell: str, hardware: str | None, scenario: str | None, camera: Any, faults: str | None
+) -> int:
+    """``tightpack deploy --policy PATH.zip --env ID``: a learned policy (or
+    ``scripted-v1``, the id's baseline) in an env id's action space on the
+    cell; the report has the keys of ``tightpack evaluate`` plus ``deploy``."""
+    from tightpack.errors import ConfigError
+    from tightpack.hardware.policy import DEPLOYABLE_ENV_IDS, deploy_policy_env
+
+    if not args.env:
+        raise ConfigError(f"--policy {args.policy} needs --env (one of {', '.join(DEPLOYABLE_ENV_IDS)})")
+    res = deploy_policy_env(
+        args.env,
+        args.policy,
+        cell_toml=cell,
+        hardware_toml=hardware,
+        scenario_toml=scenario,
+        seed=args.seed,
+        episodes=args.episodes,
+        noise=args.noise,
+        dry_run=args.dry_run,
+        record_dir=args.record,
+        emulate=args.emulate,
+        camera=camera,
+        faults_json=faults,
+        env_kwargs=args.env_kwargs,
+    )
+    d0 = res["deploy"][0]
+    rows = [
+        ["mode", d0["mode"] + (" (dry run)" if d0["dry_run"] else "")],
+        ["episodes", str(res["episodes"])],
+        ["mean_return", f"{res['mean_return']:.3f} ± {res['std_return']:.3f}"],
+        ["mean_length", f"{res['mean_length']:.1f}"],
+        ["success_rate", f"{res['success_rate']:.3f}"],
+        ["slots_filled_mean", f"{res['slots_filled_mean']:.2f}" if d0["ground_truth_metrics"] else "n/a (no ground truth)"],
+        ["failure_reason", ", ".join(str(d["failure_reason"]) for d in res["deploy"])],
+        ["robot_time_s", f"{sum(d['robot_time_s'] for d in res['deploy']):.1f}"],
+    ]
+    print(f"{res['env_id']}  policy={res['policy']}  seed={res['seed']}")
+    print(_table(rows, ["deploy", "value"]))
+    print(d0["note"])
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(res, indent=2))
+        print(f"metrics: {args.json}")
+    return 0 if all(d["fault"] is None for d in res["deploy"]) else 3
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -347,7 +399,14 @@ def build_parser() -> argparse.ArgumentParser:
     dp = sub.add_parser("deploy", help="run a policy on the real cell, or on the emulated one (--emulate)")
     dp.add_argument("--cell", required=True, help="cell TOML file (may carry a [hardware] section)")
     dp.add_argument("--hardware", help="hardware settings TOML (default: the cell's [hardware], else config/hardware.toml's defaults)")
-    dp.add_argument("--policy", required=True, help="scripted-v1 .. scripted-v5 (PATH.zip SB3 policies are not supported on hardware yet)")
+    dp.add_argument(
+        "--policy",
+        required=True,
+        help="scripted-v1 .. scripted-v5 (the pipeline), or with --env: PATH.zip (an SB3 policy) or scripted-v1 (the id's baseline)",
+    )
+    dp.add_argument("--env", help="env id of a learned policy's action space (tightpack/PackPlace-v0)")
+    dp.add_argument("--env-kwargs", type=_json_arg, default={}, help="with --env: the training's env options (JSON; image_size, ...)")
+    dp.add_argument("--episodes", type=int, default=1, help="with --env: episodes (seeds seed, seed+1, ...)")
     dp.add_argument("--scenario", help="scenario TOML file (object, count, target; in emulation also the pile)")
     dp.add_argument("--count", type=int, help="override the scenario's object count")
     dp.add_argument("--seed", type=int, default=0, help="the pile in emulation; the pipeline's own noise")

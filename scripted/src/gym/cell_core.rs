@@ -89,6 +89,28 @@ pub fn obs_fields(
     ]
 }
 
+/// The base reward terms of a step, in [`BASE_TERMS`] order, from the
+/// ground-truth progress before and after it, whether every slot is filled,
+/// the new damage contacts and drops, and whether an object left both bins.
+pub fn base_terms(
+    before: &Progress,
+    after: &Progress,
+    success: bool,
+    damage: u64,
+    drops: u64,
+    out: bool,
+) -> [f64; 6] {
+    [
+        weights::SLOT_PROGRESS * (before.mean_clipped_error_m - after.mean_clipped_error_m)
+            / SLOT_ERROR_CAP_M,
+        if success { weights::SUCCESS } else { 0.0 },
+        weights::DAMAGE * damage as f64,
+        weights::DROP * drops as f64,
+        if out { weights::FAILURE } else { 0.0 },
+        TIME_PENALTY,
+    ]
+}
+
 /// One episode's cell, task and bookkeeping.
 pub struct CellCore {
     /// The id's spec.
@@ -237,15 +259,7 @@ impl CellCore {
         let drops = ev.detached - self.events.detached;
         let out = object_out_of_bins(world).is_some();
         let success = prog.slots_filled == task.target.slots.len();
-        let base = [
-            weights::SLOT_PROGRESS * (self.prog.mean_clipped_error_m - prog.mean_clipped_error_m)
-                / SLOT_ERROR_CAP_M,
-            if success { weights::SUCCESS } else { 0.0 },
-            weights::DAMAGE * damage as f64,
-            weights::DROP * drops as f64,
-            if out { weights::FAILURE } else { 0.0 },
-            TIME_PENALTY,
-        ];
+        let base = base_terms(&self.prog, &prog, success, damage, drops, out);
         self.terms.clear();
         self.terms.extend_from_slice(&base);
         self.terms.extend_from_slice(extra);
@@ -522,10 +536,11 @@ pub enum Intercept {
     },
 }
 
-/// A [`Cell`] over a [`SimCell`] that applies an [`Intercept`] to the motions
-/// a policy commands; everything else passes through.
+/// A [`Cell`] over another (a [`SimCell`] in training, the hardware cell in
+/// deployment) that applies an [`Intercept`] to the motions a policy
+/// commands; everything else passes through.
 pub struct GymCell<'a> {
-    inner: &'a mut SimCell,
+    inner: &'a mut dyn Cell,
     intercept: Intercept,
     init_xy: [f64; 4],
     goal_xy: [f64; 4],
@@ -544,7 +559,7 @@ fn inside(xy: [f64; 4], p: &Pose) -> bool {
 
 impl<'a> GymCell<'a> {
     /// Wrap `inner` for one step of a policy on `task`.
-    pub fn new(inner: &'a mut SimCell, task: &PackingTask, intercept: Intercept) -> Self {
+    pub fn new(inner: &'a mut dyn Cell, task: &PackingTask, intercept: Intercept) -> Self {
         let grow = |(r, _): ([f64; 4], f64)| [r[0] - 0.02, r[1] - 0.02, r[2] + 0.02, r[3] + 0.02];
         Self {
             inner,
@@ -682,5 +697,9 @@ impl Cell for GymCell<'_> {
 
     fn tick_s(&self) -> f64 {
         self.inner.tick_s()
+    }
+
+    fn can_reach(&self, poses: &[Pose]) -> bool {
+        self.inner.can_reach(poses)
     }
 }

@@ -202,6 +202,42 @@ impl Sensor {
         &self.frame
     }
 
+    /// Resample a capture of a real (or emulated) camera into this sensor's
+    /// image: each pixel takes the depth, along this camera's optical axis,
+    /// of the world point (`points_m`, a capture's cloud) that projects
+    /// nearest to its centre within half a pixel; 0 (no return) where none
+    /// does. The sensor's pose and intrinsics are those of the cell
+    /// configuration, so a policy sees the image it was trained on whatever
+    /// the capturing camera's resolution; no noise is added (the capture
+    /// has its own).
+    pub fn set_from_points(&mut self, points_m: &[Point3<f64>], stamp_s: f64) {
+        let k = *self.cam.intrinsics();
+        let (w, h) = (k.width, k.height);
+        let cam_from_world = self.cam.world_from_camera().inverse();
+        let mut best = vec![f64::INFINITY; w * h];
+        self.frame.depth_m.iter_mut().for_each(|d| *d = 0.0);
+        for p in points_m {
+            let c = cam_from_world * p;
+            if !(c.z.is_finite() && c.z > 1e-6) {
+                continue;
+            }
+            let u = k.fx * c.x / c.z + k.cx;
+            let v = k.fy * c.y / c.z + k.cy;
+            let (ui, vi) = (u.round(), v.round());
+            if !(ui >= 0.0 && vi >= 0.0 && ui < w as f64 && vi < h as f64) {
+                continue;
+            }
+            let i = vi as usize * w + ui as usize;
+            let d2 = (u - ui).powi(2) + (v - vi).powi(2);
+            if d2 < best[i] {
+                best[i] = d2;
+                self.frame.depth_m[i] = c.z as f32;
+            }
+        }
+        self.frame.mask.iter_mut().for_each(|m| *m = 0);
+        self.frame.stamp_s = stamp_s;
+    }
+
     /// Write the last frame into one channel of an image field.
     pub fn write(&self, out: &mut FieldBuf<'_>, channel: usize) {
         let n = self.frame.depth_m.len();

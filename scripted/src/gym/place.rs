@@ -42,9 +42,10 @@ use super::cell_core::{
 };
 use super::common::{slot_yaw, EnvOptions};
 use super::{EnvSpec, FieldBuf, GymEnv, StepResult};
-use crate::cell::CameraId;
+use crate::cell::{CameraId, Cell};
+use crate::noise::NoiseLevel;
 use crate::pipeline::{
-    PackingPolicy, PipelineParams, PipelineVersion, ScriptedPipeline, StepOutcome,
+    PackingPolicy, PackingTask, PipelineParams, PipelineVersion, ScriptedPipeline, StepOutcome,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -88,6 +89,108 @@ pub fn spec(opts: &EnvOptions, cell: &CellConfig) -> EnvSpec {
     }
 }
 
+/// What one `PackPlace-v0` step did ([`place_step`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlaceStep {
+    /// The slot an object was placed into.
+    pub placed: Option<usize>,
+    /// The placement was the action's (the intercepted motion ran).
+    pub by_action: bool,
+    /// The pipeline is done or gave up (the episode ends).
+    pub done: bool,
+    /// Pipeline steps run.
+    pub attempts: usize,
+    /// Topples in this step.
+    pub topples: usize,
+    /// The last pipeline step's outcome.
+    pub last: Option<StepOutcome>,
+}
+
+impl PlaceStep {
+    /// The id's statistics `placed`, `placed_by_action`, `topples`,
+    /// `pipeline_steps` ([`EXTRA_STATS`]).
+    pub fn stats(&self) -> [f64; 4] {
+        [
+            self.placed.is_some() as u8 as f64,
+            self.by_action as u8 as f64,
+            self.topples as f64,
+            self.attempts as f64,
+        ]
+    }
+
+    /// The `reward/pick_fail` term: -0.5 when nothing was placed.
+    pub fn pick_fail_reward(&self) -> f64 {
+        if self.placed.is_some() {
+            0.0
+        } else {
+            -0.5
+        }
+    }
+}
+
+/// The step of `PackPlace-v0` on any cell (the simulator's in training, the
+/// hardware cell in deployment): pipeline steps through a [`GymCell`] that
+/// replaces the placement motion by the one `params` describe, until one
+/// places an object, the pipeline is done or gives up, or
+/// [`MAX_ATTEMPTS`] steps have run. `slot_yaw_rad`: the yaw of the next
+/// slot's frame (the parameters' frame).
+pub fn place_step(
+    pipe: &mut ScriptedPipeline,
+    cell: &mut dyn Cell,
+    task: &PackingTask,
+    params: &PlaceParams,
+    slot_yaw_rad: f64,
+) -> PlaceStep {
+    let topples0 = pipe.stats().topples;
+    let mut out = PlaceStep {
+        placed: None,
+        by_action: false,
+        done: false,
+        attempts: 0,
+        topples: 0,
+        last: None,
+    };
+    while out.attempts < MAX_ATTEMPTS {
+        out.attempts += 1;
+        let mut gc = GymCell::new(
+            &mut *cell,
+            task,
+            Intercept::Place {
+                params: *params,
+                slot_yaw_rad,
+            },
+        );
+        let o = pipe.step(&mut gc, task);
+        out.by_action |= gc.placed_by_action;
+        out.last = Some(o.clone());
+        match o {
+            StepOutcome::Transferred { slot } => {
+                out.placed = Some(slot);
+                break;
+            }
+            StepOutcome::Progress(_) => {}
+            StepOutcome::Done | StepOutcome::Failed(_) => {
+                out.done = true;
+                break;
+            }
+        }
+    }
+    out.topples = pipe.stats().topples - topples0;
+    out
+}
+
+/// The scripted pipeline inside `PackPlace-v0`'s step for an episode of
+/// `task` with `seed`: V2 with the paper's settings under `noise`, reset.
+pub fn pipeline_for(task: &PackingTask, noise: NoiseLevel, seed: u64) -> ScriptedPipeline {
+    let mut p = ScriptedPipeline::new(
+        PipelineVersion::V2,
+        PipelineParams::paper(task, noise),
+        noise,
+    );
+    p.reset(task, seed);
+    p
+}
+
 /// One `PackPlace-v0` environment.
 pub struct PackPlace {
     core: CellCore,
@@ -120,14 +223,7 @@ impl GymEnv for PackPlace {
     fn reset(&mut self, seed: u64) -> TpResult<()> {
         self.core.reset(seed)?;
         let task = self.core.task.as_ref().expect("set by reset");
-        let noise = self.core.opts.noise;
-        let mut p = ScriptedPipeline::new(
-            PipelineVersion::V2,
-            PipelineParams::paper(task, noise),
-            noise,
-        );
-        p.reset(task, seed);
-        self.pipeline = Some(p);
+        self.pipeline = Some(pipeline_for(task, self.core.opts.noise, seed));
         self.baseline_rng = ChaCha8Rng::seed_from_u64(seed ^ 0xBA5E_11E0_0000_0002);
         self.stats = [0.0; 4];
         Ok(())
@@ -143,45 +239,13 @@ impl GymEnv for PackPlace {
             .pipeline
             .as_mut()
             .ok_or_else(|| TpError::Command(format!("{ID}: reset() before step()")))?;
-        let topples0 = pipe.stats().topples;
         let (sim, task) = self.core.parts()?;
-        let (mut placed, mut by_action, mut done, mut attempts) = (None, false, false, 0);
-        while attempts < MAX_ATTEMPTS {
-            attempts += 1;
-            let mut cell = GymCell::new(
-                sim,
-                task,
-                Intercept::Place {
-                    params,
-                    slot_yaw_rad: sy,
-                },
-            );
-            let out = pipe.step(&mut cell, task);
-            by_action |= cell.placed_by_action;
-            match out {
-                StepOutcome::Transferred { slot } => {
-                    placed = Some(slot);
-                    break;
-                }
-                StepOutcome::Progress(_) => {}
-                StepOutcome::Done | StepOutcome::Failed(_) => {
-                    done = true;
-                    break;
-                }
-            }
-        }
-        let topples = pipe.stats().topples - topples0;
-        if let Some(j) = placed {
+        let out = place_step(pipe, sim, task, &params, sy);
+        if let Some(j) = out.placed {
             self.core.placed[j] = true;
         }
-        self.stats = [
-            placed.is_some() as u8 as f64,
-            by_action as u8 as f64,
-            topples as f64,
-            attempts as f64,
-        ];
-        let pick_fail = if placed.is_some() { 0.0 } else { -0.5 };
-        Ok(self.core.end_step(&[pick_fail], done))
+        self.stats = out.stats();
+        Ok(self.core.end_step(&[out.pick_fail_reward()], out.done))
     }
 
     fn write_obs(&self, out: &mut [FieldBuf<'_>]) {

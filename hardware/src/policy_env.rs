@@ -1,0 +1,540 @@
+//! A learned policy on the cell: `tightpack deploy --policy PATH.zip --env
+//! tightpack/PackPlace-v0`. [`CellPlaceEnv`] is `PackPlace-v0` (the
+//! placement-parameter action space, `tightpack_scripted::gym::place`) over
+//! the hardware cell instead of the simulator: one step is the same
+//! scripted pipeline step ([`place_step`]: V2's sensing, pick, TOPPLE and
+//! held-pose check from the cell's sensors) whose placement motion the
+//! action's ADAPTIVEPUSH parameters describe, executed through the whole
+//! hardware stack (IK, envelope, FRI).
+//!
+//! Observation (the spec of `PackPlace-v0`, field for field): `depth` is the
+//! cell's B_goal camera (the emulated SR300's render, or the real SR300),
+//! captured after the arm moved home out of view and resampled into the
+//! configured camera at the observation resolution
+//! ([`Sensor::set_from_points`]); `proprio` is the cell's tool pose and
+//! vacuum sensor (the arm is at rest when observed: velocity 0; `attached`
+//! is the vacuum sensor, as the cell knows no more); `object_dims`,
+//! `target_slot` and `task` come from the task and the policy's own record
+//! of placements. Simulator ground truth never enters an observation.
+//!
+//! Rewards and the episode statistics need the objects' true poses: the
+//! emulated cell has them (the simulator behind the emulator), so they are
+//! computed exactly as in simulation there. On the real cell the
+//! ground-truth terms read 0, `success` is never set, and the episode ends
+//! when the pipeline is done or gives up, or at the step limit.
+//!
+//! The policy itself runs in Python (stable-baselines3, `tightpack deploy`);
+//! this type is driven through `tightpack._core.CellPolicyEnv`.
+
+use crate::cell::depth::DepthSource;
+use crate::cell::link::RobotLink;
+use crate::cell::{adapter_log_jsonl, HardwareCell};
+use crate::deploy::{
+    build_emulated, build_real, emulated_extract, DeployConfig, DeployInfo, EMULATED_NOTE,
+    REAL_NOTE,
+};
+use crate::emulated::{EmulatedCell, SharedWorld};
+use serde::{Deserialize, Serialize};
+use tightpack_env::geom::Pose;
+use tightpack_env::metrics::EpisodeMetrics;
+use tightpack_env::record::Recorder;
+use tightpack_env::{TpError, TpResult};
+use tightpack_scripted::cell::{CameraId, Capture, Cell, CellFault, Waypoint};
+use tightpack_scripted::eval::{world_metrics, EvalConfig};
+use tightpack_scripted::gym::cell_core::{base_terms, PlaceParams};
+use tightpack_scripted::gym::common::{
+    object_out_of_bins, progress, slot_yaw, sorted_dims, tool_yaw, write_slot_progress,
+    zero_fields, EnvOptions, Progress, Sensor,
+};
+use tightpack_scripted::gym::place::{self, pipeline_for, place_step};
+use tightpack_scripted::gym::{EnvSpec, FieldBuf, StepResult};
+use tightpack_scripted::pick::{at_height, rise_from_current};
+use tightpack_scripted::pipeline::{PackingTask, PipelineVersion, ScriptedPipeline};
+use tightpack_scripted::sim_cell::CellEventCounts;
+
+/// The env ids a learned policy can be deployed with.
+pub const DEPLOYABLE_IDS: [&str; 1] = [place::ID];
+
+/// What a deployed env needs of a hardware cell beyond the [`Cell`]
+/// contract (the emulated and the real cell implement it).
+pub trait DeployCell: Cell {
+    /// The cell as a plain [`Cell`].
+    fn as_cell(&mut self) -> &mut dyn Cell;
+    /// The fault that stopped the cell.
+    fn fault(&self) -> Option<CellFault>;
+    /// Every fault seen.
+    fn faults(&self) -> Vec<CellFault>;
+    /// Motion segments commanded.
+    fn motions(&self) -> u64;
+    /// Whether the suction valve is open (as last written).
+    fn valve_open(&self) -> bool;
+    /// The FRI cycle log (JSON lines) and the faults fired in emulation.
+    fn extract(&self) -> (Option<String>, Vec<(u64, String)>);
+    /// Detach the recorder.
+    fn take_recorder(&mut self) -> Option<(Recorder, Option<TpError>)>;
+    /// The simulator's event tally behind an emulated cell (ground truth,
+    /// for rewards only); `None` on the real cell.
+    fn sim_events(&self) -> Option<CellEventCounts>;
+}
+
+fn common_valve<L: RobotLink, D: DepthSource>(c: &HardwareCell<L, D>) -> bool {
+    c.link()
+        .read_adapter(|a| a.controller().map(|ctl| ctl.valve_open()).unwrap_or(false))
+}
+
+impl DeployCell for EmulatedCell {
+    fn as_cell(&mut self) -> &mut dyn Cell {
+        self
+    }
+    fn fault(&self) -> Option<CellFault> {
+        HardwareCell::fault(self).cloned()
+    }
+    fn faults(&self) -> Vec<CellFault> {
+        HardwareCell::faults(self).to_vec()
+    }
+    fn motions(&self) -> u64 {
+        HardwareCell::motions(self)
+    }
+    fn valve_open(&self) -> bool {
+        common_valve(self)
+    }
+    fn extract(&self) -> (Option<String>, Vec<(u64, String)>) {
+        emulated_extract(self.link())
+    }
+    fn take_recorder(&mut self) -> Option<(Recorder, Option<TpError>)> {
+        HardwareCell::take_recorder(self)
+    }
+    fn sim_events(&self) -> Option<CellEventCounts> {
+        Some(self.link().robot().event_counts())
+    }
+}
+
+impl DeployCell for crate::deploy::RealCell {
+    fn as_cell(&mut self) -> &mut dyn Cell {
+        self
+    }
+    fn fault(&self) -> Option<CellFault> {
+        HardwareCell::fault(self).cloned()
+    }
+    fn faults(&self) -> Vec<CellFault> {
+        HardwareCell::faults(self).to_vec()
+    }
+    fn motions(&self) -> u64 {
+        HardwareCell::motions(self)
+    }
+    fn valve_open(&self) -> bool {
+        common_valve(self)
+    }
+    fn extract(&self) -> (Option<String>, Vec<(u64, String)>) {
+        (
+            self.link().read_adapter(|a| adapter_log_jsonl(a).ok()),
+            Vec::new(),
+        )
+    }
+    fn take_recorder(&mut self) -> Option<(Recorder, Option<TpError>)> {
+        HardwareCell::take_recorder(self)
+    }
+    fn sim_events(&self) -> Option<CellEventCounts> {
+        None
+    }
+}
+
+/// The end of a deployed episode: the deploy information (as `tightpack
+/// deploy` reports it for scripted policies) and the paper's metrics of the
+/// final goal capture (pose metrics from ground truth in emulation only).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct PolicyDeployReport {
+    /// What the hardware did.
+    pub deploy: DeployInfo,
+    /// The paper's metrics of the final state.
+    pub final_metrics: EpisodeMetrics,
+    /// The pipeline's counters inside the steps (failures by name, picks,
+    /// topples, ...).
+    pub pipeline: tightpack_scripted::pipeline::PolicyStats,
+    /// Steps taken.
+    pub steps: u32,
+}
+
+/// `PackPlace-v0` on a hardware cell (one episode: the cell is built for
+/// the seed of the deploy config). See the module docs.
+pub struct CellPlaceEnv {
+    spec: EnvSpec,
+    cfg: DeployConfig,
+    cell: Box<dyn DeployCell>,
+    world: Option<SharedWorld>,
+    task: PackingTask,
+    pipeline: ScriptedPipeline,
+    placed: Vec<bool>,
+    sensor: Sensor,
+    last_goal: Option<Capture>,
+    steps: u32,
+    terms: Vec<f64>,
+    stats: [f64; 4],
+    prog: Progress,
+    events: CellEventCounts,
+    success: bool,
+    ended: bool,
+    recording: Option<String>,
+    success_tolerance_m: f64,
+    terminal: Option<String>,
+}
+
+impl CellPlaceEnv {
+    /// The env `env_id` (only [`DEPLOYABLE_IDS`]) with the observation
+    /// options `opts` (the training's `env_kwargs`: image size and dtype,
+    /// step limit, success tolerance; the cell, the scenario and the noise
+    /// level come from `cfg`) on the cell `cfg` describes: the emulated cell
+    /// (`cfg.emulate`), else the real one with `depth` as its cameras.
+    pub fn new(
+        env_id: &str,
+        mut opts: EnvOptions,
+        cfg: &DeployConfig,
+        depth: Option<Box<dyn DepthSource + Send>>,
+    ) -> TpResult<Self> {
+        if env_id != place::ID {
+            return Err(TpError::config(
+                "env",
+                env_id,
+                DEPLOYABLE_IDS.join(", ") + " (the other ids cannot be deployed on the cell yet)",
+            ));
+        }
+        opts.scenario = cfg.scenario.clone();
+        opts.noise = cfg.noise;
+        opts.cell = None;
+        let spec = place::spec(&opts, &cfg.cell);
+        let sensor = Sensor::new(&cfg.cell.goal_camera, opts.image_size, false)?;
+        let (cell, world, task, recording): (Box<dyn DeployCell>, _, _, _) = if cfg.emulate {
+            let (c, w, t, r) = build_emulated(cfg)?;
+            (Box::new(c), Some(w), t, r)
+        } else {
+            let Some(d) = depth else {
+                return Err(TpError::config(
+                    "camera",
+                    "none",
+                    "a depth source for the real cell (the SR300 from Python), or emulate",
+                ));
+            };
+            let (c, t, r) = build_real(cfg, d)?;
+            (Box::new(c), None, t, r)
+        };
+        let pipeline = pipeline_for(&task, cfg.noise, cfg.seed);
+        let n_terms = spec
+            .info_keys
+            .iter()
+            .filter(|k| k.starts_with("reward/"))
+            .count();
+        let mut env = CellPlaceEnv {
+            spec,
+            cfg: cfg.clone(),
+            cell,
+            world,
+            placed: vec![false; task.target.slots.len()],
+            task,
+            pipeline,
+            sensor,
+            last_goal: None,
+            steps: 0,
+            terms: vec![0.0; n_terms],
+            stats: [0.0; 4],
+            prog: Progress::default(),
+            events: CellEventCounts::default(),
+            success: false,
+            ended: false,
+            recording,
+            success_tolerance_m: opts.success_tolerance_m,
+            terminal: None,
+        };
+        if let Some(w) = &env.world {
+            let w = w.lock().unwrap_or_else(|p| p.into_inner());
+            env.prog = progress(&w, &env.task.target, env.success_tolerance_m);
+        }
+        env.events = env.event_counts();
+        env.observe();
+        Ok(env)
+    }
+
+    /// The spec (that of `PackPlace-v0` under the options).
+    pub fn spec(&self) -> &EnvSpec {
+        &self.spec
+    }
+
+    /// The task.
+    pub fn task(&self) -> &PackingTask {
+        &self.task
+    }
+
+    /// Whether the episode has ended (terminated or at the step limit).
+    pub fn ended(&self) -> bool {
+        self.ended
+    }
+
+    fn event_counts(&self) -> CellEventCounts {
+        self.cell.sim_events().unwrap_or_default()
+    }
+
+    fn next_slot(&self) -> Option<usize> {
+        self.placed.iter().position(|p| !p)
+    }
+
+    /// Move the arm home out of the cameras' view (as the pipeline does
+    /// before its snapshots), capture B_goal and resample it into the
+    /// observation image. Best effort: after a fault the arm stays where it
+    /// is and a failed capture keeps the previous image.
+    fn observe(&mut self) {
+        let task = &self.task;
+        let m = tightpack_scripted::pick::MotionParams::default();
+        let cell = self.cell.as_cell();
+        let z = task.transit_z_m();
+        let home_high = at_height(&task.home, z.max(task.home.translation.z));
+        let cur = cell.tool_pose();
+        let far = (cur.translation.vector - home_high.translation.vector).norm() > 1e-3
+            || cur.rotation.angle_to(&home_high.rotation) > 1e-2;
+        if far {
+            let up = rise_from_current(cell, z);
+            let _ = cell.move_through(&[
+                Waypoint::new(up, m.approach_speed_mps.max(0.1)),
+                Waypoint::new(home_high, m.transit_speed_mps),
+            ]);
+        }
+        let stamp = self.cell.elapsed_ticks() as f64 * self.cell.tick_s();
+        if let Ok(cap) = self.cell.capture(CameraId::Goal) {
+            self.sensor.set_from_points(&cap.cloud.points_m, stamp);
+            self.last_goal = Some(cap);
+        }
+    }
+
+    /// One step: the action's placement parameters (validated against the
+    /// spec) for the next object. Errors: a bad action, or a step after the
+    /// episode ended.
+    pub fn step(&mut self, action: &[f32]) -> TpResult<StepResult> {
+        self.spec.validate_action(action)?;
+        if self.ended {
+            return Err(TpError::Command(format!(
+                "{}: the deployed episode has ended",
+                self.spec.id
+            )));
+        }
+        let params = PlaceParams::from_action(action);
+        let sy = self.next_slot().map_or(0.0, |j| {
+            let s = &self.task.target.slots[j];
+            slot_yaw(&s.pose, &s.size_m)
+        });
+        let out = place_step(
+            &mut self.pipeline,
+            self.cell.as_cell(),
+            &self.task,
+            &params,
+            sy,
+        );
+        if let Some(j) = out.placed {
+            self.placed[j] = true;
+        }
+        self.stats = out.stats();
+        let faulted = self.cell.fault().is_some();
+        let (prog, out_of_bins) = match &self.world {
+            Some(w) => {
+                let w = w.lock().unwrap_or_else(|p| p.into_inner());
+                (
+                    progress(&w, &self.task.target, self.success_tolerance_m),
+                    object_out_of_bins(&w).is_some(),
+                )
+            }
+            None => (self.prog, false),
+        };
+        let ev = self.event_counts();
+        let damage = ev.possible_damage - self.events.possible_damage;
+        let drops = ev.detached - self.events.detached;
+        let success = self.world.is_some() && prog.slots_filled == self.task.target.slots.len();
+        let mut base = base_terms(&self.prog, &prog, success, damage, drops, out_of_bins);
+        if self.world.is_none() {
+            // no ground truth on the real cell: only the time term
+            base[..5].iter_mut().for_each(|t| *t = 0.0);
+        }
+        self.terms.clear();
+        self.terms.extend_from_slice(&base);
+        self.terms.push(out.pick_fail_reward());
+        self.prog = prog;
+        self.events = ev;
+        self.steps += 1;
+        self.success = success;
+        let terminated = success || out_of_bins || damage > 0 || out.done || faulted;
+        let truncated = !terminated && self.steps >= self.spec.max_episode_steps;
+        if let Some(tightpack_scripted::pipeline::StepOutcome::Failed(r)) = &out.last {
+            self.terminal = Some(r.name());
+        } else if out_of_bins {
+            self.terminal = Some("object_out_of_bins".into());
+        } else if damage > 0 {
+            self.terminal = Some("damage".into());
+        } else if truncated {
+            self.terminal = Some("step_budget".into());
+        }
+        self.ended = terminated || truncated;
+        self.observe();
+        Ok(StepResult {
+            reward: self.terms.iter().sum(),
+            terminated,
+            truncated,
+        })
+    }
+
+    /// Write the observation (the field order of the spec).
+    pub fn write_obs(&self, out: &mut [FieldBuf<'_>]) {
+        zero_fields(out);
+        self.sensor.write(&mut out[0], 0);
+        let tool: Pose = self.cell.tool_pose();
+        let t = tool.translation.vector;
+        let yaw = tool_yaw(&tool);
+        let vac = self.cell.vacuum_ok();
+        let f = |v: f64| if v.is_finite() { v as f32 } else { 0.0 };
+        let proprio = [
+            f(t.x),
+            f(t.y),
+            f(t.z),
+            f(yaw.cos()),
+            f(yaw.sin()),
+            0.0,
+            0.0,
+            0.0,
+            self.cell.valve_open() as u8 as f32,
+            vac as u8 as f32,
+            vac as u8 as f32,
+        ];
+        if let Some(s) = out[1].as_f32_mut() {
+            s.copy_from_slice(&proprio);
+        }
+        let slot = self.next_slot().and_then(|j| self.task.target.slots.get(j));
+        let dims = slot.map_or([0.0; 3], |s| sorted_dims(&s.size_m));
+        if let Some(s) = out[2].as_f32_mut() {
+            s.copy_from_slice(&dims);
+        }
+        let filled = self.placed.iter().filter(|p| **p).count();
+        write_slot_progress(
+            out,
+            slot,
+            filled,
+            self.task.target.slots.len(),
+            self.steps,
+            self.spec.max_episode_steps,
+        );
+    }
+
+    /// Write the info vector (the spec's `info_keys`): the last step's
+    /// reward terms, `slots_filled`, `slot_error_m`, `success`,
+    /// `sim_time_s` (the simulator's time in emulation, the robot's on the
+    /// real cell), then `placed`, `placed_by_action`, `topples`,
+    /// `pipeline_steps`.
+    pub fn write_info(&self, out: &mut [f64]) {
+        let nt = self.terms.len();
+        out[..nt].copy_from_slice(&self.terms);
+        out[nt] = self.prog.slots_filled as f64;
+        out[nt + 1] = self.prog.mean_clipped_error_m;
+        out[nt + 2] = self.success as u8 as f64;
+        out[nt + 3] = match &self.world {
+            Some(w) => w.lock().unwrap_or_else(|p| p.into_inner()).time_s(),
+            None => self.cell.elapsed_ticks() as f64 * self.cell.tick_s(),
+        };
+        out[nt + 4..nt + 8].copy_from_slice(&self.stats);
+    }
+
+    /// ADAPTIVEPUSH's own parameters for the next slot on the last
+    /// observation's B_goal capture (`PlaceParams::adaptive_push`): the
+    /// scripted baseline in this action space (`tightpack evaluate --policy
+    /// scripted-v1`), from the cell's camera. False without a capture.
+    pub fn baseline_action(&self, out: &mut [f32]) -> bool {
+        out.iter_mut().for_each(|a| *a = 0.0);
+        let Some(slot) = self.next_slot().and_then(|j| self.task.target.slots.get(j)) else {
+            return true;
+        };
+        let Some(cap) = &self.last_goal else {
+            return false;
+        };
+        PlaceParams::adaptive_push(cap, slot, self.cfg.noise.max_translation_m()).to_action(out);
+        true
+    }
+
+    /// End the episode: release the valve, move home, capture B_goal, the
+    /// paper's metrics (pose metrics from ground truth in emulation only),
+    /// finish the recording.
+    pub fn finish(mut self) -> TpResult<PolicyDeployReport> {
+        let cell = self.cell.as_cell();
+        let _ = cell.suction(false);
+        if self.cell.fault().is_none() {
+            tightpack_scripted::eval::return_home(self.cell.as_cell(), &self.task);
+        }
+        let cap = self.cell.capture(CameraId::Goal).ok();
+        let eval = EvalConfig::new(PipelineVersion::V2, self.cfg.noise, 1, self.cfg.seed);
+        let metrics = match (&cap, &self.world) {
+            (None, _) => return Err(TpError::Io("the final goal capture failed".into())),
+            (Some(c), Some(w)) => {
+                let w = w.lock().unwrap_or_else(|p| p.into_inner());
+                world_metrics(&w, &c.cloud, &self.task, &eval.metrics)?
+            }
+            (Some(c), None) => {
+                EpisodeMetrics::compute(&c.cloud, &self.task.target, &[], &eval.metrics)?
+            }
+        };
+        let (fri_log_text, injected) = self.cell.extract();
+        let fault = self.cell.fault();
+        let cycles = self.cell.elapsed_ticks();
+        let tick_s = self.cell.tick_s();
+        let mut fri_log = None;
+        if let (Some(dir), Some(text)) = (&self.cfg.record_dir, &fri_log_text) {
+            let p = dir.join(format!("fri_cycles_{:06}.jsonl", self.cfg.seed));
+            std::fs::write(&p, text)?;
+            fri_log = Some(p.display().to_string());
+        }
+        let stats = tightpack_scripted::pipeline::PackingPolicy::stats(&self.pipeline);
+        let emulated = self.world.is_some();
+        let info = DeployInfo {
+            mode: if emulated { "emulated" } else { "real" }.into(),
+            policy: self.cfg.policy.name(),
+            dry_run: self.cfg.dry_run,
+            ground_truth_metrics: emulated,
+            note: format!(
+                "{}; policy observations from the cell's goal camera (arm home), rewards {}",
+                if emulated { EMULATED_NOTE } else { REAL_NOTE },
+                if emulated {
+                    "from the simulator's ground truth"
+                } else {
+                    "only the time and pick-fail terms (no ground truth)"
+                }
+            ),
+            completed: self.placed.iter().all(|p| *p),
+            failure_reason: match &fault {
+                Some(f) => Some(format!("fault:{}", f.kind.name())),
+                None if self.placed.iter().all(|p| *p) => None,
+                None => Some(self.terminal.clone().unwrap_or_else(|| "incomplete".into())),
+            },
+            fault,
+            faults: self.cell.faults(),
+            cycles,
+            robot_time_s: cycles as f64 * tick_s,
+            motions: self.cell.motions(),
+            recording: self.recording.clone(),
+            fri_log,
+            injected,
+        };
+        if let Some((mut rec, err)) = self.cell.take_recorder() {
+            if let Some(e) = err {
+                return Err(e);
+            }
+            let t = cycles as f64 * tick_s;
+            if let Some(c) = &cap {
+                rec.log_point_cloud("goal", t, &c.cloud)?;
+            }
+            rec.log_json(
+                "/deploy/info",
+                t,
+                &serde_json::to_value(&info).map_err(|e| TpError::Io(e.to_string()))?,
+            )?;
+            rec.log_metrics(t, &metrics)?;
+            rec.finish()?;
+        }
+        Ok(PolicyDeployReport {
+            deploy: info,
+            final_metrics: metrics,
+            pipeline: stats,
+            steps: self.steps,
+        })
+    }
+}

@@ -1,0 +1,172 @@
+"""A learned policy on the cell: ``tightpack deploy --policy PATH.zip --env
+tightpack/PackPlace-v0``.
+
+:func:`deploy_policy_env` runs a stable-baselines3 policy (or the action
+space's scripted baseline, ``scripted-v1``) on the emulated cell or the real
+one through ``tightpack._core.CellPolicyEnv``: one step is PackPlace-v0's
+step (a scripted pipeline step whose placement the policy's ADAPTIVEPUSH
+parameters describe) through the hardware stack, and the observation comes
+from the cell's goal camera (the arm moved home out of view), never from
+simulator ground truth. The result has the keys of ``tightpack evaluate``
+(:func:`tightpack.train.evaluate`) plus ``deploy`` (what the hardware did,
+one entry per episode), ``final_metrics`` (the paper's metrics of each
+episode's final state) and ``pipeline`` (the scripted pipeline's counters
+inside the steps).
+
+Only ``tightpack/PackPlace-v0`` can be deployed; the motion-, primitive-
+and residual-level ids would need a generic env over any cell.
+
+A model trained with ``normalize`` (VecNormalize) is run on raw
+observations, as ``tightpack evaluate`` does.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["DEPLOYABLE_ENV_IDS", "deploy_policy_env"]
+
+#: The env ids whose policies can run on the cell.
+DEPLOYABLE_ENV_IDS: tuple[str, ...] = ("tightpack/PackPlace-v0",)
+
+_SCRIPTED = ("scripted-v1", "scripted")
+
+
+def _check_spaces(model: Any, obs_space: Any, act_space: Any, path: str) -> None:
+    """Refuse a model whose spaces differ from the deployed env's."""
+    from tightpack.errors import ConfigError
+
+    ms = model.observation_space
+    if set(ms.spaces) != set(obs_space.spaces):
+        raise ConfigError(
+            f"policy {path}: observation keys {sorted(ms.spaces)} differ from the env's {sorted(obs_space.spaces)}"
+        )
+    for k, s in obs_space.spaces.items():
+        m = ms.spaces[k]
+        if m.shape != s.shape or m.dtype != s.dtype:
+            raise ConfigError(
+                f"policy {path}: observation `{k}` is {m.dtype}{m.shape} in the model, {s.dtype}{s.shape} in the env "
+                "(pass the training's --env-kwargs, e.g. image_size)"
+            )
+    if model.action_space.shape != act_space.shape:
+        raise ConfigError(f"policy {path}: action shape {model.action_space.shape}, the env's is {act_space.shape}")
+
+
+def deploy_policy_env(
+    env_id: str,
+    policy: str,
+    *,
+    cell_toml: str | None = None,
+    hardware_toml: str | None = None,
+    scenario_toml: str | None = None,
+    seed: int = 0,
+    episodes: int = 1,
+    noise: str = "none",
+    dry_run: bool = False,
+    record_dir: str | None = None,
+    emulate: bool = False,
+    camera: Any = None,
+    faults_json: str | None = None,
+    env_kwargs: dict[str, Any] | None = None,
+    deterministic: bool = True,
+) -> dict[str, Any]:
+    """Run ``policy`` (an SB3 model zip, or ``scripted-v1``: the action
+    space's ADAPTIVEPUSH baseline from the cell's capture) for ``episodes``
+    episodes of ``env_id`` on the cell; episode ``i`` uses seed ``seed + i``
+    (in emulation the pile of that seed). Arguments as for
+    ``tightpack._core.deploy_policy``; ``env_kwargs`` are the training's env
+    options (the observation's image size and dtype, the step limit).
+    Returns the metrics dict (see the module docs)."""
+    from tightpack import _core
+    from tightpack.envs import spaces_from_spec
+    from tightpack.errors import ConfigError
+
+    if env_id not in DEPLOYABLE_ENV_IDS:
+        raise ConfigError(f"env {env_id!r}: only {', '.join(DEPLOYABLE_ENV_IDS)} can be deployed on the cell")
+    if episodes < 1:
+        raise ConfigError(f"episodes = {episodes}, allowed >= 1")
+    model = None
+    if policy not in _SCRIPTED:
+        path = Path(policy)
+        if not (path.suffix == ".zip" and path.exists()):
+            raise ConfigError(f"policy {policy!r}: not an existing SB3 model zip, nor 'scripted-v1'")
+        from tightpack.train import _load_model
+
+        model = _load_model(path)
+    kwargs = json.dumps(env_kwargs or {})
+    results: list[dict[str, Any]] = []
+    deploys: list[dict[str, Any]] = []
+    finals: list[dict[str, Any]] = []
+    pipelines: list[dict[str, Any]] = []
+    t0 = time.perf_counter()
+    for ep in range(episodes):
+        env = _core.CellPolicyEnv(
+            env_id,
+            kwargs,
+            cell_toml,
+            hardware_toml,
+            scenario_toml,
+            seed + ep,
+            noise,
+            dry_run,
+            record_dir,
+            emulate,
+            camera,
+            faults_json,
+            Path(policy).name,
+        )
+        obs_space, act_space = spaces_from_spec(env.spec())
+        if model is not None and ep == 0:
+            _check_spaces(model, obs_space, act_space, policy)
+        low, high = act_space.low, act_space.high
+        ret, length, term, info = 0.0, 0, False, {}
+        while not env.ended():
+            obs = env.observe()
+            if model is not None:
+                action, _ = model.predict(obs, deterministic=deterministic)
+                action = np.clip(np.asarray(action, dtype=np.float32).reshape(-1), low, high)
+            else:
+                action = np.asarray(env.baseline_action(), dtype=np.float32)
+            reward, term, trunc, info = env.step(action.tolist())
+            ret += reward
+            length += 1
+        rep = json.loads(env.finish())
+        results.append(
+            {
+                "env": 0,
+                "episode": ep,
+                "return": float(ret),
+                "length": length,
+                "terminated": bool(term),
+                "success": bool(info.get("success", 0.0) > 0.5),
+                "slots_filled": float(info.get("slots_filled", 0.0)),
+                "slot_error_m": float(info.get("slot_error_m", 0.0)),
+            }
+        )
+        deploys.append(rep["deploy"])
+        finals.append(rep["final_metrics"])
+        pipelines.append(rep["pipeline"])
+    wall = time.perf_counter() - t0
+    rets = np.array([r["return"] for r in results])
+    return {
+        "env_id": env_id,
+        "policy": policy,
+        "episodes": len(results),
+        "seed": seed,
+        "mean_return": float(rets.mean()),
+        "std_return": float(rets.std()),
+        "mean_length": float(np.mean([r["length"] for r in results])),
+        "success_rate": float(np.mean([r["success"] for r in results])),
+        "slots_filled_mean": float(np.mean([r["slots_filled"] for r in results])),
+        "slot_error_mm_mean": 1000.0 * float(np.mean([r["slot_error_m"] for r in results])),
+        "wall_time_s": wall,
+        "per_episode": results,
+        "deploy": deploys,
+        "final_metrics": finals,
+        "pipeline": pipelines,
+    }
