@@ -108,6 +108,10 @@ pub struct DeployConfig {
     pub max_steps: Option<usize>,
     /// Recorded states per second of cell time. Default 10.
     pub record_hz: f64,
+    /// Write the FRI cycle log one full record per cycle (the format before
+    /// [`crate::cycle_log`], about 20 times larger) instead of the compact
+    /// one. Default false.
+    pub fri_log_full: bool,
 }
 
 impl DeployConfig {
@@ -126,6 +130,7 @@ impl DeployConfig {
             faults: Vec::new(),
             max_steps: None,
             record_hz: 10.0,
+            fri_log_full: false,
         }
     }
 
@@ -244,7 +249,12 @@ fn run_on<L: RobotLink, D: DepthSource>(
     let robot_time = timed.robot_time();
     cell = timed.into_inner();
     let cloud = cell.capture(CameraId::Goal).ok().map(|c| c.cloud);
-    let (fri_log, injected) = extract(cell.link());
+    let (mut fri_log, injected) = extract(cell.link());
+    if cfg.fri_log_full {
+        fri_log = cell
+            .link()
+            .read_adapter(|a| a.controller().ok().and_then(|c| c.log_jsonl_full().ok()));
+    }
     Outcome {
         log,
         robot_time,

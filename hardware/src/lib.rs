@@ -21,6 +21,8 @@
 //! * [`safety`]: the envelope every command passes before the socket.
 //! * [`lifecycle`]: unconfigured -> inactive -> active (explicit arming),
 //!   the motion controller, stops, watchdog, dry run, the recording.
+//! * [`cycle_log`]: the compact FRI cycle log (state changes exact, cycles
+//!   delta-coded).
 //! * [`emulator`]: the robot side on loopback UDP with fault injection.
 //! * [`cell`]: [`cell::HardwareCell`], the scripted `Cell` contract over
 //!   IK, trajectories, the envelope, the FRI client and a depth source.
@@ -55,6 +57,7 @@
 
 pub mod cell;
 pub mod config;
+pub mod cycle_log;
 pub mod deploy;
 pub mod emulated;
 pub mod emulator;

@@ -244,9 +244,16 @@ impl Controller {
         &self.log
     }
 
-    /// The recording as JSON lines (one [`CycleRecord`] per line), for the
-    /// deploy command's `--record` directory.
+    /// The recording as compact JSON lines ([`crate::cycle_log`]: every
+    /// state change and stop exact, every cycle's joints delta-coded to
+    /// 1 µrad), for the deploy command's `--record` directory.
     pub fn log_jsonl(&self) -> HwResult<String> {
+        crate::cycle_log::encode(&self.log)
+    }
+
+    /// The recording as JSON lines, one full [`CycleRecord`] per cycle
+    /// (about 20 times the size of [`Controller::log_jsonl`]).
+    pub fn log_jsonl_full(&self) -> HwResult<String> {
         let mut out = String::new();
         for r in &self.log {
             let line = serde_json::to_string(r)
