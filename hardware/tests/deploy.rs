@@ -104,9 +104,9 @@ fn deploy_v1_two_objects_matches_simulation() {
     compare(2, 0);
 }
 
-/// The acceptance run: the 3x3 soap grid (9 bars), seeds 1 to 4 (seed 0
-/// ends with `unreachable`: its pile sends the tool to 0.78 m from the base
-/// at the 0.35 m home height, beyond the stretched arm).
+/// The acceptance run: the 3x3 soap grid (9 bars), seeds 1 to 4 (seed 0's
+/// pile puts a bar out of the arm's reach: the deploy goes on past it and
+/// fills 8 of 9 slots, the free simulated tool all 9).
 #[test]
 #[ignore = "slow: four full V1 bins through the emulated cell and in simulation (about two minutes in the dev profile)"]
 fn deploy_v1_soap_grid_matches_simulation() {
@@ -290,46 +290,50 @@ fn deploy_real_against_a_realtime_emulator() {
     assert!(r.metrics.volumetric_error_pct > 95.0);
 }
 
-/// The default cell (`config/cell.toml`): the goal grid's row nearest to the
-/// base and part of B_init lie inside the arm's inner top-down reach. The
-/// cell refuses those motions before anything moves
+/// The default cell (`config/cell.toml`): the goal grid's slot nearest to
+/// the base and part of B_init lie inside the arm's inner top-down reach.
+/// The cell refuses those motions before anything moves
 /// (`CellError::Unreachable`) and the pipeline goes on with the next
 /// candidate or slot (counted as `unreachable`) instead of ending the run.
+/// Measured, V1, 3x3 soap grid, seeds 0/1/2: 8, 6 and 8 of 9 slots (before:
+/// 7, 3 and 2, each run ending at its second refusal as `cell_error`).
 #[test]
 fn default_cell_deploy_goes_on_past_unreachable_targets() {
-    let mut cfg = DeployConfig::new(DeployPolicy::Scripted(PipelineVersion::V1), 0);
-    cfg.scenario = scenario(9);
-    cfg.emulate = true;
-    let r = deploy_emulated(&cfg).expect("deploy");
-    let e = &r.metrics.per_episode[0];
-    eprintln!(
-        "filled {}/{} transfers {} vol {:.2}% log {:?} info {:?}",
-        e.metrics.slots_filled,
-        e.metrics.num_slots,
-        e.metrics.objects_transferred,
-        e.metrics.volumetric_error_pct,
-        e.log,
-        r.deploy
-    );
-    assert!(r.deploy.fault.is_none(), "{:?}", r.deploy.fault);
-    let unreachable = e
-        .log
-        .stats
-        .failures
-        .get("unreachable")
-        .copied()
-        .unwrap_or(0);
-    assert!(unreachable >= 1, "{:?}", e.log.stats.failures);
-    assert!(
-        !e.log.stats.failures.contains_key("cell_error"),
-        "{:?}",
-        e.log.stats.failures
-    );
-    // measured: 8 of 9 slots (seed 0); the ninth, the slot nearest to the
-    // base, is out of reach and the run ends `unreachable`
-    assert!(e.metrics.slots_filled >= 7, "{}", e.metrics.slots_filled);
-    assert_eq!(
-        e.log.terminal_failure,
-        Some(tightpack_scripted::pipeline::FailureReason::Unreachable)
-    );
+    let mut total = 0;
+    for (seed, min_filled) in [(0, 7), (1, 5), (2, 7)] {
+        let mut cfg = DeployConfig::new(DeployPolicy::Scripted(PipelineVersion::V1), seed);
+        cfg.scenario = scenario(9);
+        cfg.emulate = true;
+        let r = deploy_emulated(&cfg).expect("deploy");
+        let e = &r.metrics.per_episode[0];
+        eprintln!(
+            "seed {seed}: filled {}/{} transfers {} log {:?} reason {:?}",
+            e.metrics.slots_filled,
+            e.metrics.num_slots,
+            e.metrics.objects_transferred,
+            e.log.stats.failures,
+            r.deploy.failure_reason
+        );
+        assert!(r.deploy.fault.is_none(), "{:?}", r.deploy.fault);
+        let f = &e.log.stats.failures;
+        assert!(f.get("unreachable").copied().unwrap_or(0) >= 1, "{f:?}");
+        assert!(!f.contains_key("cell_error"), "{f:?}");
+        // the run ends because no reachable slot or object is left (or at
+        // the step budget), never at a refusal
+        assert!(
+            matches!(
+                r.deploy.failure_reason.as_deref(),
+                Some("unreachable") | Some("step_budget")
+            ),
+            "{:?}",
+            r.deploy.failure_reason
+        );
+        assert!(
+            e.metrics.slots_filled >= min_filled,
+            "seed {seed}: {} slots",
+            e.metrics.slots_filled
+        );
+        total += e.metrics.slots_filled;
+    }
+    assert!(total >= 20, "{total} of 27 slots");
 }
