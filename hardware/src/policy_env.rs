@@ -272,8 +272,12 @@ impl CellPlaceEnv {
         self.cell.sim_events().unwrap_or_default()
     }
 
+    /// The next slot the pipeline fills: the first neither placed nor
+    /// refused by the cell as out of reach.
     fn next_slot(&self) -> Option<usize> {
-        self.placed.iter().position(|p| !p)
+        let refused = self.pipeline.refused_slots();
+        (0..self.placed.len())
+            .find(|&j| !self.placed[j] && !refused.get(j).copied().unwrap_or(false))
     }
 
     /// Move the arm home out of the cameras' view (as the pipeline does

@@ -507,6 +507,12 @@ impl ScriptedPipeline {
         self.version
     }
 
+    /// Per slot: whether the cell refused a placement into it (out of the
+    /// arm's reach; skipped for the rest of the run). Empty before a reset.
+    pub fn refused_slots(&self) -> &[bool] {
+        &self.unreachable_slots
+    }
+
     /// The first slot neither filled nor refused as out of reach.
     fn next_slot(&self) -> Option<usize> {
         (0..self.filled.len())

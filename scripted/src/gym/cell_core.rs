@@ -654,9 +654,15 @@ impl Cell for GymCell<'_> {
                     {
                         let from_z = self.inner.tool_pose().translation.z;
                         let w = place_motion(&release, slot_yaw_rad, &params, from_z, &self.motion);
-                        self.placed_by_action = true;
-                        self.lift_from = w.last().map(|w| w.pose);
-                        self.inner.move_through(&w)
+                        let out = self.inner.move_through(&w);
+                        // a motion the cell refused before moving (out of
+                        // the arm's reach) placed nothing: the pipeline tries
+                        // another slot, whose placement is intercepted again
+                        if !matches!(out, Err(CellError::Unreachable(_))) {
+                            self.placed_by_action = true;
+                            self.lift_from = w.last().map(|w| w.pose);
+                        }
+                        out
                     }
                     _ => self.inner.move_through(waypoints),
                 }
