@@ -21,11 +21,15 @@
 //! * [`safety`]: the envelope every command passes before the socket.
 //! * [`lifecycle`]: unconfigured -> inactive -> active (explicit arming),
 //!   the motion controller, stops, watchdog, dry run, the recording.
+//! * [`cycle_log`]: the compact FRI cycle log (state changes exact, cycles
+//!   delta-coded).
 //! * [`emulator`]: the robot side on loopback UDP with fault injection.
 //! * [`cell`]: [`cell::HardwareCell`], the scripted `Cell` contract over
 //!   IK, trajectories, the envelope, the FRI client and a depth source.
 //! * [`emulated`]: the emulated cell (emulator arm driving the simulator's
 //!   tool, emulated cameras rendering the simulator).
+//! * [`policy_env`]: a learned `PackPlace-v0` policy on the cell (the env
+//!   step over the hardware cell, observations from its cameras).
 //!
 //! ## Running a cell
 //! ```no_run
@@ -53,6 +57,7 @@
 
 pub mod cell;
 pub mod config;
+pub mod cycle_log;
 pub mod deploy;
 pub mod emulated;
 pub mod emulator;
@@ -60,6 +65,7 @@ pub mod error;
 pub mod fri;
 pub mod kinematics;
 pub mod lifecycle;
+pub mod policy_env;
 pub mod reach;
 pub mod safety;
 pub mod trajectory;
