@@ -116,6 +116,29 @@ def test_ppo_runs_8192_steps(env_id, tmp_path):
     assert np.all(a >= venv.action_space.low) and np.all(a <= venv.action_space.high)  # predict clips to the Box
 
 
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_every_id_has_hyperparameters_the_algorithm_accepts(algo, env_id):
+    from stable_baselines3 import SAC
+
+    from tightpack.train import load_hyperparams
+
+    path = Path(__file__).resolve().parents[1] / "policies" / "hyperparams" / f"{algo}.yaml"
+    hp = load_hyperparams(path, env_id)
+    assert hp["n_envs"] >= 1 and hp["total_timesteps"] > 0
+    venv = make_sb3_vec_env(env_id, num_envs=2, seed=0, **dict(hp.get("env_kwargs", {}), **FAST))
+    model_kw = dict(hp["model"])
+    if algo == "sac":
+        model_kw["buffer_size"] = 64  # the real buffers are gigabytes of images
+    cls = PPO if algo == "ppo" else SAC
+    model = cls(hp["policy"], venv, policy_kwargs=hp.get("policy_kwargs"), device="cpu", seed=0, **model_kw)
+    for k, v in hp["model"].items():
+        if k not in ("buffer_size", "learning_rate", "clip_range", "ent_coef", "train_freq"):
+            assert getattr(model, k) == v, k
+    obs = venv.reset()
+    a, _ = model.predict(obs, deterministic=True)
+    assert a.shape == (2, *venv.action_space.shape)
+
+
 @pytest.mark.slow
 def test_ppo_on_packplace_beats_random(tmp_path):
     """PPO trained briefly on PackPlace-v0 (2 soap bars) beats uniformly
