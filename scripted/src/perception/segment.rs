@@ -64,6 +64,33 @@ pub fn mask_segments(oc: &OrganizedCloud, min_pixels: usize) -> Vec<Segment> {
     segs
 }
 
+/// Drop the pixels of a grown region that lie off its least-squares plane by
+/// more than three robust standard deviations (1.4826 x the median absolute
+/// residual) or 0.5 mm, whichever is larger; two rounds of refitting.
+fn trim_to_plane(oc: &OrganizedCloud, px: &mut Vec<usize>) {
+    for _ in 0..2 {
+        let pts: Vec<Point3<f64>> = px.iter().map(|&i| oc.points[i]).collect();
+        let Some((c, n)) = super::pose::fit_plane(&pts) else {
+            return;
+        };
+        let res: Vec<f64> = pts.iter().map(|q| (q - c).dot(&n).abs()).collect();
+        let mut sorted = res.clone();
+        sorted.sort_by(f64::total_cmp);
+        let mad = sorted[sorted.len() / 2];
+        let tol = (3.0 * 1.4826 * mad).max(0.0005);
+        let before = px.len();
+        let mut k = 0;
+        px.retain(|_| {
+            let keep = res[k] <= tol;
+            k += 1;
+            keep
+        });
+        if px.len() == before || px.len() < 3 {
+            return;
+        }
+    }
+}
+
 /// Sort segments by descending mean z (ties by label, for determinism).
 pub fn order_by_height(segs: &mut [Segment]) {
     segs.sort_by(|a, b| {
@@ -187,6 +214,12 @@ pub fn geometric_segments(oc: &OrganizedCloud, p: &GeometricSegmentParams) -> Ve
                 label[j] = next;
                 stack.push(j);
             }
+        }
+        if px.len() >= p.min_pixels {
+            // The smoothed normals blend across a face's edge, so a band of
+            // the adjacent side face can join: keep the pixels on the
+            // region's plane (within 3 robust sigmas of the depth noise).
+            trim_to_plane(oc, &mut px);
         }
         if px.len() >= p.min_pixels {
             px.sort_unstable();
