@@ -44,7 +44,7 @@ pub enum DeployPolicy {
     /// A scripted pipeline (`scripted-v1` .. `scripted-v5`).
     Scripted(PipelineVersion),
     /// A trained SB3 policy (`PATH.zip`): deployed in its env's action space
-    /// through [`crate::policy_env::CellPlaceEnv`] (the policy runs in
+    /// through [`crate::policy_env::CellEnv`] (the policy runs in
     /// Python); [`deploy`] itself runs scripted pipelines only.
     Sb3(PathBuf),
 }
@@ -236,16 +236,8 @@ fn run_on<L: RobotLink, D: DepthSource>(
 ) -> Outcome {
     let mut timed = TimedCell::new(cell, eval.robot_time);
     let log = run_scripted(eval, &mut timed, task, cfg.seed);
-    // final observation without the arm in view (when the cell still moves)
-    let _ = timed.suction(false);
-    if timed.inner().fault().is_none() {
-        let up = at_height(
-            &timed.tool_pose(),
-            task.transit_z_m().max(timed.tool_pose().translation.z),
-        );
-        let _ = timed.move_through(&[Waypoint::new(up, 0.1)]);
-        return_home(&mut timed, task);
-    }
+    let faulted = timed.inner().fault().is_some();
+    end_of_episode(&mut timed, task, faulted);
     let robot_time = timed.robot_time();
     cell = timed.into_inner();
     let cloud = cell.capture(CameraId::Goal).ok().map(|c| c.cloud);
@@ -267,6 +259,22 @@ fn run_on<L: RobotLink, D: DepthSource>(
         recorder: cell.take_recorder(),
         fri_log,
         injected,
+    }
+}
+
+/// The end of a deployed episode before its final observation: the valve
+/// closed and, when the cell still moves (`faulted` false), the tool up to
+/// the transit height and home, out of both cameras' views (scripted
+/// pipelines and learned policies end alike).
+pub(crate) fn end_of_episode(cell: &mut dyn Cell, task: &PackingTask, faulted: bool) {
+    let _ = cell.suction(false);
+    if !faulted {
+        let up = at_height(
+            &cell.tool_pose(),
+            task.transit_z_m().max(cell.tool_pose().translation.z),
+        );
+        let _ = cell.move_through(&[Waypoint::new(up, 0.1)]);
+        return_home(cell, task);
     }
 }
 
@@ -470,7 +478,8 @@ fn scripted_version(cfg: &DeployConfig) -> TpResult<PipelineVersion> {
             "policy",
             p.display(),
             "scripted-v1 .. scripted-v5 (an SB3 PATH.zip policy runs in its env's action space: \
-             `tightpack deploy --env tightpack/PackPlace-v0`, policy_env::CellPlaceEnv)",
+             `tightpack deploy --env ID` with PackPlace-v0, PackResidual-v0 or \
+             PackPrimitive-v0, policy_env::CellEnv)",
         )),
     }
 }

@@ -1,27 +1,38 @@
 //! A learned policy on the cell: `tightpack deploy --policy PATH.zip --env
-//! tightpack/PackPlace-v0`. [`CellPlaceEnv`] is `PackPlace-v0` (the
-//! placement-parameter action space, `tightpack_scripted::gym::place`) over
-//! the hardware cell instead of the simulator: one step is the same
-//! scripted pipeline step ([`place_step`]: V2's sensing, pick, TOPPLE and
-//! held-pose check from the cell's sensors) whose placement motion the
-//! action's ADAPTIVEPUSH parameters describe, executed through the whole
-//! hardware stack (IK, envelope, FRI).
+//! ID` for the primitive-level ids ([`DEPLOYABLE_IDS`]). [`CellEnv`] is
+//! `PackPlace-v0`, `PackResidual-v0` or `PackPrimitive-v0` over the
+//! hardware cell instead of the simulator. One step is the id's own step
+//! function, the one its simulated env runs, on the cell (through the whole
+//! hardware stack: IK, envelope, FRI):
 //!
-//! Observation (the spec of `PackPlace-v0`, field for field): `depth` is the
-//! cell's B_goal camera (the emulated SR300's render, or the real SR300),
-//! captured after the arm moved home out of view and resampled into the
-//! configured camera at the observation resolution
-//! ([`Sensor::set_from_points`]); `proprio` is the cell's tool pose and
-//! vacuum sensor (the arm is at rest when observed: velocity 0; `attached`
-//! is the vacuum sensor, as the cell knows no more); `object_dims`,
-//! `target_slot` and `task` come from the task and the policy's own record
-//! of placements. Simulator ground truth never enters an observation.
+//! | id | step |
+//! |---|---|
+//! | `PackPlace-v0` | [`place_step`]: V2's sensing, pick, TOPPLE and held-pose check from the cell's sensors, the placement motion the action's ADAPTIVEPUSH parameters describe |
+//! | `PackResidual-v0` | [`residual_step`]: one V1 step with the action's bounded residual added to its waypoints (the zero residual is `--policy scripted-v1` on the same cell, tested) |
+//! | `PackPrimitive-v0` | [`PrimitiveAgent::step`]: the chosen primitive with its parameters |
+//!
+//! Observation (the id's spec, field for field): `depth` has one channel
+//! per camera of the id (B_goal; B_init and B_goal), each the cell's camera
+//! (the emulated SR300's render, or the real SR300) captured after the arm
+//! moved home out of view and resampled into the configured camera at the
+//! observation resolution ([`Sensor::set_from_points`]); `proprio` is the
+//! cell's tool pose and vacuum sensor (the arm is at rest when observed:
+//! velocity 0; `attached` is the vacuum sensor, as the cell knows no more);
+//! `object_dims`, `target_slot` and `task` come from the task and the
+//! policy's own record of placements. Simulator ground truth never enters
+//! an observation. Moving home to observe is the motion every step starts
+//! with (the pipelines' and the primitives' own move out of view), so the
+//! step's own move home, finding the tool there, is not commanded again
+//! ([`GymCell::after_observation`]): the cell receives the same commands as when the
+//! pipeline runs alone. The observation captures do draw from the
+//! emulated cameras' noise stream, so with `sensor_noise` the pipeline's
+//! own captures differ from a scripted run's (equivalent, not identical).
 //!
 //! Rewards and the episode statistics need the objects' true poses: the
 //! emulated cell has them (the simulator behind the emulator), so they are
 //! computed exactly as in simulation there. On the real cell the
 //! ground-truth terms read 0, `success` is never set, and the episode ends
-//! when the pipeline is done or gives up, or at the step limit.
+//! when the policy is done or gives up, at a fault, or at the step limit.
 //!
 //! The policy itself runs in Python (stable-baselines3, `tightpack deploy`);
 //! this type is driven through `tightpack._core.CellPolicyEnv`.
@@ -30,8 +41,8 @@ use crate::cell::depth::DepthSource;
 use crate::cell::link::RobotLink;
 use crate::cell::{adapter_log_jsonl, HardwareCell};
 use crate::deploy::{
-    build_emulated, build_real, emulated_extract, DeployConfig, DeployInfo, EMULATED_NOTE,
-    REAL_NOTE,
+    build_emulated, build_real, emulated_extract, end_of_episode, DeployConfig, DeployInfo,
+    EMULATED_NOTE, REAL_NOTE,
 };
 use crate::emulated::{EmulatedCell, SharedWorld};
 use serde::{Deserialize, Serialize};
@@ -39,21 +50,25 @@ use tightpack_env::geom::Pose;
 use tightpack_env::metrics::EpisodeMetrics;
 use tightpack_env::record::Recorder;
 use tightpack_env::{TpError, TpResult};
-use tightpack_scripted::cell::{CameraId, Capture, Cell, CellFault, Waypoint};
+use tightpack_scripted::cell::{CameraId, Capture, Cell, CellError, CellFault, Waypoint};
 use tightpack_scripted::eval::{world_metrics, EvalConfig};
-use tightpack_scripted::gym::cell_core::{base_terms, PlaceParams};
+use tightpack_scripted::gym::cell_core::{base_terms, GymCell, Intercept, PlaceParams, BASE_STATS};
 use tightpack_scripted::gym::common::{
     object_out_of_bins, progress, slot_yaw, sorted_dims, tool_yaw, write_slot_progress,
     zero_fields, EnvOptions, Progress, Sensor,
 };
-use tightpack_scripted::gym::place::{self, pipeline_for, place_step};
+use tightpack_scripted::gym::place::{self, place_step};
+use tightpack_scripted::gym::primitive::{self, chosen_primitive, Did, PrimitiveAgent};
+use tightpack_scripted::gym::residual::{self, residual_step};
 use tightpack_scripted::gym::{EnvSpec, FieldBuf, StepResult};
 use tightpack_scripted::pick::{at_height, rise_from_current};
-use tightpack_scripted::pipeline::{PackingTask, PipelineVersion, ScriptedPipeline};
+use tightpack_scripted::pipeline::{
+    PackingPolicy, PackingTask, PipelineVersion, ScriptedPipeline, StepOutcome,
+};
 use tightpack_scripted::sim_cell::CellEventCounts;
 
 /// The env ids a learned policy can be deployed with.
-pub const DEPLOYABLE_IDS: [&str; 1] = [place::ID];
+pub const DEPLOYABLE_IDS: [&str; 3] = [place::ID, residual::ID, primitive::ID];
 
 /// What a deployed env needs of a hardware cell beyond the [`Cell`]
 /// contract (the emulated and the real cell implement it).
@@ -149,27 +164,48 @@ pub struct PolicyDeployReport {
     /// The paper's metrics of the final state.
     pub final_metrics: EpisodeMetrics,
     /// The pipeline's counters inside the steps (failures by name, picks,
-    /// topples, ...).
+    /// topples, ...); for `PackPrimitive-v0`, which runs no pipeline, the
+    /// objects placed as `transfers`.
     pub pipeline: tightpack_scripted::pipeline::PolicyStats,
     /// Steps taken.
     pub steps: u32,
 }
 
-/// `PackPlace-v0` on a hardware cell (one episode: the cell is built for
-/// the seed of the deploy config). See the module docs.
-pub struct CellPlaceEnv {
+/// The id-specific part of a deployed env: the policy state its step runs.
+enum Agent {
+    /// `PackPlace-v0`: the V2 pipeline inside the step.
+    Place(ScriptedPipeline),
+    /// `PackResidual-v0`: the V1 pipeline inside the step.
+    Residual(ScriptedPipeline),
+    /// `PackPrimitive-v0`: the primitives' state.
+    Primitive(PrimitiveAgent),
+}
+
+fn cam_index(c: CameraId) -> usize {
+    match c {
+        CameraId::Init => 0,
+        CameraId::Goal => 1,
+    }
+}
+
+/// A primitive-level env id ([`DEPLOYABLE_IDS`]) on a hardware cell (one
+/// episode: the cell is built for the seed of the deploy config). See the
+/// module docs.
+pub struct CellEnv {
     spec: EnvSpec,
     cfg: DeployConfig,
     cell: Box<dyn DeployCell>,
     world: Option<SharedWorld>,
     task: PackingTask,
-    pipeline: ScriptedPipeline,
+    agent: Agent,
     placed: Vec<bool>,
-    sensor: Sensor,
-    last_goal: Option<Capture>,
+    cams: Vec<CameraId>,
+    sensors: Vec<Sensor>,
+    last: [Option<Capture>; 2],
+    observed: bool,
     steps: u32,
     terms: Vec<f64>,
-    stats: [f64; 4],
+    stats: Vec<f64>,
     prog: Progress,
     events: CellEventCounts,
     success: bool,
@@ -179,8 +215,8 @@ pub struct CellPlaceEnv {
     terminal: Option<String>,
 }
 
-impl CellPlaceEnv {
-    /// The env `env_id` (only [`DEPLOYABLE_IDS`]) with the observation
+impl CellEnv {
+    /// The env `env_id` (one of [`DEPLOYABLE_IDS`]) with the observation
     /// options `opts` (the training's `env_kwargs`: image size and dtype,
     /// step limit, success tolerance; the cell, the scenario and the noise
     /// level come from `cfg`) on the cell `cfg` describes: the emulated cell
@@ -191,18 +227,38 @@ impl CellPlaceEnv {
         cfg: &DeployConfig,
         depth: Option<Box<dyn DepthSource + Send>>,
     ) -> TpResult<Self> {
-        if env_id != place::ID {
-            return Err(TpError::config(
-                "env",
-                env_id,
-                DEPLOYABLE_IDS.join(", ") + " (the other ids cannot be deployed on the cell yet)",
-            ));
-        }
         opts.scenario = cfg.scenario.clone();
         opts.noise = cfg.noise;
         opts.cell = None;
-        let spec = place::spec(&opts, &cfg.cell);
-        let sensor = Sensor::new(&cfg.cell.goal_camera, opts.image_size, false)?;
+        let (spec, cams) = match env_id {
+            place::ID => (place::spec(&opts, &cfg.cell), vec![CameraId::Goal]),
+            residual::ID => (
+                residual::spec(&opts, &cfg.cell),
+                vec![CameraId::Init, CameraId::Goal],
+            ),
+            primitive::ID => (
+                primitive::spec(&opts, &cfg.cell),
+                vec![CameraId::Init, CameraId::Goal],
+            ),
+            other => {
+                return Err(TpError::config(
+                    "env",
+                    other,
+                    DEPLOYABLE_IDS.join(", ")
+                        + " (PackMotion-v0 cannot be deployed on the cell yet)",
+                ))
+            }
+        };
+        let sensors = cams
+            .iter()
+            .map(|c| {
+                let cam = match c {
+                    CameraId::Init => &cfg.cell.init_camera,
+                    CameraId::Goal => &cfg.cell.goal_camera,
+                };
+                Sensor::new(cam, opts.image_size, false)
+            })
+            .collect::<TpResult<Vec<_>>>()?;
         let (cell, world, task, recording): (Box<dyn DeployCell>, _, _, _) = if cfg.emulate {
             let (c, w, t, r) = build_emulated(cfg)?;
             (Box::new(c), Some(w), t, r)
@@ -217,25 +273,32 @@ impl CellPlaceEnv {
             let (c, t, r) = build_real(cfg, d)?;
             (Box::new(c), None, t, r)
         };
-        let pipeline = pipeline_for(&task, cfg.noise, cfg.seed);
+        let agent = match env_id {
+            place::ID => Agent::Place(place::pipeline_for(&task, cfg.noise, cfg.seed)),
+            residual::ID => Agent::Residual(residual::pipeline_for(&task, cfg.noise, cfg.seed)),
+            _ => Agent::Primitive(PrimitiveAgent::new(&task, cfg.noise, cfg.seed)),
+        };
         let n_terms = spec
             .info_keys
             .iter()
             .filter(|k| k.starts_with("reward/"))
             .count();
-        let mut env = CellPlaceEnv {
+        let n_stats = spec.info_keys.len() - n_terms - BASE_STATS.len();
+        let mut env = CellEnv {
             spec,
             cfg: cfg.clone(),
             cell,
             world,
             placed: vec![false; task.target.slots.len()],
             task,
-            pipeline,
-            sensor,
-            last_goal: None,
+            agent,
+            cams,
+            sensors,
+            last: [None, None],
+            observed: false,
             steps: 0,
             terms: vec![0.0; n_terms],
-            stats: [0.0; 4],
+            stats: vec![0.0; n_stats],
             prog: Progress::default(),
             events: CellEventCounts::default(),
             success: false,
@@ -253,7 +316,7 @@ impl CellPlaceEnv {
         Ok(env)
     }
 
-    /// The spec (that of `PackPlace-v0` under the options).
+    /// The spec (that of the id under the options).
     pub fn spec(&self) -> &EnvSpec {
         &self.spec
     }
@@ -272,44 +335,47 @@ impl CellPlaceEnv {
         self.cell.sim_events().unwrap_or_default()
     }
 
-    /// The next slot the pipeline fills: the first neither placed nor
-    /// refused by the cell as out of reach.
+    /// The next slot the policy fills: the pipeline's (the first neither
+    /// placed nor refused by the cell as out of reach) for the pipeline
+    /// ids, the first not placed for `PackPrimitive-v0`.
     fn next_slot(&self) -> Option<usize> {
-        let refused = self.pipeline.refused_slots();
+        let refused: &[bool] = match &self.agent {
+            Agent::Place(p) | Agent::Residual(p) => p.refused_slots(),
+            Agent::Primitive(_) => &[],
+        };
         (0..self.placed.len())
             .find(|&j| !self.placed[j] && !refused.get(j).copied().unwrap_or(false))
     }
 
-    /// Move the arm home out of the cameras' view (as the pipeline does
-    /// before its snapshots), capture B_goal and resample it into the
-    /// observation image. Best effort: after a fault the arm stays where it
-    /// is and a failed capture keeps the previous image.
+    /// Move the arm home out of the cameras' views (the motion every step
+    /// starts with: up to the transit height, then home), capture the id's
+    /// cameras and resample them into the observation images. Best effort:
+    /// after a fault the arm stays where it is and a failed capture keeps
+    /// the previous image.
     fn observe(&mut self) {
         let task = &self.task;
         let m = tightpack_scripted::pick::MotionParams::default();
-        let cell = self.cell.as_cell();
         let z = task.transit_z_m();
         let home_high = at_height(&task.home, z.max(task.home.translation.z));
-        let cur = cell.tool_pose();
-        let far = (cur.translation.vector - home_high.translation.vector).norm() > 1e-3
-            || cur.rotation.angle_to(&home_high.rotation) > 1e-2;
-        if far {
-            let up = rise_from_current(cell, z);
-            let _ = cell.move_through(&[
+        let cell = self.cell.as_cell();
+        let up = rise_from_current(cell, z);
+        self.observed = cell
+            .move_through(&[
                 Waypoint::new(up, m.approach_speed_mps.max(0.1)),
                 Waypoint::new(home_high, m.transit_speed_mps),
-            ]);
-        }
+            ])
+            .is_ok();
         let stamp = self.cell.elapsed_ticks() as f64 * self.cell.tick_s();
-        if let Ok(cap) = self.cell.capture(CameraId::Goal) {
-            self.sensor.set_from_points(&cap.cloud.points_m, stamp);
-            self.last_goal = Some(cap);
+        for (c, s) in self.cams.iter().zip(self.sensors.iter_mut()) {
+            if let Ok(cap) = self.cell.capture(*c) {
+                s.set_from_points(&cap.cloud.points_m, stamp);
+                self.last[cam_index(*c)] = Some(cap);
+            }
         }
     }
 
-    /// One step: the action's placement parameters (validated against the
-    /// spec) for the next object. Errors: a bad action, or a step after the
-    /// episode ended.
+    /// One step: the validated action for the id's step on the cell.
+    /// Errors: a bad action, or a step after the episode ended.
     pub fn step(&mut self, action: &[f32]) -> TpResult<StepResult> {
         self.spec.validate_action(action)?;
         if self.ended {
@@ -318,22 +384,70 @@ impl CellPlaceEnv {
                 self.spec.id
             )));
         }
-        let params = PlaceParams::from_action(action);
-        let sy = self.next_slot().map_or(0.0, |j| {
+        let next = self.next_slot();
+        let sy = next.map_or(0.0, |j| {
             let s = &self.task.target.slots[j];
             slot_yaw(&s.pose, &s.size_m)
         });
-        let out = place_step(
-            &mut self.pipeline,
-            self.cell.as_cell(),
-            &self.task,
-            &params,
-            sy,
-        );
-        if let Some(j) = out.placed {
+        let task = &self.task;
+        let mut cell = GymCell::new(self.cell.as_cell(), task, Intercept::None)
+            .after_observation(self.observed);
+        let (placed, extra, done, failed) = match &mut self.agent {
+            Agent::Place(pipe) => {
+                let out = place_step(pipe, &mut cell, task, &PlaceParams::from_action(action), sy);
+                self.stats.copy_from_slice(&out.stats());
+                let failed = match &out.last {
+                    Some(StepOutcome::Failed(r)) => Some(r.name()),
+                    _ => None,
+                };
+                (out.placed, Some(out.pick_fail_reward()), out.done, failed)
+            }
+            Agent::Residual(pipe) => {
+                let r = residual::residual_from_action(action);
+                let out = residual_step(pipe, &mut cell, task, &r, sy);
+                self.stats.copy_from_slice(&out.stats);
+                let placed = match out.outcome {
+                    StepOutcome::Transferred { slot } => Some(slot),
+                    _ => None,
+                };
+                let failed = match &out.outcome {
+                    StepOutcome::Failed(r) => Some(r.name()),
+                    _ => None,
+                };
+                (placed, None, out.done(), failed)
+            }
+            Agent::Primitive(agent) => match agent.step(&mut cell, task, next, action) {
+                Ok(out) => {
+                    self.stats.copy_from_slice(&out.stats());
+                    let placed = match out.did {
+                        Did::Placed(j) => Some(j),
+                        _ => None,
+                    };
+                    (placed, Some(out.no_op_reward()), false, None)
+                }
+                // a fault (or another cell error) ends the deployed episode
+                Err(e) => {
+                    self.stats
+                        .copy_from_slice(&[chosen_primitive(action) as f64, 1.0, 0.0]);
+                    let why = match e {
+                        CellError::Fault(_) => None,
+                        e => Some(format!("cell_error: {e}")),
+                    };
+                    (None, Some(0.0), true, why)
+                }
+            },
+        };
+        if let Some(j) = placed {
             self.placed[j] = true;
         }
-        self.stats = out.stats();
+        // a pipeline with no slot left is done: its next step would return
+        // without moving (end here rather than move home to observe)
+        let pipeline_done =
+            !matches!(self.agent, Agent::Primitive(_)) && self.next_slot().is_none();
+        let done = done || pipeline_done;
+        let failed = failed.or_else(|| {
+            (pipeline_done && self.placed.iter().any(|p| !p)).then(|| "unreachable".to_string())
+        });
         let faulted = self.cell.fault().is_some();
         let (prog, out_of_bins) = match &self.world {
             Some(w) => {
@@ -356,15 +470,15 @@ impl CellPlaceEnv {
         }
         self.terms.clear();
         self.terms.extend_from_slice(&base);
-        self.terms.push(out.pick_fail_reward());
+        self.terms.extend(extra);
         self.prog = prog;
         self.events = ev;
         self.steps += 1;
         self.success = success;
-        let terminated = success || out_of_bins || damage > 0 || out.done || faulted;
+        let terminated = success || out_of_bins || damage > 0 || done || faulted;
         let truncated = !terminated && self.steps >= self.spec.max_episode_steps;
-        if let Some(tightpack_scripted::pipeline::StepOutcome::Failed(r)) = &out.last {
-            self.terminal = Some(r.name());
+        if let Some(r) = failed {
+            self.terminal = Some(r);
         } else if out_of_bins {
             self.terminal = Some("object_out_of_bins".into());
         } else if damage > 0 {
@@ -373,7 +487,11 @@ impl CellPlaceEnv {
             self.terminal = Some("step_budget".into());
         }
         self.ended = terminated || truncated;
-        self.observe();
+        // the last observation is the final capture of `finish`
+        self.observed = false;
+        if !self.ended {
+            self.observe();
+        }
         Ok(StepResult {
             reward: self.terms.iter().sum(),
             terminated,
@@ -384,7 +502,9 @@ impl CellPlaceEnv {
     /// Write the observation (the field order of the spec).
     pub fn write_obs(&self, out: &mut [FieldBuf<'_>]) {
         zero_fields(out);
-        self.sensor.write(&mut out[0], 0);
+        for (c, s) in self.sensors.iter().enumerate() {
+            s.write(&mut out[0], c);
+        }
         let tool: Pose = self.cell.tool_pose();
         let t = tool.translation.vector;
         let yaw = tool_yaw(&tool);
@@ -425,8 +545,7 @@ impl CellPlaceEnv {
     /// Write the info vector (the spec's `info_keys`): the last step's
     /// reward terms, `slots_filled`, `slot_error_m`, `success`,
     /// `sim_time_s` (the simulator's time in emulation, the robot's on the
-    /// real cell), then `placed`, `placed_by_action`, `topples`,
-    /// `pipeline_steps`.
+    /// real cell), then the id's statistics.
     pub fn write_info(&self, out: &mut [f64]) {
         let nt = self.terms.len();
         out[..nt].copy_from_slice(&self.terms);
@@ -437,34 +556,47 @@ impl CellPlaceEnv {
             Some(w) => w.lock().unwrap_or_else(|p| p.into_inner()).time_s(),
             None => self.cell.elapsed_ticks() as f64 * self.cell.tick_s(),
         };
-        out[nt + 4..nt + 8].copy_from_slice(&self.stats);
+        out[nt + 4..nt + 4 + self.stats.len()].copy_from_slice(&self.stats);
     }
 
-    /// ADAPTIVEPUSH's own parameters for the next slot on the last
-    /// observation's B_goal capture (`PlaceParams::adaptive_push`): the
-    /// scripted baseline in this action space (`tightpack evaluate --policy
-    /// scripted-v1`), from the cell's camera. False without a capture.
+    /// The id's scripted baseline (`tightpack deploy --env ID --policy
+    /// scripted-v1`) from the last observation's captures: ADAPTIVEPUSH's
+    /// own parameters for the next slot (`PackPlace-v0`), the zero residual
+    /// (`PackResidual-v0`), V1's decision (`PackPrimitive-v0`). False
+    /// without the captures it needs.
     pub fn baseline_action(&self, out: &mut [f32]) -> bool {
         out.iter_mut().for_each(|a| *a = 0.0);
-        let Some(slot) = self.next_slot().and_then(|j| self.task.target.slots.get(j)) else {
-            return true;
-        };
-        let Some(cap) = &self.last_goal else {
-            return false;
-        };
-        PlaceParams::adaptive_push(cap, slot, self.cfg.noise.max_translation_m()).to_action(out);
-        true
+        let slot = self.next_slot().and_then(|j| self.task.target.slots.get(j));
+        let goal = &self.last[cam_index(CameraId::Goal)];
+        let noise_m = self.cfg.noise.max_translation_m();
+        match &self.agent {
+            Agent::Residual(_) => true,
+            Agent::Place(_) => {
+                let Some(slot) = slot else {
+                    return true;
+                };
+                let Some(cap) = goal else {
+                    return false;
+                };
+                PlaceParams::adaptive_push(cap, slot, noise_m).to_action(out);
+                true
+            }
+            Agent::Primitive(agent) => {
+                let Some(goal) = goal else {
+                    return false;
+                };
+                let init = || self.last[cam_index(CameraId::Init)].clone();
+                agent.baseline(goal, init, &self.task, slot, noise_m, out)
+            }
+        }
     }
 
     /// End the episode: release the valve, move home, capture B_goal, the
     /// paper's metrics (pose metrics from ground truth in emulation only),
     /// finish the recording.
     pub fn finish(mut self) -> TpResult<PolicyDeployReport> {
-        let cell = self.cell.as_cell();
-        let _ = cell.suction(false);
-        if self.cell.fault().is_none() {
-            tightpack_scripted::eval::return_home(self.cell.as_cell(), &self.task);
-        }
+        let faulted = self.cell.fault().is_some();
+        end_of_episode(self.cell.as_cell(), &self.task, faulted);
         let cap = self.cell.capture(CameraId::Goal).ok();
         let eval = EvalConfig::new(PipelineVersion::V2, self.cfg.noise, 1, self.cfg.seed);
         let metrics = match (&cap, &self.world) {
@@ -487,7 +619,13 @@ impl CellPlaceEnv {
             std::fs::write(&p, text)?;
             fri_log = Some(p.display().to_string());
         }
-        let stats = tightpack_scripted::pipeline::PackingPolicy::stats(&self.pipeline);
+        let stats = match &self.agent {
+            Agent::Place(p) | Agent::Residual(p) => PackingPolicy::stats(p),
+            Agent::Primitive(a) => tightpack_scripted::pipeline::PolicyStats {
+                transfers: a.order().len(),
+                ..Default::default()
+            },
+        };
         let emulated = self.world.is_some();
         let info = DeployInfo {
             mode: if emulated { "emulated" } else { "real" }.into(),
@@ -495,12 +633,13 @@ impl CellPlaceEnv {
             dry_run: self.cfg.dry_run,
             ground_truth_metrics: emulated,
             note: format!(
-                "{}; policy observations from the cell's goal camera (arm home), rewards {}",
+                "{}; {} observations from the cell's cameras (arm home), rewards {}",
                 if emulated { EMULATED_NOTE } else { REAL_NOTE },
+                self.spec.id,
                 if emulated {
                     "from the simulator's ground truth"
                 } else {
-                    "only the time and pick-fail terms (no ground truth)"
+                    "only the terms without ground truth (time, pick_fail, no_op)"
                 }
             ),
             completed: self.placed.iter().all(|p| *p),

@@ -1,17 +1,19 @@
-//! `PackPlace-v0` on the emulated cell ([`CellPlaceEnv`]): the observation
-//! is the cell's camera resampled into the training camera, one step runs
-//! the pipeline step through the hardware stack, and the episode is a pure
-//! function of the seed and the actions.
+//! The primitive-level ids on the emulated cell ([`CellEnv`]): the
+//! observation is the cell's cameras resampled into the training cameras,
+//! one step runs the id's step through the hardware stack, and the episode
+//! is a pure function of the seed and the actions. PackResidual's zero
+//! residual is `--policy scripted-v1` on the same cell.
 
 use tightpack_env::camera::{DepthCamera, RenderOptions};
 use tightpack_env::config::CellConfig;
 use tightpack_env::geom::MASK_TOOL;
 use tightpack_env::scenario::{build_scenario, ScenarioConfig};
-use tightpack_hardware::deploy::{DeployConfig, DeployPolicy};
-use tightpack_hardware::policy_env::CellPlaceEnv;
+use tightpack_hardware::deploy::{deploy, DeployConfig, DeployPolicy};
+use tightpack_hardware::policy_env::{CellEnv, PolicyDeployReport};
 use tightpack_scripted::gym::batch::OwnedBuffers;
 use tightpack_scripted::gym::common::{EnvOptions, Sensor};
-use tightpack_scripted::gym::place;
+use tightpack_scripted::gym::{place, primitive, residual};
+use tightpack_scripted::pipeline::PipelineVersion;
 
 fn config(seed: u64, count: usize) -> DeployConfig {
     let mut cfg = DeployConfig::new(DeployPolicy::Sb3("test.zip".into()), seed);
@@ -66,34 +68,48 @@ fn resampled_capture_matches_the_sensor_render() {
 /// One step: reward, terminated, truncated, the info vector.
 type StepLog = (f64, bool, bool, Vec<f64>);
 
-fn run_episode(seed: u64) -> (Vec<StepLog>, String) {
+/// One episode of `id` on the emulated cell of `cfg` with the id's
+/// scripted baseline (from the cell's captures) as the policy.
+fn run_id(id: &str, cfg: &DeployConfig) -> (Vec<StepLog>, PolicyDeployReport) {
     let opts = EnvOptions::from_json(r#"{"image_size": 40}"#).unwrap();
-    let mut env = CellPlaceEnv::new(place::ID, opts, &config(seed, 2), None).unwrap();
+    let mut env = CellEnv::new(id, opts, cfg, None).unwrap();
     let spec = env.spec().clone();
-    assert_eq!(spec.id, place::ID);
+    assert_eq!(spec.id, id);
+    let channels = spec.obs[0].shape[0];
     let mut buf = OwnedBuffers::new(&spec, 1);
     let mut info = vec![0.0; spec.info_keys.len()];
     let mut log = Vec::new();
     // bad actions are refused before anything moves
-    assert!(env.step(&[0.0; 5]).is_err());
-    assert!(env.step(&[f32::NAN, 0.0, 0.0, 0.0, 0.0, 0.0]).is_err());
+    let n = spec.action_dim();
+    assert!(env.step(&vec![0.0; n - 1]).is_err());
+    let mut nan = vec![0.0f32; n];
+    nan[0] = f32::NAN;
+    assert!(env.step(&nan).is_err());
     while !env.ended() {
         env.write_obs(&mut buf.obs_views(&spec));
-        // the goal camera sees the bin: most pixels have a return
+        // every camera sees its bin: most pixels of each channel have a return
         let depth = &buf.u8_fields[0];
-        assert!(
-            depth.iter().filter(|v| **v > 0).count() > depth.len() / 2,
-            "depth image mostly empty"
-        );
+        let px = depth.len() / channels;
+        for c in depth.chunks(px) {
+            assert!(
+                c.iter().filter(|v| **v > 0).count() > px / 2,
+                "{id}: a depth channel is mostly empty"
+            );
+        }
         assert!(buf.f32_fields[1].iter().all(|v| v.is_finite()));
-        let mut a = vec![0.0f32; spec.action_dim()];
+        let mut a = vec![0.0f32; n];
         assert!(env.baseline_action(&mut a));
         let r = env.step(&a).unwrap();
         env.write_info(&mut info);
         log.push((r.reward, r.terminated, r.truncated, info.clone()));
         assert!(log.len() <= spec.max_episode_steps as usize);
     }
-    let rep = env.finish().unwrap();
+    assert!(env.step(&vec![0.0; n]).is_err(), "a step after the end");
+    (log, env.finish().unwrap())
+}
+
+fn run_episode(seed: u64) -> (Vec<StepLog>, String) {
+    let (log, rep) = run_id(place::ID, &config(seed, 2));
     (log, serde_json::to_string(&rep.final_metrics).unwrap())
 }
 
@@ -115,4 +131,101 @@ fn place_env_on_the_emulated_cell_is_deterministic_and_places() {
     let (b, mb) = run_episode(0);
     assert_eq!(a, b, "same seed, same episode");
     assert_eq!(ma, mb);
+}
+
+/// `PackResidual-v0`'s zero residual on the emulated cell is `tightpack
+/// deploy --policy scripted-v1` on the same cell and seed: the same
+/// commands reach the robot (cycles, motion segments), the same final
+/// state (metrics, bit for bit) and the same pipeline counters. Exact
+/// camera depth (`sensor_noise = false`): with the SR300 noise model the
+/// observation captures draw from the emulated cameras' noise stream.
+#[test]
+fn zero_residual_on_the_emulated_cell_is_scripted_v1() {
+    let mut cfg = config(0, 2);
+    cfg.hardware.emulator.sensor_noise = false;
+    let (log, rep) = run_id(residual::ID, &cfg);
+    let mut scripted = cfg.clone();
+    scripted.policy = DeployPolicy::Scripted(PipelineVersion::V1);
+    let d = deploy(&scripted, None).unwrap();
+    let ep = &d.metrics.per_episode[0];
+    eprintln!(
+        "{} steps; residual: {:?}; scripted: {:?}, {} cycles",
+        log.len(),
+        rep.pipeline,
+        ep.log.stats,
+        d.deploy.cycles
+    );
+    assert!(ep.metrics.slots_filled >= 1, "V1 filled nothing");
+    assert_eq!(
+        serde_json::to_string(&rep.final_metrics).unwrap(),
+        serde_json::to_string(&ep.metrics).unwrap()
+    );
+    let (a, b) = (&rep.pipeline, &ep.log.stats);
+    assert_eq!(
+        (a.transfers, a.picks, a.topples, a.corrections, a.drops),
+        (b.transfers, b.picks, b.topples, b.corrections, b.drops)
+    );
+    assert_eq!(rep.deploy.cycles, d.deploy.cycles);
+    assert_eq!(rep.deploy.motions, d.deploy.motions);
+    assert_eq!(rep.deploy.completed, d.deploy.completed);
+    assert_eq!(rep.deploy.failure_reason, d.deploy.failure_reason);
+    // a completed scripted run takes one more step: the one that finds
+    // every slot filled (the env ends as the last bar is placed)
+    assert_eq!(
+        rep.steps as usize + d.deploy.completed as usize,
+        ep.log.steps
+    );
+}
+
+/// `PackPrimitive-v0` on the emulated cell: a correction chosen with nothing
+/// placed is a no-op (nothing moves), V1's decision in this action space
+/// (from the cell's captures) places bars through the primitives, and the
+/// same seed gives the same episode.
+#[test]
+fn primitive_env_on_the_emulated_cell_is_deterministic_and_places() {
+    let cfg = config(0, 2);
+    let keys = primitive::spec(&EnvOptions::default(), &CellConfig::default()).info_keys;
+    let at = |k: &str| keys.iter().position(|x| x == k).unwrap();
+    {
+        let opts = EnvOptions::from_json(r#"{"image_size": 40}"#).unwrap();
+        let mut env = CellEnv::new(primitive::ID, opts, &cfg, None).unwrap();
+        let mut push = [0.0f32; 15];
+        push[2] = 1.0;
+        env.step(&push).unwrap();
+        let mut info = vec![0.0; keys.len()];
+        env.write_info(&mut info);
+        assert_eq!(info[at("primitive")], 2.0);
+        assert_eq!(info[at("acted")], 0.0);
+        assert_eq!(info[at("reward/no_op")], primitive::NO_OP_PENALTY);
+        assert_eq!(env.finish().unwrap().deploy.fault, None);
+    }
+    let (a, ra) = run_id(primitive::ID, &cfg);
+    let placed: f64 = a.iter().map(|s| s.3[at("placed")]).sum();
+    let last = &a.last().unwrap().3;
+    eprintln!("{} steps, placed {placed}, last info {last:?}", a.len());
+    assert!(placed >= 1.0, "nothing placed");
+    assert!(last[at("slots_filled")] >= 1.0);
+    assert_eq!(ra.pipeline.transfers as f64, placed);
+    assert!(ra.final_metrics.slots_filled >= 1);
+    assert!(ra.deploy.motions > 0 && ra.deploy.fault.is_none());
+    let (b, rb) = run_id(primitive::ID, &cfg);
+    assert_eq!(a, b, "same seed, same episode");
+    assert_eq!(
+        serde_json::to_string(&ra.final_metrics).unwrap(),
+        serde_json::to_string(&rb.final_metrics).unwrap()
+    );
+    assert_eq!(ra.deploy.cycles, rb.deploy.cycles);
+}
+
+/// The ids that cannot run on the cell are refused, naming the ones that can.
+#[test]
+fn motion_env_is_refused_naming_the_deployable_ids() {
+    let opts = EnvOptions::default();
+    let err = CellEnv::new("tightpack/PackMotion-v0", opts, &config(0, 1), None)
+        .err()
+        .expect("refused")
+        .to_string();
+    for id in tightpack_hardware::policy_env::DEPLOYABLE_IDS {
+        assert!(err.contains(id), "{err}");
+    }
 }

@@ -14,7 +14,7 @@ use tightpack_hardware::cell::depth::{DepthImage, DepthSource};
 use tightpack_hardware::config::{split_cell_toml, HardwareConfig};
 use tightpack_hardware::deploy::{deploy, DeployConfig, DeployPolicy};
 use tightpack_hardware::emulated::ScheduledFault;
-use tightpack_hardware::policy_env::CellPlaceEnv;
+use tightpack_hardware::policy_env::CellEnv;
 use tightpack_scripted::cell::{CameraId, CameraIntrinsics, CellError};
 use tightpack_scripted::gym::batch::OwnedBuffers;
 use tightpack_scripted::gym::common::EnvOptions;
@@ -211,26 +211,27 @@ fn deploy_config(policy: DeployPolicy, a: DeployArgs<'_>) -> Result<DeployConfig
     Ok(cfg)
 }
 
-/// `PackPlace-v0` on the cell, for a learned policy (`tightpack deploy
-/// --policy PATH.zip --env tightpack/PackPlace-v0`): one episode on the
-/// emulated cell (`emulate`) or the real one (`camera` the SR300s). The
-/// observation comes from the cell's goal camera (arm moved home), never
-/// from simulator ground truth; rewards and the info statistics come from
-/// the simulator behind the emulated cell (on the real cell only the
-/// time and pick-fail terms). `env_kwargs_json`: the training's env options
-/// (image size and dtype, step limit, success tolerance); the cell, the
-/// scenario and the noise level are the deploy's. Other arguments as for
-/// `deploy_policy`; `policy_name` names the policy in reports.
+/// A primitive-level env id (`PackPlace-v0`, `PackResidual-v0`,
+/// `PackPrimitive-v0`) on the cell, for a learned policy (`tightpack deploy
+/// --policy PATH.zip --env ID`): one episode on the emulated cell
+/// (`emulate`) or the real one (`camera` the SR300s). The observation comes
+/// from the cell's cameras (arm moved home), never from simulator ground
+/// truth; rewards and the info statistics come from the simulator behind
+/// the emulated cell (on the real cell only the terms without ground truth).
+/// `env_kwargs_json`: the training's env options (image size and dtype,
+/// step limit, success tolerance); the cell, the scenario and the noise
+/// level are the deploy's. Other arguments as for `deploy_policy`;
+/// `policy_name` names the policy in reports.
 #[pyclass(module = "tightpack._core", unsendable)]
 pub struct CellPolicyEnv {
-    env: Option<CellPlaceEnv>,
+    env: Option<CellEnv>,
     buf: OwnedBuffers,
     info: Vec<f64>,
     spec: EnvSpec,
 }
 
 impl CellPolicyEnv {
-    fn env(&mut self) -> PyResult<&mut CellPlaceEnv> {
+    fn env(&mut self) -> PyResult<&mut CellEnv> {
         self.env.as_mut().ok_or_else(|| {
             crate::errors::to_py(TpError::Command(
                 "CellPolicyEnv: finish() was called already".into(),
@@ -261,7 +262,7 @@ impl CellPolicyEnv {
     ) -> PyResult<Self> {
         let depth: Option<Box<dyn DepthSource + Send>> =
             camera.map(|obj| Box::new(PyDepthSource { obj }) as Box<dyn DepthSource + Send>);
-        let env = (|| -> Result<CellPlaceEnv, TpError> {
+        let env = (|| -> Result<CellEnv, TpError> {
             let opts = EnvOptions::from_json(env_kwargs_json)?;
             let cfg = deploy_config(
                 DeployPolicy::Sb3(policy_name.into()),
@@ -277,7 +278,7 @@ impl CellPolicyEnv {
                     faults_json,
                 },
             )?;
-            CellPlaceEnv::new(env_id, opts, &cfg, depth)
+            CellEnv::new(env_id, opts, &cfg, depth)
         })()
         .py()?;
         let spec = env.spec().clone();
@@ -345,15 +346,15 @@ impl CellPolicyEnv {
         Ok((r.reward, r.terminated, r.truncated, d))
     }
 
-    /// ADAPTIVEPUSH's own action for the next slot from the cell's last goal
-    /// capture (the scripted baseline of this action space).
+    /// The id's scripted baseline action from the cell's last captures
+    /// (ADAPTIVEPUSH's parameters, the zero residual, V1's primitive).
     fn baseline_action(&mut self) -> PyResult<Vec<f32>> {
         let n = self.spec.action_dim();
         let env = self.env()?;
         let mut a = vec![0.0f32; n];
         if !env.baseline_action(&mut a) {
             return Err(crate::errors::to_py(TpError::Command(
-                "CellPolicyEnv: no goal capture for the baseline".into(),
+                "CellPolicyEnv: no capture for the baseline".into(),
             )));
         }
         Ok(a)

@@ -98,13 +98,15 @@ def deploy_policy(
     (``tightpack deploy --env``)."""
 
 class CellPolicyEnv:
-    """``tightpack/PackPlace-v0`` on the cell for a learned policy (one
-    episode): the emulated cell (``emulate``) or the real one (``camera``).
-    Observations come from the cell's goal camera with the arm moved home
-    (never simulator ground truth); rewards and the info statistics from the
-    simulator behind the emulated cell (on the real cell only the time and
-    pick-fail terms). ``env_kwargs_json``: the training's env options; the
-    cell, scenario and noise are the deploy's (as for ``deploy_policy``)."""
+    """A primitive-level env id (``tightpack/PackPlace-v0``,
+    ``PackResidual-v0``, ``PackPrimitive-v0``) on the cell for a learned
+    policy (one episode): the emulated cell (``emulate``) or the real one
+    (``camera``). Observations come from the cell's cameras with the arm
+    moved home (never simulator ground truth); rewards and the info
+    statistics from the simulator behind the emulated cell (on the real cell
+    only the terms without ground truth). ``env_kwargs_json``: the training's
+    env options; the cell, scenario and noise are the deploy's (as for
+    ``deploy_policy``)."""
 
     def __init__(
         self,
@@ -129,7 +131,8 @@ class CellPolicyEnv:
     def step(self, action: list[float]) -> tuple[float, bool, bool, dict[str, float]]:
         """One step: ``(reward, terminated, truncated, info)``."""
     def baseline_action(self) -> list[float]:
-        """ADAPTIVEPUSH's action for the next slot from the last goal capture."""
+        """The id's scripted baseline from the last captures (ADAPTIVEPUSH's
+        parameters, the zero residual, V1's primitive choice)."""
     def ended(self) -> bool:
         """Whether the episode ended."""
     def finish(self) -> str:

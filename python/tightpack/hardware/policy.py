@@ -1,20 +1,23 @@
 """A learned policy on the cell: ``tightpack deploy --policy PATH.zip --env
-tightpack/PackPlace-v0``.
+ID`` for ``tightpack/PackPlace-v0``, ``PackResidual-v0`` and
+``PackPrimitive-v0``.
 
 :func:`deploy_policy_env` runs a stable-baselines3 policy (or the action
 space's scripted baseline, ``scripted-v1``) on the emulated cell or the real
-one through ``tightpack._core.CellPolicyEnv``: one step is PackPlace-v0's
-step (a scripted pipeline step whose placement the policy's ADAPTIVEPUSH
-parameters describe) through the hardware stack, and the observation comes
-from the cell's goal camera (the arm moved home out of view), never from
-simulator ground truth. The result has the keys of ``tightpack evaluate``
+one through ``tightpack._core.CellPolicyEnv``: one step is the id's own step
+function through the hardware stack (PackPlace: a scripted pipeline step
+whose placement the policy's ADAPTIVEPUSH parameters describe; PackResidual:
+a V1 step with the policy's bounded residual on its waypoints; PackPrimitive:
+the chosen primitive with its parameters), and the observation comes from
+the cell's cameras (the arm moved home out of view), never from simulator
+ground truth. The result has the keys of ``tightpack evaluate``
 (:func:`tightpack.train.evaluate`) plus ``deploy`` (what the hardware did,
 one entry per episode), ``final_metrics`` (the paper's metrics of each
 episode's final state) and ``pipeline`` (the scripted pipeline's counters
 inside the steps).
 
-Only ``tightpack/PackPlace-v0`` can be deployed; the motion-, primitive-
-and residual-level ids would need a generic env over any cell.
+``tightpack/PackMotion-v0`` (tool velocities at 10 Hz) cannot be deployed
+yet.
 
 A model trained with ``normalize`` (VecNormalize) is run on raw
 observations, as ``tightpack evaluate`` does.
@@ -32,7 +35,11 @@ import numpy as np
 __all__ = ["DEPLOYABLE_ENV_IDS", "deploy_policy_env"]
 
 #: The env ids whose policies can run on the cell.
-DEPLOYABLE_ENV_IDS: tuple[str, ...] = ("tightpack/PackPlace-v0",)
+DEPLOYABLE_ENV_IDS: tuple[str, ...] = (
+    "tightpack/PackPlace-v0",
+    "tightpack/PackResidual-v0",
+    "tightpack/PackPrimitive-v0",
+)
 
 _SCRIPTED = ("scripted-v1", "scripted")
 
@@ -76,7 +83,7 @@ def deploy_policy_env(
     deterministic: bool = True,
 ) -> dict[str, Any]:
     """Run ``policy`` (an SB3 model zip, or ``scripted-v1``: the action
-    space's ADAPTIVEPUSH baseline from the cell's capture) for ``episodes``
+    space's scripted baseline from the cell's captures) for ``episodes``
     episodes of ``env_id`` on the cell; episode ``i`` uses seed ``seed + i``
     (in emulation the pile of that seed). Arguments as for
     ``tightpack._core.deploy_policy``; ``env_kwargs`` are the training's env

@@ -31,8 +31,11 @@ use super::common::{
 };
 use super::{EnvSpec, FieldBuf, StepResult};
 use crate::cell::{CameraId, CameraIntrinsics, Capture, Cell, CellError, MotionOutcome, Waypoint};
+use crate::noise::NoiseLevel;
 use crate::pick::{at_height, MotionParams};
-use crate::pipeline::PackingTask;
+use crate::pipeline::{
+    PackingPolicy, PackingTask, PipelineParams, PipelineVersion, ScriptedPipeline,
+};
 use crate::sim_cell::{CellEventCounts, SimCell, SimCellOptions};
 
 /// The reward terms every cell-based id reports first (`info["reward/…"]`).
@@ -109,6 +112,21 @@ pub fn base_terms(
         if out { weights::FAILURE } else { 0.0 },
         TIME_PENALTY,
     ]
+}
+
+/// The scripted pipeline `version` with the paper's settings under `noise`,
+/// reset for an episode of `task` with `seed` (what `eval::run_episode`
+/// builds): the pipeline inside the steps of `PackPlace-v0` (V2) and
+/// `PackResidual-v0` (V1).
+pub fn scripted_pipeline(
+    version: PipelineVersion,
+    task: &PackingTask,
+    noise: NoiseLevel,
+    seed: u64,
+) -> ScriptedPipeline {
+    let mut p = ScriptedPipeline::new(version, PipelineParams::paper(task, noise), noise);
+    p.reset(task, seed);
+    p
 }
 
 /// One episode's cell, task and bookkeeping.
@@ -548,6 +566,7 @@ pub struct GymCell<'a> {
     motion: MotionParams,
     released_in_goal: bool,
     lift_from: Option<Pose>,
+    fresh: bool,
     /// The placement motion was replaced by the action's.
     pub placed_by_action: bool,
 }
@@ -570,8 +589,36 @@ impl<'a> GymCell<'a> {
             motion: MotionParams::default(),
             released_in_goal: false,
             lift_from: None,
+            fresh: false,
             placed_by_action: false,
         }
+    }
+
+    /// For the step right after an observation moved the arm home
+    /// (`observed`; deployment on the hardware cell): the first command,
+    /// when it is a motion whose every waypoint is where the tool already is
+    /// (0.1 mm, 1 mrad; the step's own move home), is answered as reached
+    /// without commanding it again, so the cell receives the commands it
+    /// would without the observation. Off by default.
+    pub fn after_observation(mut self, observed: bool) -> Self {
+        self.fresh = observed;
+        self
+    }
+
+    /// The outcome of a motion to where the tool already is, if `w` is one.
+    fn already_there(&self, w: &[Waypoint]) -> Option<MotionOutcome> {
+        let here = self.inner.tool_pose();
+        let there = |w: &Waypoint| {
+            (w.pose.translation.vector - here.translation.vector).norm() <= 1e-4
+                && w.pose.rotation.angle_to(&here.rotation) <= 1e-3
+        };
+        (!w.is_empty() && w.iter().all(there)).then_some(MotionOutcome {
+            reached: true,
+            ticks: 0,
+            final_pose: here,
+            path_length_m: 0.0,
+            lost_object: false,
+        })
     }
 
     fn low(&self, p: &Pose) -> bool {
@@ -619,6 +666,11 @@ impl<'a> GymCell<'a> {
 
 impl Cell for GymCell<'_> {
     fn move_through(&mut self, waypoints: &[Waypoint]) -> Result<MotionOutcome, CellError> {
+        if std::mem::take(&mut self.fresh) {
+            if let Some(out) = self.already_there(waypoints) {
+                return Ok(out);
+            }
+        }
         match self.intercept {
             Intercept::None => self.inner.move_through(waypoints),
             Intercept::Residual {
@@ -671,6 +723,7 @@ impl Cell for GymCell<'_> {
     }
 
     fn suction(&mut self, on: bool) -> Result<bool, CellError> {
+        self.fresh = false;
         if !on && self.inner.vacuum_ok() && inside(self.goal_xy, &self.inner.tool_pose()) {
             self.released_in_goal = true;
         }
@@ -686,6 +739,7 @@ impl Cell for GymCell<'_> {
     }
 
     fn hold(&mut self, duration_s: f64) -> Result<(), CellError> {
+        self.fresh = false;
         self.inner.hold(duration_s)
     }
 

@@ -44,9 +44,7 @@ use super::common::{slot_yaw, EnvOptions};
 use super::{EnvSpec, FieldBuf, GymEnv, StepResult};
 use crate::cell::{CameraId, Cell};
 use crate::noise::NoiseLevel;
-use crate::pipeline::{
-    PackingPolicy, PackingTask, PipelineParams, PipelineVersion, ScriptedPipeline, StepOutcome,
-};
+use crate::pipeline::{PackingPolicy, PackingTask, PipelineVersion, ScriptedPipeline, StepOutcome};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use tightpack_env::SceneBox;
@@ -182,13 +180,7 @@ pub fn place_step(
 /// The scripted pipeline inside `PackPlace-v0`'s step for an episode of
 /// `task` with `seed`: V2 with the paper's settings under `noise`, reset.
 pub fn pipeline_for(task: &PackingTask, noise: NoiseLevel, seed: u64) -> ScriptedPipeline {
-    let mut p = ScriptedPipeline::new(
-        PipelineVersion::V2,
-        PipelineParams::paper(task, noise),
-        noise,
-    );
-    p.reset(task, seed);
-    p
+    super::cell_core::scripted_pipeline(PipelineVersion::V2, task, noise, seed)
 }
 
 /// One `PackPlace-v0` environment.

@@ -47,6 +47,7 @@
 use nalgebra::{Point3, Translation3, UnitQuaternion, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use tightpack_env::arrangement::Slot;
 use tightpack_env::config::CellConfig;
 use tightpack_env::geom::MASK_TOOL;
 use tightpack_env::{Pose, SceneBox, TpError, TpResult};
@@ -149,7 +150,7 @@ pub fn candidate_value(i: usize, k: usize) -> f32 {
 
 /// What a primitive did.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Did {
+pub enum Did {
     /// Nothing to act on.
     NoOp,
     /// It moved the arm (toppled, pushed, failed a pick, dropped back).
@@ -225,19 +226,42 @@ fn correction_for(
     fine_correction_step_goals(&cap.cloud, &goal, &task.target.bin_pose, &pp.correction)
 }
 
+/// What one `PackPrimitive-v0` step did ([`PrimitiveAgent::step`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PrimitiveStep {
+    /// The primitive chosen (index into [`PRIMITIVES`]).
+    pub primitive: usize,
+    /// What it did.
+    pub did: Did,
+}
+
+impl PrimitiveStep {
+    /// The id's statistics ([`EXTRA_STATS`]): the primitive, whether it
+    /// acted, whether it placed an object.
+    pub fn stats(&self) -> [f64; 3] {
+        [
+            self.primitive as f64,
+            (self.did != Did::NoOp) as u8 as f64,
+            matches!(self.did, Did::Placed(_)) as u8 as f64,
+        ]
+    }
+
+    /// The `reward/no_op` term.
+    pub fn no_op_reward(&self) -> f64 {
+        if self.did == Did::NoOp {
+            NO_OP_PENALTY
+        } else {
+            0.0
+        }
+    }
+}
+
 /// One `PackPrimitive-v0` environment.
 pub struct PackPrimitive {
     core: CellCore,
-    params: Option<PipelineParams>,
-    noise: NoiseModel,
+    agent: Option<PrimitiveAgent>,
     baseline_rng: ChaCha8Rng,
     boxes: Vec<SceneBox>,
-    /// Slots in placement order.
-    order: Vec<usize>,
-    /// Corrections per slot (the baseline's budget).
-    corrections: Vec<usize>,
-    /// Where cup topples were tried (sensed positions).
-    topple_history: Vec<Vector3<f64>>,
     stats: [f64; 3],
 }
 
@@ -246,33 +270,138 @@ impl PackPrimitive {
     pub fn new(opts: EnvOptions) -> TpResult<Self> {
         let cell = opts.cell_config()?;
         let spec = spec(&opts, &cell);
-        let noise = NoiseModel::new(opts.noise, 0);
         Ok(Self {
             core: CellCore::new(spec, opts, cell, &[CameraId::Init, CameraId::Goal])?,
-            params: None,
-            noise,
+            agent: None,
             baseline_rng: ChaCha8Rng::seed_from_u64(2),
             boxes: Vec::new(),
-            order: Vec::new(),
-            corrections: Vec::new(),
-            topple_history: Vec::new(),
             stats: [0.0; 3],
         })
     }
+}
 
-    fn run(&mut self, prim: usize, a: &[f32]) -> Result<Did, CellError> {
-        let Some(pp) = self.params.clone() else {
-            return Ok(Did::NoOp);
+/// The state of the primitives over one episode (what `PackPrimitive-v0`
+/// runs on the simulator in training and `tightpack deploy` on the cell):
+/// the pipeline's parameters, the perception noise stream, the placement
+/// order, the corrections per slot and where cup topples were tried. It
+/// sees the cell only through the [`Cell`] contract.
+pub struct PrimitiveAgent {
+    params: PipelineParams,
+    noise: NoiseModel,
+    /// Slots in placement order.
+    order: Vec<usize>,
+    /// Corrections per slot (the baseline's budget).
+    corrections: Vec<usize>,
+    /// Where cup topples were tried (sensed positions).
+    topple_history: Vec<Vector3<f64>>,
+}
+
+impl PrimitiveAgent {
+    /// A fresh episode of `task` with `seed` under `noise`.
+    pub fn new(task: &PackingTask, noise: crate::noise::NoiseLevel, seed: u64) -> Self {
+        Self {
+            params: PipelineParams::paper(task, noise),
+            noise: NoiseModel::new(noise, seed),
+            order: Vec::new(),
+            corrections: vec![0; task.target.slots.len()],
+            topple_history: Vec::new(),
+        }
+    }
+
+    /// Slots placed, in placement order.
+    pub fn order(&self) -> &[usize] {
+        &self.order
+    }
+
+    /// Run the primitive a validated action chooses on `cell`; `next` is the
+    /// next slot not placed. A motion timeout or an unreachable pose is a
+    /// primitive that acted and failed (the vacuum is released so the next
+    /// step starts clean); other cell errors (faults) are returned.
+    pub fn step(
+        &mut self,
+        cell: &mut dyn Cell,
+        task: &PackingTask,
+        next: Option<usize>,
+        action: &[f32],
+    ) -> Result<PrimitiveStep, CellError> {
+        let prim = chosen_primitive(action);
+        let did = match self.run(cell, task, next, prim, action) {
+            Ok(d) => d,
+            Err(CellError::MotionTimeout { .. }) | Err(CellError::Unreachable(_)) => {
+                let _ = cell.suction(false);
+                Did::Acted
+            }
+            Err(e) => return Err(e),
         };
-        let next = self.core.next_slot();
+        if let Did::Placed(j) = did {
+            self.order.push(j);
+        }
+        Ok(PrimitiveStep {
+            primitive: prim,
+            did,
+        })
+    }
+
+    /// V1's decision in this action space (see the module docs) on
+    /// captures of B_goal and (asked for only when no correction is due) of
+    /// B_init, taken with the arm out of view; `slot` the next slot not
+    /// placed, `noise_m` the noise bound of ADAPTIVEPUSH's expansion. False
+    /// when `init` has no capture.
+    pub fn baseline(
+        &self,
+        goal: &Capture,
+        init: impl FnOnce() -> Option<Capture>,
+        task: &PackingTask,
+        slot: Option<&Slot>,
+        noise_m: f64,
+        out: &mut [f32],
+    ) -> bool {
+        let pp = &self.params;
+        out.fill(0.0);
+        let choose = |out: &mut [f32], prim: usize, i: usize, k: usize| {
+            for (j, s) in out[..4].iter_mut().enumerate() {
+                *s = if j == prim { 1.0 } else { -1.0 };
+            }
+            out[4] = candidate_value(i, k);
+        };
+        for (i, &s) in self.order.iter().enumerate() {
+            if self.corrections[s] >= BASELINE_CORRECTIONS {
+                continue;
+            }
+            if let Some(a) = correction_for(goal, task, s, pp) {
+                let prim = if a.kind == CorrectionKind::Tilt { 2 } else { 3 };
+                choose(out, prim, i, self.order.len());
+                return true;
+            }
+        }
+        let Some(init) = init() else {
+            return false;
+        };
+        let view = sense_init(&init, task, pp, None);
+        if !view.valid.is_empty() || view.other.is_empty() {
+            choose(out, 0, 0, view.valid.len().max(1));
+            if let Some(slot) = slot {
+                PlaceParams::adaptive_push(goal, slot, noise_m).to_action(&mut out[5..11]);
+            }
+        } else {
+            choose(out, 1, 0, view.other.len());
+        }
+        true
+    }
+
+    fn run(
+        &mut self,
+        cell: &mut dyn Cell,
+        task: &PackingTask,
+        next: Option<usize>,
+        prim: usize,
+        a: &[f32],
+    ) -> Result<Did, CellError> {
+        let pp = self.params.clone();
         let order = self.order.clone();
-        let (Some(sim), Some(task)) = (self.core.sim.as_mut(), self.core.task.as_ref()) else {
-            return Ok(Did::NoOp);
-        };
         if (prim == 0 && next.is_none()) || (prim >= 2 && order.is_empty()) {
             return Ok(Did::NoOp);
         }
-        let cell: &mut dyn Cell = sim;
         let m = pp.motion;
         go_home(cell, task, &m)?;
         match prim {
@@ -565,44 +694,29 @@ impl GymEnv for PackPrimitive {
     fn reset(&mut self, seed: u64) -> TpResult<()> {
         self.core.reset(seed)?;
         let task = self.core.task.as_ref().expect("set by reset");
-        self.params = Some(PipelineParams::paper(task, self.core.opts.noise));
-        self.noise = NoiseModel::new(self.core.opts.noise, seed);
+        self.agent = Some(PrimitiveAgent::new(task, self.core.opts.noise, seed));
         self.baseline_rng = ChaCha8Rng::seed_from_u64(seed ^ 0xBA5E_11E0_0000_0004);
-        self.order.clear();
-        self.corrections = vec![0; task.target.slots.len()];
-        self.topple_history.clear();
         self.stats = [0.0; 3];
         Ok(())
     }
 
     fn step(&mut self, action: &[f32]) -> TpResult<StepResult> {
-        if self.core.sim.is_none() {
+        let next = self.core.next_slot();
+        let (Some(agent), Some(sim), Some(task)) = (
+            self.agent.as_mut(),
+            self.core.sim.as_mut(),
+            self.core.task.as_ref(),
+        ) else {
             return Err(TpError::Command(format!("{ID}: reset() before step()")));
-        }
-        let prim = chosen_primitive(action);
-        let did = match self.run(prim, action) {
-            Ok(d) => d,
-            // a motion timeout or unreachable pose: the primitive acted and
-            // failed; the vacuum is released so the next step starts clean
-            Err(CellError::MotionTimeout { .. }) | Err(CellError::Unreachable(_)) => {
-                if let Some(sim) = self.core.sim.as_mut() {
-                    let _ = sim.suction(false);
-                }
-                Did::Acted
-            }
-            Err(e) => return Err(TpError::Command(format!("{ID}: {e}"))),
         };
-        if let Did::Placed(j) = did {
+        let out = agent
+            .step(sim, task, next, action)
+            .map_err(|e| TpError::Command(format!("{ID}: {e}")))?;
+        if let Did::Placed(j) = out.did {
             self.core.placed[j] = true;
-            self.order.push(j);
         }
-        self.stats = [
-            prim as f64,
-            (did != Did::NoOp) as u8 as f64,
-            matches!(did, Did::Placed(_)) as u8 as f64,
-        ];
-        let no_op = if did == Did::NoOp { NO_OP_PENALTY } else { 0.0 };
-        Ok(self.core.end_step(&[no_op], false))
+        self.stats = out.stats();
+        Ok(self.core.end_step(&[out.no_op_reward()], false))
     }
 
     fn write_obs(&self, out: &mut [FieldBuf<'_>]) {
@@ -621,52 +735,22 @@ impl GymEnv for PackPrimitive {
     /// captures taken with the arm out of view on the baseline's own noise
     /// stream (asking does not change what later steps observe).
     fn baseline_action(&mut self, out: &mut [f32]) -> bool {
-        let (Some(sim), Some(task), Some(pp)) = (&self.core.sim, &self.core.task, &self.params)
+        let (Some(sim), Some(task), Some(agent)) = (&self.core.sim, &self.core.task, &self.agent)
         else {
             return false;
         };
-        out.fill(0.0);
-        let choose = |out: &mut [f32], prim: usize, i: usize, k: usize| {
-            for (j, s) in out[..4].iter_mut().enumerate() {
-                *s = if j == prim { 1.0 } else { -1.0 };
-            }
-            out[4] = candidate_value(i, k);
-        };
+        let noise = self.core.opts.camera_noise;
         let goal = capture_without_arm(
             sim,
             CameraId::Goal,
-            self.core.opts.camera_noise,
+            noise,
             &mut self.baseline_rng,
             &mut self.boxes,
         );
-        for (i, &slot) in self.order.iter().enumerate() {
-            if self.corrections[slot] >= BASELINE_CORRECTIONS {
-                continue;
-            }
-            if let Some(a) = correction_for(&goal, task, slot, pp) {
-                let prim = if a.kind == CorrectionKind::Tilt { 2 } else { 3 };
-                choose(out, prim, i, self.order.len());
-                return true;
-            }
-        }
-        let init = capture_without_arm(
-            sim,
-            CameraId::Init,
-            self.core.opts.camera_noise,
-            &mut self.baseline_rng,
-            &mut self.boxes,
-        );
-        let view = sense_init(&init, task, pp, None);
-        if !view.valid.is_empty() || view.other.is_empty() {
-            choose(out, 0, 0, view.valid.len().max(1));
-            if let Some(slot) = self.core.next_slot_ref() {
-                let noise_m = self.core.opts.noise.max_translation_m();
-                PlaceParams::adaptive_push(&goal, slot, noise_m).to_action(&mut out[5..11]);
-            }
-        } else {
-            choose(out, 1, 0, view.other.len());
-        }
-        true
+        let (rng, boxes) = (&mut self.baseline_rng, &mut self.boxes);
+        let init = || Some(capture_without_arm(sim, CameraId::Init, noise, rng, boxes));
+        let noise_m = self.core.opts.noise.max_translation_m();
+        agent.baseline(&goal, init, task, self.core.next_slot_ref(), noise_m, out)
     }
 }
 

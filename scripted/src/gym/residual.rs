@@ -35,10 +35,9 @@ use tightpack_env::{TpError, TpResult};
 use super::cell_core::{info_keys, obs_fields, CellCore, GymCell, Intercept, Residual};
 use super::common::{slot_yaw, EnvOptions};
 use super::{EnvSpec, FieldBuf, GymEnv, StepResult};
-use crate::cell::CameraId;
-use crate::pipeline::{
-    PackingPolicy, PipelineParams, PipelineVersion, ScriptedPipeline, StepOutcome,
-};
+use crate::cell::{CameraId, Cell};
+use crate::noise::NoiseLevel;
+use crate::pipeline::{PackingPolicy, PackingTask, PipelineVersion, ScriptedPipeline, StepOutcome};
 
 /// The registered id.
 pub const ID: &str = "tightpack/PackResidual-v0";
@@ -90,6 +89,63 @@ pub fn spec(opts: &EnvOptions, cell: &CellConfig) -> EnvSpec {
     }
 }
 
+/// The scripted pipeline inside `PackResidual-v0`'s step for an episode of
+/// `task` with `seed`: V1 with the paper's settings under `noise`, reset —
+/// exactly what `eval::run_episode` (and `tightpack deploy --policy
+/// scripted-v1`) builds for this seed.
+pub fn pipeline_for(task: &PackingTask, noise: NoiseLevel, seed: u64) -> ScriptedPipeline {
+    super::cell_core::scripted_pipeline(PipelineVersion::V1, task, noise, seed)
+}
+
+/// What one `PackResidual-v0` step did ([`residual_step`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ResidualStep {
+    /// The pipeline step's outcome.
+    pub outcome: StepOutcome,
+    /// The id's statistics ([`EXTRA_STATS`]): transfers, topples and fine
+    /// corrections in this step.
+    pub stats: [f64; 3],
+}
+
+impl ResidualStep {
+    /// The pipeline is done or gave up (the episode ends).
+    pub fn done(&self) -> bool {
+        matches!(self.outcome, StepOutcome::Done | StepOutcome::Failed(_))
+    }
+}
+
+/// The step of `PackResidual-v0` on any cell (the simulator's in training,
+/// the hardware cell in deployment): one pipeline step through a
+/// [`GymCell`] that adds `residual` to its waypoints. `slot_yaw_rad`: the yaw
+/// of the next slot's frame (the placement residual's frame).
+pub fn residual_step(
+    pipe: &mut ScriptedPipeline,
+    cell: &mut dyn Cell,
+    task: &PackingTask,
+    residual: &Residual,
+    slot_yaw_rad: f64,
+) -> ResidualStep {
+    let before = pipe.stats();
+    let mut gc = GymCell::new(
+        cell,
+        task,
+        Intercept::Residual {
+            residual: *residual,
+            slot_yaw_rad,
+        },
+    );
+    let outcome = pipe.step(&mut gc, task);
+    let after = pipe.stats();
+    ResidualStep {
+        outcome,
+        stats: [
+            (after.transfers - before.transfers) as f64,
+            (after.topples - before.topples) as f64,
+            (after.corrections - before.corrections) as f64,
+        ],
+    }
+}
+
 /// One `PackResidual-v0` environment.
 pub struct PackResidual {
     core: CellCore,
@@ -118,15 +174,7 @@ impl GymEnv for PackResidual {
     fn reset(&mut self, seed: u64) -> TpResult<()> {
         self.core.reset(seed)?;
         let task = self.core.task.as_ref().expect("set by reset");
-        let noise = self.core.opts.noise;
-        // exactly what `eval::run_episode` builds for this seed
-        let mut p = ScriptedPipeline::new(
-            PipelineVersion::V1,
-            PipelineParams::paper(task, noise),
-            noise,
-        );
-        p.reset(task, seed);
-        self.pipeline = Some(p);
+        self.pipeline = Some(pipeline_for(task, self.core.opts.noise, seed));
         self.stats = [0.0; 3];
         Ok(())
     }
@@ -141,28 +189,13 @@ impl GymEnv for PackResidual {
             .pipeline
             .as_mut()
             .ok_or_else(|| TpError::Command(format!("{ID}: reset() before step()")))?;
-        let before = pipe.stats();
         let (sim, task) = self.core.parts()?;
-        let mut cell = GymCell::new(
-            sim,
-            task,
-            Intercept::Residual {
-                residual,
-                slot_yaw_rad: sy,
-            },
-        );
-        let out = pipe.step(&mut cell, task);
-        let after = pipe.stats();
-        let done = matches!(out, StepOutcome::Done | StepOutcome::Failed(_));
-        if let StepOutcome::Transferred { slot } = out {
+        let out = residual_step(pipe, sim, task, &residual, sy);
+        if let StepOutcome::Transferred { slot } = out.outcome {
             self.core.placed[slot] = true;
         }
-        self.stats = [
-            (after.transfers - before.transfers) as f64,
-            (after.topples - before.topples) as f64,
-            (after.corrections - before.corrections) as f64,
-        ];
-        Ok(self.core.end_step(&[], done))
+        self.stats = out.stats;
+        Ok(self.core.end_step(&[], out.done()))
     }
 
     fn write_obs(&self, out: &mut [FieldBuf<'_>]) {
@@ -190,7 +223,7 @@ impl GymEnv for PackResidual {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::pipeline::PackingTask;
+    use crate::pipeline::PipelineParams;
     use crate::sim_cell::{SimCell, SimCellOptions};
     use tightpack_env::scenario::build_scenario;
 
