@@ -69,6 +69,7 @@ pub mod policy_env;
 pub mod reach;
 pub mod safety;
 pub mod trajectory;
+pub mod velocity;
 
 pub use error::{HwError, HwResult};
 pub use kinematics::{IiwaModel, JointLimits, Joints, NUM_JOINTS};

@@ -60,9 +60,11 @@ pub const INFO_KEYS: [&str; 11] = [
 const RENDER_W: usize = 160;
 const RENDER_H: usize = 120;
 
-/// Tool workspace (world m): over both bins, below the cameras.
-const WS_MIN: [f64; 3] = [0.25, -0.40, 0.0];
-const WS_MAX: [f64; 3] = [0.75, 0.55, 0.45];
+/// Lower corner of the tool workspace (world m): over both bins, below
+/// the cameras.
+pub const WS_MIN: [f64; 3] = [0.25, -0.40, 0.0];
+/// Upper corner of the tool workspace (world m).
+pub const WS_MAX: [f64; 3] = [0.75, 0.55, 0.45];
 
 /// The spec of `PackMotion-v0` under `opts`.
 pub fn spec(opts: &EnvOptions, cell: &CellConfig) -> EnvSpec {
