@@ -24,7 +24,7 @@ import numpy as np
 
 from tightpack.envs import TightpackVectorEnv
 
-__all__ = ["ALGOS", "load_hyperparams", "train", "evaluate", "EpisodeStats"]
+__all__ = ["ALGOS", "load_hyperparams", "train", "evaluate", "summarize_episodes", "EpisodeStats"]
 
 #: Algorithms with hyperparameter files.
 ALGOS = ("ppo", "sac")
@@ -236,6 +236,15 @@ def evaluate(
     wall = time.perf_counter() - t0
     venv.close()
     results.sort(key=lambda r: (r["episode"], r["env"]))
+    return summarize_episodes(env_id, policy, seed, results, wall)
+
+
+def summarize_episodes(
+    env_id: str, policy: str, seed: int, results: list[dict[str, Any]], wall_time_s: float
+) -> dict[str, Any]:
+    """The report of :func:`evaluate` (also of a deployed policy) from the
+    per-episode records (``return``, ``length``, ``success``,
+    ``slots_filled``, ``slot_error_m``)."""
     rets = np.array([r["return"] for r in results])
     return {
         "env_id": env_id,
@@ -248,7 +257,7 @@ def evaluate(
         "success_rate": float(np.mean([r["success"] for r in results])),
         "slots_filled_mean": float(np.mean([r["slots_filled"] for r in results])),
         "slot_error_mm_mean": 1000.0 * float(np.mean([r["slot_error_m"] for r in results])),
-        "wall_time_s": wall,
+        "wall_time_s": wall_time_s,
         "per_episode": results,
     }
 

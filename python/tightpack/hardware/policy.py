@@ -158,21 +158,11 @@ def deploy_policy_env(
         deploys.append(rep["deploy"])
         finals.append(rep["final_metrics"])
         pipelines.append(rep["pipeline"])
+    from tightpack.train import summarize_episodes
+
     wall = time.perf_counter() - t0
-    rets = np.array([r["return"] for r in results])
     return {
-        "env_id": env_id,
-        "policy": policy,
-        "episodes": len(results),
-        "seed": seed,
-        "mean_return": float(rets.mean()),
-        "std_return": float(rets.std()),
-        "mean_length": float(np.mean([r["length"] for r in results])),
-        "success_rate": float(np.mean([r["success"] for r in results])),
-        "slots_filled_mean": float(np.mean([r["slots_filled"] for r in results])),
-        "slot_error_mm_mean": 1000.0 * float(np.mean([r["slot_error_m"] for r in results])),
-        "wall_time_s": wall,
-        "per_episode": results,
+        **summarize_episodes(env_id, policy, seed, results, wall),
         "deploy": deploys,
         "final_metrics": finals,
         "pipeline": pipelines,
