@@ -23,7 +23,7 @@
 //! an observation. Moving home to observe is the motion every step starts
 //! with (the pipelines' and the primitives' own move out of view), so the
 //! step's own move home, finding the tool there, is not commanded again
-//! ([`GymCell::after_observation`]): the cell receives the same commands as when the
+//! ([`AfterObservation`]): the cell receives the same commands as when the
 //! pipeline runs alone. The observation captures do draw from the
 //! emulated cameras' noise stream, so with `sensor_noise` the pipeline's
 //! own captures differ from a scripted run's (equivalent, not identical).
@@ -52,10 +52,10 @@ use tightpack_env::record::Recorder;
 use tightpack_env::{TpError, TpResult};
 use tightpack_scripted::cell::{CameraId, Capture, Cell, CellError, CellFault, Waypoint};
 use tightpack_scripted::eval::{world_metrics, EvalConfig};
-use tightpack_scripted::gym::cell_core::{base_terms, GymCell, Intercept, PlaceParams, BASE_STATS};
+use tightpack_scripted::gym::cell_core::{base_terms, PlaceParams, BASE_STATS};
 use tightpack_scripted::gym::common::{
-    object_out_of_bins, progress, slot_yaw, sorted_dims, tool_yaw, write_slot_progress,
-    zero_fields, EnvOptions, Progress, Sensor,
+    object_out_of_bins, progress, sorted_dims, tool_yaw, write_slot_progress, zero_fields,
+    EnvOptions, Progress, Sensor,
 };
 use tightpack_scripted::gym::place::{self, place_step};
 use tightpack_scripted::gym::primitive::{self, chosen_primitive, Did, PrimitiveAgent};
@@ -385,16 +385,11 @@ impl CellEnv {
             )));
         }
         let next = self.next_slot();
-        let sy = next.map_or(0.0, |j| {
-            let s = &self.task.target.slots[j];
-            slot_yaw(&s.pose, &s.size_m)
-        });
         let task = &self.task;
-        let mut cell = GymCell::new(self.cell.as_cell(), task, Intercept::None)
-            .after_observation(self.observed);
+        let mut cell = AfterObservation::new(self.cell.as_cell(), self.observed);
         let (placed, extra, done, failed) = match &mut self.agent {
             Agent::Place(pipe) => {
-                let out = place_step(pipe, &mut cell, task, &PlaceParams::from_action(action), sy);
+                let out = place_step(pipe, &mut cell, task, &PlaceParams::from_action(action));
                 self.stats.copy_from_slice(&out.stats());
                 let failed = match &out.last {
                     Some(StepOutcome::Failed(r)) => Some(r.name()),
@@ -404,7 +399,7 @@ impl CellEnv {
             }
             Agent::Residual(pipe) => {
                 let r = residual::residual_from_action(action);
-                let out = residual_step(pipe, &mut cell, task, &r, sy);
+                let out = residual_step(pipe, &mut cell, task, &r);
                 self.stats.copy_from_slice(&out.stats);
                 let placed = match out.outcome {
                     StepOutcome::Transferred { slot } => Some(slot),
@@ -679,5 +674,93 @@ impl CellEnv {
             pipeline: stats,
             steps: self.steps,
         })
+    }
+}
+
+/// The cell of the step right after an observation moved the arm home: the
+/// first command, when it is a motion whose every waypoint is where the tool
+/// already is (0.1 mm, 1 mrad; the step's own move home), is answered as
+/// reached without commanding it again, so the cell receives the commands
+/// it would without the observation. Everything else passes through.
+pub struct AfterObservation<'a> {
+    inner: &'a mut dyn Cell,
+    fresh: bool,
+}
+
+impl<'a> AfterObservation<'a> {
+    /// Wrap `inner`; `observed`: the arm was moved home to observe.
+    pub fn new(inner: &'a mut dyn Cell, observed: bool) -> Self {
+        Self {
+            inner,
+            fresh: observed,
+        }
+    }
+
+    /// The outcome of a motion to where the tool already is, if `w` is one.
+    fn already_there(&self, w: &[Waypoint]) -> Option<tightpack_scripted::cell::MotionOutcome> {
+        let here = self.inner.tool_pose();
+        let there = |w: &Waypoint| {
+            (w.pose.translation.vector - here.translation.vector).norm() <= 1e-4
+                && w.pose.rotation.angle_to(&here.rotation) <= 1e-3
+        };
+        (!w.is_empty() && w.iter().all(there)).then_some(tightpack_scripted::cell::MotionOutcome {
+            reached: true,
+            ticks: 0,
+            final_pose: here,
+            path_length_m: 0.0,
+            lost_object: false,
+        })
+    }
+}
+
+impl Cell for AfterObservation<'_> {
+    fn move_through(
+        &mut self,
+        waypoints: &[Waypoint],
+    ) -> Result<tightpack_scripted::cell::MotionOutcome, CellError> {
+        if std::mem::take(&mut self.fresh) {
+            if let Some(out) = self.already_there(waypoints) {
+                return Ok(out);
+            }
+        }
+        self.inner.move_through(waypoints)
+    }
+
+    fn suction(&mut self, on: bool) -> Result<bool, CellError> {
+        self.fresh = false;
+        self.inner.suction(on)
+    }
+
+    fn vacuum_ok(&self) -> bool {
+        self.inner.vacuum_ok()
+    }
+
+    fn capture(&mut self, camera: CameraId) -> Result<Capture, CellError> {
+        self.inner.capture(camera)
+    }
+
+    fn hold(&mut self, duration_s: f64) -> Result<(), CellError> {
+        self.fresh = false;
+        self.inner.hold(duration_s)
+    }
+
+    fn stop(&mut self) {
+        self.inner.stop()
+    }
+
+    fn tool_pose(&self) -> Pose {
+        self.inner.tool_pose()
+    }
+
+    fn elapsed_ticks(&self) -> u64 {
+        self.inner.elapsed_ticks()
+    }
+
+    fn tick_s(&self) -> f64 {
+        self.inner.tick_s()
+    }
+
+    fn can_reach(&self, poses: &[Pose]) -> bool {
+        self.inner.can_reach(poses)
     }
 }

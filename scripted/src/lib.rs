@@ -16,6 +16,7 @@ pub mod noise;
 pub mod perception;
 pub mod pick;
 pub mod pipeline;
+pub mod primitives;
 pub mod push;
 pub mod robot_time;
 pub mod sim_cell;

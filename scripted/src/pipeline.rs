@@ -24,13 +24,14 @@ use crate::perception::pose::PoseParams;
 use crate::perception::{
     estimate_cuboid_pose, select_pick_point, FaceUp, OrganizedCloud, PickPointParams,
 };
-use crate::pick::{
-    at_height, estimate_held, pick_at, rise_from_current, segments_of, tool_at, tool_for_object,
-    yaw_of, MotionParams,
+use crate::pick::{at_height, segments_of, tool_at, yaw_of, MotionParams};
+use crate::primitives::{
+    self, CorrectionOutcome, ExecParams, HeldCheck, HeldCheckParams, PickOutcome, PlaceOutcome,
+    PlaceParams, PlacementPlan, Residual, ToppleOutcome,
 };
 use crate::push::{self, PushParams};
-use crate::topple::{plan_topple_where, HeightMap, ToppleFailure, ToppleParams, TopplePlan};
-use nalgebra::{Point3, Translation3, UnitQuaternion, Vector3};
+use crate::topple::{ToppleFailure, ToppleParams};
+use nalgebra::{Point3, Vector3};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::str::FromStr;
@@ -467,7 +468,42 @@ impl PipelineParams {
     }
 }
 
-/// A scripted pipeline V1-V5.
+impl PipelineParams {
+    /// How the primitives move and settle under these parameters.
+    pub fn exec(&self) -> ExecParams {
+        ExecParams {
+            motion: self.motion,
+            settle_s: self.settle_s,
+        }
+    }
+
+    /// The post-pick check's parameters.
+    pub fn held_check(&self) -> HeldCheckParams {
+        HeldCheckParams {
+            pose: self.pose.clone(),
+            max_outside_fraction: self.max_held_outside_fraction,
+        }
+    }
+}
+
+/// What an outer policy decides at the pipeline's named decision points
+/// for one step ([`ScriptedPipeline::step_with`]): the gym ids pass their
+/// action here. The default leaves every decision to the pipeline.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct StepDecisions {
+    /// The placement decision: `None`, the pipeline's own (TIGHTPUSHPLACE
+    /// for V1, V2, V4, straight lowering for V3); `Some`, ADAPTIVEPUSH's
+    /// parameters ([`PlacementPlan::Params`], `PackPlace-v0`'s action). V5
+    /// drops and ignores it.
+    pub placement: Option<PlaceParams>,
+    /// A bounded residual on the primitives' waypoints
+    /// (`PackResidual-v0`'s action; see [`Residual`] for which).
+    pub residual: Residual,
+}
+
+/// A scripted pipeline V1-V5: an oracle that decides, from sensor data,
+/// which primitive ([`crate::primitives`]) runs next and with which
+/// parameters.
 pub struct ScriptedPipeline {
     version: PipelineVersion,
     params: PipelineParams,
@@ -482,6 +518,8 @@ pub struct ScriptedPipeline {
     /// Slots a placement motion was refused for (out of the arm's reach):
     /// skipped for the rest of the run.
     unreachable_slots: Vec<bool>,
+    /// The last step's placement used [`StepDecisions::placement`].
+    placed_by_decision: bool,
 }
 
 impl ScriptedPipeline {
@@ -499,6 +537,7 @@ impl ScriptedPipeline {
             topple_history: Vec::new(),
             buried: Vec::new(),
             unreachable_slots: Vec::new(),
+            placed_by_decision: false,
         }
     }
 
@@ -507,16 +546,34 @@ impl ScriptedPipeline {
         self.version
     }
 
+    /// The parameters.
+    pub fn params(&self) -> &PipelineParams {
+        &self.params
+    }
+
     /// Per slot: whether the cell refused a placement into it (out of the
     /// arm's reach; skipped for the rest of the run). Empty before a reset.
     pub fn refused_slots(&self) -> &[bool] {
         &self.unreachable_slots
     }
 
-    /// The first slot neither filled nor refused as out of reach.
-    fn next_slot(&self) -> Option<usize> {
+    /// Per slot: whether the pipeline has placed an object into it. Empty
+    /// before a reset.
+    pub fn filled_slots(&self) -> &[bool] {
+        &self.filled
+    }
+
+    /// The slot the next placement goes to: the first neither filled nor
+    /// refused as out of reach.
+    pub fn next_slot(&self) -> Option<usize> {
         (0..self.filled.len())
             .find(|&i| !self.filled[i] && !self.unreachable_slots.get(i).copied().unwrap_or(false))
+    }
+
+    /// Whether the last step's placement was the one
+    /// [`StepDecisions::placement`] asked for.
+    pub fn placed_by_decision(&self) -> bool {
+        self.placed_by_decision
     }
 
     fn perturb(&mut self, est: &mut crate::perception::CuboidEstimate) {
@@ -536,26 +593,17 @@ impl ScriptedPipeline {
             .unwrap_or(task.align_tolerance_rad)
     }
 
-    fn go_home(&self, cell: &mut dyn Cell, task: &PackingTask) -> Result<(), CellError> {
-        let m = &self.params.motion;
-        let z = task.transit_z_m();
-        let up = rise_from_current(cell, z);
-        let home_high = at_height(&task.home, z.max(task.home.translation.z));
-        cell.move_through(&[
-            Waypoint::new(up, m.approach_speed_mps.max(0.1)),
-            Waypoint::new(home_high, m.transit_speed_mps),
-        ])?;
-        Ok(())
-    }
-
     fn sense_and_pick(
         &mut self,
         cell: &mut dyn Cell,
         task: &PackingTask,
+        dec: &StepDecisions,
     ) -> Result<StepOutcome, FailureReason> {
         let m = self.params.motion;
+        let ex = self.params.exec();
+        let pick_shift = dec.residual.pick_xy_m;
         let (region, floor) = PackingTask::bin_region(&task.init_bin, 0.0);
-        self.go_home(cell, task)?;
+        primitives::go_home(cell, task, &m)?;
         let cap = cell.capture(CameraId::Init)?;
         // Normals only around the source bin: a segment kept by
         // `segments_of` lies in `region` (geometric) or has its centroid
@@ -572,7 +620,6 @@ impl ScriptedPipeline {
         if segs.is_empty() {
             return Err(FailureReason::NoObjectsSeen);
         }
-        let transit = task.transit_z_m();
         let pp = PickPointParams::for_cup(task.cup_radius_m);
         if !self.version.pose_aware() {
             // V5: pose-unaware pick at a locally graspable point of the
@@ -584,22 +631,19 @@ impl ScriptedPipeline {
                         continue;
                     }
                     self.stats.picks += 1;
-                    let before = cell.tool_pose();
-                    let ok = match pick_at(cell, &pick.position_m, 0.0, transit, &m) {
-                        Ok(ok) => ok,
-                        Err(CellError::Unreachable(_)) if unmoved(cell, &before) => {
+                    match primitives::pick(cell, task, &pick.position_m, 0.0, pick_shift, &m)? {
+                        PickOutcome::Sealed => return self.place_any(cell, task, None, dec),
+                        PickOutcome::Missed => {
+                            return Ok(StepOutcome::Progress(Some(FailureReason::PickFailed)))
+                        }
+                        PickOutcome::Refused => {
                             // refused before moving: the next segment
                             self.stats.picks -= 1;
                             self.stats.count(&FailureReason::Unreachable);
                             unreachable = true;
                             continue;
                         }
-                        Err(e) => return Err(e.into()),
-                    };
-                    if !ok {
-                        return Ok(StepOutcome::Progress(Some(FailureReason::PickFailed)));
                     }
-                    return self.place_any(cell, task, None);
                 }
             }
             if unreachable {
@@ -607,7 +651,7 @@ impl ScriptedPipeline {
                 return Ok(StepOutcome::Progress(Some(FailureReason::Unreachable)));
             }
             // nothing graspable: press the highest object flatter
-            self.nudge(cell, task, &oc, &segs[0])?;
+            primitives::nudge(cell, task, &oc, &segs[0], pick_shift, &ex)?;
             return Ok(StepOutcome::Progress(Some(FailureReason::Nudged)));
         }
         // Sec. IV-A: descending mean height; first object with a valid top
@@ -659,7 +703,7 @@ impl ScriptedPipeline {
         } else if any.is_empty() {
             // no top-down pickable face at all (objects leaning on a wall or
             // on each other): press the highest point down so it lies flatter
-            self.nudge(cell, task, &oc, &segs[0])?;
+            primitives::nudge(cell, task, &oc, &segs[0], pick_shift, &ex)?;
             return Ok(StepOutcome::Progress(Some(FailureReason::Nudged)));
         } else {
             // topple candidates, those already toppled in vain last (by
@@ -678,16 +722,20 @@ impl ScriptedPipeline {
             if n_valid == 0 && self.tried_topples(est) >= 1 {
                 // a cup topple of this object already failed: tip it with a
                 // rigid side push instead
-                match self.push_topple(cell, task, &cap, est) {
-                    Ok(true) => return Ok(StepOutcome::Progress(Some(FailureReason::PushToppled))),
+                match primitives::push_topple(cell, task, &cap, est, pick_shift, &ex) {
+                    Ok(true) => {
+                        self.topple_history.push(est.pose.translation.vector);
+                        self.stats.topples += 1;
+                        return Ok(StepOutcome::Progress(Some(FailureReason::PushToppled)));
+                    }
                     Ok(false) => {}
                     // refused before moving (push_topple commands one
                     // motion): try the cup pick instead
-                    Err(FailureReason::Unreachable) => {
+                    Err(CellError::Unreachable(_)) => {
                         self.stats.count(&FailureReason::Unreachable);
                         unreachable = true;
                     }
-                    Err(e) => return Err(e),
+                    Err(e) => return Err(e.into()),
                 }
             }
             let Ok(pick) = select_pick_point(&oc, est, &pp) else {
@@ -695,18 +743,14 @@ impl ScriptedPipeline {
             };
             // pick yaw: align the tool with the object's long horizontal axis
             // (any yaw works for a cup; this keeps the wrist turn small later)
-            let yaw = yaw_of(&est.pose);
+            let yaw = crate::pick::wrap_pi(yaw_of(&est.pose));
             self.stats.picks += 1;
-            let before = cell.tool_pose();
-            let ok = match pick_at(
-                cell,
-                &pick.position_m,
-                crate::pick::wrap_pi(yaw),
-                transit,
-                &m,
-            ) {
-                Ok(ok) => ok,
-                Err(CellError::Unreachable(_)) if unmoved(cell, &before) => {
+            match primitives::pick(cell, task, &pick.position_m, yaw, pick_shift, &m)? {
+                PickOutcome::Sealed => return self.after_pick(cell, task, est, dec),
+                PickOutcome::Missed => {
+                    return Ok(StepOutcome::Progress(Some(FailureReason::PickFailed)))
+                }
+                PickOutcome::Refused => {
                     // the cell refused the approach before moving (out of
                     // the arm's reach): the next candidate
                     self.stats.picks -= 1;
@@ -714,12 +758,7 @@ impl ScriptedPipeline {
                     unreachable = true;
                     continue;
                 }
-                Err(e) => return Err(e.into()),
-            };
-            if !ok {
-                return Ok(StepOutcome::Progress(Some(FailureReason::PickFailed)));
             }
-            return self.after_pick(cell, task, est);
         }
         if unreachable {
             // counted per refused candidate
@@ -728,7 +767,7 @@ impl ScriptedPipeline {
         // no candidate offers a pick point: press the highest object so the
         // pile changes (a bar leaning on another lies flatter or slides off)
         self.stats.count(&FailureReason::NoPickPoint);
-        self.nudge(cell, task, &oc, &segs[0])?;
+        primitives::nudge(cell, task, &oc, &segs[0], pick_shift, &ex)?;
         Ok(StepOutcome::Progress(Some(FailureReason::Nudged)))
     }
 
@@ -737,68 +776,49 @@ impl ScriptedPipeline {
         cell: &mut dyn Cell,
         task: &PackingTask,
         pre: &crate::perception::CuboidEstimate,
+        dec: &StepDecisions,
     ) -> Result<StepOutcome, FailureReason> {
-        let (region, _floor) = PackingTask::bin_region(&task.init_bin, 0.0);
-        let wall_top = task.init_bin.pose.xyz_m[2] + task.init_bin.wall_height_m;
+        let ex = self.params.exec();
         // post-pick pose check (Sec. IV-B)
-        let view = estimate_held(
-            cell,
-            CameraId::Init,
-            &task.size_m,
-            region,
-            wall_top + 0.005,
-            task.tool_body_radius_m,
-            &self.params.pose,
-        )?;
-        let (held, cap) = (view.estimate, view.capture);
-        if !cell.vacuum_ok() {
-            return Ok(StepOutcome::Progress(Some(FailureReason::LostObject)));
-        }
-        if view.outside_fraction > self.params.max_held_outside_fraction {
-            // a second object came up with the held one (it lies on it):
-            // set the held one down where it was, and pick something else
-            // (the one on top) first
-            let m = self.params.motion;
-            let cur = cell.tool_pose();
-            let down = at_height(&cur, pre.top_center_m.z + 0.003);
-            cell.move_through(&[Waypoint::new(down, m.approach_speed_mps)])?;
-            cell.suction(false)?;
-            cell.move_through(&[Waypoint::new(cur, m.approach_speed_mps)])?;
-            self.buried.push(pre.pose.translation.vector);
-            self.stats.drops += 1;
-            return Ok(StepOutcome::Progress(Some(FailureReason::DoubleLift)));
-        }
+        let (estimate, cap) = match primitives::check_held(cell, task, &self.params.held_check())? {
+            HeldCheck::Lost => return Ok(StepOutcome::Progress(Some(FailureReason::LostObject))),
+            HeldCheck::DoubleLift => {
+                // a second object came up with the held one (it lies on it):
+                // set the held one down where it was, and pick something
+                // else (the one on top) first
+                primitives::set_down(cell, pre.top_center_m.z, &ex.motion)?;
+                self.buried.push(pre.pose.translation.vector);
+                self.stats.drops += 1;
+                return Ok(StepOutcome::Progress(Some(FailureReason::DoubleLift)));
+            }
+            HeldCheck::Held { estimate, capture } => (estimate, capture),
+        };
         let tool = cell.tool_pose();
-        let held_pose = match held {
+        let estimate = match estimate {
             Some(mut h) => {
                 self.perturb(&mut h);
-                h.pose
+                Some(h)
             }
             None => {
                 self.stats.count(&FailureReason::HeldNotSeen);
-                // assume the object moved rigidly with the tool from its
-                // pre-pick estimate (pick point at the tool tip)
-                let lift = tool.translation.vector - pre.top_center_m.coords;
-                Pose::from_parts(
-                    Translation3::from(pre.pose.translation.vector + lift),
-                    pre.pose.rotation,
-                )
+                None
             }
         };
+        let held_pose = primitives::held_pose(estimate.as_ref(), pre, &tool);
         let (face, tilt) = crate::perception::face_up(&task.size_m, &held_pose);
         let target_face = task.target_face();
         if face != target_face || tilt > self.valid_tilt(task) + 0.15 {
             self.stats.count(&FailureReason::WrongFace);
             if self.version.toppling() {
-                return self.topple(cell, task, &cap, &held_pose, &tool);
+                return self.topple(cell, task, &cap, &held_pose, &tool, dec);
             }
             // V4: drop it back (a naive topple)
-            self.drop_back(cell, task)?;
+            primitives::drop_back(cell, task, &ex)?;
             self.stats.drops += 1;
             return Ok(StepOutcome::Progress(Some(FailureReason::WrongFace)));
         }
         let tool_from_obj = tool.inverse() * held_pose;
-        self.place_any(cell, task, Some(&tool_from_obj))
+        self.place_any(cell, task, Some(&tool_from_obj), dec)
     }
 
     /// How many topples were attempted at this object's position.
@@ -810,66 +830,6 @@ impl ScriptedPipeline {
             .count()
     }
 
-    /// [`push_topple`], remembered as a topple of this object.
-    fn push_topple(
-        &mut self,
-        cell: &mut dyn Cell,
-        task: &PackingTask,
-        cap: &Capture,
-        est: &crate::perception::CuboidEstimate,
-    ) -> Result<bool, FailureReason> {
-        if !push_topple(cell, task, &self.params, cap, est)? {
-            return Ok(false);
-        }
-        self.topple_history.push(est.pose.translation.vector);
-        self.stats.topples += 1;
-        Ok(true)
-    }
-
-    /// Press down on the highest point of a segment that offers no
-    /// top-down pickable face (an object leaning on a wall slides down it and
-    /// lies flatter). Not in the paper: its pipeline has no answer for such
-    /// piles; this keeps the run going.
-    fn nudge(
-        &mut self,
-        cell: &mut dyn Cell,
-        task: &PackingTask,
-        oc: &OrganizedCloud,
-        seg: &crate::perception::Segment,
-    ) -> Result<(), FailureReason> {
-        let m = self.params.motion;
-        let mut top = seg.centroid_m;
-        for q in seg.points(oc) {
-            if q.z > top.z {
-                top = q;
-            }
-        }
-        let floor = task.init_bin.pose.xyz_m[2];
-        let low = (top.z - 0.03).max(floor + task.size_m.min() + 0.005);
-        let transit = task.transit_z_m();
-        let above = tool_at(&Point3::new(top.x, top.y, transit), 0.0);
-        cell.move_through(&[
-            Waypoint::new(at_height(&cell.tool_pose(), transit), m.transit_speed_mps),
-            Waypoint::new(above, m.transit_speed_mps),
-            Waypoint::new(at_height(&above, top.z + 0.01), m.approach_speed_mps),
-            Waypoint::new(at_height(&above, low), m.push_speed_mps),
-            Waypoint::new(above, m.approach_speed_mps),
-        ])?;
-        cell.hold(self.params.settle_s)?;
-        Ok(())
-    }
-
-    fn drop_back(&mut self, cell: &mut dyn Cell, task: &PackingTask) -> Result<(), FailureReason> {
-        let m = self.params.motion;
-        let wall_top = task.init_bin.pose.xyz_m[2] + task.init_bin.wall_height_m;
-        let cur = cell.tool_pose();
-        let low = at_height(&cur, wall_top + task.size_m.max() * 0.5);
-        cell.move_through(&[Waypoint::new(low, m.approach_speed_mps)])?;
-        cell.suction(false)?;
-        cell.hold(self.params.settle_s)?;
-        Ok(())
-    }
-
     fn topple(
         &mut self,
         cell: &mut dyn Cell,
@@ -877,201 +837,121 @@ impl ScriptedPipeline {
         cap: &Capture,
         held_pose: &Pose,
         tool: &Pose,
+        dec: &StepDecisions,
     ) -> Result<StepOutcome, FailureReason> {
-        let m = self.params.motion;
-        let (region, _floor) = PackingTask::bin_region(&task.init_bin, 0.005);
-        let wall_top = task.init_bin.pose.xyz_m[2] + task.init_bin.wall_height_m;
-        let pts: Vec<Point3<f64>> = cap
-            .cloud
-            .points_m
-            .iter()
-            .zip(&cap.cloud.mask)
-            .filter(|(_, &k)| k != tightpack_env::geom::MASK_TOOL)
-            .map(|(p, _)| *p)
-            .collect();
-        // after the release the cup rises straight up keeping the tilt; a
-        // cell whose arm cannot (a tilted tool rising far out reaches the
-        // wrist limit) turns it back to the orientation it held the object
-        // in at the plane while rising (the tip rises, so only the tool body
-        // swings above the fallen object). Un-tilting always would change
-        // the simulated episodes (V1 lost a slot in the 20-episode eval).
-        let lift_tilted = |plan: &TopplePlan| {
-            at_height(
-                &plan.tool_offset,
-                plan.tool_offset.translation.z + m.approach_height_m,
-            )
-        };
-        let lift_upright = |plan: &TopplePlan| {
-            Pose::from_parts(lift_tilted(plan).translation, plan.tool_plane.rotation)
-        };
-        // the best plane whose motion, a lift included, the cell's arm can
-        // execute (a real arm tilting the tool towards its base reaches its
-        // elbow limit)
-        let reach = &*cell;
-        let plan = match plan_topple_where(
-            &pts,
+        let ex = self.params.exec();
+        let plan = match primitives::plan_topple_on(
+            &*cell,
+            task,
+            cap,
             held_pose,
             tool,
-            &task.size_m,
-            task.target_face(),
-            region,
-            wall_top,
             &self.params.topple,
-            &mut |plan| {
-                let mut poses = Vec::with_capacity(plan.tool_arc.len() + 2);
-                poses.push(plan.tool_plane);
-                poses.extend_from_slice(&plan.tool_arc);
-                poses.push(lift_tilted(plan));
-                reach.can_reach(&poses) || {
-                    poses.pop();
-                    poses.push(lift_upright(plan));
-                    reach.can_reach(&poses)
-                }
-            },
+            &ex.motion,
         ) {
             Ok(p) => p,
             Err(ToppleFailure::NotNeeded) => {
                 // the face is right after all (tilt only): place it
                 let tool_from_obj = tool.inverse() * held_pose;
-                return self.place_any(cell, task, Some(&tool_from_obj));
+                return self.place_any(cell, task, Some(&tool_from_obj), dec);
             }
             Err(_) => {
                 // remember where: the object lands back about here, and the
                 // next attempt on it is a rigid push-topple
                 self.topple_history.push(held_pose.translation.vector);
-                self.drop_back(cell, task)?;
+                primitives::drop_back(cell, task, &ex)?;
                 self.stats.drops += 1;
                 return Ok(StepOutcome::Progress(Some(FailureReason::ToppleNoPlane)));
             }
         };
         self.topple_history.push(plan.p_plane.translation.vector);
-        let z = tool.translation.z;
-        // Alg. 1: move above p_plane, lower until the bottom touches the
-        // plane, apply the offset, release
-        let mut wps = vec![
-            Waypoint::new(at_height(&plan.tool_plane, z), m.transit_speed_mps),
-            Waypoint::new(plan.tool_plane, m.approach_speed_mps),
-        ];
-        wps.extend(
-            plan.tool_arc
-                .iter()
-                .map(|p| Waypoint::new(*p, m.push_speed_mps)),
-        );
-        match cell.move_through(&wps) {
-            Ok(_) => {}
-            Err(CellError::Unreachable(_)) => {
-                // refused before moving: as without a plane, put it back
-                self.stats.count(&FailureReason::Unreachable);
-                self.drop_back(cell, task)?;
-                self.stats.drops += 1;
-                return Ok(StepOutcome::Progress(Some(FailureReason::Unreachable)));
+        match primitives::execute_topple(cell, task, &plan, &ex)? {
+            ToppleOutcome::Toppled => {
+                self.stats.topples += 1;
+                Ok(StepOutcome::Progress(None))
             }
-            Err(e) => return Err(e.into()),
+            ToppleOutcome::Refused => {
+                // refused before moving: as without a plane, it was put back
+                self.stats.count(&FailureReason::Unreachable);
+                self.stats.drops += 1;
+                Ok(StepOutcome::Progress(Some(FailureReason::Unreachable)))
+            }
         }
-        cell.suction(false)?;
-        let mut up = lift_tilted(&plan);
-        if !cell.can_reach(&[cell.tool_pose(), up]) {
-            up = lift_upright(&plan);
-        }
-        cell.move_through(&[Waypoint::new(up, m.approach_speed_mps)])?;
-        cell.hold(self.params.settle_s)?;
-        self.stats.topples += 1;
-        Ok(StepOutcome::Progress(None))
     }
 
     /// Place the held object into the next slot ([`Self::place_in`]; V5:
-    /// [`Self::place_v5_in`] when `tool_from_obj` is `None`). A slot whose
-    /// placement motion the cell refuses before moving (out of the arm's
-    /// reach) is skipped for the rest of the run and the next one tried;
-    /// with none left the object is put back into B_init and the run ends
-    /// (`unreachable`).
+    /// [`primitives::drop_over_slot`] when `tool_from_obj` is `None`). A slot
+    /// whose placement motion the cell refuses before moving (out of the
+    /// arm's reach) is skipped for the rest of the run and the next one
+    /// tried; with none left the object is put back into B_init and the run
+    /// ends (`unreachable`).
     fn place_any(
         &mut self,
         cell: &mut dyn Cell,
         task: &PackingTask,
         tool_from_obj: Option<&Pose>,
+        dec: &StepDecisions,
     ) -> Result<StepOutcome, FailureReason> {
+        let ex = self.params.exec();
         loop {
             let Some(slot_i) = self.next_slot() else {
                 if self.filled.iter().all(|f| *f) {
                     return Ok(StepOutcome::Done);
                 }
-                self.put_back(cell, task)?;
+                primitives::put_back(cell, task, &ex)?;
+                self.stats.drops += 1;
                 return Ok(StepOutcome::Failed(FailureReason::Unreachable));
             };
             let placed = match tool_from_obj {
-                Some(t) => self.place_in(cell, task, t, slot_i)?,
-                None => self.place_v5_in(cell, task, slot_i)?,
+                Some(t) => self.place_in(cell, task, t, slot_i, dec)?,
+                None => primitives::drop_over_slot(cell, task, slot_i, &ex)?,
             };
             match placed {
-                Some(out) => return Ok(out),
-                None => {
+                PlaceOutcome::Refused => {
                     self.stats.count(&FailureReason::Unreachable);
                     if self.unreachable_slots.len() != self.filled.len() {
                         self.unreachable_slots = vec![false; self.filled.len()];
                     }
                     self.unreachable_slots[slot_i] = true;
                 }
+                PlaceOutcome::Lost => {
+                    return Ok(StepOutcome::Progress(Some(FailureReason::LostObject)))
+                }
+                PlaceOutcome::Placed { knocked_off } => {
+                    if knocked_off {
+                        self.stats.count(&FailureReason::KnockedOffInGoal);
+                    }
+                    self.filled[slot_i] = true;
+                    self.buried.clear();
+                    self.stats.transfers += 1;
+                    if tool_from_obj.is_some() && self.version.fine_correction() {
+                        self.fine_correct(cell, task, dec)?;
+                    }
+                    return Ok(StepOutcome::Transferred { slot: slot_i });
+                }
             }
         }
     }
 
-    /// Carry the held object back over B_init at the transit height and
-    /// drop it there.
-    fn put_back(&mut self, cell: &mut dyn Cell, task: &PackingTask) -> Result<(), FailureReason> {
-        let m = self.params.motion;
-        let transit = task.transit_z_m();
-        let c = task.init_bin.pose.xyz_m;
-        let cur = cell.tool_pose();
-        let over = tool_at(&Point3::new(c[0], c[1], transit), yaw_of(&cur));
-        cell.move_through(&[
-            Waypoint::new(at_height(&cur, transit), m.approach_speed_mps.max(0.1)),
-            Waypoint::new(over, m.transit_speed_mps),
-        ])?;
-        self.drop_back(cell, task)?;
-        self.stats.drops += 1;
-        Ok(())
-    }
-
-    /// Place the held object into slot `slot_i`. `Ok(None)`: the cell
-    /// refused the transit over B_goal or the lowering into the slot before
-    /// moving (the object is still held at the transit height).
+    /// The placement decision for slot `slot_i` and its execution
+    /// ([`primitives::place`]): the decision's parameters if it has any,
+    /// else TIGHTPUSHPLACE on a snapshot of B_goal taken with the arm above
+    /// it at the transit height (push-to-place versions) or the straight
+    /// lowering (V3).
     fn place_in(
         &mut self,
         cell: &mut dyn Cell,
         task: &PackingTask,
         tool_from_obj: &Pose,
         slot_i: usize,
-    ) -> Result<Option<StepOutcome>, FailureReason> {
+        dec: &StepDecisions,
+    ) -> Result<PlaceOutcome, FailureReason> {
         let m = self.params.motion;
-        let slot = task.target.slots[slot_i].pose;
         let transit = task.transit_z_m();
-        let cur = cell.tool_pose();
-        // the slot target with the same vertical axis as the held object:
-        // keep the held rotation's tilt, take the slot's position
-        let (tool_target, variant) = tool_for_object(&slot, tool_from_obj, yaw_of(&cur));
-        let goal_bottom = task.goal_bin.pose.xyz_m[2];
-        let slot_h = vertical_extent_m(&slot, &task.target.slots[slot_i].size_m);
-        let container_h =
-            task.goal_bin.wall_height_m - (slot.translation.z - slot_h / 2.0 - goal_bottom);
-        let (goal_region, _) = PackingTask::bin_region(&task.goal_bin, 0.0);
-        let above_goal = tool_at(
-            &Point3::new(
-                tool_target
-                    .translation
-                    .x
-                    .clamp(goal_region[0], goal_region[2]),
-                tool_target
-                    .translation
-                    .y
-                    .clamp(goal_region[1], goal_region[3]),
-                transit,
-            ),
-            yaw_of(&tool_target),
-        );
-        let mut waypoints = vec![Waypoint::new(above_goal, m.transit_speed_mps)];
-        let mut pushed = false;
-        if self.version.push_to_place() {
+        let g = primitives::placement_geometry(&*cell, task, slot_i, tool_from_obj);
+        let plan = if let Some(p) = dec.placement {
+            PlacementPlan::Params(p)
+        } else if self.version.push_to_place() {
             // snapshot of the goal bin without the arm in view
             let here = cell.tool_pose();
             cell.move_through(&[Waypoint::new(
@@ -1081,153 +961,48 @@ impl ScriptedPipeline {
             let gcap = cell.capture(CameraId::Goal)?;
             match push::tight_push_place(
                 &gcap.cloud,
-                &variant,
+                &g.variant,
                 &task.size_m,
-                container_h.max(0.01),
+                g.container_h_m,
                 &self.params.push,
             ) {
-                Ok(plans) => {
-                    for plan in &plans {
-                        // same tool yaw as for the slot; object centre at the pre-push pose
-                        let off = tool_target.rotation * tool_from_obj.translation.vector;
-                        let pre_tool = Pose::from_parts(
-                            Translation3::from(plan.pre_push.translation.vector - off),
-                            tool_target.rotation,
-                        );
-                        let last_z = waypoints
-                            .last()
-                            .map(|w| w.pose.translation.z)
-                            .unwrap_or(transit);
-                        waypoints.push(Waypoint::new(
-                            at_height(&pre_tool, last_z.max(pre_tool.translation.z)),
-                            m.approach_speed_mps,
-                        ));
-                        waypoints.push(Waypoint::new(pre_tool, m.approach_speed_mps));
-                        let end = Pose::from_parts(
-                            Translation3::from(pre_tool.translation.vector + plan.push_m),
-                            pre_tool.rotation,
-                        );
-                        waypoints.push(Waypoint::new(end, m.push_speed_mps));
-                    }
-                    pushed = true;
-                }
+                Ok(plans) => PlacementPlan::Pushes(plans),
                 Err(f) => {
                     self.stats
                         .count(&FailureReason::PushFailed(f.reason().to_string()));
+                    PlacementPlan::Lower
                 }
             }
-        }
-        if !pushed {
-            waypoints.push(Waypoint::new(
-                at_height(&tool_target, transit),
-                m.transit_speed_mps,
-            ));
-        }
-        // final lowering onto the slot
-        let final_tool = Pose::from_parts(
-            Translation3::from(
-                waypoints
-                    .last()
-                    .map(|w| w.pose.translation.vector)
-                    .unwrap_or(tool_target.translation.vector)
-                    .xy()
-                    .push(tool_target.translation.z + m.place_gap_m),
-            ),
-            tool_target.rotation,
-        );
-        // transit to above the goal bin first: losing the object there is a
-        // lost transfer; losing it while lowering or pushing in the goal bin
-        // means it was knocked off its cup next to its slot (a collision),
-        // and it is counted as placed there (Sec. VI-C, V3)
-        let out = match cell.move_through(&waypoints[..1]) {
-            Err(CellError::Unreachable(_)) => return Ok(None),
-            r => r?,
+        } else {
+            PlacementPlan::Lower
         };
-        if out.lost_object || !cell.vacuum_ok() {
-            cell.suction(false)?;
-            return Ok(Some(StepOutcome::Progress(Some(FailureReason::LostObject))));
+        let out = primitives::place(
+            cell,
+            task,
+            &g,
+            tool_from_obj,
+            &plan,
+            &dec.residual,
+            &self.params.exec(),
+        )?;
+        if matches!(out, PlaceOutcome::Placed { .. }) && dec.placement.is_some() {
+            self.placed_by_decision = true;
         }
-        waypoints.remove(0);
-        waypoints.push(Waypoint::new(final_tool, m.approach_speed_mps));
-        let out = match cell.move_through(&waypoints) {
-            Err(CellError::Unreachable(_)) => return Ok(None),
-            r => r?,
-        };
-        if out.lost_object || !cell.vacuum_ok() {
-            self.stats.count(&FailureReason::KnockedOffInGoal);
-        }
-        cell.suction(false)?;
-        cell.hold(self.params.settle_s)?;
-        let up = at_height(&final_tool, transit);
-        cell.move_through(&[Waypoint::new(up, m.approach_speed_mps)])?;
-        self.filled[slot_i] = true;
-        self.buried.clear();
-        self.stats.transfers += 1;
-        if self.version.fine_correction() {
-            self.fine_correct(cell, task)?;
-        }
-        Ok(Some(StepOutcome::Transferred { slot: slot_i }))
-    }
-
-    /// V5's drop over slot `slot_i`; `Ok(None)` as for [`Self::place_in`].
-    fn place_v5_in(
-        &mut self,
-        cell: &mut dyn Cell,
-        task: &PackingTask,
-        slot_i: usize,
-    ) -> Result<Option<StepOutcome>, FailureReason> {
-        let m = self.params.motion;
-        let slot = &task.target.slots[slot_i];
-        let transit = task.transit_z_m();
-        // drop from an end-effector pose raised above the slot centre so that
-        // whatever hangs below the cup clears the slot: no orientation
-        // adjustment (the tool keeps its yaw)
-        let top = slot.pose.translation.z + vertical_extent_m(&slot.pose, &slot.size_m) / 2.0;
-        let drop_z = top + task.size_m.max() + 0.01;
-        let cur = cell.tool_pose();
-        let above = tool_at(
-            &Point3::new(slot.pose.translation.x, slot.pose.translation.y, transit),
-            yaw_of(&cur),
-        );
-        let drop = at_height(&above, drop_z);
-        let out = match cell.move_through(&[
-            Waypoint::new(at_height(&cur, transit), m.transit_speed_mps),
-            Waypoint::new(above, m.transit_speed_mps),
-        ]) {
-            Err(CellError::Unreachable(_)) => return Ok(None),
-            r => r?,
-        };
-        if out.lost_object || !cell.vacuum_ok() {
-            cell.suction(false)?;
-            return Ok(Some(StepOutcome::Progress(Some(FailureReason::LostObject))));
-        }
-        let out = match cell.move_through(&[Waypoint::new(drop, m.approach_speed_mps)]) {
-            Err(CellError::Unreachable(_)) => return Ok(None),
-            r => r?,
-        };
-        if out.lost_object || !cell.vacuum_ok() {
-            self.stats.count(&FailureReason::KnockedOffInGoal);
-        }
-        cell.suction(false)?;
-        cell.hold(self.params.settle_s)?;
-        cell.move_through(&[Waypoint::new(above, m.approach_speed_mps)])?;
-        self.filled[slot_i] = true;
-        self.buried.clear();
-        self.stats.transfers += 1;
-        Ok(Some(StepOutcome::Transferred { slot: slot_i }))
+        Ok(out)
     }
 
     /// FINECORRECTION (Alg. 4) after a placement: snapshot, act, repeat
     /// until the cloud agrees with the target (NoError), the per-object
-    /// budget (4, Sec. VI-E) is spent, or the tick timeout passes. Actions are
-    /// executed per the correction module's contract: a tilt is a side push
-    /// with suction off; a pull is a suction drag with a yaw turn.
+    /// budget (4, Sec. VI-E) is spent, or the tick timeout passes. Each
+    /// action is [`primitives::correct`].
     fn fine_correct(
         &mut self,
         cell: &mut dyn Cell,
         task: &PackingTask,
+        dec: &StepDecisions,
     ) -> Result<(), FailureReason> {
         let m = self.params.motion;
+        let ex = self.params.exec();
         let goals: Vec<SlotGoal> = task
             .target
             .slots
@@ -1269,157 +1044,29 @@ impl ScriptedPipeline {
                 CorrectionDecision::Done => break,
                 CorrectionDecision::BudgetExhausted => break,
             };
-            let start = tool_at(
-                &Point3::from(action.start.translation.vector),
-                yaw_of(&action.start),
-            );
-            let end_rot = UnitQuaternion::from_axis_angle(
-                &Vector3::z_axis(),
-                yaw_of(&start) + action.yaw_rad,
-            );
-            let end = Pose::from_parts(
-                Translation3::from(start.translation.vector + action.push_m),
-                end_rot,
-            );
-            match correction_motions(cell, &start, &end, action.suction, transit, &m) {
-                Ok(()) => {}
-                Err(CellError::Unreachable(_)) => {
+            match primitives::correct(cell, task, &action, dec.residual.correct_xy_m, &ex)? {
+                CorrectionOutcome::Done => self.stats.corrections += 1,
+                CorrectionOutcome::Refused => {
                     // a correction the arm cannot execute (refused before
                     // that motion moved): stop correcting this placement
-                    if action.suction {
-                        cell.suction(false)?;
-                    }
                     self.stats.count(&FailureReason::Unreachable);
                     break;
                 }
-                Err(e) => return Err(e.into()),
             }
-            cell.hold(self.params.settle_s)?;
-            self.stats.corrections += 1;
         }
         Ok(())
     }
-}
 
-/// The motions of one fine-correction action: over `start` at the transit
-/// height, down to it, (suction on,) to `end`, (suction off,) up again.
-fn correction_motions(
-    cell: &mut dyn Cell,
-    start: &Pose,
-    end: &Pose,
-    suction: bool,
-    transit: f64,
-    m: &MotionParams,
-) -> Result<(), CellError> {
-    cell.move_through(&[
-        Waypoint::new(at_height(start, transit), m.transit_speed_mps),
-        Waypoint::new(*start, m.approach_speed_mps),
-    ])?;
-    if suction {
-        cell.suction(true)?;
-    }
-    cell.move_through(&[Waypoint::new(*end, m.push_speed_mps)])?;
-    if suction {
-        cell.suction(false)?;
-    }
-    cell.move_through(&[Waypoint::new(at_height(end, transit), m.approach_speed_mps)])?;
-    Ok(())
-}
-
-/// Whether the tool is still at `before` (a refused motion moved nothing).
-fn unmoved(cell: &dyn Cell, before: &Pose) -> bool {
-    let now = cell.tool_pose();
-    (now.translation.vector - before.translation.vector).norm() <= 1e-9
-        && now.rotation.angle_to(&before.rotation) <= 1e-9
-}
-
-/// The rigid push topple, the fallback after a failed cup topple: with
-/// suction off, strike the upper third of the face opposite the landing side
-/// (the lower of the two strips beside the object in the point cloud `cap`)
-/// and move past the balance point. False when the object already shows the
-/// target face or no side can be assessed.
-pub fn push_topple(
-    cell: &mut dyn Cell,
-    task: &PackingTask,
-    params: &PipelineParams,
-    cap: &Capture,
-    est: &crate::perception::CuboidEstimate,
-) -> Result<bool, CellError> {
-    let m = params.motion;
-    let (region, _) = PackingTask::bin_region(&task.init_bin, 0.0);
-    let wall_top = task.init_bin.pose.xyz_m[2] + task.init_bin.wall_height_m;
-    let ranks = crate::perception::axis_by_rank(&task.size_m);
-    let (kv, _) = crate::perception::vertical_axis(&est.pose);
-    let kt = ranks[task.target_face().rank()];
-    if kv == kt {
-        return Ok(false);
-    }
-    let s_dim = task.size_m[kt];
-    let z_dim = task.size_m[kv];
-    let w_dim = task.size_m[3 - kv - kt];
-    let rm = est.pose.rotation.to_rotation_matrix();
-    let mut d: Vector3<f64> = rm.matrix().column(kt).into_owned();
-    d.z = 0.0;
-    if d.norm() < 1e-6 {
-        return Ok(false);
-    }
-    d = d.normalize();
-    // landing side: the lower of the two strips beside the object
-    let hm = HeightMap::from_points(cap.cloud.points_m.iter().copied(), region, 0.005, wall_top);
-    let c = est.pose.translation.vector;
-    let strip = |sign: f64| -> f64 {
-        let mid = c + d * sign * (s_dim / 2.0 + 0.005 + z_dim / 2.0);
-        match hm.rect_stats(
-            [mid.x, mid.y],
-            [d.x * sign, d.y * sign],
-            [z_dim / 2.0, z_dim / 2.0],
-            w_dim / 2.0,
-        ) {
-            Some((_, hi, known)) if known > 0.3 => hi,
-            _ => f64::INFINITY,
-        }
-    };
-    let (hp, hn) = (strip(1.0), strip(-1.0));
-    if !hp.is_finite() && !hn.is_finite() {
-        return Ok(false);
-    }
-    if hn < hp {
-        d = -d;
-    }
-    let tool_half = 0.015 + 0.005;
-    let h = est.top_center_m.z - z_dim / 3.0;
-    let sv = c - d * (s_dim / 2.0 + tool_half + 0.01);
-    let start = Point3::new(sv.x, sv.y, h);
-    let end = start + d * (tool_half + 0.01 + s_dim);
-    let transit = task.transit_z_m();
-    let (a, b) = (tool_at(&start, 0.0), tool_at(&end, 0.0));
-    cell.move_through(&[
-        Waypoint::new(at_height(&cell.tool_pose(), transit), m.transit_speed_mps),
-        Waypoint::new(at_height(&a, transit), m.transit_speed_mps),
-        Waypoint::new(a, m.approach_speed_mps),
-        Waypoint::new(b, m.push_speed_mps),
-        Waypoint::new(at_height(&b, transit), m.approach_speed_mps),
-    ])?;
-    cell.hold(params.settle_s)?;
-    Ok(true)
-}
-
-impl PackingPolicy for ScriptedPipeline {
-    fn name(&self) -> String {
-        self.version.name().to_string()
-    }
-
-    fn reset(&mut self, task: &PackingTask, seed: u64) {
-        self.stats = PolicyStats::default();
-        self.filled = vec![false; task.target.slots.len()];
-        self.noise = NoiseModel::new(self.noise_level, seed);
-        self.correction = None;
-        self.topple_history.clear();
-        self.buried.clear();
-        self.unreachable_slots = vec![false; task.target.slots.len()];
-    }
-
-    fn step(&mut self, cell: &mut dyn Cell, task: &PackingTask) -> StepOutcome {
+    /// One step with the decisions of an outer policy at the named decision
+    /// points ([`StepDecisions`]); [`PackingPolicy::step`] is this with the
+    /// default (the pipeline decides everything).
+    pub fn step_with(
+        &mut self,
+        cell: &mut dyn Cell,
+        task: &PackingTask,
+        dec: &StepDecisions,
+    ) -> StepOutcome {
+        self.placed_by_decision = false;
         if self.filled.len() != task.target.slots.len() {
             self.filled = vec![false; task.target.slots.len()];
         }
@@ -1430,7 +1077,7 @@ impl PackingPolicy for ScriptedPipeline {
             // every slot left was refused as out of the arm's reach
             return StepOutcome::Failed(FailureReason::Unreachable);
         }
-        match self.sense_and_pick(cell, task) {
+        match self.sense_and_pick(cell, task, dec) {
             Ok(StepOutcome::Progress(Some(r))) => {
                 // refusals are counted where they happened
                 if r != FailureReason::Unreachable {
@@ -1455,6 +1102,27 @@ impl PackingPolicy for ScriptedPipeline {
                 }
             }
         }
+    }
+}
+
+impl PackingPolicy for ScriptedPipeline {
+    fn name(&self) -> String {
+        self.version.name().to_string()
+    }
+
+    fn reset(&mut self, task: &PackingTask, seed: u64) {
+        self.stats = PolicyStats::default();
+        self.filled = vec![false; task.target.slots.len()];
+        self.noise = NoiseModel::new(self.noise_level, seed);
+        self.correction = None;
+        self.topple_history.clear();
+        self.buried.clear();
+        self.unreachable_slots = vec![false; task.target.slots.len()];
+        self.placed_by_decision = false;
+    }
+
+    fn step(&mut self, cell: &mut dyn Cell, task: &PackingTask) -> StepOutcome {
+        self.step_with(cell, task, &StepDecisions::default())
     }
 
     fn stats(&self) -> PolicyStats {

@@ -381,22 +381,7 @@ pub fn object_out_of_bins(world: &SimWorld) -> Option<usize> {
     })
 }
 
-/// Yaw of a slot: the heading of the object's longest horizontal axis.
-pub fn slot_yaw(pose: &Pose, size_m: &Vector3<f64>) -> f64 {
-    let r = pose.rotation;
-    let mut best = (f64::NEG_INFINITY, 0.0);
-    for k in 0..3 {
-        let axis = r * Vector3::ith(k, 1.0);
-        let horiz = axis.xy().norm();
-        if horiz > 0.7 {
-            let score = size_m[k];
-            if score > best.0 {
-                best = (score, axis.y.atan2(axis.x));
-            }
-        }
-    }
-    best.1
-}
+pub use crate::primitives::slot_yaw;
 
 /// Tool yaw (rad) from its pose (top-down tool: a pure yaw).
 pub fn tool_yaw(pose: &Pose) -> f64 {

@@ -5,9 +5,9 @@
 //! [`SimCell`](crate::sim_cell::SimCell) from sensor data only: it senses
 //! B_init, picks the highest object showing the slot's face, topples one
 //! that does not (Alg. 1), checks the held pose and carries the object over
-//! B_goal. Its placement motion — the lowering and TIGHTPUSHPLACE pushes into
-//! the slot — is replaced by the one the action describes
-//! ([`Intercept::Place`]), i.e. what ADAPTIVEPUSH (Alg. 2) decides:
+//! B_goal. At its placement decision the action's parameters are used
+//! ([`StepDecisions::placement`], [`crate::primitives::PlacementPlan::Params`])
+//! in place of TIGHTPUSHPLACE, i.e. what ADAPTIVEPUSH (Alg. 2) decides:
 //!
 //! | index | name | range | meaning |
 //! |---|---|---|---|
@@ -37,14 +37,15 @@
 use tightpack_env::config::CellConfig;
 use tightpack_env::{TpError, TpResult};
 
-use super::cell_core::{
-    capture_without_arm, info_keys, obs_fields, CellCore, GymCell, Intercept, PlaceParams,
-};
-use super::common::{slot_yaw, EnvOptions};
+use super::cell_core::{capture_without_arm, info_keys, obs_fields, CellCore};
+use super::common::EnvOptions;
 use super::{EnvSpec, FieldBuf, GymEnv, StepResult};
 use crate::cell::{CameraId, Cell};
 use crate::noise::NoiseLevel;
-use crate::pipeline::{PackingPolicy, PackingTask, PipelineVersion, ScriptedPipeline, StepOutcome};
+use crate::pipeline::{
+    PackingPolicy, PackingTask, PipelineVersion, ScriptedPipeline, StepDecisions, StepOutcome,
+};
+pub use crate::primitives::PlaceParams;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use tightpack_env::SceneBox;
@@ -92,7 +93,8 @@ pub fn spec(opts: &EnvOptions, cell: &CellConfig) -> EnvSpec {
 pub struct PlaceStep {
     /// The slot an object was placed into.
     pub placed: Option<usize>,
-    /// The placement was the action's (the intercepted motion ran).
+    /// The placement was the action's (always, when one was placed: the
+    /// pipeline's placement decision is the action).
     pub by_action: bool,
     /// The pipeline is done or gave up (the episode ends).
     pub done: bool,
@@ -127,17 +129,15 @@ impl PlaceStep {
 }
 
 /// The step of `PackPlace-v0` on any cell (the simulator's in training, the
-/// hardware cell in deployment): pipeline steps through a [`GymCell`] that
-/// replaces the placement motion by the one `params` describe, until one
-/// places an object, the pipeline is done or gives up, or
-/// [`MAX_ATTEMPTS`] steps have run. `slot_yaw_rad`: the yaw of the next
-/// slot's frame (the parameters' frame).
+/// hardware cell in deployment): pipeline steps with `params` as their
+/// placement decision ([`StepDecisions::placement`]), until one places an
+/// object, the pipeline is done or gives up, or [`MAX_ATTEMPTS`] steps have
+/// run.
 pub fn place_step(
     pipe: &mut ScriptedPipeline,
     cell: &mut dyn Cell,
     task: &PackingTask,
     params: &PlaceParams,
-    slot_yaw_rad: f64,
 ) -> PlaceStep {
     let topples0 = pipe.stats().topples;
     let mut out = PlaceStep {
@@ -148,18 +148,14 @@ pub fn place_step(
         topples: 0,
         last: None,
     };
+    let dec = StepDecisions {
+        placement: Some(*params),
+        ..StepDecisions::default()
+    };
     while out.attempts < MAX_ATTEMPTS {
         out.attempts += 1;
-        let mut gc = GymCell::new(
-            &mut *cell,
-            task,
-            Intercept::Place {
-                params: *params,
-                slot_yaw_rad,
-            },
-        );
-        let o = pipe.step(&mut gc, task);
-        out.by_action |= gc.placed_by_action;
+        let o = pipe.step_with(cell, task, &dec);
+        out.by_action |= pipe.placed_by_decision();
         out.last = Some(o.clone());
         match o {
             StepOutcome::Transferred { slot } => {
@@ -223,16 +219,12 @@ impl GymEnv for PackPlace {
 
     fn step(&mut self, action: &[f32]) -> TpResult<StepResult> {
         let params = PlaceParams::from_action(action);
-        let sy = self
-            .core
-            .next_slot_ref()
-            .map_or(0.0, |s| slot_yaw(&s.pose, &s.size_m));
         let pipe = self
             .pipeline
             .as_mut()
             .ok_or_else(|| TpError::Command(format!("{ID}: reset() before step()")))?;
         let (sim, task) = self.core.parts()?;
-        let out = place_step(pipe, sim, task, &params, sy);
+        let out = place_step(pipe, sim, task, &params);
         if let Some(j) = out.placed {
             self.core.placed[j] = true;
         }

@@ -5,9 +5,9 @@
 //!
 //! | primitive | what runs |
 //! |---|---|
-//! | 0 `pick_place` | sense B_init (segmentation, cuboid pose estimation, Sec. IV-A), pick a candidate showing the slot's face ([`pick_at`]), post-pick pose check ([`estimate_held`], Sec. IV-B), carry, and place with the ADAPTIVEPUSH parameters ([`place_motion`], as in `PackPlace-v0`) into the next slot |
-//! | 1 `topple` | sense B_init, pick a candidate showing another face, TOPPLE it (Alg. 1, [`plan_topple`]) with the given GETOFFSET ε |
-//! | 2 `push` | FINECORRECTION's tilt push (Alg. 4 lines 5-9, [`fine_correction_step_goals`]) on a placed object, plus a residual on the push |
+//! | 0 `pick_place` | sense B_init (segmentation, cuboid pose estimation, Sec. IV-A), pick a candidate showing the slot's face ([`primitives::pick`]), post-pick pose check ([`primitives::check_held`], Sec. IV-B), carry, and place with the ADAPTIVEPUSH parameters ([`primitives::place`] with [`PlacementPlan::Params`], as in `PackPlace-v0`) into the next slot |
+//! | 1 `topple` | sense B_init, pick a candidate showing another face, TOPPLE it (Alg. 1, [`primitives::plan_topple_on`] and [`primitives::execute_topple`], as the pipeline does) with the given GETOFFSET ε |
+//! | 2 `push` | FINECORRECTION's tilt push (Alg. 4 lines 5-9, [`fine_correction_step_goals`], [`primitives::correct`]) on a placed object, plus a residual on the push |
 //! | 3 `pull` | FINECORRECTION's pull (lines 10-13) on a placed object, plus a residual on the drag and its yaw |
 //!
 //! ## Action encoding
@@ -44,37 +44,34 @@
 //! (−0.01), no_op (−0.2). Terminated on success, damage or an object outside
 //! both bins; truncated after `4 × count` steps by default.
 
-use nalgebra::{Point3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::Vector3;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use tightpack_env::arrangement::Slot;
 use tightpack_env::config::CellConfig;
-use tightpack_env::geom::MASK_TOOL;
-use tightpack_env::{Pose, SceneBox, TpError, TpResult};
+use tightpack_env::{SceneBox, TpError, TpResult};
 
-use super::cell_core::{
-    capture_without_arm, info_keys, obs_fields, place_motion, CellCore, PlaceParams,
-};
-use super::common::{slot_yaw, EnvOptions};
+use super::cell_core::{capture_without_arm, info_keys, obs_fields, CellCore};
+use super::common::EnvOptions;
 use super::{EnvSpec, FieldBuf, GymEnv, StepResult};
-use crate::cell::{CameraId, Capture, Cell, CellError, Waypoint};
+use crate::cell::{CameraId, Capture, Cell, CellError};
 use crate::correction::{fine_correction_step_goals, CorrectionAction, CorrectionKind, SlotGoal};
 use crate::noise::NoiseModel;
 use crate::perception::{
     estimate_cuboid_pose, face_up, select_pick_point, CuboidEstimate, OrganizedCloud,
     PickPointParams,
 };
-use crate::pick::{
-    at_height, estimate_held, pick_at, segments_of, tool_at, tool_for_object, wrap_pi, yaw_of,
-    MotionParams,
-};
+use crate::pick::{segments_of, wrap_pi, yaw_of};
 use crate::pipeline::{PackingTask, PipelineParams};
-use crate::topple::{plan_topple, ToppleParams};
+pub use crate::primitives::PlaceParams;
+use crate::primitives::{self, HeldCheck, PickOutcome, PlaceOutcome, PlacementPlan, Residual};
+use crate::topple::ToppleParams;
 
 /// The registered id.
 pub const ID: &str = "tightpack/PackPrimitive-v0";
 
-/// The primitives, in score order.
+/// The primitives, in score order. Every one runs the shared functions of
+/// [`crate::primitives`], the same the scripted pipelines run.
 pub const PRIMITIVES: [&str; 4] = ["pick_place", "topple", "push", "pull"];
 
 /// This id's reward terms after the base ones.
@@ -398,12 +395,13 @@ impl PrimitiveAgent {
         a: &[f32],
     ) -> Result<Did, CellError> {
         let pp = self.params.clone();
+        let ex = pp.exec();
         let order = self.order.clone();
         if (prim == 0 && next.is_none()) || (prim >= 2 && order.is_empty()) {
             return Ok(Did::NoOp);
         }
         let m = pp.motion;
-        go_home(cell, task, &m)?;
+        primitives::go_home(cell, task, &m)?;
         match prim {
             0 | 1 => {
                 let slot_i = next.unwrap_or_default();
@@ -417,7 +415,7 @@ impl PrimitiveAgent {
                 if prim == 1 && tried_topples(&self.topple_history, est) >= 1 {
                     // a cup topple of this object already failed: tip it
                     // with a rigid side push instead (as the pipeline does)
-                    if crate::pipeline::push_topple(cell, task, &pp, &cap, est)? {
+                    if primitives::push_topple(cell, task, &cap, est, [0.0; 2], &ex)? {
                         self.topple_history.push(est.pose.translation.vector);
                         return Ok(Did::Acted);
                     }
@@ -426,63 +424,74 @@ impl PrimitiveAgent {
                 let Ok(pick) = select_pick_point(&view.oc, est, &pick_p) else {
                     return Ok(Did::NoOp);
                 };
-                let transit = task.transit_z_m();
-                if !pick_at(
-                    cell,
-                    &pick.position_m,
-                    wrap_pi(yaw_of(&est.pose)),
-                    transit,
-                    &m,
-                )? {
-                    return Ok(Did::Acted);
+                let yaw = wrap_pi(yaw_of(&est.pose));
+                match primitives::pick(cell, task, &pick.position_m, yaw, [0.0; 2], &m)? {
+                    PickOutcome::Sealed => {}
+                    PickOutcome::Missed | PickOutcome::Refused => return Ok(Did::Acted),
                 }
-                let (region, _) = PackingTask::bin_region(&task.init_bin, 0.0);
-                let wall_top = task.init_bin.pose.xyz_m[2] + task.init_bin.wall_height_m;
-                let view = estimate_held(
-                    cell,
-                    CameraId::Init,
-                    &task.size_m,
-                    region,
-                    wall_top + 0.005,
-                    task.tool_body_radius_m,
-                    &pp.pose,
-                )?;
-                let (held, hcap) = (view.estimate, view.capture);
-                if !cell.vacuum_ok() {
-                    return Ok(Did::Acted);
-                }
-                let tool = cell.tool_pose();
-                let held_pose = match held {
-                    Some(mut h) => {
-                        perturb(&mut self.noise, &mut h);
-                        h.pose
+                let (estimate, hcap) = match primitives::check_held(cell, task, &pp.held_check())? {
+                    HeldCheck::Lost => return Ok(Did::Acted),
+                    HeldCheck::DoubleLift => {
+                        primitives::set_down(cell, est.top_center_m.z, &m)?;
+                        return Ok(Did::Acted);
                     }
-                    None => {
-                        let lift = tool.translation.vector - est.top_center_m.coords;
-                        Pose::from_parts(
-                            Translation3::from(est.pose.translation.vector + lift),
-                            est.pose.rotation,
-                        )
-                    }
+                    HeldCheck::Held { estimate, capture } => (estimate, capture),
                 };
+                let tool = cell.tool_pose();
+                let estimate = estimate.map(|mut h| {
+                    perturb(&mut self.noise, &mut h);
+                    h
+                });
+                let held_pose = primitives::held_pose(estimate.as_ref(), est, &tool);
                 let (face, tilt) = face_up(&task.size_m, &held_pose);
                 let right = face == task.target_face()
                     && tilt <= pp.valid_face_tilt_rad.unwrap_or(task.align_tolerance_rad) + 0.15;
                 if prim == 0 {
                     if !right {
-                        drop_back(cell, task, &pp)?;
+                        primitives::drop_back(cell, task, &ex)?;
                         return Ok(Did::Acted);
                     }
-                    let p = PlaceParams::from_action(&a[5..11]);
-                    if place(cell, task, &pp, slot_i, &(tool.inverse() * held_pose), &p)? {
-                        Ok(Did::Placed(slot_i))
-                    } else {
-                        Ok(Did::Acted)
+                    let tool_from_obj = tool.inverse() * held_pose;
+                    let g = primitives::placement_geometry(&*cell, task, slot_i, &tool_from_obj);
+                    let plan = PlacementPlan::Params(PlaceParams::from_action(&a[5..11]));
+                    match primitives::place(
+                        cell,
+                        task,
+                        &g,
+                        &tool_from_obj,
+                        &plan,
+                        &Residual::default(),
+                        &ex,
+                    )? {
+                        PlaceOutcome::Placed { .. } => Ok(Did::Placed(slot_i)),
+                        PlaceOutcome::Lost => Ok(Did::Acted),
+                        PlaceOutcome::Refused => {
+                            primitives::put_back(cell, task, &ex)?;
+                            Ok(Did::Acted)
+                        }
                     }
                 } else {
-                    let eps = 0.008 * (1.0 + 0.75 * a[11] as f64);
-                    let at = topple(cell, task, &pp, &hcap, &held_pose, &tool, eps)?;
-                    self.topple_history.push(at);
+                    // TOPPLE as the pipeline runs it (the reachability-
+                    // filtered plane, the arc), with the action's ε
+                    let params = ToppleParams {
+                        eps_m: 0.008 * (1.0 + 0.75 * a[11] as f64),
+                        ..pp.topple
+                    };
+                    let plan = primitives::plan_topple_on(
+                        &*cell, task, &hcap, &held_pose, &tool, &params, &m,
+                    );
+                    let plan = match plan {
+                        Ok(p) => p,
+                        Err(_) => {
+                            // no plane (or nothing to topple): the object
+                            // lands back about where it was held
+                            self.topple_history.push(held_pose.translation.vector);
+                            primitives::drop_back(cell, task, &ex)?;
+                            return Ok(Did::Acted);
+                        }
+                    };
+                    self.topple_history.push(plan.p_plane.translation.vector);
+                    primitives::execute_topple(cell, task, &plan, &ex)?;
                     Ok(Did::Acted)
                 }
             }
@@ -508,7 +517,7 @@ impl PrimitiveAgent {
                 if act.kind == CorrectionKind::Pull {
                     act.yaw_rad += CORRECT_BOUNDS[1] * a[14] as f64;
                 }
-                correct(cell, task, &pp, &act)?;
+                primitives::correct(cell, task, &act, [0.0; 2], &ex)?;
                 if let Some(c) = self.corrections.get_mut(slot) {
                     *c += 1;
                 }
@@ -518,131 +527,6 @@ impl PrimitiveAgent {
     }
 }
 
-/// Up to the transit height, then to home (out of both cameras' views).
-fn go_home(cell: &mut dyn Cell, task: &PackingTask, m: &MotionParams) -> Result<(), CellError> {
-    let z = task.transit_z_m();
-    let cur = cell.tool_pose();
-    let up = at_height(&cur, z.max(cur.translation.z));
-    let home = at_height(&task.home, z.max(task.home.translation.z));
-    cell.move_through(&[
-        Waypoint::new(up, m.approach_speed_mps.max(0.1)),
-        Waypoint::new(home, m.transit_speed_mps),
-    ])?;
-    Ok(())
-}
-
-/// Lower a held object back into B_init and release it (V4's naive topple).
-fn drop_back(
-    cell: &mut dyn Cell,
-    task: &PackingTask,
-    pp: &PipelineParams,
-) -> Result<(), CellError> {
-    let wall_top = task.init_bin.pose.xyz_m[2] + task.init_bin.wall_height_m;
-    let low = at_height(&cell.tool_pose(), wall_top + task.size_m.max() * 0.5);
-    cell.move_through(&[Waypoint::new(low, pp.motion.approach_speed_mps)])?;
-    cell.suction(false)?;
-    cell.hold(pp.settle_s)?;
-    Ok(())
-}
-
-/// Carry the held object over slot `slot_i` and place it with `p`; false
-/// when the object was lost on the way (nothing placed).
-fn place(
-    cell: &mut dyn Cell,
-    task: &PackingTask,
-    pp: &PipelineParams,
-    slot_i: usize,
-    tool_from_obj: &Pose,
-    p: &PlaceParams,
-) -> Result<bool, CellError> {
-    let m = pp.motion;
-    let slot = &task.target.slots[slot_i];
-    let transit = task.transit_z_m();
-    let cur = cell.tool_pose();
-    let (tool_target, _) = tool_for_object(&slot.pose, tool_from_obj, yaw_of(&cur));
-    let release = at_height(&tool_target, tool_target.translation.z + m.place_gap_m);
-    let (g, _) = PackingTask::bin_region(&task.goal_bin, 0.0);
-    let t = tool_target.translation.vector;
-    let above = tool_at(
-        &Point3::new(t.x.clamp(g[0], g[2]), t.y.clamp(g[1], g[3]), transit),
-        yaw_of(&tool_target),
-    );
-    let out = cell.move_through(&[
-        Waypoint::new(
-            at_height(&cur, transit.max(cur.translation.z)),
-            m.approach_speed_mps.max(0.1),
-        ),
-        Waypoint::new(above, m.transit_speed_mps),
-    ])?;
-    if out.lost_object || !cell.vacuum_ok() {
-        cell.suction(false)?;
-        return Ok(false);
-    }
-    let w = place_motion(&release, slot_yaw(&slot.pose, &slot.size_m), p, transit, &m);
-    let end = w.last().map_or(release, |w| w.pose);
-    cell.move_through(&w)?;
-    cell.suction(false)?;
-    cell.hold(pp.settle_s)?;
-    cell.move_through(&[Waypoint::new(
-        at_height(&end, transit),
-        m.approach_speed_mps,
-    )])?;
-    Ok(true)
-}
-
-/// TOPPLE (Alg. 1) of the held object, as the pipeline runs it, with
-/// GETOFFSET's ε = `eps_m`; without a toppling plane: drop it back.
-fn topple(
-    cell: &mut dyn Cell,
-    task: &PackingTask,
-    pp: &PipelineParams,
-    cap: &Capture,
-    held_pose: &Pose,
-    tool: &Pose,
-    eps_m: f64,
-) -> Result<Vector3<f64>, CellError> {
-    let m = pp.motion;
-    let (region, _) = PackingTask::bin_region(&task.init_bin, 0.005);
-    let wall_top = task.init_bin.pose.xyz_m[2] + task.init_bin.wall_height_m;
-    let pts: Vec<Point3<f64>> = cap
-        .cloud
-        .points_m
-        .iter()
-        .zip(&cap.cloud.mask)
-        .filter(|(_, &k)| k != MASK_TOOL)
-        .map(|(p, _)| *p)
-        .collect();
-    let params = ToppleParams { eps_m, ..pp.topple };
-    let Ok(plan) = plan_topple(
-        &pts,
-        held_pose,
-        tool,
-        &task.size_m,
-        task.target_face(),
-        region,
-        wall_top,
-        &params,
-    ) else {
-        // the object lands back about where it was held
-        drop_back(cell, task, pp)?;
-        return Ok(held_pose.translation.vector);
-    };
-    let z = tool.translation.z;
-    cell.move_through(&[
-        Waypoint::new(at_height(&plan.tool_plane, z), m.transit_speed_mps),
-        Waypoint::new(plan.tool_plane, m.approach_speed_mps),
-        Waypoint::new(plan.tool_offset, m.push_speed_mps),
-    ])?;
-    cell.suction(false)?;
-    let up = at_height(
-        &plan.tool_offset,
-        plan.tool_offset.translation.z + m.approach_height_m,
-    );
-    cell.move_through(&[Waypoint::new(up, m.approach_speed_mps)])?;
-    cell.hold(pp.settle_s)?;
-    Ok(plan.p_plane.translation.vector)
-}
-
 /// Cup topples attempted near this object's position (within 4 cm).
 fn tried_topples(history: &[Vector3<f64>], e: &CuboidEstimate) -> usize {
     let p = e.pose.translation.vector;
@@ -650,40 +534,6 @@ fn tried_topples(history: &[Vector3<f64>], e: &CuboidEstimate) -> usize {
         .iter()
         .filter(|q| (q.xy() - p.xy()).norm() < 0.04)
         .count()
-}
-
-/// Execute a correction per the correction module's contract (a tilt is a
-/// side push with suction off; a pull is a suction drag with a yaw turn).
-fn correct(
-    cell: &mut dyn Cell,
-    task: &PackingTask,
-    pp: &PipelineParams,
-    a: &CorrectionAction,
-) -> Result<(), CellError> {
-    let m = pp.motion;
-    let transit = task.transit_z_m();
-    let start = tool_at(&Point3::from(a.start.translation.vector), yaw_of(&a.start));
-    let end = Pose::from_parts(
-        Translation3::from(start.translation.vector + a.push_m),
-        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw_of(&start) + a.yaw_rad),
-    );
-    cell.move_through(&[
-        Waypoint::new(at_height(&start, transit), m.transit_speed_mps),
-        Waypoint::new(start, m.approach_speed_mps),
-    ])?;
-    if a.suction {
-        cell.suction(true)?;
-    }
-    cell.move_through(&[Waypoint::new(end, m.push_speed_mps)])?;
-    if a.suction {
-        cell.suction(false)?;
-    }
-    cell.move_through(&[Waypoint::new(
-        at_height(&end, transit),
-        m.approach_speed_mps,
-    )])?;
-    cell.hold(pp.settle_s)?;
-    Ok(())
 }
 
 impl GymEnv for PackPrimitive {

@@ -4,20 +4,21 @@
 //! One step is one step of the full scripted pipeline (V1 of Sec. VI-C:
 //! sense, pick, TOPPLE or TIGHTPUSHPLACE placement, FINECORRECTION;
 //! [`crate::pipeline::ScriptedPipeline`]) on the
-//! [`SimCell`](crate::sim_cell::SimCell), from sensor data only. Every
-//! waypoint the pipeline commands passes through [`GymCell`] with the action's
-//! residual ([`Residual`]) added:
+//! [`SimCell`](crate::sim_cell::SimCell), from sensor data only. The action
+//! is the step's residual ([`Residual`], the pipeline's
+//! [`StepDecisions::residual`]); each primitive adds the components that
+//! name its waypoints ([`crate::primitives`]):
 //!
 //! | index | name | bound | added to |
 //! |---|---|---|---|
-//! | 0, 1 | `place_x`, `place_y` | ±1.5 cm | every waypoint while the object is held over B_goal (carry, pre-push, pushes, release), in the frame of the next slot |
+//! | 0, 1 | `place_x`, `place_y` | ±1.5 cm | every placement waypoint (transit over B_goal, pre-push, pushes, release; [`crate::primitives::place`]), in the frame of the slot placed |
 //! | 2 | `place_z` | ±1 cm | those of them below the transit height (pre-push and release heights) |
 //! | 3 | `place_yaw` | ±0.1 rad | the tool yaw of every placement waypoint |
-//! | 4, 5 | `pick_x`, `pick_y` | ±1 cm | every waypoint over B_init while nothing is held (pick approach and contact, pushes of the pile), world frame |
-//! | 6, 7 | `correct_x`, `correct_y` | ±1 cm | the fine-correction waypoints below the transit height over B_goal (after the release), world frame |
+//! | 4, 5 | `pick_x`, `pick_y` | ±1 cm | the contact points over B_init while nothing is held: the pick point, the push topple's strike, the nudge's press point, world frame |
+//! | 6, 7 | `correct_x`, `correct_y` | ±1 cm | the start and end of each fine correction ([`crate::primitives::correct`]), world frame |
 //!
 //! (action components in [-1, 1], scaled by [`RESIDUAL_BOUNDS`]). The zero
-//! action passes every command through untouched: a zero-residual rollout is
+//! action changes no waypoint: a zero-residual rollout is
 //! bit-identical to the scripted V1 pipeline on the same seed
 //! (`tightpack eval --pipeline v1`, tested), which is this id's scripted
 //! baseline (`tightpack evaluate --policy scripted-v1`).
@@ -32,12 +33,15 @@
 use tightpack_env::config::CellConfig;
 use tightpack_env::{TpError, TpResult};
 
-use super::cell_core::{info_keys, obs_fields, CellCore, GymCell, Intercept, Residual};
-use super::common::{slot_yaw, EnvOptions};
+use super::cell_core::{info_keys, obs_fields, CellCore};
+use super::common::EnvOptions;
 use super::{EnvSpec, FieldBuf, GymEnv, StepResult};
 use crate::cell::{CameraId, Cell};
 use crate::noise::NoiseLevel;
-use crate::pipeline::{PackingPolicy, PackingTask, PipelineVersion, ScriptedPipeline, StepOutcome};
+use crate::pipeline::{
+    PackingPolicy, PackingTask, PipelineVersion, ScriptedPipeline, StepDecisions, StepOutcome,
+};
+pub use crate::primitives::Residual;
 
 /// The registered id.
 pub const ID: &str = "tightpack/PackResidual-v0";
@@ -115,26 +119,21 @@ impl ResidualStep {
 }
 
 /// The step of `PackResidual-v0` on any cell (the simulator's in training,
-/// the hardware cell in deployment): one pipeline step through a
-/// [`GymCell`] that adds `residual` to its waypoints. `slot_yaw_rad`: the yaw
-/// of the next slot's frame (the placement residual's frame).
+/// the hardware cell in deployment): one pipeline step with `residual` as
+/// its [`StepDecisions::residual`] (the primitives add it to the waypoints
+/// each names; the placement components in the frame of the slot placed).
 pub fn residual_step(
     pipe: &mut ScriptedPipeline,
     cell: &mut dyn Cell,
     task: &PackingTask,
     residual: &Residual,
-    slot_yaw_rad: f64,
 ) -> ResidualStep {
     let before = pipe.stats();
-    let mut gc = GymCell::new(
-        cell,
-        task,
-        Intercept::Residual {
-            residual: *residual,
-            slot_yaw_rad,
-        },
-    );
-    let outcome = pipe.step(&mut gc, task);
+    let dec = StepDecisions {
+        placement: None,
+        residual: *residual,
+    };
+    let outcome = pipe.step_with(cell, task, &dec);
     let after = pipe.stats();
     ResidualStep {
         outcome,
@@ -181,16 +180,12 @@ impl GymEnv for PackResidual {
 
     fn step(&mut self, action: &[f32]) -> TpResult<StepResult> {
         let residual = residual_from_action(action);
-        let sy = self
-            .core
-            .next_slot_ref()
-            .map_or(0.0, |s| slot_yaw(&s.pose, &s.size_m));
         let pipe = self
             .pipeline
             .as_mut()
             .ok_or_else(|| TpError::Command(format!("{ID}: reset() before step()")))?;
         let (sim, task) = self.core.parts()?;
-        let out = residual_step(pipe, sim, task, &residual, sy);
+        let out = residual_step(pipe, sim, task, &residual);
         if let StepOutcome::Transferred { slot } = out.outcome {
             self.core.placed[slot] = true;
         }

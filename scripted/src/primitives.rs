@@ -1,0 +1,974 @@
+//! The paper's primitives as functions over a [`Cell`] (Sec. IV): each one
+//! executes one manipulation with explicit parameters and returns a typed
+//! outcome; none keeps state. What to do next, and with which parameters, is
+//! decided by an oracle (the scripted pipelines V1-V5 in
+//! [`crate::pipeline`], a learned policy through the gym ids in
+//! [`crate::gym`]) from sensor data only, as the task oracles of ravens do.
+//!
+//! | primitive | paper | function |
+//! |---|---|---|
+//! | move out of both views | Sec. IV-A | [`go_home`] |
+//! | top-down suction pick | Sec. IV-A | [`pick`] |
+//! | post-pick pose check | Sec. IV-B | [`check_held`], [`held_pose`], [`set_down`] |
+//! | TOPPLE | Alg. 1 | [`plan_topple_on`] (the reachability-filtered plane choice, pure), [`execute_topple`] (the arc about the support edge) |
+//! | rigid push topple | fallback after a failed cup topple | [`push_topple`] |
+//! | placement (ADAPTIVEPUSH / TIGHTPUSHPLACE) | Alg. 2-3 | [`placement_geometry`], [`place`] with a [`PlacementPlan`] |
+//! | V5's drop over the slot | Sec. VI-C | [`drop_over_slot`] |
+//! | FINECORRECTION tilt push and pull | Alg. 4 | [`correct`] |
+//! | drop back, put back, nudge | V4's naive topple; recovery | [`drop_back`], [`put_back`], [`nudge`] |
+//!
+//! **Refusals.** A cell plans a whole [`Cell::move_through`] before moving
+//! and refuses an unreachable one with [`CellError::Unreachable`] having
+//! moved nothing. A primitive whose *first* motion is refused returns its
+//! `Refused` outcome and leaves the cell as it was (suction and tool pose
+//! unchanged; a refused placement still holds the object at the transit
+//! height). Any other cell error is returned as is.
+//!
+//! **Residuals.** [`Residual`] is a bounded offset on a primitive's
+//! waypoints (`PackResidual-v0`'s action). Each primitive says which of its
+//! waypoints it shifts; a zero residual leaves every waypoint bit for bit
+//! as it is (components are only added when non-zero).
+
+use crate::cell::{CameraId, Capture, Cell, CellError, Waypoint};
+use crate::correction::CorrectionAction;
+use crate::perception::pose::PoseParams;
+use crate::perception::{CuboidEstimate, OrganizedCloud, Segment};
+use crate::pick::{
+    at_height, estimate_held, pick_at, rise_from_current, tool_at, tool_for_object, yaw_of,
+    MotionParams,
+};
+use crate::pipeline::{vertical_extent_m, PackingTask};
+use crate::push::PushPlan;
+use crate::topple::{plan_topple_where, HeightMap, ToppleFailure, ToppleParams, TopplePlan};
+use nalgebra::{Point3, Translation3, UnitQuaternion, Vector3};
+use tightpack_env::geom::{Pose, MASK_TOOL};
+
+/// How the primitives move and wait: the speeds and clearances of
+/// [`MotionParams`] and the settling time after a release.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ExecParams {
+    /// Speeds and clearances.
+    pub motion: MotionParams,
+    /// Time objects are given to settle after a release or a push (s, >= 0).
+    /// Default 0.4.
+    pub settle_s: f64,
+}
+
+impl Default for ExecParams {
+    fn default() -> Self {
+        Self {
+            motion: MotionParams::default(),
+            settle_s: 0.4,
+        }
+    }
+}
+
+/// Whether the tool is still at `before` (a refused motion moved nothing).
+pub fn unmoved(cell: &dyn Cell, before: &Pose) -> bool {
+    let now = cell.tool_pose();
+    (now.translation.vector - before.translation.vector).norm() <= 1e-9
+        && now.rotation.angle_to(&before.rotation) <= 1e-9
+}
+
+/// Rise straight up to the transit height (keeping a tilted cup's
+/// orientation where the arm can, [`rise_from_current`]), then go to the
+/// home pose at that height: out of both cameras' views (Sec. IV-A: the
+/// source bin is sensed with the arm away).
+pub fn go_home(cell: &mut dyn Cell, task: &PackingTask, m: &MotionParams) -> Result<(), CellError> {
+    let z = task.transit_z_m();
+    let up = rise_from_current(cell, z);
+    let home_high = at_height(&task.home, z.max(task.home.translation.z));
+    cell.move_through(&[
+        Waypoint::new(up, m.approach_speed_mps.max(0.1)),
+        Waypoint::new(home_high, m.transit_speed_mps),
+    ])?;
+    Ok(())
+}
+
+/// What [`pick`] did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PickOutcome {
+    /// The vacuum sealed; the object is held at the transit height.
+    Sealed,
+    /// The cup touched but did not seal (suction is off again; the tool is
+    /// lifted).
+    Missed,
+    /// The cell refused the approach before moving (out of the arm's
+    /// reach): nothing changed.
+    Refused,
+}
+
+/// Pick at `point_m` (a pick point on a face, world frame) with the tool at
+/// `yaw_rad`: rise, over the point, down onto it, suction on, lift to the
+/// transit height ([`pick_at`]). `shift_xy_m` (a residual, world frame) is
+/// added to the point's x and y when non-zero.
+pub fn pick(
+    cell: &mut dyn Cell,
+    task: &PackingTask,
+    point_m: &Point3<f64>,
+    yaw_rad: f64,
+    shift_xy_m: [f64; 2],
+    m: &MotionParams,
+) -> Result<PickOutcome, CellError> {
+    let mut p = *point_m;
+    if shift_xy_m != [0.0; 2] {
+        p.x += shift_xy_m[0];
+        p.y += shift_xy_m[1];
+    }
+    let before = cell.tool_pose();
+    match pick_at(cell, &p, yaw_rad, task.transit_z_m(), m) {
+        Ok(true) => Ok(PickOutcome::Sealed),
+        Ok(false) => Ok(PickOutcome::Missed),
+        Err(CellError::Unreachable(_)) if unmoved(cell, &before) => Ok(PickOutcome::Refused),
+        Err(e) => Err(e),
+    }
+}
+
+/// Parameters of the post-pick check (Sec. IV-B).
+#[derive(Debug, Clone, PartialEq)]
+pub struct HeldCheckParams {
+    /// Pose estimation of the held object.
+    pub pose: PoseParams,
+    /// Above this fraction of the held segment outside the estimated box, a
+    /// second object was lifted along (0..1). Default 0.15.
+    pub max_outside_fraction: f64,
+}
+
+/// What [`check_held`] saw.
+#[derive(Debug, Clone)]
+pub enum HeldCheck {
+    /// The vacuum no longer holds anything.
+    Lost,
+    /// A second object came up with the held one (it rests on it): the
+    /// caller sets the held one down ([`set_down`]) and picks the one on top
+    /// first.
+    DoubleLift,
+    /// One object is held.
+    Held {
+        /// Its estimated pose, if its segment was found (without the
+        /// pipeline's perception noise: the oracle adds it).
+        estimate: Option<CuboidEstimate>,
+        /// The capture of B_init it was estimated from (TOPPLE plans on it).
+        capture: Capture,
+    },
+}
+
+/// The post-pick check (Sec. IV-B): capture B_init with the object held
+/// above it and estimate the held object's pose ([`estimate_held`]).
+pub fn check_held(
+    cell: &mut dyn Cell,
+    task: &PackingTask,
+    params: &HeldCheckParams,
+) -> Result<HeldCheck, CellError> {
+    let (region, _floor) = PackingTask::bin_region(&task.init_bin, 0.0);
+    let wall_top = task.init_bin.pose.xyz_m[2] + task.init_bin.wall_height_m;
+    let view = estimate_held(
+        cell,
+        CameraId::Init,
+        &task.size_m,
+        region,
+        wall_top + 0.005,
+        task.tool_body_radius_m,
+        &params.pose,
+    )?;
+    if !cell.vacuum_ok() {
+        return Ok(HeldCheck::Lost);
+    }
+    if view.outside_fraction > params.max_outside_fraction {
+        return Ok(HeldCheck::DoubleLift);
+    }
+    Ok(HeldCheck::Held {
+        estimate: view.estimate,
+        capture: view.capture,
+    })
+}
+
+/// The held object's pose: the post-pick estimate where there is one, else
+/// the pre-pick estimate `pre` moved rigidly with the tool (pick point at
+/// the tool tip) to `tool`.
+pub fn held_pose(estimate: Option<&CuboidEstimate>, pre: &CuboidEstimate, tool: &Pose) -> Pose {
+    match estimate {
+        Some(h) => h.pose,
+        None => {
+            let lift = tool.translation.vector - pre.top_center_m.coords;
+            Pose::from_parts(
+                Translation3::from(pre.pose.translation.vector + lift),
+                pre.pose.rotation,
+            )
+        }
+    }
+}
+
+/// Set a held object back down where it was picked (its top at
+/// `top_z_m`), release it and return to the current pose (after a double
+/// lift).
+pub fn set_down(cell: &mut dyn Cell, top_z_m: f64, m: &MotionParams) -> Result<(), CellError> {
+    let cur = cell.tool_pose();
+    let down = at_height(&cur, top_z_m + 0.003);
+    cell.move_through(&[Waypoint::new(down, m.approach_speed_mps)])?;
+    cell.suction(false)?;
+    cell.move_through(&[Waypoint::new(cur, m.approach_speed_mps)])?;
+    Ok(())
+}
+
+/// Lower a held object to half its longest side above B_init's rim and
+/// release it (V4's naive topple; a failed TOPPLE).
+pub fn drop_back(
+    cell: &mut dyn Cell,
+    task: &PackingTask,
+    ex: &ExecParams,
+) -> Result<(), CellError> {
+    let wall_top = task.init_bin.pose.xyz_m[2] + task.init_bin.wall_height_m;
+    let cur = cell.tool_pose();
+    let low = at_height(&cur, wall_top + task.size_m.max() * 0.5);
+    cell.move_through(&[Waypoint::new(low, ex.motion.approach_speed_mps)])?;
+    cell.suction(false)?;
+    cell.hold(ex.settle_s)?;
+    Ok(())
+}
+
+/// Carry the held object back over B_init's centre at the transit height
+/// and drop it there ([`drop_back`]).
+pub fn put_back(cell: &mut dyn Cell, task: &PackingTask, ex: &ExecParams) -> Result<(), CellError> {
+    let m = &ex.motion;
+    let transit = task.transit_z_m();
+    let c = task.init_bin.pose.xyz_m;
+    let cur = cell.tool_pose();
+    let over = tool_at(&Point3::new(c[0], c[1], transit), yaw_of(&cur));
+    cell.move_through(&[
+        Waypoint::new(at_height(&cur, transit), m.approach_speed_mps.max(0.1)),
+        Waypoint::new(over, m.transit_speed_mps),
+    ])?;
+    drop_back(cell, task, ex)
+}
+
+/// Press down on the highest point of `seg` (an object leaning on a wall
+/// or on another one slides down and lies flatter). Not in the paper, whose
+/// pipeline has no answer for piles without a top-down pickable face; it
+/// keeps a run going. `shift_xy_m` (a residual) moves the press point.
+pub fn nudge(
+    cell: &mut dyn Cell,
+    task: &PackingTask,
+    oc: &OrganizedCloud,
+    seg: &Segment,
+    shift_xy_m: [f64; 2],
+    ex: &ExecParams,
+) -> Result<(), CellError> {
+    let m = &ex.motion;
+    let mut top = seg.centroid_m;
+    for q in seg.points(oc) {
+        if q.z > top.z {
+            top = q;
+        }
+    }
+    if shift_xy_m != [0.0; 2] {
+        top.x += shift_xy_m[0];
+        top.y += shift_xy_m[1];
+    }
+    let floor = task.init_bin.pose.xyz_m[2];
+    let low = (top.z - 0.03).max(floor + task.size_m.min() + 0.005);
+    let transit = task.transit_z_m();
+    let above = tool_at(&Point3::new(top.x, top.y, transit), 0.0);
+    cell.move_through(&[
+        Waypoint::new(at_height(&cell.tool_pose(), transit), m.transit_speed_mps),
+        Waypoint::new(above, m.transit_speed_mps),
+        Waypoint::new(at_height(&above, top.z + 0.01), m.approach_speed_mps),
+        Waypoint::new(at_height(&above, low), m.push_speed_mps),
+        Waypoint::new(above, m.approach_speed_mps),
+    ])?;
+    cell.hold(ex.settle_s)?;
+    Ok(())
+}
+
+/// The tool pose after TOPPLE's release: straight up by the approach height,
+/// keeping the tilt.
+fn lift_tilted(plan: &TopplePlan, m: &MotionParams) -> Pose {
+    at_height(
+        &plan.tool_offset,
+        plan.tool_offset.translation.z + m.approach_height_m,
+    )
+}
+
+/// The same lift turned back to the orientation the object was held in at
+/// the plane (for an arm that cannot rise with a tilted tool).
+fn lift_upright(plan: &TopplePlan, m: &MotionParams) -> Pose {
+    Pose::from_parts(lift_tilted(plan, m).translation, plan.tool_plane.rotation)
+}
+
+/// TOPPLE's plan (Alg. 1) for the held object at `held_pose` (tool at
+/// `tool`) on the B_init capture `cap` of the post-pick check: the best
+/// toppling plane whose motion, the lift after the release included, the
+/// cell's arm can execute ([`Cell::can_reach`]; a real arm tilting the tool
+/// towards its base reaches its elbow limit). Pure: moves nothing.
+/// [`ToppleFailure::NotNeeded`] when the face is right after all.
+pub fn plan_topple_on(
+    cell: &dyn Cell,
+    task: &PackingTask,
+    cap: &Capture,
+    held_pose: &Pose,
+    tool: &Pose,
+    params: &ToppleParams,
+    m: &MotionParams,
+) -> Result<TopplePlan, ToppleFailure> {
+    let (region, _floor) = PackingTask::bin_region(&task.init_bin, 0.005);
+    let wall_top = task.init_bin.pose.xyz_m[2] + task.init_bin.wall_height_m;
+    let pts: Vec<Point3<f64>> = cap
+        .cloud
+        .points_m
+        .iter()
+        .zip(&cap.cloud.mask)
+        .filter(|(_, &k)| k != MASK_TOOL)
+        .map(|(p, _)| *p)
+        .collect();
+    // after the release the cup rises straight up keeping the tilt; a cell
+    // whose arm cannot (a tilted tool rising far out reaches the wrist
+    // limit) turns it back to the orientation it held the object in at the
+    // plane while rising (the tip rises, so only the tool body swings above
+    // the fallen object). Un-tilting always would change the simulated
+    // episodes (V1 lost a slot in the 20-episode eval).
+    plan_topple_where(
+        &pts,
+        held_pose,
+        tool,
+        &task.size_m,
+        task.target_face(),
+        region,
+        wall_top,
+        params,
+        &mut |plan| {
+            let mut poses = Vec::with_capacity(plan.tool_arc.len() + 2);
+            poses.push(plan.tool_plane);
+            poses.extend_from_slice(&plan.tool_arc);
+            poses.push(lift_tilted(plan, m));
+            cell.can_reach(&poses) || {
+                poses.pop();
+                poses.push(lift_upright(plan, m));
+                cell.can_reach(&poses)
+            }
+        },
+    )
+}
+
+/// What [`execute_topple`] did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ToppleOutcome {
+    /// The object was toppled and released; the cup rose.
+    Toppled,
+    /// The cell refused the motion to the plane before moving: the object
+    /// was dropped back into B_init instead ([`drop_back`]).
+    Refused,
+}
+
+/// Execute a TOPPLE plan (Alg. 1 lines 4-7): over `p_plane` at the current
+/// height, down until the bottom touches the plane, APPLYOFFSET along the
+/// arc about the support edge, release, lift (tilted where the arm can,
+/// else upright), settle.
+pub fn execute_topple(
+    cell: &mut dyn Cell,
+    task: &PackingTask,
+    plan: &TopplePlan,
+    ex: &ExecParams,
+) -> Result<ToppleOutcome, CellError> {
+    let m = &ex.motion;
+    let z = cell.tool_pose().translation.z;
+    let mut wps = vec![
+        Waypoint::new(at_height(&plan.tool_plane, z), m.transit_speed_mps),
+        Waypoint::new(plan.tool_plane, m.approach_speed_mps),
+    ];
+    wps.extend(
+        plan.tool_arc
+            .iter()
+            .map(|p| Waypoint::new(*p, m.push_speed_mps)),
+    );
+    match cell.move_through(&wps) {
+        Ok(_) => {}
+        Err(CellError::Unreachable(_)) => {
+            drop_back(cell, task, ex)?;
+            return Ok(ToppleOutcome::Refused);
+        }
+        Err(e) => return Err(e),
+    }
+    cell.suction(false)?;
+    let mut up = lift_tilted(plan, m);
+    if !cell.can_reach(&[cell.tool_pose(), up]) {
+        up = lift_upright(plan, m);
+    }
+    cell.move_through(&[Waypoint::new(up, m.approach_speed_mps)])?;
+    cell.hold(ex.settle_s)?;
+    Ok(ToppleOutcome::Toppled)
+}
+
+/// The rigid push topple, the fallback after a failed cup topple: with
+/// suction off, strike the upper third of the face opposite the landing side
+/// (the lower of the two strips beside the object in the point cloud `cap`)
+/// and move past the balance point. False (nothing moved) when the object
+/// already shows the target face or no side can be assessed. `shift_xy_m`
+/// (a residual) moves the strike.
+pub fn push_topple(
+    cell: &mut dyn Cell,
+    task: &PackingTask,
+    cap: &Capture,
+    est: &CuboidEstimate,
+    shift_xy_m: [f64; 2],
+    ex: &ExecParams,
+) -> Result<bool, CellError> {
+    let m = &ex.motion;
+    let (region, _) = PackingTask::bin_region(&task.init_bin, 0.0);
+    let wall_top = task.init_bin.pose.xyz_m[2] + task.init_bin.wall_height_m;
+    let ranks = crate::perception::axis_by_rank(&task.size_m);
+    let (kv, _) = crate::perception::vertical_axis(&est.pose);
+    let kt = ranks[task.target_face().rank()];
+    if kv == kt {
+        return Ok(false);
+    }
+    let s_dim = task.size_m[kt];
+    let z_dim = task.size_m[kv];
+    let w_dim = task.size_m[3 - kv - kt];
+    let rm = est.pose.rotation.to_rotation_matrix();
+    let mut d: Vector3<f64> = rm.matrix().column(kt).into_owned();
+    d.z = 0.0;
+    if d.norm() < 1e-6 {
+        return Ok(false);
+    }
+    d = d.normalize();
+    // landing side: the lower of the two strips beside the object
+    let hm = HeightMap::from_points(cap.cloud.points_m.iter().copied(), region, 0.005, wall_top);
+    let c = est.pose.translation.vector;
+    let strip = |sign: f64| -> f64 {
+        let mid = c + d * sign * (s_dim / 2.0 + 0.005 + z_dim / 2.0);
+        match hm.rect_stats(
+            [mid.x, mid.y],
+            [d.x * sign, d.y * sign],
+            [z_dim / 2.0, z_dim / 2.0],
+            w_dim / 2.0,
+        ) {
+            Some((_, hi, known)) if known > 0.3 => hi,
+            _ => f64::INFINITY,
+        }
+    };
+    let (hp, hn) = (strip(1.0), strip(-1.0));
+    if !hp.is_finite() && !hn.is_finite() {
+        return Ok(false);
+    }
+    if hn < hp {
+        d = -d;
+    }
+    let tool_half = 0.015 + 0.005;
+    let h = est.top_center_m.z - z_dim / 3.0;
+    let sv = c - d * (s_dim / 2.0 + tool_half + 0.01);
+    let mut start = Point3::new(sv.x, sv.y, h);
+    if shift_xy_m != [0.0; 2] {
+        start.x += shift_xy_m[0];
+        start.y += shift_xy_m[1];
+    }
+    let end = start + d * (tool_half + 0.01 + s_dim);
+    let transit = task.transit_z_m();
+    let (a, b) = (tool_at(&start, 0.0), tool_at(&end, 0.0));
+    cell.move_through(&[
+        Waypoint::new(at_height(&cell.tool_pose(), transit), m.transit_speed_mps),
+        Waypoint::new(at_height(&a, transit), m.transit_speed_mps),
+        Waypoint::new(a, m.approach_speed_mps),
+        Waypoint::new(b, m.push_speed_mps),
+        Waypoint::new(at_height(&b, transit), m.approach_speed_mps),
+    ])?;
+    cell.hold(ex.settle_s)?;
+    Ok(true)
+}
+
+/// The placement primitive's parameters (SI units), what ADAPTIVEPUSH
+/// (Alg. 2) decides: where the held object is lowered, how high it stops,
+/// how it is pushed into its slot. `PackPlace-v0`'s and `PackPrimitive-v0`'s
+/// action.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PlaceParams {
+    /// Pre-push offset of the object from its slot, slot frame (m).
+    pub offset_m: [f64; 2],
+    /// Height above the release height where lowering stops for the push (m).
+    pub raise_m: f64,
+    /// Planar push from the pre-push pose, slot frame (m).
+    pub push_m: [f64; 2],
+    /// Tool yaw added to the scripted one, about the cup axis (rad).
+    pub yaw_correction_rad: f64,
+}
+
+/// Scales of [`PlaceParams::from_action`]: offset ±3 cm, raise 0..4 cm,
+/// push ±4 cm, yaw ±0.2 rad.
+pub const PLACE_SCALE: [f64; 4] = [0.03, 0.02, 0.04, 0.2];
+
+impl PlaceParams {
+    /// Scale six validated action components in [-1, 1] (`offset_x`,
+    /// `offset_y`, `raise`, `push_x`, `push_y`, `yaw_correction`).
+    pub fn from_action(a: &[f32]) -> Self {
+        let a: Vec<f64> = a.iter().map(|&x| x as f64).collect();
+        let [o, r, p, y] = PLACE_SCALE;
+        Self {
+            offset_m: [o * a[0], o * a[1]],
+            raise_m: r * (a[2] + 1.0),
+            push_m: [p * a[3], p * a[4]],
+            yaw_correction_rad: y * a[5],
+        }
+    }
+
+    /// The action components (clipped to [-1, 1]) of these parameters.
+    pub fn to_action(&self, out: &mut [f32]) {
+        let [o, r, p, y] = PLACE_SCALE;
+        let c = |v: f64| v.clamp(-1.0, 1.0) as f32;
+        out[0] = c(self.offset_m[0] / o);
+        out[1] = c(self.offset_m[1] / o);
+        out[2] = c(self.raise_m / r - 1.0);
+        out[3] = c(self.push_m[0] / p);
+        out[4] = c(self.push_m[1] / p);
+        out[5] = c(self.yaw_correction_rad / y);
+    }
+
+    /// ADAPTIVEPUSH's own choice for `slot` on a capture of B_goal taken with
+    /// the arm out of view (`crate::push::adaptive_push` with the paper's
+    /// settings: `h` a quarter of the object height, expansion 1.25 × the
+    /// noise bound): its pre-push offset and push, mapped to the slot frame,
+    /// no yaw correction. Without a collision-free pre-push pose: lower
+    /// straight onto the slot from `h`.
+    pub fn adaptive_push(
+        cap: &Capture,
+        slot: &tightpack_env::arrangement::Slot,
+        noise_m: f64,
+    ) -> Self {
+        let h = vertical_extent_m(&slot.pose, &slot.size_m);
+        let params = crate::push::PushParams::paper(h, noise_m.max(0.004));
+        let sy = slot_yaw(&slot.pose, &slot.size_m);
+        let to_slot = |v: Vector3<f64>| {
+            [
+                sy.cos() * v.x + sy.sin() * v.y,
+                -sy.sin() * v.x + sy.cos() * v.y,
+            ]
+        };
+        match crate::push::adaptive_push(&cap.cloud, &slot.pose, &slot.size_m, &params) {
+            Ok(plan) => Self {
+                offset_m: to_slot(plan.pre_push.translation.vector - slot.pose.translation.vector),
+                raise_m: plan.pre_push.translation.z - slot.pose.translation.z,
+                push_m: to_slot(plan.push_m),
+                yaw_correction_rad: 0.0,
+            },
+            Err(_) => Self {
+                raise_m: params.raise_m,
+                ..Self::default()
+            },
+        }
+    }
+}
+
+/// Yaw (rad) of a slot's frame: the heading of the object's longest
+/// horizontal axis, the frame [`PlaceParams`] are expressed in.
+pub fn slot_yaw(pose: &Pose, size_m: &Vector3<f64>) -> f64 {
+    let r = pose.rotation;
+    let mut best = (f64::NEG_INFINITY, 0.0);
+    for k in 0..3 {
+        let axis = r * Vector3::ith(k, 1.0);
+        let horiz = axis.xy().norm();
+        if horiz > 0.7 {
+            let score = size_m[k];
+            if score > best.0 {
+                best = (score, axis.y.atan2(axis.x));
+            }
+        }
+    }
+    best.1
+}
+
+/// The placement motion [`PlaceParams`] describe, from the tool pose that
+/// rests the held object in its slot (`release`): over the pre-push point at
+/// `from_z_m`, down to `release + raise` there, the planar push, down to
+/// `release`. The tool turns by the yaw correction about its own axis.
+/// Speeds: the approach speed, the push at the push speed.
+pub fn place_motion(
+    release: &Pose,
+    slot_yaw_rad: f64,
+    p: &PlaceParams,
+    from_z_m: f64,
+    m: &MotionParams,
+) -> Vec<Waypoint> {
+    let (c, s) = (slot_yaw_rad.cos(), slot_yaw_rad.sin());
+    let rot = |v: [f64; 2]| Vector3::new(c * v[0] - s * v[1], s * v[0] + c * v[1], 0.0);
+    let r = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), p.yaw_correction_rad)
+        * release.rotation;
+    let base = release.translation.vector;
+    let start = base + rot(p.offset_m);
+    let end = start + rot(p.push_m);
+    let z_pre = base.z + p.raise_m;
+    let pose = |v: Vector3<f64>, z: f64| Pose::from_parts(Translation3::new(v.x, v.y, z), r);
+    vec![
+        Waypoint::new(pose(start, from_z_m.max(z_pre)), m.approach_speed_mps),
+        Waypoint::new(pose(start, z_pre), m.approach_speed_mps),
+        Waypoint::new(pose(end, z_pre), m.push_speed_mps),
+        Waypoint::new(pose(end, base.z), m.approach_speed_mps),
+    ]
+}
+
+/// A bounded residual on the primitives' waypoints (SI units; see
+/// `PackResidual-v0` for the bounds). Which waypoints each component
+/// shifts is named per field; a zero component changes nothing.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Residual {
+    /// Added to every waypoint of the placement ([`place`]: the transit over
+    /// B_goal, the pushes, the lowering), slot frame (m).
+    pub place_xy_m: [f64; 2],
+    /// Added to the placement waypoints below the transit height (m).
+    pub place_z_m: f64,
+    /// Tool yaw added on every placement waypoint (rad).
+    pub place_yaw_rad: f64,
+    /// Added to the contact points over B_init while nothing is held: the
+    /// pick point ([`pick`]), the push topple's strike ([`push_topple`]),
+    /// the nudge's press point ([`nudge`]), world frame (m).
+    pub pick_xy_m: [f64; 2],
+    /// Added to the start and end of each fine correction ([`correct`]),
+    /// world frame (m).
+    pub correct_xy_m: [f64; 2],
+}
+
+impl Residual {
+    /// True when every component is zero (the waypoints pass unchanged).
+    pub fn is_zero(&self) -> bool {
+        self.place_xy_m == [0.0; 2]
+            && self.place_z_m == 0.0
+            && self.place_yaw_rad == 0.0
+            && self.pick_xy_m == [0.0; 2]
+            && self.correct_xy_m == [0.0; 2]
+    }
+
+    /// The placement components applied to `w` (a placement's waypoints):
+    /// `slot_yaw_rad` is the frame of `place_xy_m`, `transit_z_m` the height
+    /// below which `place_z_m` applies.
+    pub fn apply_to_placement(&self, w: &mut [Waypoint], slot_yaw_rad: f64, transit_z_m: f64) {
+        if self.place_xy_m == [0.0; 2] && self.place_z_m == 0.0 && self.place_yaw_rad == 0.0 {
+            return;
+        }
+        let (c, s) = (slot_yaw_rad.cos(), slot_yaw_rad.sin());
+        let shift = Vector3::new(
+            c * self.place_xy_m[0] - s * self.place_xy_m[1],
+            s * self.place_xy_m[0] + c * self.place_xy_m[1],
+            0.0,
+        );
+        let turn = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), self.place_yaw_rad);
+        for wp in w {
+            let low = wp.pose.translation.z < transit_z_m - 0.005;
+            if self.place_xy_m != [0.0; 2] {
+                wp.pose.translation.vector += shift;
+            }
+            if self.place_z_m != 0.0 && low {
+                wp.pose.translation.vector.z += self.place_z_m;
+            }
+            if self.place_yaw_rad != 0.0 {
+                wp.pose.rotation = turn * wp.pose.rotation;
+            }
+        }
+    }
+}
+
+/// Where a held object goes for slot `slot_i` (the first part of the
+/// placement, shared by every [`PlacementPlan`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlacementGeometry {
+    /// The slot.
+    pub slot: usize,
+    /// The tool pose that rests the held object in the slot (its centre on
+    /// the slot's, the held tilt kept, the tool turning least).
+    pub tool_target: Pose,
+    /// The slot pose variant (of the two 180° yaw symmetric ones) the
+    /// object goes to.
+    pub variant: Pose,
+    /// Over the slot at the transit height, clamped into B_goal's interior.
+    pub above_goal: Pose,
+    /// Height of the container around the slot: from the slot's bottom to
+    /// B_goal's rim (m, > 0).
+    pub container_h_m: f64,
+    /// Yaw of the slot's frame (rad; [`slot_yaw`]).
+    pub slot_yaw_rad: f64,
+}
+
+/// The [`PlacementGeometry`] of slot `slot_i` for an object held with
+/// `tool_from_obj`, from the current tool yaw.
+pub fn placement_geometry(
+    cell: &dyn Cell,
+    task: &PackingTask,
+    slot_i: usize,
+    tool_from_obj: &Pose,
+) -> PlacementGeometry {
+    let s = &task.target.slots[slot_i];
+    let slot = s.pose;
+    let transit = task.transit_z_m();
+    let cur = cell.tool_pose();
+    // the slot target with the same vertical axis as the held object: keep
+    // the held rotation's tilt, take the slot's position
+    let (tool_target, variant) = tool_for_object(&slot, tool_from_obj, yaw_of(&cur));
+    let goal_bottom = task.goal_bin.pose.xyz_m[2];
+    let slot_h = vertical_extent_m(&slot, &s.size_m);
+    let container_h =
+        task.goal_bin.wall_height_m - (slot.translation.z - slot_h / 2.0 - goal_bottom);
+    let (goal_region, _) = PackingTask::bin_region(&task.goal_bin, 0.0);
+    let above_goal = tool_at(
+        &Point3::new(
+            tool_target
+                .translation
+                .x
+                .clamp(goal_region[0], goal_region[2]),
+            tool_target
+                .translation
+                .y
+                .clamp(goal_region[1], goal_region[3]),
+            transit,
+        ),
+        yaw_of(&tool_target),
+    );
+    PlacementGeometry {
+        slot: slot_i,
+        tool_target,
+        variant,
+        above_goal,
+        container_h_m: container_h.max(0.01),
+        slot_yaw_rad: slot_yaw(&slot, &s.size_m),
+    }
+}
+
+/// How the held object goes into its slot: the placement decision.
+#[derive(Debug, Clone, PartialEq)]
+pub enum PlacementPlan {
+    /// Lowered straight onto the slot (V3; a TIGHTPUSHPLACE without a plan).
+    Lower,
+    /// TIGHTPUSHPLACE's pushes (Alg. 3 over ADAPTIVEPUSH, Alg. 2), object
+    /// poses in the world frame, in order; then lowered at the last push's
+    /// end.
+    Pushes(Vec<PushPlan>),
+    /// ADAPTIVEPUSH's parameters in the slot frame ([`place_motion`] from the
+    /// release pose): the gym ids' placement action.
+    Params(PlaceParams),
+}
+
+/// What [`place`] (and [`drop_over_slot`]) did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PlaceOutcome {
+    /// The object was released into the slot. `knocked_off`: it came off
+    /// the cup while being lowered or pushed in B_goal (a collision next to
+    /// its slot; counted as placed there, Sec. VI-C).
+    Placed {
+        /// Lost from the cup in B_goal before the release.
+        knocked_off: bool,
+    },
+    /// The object was lost in transit to B_goal (suction is off).
+    Lost,
+    /// The cell refused the transit over B_goal or the lowering into the
+    /// slot before moving: the object is still held where it was.
+    Refused,
+}
+
+/// Place the held object (held with `tool_from_obj`) by `plan` into the slot
+/// of `g`: transit over B_goal, then the plan's pushes or parameters and the
+/// lowering to the release pose (the slot plus the placement gap), release,
+/// settle, rise to the transit height. The placement components of
+/// `residual` shift every placement waypoint.
+pub fn place(
+    cell: &mut dyn Cell,
+    task: &PackingTask,
+    g: &PlacementGeometry,
+    tool_from_obj: &Pose,
+    plan: &PlacementPlan,
+    residual: &Residual,
+    ex: &ExecParams,
+) -> Result<PlaceOutcome, CellError> {
+    let m = &ex.motion;
+    let transit = task.transit_z_m();
+    let tool_target = g.tool_target;
+    let mut waypoints = vec![Waypoint::new(g.above_goal, m.transit_speed_mps)];
+    match plan {
+        PlacementPlan::Pushes(plans) => {
+            for plan in plans {
+                // same tool yaw as for the slot; object centre at the pre-push pose
+                let off = tool_target.rotation * tool_from_obj.translation.vector;
+                let pre_tool = Pose::from_parts(
+                    Translation3::from(plan.pre_push.translation.vector - off),
+                    tool_target.rotation,
+                );
+                let last_z = waypoints
+                    .last()
+                    .map(|w| w.pose.translation.z)
+                    .unwrap_or(transit);
+                waypoints.push(Waypoint::new(
+                    at_height(&pre_tool, last_z.max(pre_tool.translation.z)),
+                    m.approach_speed_mps,
+                ));
+                waypoints.push(Waypoint::new(pre_tool, m.approach_speed_mps));
+                let end = Pose::from_parts(
+                    Translation3::from(pre_tool.translation.vector + plan.push_m),
+                    pre_tool.rotation,
+                );
+                waypoints.push(Waypoint::new(end, m.push_speed_mps));
+            }
+        }
+        PlacementPlan::Lower => {
+            waypoints.push(Waypoint::new(
+                at_height(&tool_target, transit),
+                m.transit_speed_mps,
+            ));
+        }
+        PlacementPlan::Params(_) => {}
+    }
+    let mut rest = match plan {
+        PlacementPlan::Params(p) => {
+            let release = at_height(&tool_target, tool_target.translation.z + m.place_gap_m);
+            place_motion(&release, g.slot_yaw_rad, p, transit, m)
+        }
+        _ => {
+            // final lowering onto the slot at the last waypoint's xy
+            let final_tool = Pose::from_parts(
+                Translation3::from(
+                    waypoints
+                        .last()
+                        .map(|w| w.pose.translation.vector)
+                        .unwrap_or(tool_target.translation.vector)
+                        .xy()
+                        .push(tool_target.translation.z + m.place_gap_m),
+                ),
+                tool_target.rotation,
+            );
+            let mut w = waypoints.split_off(1);
+            w.push(Waypoint::new(final_tool, m.approach_speed_mps));
+            w
+        }
+    };
+    residual.apply_to_placement(&mut waypoints, g.slot_yaw_rad, transit);
+    residual.apply_to_placement(&mut rest, g.slot_yaw_rad, transit);
+    // transit to above the goal bin first: losing the object there is a
+    // lost transfer; losing it while lowering or pushing in the goal bin
+    // means it was knocked off its cup next to its slot (a collision), and
+    // it is counted as placed there (Sec. VI-C, V3)
+    let out = match cell.move_through(&waypoints) {
+        Err(CellError::Unreachable(_)) => return Ok(PlaceOutcome::Refused),
+        r => r?,
+    };
+    if out.lost_object || !cell.vacuum_ok() {
+        cell.suction(false)?;
+        return Ok(PlaceOutcome::Lost);
+    }
+    let out = match cell.move_through(&rest) {
+        Err(CellError::Unreachable(_)) => return Ok(PlaceOutcome::Refused),
+        r => r?,
+    };
+    let knocked_off = out.lost_object || !cell.vacuum_ok();
+    cell.suction(false)?;
+    cell.hold(ex.settle_s)?;
+    let last = rest.last().map_or(tool_target, |w| w.pose);
+    let up = at_height(&last, transit);
+    cell.move_through(&[Waypoint::new(up, m.approach_speed_mps)])?;
+    Ok(PlaceOutcome::Placed { knocked_off })
+}
+
+/// V5's placement: carry the held object over slot `slot_i` at the transit
+/// height and drop it from a tool pose raised so that whatever hangs below
+/// the cup clears the slot, with no orientation adjustment (the tool keeps
+/// its yaw).
+pub fn drop_over_slot(
+    cell: &mut dyn Cell,
+    task: &PackingTask,
+    slot_i: usize,
+    ex: &ExecParams,
+) -> Result<PlaceOutcome, CellError> {
+    let m = &ex.motion;
+    let slot = &task.target.slots[slot_i];
+    let transit = task.transit_z_m();
+    let top = slot.pose.translation.z + vertical_extent_m(&slot.pose, &slot.size_m) / 2.0;
+    let drop_z = top + task.size_m.max() + 0.01;
+    let cur = cell.tool_pose();
+    let above = tool_at(
+        &Point3::new(slot.pose.translation.x, slot.pose.translation.y, transit),
+        yaw_of(&cur),
+    );
+    let drop = at_height(&above, drop_z);
+    let out = match cell.move_through(&[
+        Waypoint::new(at_height(&cur, transit), m.transit_speed_mps),
+        Waypoint::new(above, m.transit_speed_mps),
+    ]) {
+        Err(CellError::Unreachable(_)) => return Ok(PlaceOutcome::Refused),
+        r => r?,
+    };
+    if out.lost_object || !cell.vacuum_ok() {
+        cell.suction(false)?;
+        return Ok(PlaceOutcome::Lost);
+    }
+    let out = match cell.move_through(&[Waypoint::new(drop, m.approach_speed_mps)]) {
+        Err(CellError::Unreachable(_)) => return Ok(PlaceOutcome::Refused),
+        r => r?,
+    };
+    let knocked_off = out.lost_object || !cell.vacuum_ok();
+    cell.suction(false)?;
+    cell.hold(ex.settle_s)?;
+    cell.move_through(&[Waypoint::new(above, m.approach_speed_mps)])?;
+    Ok(PlaceOutcome::Placed { knocked_off })
+}
+
+/// What [`correct`] did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CorrectionOutcome {
+    /// The correction ran and the objects were given time to settle.
+    Done,
+    /// One of its motions was refused before it moved (suction released if
+    /// it was on).
+    Refused,
+}
+
+/// One FINECORRECTION action (Alg. 4) per the correction module's contract:
+/// over the start at the transit height, down to it, (suction on,) the
+/// planar motion with the yaw turn, (suction off,) up again, settle. A tilt
+/// is a side push with suction off (lines 5-9); a pull is a suction drag
+/// with a yaw turn (lines 10-13). `shift_xy_m` (a residual) moves start and
+/// end.
+pub fn correct(
+    cell: &mut dyn Cell,
+    task: &PackingTask,
+    action: &CorrectionAction,
+    shift_xy_m: [f64; 2],
+    ex: &ExecParams,
+) -> Result<CorrectionOutcome, CellError> {
+    let m = &ex.motion;
+    let transit = task.transit_z_m();
+    let mut start = tool_at(
+        &Point3::from(action.start.translation.vector),
+        yaw_of(&action.start),
+    );
+    if shift_xy_m != [0.0; 2] {
+        start.translation.vector += Vector3::new(shift_xy_m[0], shift_xy_m[1], 0.0);
+    }
+    let end_rot =
+        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw_of(&start) + action.yaw_rad);
+    let end = Pose::from_parts(
+        Translation3::from(start.translation.vector + action.push_m),
+        end_rot,
+    );
+    let run = |cell: &mut dyn Cell| -> Result<(), CellError> {
+        cell.move_through(&[
+            Waypoint::new(at_height(&start, transit), m.transit_speed_mps),
+            Waypoint::new(start, m.approach_speed_mps),
+        ])?;
+        if action.suction {
+            cell.suction(true)?;
+        }
+        cell.move_through(&[Waypoint::new(end, m.push_speed_mps)])?;
+        if action.suction {
+            cell.suction(false)?;
+        }
+        cell.move_through(&[Waypoint::new(
+            at_height(&end, transit),
+            m.approach_speed_mps,
+        )])?;
+        Ok(())
+    };
+    match run(cell) {
+        Ok(()) => {}
+        Err(CellError::Unreachable(_)) => {
+            if action.suction {
+                cell.suction(false)?;
+            }
+            return Ok(CorrectionOutcome::Refused);
+        }
+        Err(e) => return Err(e),
+    }
+    cell.hold(ex.settle_s)?;
+    Ok(CorrectionOutcome::Done)
+}
