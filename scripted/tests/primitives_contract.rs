@@ -1,0 +1,576 @@
+//! Contract tests of the primitives (`tightpack_scripted::primitives`), on a
+//! mock [`Cell`] that records every command (outcome, parameters honoured,
+//! refusals leave the cell unchanged) and on the simulated cell (the
+//! outcome against simulator ground truth, which the primitives never see).
+
+use nalgebra::{Point3, UnitQuaternion, Vector3};
+use tightpack_env::arrangement::{plan_grid, StableFace};
+use tightpack_env::config::CellConfig;
+use tightpack_env::geom::{pose_xyz_rpy, Pose};
+use tightpack_env::world::SimWorld;
+use tightpack_scripted::cell::{CameraId, Capture, Cell, CellError, MotionOutcome, Waypoint};
+use tightpack_scripted::correction::{CorrectionAction, CorrectionKind};
+use tightpack_scripted::noise::NoiseLevel;
+use tightpack_scripted::perception::pose::PoseParams;
+use tightpack_scripted::perception::{
+    estimate_cuboid_pose, face_up, select_pick_point, FaceUp, OrganizedCloud, PickPointParams,
+};
+use tightpack_scripted::pick::{at_height, segments_of, tool_at, wrap_pi, yaw_of, MotionParams};
+use tightpack_scripted::pipeline::{PackingTask, PipelineParams};
+use tightpack_scripted::primitives::{
+    self, CorrectionOutcome, ExecParams, HeldCheck, PickOutcome, PlaceOutcome, PlaceParams,
+    PlacementPlan, Residual, ToppleOutcome,
+};
+use tightpack_scripted::sim_cell::{SimCell, SimCellOptions};
+
+// ---------------------------------------------------------------- mock cell
+
+#[derive(Debug, Clone, PartialEq)]
+enum Cmd {
+    Move(Vec<Waypoint>),
+    Suction(bool),
+    Hold(f64),
+}
+
+/// A cell whose tool jumps to each motion's last waypoint; it refuses (before
+/// moving, recording nothing) every motion with a waypoint `refuse` selects.
+struct Mock {
+    pose: Pose,
+    vacuum: bool,
+    seals: bool,
+    /// The object comes off the cup during motion number `k` (0-based).
+    lose_on_move: Option<usize>,
+    refuse: Box<dyn Fn(&Pose) -> bool>,
+    log: Vec<Cmd>,
+    moves: usize,
+}
+
+impl Mock {
+    fn at(pose: Pose) -> Self {
+        Self {
+            pose,
+            vacuum: false,
+            seals: true,
+            lose_on_move: None,
+            refuse: Box::new(|_| false),
+            log: Vec::new(),
+            moves: 0,
+        }
+    }
+
+    fn moves(&self) -> Vec<&Vec<Waypoint>> {
+        self.log
+            .iter()
+            .filter_map(|c| match c {
+                Cmd::Move(w) => Some(w),
+                _ => None,
+            })
+            .collect()
+    }
+}
+
+impl Cell for Mock {
+    fn move_through(&mut self, waypoints: &[Waypoint]) -> Result<MotionOutcome, CellError> {
+        tightpack_scripted::cell::validate_waypoints(waypoints)?;
+        if waypoints.iter().any(|w| (self.refuse)(&w.pose)) {
+            return Err(CellError::Unreachable("mock refuses".into()));
+        }
+        let lost = self.vacuum && self.lose_on_move == Some(self.moves);
+        if lost {
+            self.vacuum = false;
+        }
+        self.moves += 1;
+        self.log.push(Cmd::Move(waypoints.to_vec()));
+        self.pose = waypoints.last().unwrap().pose;
+        Ok(MotionOutcome {
+            reached: true,
+            ticks: 10,
+            final_pose: self.pose,
+            path_length_m: 0.0,
+            lost_object: lost,
+        })
+    }
+    fn suction(&mut self, on: bool) -> Result<bool, CellError> {
+        self.log.push(Cmd::Suction(on));
+        self.vacuum = on && self.seals;
+        Ok(self.vacuum)
+    }
+    fn vacuum_ok(&self) -> bool {
+        self.vacuum
+    }
+    fn capture(&mut self, camera: CameraId) -> Result<Capture, CellError> {
+        Err(CellError::CameraUnavailable(camera))
+    }
+    fn hold(&mut self, duration_s: f64) -> Result<(), CellError> {
+        self.log.push(Cmd::Hold(duration_s));
+        Ok(())
+    }
+    fn stop(&mut self) {}
+    fn tool_pose(&self) -> Pose {
+        self.pose
+    }
+    fn elapsed_ticks(&self) -> u64 {
+        10 * self.moves as u64
+    }
+    fn tick_s(&self) -> f64 {
+        1.0 / 240.0
+    }
+    fn can_reach(&self, poses: &[Pose]) -> bool {
+        !poses.iter().any(|p| (self.refuse)(p))
+    }
+}
+
+fn task_of(cfg: &CellConfig) -> PackingTask {
+    let target = plan_grid(
+        &cfg.goal_bin,
+        cfg.object("soap").unwrap(),
+        StableFace::Wide,
+        9,
+    )
+    .unwrap();
+    PackingTask::new(cfg, "soap", target).unwrap()
+}
+
+fn over_init(task: &PackingTask, z: f64) -> Pose {
+    let c = task.init_bin.pose.xyz_m;
+    tool_at(&Point3::new(c[0], c[1], z), 0.0)
+}
+
+fn close(a: &Pose, b: &Pose) -> bool {
+    (a.translation.vector - b.translation.vector).norm() < 1e-9
+        && a.rotation.angle_to(&b.rotation) < 1e-9
+}
+
+#[test]
+fn go_home_rises_straight_up_then_moves_home_at_the_transit_height() {
+    let task = task_of(&CellConfig::default());
+    let start = over_init(&task, 0.08);
+    let mut cell = Mock::at(start);
+    primitives::go_home(&mut cell, &task, &MotionParams::default()).unwrap();
+    let z = task.transit_z_m().max(task.home.translation.z);
+    let m = cell.moves();
+    assert_eq!(m.len(), 1);
+    assert!(close(&m[0][0].pose, &at_height(&start, task.transit_z_m())));
+    assert!(close(&cell.pose, &at_height(&task.home, z)));
+}
+
+#[test]
+fn pick_honours_point_yaw_and_shift_and_reports_the_seal() {
+    let task = task_of(&CellConfig::default());
+    let m = MotionParams::default();
+    let c = task.init_bin.pose.xyz_m;
+    let point = Point3::new(c[0] + 0.02, c[1] - 0.03, c[2] + 0.04);
+    let shift = [0.004, -0.006];
+    let mut cell = Mock::at(over_init(&task, 0.4));
+    let out = primitives::pick(&mut cell, &task, &point, 0.3, shift, &m).unwrap();
+    assert_eq!(out, PickOutcome::Sealed);
+    assert!(cell.vacuum_ok());
+    let moves = cell.moves();
+    let contact = moves[0].last().unwrap().pose;
+    let want = tool_at(
+        &Point3::new(point.x + shift[0], point.y + shift[1], point.z - m.press_m),
+        0.3,
+    );
+    assert!(close(&contact, &want), "{contact:?} vs {want:?}");
+    assert_eq!(cell.log[1], Cmd::Suction(true));
+    assert!((cell.pose.translation.z - task.transit_z_m()).abs() < 1e-12);
+    assert!((yaw_of(&cell.pose) - 0.3).abs() < 1e-12);
+
+    // no seal: suction is switched off again and the tool still lifts
+    let mut cell = Mock::at(over_init(&task, 0.4));
+    cell.seals = false;
+    let out = primitives::pick(&mut cell, &task, &point, 0.3, [0.0; 2], &m).unwrap();
+    assert_eq!(out, PickOutcome::Missed);
+    assert!(!cell.vacuum_ok());
+    assert_eq!(cell.log[1..3], [Cmd::Suction(true), Cmd::Suction(false)]);
+    assert!((cell.pose.translation.z - task.transit_z_m()).abs() < 1e-12);
+}
+
+#[test]
+fn a_refused_primitive_leaves_the_cell_unchanged() {
+    let task = task_of(&CellConfig::default());
+    let ex = ExecParams::default();
+    let start = over_init(&task, 0.4);
+    let point = Point3::from(start.translation.vector - Vector3::new(0.0, 0.0, 0.3));
+    // pick: refused before moving
+    let mut cell = Mock::at(start);
+    cell.refuse = Box::new(|_| true);
+    let out = primitives::pick(&mut cell, &task, &point, 0.0, [0.0; 2], &ex.motion).unwrap();
+    assert_eq!(out, PickOutcome::Refused);
+    assert!(cell.log.is_empty() && close(&cell.pose, &start) && !cell.vacuum);
+    // place: a held object whose transit over B_goal is refused stays held
+    let mut cell = Mock::at(start);
+    cell.vacuum = true;
+    let goal = task.goal_bin.pose.xyz_m;
+    cell.refuse = Box::new(move |p| (p.translation.x - goal[0]).abs() < 0.3);
+    let tool_from_obj = Pose::from_parts(
+        nalgebra::Translation3::new(0.0, 0.0, -task.size_m.min() / 2.0),
+        UnitQuaternion::identity(),
+    );
+    let g = primitives::placement_geometry(&cell, &task, 0, &tool_from_obj);
+    let plan = PlacementPlan::Params(PlaceParams::default());
+    let out = primitives::place(
+        &mut cell,
+        &task,
+        &g,
+        &tool_from_obj,
+        &plan,
+        &Residual::default(),
+        &ex,
+    )
+    .unwrap();
+    assert_eq!(out, PlaceOutcome::Refused);
+    assert!(cell.log.is_empty() && close(&cell.pose, &start) && cell.vacuum);
+}
+
+fn held_tool_from_obj(task: &PackingTask) -> Pose {
+    Pose::from_parts(
+        nalgebra::Translation3::new(0.0, 0.0, -task.size_m.min() / 2.0),
+        UnitQuaternion::identity(),
+    )
+}
+
+#[test]
+fn place_with_parameters_runs_their_motion_from_the_release_pose() {
+    let task = task_of(&CellConfig::default());
+    let ex = ExecParams::default();
+    let m = ex.motion;
+    let transit = task.transit_z_m();
+    let p = PlaceParams {
+        offset_m: [0.012, -0.005],
+        raise_m: 0.02,
+        push_m: [-0.012, 0.004],
+        yaw_correction_rad: 0.05,
+    };
+    for slot in [0, 4, 8] {
+        let mut cell = Mock::at(over_init(&task, transit));
+        cell.vacuum = true;
+        let tfo = held_tool_from_obj(&task);
+        let g = primitives::placement_geometry(&cell, &task, slot, &tfo);
+        let out = primitives::place(
+            &mut cell,
+            &task,
+            &g,
+            &tfo,
+            &PlacementPlan::Params(p),
+            &Residual::default(),
+            &ex,
+        )
+        .unwrap();
+        assert_eq!(out, PlaceOutcome::Placed { knocked_off: false });
+        let moves = cell.moves();
+        assert_eq!(moves.len(), 3, "transit, placement, rise");
+        assert_eq!(
+            moves[0],
+            &vec![Waypoint::new(g.above_goal, m.transit_speed_mps)]
+        );
+        let release = at_height(&g.tool_target, g.tool_target.translation.z + m.place_gap_m);
+        let want = primitives::place_motion(&release, g.slot_yaw_rad, &p, transit, &m);
+        assert_eq!(moves[1], &want);
+        // the push is the parameters' push in the slot frame, at release + raise
+        let d = want[2].pose.translation.vector - want[1].pose.translation.vector;
+        let (c, s) = (g.slot_yaw_rad.cos(), g.slot_yaw_rad.sin());
+        let push = Vector3::new(
+            c * p.push_m[0] - s * p.push_m[1],
+            s * p.push_m[0] + c * p.push_m[1],
+            0.0,
+        );
+        assert!((d - push).norm() < 1e-12);
+        assert!((want[1].pose.translation.z - release.translation.z - p.raise_m).abs() < 1e-12);
+        // released, settled, risen straight up
+        let i = cell
+            .log
+            .iter()
+            .position(|c| *c == Cmd::Suction(false))
+            .unwrap();
+        assert_eq!(cell.log[i + 1], Cmd::Hold(ex.settle_s));
+        assert!(close(&cell.pose, &at_height(&want[3].pose, transit)));
+        assert!(!cell.vacuum);
+    }
+}
+
+#[test]
+fn place_reports_lost_and_knocked_off_objects() {
+    let task = task_of(&CellConfig::default());
+    let ex = ExecParams::default();
+    let tfo = held_tool_from_obj(&task);
+    for (k, want) in [
+        (0, PlaceOutcome::Lost),
+        (1, PlaceOutcome::Placed { knocked_off: true }),
+    ] {
+        let mut cell = Mock::at(over_init(&task, task.transit_z_m()));
+        cell.vacuum = true;
+        cell.lose_on_move = Some(k);
+        let g = primitives::placement_geometry(&cell, &task, 0, &tfo);
+        let out = primitives::place(
+            &mut cell,
+            &task,
+            &g,
+            &tfo,
+            &PlacementPlan::Lower,
+            &Residual::default(),
+            &ex,
+        )
+        .unwrap();
+        assert_eq!(out, want);
+        assert!(cell.log.contains(&Cmd::Suction(false)));
+    }
+}
+
+#[test]
+fn a_zero_residual_changes_no_waypoint_and_a_placement_residual_shifts_them_all() {
+    let task = task_of(&CellConfig::default());
+    let ex = ExecParams::default();
+    let tfo = held_tool_from_obj(&task);
+    let run = |r: &Residual| {
+        let mut cell = Mock::at(over_init(&task, task.transit_z_m()));
+        cell.vacuum = true;
+        let g = primitives::placement_geometry(&cell, &task, 3, &tfo);
+        primitives::place(&mut cell, &task, &g, &tfo, &PlacementPlan::Lower, r, &ex).unwrap();
+        (cell.log, g)
+    };
+    let (base, g) = run(&Residual::default());
+    let (zero, _) = run(&Residual {
+        place_xy_m: [0.0, -0.0],
+        ..Residual::default()
+    });
+    assert_eq!(base, zero, "bit for bit");
+    let r = Residual {
+        place_xy_m: [0.01, -0.005],
+        place_z_m: 0.004,
+        ..Residual::default()
+    };
+    let (shifted, _) = run(&r);
+    let (c, s) = (g.slot_yaw_rad.cos(), g.slot_yaw_rad.sin());
+    let d = Vector3::new(c * 0.01 + s * 0.005, s * 0.01 - c * 0.005, 0.0);
+    let transit = task.transit_z_m();
+    // the transit and the lowering (the first two motions) are shifted
+    for (a, b) in base.iter().zip(&shifted).take(2) {
+        let (Cmd::Move(a), Cmd::Move(b)) = (a, b) else {
+            panic!("{a:?}")
+        };
+        for (wa, wb) in a.iter().zip(b) {
+            let mut want = wa.pose.translation.vector + d;
+            if wa.pose.translation.z < transit - 0.005 {
+                want.z += 0.004;
+            }
+            assert!((wb.pose.translation.vector - want).norm() < 1e-12);
+        }
+    }
+}
+
+#[test]
+fn a_pull_drags_with_suction_and_turns_and_a_refused_one_releases_the_cup() {
+    let task = task_of(&CellConfig::default());
+    let ex = ExecParams::default();
+    let g = task.goal_bin.pose.xyz_m;
+    let start = tool_at(&Point3::new(g[0] + 0.03, g[1], g[2] + 0.03), 0.2);
+    let action = CorrectionAction {
+        kind: CorrectionKind::Pull,
+        slot: 0,
+        start,
+        push_m: Vector3::new(-0.01, 0.004, 0.0),
+        yaw_rad: -0.05,
+        suction: true,
+        error: 0.004,
+    };
+    let shift = [0.002, 0.001];
+    let mut cell = Mock::at(at_height(&start, task.transit_z_m()));
+    let out = primitives::correct(&mut cell, &task, &action, shift, &ex).unwrap();
+    assert_eq!(out, CorrectionOutcome::Done);
+    let s = start.translation.vector + Vector3::new(shift[0], shift[1], 0.0);
+    let Cmd::Move(down) = &cell.log[0] else {
+        panic!()
+    };
+    assert!((down[1].pose.translation.vector - s).norm() < 1e-12);
+    assert_eq!(cell.log[1], Cmd::Suction(true));
+    let Cmd::Move(drag) = &cell.log[2] else {
+        panic!()
+    };
+    assert!((drag[0].pose.translation.vector - (s + action.push_m)).norm() < 1e-12);
+    assert!((wrap_pi(yaw_of(&drag[0].pose) - 0.2 + 0.05)).abs() < 1e-12);
+    assert_eq!(cell.log[3], Cmd::Suction(false));
+    assert_eq!(cell.log.last(), Some(&Cmd::Hold(ex.settle_s)));
+
+    // the drag is refused after the cup sealed: the cup is released
+    let end = s + action.push_m;
+    let mut cell = Mock::at(at_height(&start, task.transit_z_m()));
+    cell.refuse = Box::new(move |p| (p.translation.vector - end).norm() < 1e-6);
+    let out = primitives::correct(&mut cell, &task, &action, shift, &ex).unwrap();
+    assert_eq!(out, CorrectionOutcome::Refused);
+    assert!(!cell.vacuum_ok());
+    assert_eq!(cell.log.last(), Some(&Cmd::Suction(false)));
+}
+
+#[test]
+fn drop_back_put_back_and_set_down_release_where_they_say() {
+    let task = task_of(&CellConfig::default());
+    let ex = ExecParams::default();
+    let wall_top = task.init_bin.pose.xyz_m[2] + task.init_bin.wall_height_m;
+    let mut cell = Mock::at(over_init(&task, 0.4));
+    cell.vacuum = true;
+    primitives::drop_back(&mut cell, &task, &ex).unwrap();
+    assert!((cell.pose.translation.z - (wall_top + task.size_m.max() * 0.5)).abs() < 1e-12);
+    assert_eq!(cell.log[1..], [Cmd::Suction(false), Cmd::Hold(ex.settle_s)]);
+
+    let g = task.goal_bin.pose.xyz_m;
+    let mut cell = Mock::at(tool_at(&Point3::new(g[0], g[1], 0.4), 0.7));
+    cell.vacuum = true;
+    primitives::put_back(&mut cell, &task, &ex).unwrap();
+    let c = task.init_bin.pose.xyz_m;
+    let over = cell.moves()[0].last().unwrap().pose;
+    assert!((over.translation.x - c[0]).abs() < 1e-12 && (over.translation.y - c[1]).abs() < 1e-12);
+    assert!(!cell.vacuum_ok());
+
+    let cur = over_init(&task, 0.3);
+    let mut cell = Mock::at(cur);
+    cell.vacuum = true;
+    primitives::set_down(&mut cell, 0.05, &ex.motion).unwrap();
+    assert!((cell.moves()[0][0].pose.translation.z - 0.053).abs() < 1e-12);
+    assert!(close(&cell.pose, &cur) && !cell.vacuum_ok());
+}
+
+// ---------------------------------------------------------- simulated cell
+
+/// A simulated cell with one soap bar resting at `pose` in B_init.
+fn sim_with_bar(cfg: &CellConfig, rpy: [f64; 3], z: f64) -> SimCell {
+    let mut world = SimWorld::new(cfg).unwrap();
+    let c = cfg.init_bin.pose.xyz_m;
+    world
+        .add_object(
+            "soap",
+            pose_xyz_rpy([c[0] + 0.01, c[1] - 0.02, c[2] + z], rpy),
+        )
+        .unwrap();
+    world.settle(2400);
+    SimCell::new(
+        world,
+        SimCellOptions {
+            seed: 3,
+            noise: NoiseLevel::None,
+            ..SimCellOptions::default()
+        },
+    )
+    .unwrap()
+}
+
+/// Sense B_init and pick its highest object (the pipeline's sensing).
+fn sense_and_pick(
+    cell: &mut SimCell,
+    task: &PackingTask,
+) -> (PickOutcome, tightpack_scripted::perception::CuboidEstimate) {
+    let m = MotionParams::default();
+    primitives::go_home(cell, task, &m).unwrap();
+    let cap = cell.capture(CameraId::Init).unwrap();
+    let oc = OrganizedCloud::from_capture(&cap);
+    let (region, floor) = PackingTask::bin_region(&task.init_bin, 0.0);
+    let segs = segments_of(&cap, &oc, floor, region, 200);
+    assert!(!segs.is_empty());
+    let est = estimate_cuboid_pose(&oc, &segs[0], &task.size_m, &PoseParams::default()).unwrap();
+    let pick = select_pick_point(&oc, &est, &PickPointParams::for_cup(task.cup_radius_m)).unwrap();
+    let out = primitives::pick(
+        cell,
+        task,
+        &pick.position_m,
+        wrap_pi(yaw_of(&est.pose)),
+        [0.0; 2],
+        &m,
+    )
+    .unwrap();
+    (out, est)
+}
+
+#[test]
+fn on_the_simulator_pick_check_and_place_put_the_bar_into_its_slot() {
+    let cfg = CellConfig::default();
+    let task = task_of(&cfg);
+    let pp = PipelineParams::paper(&task, NoiseLevel::None);
+    let mut cell = sim_with_bar(&cfg, [0.0, 0.0, 0.4], task.size_m.min() / 2.0 + 0.002);
+    let (out, pre) = sense_and_pick(&mut cell, &task);
+    assert_eq!(out, PickOutcome::Sealed);
+    assert_eq!(
+        cell.world().attached(),
+        Some(0),
+        "ground truth: the bar is on the cup"
+    );
+    let HeldCheck::Held { estimate, .. } =
+        primitives::check_held(&mut cell, &task, &pp.held_check()).unwrap()
+    else {
+        panic!("not held")
+    };
+    let tool = cell.tool_pose();
+    let held = primitives::held_pose(estimate.as_ref(), &pre, &tool);
+    let truth = cell.world().object_pose(0);
+    assert!(
+        (held.translation.vector - truth.translation.vector).norm() < 0.005,
+        "held estimate {held:?} vs truth {truth:?}"
+    );
+    let tfo = tool.inverse() * held;
+    let slot = 4;
+    let g = primitives::placement_geometry(&cell, &task, slot, &tfo);
+    let plan = PlacementPlan::Params(PlaceParams {
+        raise_m: 0.01,
+        ..PlaceParams::default()
+    });
+    let out = primitives::place(
+        &mut cell,
+        &task,
+        &g,
+        &tfo,
+        &plan,
+        &Residual::default(),
+        &pp.exec(),
+    )
+    .unwrap();
+    assert_eq!(out, PlaceOutcome::Placed { knocked_off: false });
+    let placed = cell.world().object_pose(0);
+    let want = task.target.slots[slot].pose;
+    let err = (placed.translation.vector - want.translation.vector).norm();
+    assert!(err < 0.006, "placed {err} m from its slot");
+    assert_eq!(face_up(&task.size_m, &placed).0, FaceUp::Wide);
+    assert!(!cell.vacuum_ok());
+}
+
+#[test]
+fn on_the_simulator_topple_turns_a_bar_on_its_side_onto_its_wide_face() {
+    let cfg = CellConfig::default();
+    let task = task_of(&cfg);
+    let pp = PipelineParams::paper(&task, NoiseLevel::None);
+    // on its side: the narrow face up
+    let mut cell = sim_with_bar(
+        &cfg,
+        [std::f64::consts::FRAC_PI_2, 0.0, 0.3],
+        task.size_m[1] / 2.0 + 0.002,
+    );
+    assert_eq!(
+        face_up(&task.size_m, &cell.world().object_pose(0)).0,
+        FaceUp::Narrow
+    );
+    let (out, pre) = sense_and_pick(&mut cell, &task);
+    assert_eq!(out, PickOutcome::Sealed);
+    let HeldCheck::Held { estimate, capture } =
+        primitives::check_held(&mut cell, &task, &pp.held_check()).unwrap()
+    else {
+        panic!("not held")
+    };
+    let tool = cell.tool_pose();
+    let held = primitives::held_pose(estimate.as_ref(), &pre, &tool);
+    assert_ne!(face_up(&task.size_m, &held).0, FaceUp::Wide);
+    let (hash, ticks) = (cell.world().state_hash(), cell.elapsed_ticks());
+    let plan =
+        primitives::plan_topple_on(&cell, &task, &capture, &held, &tool, &pp.topple, &pp.motion)
+            .unwrap();
+    assert!(!plan.tool_arc.is_empty(), "APPLYOFFSET moves along the arc");
+    assert_eq!(
+        (hash, ticks),
+        (cell.world().state_hash(), cell.elapsed_ticks()),
+        "planning moves nothing"
+    );
+    let out = primitives::execute_topple(&mut cell, &task, &plan, &pp.exec()).unwrap();
+    assert_eq!(out, ToppleOutcome::Toppled);
+    assert_eq!(
+        face_up(&task.size_m, &cell.world().object_pose(0)).0,
+        FaceUp::Wide
+    );
+    assert!(!cell.vacuum_ok());
+}
