@@ -70,7 +70,7 @@ impl BatchSim {
         sc.validate()?;
         let pool = thread_pool(num_threads)?;
         let seeds: Vec<u64> = (0..num_envs)
-            .map(|i| base_seed.wrapping_add(i as u64))
+            .map(|i| crate::seeds::batch_seed(base_seed, i))
             .collect();
         let built: Vec<TpResult<Scenario>> = pool.install(|| {
             seeds
@@ -119,7 +119,7 @@ impl BatchSim {
 
     /// The default seed of env `i`: `base_seed + i`.
     pub fn seed_of(&self, i: usize) -> u64 {
-        self.base_seed.wrapping_add(i as u64)
+        crate::seeds::batch_seed(self.base_seed, i)
     }
 
     /// Env `i` (world, target, seed).

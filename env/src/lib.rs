@@ -20,6 +20,7 @@ pub mod geom;
 pub mod metrics;
 pub mod record;
 pub mod scenario;
+pub mod seeds;
 pub mod soapbin;
 pub mod tool;
 pub mod world;

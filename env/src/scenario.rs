@@ -20,7 +20,7 @@ use crate::error::{TpError, TpResult};
 use crate::geom::Pose;
 use crate::world::SimWorld;
 use nalgebra::{Quaternion, Translation3, UnitQuaternion};
-use rand::{Rng, SeedableRng};
+use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
@@ -239,7 +239,7 @@ pub fn build_scenario(cell: &CellConfig, sc: &ScenarioConfig, seed: u64) -> TpRe
         )));
     }
     let mut world = SimWorld::new(&cell)?;
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut rng = crate::seeds::rng(seed, crate::seeds::Stream::Scenario);
     let bin_pose = init.pose.pose();
     let clear = sc.drop_clearance_m;
     // Placed bounding spheres: (bin-frame x, y, z, radius).

@@ -27,7 +27,6 @@ use crate::fri::client::FriUdpClient;
 use crate::fri::codec::{SafetyState, SessionState};
 use crate::kinematics::IiwaModel;
 use crate::lifecycle::{Adapter, AdapterConfig};
-use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::sync::{Arc, Mutex, MutexGuard};
@@ -286,8 +285,8 @@ impl SimDepthSource {
         let cam = |c| DepthCamera::new(c).map_err(|e| HwError::Command(e.to_string()));
         let init_cam = cam(&cfg.init_camera)?;
         let goal_cam = cam(&cfg.goal_camera)?;
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        rng.set_stream(2);
+        // the stream of a simulated cell's own captures (parity with SimCell)
+        let rng = tightpack_env::seeds::rng(seed, tightpack_env::seeds::Stream::Sensor);
         Ok(SimDepthSource {
             world,
             init_cam,

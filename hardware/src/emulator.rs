@@ -26,7 +26,7 @@ use crate::fri::codec::{
     COMMAND_MESSAGE_ID, MONITORING_MESSAGE_ID,
 };
 use crate::kinematics::{JointLimits, Joints, NUM_JOINTS};
-use rand::{Rng, SeedableRng};
+use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use std::collections::VecDeque;
 use std::net::{SocketAddr, UdpSocket};
@@ -235,7 +235,7 @@ impl FriEmulator {
         }
         let io_values = cfg.io.iter().map(|s| (s.clone(), 0u64, 0.0)).collect();
         Ok(FriEmulator {
-            rng: ChaCha8Rng::seed_from_u64(cfg.seed),
+            rng: tightpack_env::seeds::rng(cfg.seed, tightpack_env::seeds::Stream::Emulator),
             tick: 0,
             state: SessionState::Idle,
             seq: 0,

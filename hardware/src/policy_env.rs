@@ -52,16 +52,13 @@ use tightpack_env::record::Recorder;
 use tightpack_env::{TpError, TpResult};
 use tightpack_scripted::cell::{CameraId, Capture, Cell, CellError, CellFault, Waypoint};
 use tightpack_scripted::eval::{world_metrics, EvalConfig};
-use tightpack_scripted::gym::cell_core::{base_terms, PlaceParams, BASE_STATS};
-use tightpack_scripted::gym::common::{
-    object_out_of_bins, progress, sorted_dims, tool_yaw, write_slot_progress, zero_fields,
-    EnvOptions, Progress, Sensor,
-};
+use tightpack_scripted::gym::cell_core::{PlaceParams, BASE_STATS};
+use tightpack_scripted::gym::common::EnvOptions;
+use tightpack_scripted::gym::episode::{Episode, Truth};
 use tightpack_scripted::gym::place::{self, place_step};
 use tightpack_scripted::gym::primitive::{self, chosen_primitive, Did, PrimitiveAgent};
 use tightpack_scripted::gym::residual::{self, residual_step};
 use tightpack_scripted::gym::{EnvSpec, FieldBuf, StepResult};
-use tightpack_scripted::pick::{at_height, rise_from_current};
 use tightpack_scripted::pipeline::{
     PackingPolicy, PackingTask, PipelineVersion, ScriptedPipeline, StepOutcome,
 };
@@ -181,37 +178,19 @@ enum Agent {
     Primitive(PrimitiveAgent),
 }
 
-fn cam_index(c: CameraId) -> usize {
-    match c {
-        CameraId::Init => 0,
-        CameraId::Goal => 1,
-    }
-}
-
 /// A primitive-level env id ([`DEPLOYABLE_IDS`]) on a hardware cell (one
 /// episode: the cell is built for the seed of the deploy config). See the
 /// module docs.
 pub struct CellEnv {
-    spec: EnvSpec,
     cfg: DeployConfig,
     cell: Box<dyn DeployCell>,
     world: Option<SharedWorld>,
-    task: PackingTask,
+    episode: Episode,
     agent: Agent,
-    placed: Vec<bool>,
-    cams: Vec<CameraId>,
-    sensors: Vec<Sensor>,
-    last: [Option<Capture>; 2],
     observed: bool,
-    steps: u32,
-    terms: Vec<f64>,
     stats: Vec<f64>,
-    prog: Progress,
-    events: CellEventCounts,
-    success: bool,
     ended: bool,
     recording: Option<String>,
-    success_tolerance_m: f64,
     terminal: Option<String>,
 }
 
@@ -249,16 +228,6 @@ impl CellEnv {
                 ))
             }
         };
-        let sensors = cams
-            .iter()
-            .map(|c| {
-                let cam = match c {
-                    CameraId::Init => &cfg.cell.init_camera,
-                    CameraId::Goal => &cfg.cell.goal_camera,
-                };
-                Sensor::new(cam, opts.image_size, false)
-            })
-            .collect::<TpResult<Vec<_>>>()?;
         let (cell, world, task, recording): (Box<dyn DeployCell>, _, _, _) = if cfg.emulate {
             let (c, w, t, r) = build_emulated(cfg)?;
             (Box::new(c), Some(w), t, r)
@@ -284,55 +253,45 @@ impl CellEnv {
             .filter(|k| k.starts_with("reward/"))
             .count();
         let n_stats = spec.info_keys.len() - n_terms - BASE_STATS.len();
+        let episode = {
+            let guard = world
+                .as_ref()
+                .map(|w| w.lock().unwrap_or_else(|p| p.into_inner()));
+            let truth = match (&guard, cell.sim_events()) {
+                (Some(w), Some(events)) => Some(Truth { world: w, events }),
+                _ => None,
+            };
+            Episode::new(spec, &opts, &cfg.cell, &cams, task, truth)?.keep_captures(true)
+        };
         let mut env = CellEnv {
-            spec,
             cfg: cfg.clone(),
             cell,
             world,
-            placed: vec![false; task.target.slots.len()],
-            task,
+            episode,
             agent,
-            cams,
-            sensors,
-            last: [None, None],
             observed: false,
-            steps: 0,
-            terms: vec![0.0; n_terms],
             stats: vec![0.0; n_stats],
-            prog: Progress::default(),
-            events: CellEventCounts::default(),
-            success: false,
             ended: false,
             recording,
-            success_tolerance_m: opts.success_tolerance_m,
             terminal: None,
         };
-        if let Some(w) = &env.world {
-            let w = w.lock().unwrap_or_else(|p| p.into_inner());
-            env.prog = progress(&w, &env.task.target, env.success_tolerance_m);
-        }
-        env.events = env.event_counts();
-        env.observe();
+        env.observed = env.episode.observe(env.cell.as_cell());
         Ok(env)
     }
 
     /// The spec (that of the id under the options).
     pub fn spec(&self) -> &EnvSpec {
-        &self.spec
+        self.episode.spec()
     }
 
     /// The task.
     pub fn task(&self) -> &PackingTask {
-        &self.task
+        self.episode.task()
     }
 
     /// Whether the episode has ended (terminated or at the step limit).
     pub fn ended(&self) -> bool {
         self.ended
-    }
-
-    fn event_counts(&self) -> CellEventCounts {
-        self.cell.sim_events().unwrap_or_default()
     }
 
     /// The next slot the policy fills: the pipeline's (the first neither
@@ -343,49 +302,22 @@ impl CellEnv {
             Agent::Place(p) | Agent::Residual(p) => p.refused_slots(),
             Agent::Primitive(_) => &[],
         };
-        (0..self.placed.len())
-            .find(|&j| !self.placed[j] && !refused.get(j).copied().unwrap_or(false))
-    }
-
-    /// Move the arm home out of the cameras' views (the motion every step
-    /// starts with: up to the transit height, then home), capture the id's
-    /// cameras and resample them into the observation images. Best effort:
-    /// after a fault the arm stays where it is and a failed capture keeps
-    /// the previous image.
-    fn observe(&mut self) {
-        let task = &self.task;
-        let m = tightpack_scripted::pick::MotionParams::default();
-        let z = task.transit_z_m();
-        let home_high = at_height(&task.home, z.max(task.home.translation.z));
-        let cell = self.cell.as_cell();
-        let up = rise_from_current(cell, z);
-        self.observed = cell
-            .move_through(&[
-                Waypoint::new(up, m.approach_speed_mps.max(0.1)),
-                Waypoint::new(home_high, m.transit_speed_mps),
-            ])
-            .is_ok();
-        let stamp = self.cell.elapsed_ticks() as f64 * self.cell.tick_s();
-        for (c, s) in self.cams.iter().zip(self.sensors.iter_mut()) {
-            if let Ok(cap) = self.cell.capture(*c) {
-                s.set_from_points(&cap.cloud.points_m, stamp);
-                self.last[cam_index(*c)] = Some(cap);
-            }
-        }
+        let placed = self.episode.placed();
+        (0..placed.len()).find(|&j| !placed[j] && !refused.get(j).copied().unwrap_or(false))
     }
 
     /// One step: the validated action for the id's step on the cell.
     /// Errors: a bad action, or a step after the episode ended.
     pub fn step(&mut self, action: &[f32]) -> TpResult<StepResult> {
-        self.spec.validate_action(action)?;
+        self.episode.spec().validate_action(action)?;
         if self.ended {
             return Err(TpError::Command(format!(
                 "{}: the deployed episode has ended",
-                self.spec.id
+                self.episode.spec().id
             )));
         }
         let next = self.next_slot();
-        let task = &self.task;
+        let task = self.episode.task();
         let mut cell = AfterObservation::new(self.cell.as_cell(), self.observed);
         let (placed, extra, done, failed) = match &mut self.agent {
             Agent::Place(pipe) => {
@@ -433,7 +365,7 @@ impl CellEnv {
             },
         };
         if let Some(j) = placed {
-            self.placed[j] = true;
+            self.episode.set_placed(j);
         }
         // a pipeline with no slot left is done: its next step would return
         // without moving (end here rather than move home to observe)
@@ -441,42 +373,33 @@ impl CellEnv {
             !matches!(self.agent, Agent::Primitive(_)) && self.next_slot().is_none();
         let done = done || pipeline_done;
         let failed = failed.or_else(|| {
-            (pipeline_done && self.placed.iter().any(|p| !p)).then(|| "unreachable".to_string())
+            (pipeline_done && self.episode.placed().iter().any(|p| !p))
+                .then(|| "unreachable".to_string())
         });
         let faulted = self.cell.fault().is_some();
-        let (prog, out_of_bins) = match &self.world {
-            Some(w) => {
-                let w = w.lock().unwrap_or_else(|p| p.into_inner());
-                (
-                    progress(&w, &self.task.target, self.success_tolerance_m),
-                    object_out_of_bins(&w).is_some(),
-                )
-            }
-            None => (self.prog, false),
+        let clock_s = self.cell.elapsed_ticks() as f64 * self.cell.tick_s();
+        let r = {
+            let guard = self
+                .world
+                .as_ref()
+                .map(|w| w.lock().unwrap_or_else(|p| p.into_inner()));
+            let truth = match (&guard, self.cell.sim_events()) {
+                (Some(w), Some(events)) => Some(Truth { world: w, events }),
+                _ => None,
+            };
+            let extra: Vec<f64> = extra.into_iter().collect();
+            self.episode.end_step(truth, clock_s, &extra, done)
         };
-        let ev = self.event_counts();
-        let damage = ev.possible_damage - self.events.possible_damage;
-        let drops = ev.detached - self.events.detached;
-        let success = self.world.is_some() && prog.slots_filled == self.task.target.slots.len();
-        let mut base = base_terms(&self.prog, &prog, success, damage, drops, out_of_bins);
-        if self.world.is_none() {
-            // no ground truth on the real cell: only the time term
-            base[..5].iter_mut().for_each(|t| *t = 0.0);
-        }
-        self.terms.clear();
-        self.terms.extend_from_slice(&base);
-        self.terms.extend(extra);
-        self.prog = prog;
-        self.events = ev;
-        self.steps += 1;
-        self.success = success;
-        let terminated = success || out_of_bins || damage > 0 || done || faulted;
-        let truncated = !terminated && self.steps >= self.spec.max_episode_steps;
+        let out_of_bins = self.episode.object_out_of_bins();
+        let damage = self.episode.last_damage() > 0;
+        let terminated = r.terminated || faulted;
+        let truncated =
+            !terminated && self.episode.steps() >= self.episode.spec().max_episode_steps;
         if let Some(r) = failed {
             self.terminal = Some(r);
         } else if out_of_bins {
             self.terminal = Some("object_out_of_bins".into());
-        } else if damage > 0 {
+        } else if damage {
             self.terminal = Some("damage".into());
         } else if truncated {
             self.terminal = Some("step_budget".into());
@@ -485,10 +408,10 @@ impl CellEnv {
         // the last observation is the final capture of `finish`
         self.observed = false;
         if !self.ended {
-            self.observe();
+            self.observed = self.episode.observe(self.cell.as_cell());
         }
         Ok(StepResult {
-            reward: self.terms.iter().sum(),
+            reward: r.reward,
             terminated,
             truncated,
         })
@@ -496,45 +419,7 @@ impl CellEnv {
 
     /// Write the observation (the field order of the spec).
     pub fn write_obs(&self, out: &mut [FieldBuf<'_>]) {
-        zero_fields(out);
-        for (c, s) in self.sensors.iter().enumerate() {
-            s.write(&mut out[0], c);
-        }
-        let tool: Pose = self.cell.tool_pose();
-        let t = tool.translation.vector;
-        let yaw = tool_yaw(&tool);
-        let vac = self.cell.vacuum_ok();
-        let f = |v: f64| if v.is_finite() { v as f32 } else { 0.0 };
-        let proprio = [
-            f(t.x),
-            f(t.y),
-            f(t.z),
-            f(yaw.cos()),
-            f(yaw.sin()),
-            0.0,
-            0.0,
-            0.0,
-            self.cell.valve_open() as u8 as f32,
-            vac as u8 as f32,
-            vac as u8 as f32,
-        ];
-        if let Some(s) = out[1].as_f32_mut() {
-            s.copy_from_slice(&proprio);
-        }
-        let slot = self.next_slot().and_then(|j| self.task.target.slots.get(j));
-        let dims = slot.map_or([0.0; 3], |s| sorted_dims(&s.size_m));
-        if let Some(s) = out[2].as_f32_mut() {
-            s.copy_from_slice(&dims);
-        }
-        let filled = self.placed.iter().filter(|p| **p).count();
-        write_slot_progress(
-            out,
-            slot,
-            filled,
-            self.task.target.slots.len(),
-            self.steps,
-            self.spec.max_episode_steps,
-        );
+        self.episode.write_obs(out, self.next_slot());
     }
 
     /// Write the info vector (the spec's `info_keys`): the last step's
@@ -542,16 +427,7 @@ impl CellEnv {
     /// `sim_time_s` (the simulator's time in emulation, the robot's on the
     /// real cell), then the id's statistics.
     pub fn write_info(&self, out: &mut [f64]) {
-        let nt = self.terms.len();
-        out[..nt].copy_from_slice(&self.terms);
-        out[nt] = self.prog.slots_filled as f64;
-        out[nt + 1] = self.prog.mean_clipped_error_m;
-        out[nt + 2] = self.success as u8 as f64;
-        out[nt + 3] = match &self.world {
-            Some(w) => w.lock().unwrap_or_else(|p| p.into_inner()).time_s(),
-            None => self.cell.elapsed_ticks() as f64 * self.cell.tick_s(),
-        };
-        out[nt + 4..nt + 4 + self.stats.len()].copy_from_slice(&self.stats);
+        self.episode.write_info(out, &self.stats);
     }
 
     /// The id's scripted baseline (`tightpack deploy --env ID --policy
@@ -561,8 +437,9 @@ impl CellEnv {
     /// without the captures it needs.
     pub fn baseline_action(&self, out: &mut [f32]) -> bool {
         out.iter_mut().for_each(|a| *a = 0.0);
-        let slot = self.next_slot().and_then(|j| self.task.target.slots.get(j));
-        let goal = &self.last[cam_index(CameraId::Goal)];
+        let task = self.episode.task();
+        let slot = self.next_slot().and_then(|j| task.target.slots.get(j));
+        let goal = self.episode.last_capture(CameraId::Goal);
         let noise_m = self.cfg.noise.max_translation_m();
         match &self.agent {
             Agent::Residual(_) => true,
@@ -580,8 +457,8 @@ impl CellEnv {
                 let Some(goal) = goal else {
                     return false;
                 };
-                let init = || self.last[cam_index(CameraId::Init)].clone();
-                agent.baseline(goal, init, &self.task, slot, noise_m, out)
+                let init = || self.episode.last_capture(CameraId::Init).cloned();
+                agent.baseline(goal, init, task, slot, noise_m, out)
             }
         }
     }
@@ -591,17 +468,17 @@ impl CellEnv {
     /// finish the recording.
     pub fn finish(mut self) -> TpResult<PolicyDeployReport> {
         let faulted = self.cell.fault().is_some();
-        end_of_episode(self.cell.as_cell(), &self.task, faulted);
+        end_of_episode(self.cell.as_cell(), self.episode.task(), faulted);
         let cap = self.cell.capture(CameraId::Goal).ok();
         let eval = EvalConfig::new(PipelineVersion::V2, self.cfg.noise, 1, self.cfg.seed);
         let metrics = match (&cap, &self.world) {
             (None, _) => return Err(TpError::Io("the final goal capture failed".into())),
             (Some(c), Some(w)) => {
                 let w = w.lock().unwrap_or_else(|p| p.into_inner());
-                world_metrics(&w, &c.cloud, &self.task, &eval.metrics)?
+                world_metrics(&w, &c.cloud, self.episode.task(), &eval.metrics)?
             }
             (Some(c), None) => {
-                EpisodeMetrics::compute(&c.cloud, &self.task.target, &[], &eval.metrics)?
+                EpisodeMetrics::compute(&c.cloud, &self.episode.task().target, &[], &eval.metrics)?
             }
         };
         let (fri_log_text, injected) = self.cell.extract();
@@ -630,17 +507,17 @@ impl CellEnv {
             note: format!(
                 "{}; {} observations from the cell's cameras (arm home), rewards {}",
                 if emulated { EMULATED_NOTE } else { REAL_NOTE },
-                self.spec.id,
+                self.episode.spec().id,
                 if emulated {
                     "from the simulator's ground truth"
                 } else {
                     "only the terms without ground truth (time, pick_fail, no_op)"
                 }
             ),
-            completed: self.placed.iter().all(|p| *p),
+            completed: self.episode.placed().iter().all(|p| *p),
             failure_reason: match &fault {
                 Some(f) => Some(format!("fault:{}", f.kind.name())),
-                None if self.placed.iter().all(|p| *p) => None,
+                None if self.episode.placed().iter().all(|p| *p) => None,
                 None => Some(self.terminal.clone().unwrap_or_else(|| "incomplete".into())),
             },
             fault,
@@ -672,7 +549,7 @@ impl CellEnv {
             deploy: info,
             final_metrics: metrics,
             pipeline: stats,
-            steps: self.steps,
+            steps: self.episode.steps(),
         })
     }
 }

@@ -242,6 +242,27 @@ pub trait Cell {
     fn can_reach(&self, _poses: &[Pose]) -> bool {
         true
     }
+    /// Whether suction is commanded on (the valve), whatever the vacuum
+    /// sensor reads. Default: [`Cell::vacuum_ok`] (a cell that cannot tell).
+    fn suction_commanded(&self) -> bool {
+        self.vacuum_ok()
+    }
+    /// A capture of `camera` for a policy's observation: the scene with the
+    /// arm out of view. The default is [`Cell::capture`], for a caller that
+    /// has moved the arm out of both views first (a real cell must;
+    /// [`Cell::observes_without_moving`] is false). A cell that can leave
+    /// the arm out without moving it (the simulator renders the scene
+    /// without the tool) overrides both, and draws such captures from a
+    /// stream of their own, so that observing never changes what the cell's
+    /// own captures return.
+    fn observe(&mut self, camera: CameraId) -> Result<Capture, CellError> {
+        self.capture(camera)
+    }
+    /// Whether [`Cell::observe`] leaves the arm out of view by itself (no
+    /// motion needed before it). Default false.
+    fn observes_without_moving(&self) -> bool {
+        false
+    }
 }
 
 /// Validate a waypoint list: non-empty, finite poses, positive finite speeds.

@@ -25,11 +25,12 @@
 //! same seed gives bit-identical samples on every platform.
 
 use nalgebra::{Translation3, UnitQuaternion, Vector3};
-use rand::{Rng, SeedableRng};
+use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 use std::str::FromStr;
+use tightpack_env::seeds::{self, Stream};
 use tightpack_env::{Pose, TpError, TpResult};
 
 /// The paper's noise levels (Sec. VI-E).
@@ -175,10 +176,8 @@ impl NoiseModel {
     /// A model at `level`, seeded with `seed`. Execution noise defaults to one
     /// fifth of the level's perception bounds (0 for [`NoiseLevel::None`]).
     pub fn new(level: NoiseLevel, seed: u64) -> Self {
-        let mut perception = ChaCha8Rng::seed_from_u64(seed);
-        perception.set_stream(0);
-        let mut execution = ChaCha8Rng::seed_from_u64(seed);
-        execution.set_stream(1);
+        let perception = seeds::rng(seed, Stream::Perception);
+        let execution = seeds::rng(seed, Stream::Execution);
         Self {
             level,
             perception,

@@ -24,13 +24,14 @@ use crate::cell::{
     Waypoint,
 };
 use crate::noise::{NoiseLevel, NoiseModel};
-use rand::{Rng, SeedableRng};
+use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use tightpack_env::camera::{DepthCamera, RenderOptions};
 use tightpack_env::geom::{Pose, SceneBox, MASK_BIN, MASK_NONE, MASK_TOOL};
 use tightpack_env::record::replay::{ReplayEntry, ReplayInit, ReplayLogger};
 use tightpack_env::record::world_log::log_world_state;
 use tightpack_env::record::{PinholeIntrinsics, Recorder};
+use tightpack_env::seeds::{self, Stream};
 use tightpack_env::world::{SimEvent, SimWorld};
 use tightpack_env::{TpError, TpResult};
 
@@ -85,6 +86,8 @@ pub struct SimCell {
     opts: SimCellOptions,
     exec_noise: NoiseModel,
     sensor_rng: ChaCha8Rng,
+    /// The stream of [`Cell::observe`]'s captures (never the cell's own).
+    observe_rng: ChaCha8Rng,
     mask_rng: ChaCha8Rng,
     boxes: Vec<SceneBox>,
     stopped: bool,
@@ -128,15 +131,14 @@ impl SimCell {
         let cfg = world.config().clone();
         let init_cam = DepthCamera::new(&cfg.init_camera)?;
         let goal_cam = DepthCamera::new(&cfg.goal_camera)?;
-        let mut sensor_rng = ChaCha8Rng::seed_from_u64(opts.seed);
-        sensor_rng.set_stream(2);
-        let mut mask_rng = ChaCha8Rng::seed_from_u64(opts.seed);
-        mask_rng.set_stream(3);
+        let sensor_rng = seeds::rng(opts.seed, Stream::Sensor);
+        let mask_rng = seeds::rng(opts.seed, Stream::MaskErrors);
         Ok(Self {
             world,
             init_cam,
             goal_cam,
             exec_noise: NoiseModel::new(opts.noise, opts.seed),
+            observe_rng: seeds::rng(opts.seed, Stream::Observation),
             opts,
             sensor_rng,
             mask_rng,
@@ -145,6 +147,45 @@ impl SimCell {
             recording: None,
             events: CellEventCounts::default(),
         })
+    }
+
+    /// A capture of `camera` as it would be taken with the arm out of view
+    /// (the tool's boxes left out; the objects do not move in between), on
+    /// the caller's stream `rng`, with the camera's noise model where the
+    /// cell's `sensor_noise` is on: what [`Cell::observe`] returns (on the
+    /// cell's own observation stream) and what a baseline looks at without
+    /// moving the arm or touching any of the cell's streams.
+    pub fn capture_without_arm(&self, camera: CameraId, rng: &mut ChaCha8Rng) -> Capture {
+        let mut boxes = Vec::new();
+        self.world.scene_boxes_into(&mut boxes);
+        boxes.retain(|b| b.mask_id != MASK_TOOL);
+        let cam = match camera {
+            CameraId::Init => &self.init_cam,
+            CameraId::Goal => &self.goal_cam,
+        };
+        let ro = if self.opts.sensor_noise {
+            RenderOptions::from_config(cam.config())
+        } else {
+            RenderOptions::exact()
+        };
+        let frame = cam.render(&boxes, &ro, rng, self.world.time_s());
+        let k = *cam.intrinsics();
+        let cloud = cam.point_cloud(&frame);
+        Capture {
+            camera,
+            frame,
+            cloud,
+            has_mask: true,
+            intrinsics: CameraIntrinsics {
+                width: k.width,
+                height: k.height,
+                fx: k.fx,
+                fy: k.fy,
+                cx: k.cx,
+                cy: k.cy,
+            },
+            world_from_camera: cam.world_from_camera(),
+        }
     }
 
     /// The world (ground truth: for metrics and tests only).
@@ -464,6 +505,26 @@ impl Cell for SimCell {
 
     fn vacuum_ok(&self) -> bool {
         self.world.vacuum_ok()
+    }
+
+    fn suction_commanded(&self) -> bool {
+        self.world.suction_active()
+    }
+
+    /// Rendered without the tool on the cell's observation stream: no
+    /// motion, and the cell's own captures are unchanged.
+    fn observe(&mut self, camera: CameraId) -> Result<Capture, CellError> {
+        if self.stopped {
+            return Err(CellError::Stopped);
+        }
+        let mut rng = self.observe_rng.clone();
+        let cap = self.capture_without_arm(camera, &mut rng);
+        self.observe_rng = rng;
+        Ok(cap)
+    }
+
+    fn observes_without_moving(&self) -> bool {
+        true
     }
 
     fn capture(&mut self, camera: CameraId) -> Result<Capture, CellError> {

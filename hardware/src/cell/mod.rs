@@ -966,6 +966,11 @@ impl<L: RobotLink, D: DepthSource> Cell for HardwareCell<L, D> {
         self.snap.vacuum_ok
     }
 
+    fn suction_commanded(&self) -> bool {
+        self.link
+            .read_adapter(|a| a.controller().map(|c| c.valve_open()).unwrap_or(false))
+    }
+
     fn capture(&mut self, camera: CameraId) -> Result<Capture, CellError> {
         let t = self.now_s();
         let img = self.depth.grab(camera, t)?;

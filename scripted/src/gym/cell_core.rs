@@ -11,32 +11,29 @@
 //! dimensions and the target arrangement. Ground truth feeds the rewards, the
 //! termination test and the statistics only.
 //!
-//! Observation images are rendered with the arm out of view (the scene as
-//! the cameras would capture it after the arm moved away; the objects do not
-//! move in between), on the observation's own noise stream, so observing
-//! never changes what the policy senses.
+//! Observations are captured through the cell ([`super::episode::Episode`]:
+//! the simulated cell renders the scene without the arm on its observation
+//! stream, so observing never changes what the policy senses), the same path
+//! the emulated and the real cell take in deployment.
 
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 use tightpack_env::arrangement::Slot;
-use tightpack_env::camera::{DepthCamera, RenderOptions};
+use tightpack_env::camera::DepthCamera;
 use tightpack_env::config::CellConfig;
-use tightpack_env::geom::MASK_TOOL;
 use tightpack_env::scenario::build_scenario;
-use tightpack_env::{SceneBox, TpError, TpResult};
+use tightpack_env::{TpError, TpResult};
 
 use super::common::{
-    image_field, object_out_of_bins, progress, render_pair, sorted_dims, vector_field, weights,
-    write_proprio, write_slot_progress, zero_fields, EnvOptions, Progress, Sensor,
+    image_field, render_pair, vector_field, weights, zero_fields, EnvOptions, Progress, Sensor,
     SLOT_ERROR_CAP_M,
 };
+use super::episode::{Episode, Truth};
 use super::{EnvSpec, FieldBuf, StepResult};
-use crate::cell::{CameraId, CameraIntrinsics, Capture};
+use crate::cell::CameraId;
 use crate::noise::NoiseLevel;
 use crate::pipeline::{
     PackingPolicy, PackingTask, PipelineParams, PipelineVersion, ScriptedPipeline,
 };
-use crate::sim_cell::{CellEventCounts, SimCell, SimCellOptions};
+use crate::sim_cell::{SimCell, SimCellOptions};
 
 /// The reward terms every cell-based id reports first (`info["reward/…"]`).
 pub const BASE_TERMS: [&str; 6] = [
@@ -129,29 +126,22 @@ pub fn scripted_pipeline(
     p
 }
 
-/// One episode's cell, task and bookkeeping.
+/// One episode of a cell-based id on the simulated cell: the scenario of
+/// the seed, the [`SimCell`] `tightpack eval` builds for it, and the
+/// [`Episode`] (observation through the cell, ground-truth rewards).
 pub struct CellCore {
     /// The id's spec.
     pub spec: EnvSpec,
     /// The options.
     pub opts: EnvOptions,
     cell_cfg: CellConfig,
+    cams: Vec<CameraId>,
     /// The simulated cell (None before the first reset).
     pub sim: Option<SimCell>,
     /// The task as the policy knows it (None before the first reset).
     pub task: Option<PackingTask>,
-    /// Slots the policy has placed an object into (its own record, in the
-    /// pipeline's order: the next slot is the first not placed).
-    pub placed: Vec<bool>,
-    sensors: Vec<Sensor>,
+    episode: Option<Episode>,
     render_cams: [DepthCamera; 2],
-    obs_rng: ChaCha8Rng,
-    boxes: Vec<SceneBox>,
-    prog: Progress,
-    events: CellEventCounts,
-    terms: Vec<f64>,
-    steps: u32,
-    success: bool,
 }
 
 impl CellCore {
@@ -163,41 +153,27 @@ impl CellCore {
         cell_cfg: CellConfig,
         cams: &[CameraId],
     ) -> TpResult<Self> {
-        let sensors = cams
-            .iter()
-            .map(|c| {
-                let cfg = match c {
-                    CameraId::Init => &cell_cfg.init_camera,
-                    CameraId::Goal => &cell_cfg.goal_camera,
-                };
-                Sensor::new(cfg, opts.image_size, opts.camera_noise)
-            })
-            .collect::<TpResult<Vec<_>>>()?;
+        // validate the observation cameras now (the first reset builds them)
+        for c in cams {
+            let cfg = match c {
+                CameraId::Init => &cell_cfg.init_camera,
+                CameraId::Goal => &cell_cfg.goal_camera,
+            };
+            Sensor::new(cfg, opts.image_size, false)?;
+        }
         let render_cams = [
             DepthCamera::new(&cell_cfg.init_camera)?.with_resolution(RENDER_W, RENDER_H)?,
             DepthCamera::new(&cell_cfg.goal_camera)?.with_resolution(RENDER_W, RENDER_H)?,
         ];
-        let n_terms = spec
-            .info_keys
-            .iter()
-            .filter(|k| k.starts_with("reward/"))
-            .count();
         Ok(Self {
             spec,
             opts,
             cell_cfg,
+            cams: cams.to_vec(),
             sim: None,
             task: None,
-            placed: Vec::new(),
-            sensors,
+            episode: None,
             render_cams,
-            obs_rng: ChaCha8Rng::seed_from_u64(0),
-            boxes: Vec::new(),
-            prog: Progress::default(),
-            events: CellEventCounts::default(),
-            terms: vec![0.0; n_terms],
-            steps: 0,
-            success: false,
         })
     }
 
@@ -207,13 +183,14 @@ impl CellCore {
     }
 
     /// Start an episode: the scenario of `seed`, a `SimCell` seeded with it
-    /// (the same cell `tightpack eval` builds for that seed) and the task.
+    /// (the same cell `tightpack eval` builds for that seed), the task, and
+    /// the first observation.
     pub fn reset(&mut self, seed: u64) -> TpResult<()> {
         let sc = build_scenario(&self.cell_cfg, &self.opts.scenario, seed)?;
         let task = PackingTask::new(&self.cell_cfg, &self.opts.scenario.object, sc.target)?;
         let mut world = sc.world;
         world.drain_events();
-        let sim = SimCell::new(
+        let mut sim = SimCell::new(
             world,
             SimCellOptions {
                 noise: self.opts.noise,
@@ -224,16 +201,22 @@ impl CellCore {
                 ..SimCellOptions::default()
             },
         )?;
-        self.obs_rng = ChaCha8Rng::seed_from_u64(seed ^ 0x0B5E_4CE1_1000_0003);
-        self.prog = progress(sim.world(), &task.target, self.opts.success_tolerance_m);
-        self.events = sim.event_counts();
-        self.placed = vec![false; task.target.slots.len()];
+        let truth = Truth {
+            world: sim.world(),
+            events: sim.event_counts(),
+        };
+        let mut ep = Episode::new(
+            self.spec.clone(),
+            &self.opts,
+            &self.cell_cfg,
+            &self.cams,
+            task.clone(),
+            Some(truth),
+        )?;
+        ep.observe(&mut sim);
         self.sim = Some(sim);
         self.task = Some(task);
-        self.terms.iter_mut().for_each(|t| *t = 0.0);
-        self.steps = 0;
-        self.success = false;
-        self.sense();
+        self.episode = Some(ep);
         Ok(())
     }
 
@@ -248,9 +231,16 @@ impl CellCore {
         }
     }
 
+    /// Record a placement into slot `j` (the policy's own record).
+    pub fn set_placed(&mut self, j: usize) {
+        if let Some(ep) = self.episode.as_mut() {
+            ep.set_placed(j);
+        }
+    }
+
     /// The next slot the policy fills (the first it has not placed).
     pub fn next_slot(&self) -> Option<usize> {
-        self.placed.iter().position(|p| !p)
+        self.episode.as_ref().and_then(Episode::first_unplaced)
     }
 
     /// The next slot's pose and size.
@@ -259,76 +249,43 @@ impl CellCore {
         self.next_slot().and_then(|j| t.target.slots.get(j))
     }
 
-    /// Finish a step: reward terms from the metrics (the base terms, then the
-    /// id's `extra` terms), termination (success, an object outside both
-    /// bins, damage, or `policy_done`), a new observation.
+    /// Finish a step: reward terms from the ground truth (the base terms,
+    /// then the id's `extra` terms), termination (success, an object outside
+    /// both bins, damage, or `policy_done`), a new observation through the
+    /// cell.
     pub fn end_step(&mut self, extra: &[f64], policy_done: bool) -> StepResult {
-        let (Some(sim), Some(task)) = (self.sim.as_ref(), self.task.as_ref()) else {
+        let (Some(sim), Some(ep)) = (self.sim.as_mut(), self.episode.as_mut()) else {
             return StepResult {
                 reward: 0.0,
                 terminated: true,
                 truncated: false,
             };
         };
-        let world = sim.world();
-        let prog = progress(world, &task.target, self.opts.success_tolerance_m);
-        let ev = sim.event_counts();
-        let damage = ev.possible_damage - self.events.possible_damage;
-        let drops = ev.detached - self.events.detached;
-        let out = object_out_of_bins(world).is_some();
-        let success = prog.slots_filled == task.target.slots.len();
-        let base = base_terms(&self.prog, &prog, success, damage, drops, out);
-        self.terms.clear();
-        self.terms.extend_from_slice(&base);
-        self.terms.extend_from_slice(extra);
-        self.prog = prog;
-        self.events = ev;
-        self.steps += 1;
-        self.success = success;
-        self.sense();
-        StepResult {
-            reward: self.terms.iter().sum(),
-            terminated: success || out || damage > 0 || policy_done,
-            truncated: false,
-        }
+        let truth = Truth {
+            world: sim.world(),
+            events: sim.event_counts(),
+        };
+        let time_s = sim.world().time_s();
+        let r = ep.end_step(Some(truth), time_s, extra, policy_done);
+        ep.observe(sim);
+        r
     }
 
     /// Write the info vector: the terms of the last step, the base stats,
     /// then the id's `stats`.
     pub fn write_info(&self, out: &mut [f64], stats: &[f64]) {
-        let nt = self.terms.len();
-        out[..nt].copy_from_slice(&self.terms);
-        out[nt] = self.prog.slots_filled as f64;
-        out[nt + 1] = self.prog.mean_clipped_error_m;
-        out[nt + 2] = self.success as u8 as f64;
-        out[nt + 3] = self.sim.as_ref().map_or(0.0, |s| s.world().time_s());
-        out[nt + 4..nt + 4 + stats.len()].copy_from_slice(stats);
+        match &self.episode {
+            Some(ep) => ep.write_info(out, stats),
+            None => out.fill(0.0),
+        }
     }
 
     /// Write the observation.
     pub fn write_obs(&self, out: &mut [FieldBuf<'_>]) {
-        let (Some(sim), Some(task)) = (&self.sim, &self.task) else {
-            zero_fields(out);
-            return;
-        };
-        for (c, s) in self.sensors.iter().enumerate() {
-            s.write(&mut out[0], c);
+        match &self.episode {
+            Some(ep) => ep.write_obs(out, ep.first_unplaced()),
+            None => zero_fields(out),
         }
-        write_proprio(&mut out[1], sim.world());
-        let slot = self.next_slot().and_then(|j| task.target.slots.get(j));
-        let dims = slot.map_or([0.0; 3], |s| sorted_dims(&s.size_m));
-        if let Some(s) = out[2].as_f32_mut() {
-            s.copy_from_slice(&dims);
-        }
-        let filled = self.placed.iter().filter(|p| **p).count();
-        write_slot_progress(
-            out,
-            slot,
-            filled,
-            task.target.slots.len(),
-            self.steps,
-            self.spec.max_episode_steps,
-        );
     }
 
     /// The shaded image of both bins.
@@ -337,58 +294,6 @@ impl CellCore {
             Some(s) => render_pair(s.world(), &self.render_cams, out, RENDER_W, RENDER_H),
             None => out.fill(0),
         }
-    }
-
-    fn sense(&mut self) {
-        let Some(sim) = &self.sim else { return };
-        let world = sim.world();
-        world.scene_boxes_into(&mut self.boxes);
-        self.boxes.retain(|b| b.mask_id != MASK_TOOL);
-        let t = world.time_s();
-        for s in &mut self.sensors {
-            s.capture(&self.boxes, &mut self.obs_rng, t);
-        }
-    }
-}
-
-/// A capture of `cam` as the cell's camera would take it with the arm out
-/// of view (tool boxes left out), on the caller's noise stream: what a
-/// baseline policy looks at before a step without moving the arm or
-/// touching the cell's own sensor stream. `noise`: the camera's noise model
-/// (else exact depth), as the cell's `sensor_noise`.
-pub fn capture_without_arm(
-    sim: &SimCell,
-    camera: CameraId,
-    noise: bool,
-    rng: &mut ChaCha8Rng,
-    boxes: &mut Vec<SceneBox>,
-) -> Capture {
-    let world = sim.world();
-    world.scene_boxes_into(boxes);
-    boxes.retain(|b| b.mask_id != MASK_TOOL);
-    let cam = sim.camera(camera);
-    let ro = if noise {
-        RenderOptions::from_config(cam.config())
-    } else {
-        RenderOptions::exact()
-    };
-    let frame = cam.render(boxes, &ro, rng, world.time_s());
-    let k = *cam.intrinsics();
-    let cloud = cam.point_cloud(&frame);
-    Capture {
-        camera,
-        frame,
-        cloud,
-        has_mask: true,
-        intrinsics: CameraIntrinsics {
-            width: k.width,
-            height: k.height,
-            fx: k.fx,
-            fy: k.fy,
-            cx: k.cx,
-            cy: k.cy,
-        },
-        world_from_camera: cam.world_from_camera(),
     }
 }
 

@@ -12,6 +12,7 @@
 pub mod batch;
 pub mod cell_core;
 pub mod common;
+pub mod episode;
 pub mod motion;
 pub mod place;
 pub mod primitive;
@@ -232,19 +233,7 @@ pub trait GymEnv: Send + Sync {
     }
 }
 
-/// The seed of episode `k` of an environment whose episode 0 was seeded with
-/// `base` (SplitMix64 of base and k; episode 0 uses `base` itself). Used for
-/// automatic resets, so that an environment's stream of episodes does not
-/// depend on the batch it runs in.
-pub fn episode_seed(base: u64, k: u64) -> u64 {
-    if k == 0 {
-        return base;
-    }
-    let mut z = base ^ k.wrapping_mul(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
+pub use tightpack_env::seeds::episode_seed;
 
 #[cfg(test)]
 mod tests {

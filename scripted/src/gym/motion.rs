@@ -196,7 +196,7 @@ impl GymEnv for PackMotion {
         let sc = build_scenario(&self.cell, &self.opts.scenario, seed)?;
         let mut world = sc.world;
         world.drain_events();
-        self.rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5EED_0FCA_3E4A);
+        self.rng = tightpack_env::seeds::rng(seed, tightpack_env::seeds::Stream::MotionEnv);
         self.prog = progress(&world, &sc.target, self.opts.success_tolerance_m);
         self.reach_m = Self::reach_distance(&world);
         self.world = Some(world);

@@ -37,7 +37,7 @@
 use tightpack_env::config::CellConfig;
 use tightpack_env::{TpError, TpResult};
 
-use super::cell_core::{capture_without_arm, info_keys, obs_fields, CellCore};
+use super::cell_core::{info_keys, obs_fields, CellCore};
 use super::common::EnvOptions;
 use super::{EnvSpec, FieldBuf, GymEnv, StepResult};
 use crate::cell::{CameraId, Cell};
@@ -48,7 +48,7 @@ use crate::pipeline::{
 pub use crate::primitives::PlaceParams;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use tightpack_env::SceneBox;
+use tightpack_env::seeds::{self, Stream};
 
 /// The registered id.
 pub const ID: &str = "tightpack/PackPlace-v0";
@@ -184,7 +184,6 @@ pub struct PackPlace {
     core: CellCore,
     pipeline: Option<ScriptedPipeline>,
     baseline_rng: ChaCha8Rng,
-    boxes: Vec<SceneBox>,
     stats: [f64; 4],
 }
 
@@ -197,7 +196,6 @@ impl PackPlace {
             core: CellCore::new(spec, opts, cell, &[CameraId::Goal])?,
             pipeline: None,
             baseline_rng: ChaCha8Rng::seed_from_u64(1),
-            boxes: Vec::new(),
             stats: [0.0; 4],
         })
     }
@@ -212,7 +210,7 @@ impl GymEnv for PackPlace {
         self.core.reset(seed)?;
         let task = self.core.task.as_ref().expect("set by reset");
         self.pipeline = Some(pipeline_for(task, self.core.opts.noise, seed));
-        self.baseline_rng = ChaCha8Rng::seed_from_u64(seed ^ 0xBA5E_11E0_0000_0002);
+        self.baseline_rng = seeds::rng(seed, Stream::PlaceBaseline);
         self.stats = [0.0; 4];
         Ok(())
     }
@@ -226,7 +224,7 @@ impl GymEnv for PackPlace {
         let (sim, task) = self.core.parts()?;
         let out = place_step(pipe, sim, task, &params);
         if let Some(j) = out.placed {
-            self.core.placed[j] = true;
+            self.core.set_placed(j);
         }
         self.stats = out.stats();
         Ok(self.core.end_step(&[out.pick_fail_reward()], out.done))
@@ -255,13 +253,7 @@ impl GymEnv for PackPlace {
         let Some(slot) = self.core.next_slot_ref() else {
             return true;
         };
-        let cap = capture_without_arm(
-            sim,
-            CameraId::Goal,
-            self.core.opts.camera_noise,
-            &mut self.baseline_rng,
-            &mut self.boxes,
-        );
+        let cap = sim.capture_without_arm(CameraId::Goal, &mut self.baseline_rng);
         let noise_m = self.core.opts.noise.max_translation_m();
         PlaceParams::adaptive_push(&cap, slot, noise_m).to_action(out);
         true

@@ -49,9 +49,10 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use tightpack_env::arrangement::Slot;
 use tightpack_env::config::CellConfig;
-use tightpack_env::{SceneBox, TpError, TpResult};
+use tightpack_env::seeds::{self, Stream};
+use tightpack_env::{TpError, TpResult};
 
-use super::cell_core::{capture_without_arm, info_keys, obs_fields, CellCore};
+use super::cell_core::{info_keys, obs_fields, CellCore};
 use super::common::EnvOptions;
 use super::{EnvSpec, FieldBuf, GymEnv, StepResult};
 use crate::cell::{CameraId, Capture, Cell, CellError};
@@ -258,7 +259,6 @@ pub struct PackPrimitive {
     core: CellCore,
     agent: Option<PrimitiveAgent>,
     baseline_rng: ChaCha8Rng,
-    boxes: Vec<SceneBox>,
     stats: [f64; 3],
 }
 
@@ -271,7 +271,6 @@ impl PackPrimitive {
             core: CellCore::new(spec, opts, cell, &[CameraId::Init, CameraId::Goal])?,
             agent: None,
             baseline_rng: ChaCha8Rng::seed_from_u64(2),
-            boxes: Vec::new(),
             stats: [0.0; 3],
         })
     }
@@ -545,7 +544,7 @@ impl GymEnv for PackPrimitive {
         self.core.reset(seed)?;
         let task = self.core.task.as_ref().expect("set by reset");
         self.agent = Some(PrimitiveAgent::new(task, self.core.opts.noise, seed));
-        self.baseline_rng = ChaCha8Rng::seed_from_u64(seed ^ 0xBA5E_11E0_0000_0004);
+        self.baseline_rng = seeds::rng(seed, Stream::PrimitiveBaseline);
         self.stats = [0.0; 3];
         Ok(())
     }
@@ -563,7 +562,7 @@ impl GymEnv for PackPrimitive {
             .step(sim, task, next, action)
             .map_err(|e| TpError::Command(format!("{ID}: {e}")))?;
         if let Did::Placed(j) = out.did {
-            self.core.placed[j] = true;
+            self.core.set_placed(j);
         }
         self.stats = out.stats();
         Ok(self.core.end_step(&[out.no_op_reward()], false))
@@ -589,16 +588,9 @@ impl GymEnv for PackPrimitive {
         else {
             return false;
         };
-        let noise = self.core.opts.camera_noise;
-        let goal = capture_without_arm(
-            sim,
-            CameraId::Goal,
-            noise,
-            &mut self.baseline_rng,
-            &mut self.boxes,
-        );
-        let (rng, boxes) = (&mut self.baseline_rng, &mut self.boxes);
-        let init = || Some(capture_without_arm(sim, CameraId::Init, noise, rng, boxes));
+        let goal = sim.capture_without_arm(CameraId::Goal, &mut self.baseline_rng);
+        let rng = &mut self.baseline_rng;
+        let init = || Some(sim.capture_without_arm(CameraId::Init, rng));
         let noise_m = self.core.opts.noise.max_translation_m();
         agent.baseline(&goal, init, task, self.core.next_slot_ref(), noise_m, out)
     }

@@ -187,7 +187,7 @@ impl GymEnv for PackResidual {
         let (sim, task) = self.core.parts()?;
         let out = residual_step(pipe, sim, task, &residual);
         if let StepOutcome::Transferred { slot } = out.outcome {
-            self.core.placed[slot] = true;
+            self.core.set_placed(slot);
         }
         self.stats = out.stats;
         Ok(self.core.end_step(&[], out.done()))

@@ -1,0 +1,321 @@
+//! One episode of a cell-based id over any [`Cell`]: the simulated cell in
+//! training ([`super::cell_core::CellCore`]), the emulated or the real cell
+//! in deployment (`tightpack_hardware::policy_env::CellEnv`). The same code
+//! observes, scores and writes the observation and the info vector for all
+//! of them; only where the ground truth comes from differs.
+//!
+//! **One sensor path.** An observation is captured through the cell
+//! ([`Cell::observe`], the arm out of view: the simulator renders the scene
+//! without the tool on a stream of its own, a real cell first moves the arm
+//! home) at the camera's own resolution, and resampled into the id's
+//! observation camera ([`Sensor::set_from_points`]). `proprio` is what the
+//! cell reports: the tool pose, whether suction is commanded, the vacuum
+//! sensor (observations are taken at rest: velocity 0).
+//!
+//! **Ground truth** ([`Truth`]: the world behind a simulated or emulated
+//! cell, and its event tally) feeds the rewards, the termination test and
+//! the statistics only, never an observation. The real cell has none: its
+//! ground-truth reward terms read 0, `slots_filled` / `slot_error_m` stay at
+//! their initial values and `success` is never set; what it reports instead
+//! is the policy's own record (placements, in the observation's `task`
+//! field) and, at the end of a deployment, the paper's metrics of the final
+//! goal capture.
+
+use tightpack_env::config::CellConfig;
+use tightpack_env::world::SimWorld;
+use tightpack_env::TpResult;
+
+use super::cell_core::{base_terms, BASE_STATS};
+use super::common::{
+    finite, object_out_of_bins, progress, sorted_dims, tool_yaw, write_slot_progress, zero_fields,
+    EnvOptions, Progress, Sensor,
+};
+use super::{EnvSpec, FieldBuf, StepResult};
+use crate::cell::{CameraId, Capture, Cell};
+use crate::pick::MotionParams;
+use crate::pipeline::PackingTask;
+use crate::sim_cell::CellEventCounts;
+
+/// The ground truth behind a simulated or emulated cell.
+#[derive(Clone, Copy)]
+pub struct Truth<'a> {
+    /// The world.
+    pub world: &'a SimWorld,
+    /// The world's event tally (damage contacts, objects off the cup).
+    pub events: CellEventCounts,
+}
+
+/// The observation, rewards and bookkeeping of one episode (see the module
+/// docs).
+pub struct Episode {
+    spec: EnvSpec,
+    task: PackingTask,
+    success_tolerance_m: f64,
+    placed: Vec<bool>,
+    cams: Vec<CameraId>,
+    sensors: Vec<Sensor>,
+    last: [Option<Capture>; 2],
+    keep_captures: bool,
+    proprio: [f32; 11],
+    prog: Progress,
+    events: CellEventCounts,
+    terms: Vec<f64>,
+    stats_len: usize,
+    steps: u32,
+    success: bool,
+    time_s: f64,
+    last_damage: u64,
+    last_out: bool,
+}
+
+fn cam_index(c: CameraId) -> usize {
+    match c {
+        CameraId::Init => 0,
+        CameraId::Goal => 1,
+    }
+}
+
+impl Episode {
+    /// An episode of `task` for `spec`, whose `depth` field has one channel
+    /// per camera of `cams` (cameras of `cell`, images of `opts.image_size`).
+    /// `truth`: the ground truth at the start, where the cell has one.
+    pub fn new(
+        spec: EnvSpec,
+        opts: &EnvOptions,
+        cell: &CellConfig,
+        cams: &[CameraId],
+        task: PackingTask,
+        truth: Option<Truth<'_>>,
+    ) -> TpResult<Self> {
+        let sensors = cams
+            .iter()
+            .map(|c| {
+                let cfg = match c {
+                    CameraId::Init => &cell.init_camera,
+                    CameraId::Goal => &cell.goal_camera,
+                };
+                Sensor::new(cfg, opts.image_size, false)
+            })
+            .collect::<TpResult<Vec<_>>>()?;
+        let n_terms = spec
+            .info_keys
+            .iter()
+            .filter(|k| k.starts_with("reward/"))
+            .count();
+        let stats_len = spec.info_keys.len() - n_terms - BASE_STATS.len();
+        let (prog, events, time_s) = match truth {
+            Some(t) => (
+                progress(t.world, &task.target, opts.success_tolerance_m),
+                t.events,
+                t.world.time_s(),
+            ),
+            None => (Progress::default(), CellEventCounts::default(), 0.0),
+        };
+        Ok(Self {
+            spec,
+            placed: vec![false; task.target.slots.len()],
+            task,
+            success_tolerance_m: opts.success_tolerance_m,
+            cams: cams.to_vec(),
+            sensors,
+            last: [None, None],
+            keep_captures: false,
+            proprio: [0.0; 11],
+            prog,
+            events,
+            terms: vec![0.0; n_terms],
+            stats_len,
+            steps: 0,
+            success: false,
+            time_s,
+            last_damage: 0,
+            last_out: false,
+        })
+    }
+
+    /// Keep the last observation's captures ([`Self::last_capture`]): what a
+    /// deployed id's scripted baseline decides on.
+    pub fn keep_captures(mut self, keep: bool) -> Self {
+        self.keep_captures = keep;
+        self
+    }
+
+    /// The spec.
+    pub fn spec(&self) -> &EnvSpec {
+        &self.spec
+    }
+
+    /// The task as the policy knows it.
+    pub fn task(&self) -> &PackingTask {
+        &self.task
+    }
+
+    /// Per slot: whether the policy has placed an object into it (its own
+    /// record, in the pipeline's order).
+    pub fn placed(&self) -> &[bool] {
+        &self.placed
+    }
+
+    /// Record a placement into slot `j`.
+    pub fn set_placed(&mut self, j: usize) {
+        if let Some(p) = self.placed.get_mut(j) {
+            *p = true;
+        }
+    }
+
+    /// The first slot not placed.
+    pub fn first_unplaced(&self) -> Option<usize> {
+        self.placed.iter().position(|p| !p)
+    }
+
+    /// Steps finished.
+    pub fn steps(&self) -> u32 {
+        self.steps
+    }
+
+    /// Every slot is filled (ground truth; never set without it).
+    pub fn success(&self) -> bool {
+        self.success
+    }
+
+    /// Damage contacts (ground truth) in the last step.
+    pub fn last_damage(&self) -> u64 {
+        self.last_damage
+    }
+
+    /// Whether an object was outside both bins (ground truth) after the
+    /// last step.
+    pub fn object_out_of_bins(&self) -> bool {
+        self.last_out
+    }
+
+    /// The last observation's capture of `camera`, if kept.
+    pub fn last_capture(&self, camera: CameraId) -> Option<&Capture> {
+        self.last[cam_index(camera)].as_ref()
+    }
+
+    /// Observe through the cell: move the arm out of both views first where
+    /// the cell needs it (up to the transit height, then home), then
+    /// [`Cell::observe`] each camera and resample it into the observation.
+    /// Best effort: a refused or failed move leaves the arm where it is, a
+    /// failed capture keeps the previous image. Returns whether the arm was
+    /// moved home for it.
+    pub fn observe(&mut self, cell: &mut dyn Cell) -> bool {
+        let moved = !cell.observes_without_moving()
+            && crate::primitives::go_home(cell, &self.task, &MotionParams::default()).is_ok();
+        let stamp = cell.elapsed_ticks() as f64 * cell.tick_s();
+        for (c, s) in self.cams.iter().zip(self.sensors.iter_mut()) {
+            if let Ok(cap) = cell.observe(*c) {
+                s.set_from_points(&cap.cloud.points_m, stamp);
+                if self.keep_captures {
+                    self.last[cam_index(*c)] = Some(cap);
+                }
+            }
+        }
+        let tool = cell.tool_pose();
+        let t = tool.translation.vector;
+        let yaw = tool_yaw(&tool);
+        let vac = cell.vacuum_ok() as u8 as f32;
+        self.proprio = [
+            finite(t.x),
+            finite(t.y),
+            finite(t.z),
+            finite(yaw.cos()),
+            finite(yaw.sin()),
+            0.0,
+            0.0,
+            0.0,
+            cell.suction_commanded() as u8 as f32,
+            vac,
+            vac,
+        ];
+        moved
+    }
+
+    /// Score a finished step: the base reward terms from the ground truth
+    /// before and after it, then the id's `extra` terms; `time_s` is the
+    /// time the info reports where there is no truth (the cell's clock).
+    /// Terminated on success, an object outside both bins, damage, or
+    /// `policy_done`. The caller observes afterwards.
+    pub fn end_step(
+        &mut self,
+        truth: Option<Truth<'_>>,
+        time_s: f64,
+        extra: &[f64],
+        policy_done: bool,
+    ) -> StepResult {
+        let (prog, ev, out, time_s) = match truth {
+            Some(t) => (
+                progress(t.world, &self.task.target, self.success_tolerance_m),
+                t.events,
+                object_out_of_bins(t.world).is_some(),
+                t.world.time_s(),
+            ),
+            None => (self.prog, self.events, false, time_s),
+        };
+        let damage = ev.possible_damage - self.events.possible_damage;
+        let drops = ev.detached - self.events.detached;
+        let success = truth.is_some() && prog.slots_filled == self.task.target.slots.len();
+        let mut base = base_terms(&self.prog, &prog, success, damage, drops, out);
+        if truth.is_none() {
+            // no ground truth (the real cell): only the time term
+            base[..5].iter_mut().for_each(|t| *t = 0.0);
+        }
+        self.terms.clear();
+        self.terms.extend_from_slice(&base);
+        self.terms.extend_from_slice(extra);
+        self.prog = prog;
+        self.events = ev;
+        self.steps += 1;
+        self.success = success;
+        self.time_s = time_s;
+        self.last_damage = damage;
+        self.last_out = out;
+        StepResult {
+            reward: self.terms.iter().sum(),
+            terminated: success || out || damage > 0 || policy_done,
+            truncated: false,
+        }
+    }
+
+    /// Write the observation (the spec's fields: `depth`, `proprio`,
+    /// `object_dims`, `target_slot`, `task`); `next_slot` is the slot the
+    /// policy fills next.
+    pub fn write_obs(&self, out: &mut [FieldBuf<'_>], next_slot: Option<usize>) {
+        zero_fields(out);
+        for (c, s) in self.sensors.iter().enumerate() {
+            s.write(&mut out[0], c);
+        }
+        if let Some(s) = out[1].as_f32_mut() {
+            s.copy_from_slice(&self.proprio);
+        }
+        let slot = next_slot.and_then(|j| self.task.target.slots.get(j));
+        let dims = slot.map_or([0.0; 3], |s| sorted_dims(&s.size_m));
+        if let Some(s) = out[2].as_f32_mut() {
+            s.copy_from_slice(&dims);
+        }
+        let filled = self.placed.iter().filter(|p| **p).count();
+        write_slot_progress(
+            out,
+            slot,
+            filled,
+            self.task.target.slots.len(),
+            self.steps,
+            self.spec.max_episode_steps,
+        );
+    }
+
+    /// Write the info vector (the spec's `info_keys`): the last step's reward
+    /// terms, `slots_filled`, `slot_error_m`, `success`, `sim_time_s`, then
+    /// the id's `stats`.
+    pub fn write_info(&self, out: &mut [f64], stats: &[f64]) {
+        let nt = self.terms.len();
+        out[..nt].copy_from_slice(&self.terms);
+        out[nt] = self.prog.slots_filled as f64;
+        out[nt + 1] = self.prog.mean_clipped_error_m;
+        out[nt + 2] = self.success as u8 as f64;
+        out[nt + 3] = self.time_s;
+        let n = stats.len().min(self.stats_len);
+        out[nt + 4..nt + 4 + n].copy_from_slice(&stats[..n]);
+    }
+}
