@@ -480,6 +480,7 @@ fn hue(i: usize) -> [f64; 3] {
 /// used).
 pub fn write_slot_progress(
     out: &mut [FieldBuf<'_>],
+    layout: &super::ObsLayout,
     slot: Option<&Slot>,
     slots_filled: usize,
     num_slots: usize,
@@ -500,10 +501,10 @@ pub fn write_slot_progress(
         }
         None => [0.0; 5],
     };
-    if let Some(s) = out[3].as_f32_mut() {
+    if let Some(s) = out[layout.target_slot].as_f32_mut() {
         s.copy_from_slice(&slot_v);
     }
-    if let Some(s) = out[4].as_f32_mut() {
+    if let Some(s) = out[layout.task].as_f32_mut() {
         s[0] = slots_filled as f32 / num_slots.max(1) as f32;
         s[1] = (steps as f32 / max_steps.max(1) as f32).min(1.0);
     }

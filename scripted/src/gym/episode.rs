@@ -30,7 +30,7 @@ use super::common::{
     finite, object_out_of_bins, progress, sorted_dims, tool_yaw, write_slot_progress, zero_fields,
     EnvOptions, Progress, Sensor,
 };
-use super::{EnvSpec, FieldBuf, StepResult};
+use super::{EnvSpec, FieldBuf, ObsLayout, StepResult};
 use crate::cell::{CameraId, Capture, Cell};
 use crate::pick::MotionParams;
 use crate::pipeline::PackingTask;
@@ -49,6 +49,7 @@ pub struct Truth<'a> {
 /// docs).
 pub struct Episode {
     spec: EnvSpec,
+    layout: ObsLayout,
     task: PackingTask,
     success_tolerance_m: f64,
     placed: Vec<bool>,
@@ -112,6 +113,7 @@ impl Episode {
             None => (Progress::default(), CellEventCounts::default(), 0.0),
         };
         Ok(Self {
+            layout: ObsLayout::resolve(&spec)?,
             spec,
             placed: vec![false; task.target.slots.len()],
             task,
@@ -283,20 +285,22 @@ impl Episode {
     /// policy fills next.
     pub fn write_obs(&self, out: &mut [FieldBuf<'_>], next_slot: Option<usize>) {
         zero_fields(out);
+        let l = self.layout;
         for (c, s) in self.sensors.iter().enumerate() {
-            s.write(&mut out[0], c);
+            s.write(&mut out[l.depth], c);
         }
-        if let Some(s) = out[1].as_f32_mut() {
+        if let Some(s) = out[l.proprio].as_f32_mut() {
             s.copy_from_slice(&self.proprio);
         }
         let slot = next_slot.and_then(|j| self.task.target.slots.get(j));
         let dims = slot.map_or([0.0; 3], |s| sorted_dims(&s.size_m));
-        if let Some(s) = out[2].as_f32_mut() {
+        if let Some(s) = out[l.object_dims].as_f32_mut() {
             s.copy_from_slice(&dims);
         }
         let filled = self.placed.iter().filter(|p| **p).count();
         write_slot_progress(
             out,
+            &l,
             slot,
             filled,
             self.task.target.slots.len(),

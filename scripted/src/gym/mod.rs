@@ -235,6 +235,41 @@ pub trait GymEnv: Send + Sync {
 
 pub use tightpack_env::seeds::episode_seed;
 
+/// Where the observation fields every id shares sit in its spec's field
+/// list, resolved once by name (writers index `out[layout.proprio]`, never
+/// a bare position).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ObsLayout {
+    /// `depth`: one channel per camera.
+    pub depth: usize,
+    /// `proprio`: tool pose, velocity, suction and vacuum.
+    pub proprio: usize,
+    /// `object_dims`: the object's sorted dimensions.
+    pub object_dims: usize,
+    /// `target_slot`: the next slot's pose.
+    pub target_slot: usize,
+    /// `task`: fractions of slots filled and of the step limit used.
+    pub task: usize,
+}
+
+impl ObsLayout {
+    /// The layout of `spec`; an error names a missing field.
+    pub fn resolve(spec: &EnvSpec) -> TpResult<Self> {
+        let at = |name: &str| {
+            spec.obs.iter().position(|f| f.name == name).ok_or_else(|| {
+                TpError::NotFound(format!("{}: no observation field `{name}`", spec.id))
+            })
+        };
+        Ok(Self {
+            depth: at("depth")?,
+            proprio: at("proprio")?,
+            object_dims: at("object_dims")?,
+            target_slot: at("target_slot")?,
+            task: at("task")?,
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

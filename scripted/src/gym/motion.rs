@@ -37,7 +37,7 @@ use super::common::{
     vector_field, weights, write_proprio, write_slot_progress, zero_fields, EnvOptions, Progress,
     Sensor, SLOT_ERROR_CAP_M,
 };
-use super::{EnvSpec, FieldBuf, GymEnv, StepResult};
+use super::{EnvSpec, FieldBuf, GymEnv, ObsLayout, StepResult};
 
 /// The registered id.
 pub const ID: &str = "tightpack/PackMotion-v0";
@@ -96,6 +96,7 @@ pub fn spec(opts: &EnvOptions, cell: &CellConfig) -> EnvSpec {
 /// One `PackMotion-v0` environment.
 pub struct PackMotion {
     spec: EnvSpec,
+    layout: ObsLayout,
     opts: EnvOptions,
     cell: CellConfig,
     ticks_per_step: u64,
@@ -128,6 +129,7 @@ impl PackMotion {
             DepthCamera::new(&cell.goal_camera)?.with_resolution(RENDER_W, RENDER_H)?,
         ];
         Ok(Self {
+            layout: ObsLayout::resolve(&spec)?,
             spec,
             opts,
             cell,
@@ -269,20 +271,22 @@ impl GymEnv for PackMotion {
             zero_fields(out);
             return;
         };
-        self.sensors[0].write(&mut out[0], 0);
-        self.sensors[1].write(&mut out[0], 1);
-        write_proprio(&mut out[1], world);
+        let l = self.layout;
+        self.sensors[0].write(&mut out[l.depth], 0);
+        self.sensors[1].write(&mut out[l.depth], 1);
+        write_proprio(&mut out[l.proprio], world);
         let slot = self.prog.next_slot.and_then(|j| target.slots.get(j));
         let dims = match (world.attached(), slot) {
             (Some(i), _) => sorted_dims(&world.object_info(i).size_m),
             (None, Some(s)) => sorted_dims(&s.size_m),
             (None, None) => [0.0; 3],
         };
-        if let Some(s) = out[2].as_f32_mut() {
+        if let Some(s) = out[l.object_dims].as_f32_mut() {
             s.copy_from_slice(&dims);
         }
         write_slot_progress(
             out,
+            &l,
             slot,
             self.prog.slots_filled,
             target.slots.len(),
