@@ -9,7 +9,9 @@
 //! reaches the socket. Where the straight line leaves the joint limits the
 //! cell tries the half-turned twin of the target (the round cup), an arc
 //! around the base, and a bounded joint-space line, in that order
-//! ([`HardwareCellOptions`]). Suction is the BOOLEAN valve output of the FRI
+//! ([`HardwareCellOptions`]). The whole motion is planned before any of it
+//! is commanded, by the pure [`planner`] (no device I/O), which also answers
+//! [`Cell::can_reach`]. Suction is the BOOLEAN valve output of the FRI
 //! session, the vacuum the analog pressure input.
 //!
 //! Lifecycle: nothing moves unless the adapter is Active (armed by
@@ -28,12 +30,15 @@
 
 pub mod depth;
 pub mod link;
+pub mod planner;
 
 use crate::error::HwError;
 use crate::kinematics::pose_error;
-use crate::lifecycle::{Adapter, Lifecycle, PlannedMotion, StopReason, StopRecord};
+use crate::lifecycle::{Adapter, Lifecycle, StopReason, StopRecord};
 use depth::{to_capture, DepthSource};
 use link::RobotLink;
+pub use planner::base_arc;
+use planner::{PlanError, Planner, Segment};
 use serde::{Deserialize, Serialize};
 use tightpack_env::geom::Pose;
 use tightpack_env::record::{PinholeIntrinsics, Recorder};
@@ -42,14 +47,6 @@ use tightpack_scripted::cell::{
     validate_waypoints, CameraId, Capture, Cell, CellError, CellFault, FaultKind, MotionOutcome,
     Waypoint,
 };
-
-/// Largest distance of the tool from the straight segment on a joint-space
-/// fallback motion (m).
-const JOINT_FALLBACK_MAX_DEVIATION_M: f64 = 0.03;
-
-/// Largest deviation of the tool orientation from the interpolated one on a
-/// joint-space fallback motion (rad, 3°).
-const JOINT_FALLBACK_MAX_TURN_RAD: f64 = 0.052;
 
 /// What a vacuum loss while holding a part does.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -177,44 +174,6 @@ pub fn fault_of(stop: &StopRecord) -> CellFault {
     }
 }
 
-/// Intermediate tool poses (base frame) from `a` to `b` on a cylindrical
-/// arc around the base z axis: radius, azimuth, height and the tool yaw
-/// relative to the azimuth change linearly (2 cm or 0.02 rad apart). `None`
-/// when an end is within 5 cm of the axis.
-pub fn base_arc(a: &Pose, b: &Pose) -> Option<Vec<Pose>> {
-    use crate::kinematics::wrap_angle;
-    use nalgebra::{Translation3, UnitQuaternion, Vector3};
-    let (pa, pb) = (a.translation.vector, b.translation.vector);
-    let (ra, rb) = (pa.xy().norm(), pb.xy().norm());
-    if ra < 0.05 || rb < 0.05 {
-        return None;
-    }
-    let (aa, ab) = (pa.y.atan2(pa.x), pb.y.atan2(pb.x));
-    let daz = wrap_angle(ab - aa);
-    // the rotation left after removing the azimuth turn, interpolated
-    let za = Vector3::z_axis();
-    let rel_a = UnitQuaternion::from_axis_angle(&za, -aa) * a.rotation;
-    let rel_b = UnitQuaternion::from_axis_angle(&za, -ab) * b.rotation;
-    let len = (daz.abs() * ra.max(rb))
-        .max((rb - ra).abs())
-        .max((pb.z - pa.z).abs());
-    let n = ((len / 0.02).max(rel_a.angle_to(&rel_b) / 0.02).ceil() as usize).clamp(1, 10_000);
-    let mut out = Vec::with_capacity(n);
-    for k in 1..=n {
-        let f = k as f64 / n as f64;
-        let (r, az, z) = (ra + f * (rb - ra), aa + f * daz, pa.z + f * (pb.z - pa.z));
-        let rel = rel_a.try_slerp(&rel_b, f, 1e-12).unwrap_or(rel_b);
-        out.push(Pose::from_parts(
-            Translation3::new(r * az.cos(), r * az.sin(), z),
-            UnitQuaternion::from_axis_angle(&za, az) * rel,
-        ));
-    }
-    if let Some(l) = out.last_mut() {
-        *l = *b;
-    }
-    Some(out)
-}
-
 fn plan_error(e: HwError) -> CellError {
     match e {
         HwError::Unreachable(m) => CellError::Unreachable(m),
@@ -242,20 +201,11 @@ struct Snapshot {
     lifecycle: Lifecycle,
 }
 
-/// One planned segment of a motion.
-struct Segment {
-    /// The target actually planned (base frame; maybe the half-turned twin).
-    target_b: Pose,
-    plan: PlannedMotion,
-    speed_mps: f64,
-}
-
 /// The real packing cell (or its emulation) behind the [`Cell`] contract.
 pub struct HardwareCell<L: RobotLink, D: DepthSource> {
     link: L,
     depth: D,
     opts: HardwareCellOptions,
-    base_from_world: Pose,
     snap: Snapshot,
     fault: Option<CellFault>,
     faults_reported: Vec<CellFault>,
@@ -318,7 +268,6 @@ impl<L: RobotLink, D: DepthSource> HardwareCell<L, D> {
         let mut cell = HardwareCell {
             link,
             depth,
-            base_from_world: opts.world_from_base.inverse(),
             opts,
             snap: Snapshot {
                 tool_b: None,
@@ -610,213 +559,41 @@ impl<L: RobotLink, D: DepthSource> HardwareCell<L, D> {
             .read_adapter(|a| a.controller().map(|c| c.motion_done()).unwrap_or(true))
     }
 
-    /// Plan a whole motion before any of it is commanded: each segment from
-    /// the joints the previous one ends at. [`CellError::Unreachable`]
-    /// (naming the waypoint) when a segment has no plan within the joint
-    /// limits and the envelope; nothing has moved then.
+    /// The motion planner over this cell's link and options.
+    fn planner(&self) -> Planner<'_, L> {
+        Planner::new(&self.link, &self.opts, self.snap.vacuum_ok)
+    }
+
+    /// A planning failure as the cell reports it; a latched stop found by
+    /// the fault check comes first.
+    fn plan_failure(&mut self, e: PlanError) -> CellError {
+        match e {
+            PlanError::NotConfigured => CellError::Device("the adapter is not configured".into()),
+            PlanError::Failed(e) => match self.check() {
+                Err(fault) => fault,
+                Ok(()) => plan_error(e),
+            },
+        }
+    }
+
+    /// Plan a whole motion before any of it is commanded ([`planner`]):
+    /// [`CellError::Unreachable`] (naming the waypoint) when a segment has
+    /// no plan within the joint limits and the envelope; nothing has moved
+    /// then.
     fn plan_motion(&mut self, waypoints: &[Waypoint]) -> Result<Vec<Segment>, CellError> {
-        let Some(mut q) = self
+        let Some(q) = self
             .link
             .read_adapter(|a| a.controller().ok().and_then(|c| c.commanded()))
         else {
             return Err(CellError::Device("no robot state yet".into()));
         };
         let n = waypoints.len();
-        let mut out = Vec::with_capacity(n);
-        for (i, w) in waypoints.iter().enumerate() {
-            let target_b = self.base_from_world * w.pose;
-            let seg = self
-                .plan_segment(&q, &target_b, w.speed_mps)
-                .map_err(|e| match e {
-                    CellError::Unreachable(m) => CellError::Unreachable(format!(
-                        "waypoint {} of {n} (nothing moved): {m}",
-                        i + 1
-                    )),
-                    other => other,
-                })?;
-            q = seg.plan.end();
-            out.push(seg);
-        }
-        Ok(out)
-    }
-
-    /// Plan one segment from the joints `q0`, or its half-turned twin when
-    /// allowed and needed, by a straight line, an arc around the base or
-    /// the joint-space fallback; the plan must pass the envelope.
-    fn plan_segment(
-        &mut self,
-        q0: &crate::Joints,
-        target_b: &Pose,
-        speed_mps: f64,
-    ) -> Result<Segment, CellError> {
-        let (cap, model) = self.link.read_adapter(|a| {
-            a.controller().map_or((0.0, None), |c| {
-                (
-                    c.config().cartesian_speed_mps,
-                    Some(c.config().envelope.model),
-                )
-            })
-        });
-        let Some(model) = model else {
-            return Err(CellError::Device("the adapter is not configured".into()));
-        };
-        let v = speed_mps.min(cap);
-        let tool0 = model.fk_tool(q0);
-        let half = |p: &Pose| {
-            let up = self.base_from_world.rotation * nalgebra::Vector3::z_axis();
-            Pose::from_parts(
-                p.translation,
-                nalgebra::UnitQuaternion::from_axis_angle(&up, std::f64::consts::PI) * p.rotation,
-            )
-        };
-        let mut order = vec![*target_b];
-        if self.opts.half_turn_yaw {
-            // The twin needing less wrist turn goes first. A held part is
-            // swung round by the extra half turn only clear of the bins (it
-            // may hit a wall); the empty round cup is the same after one.
-            let other = half(target_b);
-            let turn = |t: &Pose| tool0.rotation.angle_to(&t.rotation);
-            let high =
-                |p: &Pose| (self.opts.world_from_base * p).translation.z >= self.opts.swing_min_z_m;
-            let closer = turn(&other) + 1e-9 < turn(target_b);
-            let clear = !self.snap.vacuum_ok || (high(&tool0) && high(target_b));
-            if closer {
-                order.insert(0, other);
-                if !clear {
-                    // a held part is not swung round at all here
-                    order.truncate(1);
-                }
-            } else if clear {
-                order.push(other);
+        let planned = self.planner().plan_motion(&q, waypoints);
+        planned.map_err(|(i, e)| match self.plan_failure(e) {
+            CellError::Unreachable(m) => {
+                CellError::Unreachable(format!("waypoint {} of {n} (nothing moved): {m}", i + 1))
             }
-        }
-        let mut first_err = None;
-        // straight lines first, then arcs around the base (a straight line
-        // between the bins passes inside the inner radius of the annulus)
-        for arc in [false, true] {
-            for t in &order {
-                let wps = if arc {
-                    match base_arc(&tool0, t) {
-                        Some(w) => w,
-                        None => continue,
-                    }
-                } else {
-                    vec![*t]
-                };
-                let r = self.link.read_adapter(|a| {
-                    let c = a.controller()?;
-                    let plan = c.plan_cartesian_from(q0, &wps, v)?;
-                    match c.check_plan(&plan)? {
-                        Ok(()) => Ok(plan),
-                        Err(viol) => Err(HwError::Unreachable(format!(
-                            "the planned path leaves the safety envelope: {viol}"
-                        ))),
-                    }
-                });
-                match r {
-                    Ok(plan) => {
-                        return Ok(Segment {
-                            target_b: *t,
-                            plan,
-                            speed_mps: v,
-                        })
-                    }
-                    Err(e @ HwError::Unreachable(_)) => {
-                        first_err.get_or_insert(e);
-                    }
-                    Err(e) => {
-                        self.check()?;
-                        return Err(plan_error(e));
-                    }
-                }
-            }
-        }
-        if let Some(dip) = self.opts.joint_fallback_max_dip_m {
-            for t in &order {
-                match self.joint_line(q0, t, v, dip) {
-                    Some(Ok(plan)) => {
-                        return Ok(Segment {
-                            target_b: *t,
-                            plan,
-                            speed_mps: v,
-                        })
-                    }
-                    Some(Err(e @ HwError::Unreachable(_))) => {
-                        first_err.get_or_insert(e);
-                    }
-                    Some(Err(e)) => {
-                        self.check()?;
-                        return Err(plan_error(e));
-                    }
-                    None => {}
-                }
-            }
-        }
-        self.check()?;
-        Err(plan_error(
-            first_err.unwrap_or_else(|| HwError::Unreachable("no plan".into())),
-        ))
-    }
-
-    /// The joint-space fallback from `q0`: `None` when there is no IK
-    /// solution for `target_b` or the joint line would dip or leave the
-    /// workspace box.
-    fn joint_line(
-        &self,
-        q0: &crate::Joints,
-        target_b: &Pose,
-        v: f64,
-        max_dip_m: f64,
-    ) -> Option<Result<PlannedMotion, HwError>> {
-        let q0 = *q0;
-        self.link.read_adapter(|a| {
-            let c = a.controller().ok()?;
-            let cfg = c.config();
-            let (model, env, margin) = (cfg.envelope.model, cfg.envelope, cfg.cartesian.margin_rad);
-            let sol = model
-                .ik_nearest(target_b, &q0, model.arm_angle(&q0), margin)
-                .ok()?;
-            let p0 = model.fk_tool(&q0).translation.vector;
-            let p1 = target_b.translation.vector;
-            let low = p0.z.min(p1.z) - max_dip_m;
-            let seg = p1 - p0;
-            let r0 = model.fk_tool(&q0).rotation;
-            for k in 0..=64 {
-                let f = k as f64 / 64.0;
-                let q: crate::Joints = std::array::from_fn(|i| q0[i] + f * (sol.q[i] - q0[i]));
-                let pose = model.fk_tool(&q);
-                let p = pose.translation.vector;
-                // the tool keeps to the interpolated orientation (a held part
-                // is not tilted or swung)
-                let r = r0
-                    .try_slerp(&target_b.rotation, f, 1e-9)
-                    .unwrap_or(target_b.rotation);
-                if pose.rotation.angle_to(&r) > JOINT_FALLBACK_MAX_TURN_RAD {
-                    return None;
-                }
-                // distance from the straight segment
-                let u = if seg.norm() > 1e-9 {
-                    ((p - p0).dot(&seg) / seg.norm_squared()).clamp(0.0, 1.0)
-                } else {
-                    0.0
-                };
-                let off = (p - (p0 + seg * u)).norm();
-                if p.z < low
-                    || off > JOINT_FALLBACK_MAX_DEVIATION_M
-                    || (0..3)
-                        .any(|i| p[i] < env.workspace_min_m[i] || p[i] > env.workspace_max_m[i])
-                {
-                    return None;
-                }
-            }
-            Some(c.plan_joint_line_from(&q0, &sol.q, v).and_then(
-                |plan| match c.check_plan(&plan)? {
-                    Ok(()) => Ok(plan),
-                    Err(viol) => Err(HwError::Unreachable(format!(
-                        "the joint-space fallback leaves the safety envelope: {viol}"
-                    ))),
-                },
-            ))
+            other => other,
         })
     }
 
@@ -832,7 +609,10 @@ impl<L: RobotLink, D: DepthSource> HardwareCell<L, D> {
                 .map(|i| (q[i] - seg.plan.start[i]).abs())
                 .fold(0.0, f64::max);
             if !self.dry_run && off > 1e-9 {
-                seg = self.plan_segment(&q, &seg.target_b, seg.speed_mps)?;
+                let replanned = self
+                    .planner()
+                    .plan_segment(&q, &seg.target_b, seg.speed_mps);
+                seg = replanned.map_err(|e| self.plan_failure(e))?;
             }
         }
         let (t, v, d) = (seg.target_b, seg.speed_mps, seg.plan.duration_s);
@@ -1025,35 +805,11 @@ impl<L: RobotLink, D: DepthSource> Cell for HardwareCell<L, D> {
         self.opts.tick_s
     }
 
-    /// The first pose by IK nearest to the commanded joints, then the
-    /// Cartesian path through the rest (the planner's interpolation, arm
-    /// angle and margins; no fallbacks): `false` when either leaves the
-    /// joint limits or jumps.
+    /// [`Planner::can_reach`]: the first pose by IK nearest to the
+    /// commanded joints, then the Cartesian path through the rest (no
+    /// fallbacks); nothing moves.
     fn can_reach(&self, poses: &[Pose]) -> bool {
-        let Some((first, rest)) = poses.split_first() else {
-            return true;
-        };
-        let b = |p: &Pose| self.base_from_world * p;
-        self.link.read_adapter(|a| {
-            let Ok(c) = a.controller() else {
-                return false;
-            };
-            let Some(q0) = c.commanded() else {
-                return false;
-            };
-            let cfg = c.config();
-            let model = cfg.envelope.model;
-            let Ok(sol) = model.ik_nearest(
-                &b(first),
-                &q0,
-                model.arm_angle(&q0),
-                cfg.cartesian.margin_rad,
-            ) else {
-                return false;
-            };
-            let rest: Vec<Pose> = rest.iter().map(b).collect();
-            crate::trajectory::cartesian_path(&model, &sol.q, &rest, &cfg.cartesian).is_ok()
-        })
+        self.planner().can_reach(poses)
     }
 }
 
