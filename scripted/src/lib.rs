@@ -11,6 +11,7 @@
 pub mod cell;
 pub mod correction;
 pub mod eval;
+pub mod geometry;
 pub mod gym;
 pub mod noise;
 pub mod perception;

@@ -12,6 +12,10 @@ use crate::perception::{
 use nalgebra::{Point3, Translation3, UnitQuaternion, Vector3};
 use tightpack_env::geom::Pose;
 
+/// The pose helpers moved to [`crate::geometry`], here under their old
+/// paths.
+pub use crate::geometry::{at_height, tool_at, wrap_pi, yaw_of};
+
 /// Motion speeds and clearances of the scripted primitives.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MotionParams {
@@ -44,37 +48,6 @@ impl Default for MotionParams {
     }
 }
 
-/// A pure-yaw tool pose at `p` (top-down tool).
-pub fn tool_at(p: &Point3<f64>, yaw_rad: f64) -> Pose {
-    Pose::from_parts(
-        Translation3::new(p.x, p.y, p.z),
-        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw_rad),
-    )
-}
-
-/// Yaw of a pose's x axis projected on the world xy plane (rad).
-pub fn yaw_of(p: &Pose) -> f64 {
-    let r = p.rotation.to_rotation_matrix();
-    r[(1, 0)].atan2(r[(0, 0)])
-}
-
-/// Wrap an angle to (-pi, pi].
-pub fn wrap_pi(a: f64) -> f64 {
-    let two_pi = 2.0 * std::f64::consts::PI;
-    let mut x = a.rem_euclid(two_pi);
-    if x > std::f64::consts::PI {
-        x -= two_pi;
-    }
-    x
-}
-
-/// The same pose moved to height `z`.
-pub fn at_height(p: &Pose, z: f64) -> Pose {
-    let mut q = *p;
-    q.translation.vector.z = z;
-    q
-}
-
 /// The tool pose that puts a held object (with `tool_from_obj`, measured
 /// while held) at `obj_target`, for a top-down tool that can only yaw. The
 /// object's yaw relative to the tool is kept; the object's target is chosen
@@ -88,12 +61,9 @@ pub fn tool_for_object(
 ) -> (Pose, Pose) {
     // object yaw in the tool frame: yaw of the object's axis that should end
     // up along the target's x axis; use the rotation that maps obj -> tool.
-    let rel_yaw = {
-        // the target's x axis expressed in the object frame is x; the object's
-        // x axis in the tool frame, projected:
-        let r = tool_from_obj.rotation.to_rotation_matrix();
-        r[(1, 0)].atan2(r[(0, 0)])
-    };
+    // The target's x axis expressed in the object frame is x; the object's
+    // x axis in the tool frame, projected:
+    let rel_yaw = yaw_of(tool_from_obj);
     let mut best: Option<(f64, Pose, Pose)> = None;
     for k in 0..2 {
         let variant = Pose::from_parts(
@@ -313,15 +283,5 @@ mod tests {
         assert!((yaw_of(&tool) + 0.2).abs() < 1e-9);
         let (tool2, _) = tool_for_object(&target, &tool_from_obj, 3.0);
         assert!(wrap_pi(yaw_of(&tool2) - 3.0).abs() <= std::f64::consts::FRAC_PI_2 + 1e-9);
-    }
-
-    #[test]
-    fn wrap_pi_range() {
-        for a in [-10.0, -3.2, -1.0, 0.0, 1.0, 3.2, 10.0] {
-            let w = wrap_pi(a);
-            assert!(w > -std::f64::consts::PI - 1e-12 && w <= std::f64::consts::PI);
-            let k = (a - w) / (2.0 * std::f64::consts::PI);
-            assert!((k - k.round()).abs() < 1e-9);
-        }
     }
 }

@@ -42,6 +42,7 @@
 //! object's true (unexpanded) footprint, so the pre-push pose may lean into a
 //! wall by up to that much to stay clear of neighbours.
 
+use crate::geometry::pose_is_finite;
 use nalgebra::{Point3, Translation3, Vector2, Vector3};
 use std::collections::{HashMap, HashSet};
 use tightpack_env::geom::{MASK_BIN, MASK_TOOL};
@@ -316,11 +317,6 @@ pub fn footprint(pose: &Pose, size_m: &Vector3<f64>) -> Result<Footprint, PushFa
         half_m: [size_m[i] / 2.0, size_m[j] / 2.0],
         height_m: size_m[k],
     })
-}
-
-fn pose_is_finite(p: &Pose) -> bool {
-    p.translation.vector.iter().all(|v| v.is_finite())
-        && p.rotation.coords.iter().all(|v| v.is_finite())
 }
 
 /// How wall points are treated by one ADAPTIVEPUSH call.

@@ -11,6 +11,7 @@
 //! hand-shake) and a yaw term from the wrist's velocity limit.
 
 use crate::cell::{CameraId, Capture, Cell, CellError, MotionOutcome, Waypoint};
+use crate::geometry::yaw_of;
 use serde::{Deserialize, Serialize};
 use tightpack_env::geom::Pose;
 
@@ -89,12 +90,12 @@ pub fn trapezoid_time_s(length_m: f64, v: f64, a: f64) -> f64 {
     }
 }
 
-fn yaw_of(p: &Pose) -> f64 {
-    let r = p.rotation.to_rotation_matrix();
-    r[(1, 0)].atan2(r[(0, 0)])
-}
-
-fn wrap_pi(a: f64) -> f64 {
+/// Wrap an angle to [-pi, pi] by the truncated remainder. Not
+/// [`crate::geometry::wrap_pi`]: that one wraps into (-pi, pi] through
+/// `rem_euclid`, which rounds small negative angles through 2 pi (-0.1 comes
+/// back as -0.09999999999999964); this one keeps them exact. Kept apart so
+/// that the time estimates stay bit-identical.
+fn wrap_pi_truncated(a: f64) -> f64 {
     let mut x = a % (2.0 * std::f64::consts::PI);
     if x > std::f64::consts::PI {
         x -= 2.0 * std::f64::consts::PI;
@@ -112,7 +113,7 @@ pub fn motion_time_s(params: &RobotTimeParams, start: &Pose, waypoints: &[Waypoi
         let len = (w.pose.translation.vector - prev.translation.vector).norm();
         let v = w.speed_mps.min(params.max_speed_mps);
         let lin = trapezoid_time_s(len, v, params.accel_mps2);
-        let yaw = wrap_pi(yaw_of(&w.pose) - yaw_of(&prev)).abs() / params.yaw_rate_radps;
+        let yaw = wrap_pi_truncated(yaw_of(&w.pose) - yaw_of(&prev)).abs() / params.yaw_rate_radps;
         t += lin.max(yaw);
         prev = w.pose;
     }
@@ -216,6 +217,20 @@ mod tests {
         assert!((trapezoid_time_s(0.125, 0.25, 0.5) - 1.0).abs() < 1e-12);
         assert_eq!(trapezoid_time_s(0.0, 0.25, 0.5), 0.0);
         assert_eq!(trapezoid_time_s(f64::NAN, 0.25, 0.5), 0.0);
+    }
+
+    /// Why the time model keeps its own wrap: the shared one rounds small
+    /// negative angles through 2 pi. Should the two ever agree, the time
+    /// model can use the shared one.
+    #[test]
+    fn the_time_model_wrap_keeps_small_negative_angles_exact() {
+        assert_eq!(wrap_pi_truncated(-0.1), -0.1);
+        assert_ne!(crate::geometry::wrap_pi(-0.1), -0.1);
+        assert_eq!(
+            wrap_pi_truncated(-std::f64::consts::PI),
+            -std::f64::consts::PI
+        );
+        assert_eq!(wrap_pi_truncated(4.0), 4.0 - 2.0 * std::f64::consts::PI);
     }
 
     #[test]
