@@ -1,15 +1,17 @@
 //! Perception from depth (Sec. IV-A): instance segments, 6D cuboid pose
 //! estimation by registering the known box model, which face is up, ordering
-//! by mean height, pick-point selection, and the post-pick wrong-face check
-//! (Sec. IV-B).
+//! by mean height, pick-point selection, the post-pick wrong-face check
+//! (Sec. IV-B), and the top faces in the goal bin that the fine correction
+//! compares with its slots ([`top_faces`], Sec. IV-D).
 //!
 //! Everything here consumes a [`Capture`] (depth, intrinsics, extrinsics and,
-//! where available, a mask) and the object's dimensions; nothing reads
-//! simulator ground truth.
+//! where available, a mask) or, for the top faces, the goal bin's point
+//! cloud, and the objects' dimensions; nothing reads simulator ground truth.
 
 pub mod pick_point;
 pub mod pose;
 pub mod segment;
+pub mod top_faces;
 
 use crate::cell::Capture;
 use nalgebra::{Point3, Vector3};

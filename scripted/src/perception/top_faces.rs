@@ -1,0 +1,551 @@
+//! TOPFACESEGMENTS of the fine correction (Sec. IV-D, Alg. 4 line 2): the
+//! top faces of the objects in the goal bin, found in its point cloud, one
+//! segment per object.
+//!
+//! The cloud is cut to the region of interest around the slots' footprints
+//! and the height band of their layers (background, bin and tool removed, by
+//! mask where the cloud has one), reduced to what a camera above sees as the
+//! top surface, down-sampled to voxels; normals come from a PCA over each
+//! voxel's neighbours, side faces are dropped. The voxels are grouped by
+//! instance id where the cloud carries ids, otherwise by region growing
+//! (touching coplanar faces split again by slot); each group is fitted with
+//! a least-squares plane, trimmed of outliers and fitted again.
+//!
+//! The knobs are the segmentation fields of [`CorrectionParams`] (`voxel_m`,
+//! `normal_radius_m`, `side_face_min_nz`, `floor_margin_m`, `max_rise_m`,
+//! `region_margin_m`, `min_segment_voxels`, `plane_trim_m`, `top_band_m`,
+//! `min_segment_width_m`), set in one place with the rest of Alg. 4's.
+//! [`crate::correction`] associates the segments with the slots and decides
+//! the correction.
+
+use super::pose::fit_plane;
+use crate::correction::{CorrectionParams, SlotGoal};
+use crate::geometry::{pose_is_finite, wrap_half_pi};
+use crate::push::footprint;
+use nalgebra::{Point3, Vector2, Vector3};
+// FxHash: the grids below hash small integer keys millions of times per
+// correction; SipHash's DoS resistance buys nothing here, and no result
+// depends on iteration order (keys are sorted where order matters).
+use rustc_hash::FxHashMap as HashMap;
+use tightpack_env::geom::{MASK_BIN, MASK_NONE, MASK_TOOL};
+use tightpack_env::{PointCloud, Pose};
+
+/// A segmented top face.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TopFaceSegment {
+    /// Instance id the segment came from (`None` for geometric segments of a
+    /// mask-free cloud).
+    pub mask: Option<u16>,
+    /// Voxel centres of the face (world, m).
+    pub points_m: Vec<Point3<f64>>,
+    /// Centroid of the face (world, m).
+    pub centre_m: Point3<f64>,
+    /// Unit normal of the face's plane, pointing up.
+    pub normal: Vector3<f64>,
+    /// In-plane direction of the face's long axis as a yaw (rad, in
+    /// `(-pi/2, pi/2]`), `None` when the face is too square to tell.
+    pub yaw_rad: Option<f64>,
+}
+
+/// Planar rectangle of a slot in the world x-y plane: its footprint
+/// ([`footprint`]) and the height band it spans.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct SlotRect {
+    /// Centre (world x, y; m).
+    pub(crate) c: Vector2<f64>,
+    /// Cosine and sine of `yaw`.
+    pub(crate) cos: f64,
+    /// See `cos`.
+    pub(crate) sin: f64,
+    /// Half extents along the rectangle's own x and y axes (m).
+    pub(crate) half: [f64; 2],
+    /// World z of the slot's bottom and top (m).
+    pub(crate) bottom_z: f64,
+    /// See `bottom_z`.
+    pub(crate) top_z: f64,
+    /// Yaw of the rectangle's x axis (rad).
+    pub(crate) yaw: f64,
+}
+
+impl SlotRect {
+    /// The rectangle of a slot; `None` for a non-finite pose or size.
+    pub(crate) fn of(goal: &SlotGoal) -> Option<SlotRect> {
+        let fp = footprint(&goal.pose, &goal.size_m).ok()?;
+        let t = goal.pose.translation.vector;
+        Some(SlotRect {
+            c: Vector2::new(t.x, t.y),
+            cos: fp.yaw_rad.cos(),
+            sin: fp.yaw_rad.sin(),
+            half: fp.half_m,
+            bottom_z: t.z - fp.height_m / 2.0,
+            top_z: t.z + fp.height_m / 2.0,
+            yaw: fp.yaw_rad,
+        })
+    }
+    /// A world planar point in the rectangle's frame.
+    pub(crate) fn local(&self, p: &Vector2<f64>) -> Vector2<f64> {
+        let d = p - self.c;
+        Vector2::new(
+            self.cos * d.x + self.sin * d.y,
+            -self.sin * d.x + self.cos * d.y,
+        )
+    }
+    /// A point of the rectangle's frame in world x, y.
+    pub(crate) fn world(&self, l: &Vector2<f64>) -> Vector2<f64> {
+        self.c
+            + Vector2::new(
+                self.cos * l.x - self.sin * l.y,
+                self.sin * l.x + self.cos * l.y,
+            )
+    }
+    /// Distance from a planar point to the rectangle (0 inside).
+    pub(crate) fn dist(&self, p: &Vector2<f64>) -> f64 {
+        let l = self.local(p);
+        let dx = (l.x.abs() - self.half[0]).max(0.0);
+        let dy = (l.y.abs() - self.half[1]).max(0.0);
+        dx.hypot(dy)
+    }
+}
+
+/// A voxel of the down-sampled cloud.
+#[derive(Debug, Clone, Copy)]
+struct Vox {
+    p: Point3<f64>,
+    mask: u16,
+    n: Vector3<f64>,
+}
+
+type Key = (i64, i64, i64);
+
+fn key(p: &Point3<f64>, s: f64) -> Key {
+    (
+        (p.x / s).floor() as i64,
+        (p.y / s).floor() as i64,
+        (p.z / s).floor() as i64,
+    )
+}
+
+/// TOPFACESEGMENTS: the top faces of the objects in the goal bin, one
+/// segment per object.
+///
+/// Removes the background, the bin and the tool (by mask where the cloud
+/// has one, and by the region of interest around the arrangement's footprint
+/// and the height band of its layers), down-samples to `voxel_m`, estimates
+/// normals and drops side faces (`n_z < side_face_min_nz`). The remaining
+/// points are grouped by instance id when the cloud carries object ids
+/// (simulation's renderer mask, or a learned segmenter's), otherwise by
+/// region growing over neighbouring voxels with similar normals.
+pub fn top_face_segments(
+    cloud: &PointCloud,
+    goals: &[SlotGoal],
+    bin_pose: &Pose,
+    params: &CorrectionParams,
+) -> Vec<TopFaceSegment> {
+    if !params.valid() || !pose_is_finite(bin_pose) {
+        return Vec::new();
+    }
+    let rects: Vec<SlotRect> = goals.iter().filter_map(SlotRect::of).collect();
+    if rects.is_empty() {
+        return Vec::new();
+    }
+    // Region of interest: the slots' rectangles, grown by the margin, in the
+    // bin frame; the height band of the layers.
+    let inv = bin_pose.inverse();
+    let mut lo = Vector2::new(f64::INFINITY, f64::INFINITY);
+    let mut hi = Vector2::new(f64::NEG_INFINITY, f64::NEG_INFINITY);
+    for r in &rects {
+        for (sx, sy) in [(1.0, 1.0), (-1.0, 1.0), (-1.0, -1.0), (1.0, -1.0)] {
+            let w = r.world(&Vector2::new(sx * r.half[0], sy * r.half[1]));
+            let b = inv * Point3::new(w.x, w.y, r.top_z);
+            lo = lo.inf(&Vector2::new(b.x, b.y));
+            hi = hi.sup(&Vector2::new(b.x, b.y));
+        }
+    }
+    let m = params.region_margin_m;
+    let z_lo = rects
+        .iter()
+        .map(|r| r.bottom_z)
+        .fold(f64::INFINITY, f64::min)
+        + params.floor_margin_m;
+    let z_hi = rects
+        .iter()
+        .map(|r| r.top_z)
+        .fold(f64::NEG_INFINITY, f64::max)
+        + params.max_rise_m;
+    let has_ids = cloud
+        .mask
+        .iter()
+        .any(|&k| k != MASK_NONE && k != MASK_BIN && k != MASK_TOOL);
+
+    // Keep what a camera above sees as the top surface: in each planar cell
+    // only the points within `top_band_m` of the cell's highest point (side
+    // faces lie below the top edge in the same column).
+    let s = params.voxel_m;
+    let mut kept: Vec<(Point3<f64>, u16)> = Vec::new();
+    for (i, p) in cloud.points_m.iter().enumerate() {
+        if !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()) {
+            continue;
+        }
+        let id = cloud.mask.get(i).copied().unwrap_or(MASK_NONE);
+        if id == MASK_BIN || id == MASK_TOOL || (has_ids && id == MASK_NONE) {
+            continue;
+        }
+        if p.z < z_lo || p.z > z_hi {
+            continue;
+        }
+        let b = inv * p;
+        if b.x < lo.x - m || b.x > hi.x + m || b.y < lo.y - m || b.y > hi.y + m {
+            continue;
+        }
+        kept.push((*p, id));
+    }
+    let cell2 = |p: &Point3<f64>| ((p.x / s).floor() as i64, (p.y / s).floor() as i64);
+    let mut top: HashMap<(i64, i64), f64> = HashMap::default();
+    for (p, _) in &kept {
+        let e = top.entry(cell2(p)).or_insert(f64::NEG_INFINITY);
+        *e = e.max(p.z);
+    }
+    // Down-sample: mean point per (voxel, id).
+    let mut acc: HashMap<(Key, u16), (Vector3<f64>, usize)> = HashMap::default();
+    for (p, id) in &kept {
+        if p.z < top[&cell2(p)] - params.top_band_m {
+            continue;
+        }
+        let e = acc.entry((key(p, s), *id)).or_insert((Vector3::zeros(), 0));
+        e.0 += p.coords;
+        e.1 += 1;
+    }
+    let mut keys: Vec<(Key, u16)> = acc.keys().copied().collect();
+    keys.sort_unstable();
+    let pts: Vec<(Point3<f64>, u16)> = keys
+        .iter()
+        .map(|k| {
+            let (sum, n) = acc[k];
+            (Point3::from(sum / n as f64), k.1)
+        })
+        .collect();
+
+    // Normals by PCA over neighbours (same id) within the radius.
+    let r = params.normal_radius_m;
+    let grid = Grid::new(pts.iter().map(|(p, _)| *p).collect(), r);
+    let mut voxels: Vec<Vox> = Vec::with_capacity(pts.len());
+    let mut nb = Vec::new();
+    let mut scratch: Vec<Point3<f64>> = Vec::new();
+    for (p, id) in &pts {
+        grid.within(p, r, &mut nb);
+        nb.retain(|&j| pts[j].1 == *id);
+        if nb.len() < 4 {
+            continue;
+        }
+        scratch.clear();
+        scratch.extend(nb.iter().map(|&j| pts[j].0));
+        let Some((_, n)) = fit_plane_up(&scratch) else {
+            continue;
+        };
+        if n.z >= params.side_face_min_nz {
+            voxels.push(Vox {
+                p: *p,
+                mask: *id,
+                n,
+            });
+        }
+    }
+
+    // Group.
+    let groups: Vec<(Option<u16>, Vec<usize>)> = if has_ids {
+        let mut by: HashMap<u16, Vec<usize>> = HashMap::default();
+        for (i, v) in voxels.iter().enumerate() {
+            by.entry(v.mask).or_default().push(i);
+        }
+        let mut g: Vec<(Option<u16>, Vec<usize>)> =
+            by.into_iter().map(|(k, v)| (Some(k), v)).collect();
+        g.sort_by_key(|(k, _)| *k);
+        g
+    } else {
+        region_grow(&voxels, params)
+            .into_iter()
+            .flat_map(|g| split_by_slot(g, &voxels, &rects, params))
+            .map(|v| (None, v))
+            .collect()
+    };
+
+    let mut out = Vec::new();
+    for (mask, idx) in groups {
+        if idx.len() < params.min_segment_voxels {
+            continue;
+        }
+        let mut ps: Vec<Point3<f64>> = idx.iter().map(|&i| voxels[i].p).collect();
+        // Plane fit, trim, refit.
+        let Some((c, n)) = fit_plane_up(&ps) else {
+            continue;
+        };
+        ps.retain(|p| (p - c).dot(&n).abs() <= params.plane_trim_m);
+        if ps.len() < params.min_segment_voxels {
+            continue;
+        }
+        let Some((c, n)) = fit_plane_up(&ps) else {
+            continue;
+        };
+        if planar_width(&ps, &c) < params.min_segment_width_m {
+            continue;
+        }
+        let yaw = principal_yaw(&ps, &c);
+        out.push(TopFaceSegment {
+            mask,
+            points_m: ps,
+            centre_m: c,
+            normal: n,
+            yaw_rad: yaw,
+        });
+    }
+    out
+}
+
+/// Uniform hash grid over points for radius queries.
+struct Grid {
+    pts: Vec<Point3<f64>>,
+    cell: f64,
+    map: HashMap<Key, Vec<usize>>,
+}
+
+impl Grid {
+    fn new(pts: Vec<Point3<f64>>, cell: f64) -> Self {
+        let mut map: HashMap<Key, Vec<usize>> = HashMap::default();
+        for (i, p) in pts.iter().enumerate() {
+            map.entry(key(p, cell)).or_default().push(i);
+        }
+        Self { pts, cell, map }
+    }
+    fn within(&self, p: &Point3<f64>, r: f64, out: &mut Vec<usize>) {
+        out.clear();
+        let k = key(p, self.cell);
+        let reach = (r / self.cell).ceil() as i64;
+        for dx in -reach..=reach {
+            for dy in -reach..=reach {
+                for dz in -reach..=reach {
+                    if let Some(v) = self.map.get(&(k.0 + dx, k.1 + dy, k.2 + dz)) {
+                        for &j in v {
+                            if (self.pts[j] - p).norm_squared() <= r * r {
+                                out.push(j);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        out.sort_unstable();
+    }
+}
+
+/// Centroid and unit up-normal of the least-squares plane: [`fit_plane`]
+/// with the normal turned to point up (`n_z >= 0`).
+fn fit_plane_up(ps: &[Point3<f64>]) -> Option<(Point3<f64>, Vector3<f64>)> {
+    let (c, n) = fit_plane(ps)?;
+    Some((c, if n.z < 0.0 { -n } else { n }))
+}
+
+/// Sums of the points' planar second moments about `c`: `(Σdx², Σdy², Σdx·dy)`.
+fn planar_scatter(ps: &[Point3<f64>], c: &Point3<f64>) -> (f64, f64, f64) {
+    let (mut sxx, mut syy, mut sxy) = (0.0, 0.0, 0.0);
+    for p in ps {
+        let dx = p.x - c.x;
+        let dy = p.y - c.y;
+        sxx += dx * dx;
+        syy += dy * dy;
+        sxy += dx * dy;
+    }
+    (sxx, syy, sxy)
+}
+
+/// Width of the points' planar projection across its narrow principal axis
+/// (`sqrt(12 var)`, exact for a uniformly covered rectangle).
+fn planar_width(ps: &[Point3<f64>], c: &Point3<f64>) -> f64 {
+    let (sxx, syy, sxy) = planar_scatter(ps, c);
+    let n = ps.len().max(1) as f64;
+    let (sxx, syy, sxy) = (sxx / n, syy / n, sxy / n);
+    let tr = sxx + syy;
+    let det = sxx * syy - sxy * sxy;
+    let l2 = tr / 2.0 - (tr * tr / 4.0 - det).max(0.0).sqrt();
+    (12.0 * l2.max(0.0)).sqrt()
+}
+
+/// Yaw of the long in-plane axis of the points' planar projection, `None`
+/// when the two principal spreads differ by less than 10 %.
+fn principal_yaw(ps: &[Point3<f64>], c: &Point3<f64>) -> Option<f64> {
+    let (sxx, syy, sxy) = planar_scatter(ps, c);
+    let tr = sxx + syy;
+    let det = sxx * syy - sxy * sxy;
+    let disc = (tr * tr / 4.0 - det).max(0.0).sqrt();
+    let l1 = tr / 2.0 + disc;
+    let l2 = tr / 2.0 - disc;
+    if l1.is_nan() || l1 <= 0.0 || l1 < 1.1 * l2 {
+        return None;
+    }
+    Some(wrap_half_pi(0.5 * (2.0 * sxy).atan2(sxx - syy)))
+}
+
+/// Region growing over voxels: neighbours within 1.5 voxels whose heights
+/// differ by less than `plane_trim_m + voxel` and whose normals are within
+/// 10° of the region's running mean normal (a pairwise test would chain
+/// through the blended normals where a tilted face meets a flat one).
+fn region_grow(voxels: &[Vox], params: &CorrectionParams) -> Vec<Vec<usize>> {
+    let reach = 1.5 * params.voxel_m * 3f64.sqrt();
+    let grid = Grid::new(voxels.iter().map(|v| v.p).collect(), reach);
+    let cos_max = 10.0_f64.to_radians().cos();
+    let dz_max = params.plane_trim_m + params.voxel_m;
+    let mut label = vec![usize::MAX; voxels.len()];
+    let mut out = Vec::new();
+    let mut nb = Vec::new();
+    for seed in 0..voxels.len() {
+        if label[seed] != usize::MAX {
+            continue;
+        }
+        let id = out.len();
+        let mut members = vec![seed];
+        label[seed] = id;
+        let mut sum_n = voxels[seed].n;
+        let mut head = 0;
+        while head < members.len() {
+            let i = members[head];
+            head += 1;
+            grid.within(&voxels[i].p, reach, &mut nb);
+            let mean = sum_n.normalize();
+            for &j in &nb {
+                if label[j] == usize::MAX
+                    && mean.dot(&voxels[j].n) >= cos_max
+                    && (voxels[i].p.z - voxels[j].p.z).abs() <= dz_max
+                {
+                    label[j] = id;
+                    members.push(j);
+                    sum_n += voxels[j].n;
+                }
+            }
+        }
+        out.push(members);
+    }
+    absorb_small_regions(voxels, out, &grid, reach, params)
+}
+
+/// Edge voxels of a face, whose normals blend with the side faces, end up in
+/// small or narrow regions of their own: attach each to a neighbouring large
+/// region
+/// whose plane it lies on (within `plane_trim_m`).
+fn absorb_small_regions(
+    voxels: &[Vox],
+    regions: Vec<Vec<usize>>,
+    grid: &Grid,
+    reach: f64,
+    params: &CorrectionParams,
+) -> Vec<Vec<usize>> {
+    let big: Vec<bool> = regions
+        .iter()
+        .map(|r| {
+            if r.len() < params.min_segment_voxels {
+                return false;
+            }
+            let ps: Vec<Point3<f64>> = r.iter().map(|&i| voxels[i].p).collect();
+            let c = ps.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / ps.len() as f64;
+            planar_width(&ps, &Point3::from(c)) >= params.min_segment_width_m
+        })
+        .collect();
+    let mut label = vec![usize::MAX; voxels.len()];
+    let mut planes = vec![None; regions.len()];
+    for (k, r) in regions.iter().enumerate() {
+        for &i in r {
+            label[i] = k;
+        }
+        if big[k] {
+            let ps: Vec<Point3<f64>> = r.iter().map(|&i| voxels[i].p).collect();
+            planes[k] = fit_plane_up(&ps);
+        }
+    }
+    let mut out: Vec<Vec<usize>> = regions
+        .iter()
+        .enumerate()
+        .map(|(k, r)| if big[k] { r.clone() } else { Vec::new() })
+        .collect();
+    let mut nb = Vec::new();
+    for (k, r) in regions.iter().enumerate() {
+        if big[k] {
+            continue;
+        }
+        for &i in r {
+            grid.within(&voxels[i].p, reach, &mut nb);
+            let mut best: Option<(f64, usize)> = None;
+            for &j in &nb {
+                let t = label[j];
+                if let Some((c, n)) = planes[t] {
+                    let d = (voxels[i].p - c).dot(&n).abs();
+                    if d <= params.plane_trim_m && best.is_none_or(|b| d < b.0) {
+                        best = Some((d, t));
+                    }
+                }
+            }
+            match best {
+                Some((_, t)) => out[t].push(i),
+                None => out[k].push(i),
+            }
+        }
+    }
+    out.into_iter().filter(|r| !r.is_empty()).collect()
+}
+
+/// Touching, coplanar top faces (a tight grid seen without instance ids)
+/// grow into one region. A region with enough points near two or more slots
+/// is split by the nearest slot rectangle; a region over one slot stays whole
+/// (so a single object's offset stays visible).
+fn split_by_slot(
+    group: Vec<usize>,
+    voxels: &[Vox],
+    rects: &[SlotRect],
+    params: &CorrectionParams,
+) -> Vec<Vec<usize>> {
+    let mut parts: Vec<Vec<usize>> = vec![Vec::new(); rects.len()];
+    for &i in &group {
+        let q = Vector2::new(voxels[i].p.x, voxels[i].p.y);
+        let mut best = (f64::INFINITY, 0usize);
+        for (k, r) in rects.iter().enumerate() {
+            let d = r.dist(&q) + 1e-6 * (q - r.c).norm();
+            if d < best.0 {
+                best = (d, k);
+            }
+        }
+        parts[best.1].push(i);
+    }
+    let big = parts
+        .iter()
+        .filter(|p| p.len() >= params.min_segment_voxels)
+        .count();
+    if big <= 1 {
+        vec![group]
+    } else {
+        parts.into_iter().filter(|p| !p.is_empty()).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_plane_fit_is_fit_plane_with_the_normal_up() {
+        // a plane tilted 0.3 rad about y, listed so that fit_plane's
+        // eigenvector may come out either way
+        let pts: Vec<Point3<f64>> = (0..5)
+            .flat_map(|i| (0..4).map(move |j| (i as f64 * 0.01, j as f64 * 0.01)))
+            .map(|(x, y)| Point3::new(x, y, 0.02 + 0.3f64.tan() * x))
+            .collect();
+        let (c, n) = fit_plane_up(&pts).unwrap();
+        let (c0, n0) = fit_plane(&pts).unwrap();
+        assert_eq!(c, c0);
+        assert!(n == n0 || n == -n0);
+        assert!(n.z > 0.0);
+        assert!(
+            (n.x + 0.3f64.sin()).abs() < 1e-12 && n.y.abs() < 1e-12,
+            "{n:?}"
+        );
+        let flipped: Vec<Point3<f64>> = pts.iter().map(|p| Point3::new(p.x, p.y, -p.z)).collect();
+        assert!(fit_plane_up(&flipped).unwrap().1.z > 0.0);
+        assert_eq!(fit_plane_up(&pts[..2]), None);
+    }
+}
