@@ -1,6 +1,6 @@
 """``tightpack deploy --policy PATH.zip --env ID``: a stable-baselines3
-policy of a primitive-level id (PackPlace-v0, PackResidual-v0,
-PackPrimitive-v0) on the emulated cell. Its observations come from the
+policy of a deployable id (PackPlace-v0, PackResidual-v0,
+PackPrimitive-v0, PackMotion-v0) on the emulated cell. Its observations come from the
 cell's cameras; the report has the keys of ``tightpack evaluate`` plus
 ``deploy``, ``final_metrics`` and ``pipeline``; the same seed gives the same
 episode."""
@@ -24,7 +24,18 @@ IDS = {
     "tightpack/PackPlace-v0": 4,
     "tightpack/PackResidual-v0": 12,
     "tightpack/PackPrimitive-v0": 8,
+    "tightpack/PackMotion-v0": 20,
 }
+#: The ids with a scripted baseline in their action space.
+SCRIPTED_IDS = sorted(set(IDS) - {"tightpack/PackMotion-v0"})
+
+
+def _kwargs(env_id: str) -> dict:
+    """The env options of the id's policy (PackMotion-v0: a short episode)."""
+    kw = {"image_size": 40}
+    if env_id == "tightpack/PackMotion-v0":
+        kw["max_episode_steps"] = IDS[env_id]
+    return kw
 
 
 @pytest.fixture(scope="module", params=sorted(IDS))
@@ -35,7 +46,7 @@ def policy_zip(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPath
     from tightpack.sb3 import make_sb3_vec_env
 
     env_id = request.param
-    venv = make_sb3_vec_env(env_id, num_envs=1, seed=0, **KW)
+    venv = make_sb3_vec_env(env_id, num_envs=1, seed=0, **{**KW, **_kwargs(env_id)})
     model = PPO("MultiInputPolicy", venv, n_steps=4, batch_size=4, n_epochs=1, seed=0, device="cpu")
     model.learn(total_timesteps=4)
     path = tmp_path_factory.mktemp("policy") / f"ppo_{env_id.split('/')[1].lower()}.zip"
@@ -55,7 +66,7 @@ def _deploy(env_id: str, policy: Path | str, out: Path, *extra: str) -> dict:
             "--env",
             env_id,
             "--env-kwargs",
-            json.dumps({"image_size": 40}),
+            json.dumps(_kwargs(env_id)),
             "--count",
             "2",
             "--emulate",
@@ -74,7 +85,7 @@ def test_sb3_policy_deploys_on_the_emulated_cell_with_the_evaluate_keys(policy_z
 
     env_id, path = policy_zip
     rep = _deploy(env_id, path, tmp_path / "a.json")
-    ev = evaluate(env_id, str(path), episodes=1, num_envs=1, env_kwargs=KW)
+    ev = evaluate(env_id, str(path), episodes=1, num_envs=1, env_kwargs={**KW, **_kwargs(env_id)})
     assert set(rep) == set(ev) | {"deploy", "final_metrics", "pipeline"}
     assert set(rep["per_episode"][0]) == set(ev["per_episode"][0])
     assert rep["episodes"] == 1 and rep["env_id"] == env_id
@@ -90,7 +101,14 @@ def test_sb3_policy_deploys_on_the_emulated_cell_with_the_evaluate_keys(policy_z
     assert again == rep
 
 
-@pytest.mark.parametrize("env_id", sorted(IDS))
+def test_motion_has_no_scripted_baseline(tmp_path: Path) -> None:
+    from tightpack.hardware.policy import deploy_policy_env
+
+    with pytest.raises(ConfigError, match="no scripted policy"):
+        deploy_policy_env("tightpack/PackMotion-v0", "scripted-v1", scenario_toml="count = 2\n", emulate=True)
+
+
+@pytest.mark.parametrize("env_id", SCRIPTED_IDS)
 def test_the_baseline_in_the_action_space_fills_the_bin(env_id: str, tmp_path: Path) -> None:
     """``scripted-v1`` with ``--env``: the id's scripted baseline from the
     cell's captures (ADAPTIVEPUSH's parameters, the zero residual, V1's
@@ -108,6 +126,10 @@ def test_a_policy_for_other_observations_is_refused(policy_zip: tuple[str, Path]
     with pytest.raises(ConfigError, match="image_size"):
         deploy_policy_env(env_id, str(path), scenario_toml="count = 2\n", emulate=True, env_kwargs={"image_size": 64})
     with pytest.raises(ConfigError, match="PackResidual-v0"):
-        deploy_policy_env("tightpack/PackMotion-v0", str(path), emulate=True)
+        deploy_policy_env("tightpack/Nope-v0", str(path), emulate=True)
+    # a policy of another id: its spaces differ from the deployed env's
+    other = "tightpack/PackMotion-v0" if env_id != "tightpack/PackMotion-v0" else "tightpack/PackResidual-v0"
+    with pytest.raises(ConfigError, match="policy"):
+        deploy_policy_env(other, str(path), scenario_toml="count = 2\n", emulate=True, env_kwargs=_kwargs(other))
     # a zip without --env: a one-line error, exit status 2
     assert main(["deploy", "--cell", CELL, "--policy", str(path), "--emulate", "--quiet"]) == 2

@@ -45,6 +45,7 @@ use crate::deploy::{
     EMULATED_NOTE, REAL_NOTE,
 };
 use crate::emulated::{EmulatedCell, SharedWorld};
+use crate::velocity::VelocityCommander;
 use serde::{Deserialize, Serialize};
 use tightpack_env::geom::Pose;
 use tightpack_env::metrics::EpisodeMetrics;
@@ -52,9 +53,10 @@ use tightpack_env::record::Recorder;
 use tightpack_env::{TpError, TpResult};
 use tightpack_scripted::cell::{CameraId, Capture, Cell, CellError, CellFault, Waypoint};
 use tightpack_scripted::eval::{world_metrics, EvalConfig};
-use tightpack_scripted::gym::cell_core::{PlaceParams, BASE_STATS};
+use tightpack_scripted::gym::cell_core::{PlaceParams, BASE_STATS, TIME_PENALTY};
 use tightpack_scripted::gym::common::EnvOptions;
 use tightpack_scripted::gym::episode::{Episode, Truth};
+use tightpack_scripted::gym::motion;
 use tightpack_scripted::gym::place::{self, place_step};
 use tightpack_scripted::gym::primitive::{self, chosen_primitive, Did, PrimitiveAgent};
 use tightpack_scripted::gym::residual::{self, residual_step};
@@ -65,7 +67,7 @@ use tightpack_scripted::pipeline::{
 use tightpack_scripted::sim_cell::CellEventCounts;
 
 /// The env ids a learned policy can be deployed with.
-pub const DEPLOYABLE_IDS: [&str; 3] = [place::ID, residual::ID, primitive::ID];
+pub const DEPLOYABLE_IDS: [&str; 4] = [place::ID, residual::ID, primitive::ID, motion::ID];
 
 /// What a deployed env needs of a hardware cell beyond the [`Cell`]
 /// contract (the emulated and the real cell implement it).
@@ -176,6 +178,16 @@ enum Agent {
     Residual(ScriptedPipeline),
     /// `PackPrimitive-v0`: the primitives' state.
     Primitive(PrimitiveAgent),
+    /// `PackMotion-v0`: the velocity action integrated into tool targets.
+    Motion(MotionAgent),
+}
+
+/// `PackMotion-v0` on the cell: the velocity commander, the commanded tool
+/// velocity (what `proprio` reports) and the reach term's last distance.
+struct MotionAgent {
+    cmd: VelocityCommander,
+    velocity_mps: [f64; 3],
+    reach_m: f64,
 }
 
 /// A primitive-level env id ([`DEPLOYABLE_IDS`]) on a hardware cell (one
@@ -219,14 +231,11 @@ impl CellEnv {
                 primitive::spec(&opts, &cfg.cell),
                 vec![CameraId::Init, CameraId::Goal],
             ),
-            other => {
-                return Err(TpError::config(
-                    "env",
-                    other,
-                    DEPLOYABLE_IDS.join(", ")
-                        + " (PackMotion-v0 cannot be deployed on the cell yet)",
-                ))
-            }
+            motion::ID => (
+                motion::spec(&opts, &cfg.cell),
+                vec![CameraId::Init, CameraId::Goal],
+            ),
+            other => return Err(TpError::config("env", other, DEPLOYABLE_IDS.join(", "))),
         };
         let (cell, world, task, recording): (Box<dyn DeployCell>, _, _, _) = if cfg.emulate {
             let (c, w, t, r) = build_emulated(cfg)?;
@@ -245,7 +254,21 @@ impl CellEnv {
         let agent = match env_id {
             place::ID => Agent::Place(place::pipeline_for(&task, cfg.noise, cfg.seed)),
             residual::ID => Agent::Residual(residual::pipeline_for(&task, cfg.noise, cfg.seed)),
+            motion::ID => {
+                let reach_m = world.as_ref().map_or(0.0, |w| {
+                    motion::reach_distance(&w.lock().unwrap_or_else(|p| p.into_inner()))
+                });
+                Agent::Motion(MotionAgent {
+                    cmd: VelocityCommander::new(&*cell, &cfg.cell, opts.control_hz)?,
+                    velocity_mps: [0.0; 3],
+                    reach_m,
+                })
+            }
             _ => Agent::Primitive(PrimitiveAgent::new(&task, cfg.noise, cfg.seed)),
+        };
+        let time_penalty = match agent {
+            Agent::Motion(_) => motion::TIME_PENALTY,
+            _ => TIME_PENALTY,
         };
         let n_terms = spec
             .info_keys
@@ -261,7 +284,8 @@ impl CellEnv {
                 (Some(w), Some(events)) => Some(Truth { world: w, events }),
                 _ => None,
             };
-            Episode::new(spec, &opts, &cfg.cell, &cams, task, truth)?.keep_captures(true)
+            Episode::new(spec, &opts, &cfg.cell, &cams, task, truth, time_penalty)?
+                .keep_captures(true)
         };
         let mut env = CellEnv {
             cfg: cfg.clone(),
@@ -275,7 +299,7 @@ impl CellEnv {
             recording,
             terminal: None,
         };
-        env.observed = env.episode.observe(env.cell.as_cell());
+        env.observe();
         Ok(env)
     }
 
@@ -301,6 +325,9 @@ impl CellEnv {
         let refused: &[bool] = match &self.agent {
             Agent::Place(p) | Agent::Residual(p) => p.refused_slots(),
             Agent::Primitive(_) => &[],
+            // tool-level control places nothing itself: the first slot the
+            // ground truth finds empty (the first not placed without it)
+            Agent::Motion(_) => return self.episode.next_unfilled(),
         };
         let placed = self.episode.placed();
         (0..placed.len()).find(|&j| !placed[j] && !refused.get(j).copied().unwrap_or(false))
@@ -327,7 +354,12 @@ impl CellEnv {
                     Some(StepOutcome::Failed(r)) => Some(r.name()),
                     _ => None,
                 };
-                (out.placed, Some(out.pick_fail_reward()), out.done, failed)
+                (
+                    out.placed,
+                    vec![(place::EXTRA_TERMS[0], out.pick_fail_reward())],
+                    out.done,
+                    failed,
+                )
             }
             Agent::Residual(pipe) => {
                 let r = residual::residual_from_action(action);
@@ -341,7 +373,7 @@ impl CellEnv {
                     StepOutcome::Failed(r) => Some(r.name()),
                     _ => None,
                 };
-                (placed, None, out.done(), failed)
+                (placed, vec![], out.done(), failed)
             }
             Agent::Primitive(agent) => match agent.step(&mut cell, task, next, action) {
                 Ok(out) => {
@@ -350,7 +382,12 @@ impl CellEnv {
                         Did::Placed(j) => Some(j),
                         _ => None,
                     };
-                    (placed, Some(out.no_op_reward()), false, None)
+                    (
+                        placed,
+                        vec![(primitive::EXTRA_TERMS[0], out.no_op_reward())],
+                        false,
+                        None,
+                    )
                 }
                 // a fault (or another cell error) ends the deployed episode
                 Err(e) => {
@@ -360,17 +397,36 @@ impl CellEnv {
                         CellError::Fault(_) => None,
                         e => Some(format!("cell_error: {e}")),
                     };
-                    (None, Some(0.0), true, why)
+                    (None, vec![], true, why)
                 }
             },
+            Agent::Motion(m) => {
+                let before = m.cmd.target().translation.vector;
+                let dt = m.cmd.dt_s();
+                match m.cmd.step(&mut cell, action) {
+                    Ok(_) => {
+                        let v = (m.cmd.target().translation.vector - before) / dt;
+                        m.velocity_mps = [v.x, v.y, v.z];
+                        (None, vec![], false, None)
+                    }
+                    Err(e) => {
+                        m.velocity_mps = [0.0; 3];
+                        let why = match e {
+                            CellError::Fault(_) => None,
+                            e => Some(format!("cell_error: {e}")),
+                        };
+                        (None, vec![], true, why)
+                    }
+                }
+            }
         };
         if let Some(j) = placed {
             self.episode.set_placed(j);
         }
         // a pipeline with no slot left is done: its next step would return
         // without moving (end here rather than move home to observe)
-        let pipeline_done =
-            !matches!(self.agent, Agent::Primitive(_)) && self.next_slot().is_none();
+        let pipeline_done = matches!(self.agent, Agent::Place(_) | Agent::Residual(_))
+            && self.next_slot().is_none();
         let done = done || pipeline_done;
         let failed = failed.or_else(|| {
             (pipeline_done && self.episode.placed().iter().any(|p| !p))
@@ -387,7 +443,18 @@ impl CellEnv {
                 (Some(w), Some(events)) => Some(Truth { world: w, events }),
                 _ => None,
             };
-            let extra: Vec<f64> = extra.into_iter().collect();
+            let mut extra = extra;
+            if let (Agent::Motion(m), Some(w)) = (&mut self.agent, &guard) {
+                // reach: while nothing is held, the cup's approach to the
+                // nearest object not yet in B_goal (as in simulation)
+                let reach = if w.attached().is_none() {
+                    motion::reach_distance(w)
+                } else {
+                    m.reach_m
+                };
+                extra.push(("reward/reach", motion::REACH_WEIGHT * (m.reach_m - reach)));
+                m.reach_m = reach;
+            }
             self.episode.end_step(truth, clock_s, &extra, done)
         };
         let out_of_bins = self.episode.object_out_of_bins();
@@ -408,13 +475,26 @@ impl CellEnv {
         // the last observation is the final capture of `finish`
         self.observed = false;
         if !self.ended {
-            self.observed = self.episode.observe(self.cell.as_cell());
+            self.observe();
         }
         Ok(StepResult {
             reward: r.reward,
             terminated,
             truncated,
         })
+    }
+
+    /// Observe through the cell: with the arm moved home out of view for the
+    /// primitive-level ids, as the cameras see it now (the arm in view) for
+    /// tool-level control.
+    fn observe(&mut self) {
+        match &self.agent {
+            Agent::Motion(m) => {
+                let v = m.velocity_mps;
+                self.episode.observe_in_view(self.cell.as_cell(), v);
+            }
+            _ => self.observed = self.episode.observe(self.cell.as_cell()),
+        }
     }
 
     /// Write the observation (the field order of the spec).
@@ -443,6 +523,8 @@ impl CellEnv {
         let noise_m = self.cfg.noise.max_translation_m();
         match &self.agent {
             Agent::Residual(_) => true,
+            // no scripted policy acts in tool velocities
+            Agent::Motion(_) => false,
             Agent::Place(_) => {
                 let Some(slot) = slot else {
                     return true;
@@ -497,6 +579,7 @@ impl CellEnv {
                 transfers: a.order().len(),
                 ..Default::default()
             },
+            Agent::Motion(_) => tightpack_scripted::pipeline::PolicyStats::default(),
         };
         let emulated = self.world.is_some();
         let info = DeployInfo {

@@ -62,6 +62,11 @@ impl VelocityCommander {
         })
     }
 
+    /// The step period (s): 1 / `control_hz`.
+    pub fn dt_s(&self) -> f64 {
+        self.dt_s
+    }
+
     /// The integrated tool target.
     pub fn target(&self) -> &Pose {
         &self.target

@@ -12,7 +12,7 @@ use tightpack_hardware::deploy::{deploy, DeployConfig, DeployPolicy};
 use tightpack_hardware::policy_env::{CellEnv, PolicyDeployReport};
 use tightpack_scripted::gym::batch::OwnedBuffers;
 use tightpack_scripted::gym::common::{EnvOptions, Sensor};
-use tightpack_scripted::gym::{place, primitive, residual};
+use tightpack_scripted::gym::{motion, place, primitive, residual};
 use tightpack_scripted::pipeline::PipelineVersion;
 
 fn config(seed: u64, count: usize) -> DeployConfig {
@@ -217,15 +217,88 @@ fn primitive_env_on_the_emulated_cell_is_deterministic_and_places() {
     assert_eq!(ra.deploy.cycles, rb.deploy.cycles);
 }
 
-/// The ids that cannot run on the cell are refused, naming the ones that can.
+/// An id that cannot run on the cell is refused, naming the ones that can.
 #[test]
-fn motion_env_is_refused_naming_the_deployable_ids() {
+fn an_unknown_env_is_refused_naming_the_deployable_ids() {
     let opts = EnvOptions::default();
-    let err = CellEnv::new("tightpack/PackMotion-v0", opts, &config(0, 1), None)
+    let err = CellEnv::new("tightpack/Nope-v0", opts, &config(0, 1), None)
         .err()
         .expect("refused")
         .to_string();
     for id in tightpack_hardware::policy_env::DEPLOYABLE_IDS {
         assert!(err.contains(id), "{err}");
     }
+}
+
+/// One `PackMotion-v0` episode on the emulated cell with a scripted velocity
+/// sequence: down over B_init, then up and out until the cell refuses.
+fn run_motion(seed: u64) -> Vec<StepLog> {
+    let opts = EnvOptions::from_json(r#"{"image_size": 32, "max_episode_steps": 40}"#).unwrap();
+    let mut env = CellEnv::new(motion::ID, opts, &config(seed, 2), None).unwrap();
+    let spec = env.spec().clone();
+    assert_eq!(spec.info_keys, motion::INFO_KEYS.map(String::from).to_vec());
+    let at = |k: &str| spec.info_keys.iter().position(|x| x == k).unwrap();
+    let mut buf = OwnedBuffers::new(&spec, 1);
+    let mut info = vec![0.0; spec.info_keys.len()];
+    assert!(env.step(&[0.0; 4]).is_err(), "a short action is refused");
+    assert!(env.step(&[0.0, 0.0, f32::NAN, 0.0, 0.0]).is_err());
+    let max_v = CellConfig::default().tool.max_speed_mps;
+    let mut log = Vec::new();
+    let mut reach = 0.0;
+    let mut held = 0;
+    for k in 0..40 {
+        // down for 8 steps, then up and towards the base (out of the
+        // arm's comfortable reach: the envelope / planner refuse)
+        let a = if k < 8 {
+            [0.0, 0.0, -0.5, 0.0, -1.0]
+        } else {
+            [-1.0, 0.0, 1.0, 0.0, -1.0]
+        };
+        env.write_obs(&mut buf.obs_views(&spec));
+        let before = buf.f32_fields[1].clone();
+        let r = env.step(&a).unwrap();
+        env.write_info(&mut info);
+        env.write_obs(&mut buf.obs_views(&spec));
+        let p = &buf.f32_fields[1];
+        assert!(p.iter().all(|v| v.is_finite()));
+        if k < 8 {
+            // proprio: the commanded velocity, and the tool moved by it
+            assert!((p[7] as f64 + 0.5 * max_v).abs() < 1e-4, "vz {}", p[7]);
+            assert!((p[2] - before[2]) as f64 + 0.05 * max_v < 2e-3);
+            reach += info[at("reward/reach")];
+        } else if p[5..8].iter().all(|v| *v == 0.0) {
+            held += 1; // a refused step: held where it was
+            assert!((p[2] - before[2]).abs() < 1e-3);
+        }
+        assert_eq!(info[at("reward/time")], motion::TIME_PENALTY);
+        log.push((r.reward, r.terminated, r.truncated, info.clone()));
+        if env.ended() {
+            break;
+        }
+    }
+    // the depth channels see the bins (the arm in view)
+    let depth = &buf.u8_fields[0];
+    for c in depth.chunks(depth.len() / 2) {
+        assert!(c.iter().filter(|v| **v > 0).count() > c.len() / 2);
+    }
+    assert!(
+        reach > 0.0,
+        "going down towards the pile earns reach: {reach}"
+    );
+    assert!(held > 0, "the envelope refused nothing");
+    let rep = env.finish().unwrap();
+    assert!(rep.deploy.fault.is_none(), "{:?}", rep.deploy.fault);
+    assert!(rep.deploy.motions > 8);
+    log
+}
+
+/// `PackMotion-v0` deploys on the emulated cell: every velocity step is a
+/// motion planned and checked through the cell's safety envelope, refused
+/// steps hold, the observation is the cell's cameras (arm in view) and the
+/// commanded velocity, and the episode is a pure function of the seed.
+#[test]
+fn motion_env_on_the_emulated_cell_runs_through_the_envelope() {
+    let a = run_motion(4);
+    let b = run_motion(4);
+    assert_eq!(a, b, "same seed, same episode");
 }

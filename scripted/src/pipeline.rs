@@ -480,7 +480,7 @@ impl PipelineParams {
     /// The post-pick check's parameters.
     pub fn held_check(&self) -> HeldCheckParams {
         HeldCheckParams {
-            pose: self.pose.clone(),
+            pose: self.pose,
             max_outside_fraction: self.max_held_outside_fraction,
         }
     }

@@ -149,7 +149,7 @@ pub enum HeldCheck {
         /// pipeline's perception noise: the oracle adds it).
         estimate: Option<CuboidEstimate>,
         /// The capture of B_init it was estimated from (TOPPLE plans on it).
-        capture: Capture,
+        capture: Box<Capture>,
     },
 }
 
@@ -179,7 +179,7 @@ pub fn check_held(
     }
     Ok(HeldCheck::Held {
         estimate: view.estimate,
-        capture: view.capture,
+        capture: Box::new(view.capture),
     })
 }
 

@@ -1,6 +1,6 @@
 """A learned policy on the cell: ``tightpack deploy --policy PATH.zip --env
-ID`` for ``tightpack/PackPlace-v0``, ``PackResidual-v0`` and
-``PackPrimitive-v0``.
+ID`` for ``tightpack/PackPlace-v0``, ``PackResidual-v0``,
+``PackPrimitive-v0`` and ``PackMotion-v0``.
 
 :func:`deploy_policy_env` runs a stable-baselines3 policy (or the action
 space's scripted baseline, ``scripted-v1``) on the emulated cell or the real
@@ -16,8 +16,13 @@ one entry per episode), ``final_metrics`` (the paper's metrics of each
 episode's final state) and ``pipeline`` (the scripted pipeline's counters
 inside the steps).
 
-``tightpack/PackMotion-v0`` (tool velocities at 10 Hz) cannot be deployed
-yet.
+``tightpack/PackMotion-v0`` (tool velocities at ``control_hz``) runs each
+step as one motion to the integrated tool target, planned and checked
+through the cell's safety envelope (a refused step holds the tool); its
+observation is the cell's cameras as they see the scene then (the arm in
+view) and the commanded velocity. It has no scripted baseline
+(``scripted-v1`` is refused). Each step starts and ends at rest: streaming
+setpoints through the FRI motion controller is not built yet.
 
 A model trained with ``normalize`` (VecNormalize) is run on raw
 observations, as ``tightpack evaluate`` does.
@@ -39,6 +44,7 @@ DEPLOYABLE_ENV_IDS: tuple[str, ...] = (
     "tightpack/PackPlace-v0",
     "tightpack/PackResidual-v0",
     "tightpack/PackPrimitive-v0",
+    "tightpack/PackMotion-v0",
 )
 
 _SCRIPTED = ("scripted-v1", "scripted")
@@ -97,6 +103,10 @@ def deploy_policy_env(
         raise ConfigError(f"env {env_id!r}: only {', '.join(DEPLOYABLE_ENV_IDS)} can be deployed on the cell")
     if episodes < 1:
         raise ConfigError(f"episodes = {episodes}, allowed >= 1")
+    if env_id == "tightpack/PackMotion-v0" and policy in _SCRIPTED:
+        raise ConfigError(
+            f"policy {policy!r}: no scripted policy acts in {env_id}'s tool velocities; pass an SB3 model zip"
+        )
     model = None
     if policy not in _SCRIPTED:
         path = Path(policy)

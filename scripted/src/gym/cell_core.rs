@@ -212,6 +212,7 @@ impl CellCore {
             &self.cams,
             task.clone(),
             Some(truth),
+            TIME_PENALTY,
         )?;
         ep.observe(&mut sim);
         self.sim = Some(sim);
@@ -250,10 +251,10 @@ impl CellCore {
     }
 
     /// Finish a step: reward terms from the ground truth (the base terms,
-    /// then the id's `extra` terms), termination (success, an object outside
+    /// and the id's `extra` terms by key), termination (success, an object outside
     /// both bins, damage, or `policy_done`), a new observation through the
     /// cell.
-    pub fn end_step(&mut self, extra: &[f64], policy_done: bool) -> StepResult {
+    pub fn end_step(&mut self, extra: &[(&str, f64)], policy_done: bool) -> StepResult {
         let (Some(sim), Some(ep)) = (self.sim.as_mut(), self.episode.as_mut()) else {
             return StepResult {
                 reward: 0.0,

@@ -25,7 +25,7 @@ use tightpack_env::config::CellConfig;
 use tightpack_env::world::SimWorld;
 use tightpack_env::TpResult;
 
-use super::cell_core::{base_terms, BASE_STATS};
+use super::cell_core::{base_terms, BASE_STATS, BASE_TERMS};
 use super::common::{
     finite, object_out_of_bins, progress, sorted_dims, tool_yaw, write_slot_progress, zero_fields,
     EnvOptions, Progress, Sensor,
@@ -60,13 +60,17 @@ pub struct Episode {
     proprio: [f32; 11],
     prog: Progress,
     events: CellEventCounts,
+    /// The spec's reward keys (`reward/…`), in order.
+    term_keys: Vec<String>,
     terms: Vec<f64>,
+    time_penalty: f64,
     stats_len: usize,
     steps: u32,
     success: bool,
     time_s: f64,
     last_damage: u64,
     last_out: bool,
+    has_truth: bool,
 }
 
 fn cam_index(c: CameraId) -> usize {
@@ -80,6 +84,7 @@ impl Episode {
     /// An episode of `task` for `spec`, whose `depth` field has one channel
     /// per camera of `cams` (cameras of `cell`, images of `opts.image_size`).
     /// `truth`: the ground truth at the start, where the cell has one.
+    /// `time_penalty`: the `reward/time` term of every step.
     pub fn new(
         spec: EnvSpec,
         opts: &EnvOptions,
@@ -87,6 +92,7 @@ impl Episode {
         cams: &[CameraId],
         task: PackingTask,
         truth: Option<Truth<'_>>,
+        time_penalty: f64,
     ) -> TpResult<Self> {
         let sensors = cams
             .iter()
@@ -98,12 +104,13 @@ impl Episode {
                 Sensor::new(cfg, opts.image_size, false)
             })
             .collect::<TpResult<Vec<_>>>()?;
-        let n_terms = spec
+        let term_keys: Vec<String> = spec
             .info_keys
             .iter()
             .filter(|k| k.starts_with("reward/"))
-            .count();
-        let stats_len = spec.info_keys.len() - n_terms - BASE_STATS.len();
+            .cloned()
+            .collect();
+        let stats_len = spec.info_keys.len() - term_keys.len() - BASE_STATS.len();
         let (prog, events, time_s) = match truth {
             Some(t) => (
                 progress(t.world, &task.target, opts.success_tolerance_m),
@@ -125,13 +132,16 @@ impl Episode {
             proprio: [0.0; 11],
             prog,
             events,
-            terms: vec![0.0; n_terms],
+            terms: vec![0.0; term_keys.len()],
+            term_keys,
+            time_penalty,
             stats_len,
             steps: 0,
             success: false,
             time_s,
             last_damage: 0,
             last_out: false,
+            has_truth: truth.is_some(),
         })
     }
 
@@ -214,6 +224,28 @@ impl Episode {
                 }
             }
         }
+        self.proprio_from(cell, [0.0; 3]);
+        moved
+    }
+
+    /// Observe through the cell as its cameras see it now, the arm in view
+    /// ([`Cell::capture`]; tool-level control, where the arm cannot leave
+    /// the views every step); `tool_velocity_mps` is the commanded tool
+    /// velocity the observation reports.
+    pub fn observe_in_view(&mut self, cell: &mut dyn Cell, tool_velocity_mps: [f64; 3]) {
+        let stamp = cell.elapsed_ticks() as f64 * cell.tick_s();
+        for (c, s) in self.cams.iter().zip(self.sensors.iter_mut()) {
+            if let Ok(cap) = cell.capture(*c) {
+                s.set_from_points(&cap.cloud.points_m, stamp);
+                if self.keep_captures {
+                    self.last[cam_index(*c)] = Some(cap);
+                }
+            }
+        }
+        self.proprio_from(cell, tool_velocity_mps);
+    }
+
+    fn proprio_from(&mut self, cell: &dyn Cell, v: [f64; 3]) {
         let tool = cell.tool_pose();
         let t = tool.translation.vector;
         let yaw = tool_yaw(&tool);
@@ -224,26 +256,36 @@ impl Episode {
             finite(t.z),
             finite(yaw.cos()),
             finite(yaw.sin()),
-            0.0,
-            0.0,
-            0.0,
+            finite(v[0]),
+            finite(v[1]),
+            finite(v[2]),
             cell.suction_commanded() as u8 as f32,
             vac,
             vac,
         ];
-        moved
+    }
+
+    /// The first slot not filled by the ground truth's count (placement
+    /// order), where there is ground truth; else the first not placed.
+    pub fn next_unfilled(&self) -> Option<usize> {
+        if self.has_truth {
+            self.prog.next_slot
+        } else {
+            self.first_unplaced()
+        }
     }
 
     /// Score a finished step: the base reward terms from the ground truth
-    /// before and after it, then the id's `extra` terms; `time_s` is the
-    /// time the info reports where there is no truth (the cell's clock).
-    /// Terminated on success, an object outside both bins, damage, or
-    /// `policy_done`. The caller observes afterwards.
+    /// before and after it and the id's `extra` terms (by key), each written
+    /// where the spec's `info_keys` name it (a key given by neither reads
+    /// 0); `time_s` is the time the info reports where there is no truth
+    /// (the cell's clock). Terminated on success, an object outside both
+    /// bins, damage, or `policy_done`. The caller observes afterwards.
     pub fn end_step(
         &mut self,
         truth: Option<Truth<'_>>,
         time_s: f64,
-        extra: &[f64],
+        extra: &[(&str, f64)],
         policy_done: bool,
     ) -> StepResult {
         let (prog, ev, out, time_s) = match truth {
@@ -259,13 +301,18 @@ impl Episode {
         let drops = ev.detached - self.events.detached;
         let success = truth.is_some() && prog.slots_filled == self.task.target.slots.len();
         let mut base = base_terms(&self.prog, &prog, success, damage, drops, out);
+        base[5] = self.time_penalty;
         if truth.is_none() {
             // no ground truth (the real cell): only the time term
             base[..5].iter_mut().for_each(|t| *t = 0.0);
         }
-        self.terms.clear();
-        self.terms.extend_from_slice(&base);
-        self.terms.extend_from_slice(extra);
+        for (k, t) in self.term_keys.iter().zip(self.terms.iter_mut()) {
+            *t = match BASE_TERMS.iter().position(|b| b == k) {
+                Some(i) => base[i],
+                None => extra.iter().find(|(e, _)| e == k).map_or(0.0, |(_, v)| *v),
+            };
+        }
+        self.has_truth |= truth.is_some();
         self.prog = prog;
         self.events = ev;
         self.steps += 1;

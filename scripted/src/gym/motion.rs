@@ -160,6 +160,27 @@ impl PackMotion {
     /// Distance from the cup to the top centre of the nearest object not yet
     /// inside B_goal (0 when there is none).
     fn reach_distance(world: &SimWorld) -> f64 {
+        reach_distance(world)
+    }
+
+    fn world(&self) -> TpResult<&SimWorld> {
+        self.world
+            .as_ref()
+            .ok_or_else(|| TpError::Command(format!("{ID}: reset() before step()")))
+    }
+}
+
+/// The `reward/time` term of every step.
+pub const TIME_PENALTY: f64 = -0.001;
+
+/// Weight of the `reward/reach` term (per metre the cup comes closer).
+pub const REACH_WEIGHT: f64 = 2.0;
+
+/// Distance (ground truth, m) from the cup to the top centre of the nearest
+/// object not yet inside B_goal (0 when there is none): the `reward/reach`
+/// term's measure.
+pub fn reach_distance(world: &SimWorld) -> f64 {
+    {
         let tool = Point3::from(world.tool_pose().translation.vector);
         let goal = world.config().goal_bin.clone();
         let gp = goal.pose.pose();
@@ -180,12 +201,6 @@ impl PackMotion {
                 Some(acc.map_or(d, |a| a.min(d)))
             })
             .unwrap_or(0.0)
-    }
-
-    fn world(&self) -> TpResult<&SimWorld> {
-        self.world
-            .as_ref()
-            .ok_or_else(|| TpError::Command(format!("{ID}: reset() before step()")))
     }
 }
 
@@ -246,12 +261,12 @@ impl GymEnv for PackMotion {
         self.terms = [
             weights::SLOT_PROGRESS * (self.prog.mean_clipped_error_m - prog.mean_clipped_error_m)
                 / SLOT_ERROR_CAP_M,
-            2.0 * (self.reach_m - reach),
+            REACH_WEIGHT * (self.reach_m - reach),
             if success { weights::SUCCESS } else { 0.0 },
             weights::DAMAGE * ev.damage as f64,
             weights::DROP * ev.drops as f64,
             if out { weights::FAILURE } else { 0.0 },
-            -0.001,
+            TIME_PENALTY,
         ];
         self.prog = prog;
         self.reach_m = reach;

@@ -227,7 +227,9 @@ impl GymEnv for PackPlace {
             self.core.set_placed(j);
         }
         self.stats = out.stats();
-        Ok(self.core.end_step(&[out.pick_fail_reward()], out.done))
+        Ok(self
+            .core
+            .end_step(&[(EXTRA_TERMS[0], out.pick_fail_reward())], out.done))
     }
 
     fn write_obs(&self, out: &mut [FieldBuf<'_>]) {

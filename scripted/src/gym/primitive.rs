@@ -565,7 +565,9 @@ impl GymEnv for PackPrimitive {
             self.core.set_placed(j);
         }
         self.stats = out.stats();
-        Ok(self.core.end_step(&[out.no_op_reward()], false))
+        Ok(self
+            .core
+            .end_step(&[(EXTRA_TERMS[0], out.no_op_reward())], false))
     }
 
     fn write_obs(&self, out: &mut [FieldBuf<'_>]) {
