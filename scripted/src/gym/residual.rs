@@ -238,9 +238,32 @@ mod tests {
     /// the cell `eval::run_episode` builds for the seed.
     #[test]
     fn zero_residual_rollout_is_the_scripted_pipeline() {
-        let json = r#"{"scenario": {"count": 2}, "image_size": 16, "noise": "low"}"#;
+        let t = zero_residual_is_v1(
+            r#"{"scenario": {"count": 2}, "image_size": 16, "noise": "low"}"#,
+            3,
+            6,
+        );
+        assert!(t >= 1);
+    }
+
+    /// The same on the task users run: 9 bars, the default cell, low and
+    /// high noise, the whole run (stepping on past the env's own end, which
+    /// a damage contact may bring early, until the pipeline is done).
+    #[test]
+    fn zero_residual_is_v1_on_the_default_nine_bar_task() {
+        for (noise, seed) in [("low", 11), ("high", 12)] {
+            let json = format!(r#"{{"image_size": 16, "noise": "{noise}"}}"#);
+            let t = zero_residual_is_v1(&json, seed, 54);
+            assert!(t >= 8, "{noise}: {t} of 9 bars transferred");
+        }
+    }
+
+    /// Step `PackResidual-v0` with the zero residual and V1 on its own cell
+    /// side by side, comparing the world state after every step; returns the
+    /// transfers. A 2-bar episode stops at the env's end, a longer one at
+    /// the pipeline's.
+    fn zero_residual_is_v1(json: &str, seed: u64, max_steps: usize) -> usize {
         let opts = EnvOptions::from_json(json).unwrap();
-        let seed = 3;
         let mut env = PackResidual::new(opts.clone()).unwrap();
         env.reset(seed).unwrap();
         // the reference: the pipeline straight on a SimCell, as eval does
@@ -266,17 +289,18 @@ mod tests {
         );
         pipe.reset(&task, seed);
         let mut transfers = 0;
-        for step in 0..6 {
+        for step in 0..max_steps {
             let r = env.step(&[0.0; 8]).unwrap();
             let out = pipe.step(&mut sim, &task);
             let a = env.core.sim.as_ref().unwrap().world().state_hash();
             assert_eq!(a, sim.world().state_hash(), "step {step}: {out:?}");
             transfers += matches!(out, StepOutcome::Transferred { .. }) as usize;
-            if r.terminated {
+            let pipeline_ended = matches!(out, StepOutcome::Done | StepOutcome::Failed(_));
+            if (max_steps <= 6 && r.terminated) || pipeline_ended {
                 break;
             }
         }
-        assert!(transfers >= 1);
+        transfers
     }
 
     /// A placement residual changes the rollout only once something is
