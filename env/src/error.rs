@@ -2,7 +2,13 @@
 //! crate; so do we). The Python binding maps each variant to one exception
 //! class (`ConfigError`, `ActionError`, `ScenarioError`, ...), once, at the
 //! boundary.
+//!
+//! Panics are bugs, never a way of reporting bad input; but a panic under a
+//! public entry point (a batch step, a Python call) must not tear down the
+//! caller: the entry point catches it and reports [`TpError::Internal`]
+//! naming the call, with the panic's message ([`panic_message`]).
 
+use std::any::Any;
 use thiserror::Error;
 
 /// Every failure the simulation core can report. No public function of this
@@ -38,6 +44,13 @@ pub enum TpError {
     /// Reading or writing a file failed.
     #[error("i/o error: {0}")]
     Io(String),
+    /// A bug: code under a public entry point panicked, and the panic was
+    /// caught there. The message names what panicked (the
+    /// env id and index, the call) and the panic's own message, and says
+    /// which state needs a reset. Nothing else about the caller's state is
+    /// promised beyond what the entry point documents.
+    #[error("internal error (a bug in tightpack; please report it): {0}")]
+    Internal(String),
 }
 
 impl TpError {
@@ -55,6 +68,18 @@ impl TpError {
     }
 }
 
+/// The message of a caught panic's payload: the `&str` or `String` that
+/// `panic!` / `unwrap` / `expect` carry, or a placeholder for other payloads.
+pub fn panic_message(payload: &(dyn Any + Send)) -> String {
+    if let Some(s) = payload.downcast_ref::<&str>() {
+        (*s).to_string()
+    } else if let Some(s) = payload.downcast_ref::<String>() {
+        s.clone()
+    } else {
+        "a panic with a non-string payload".to_string()
+    }
+}
+
 impl From<std::io::Error> for TpError {
     fn from(e: std::io::Error) -> Self {
         TpError::Io(e.to_string())
@@ -63,3 +88,25 @@ impl From<std::io::Error> for TpError {
 
 /// Result alias used across the crate.
 pub type TpResult<T> = Result<T, TpError>;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn panic_messages_of_str_string_and_other_payloads() {
+        let msg = |f: fn()| panic_message(std::panic::catch_unwind(f).unwrap_err().as_ref());
+        assert_eq!(msg(|| panic!("static")), "static");
+        assert_eq!(msg(|| panic!("formatted {}", 7)), "formatted 7");
+        assert_eq!(
+            msg(|| std::panic::panic_any(3_u8)),
+            "a panic with a non-string payload"
+        );
+        let e = TpError::Internal("env 1: step panicked: boom".into());
+        assert!(
+            e.to_string()
+                .starts_with("internal error (a bug in tightpack"),
+            "{e}"
+        );
+    }
+}

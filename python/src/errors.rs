@@ -20,6 +20,7 @@ pub fn class_name(e: &TpError) -> &'static str {
         TpError::Command(_) => "ActionError",
         TpError::NotFound(_) => "NotFoundError",
         TpError::Io(_) => "TightpackIOError",
+        TpError::Internal(_) => "InternalError",
     }
 }
 

@@ -17,6 +17,7 @@ from tightpack.envs import ENV_IDS, TightpackEnv, TightpackVectorEnv
 from tightpack.errors import (
     ActionError,
     ConfigError,
+    InternalError,
     NotFoundError,
     ScenarioError,
     TightpackError,
@@ -35,6 +36,7 @@ __all__ = [
     "register_envs",
     "ActionError",
     "ConfigError",
+    "InternalError",
     "NotFoundError",
     "ScenarioError",
     "TightpackError",

@@ -15,6 +15,7 @@ __all__ = [
     "ActionError",
     "NotFoundError",
     "TightpackIOError",
+    "InternalError",
 ]
 
 
@@ -46,3 +47,14 @@ class NotFoundError(TightpackError, LookupError):
 
 class TightpackIOError(TightpackError, OSError):
     """Reading or writing a file failed."""
+
+
+class InternalError(TightpackError, RuntimeError):
+    """A bug inside tightpack: Rust code panicked under a call, and the panic was caught.
+
+    The message names the call (for a batch: the env id, the env index and the
+    env's call that panicked, ``step``, ``reset``, ...) and the panic's
+    message. The envs that panicked need a reset; in a vector env the others
+    completed the call normally. Please report it (the message and, from
+    stderr, the panic's location).
+    """
