@@ -12,10 +12,58 @@
 //! written to the `final_obs` / `final_info` rows, the environment is reset
 //! (to the next seed of its own stream, [`episode_seed`]) and the returned
 //! observation row is the new episode's first.
+//!
+//! # Panics
+//!
+//! A panic is a bug, but it must neither tear down the caller nor leave the
+//! batch half-stepped. Every per-env call of a batch call (the env's
+//! `reset`, `step`, `write_obs`, `write_info`, `baseline_action`,
+//! `render_rgb`, and its rollout recording) runs under `catch_unwind` inside
+//! that env's job. When env `i` panics during [`GymBatch::step`]:
+//!
+//! * the call returns [`TpError::Internal`] naming the env id, env `i`, the
+//!   call that panicked (`step`, `reset (autoreset)`, `write_obs`, ...) and
+//!   the panic message; when several envs panic, the lowest-index one, with
+//!   the others' errors appended (a panic takes precedence over the other
+//!   errors of the same call);
+//! * every other env completes its step exactly as without the panic: its
+//!   state, its rows of every output buffer and its later trajectory are
+//!   bit-identical to those of a batch where nothing panicked;
+//! * env `i`'s episode is abandoned and the env is marked as needing a reset
+//!   ([`GymBatch::needs_reset`]). Its rows read: observation, final
+//!   observation, info and final info all zeros, reward 0, `terminated`
+//!   false, `truncated` true. Its open episode recording is finished (the
+//!   file holds the steps before the panic);
+//! * the next `step` without `autoreset` is the usual "call reset() before
+//!   step()" [`TpError::Command`] (nothing moves); the next `step` with
+//!   `autoreset` starts env `i`'s next episode (the next seed of its own
+//!   stream: the abandoned episode's seed is not retried) and steps it with
+//!   its action, as after any reset-less end; [`GymBatch::reset`] recovers
+//!   it as well.
+//!
+//! A panic in env `i`'s reset during [`GymBatch::reset`] is handled the same
+//! way: the other envs are reset, env `i` still needs a reset (its rows are
+//! zeros); so does an env whose reset returned an error. In
+//! [`GymBatch::baseline_actions`] the panicking env needs a reset and its
+//! row is left as it was. [`GymBatch::render`] only reads the env: a panic
+//! there is an error and nothing needs a reset. A panic in the batch's own
+//! bookkeeping, outside every env's calls, marks every env as needing a
+//! reset. The panic hook still runs (the default one prints the panic and
+//! its location to stderr).
+//!
+//! The Python bindings raise `tightpack.errors.InternalError` for
+//! [`TpError::Internal`]. The `fault_injection` env option ([`super::fault`])
+//! makes an env panic at a chosen step, for the tests.
 
+use std::any::Any;
+use std::cell::Cell;
+use std::panic::{catch_unwind, AssertUnwindSafe};
+
+use super::common::zero_fields;
 use super::record::{EpisodeRecorder, RolloutConfig};
 use super::{episode_seed, Dtype, EnvSpec, FieldBuf, GymEnv};
 use rayon::prelude::*;
+use tightpack_env::error::panic_message;
 use tightpack_env::{TpError, TpResult};
 
 /// The output buffers of one batch call; every field holds `num_envs` rows.
@@ -100,6 +148,73 @@ fn rec_restart(
         Some(Err(e)) => Err(rec_err(index, e)),
         _ => Ok(()),
     }
+}
+
+/// The error of env `index`'s `call` that panicked during the batch's
+/// `outer` call (`rec_note`: what happened to its recording, if anything).
+fn env_panic(
+    spec_id: &str,
+    index: usize,
+    n: usize,
+    call: &str,
+    outer: &str,
+    payload: &(dyn Any + Send),
+    rec_note: &str,
+) -> TpError {
+    TpError::Internal(format!(
+        "{spec_id} env {index} (of {n}): `{call}` panicked during the batch's {outer}: {}. \
+         Env {index}'s episode is abandoned and it needs a reset (reset(), or the next \
+         step with autoreset starts its next episode); the other envs completed the \
+         {outer} normally.{rec_note}",
+        panic_message(payload)
+    ))
+}
+
+/// Finishes the open episode file of an env whose call panicked (the file
+/// holds the steps before the panic); a note for the error message when
+/// that failed too. Nothing when not recording.
+fn close_failed_recording(slot: &mut RecSlot<'_>) -> String {
+    let Some((_, open)) = slot.as_mut() else {
+        return String::new();
+    };
+    let Some(rec) = open.take() else {
+        return String::new();
+    };
+    match catch_unwind(AssertUnwindSafe(|| rec.finish())) {
+        Ok(Ok(path)) => format!(
+            " Its episode recording {} ends at the last step before the panic.",
+            path.display()
+        ),
+        Ok(Err(e)) => format!(" Finishing its episode recording failed: {e}"),
+        Err(p) => format!(
+            " Finishing its episode recording panicked: {}",
+            panic_message(p.as_ref())
+        ),
+    }
+}
+
+/// The per-env results of one batch call as one: `Ok` when every env
+/// succeeded; otherwise the first panic ([`TpError::Internal`]) if any env
+/// panicked, with the other envs' errors appended, else the first error.
+fn combine(results: Vec<TpResult<()>>) -> TpResult<()> {
+    let mut errors: Vec<TpError> = results.into_iter().filter_map(Result::err).collect();
+    let Some(first_panic) = errors
+        .iter()
+        .position(|e| matches!(e, TpError::Internal(_)))
+    else {
+        return errors.into_iter().next().map_or(Ok(()), Err);
+    };
+    let TpError::Internal(mut msg) = errors.remove(first_panic) else {
+        unreachable!("position matched Internal")
+    };
+    if !errors.is_empty() {
+        let others: Vec<String> = errors.iter().map(ToString::to_string).collect();
+        msg.push_str(&format!(
+            " Other envs failed in the same call: {}",
+            others.join(" | ")
+        ));
+    }
+    Err(TpError::Internal(msg))
 }
 
 struct ResetJob<'a> {
@@ -284,10 +399,19 @@ impl GymBatch {
         &self.steps
     }
 
+    /// Which environments must be reset before they can step again (their
+    /// episode ended without autoreset, never started, or was abandoned
+    /// after a panic).
+    pub fn needs_reset(&self) -> &[bool] {
+        &self.needs_reset
+    }
+
     /// Reset every environment. `seeds[i] = Some(s)` starts a new seed stream
     /// at `s`; `None` moves environment `i` to the next episode of its stream
     /// (the first reset of a never-seeded batch uses seed `i`). Writes the
-    /// first observations and (zero-reward) infos.
+    /// first observations and (zero-reward) infos. An env whose reset fails
+    /// or panics needs another reset (see the module docs); the others are
+    /// reset normally.
     pub fn reset(
         &mut self,
         seeds: &[Option<u64>],
@@ -299,6 +423,20 @@ impl GymBatch {
         check_obs("obs", obs, &self.spec, n)?;
         let k = self.spec.info_keys.len();
         check_len("info", info.len(), n * k)?;
+        let outcome = catch_unwind(AssertUnwindSafe(|| self.reset_envs(seeds, obs, info)));
+        self.after_batch_call("reset", outcome)
+    }
+
+    /// The parallel part of [`reset`](Self::reset) (buffers checked).
+    fn reset_envs(
+        &mut self,
+        seeds: &[Option<u64>],
+        obs: &mut [FieldBuf<'_>],
+        info: &mut [f64],
+    ) -> TpResult<()> {
+        let n = self.num_envs();
+        let k = self.spec.info_keys.len();
+        let id = self.spec.id.as_str();
         let ever_reset = self.ever_reset;
         let mut obs_rows = split_rows(obs, &self.spec, n);
         let mut jobs: Vec<ResetJob<'_>> = Vec::with_capacity(n);
@@ -326,9 +464,8 @@ impl GymBatch {
                 needs,
             });
         }
-        let run = |j: ResetJob<'_>| -> TpResult<()> {
-            let seed = seeds[j.index];
-            match seed {
+        let run = |j: &mut ResetJob<'_>, call: &Cell<&'static str>| -> TpResult<()> {
+            match seeds[j.index] {
                 Some(s) => {
                     *j.base = s;
                     *j.episode = 0;
@@ -336,38 +473,56 @@ impl GymBatch {
                 None if ever_reset => *j.episode += 1,
                 None => *j.episode = 0,
             }
-            let ResetJob {
-                index,
-                mut rec,
-                env,
-                mut obs,
-                info,
-                base,
-                episode,
-                steps,
-                needs,
-            } = j;
-            let seed = episode_seed(*base, *episode);
-            env.reset(seed)?;
-            *steps = 0;
-            *needs = false;
-            env.write_obs(&mut obs);
-            env.write_info(&mut info[..k]);
-            rec_restart(&mut rec, index, *episode, seed, &obs, &info[..k])
+            let seed = episode_seed(*j.base, *j.episode);
+            // Until the reset succeeds the env has no episode to step.
+            *j.needs = true;
+            call.set("reset");
+            j.env.reset(seed)?;
+            *j.steps = 0;
+            *j.needs = false;
+            call.set("write_obs");
+            j.env.write_obs(&mut j.obs);
+            call.set("write_info");
+            j.env.write_info(&mut j.info[..k]);
+            call.set("recording");
+            rec_restart(&mut j.rec, j.index, *j.episode, seed, &j.obs, &j.info[..k])
+        };
+        let guarded = |mut j: ResetJob<'_>| -> TpResult<()> {
+            let call = Cell::new("reset");
+            match catch_unwind(AssertUnwindSafe(|| run(&mut j, &call))) {
+                Ok(r) => r,
+                Err(payload) => {
+                    *j.needs = true;
+                    zero_fields(&mut j.obs);
+                    j.info.fill(0.0);
+                    let rec_note = close_failed_recording(&mut j.rec);
+                    Err(env_panic(
+                        id,
+                        j.index,
+                        n,
+                        call.get(),
+                        "reset",
+                        payload.as_ref(),
+                        &rec_note,
+                    ))
+                }
+            }
         };
         let results: Vec<TpResult<()>> = match &self.pool {
-            Some(pool) => pool.install(|| jobs.into_par_iter().map(run).collect()),
-            None => jobs.into_iter().map(run).collect(),
+            Some(pool) => pool.install(|| jobs.into_par_iter().map(guarded).collect()),
+            None => jobs.into_iter().map(guarded).collect(),
         };
         self.ever_reset = true;
-        results.into_iter().collect()
+        combine(results)
     }
 
     /// Step every environment with its row of `actions` (`num_envs *
     /// action_dim`, row-major). All actions are validated first: an invalid
     /// one is an error naming the environment and component, and no
     /// environment moves. Without `autoreset`, stepping an environment whose
-    /// episode ended is an error (call [`reset`](Self::reset)).
+    /// episode ended is an error (call [`reset`](Self::reset)). An env that
+    /// panics is reported as [`TpError::Internal`] and needs a reset while
+    /// the others step normally (see the module docs).
     pub fn step(
         &mut self,
         actions: &[f32],
@@ -394,10 +549,27 @@ impl GymBatch {
         if let Some(i) = self.needs_reset.iter().position(|&r| r) {
             if !autoreset || !self.ever_reset {
                 return Err(TpError::Command(format!(
-                    "env {i}: the episode is over (or never started); call reset() before step()"
+                    "env {i}: the episode is over, never started or was abandoned after an \
+                     internal error; call reset() before step()"
                 )));
             }
         }
+        let outcome = catch_unwind(AssertUnwindSafe(|| self.step_envs(actions, autoreset, out)));
+        self.after_batch_call("step", outcome)
+    }
+
+    /// The parallel part of [`step`](Self::step) (buffers and actions
+    /// checked).
+    fn step_envs(
+        &mut self,
+        actions: &[f32],
+        autoreset: bool,
+        out: &mut BatchOut<'_>,
+    ) -> TpResult<()> {
+        let n = self.num_envs();
+        let a = self.spec.action_dim();
+        let k = self.spec.info_keys.len();
+        let id = self.spec.id.as_str();
         let max_steps = self.spec.max_episode_steps;
         let mut obs_rows = split_rows(&mut out.obs, &self.spec, n);
         let mut final_rows = split_rows(&mut out.final_obs, &self.spec, n);
@@ -461,88 +633,96 @@ impl GymBatch {
                 needs_reset,
             });
         }
-        let run = |r: Row<'_>| -> TpResult<()> {
-            let Row {
-                index,
-                mut rec,
-                env,
-                action,
-                mut obs,
-                mut final_obs,
-                reward,
-                terminated,
-                truncated,
-                info,
-                final_info,
-                steps,
-                episode,
-                base_seed,
-                needs_reset,
-            } = r;
-            if *needs_reset {
-                // Only reachable with autoreset, after a reset-less end
-                // (an earlier step without autoreset): start the next episode.
-                *episode += 1;
-                let seed = episode_seed(base_seed, *episode);
+        let run = |r: &mut Row<'_>, call: &Cell<&'static str>| -> TpResult<()> {
+            let index = r.index;
+            let action = r.action;
+            let base_seed = r.base_seed;
+            let rec = &mut r.rec;
+            let env = &mut **r.env;
+            let obs = &mut r.obs[..];
+            let final_obs = &mut r.final_obs[..];
+            let info = &mut *r.info;
+            let final_info = &mut *r.final_info;
+            if *r.needs_reset {
+                // Only reachable with autoreset, after a reset-less end (an
+                // earlier step without autoreset, or a panic): start the
+                // next episode.
+                *r.episode += 1;
+                let seed = episode_seed(base_seed, *r.episode);
+                call.set("reset (autoreset)");
                 env.reset(seed)?;
-                *steps = 0;
-                *needs_reset = false;
+                *r.steps = 0;
+                *r.needs_reset = false;
                 if rec.is_some() {
                     // The recording starts with the first observation (the
                     // rows are overwritten below).
-                    env.write_obs(&mut obs);
+                    call.set("write_obs");
+                    env.write_obs(obs);
+                    call.set("write_info");
                     env.write_info(info);
-                    rec_restart(&mut rec, index, *episode, seed, &obs, info)?;
+                    call.set("recording");
+                    rec_restart(rec, index, *r.episode, seed, obs, info)?;
                 }
             }
+            call.set("step");
             let res = env.step(action)?;
-            *steps += 1;
-            let step_index = u64::from(*steps - 1);
+            *r.steps += 1;
+            let step_index = u64::from(*r.steps - 1);
             let term = res.terminated;
-            let trunc = !term && (res.truncated || *steps >= max_steps);
-            *reward = if res.reward.is_finite() {
+            let trunc = !term && (res.truncated || *r.steps >= max_steps);
+            let reward = if res.reward.is_finite() {
                 res.reward as f32
             } else {
                 0.0
             };
-            *terminated = term;
-            *truncated = trunc;
+            *r.reward = reward;
+            *r.terminated = term;
+            *r.truncated = trunc;
             let mut rec_result = Ok(());
             if (term || trunc) && autoreset {
-                env.write_obs(&mut final_obs);
+                call.set("write_obs");
+                env.write_obs(final_obs);
+                call.set("write_info");
                 env.write_info(final_info);
+                call.set("recording");
                 if let Some((cfg, open)) = rec.as_mut() {
                     if let Some(mut r) = open.take() {
                         rec_result = r
                             .log_step(
-                                cfg, step_index, action, *reward, term, trunc, &final_obs,
-                                final_info,
+                                cfg, step_index, action, reward, term, trunc, final_obs, final_info,
                             )
                             .and_then(|()| r.finish().map(|_| ()))
                             .map_err(|e| rec_err(index, e));
                     }
                 }
-                *episode += 1;
-                env.reset(episode_seed(base_seed, *episode))?;
-                *steps = 0;
+                *r.episode += 1;
+                call.set("reset (autoreset)");
+                // A panic from here on abandons the new episode.
+                *r.needs_reset = true;
+                env.reset(episode_seed(base_seed, *r.episode))?;
+                *r.needs_reset = false;
+                *r.steps = 0;
             } else if term || trunc {
-                *needs_reset = true;
+                *r.needs_reset = true;
             }
-            env.write_obs(&mut obs);
+            call.set("write_obs");
+            env.write_obs(obs);
+            call.set("write_info");
             env.write_info(info);
+            call.set("recording");
             if let Some((cfg, open)) = rec.as_mut() {
                 if (term || trunc) && autoreset {
-                    let seed = episode_seed(base_seed, *episode);
-                    let started = rec_restart(&mut rec, index, *episode, seed, &obs, info);
+                    let seed = episode_seed(base_seed, *r.episode);
+                    let started = rec_restart(rec, index, *r.episode, seed, obs, info);
                     rec_result = rec_result.and(started);
-                } else if let Some(mut r) = open.take() {
-                    let logged = r
-                        .log_step(cfg, step_index, action, *reward, term, trunc, &obs, info)
+                } else if let Some(mut rr) = open.take() {
+                    let logged = rr
+                        .log_step(cfg, step_index, action, reward, term, trunc, obs, info)
                         .map_err(|e| rec_err(index, e));
                     if logged.is_ok() && !(term || trunc) {
-                        **open = Some(r);
+                        **open = Some(rr);
                     } else if logged.is_ok() {
-                        rec_result = r.finish().map(|_| ()).map_err(|e| rec_err(index, e));
+                        rec_result = rr.finish().map(|_| ()).map_err(|e| rec_err(index, e));
                     } else {
                         rec_result = logged;
                     }
@@ -550,25 +730,115 @@ impl GymBatch {
             }
             rec_result
         };
-        let results: Vec<TpResult<()>> = match &self.pool {
-            Some(pool) => pool.install(|| rows.into_par_iter().map(run).collect()),
-            None => rows.into_iter().map(run).collect(),
+        let guarded = |mut r: Row<'_>| -> TpResult<()> {
+            let call = Cell::new("step");
+            match catch_unwind(AssertUnwindSafe(|| run(&mut r, &call))) {
+                Ok(res) => res,
+                Err(payload) => {
+                    *r.needs_reset = true;
+                    zero_fields(&mut r.obs);
+                    zero_fields(&mut r.final_obs);
+                    r.info.fill(0.0);
+                    r.final_info.fill(0.0);
+                    *r.reward = 0.0;
+                    *r.terminated = false;
+                    *r.truncated = true;
+                    let rec_note = close_failed_recording(&mut r.rec);
+                    Err(env_panic(
+                        id,
+                        r.index,
+                        n,
+                        call.get(),
+                        "step",
+                        payload.as_ref(),
+                        &rec_note,
+                    ))
+                }
+            }
         };
-        results.into_iter().collect()
+        let results: Vec<TpResult<()>> = match &self.pool {
+            Some(pool) => pool.install(|| rows.into_par_iter().map(guarded).collect()),
+            None => rows.into_iter().map(guarded).collect(),
+        };
+        combine(results)
+    }
+
+    /// The result of a batch call whose parallel part ran under
+    /// `catch_unwind`: a panic outside every env's own calls (which are
+    /// caught per env) leaves no env in a known state, so every env needs a
+    /// reset.
+    fn after_batch_call(
+        &mut self,
+        outer: &str,
+        outcome: std::thread::Result<TpResult<()>>,
+    ) -> TpResult<()> {
+        outcome.unwrap_or_else(|payload| {
+            self.needs_reset.fill(true);
+            Err(TpError::Internal(format!(
+                "{} batch of {}: the batch's {outer} panicked outside the envs' own calls: {}. \
+                 Every env needs a reset().",
+                self.spec.id,
+                self.num_envs(),
+                panic_message(payload.as_ref())
+            )))
+        })
     }
 
     /// The scripted baseline's actions for every environment (`num_envs *
-    /// action_dim`), computed in parallel; an error for ids without one.
+    /// action_dim`), computed in parallel; an error for ids without one. An
+    /// env whose `baseline_action` panics is reported as
+    /// [`TpError::Internal`] and needs a reset (its row of `out` is left as
+    /// it was); the other rows are written.
     pub fn baseline_actions(&mut self, out: &mut [f32]) -> TpResult<()> {
         let a = self.spec.action_dim();
         check_len("baseline actions", out.len(), self.num_envs() * a)?;
-        let run = |(env, row): (&mut Box<dyn GymEnv>, &mut [f32])| env.baseline_action(row);
-        let jobs: Vec<_> = self.envs.iter_mut().zip(out.chunks_mut(a)).collect();
-        let ok: Vec<bool> = match &self.pool {
+        let outcome = catch_unwind(AssertUnwindSafe(|| self.baseline_envs(out)));
+        self.after_batch_call("baseline_actions", outcome)
+    }
+
+    fn baseline_envs(&mut self, out: &mut [f32]) -> TpResult<()> {
+        let a = self.spec.action_dim();
+        let n = self.num_envs();
+        let id = self.spec.id.as_str();
+        type Job<'a> = (
+            usize,
+            ((&'a mut Box<dyn GymEnv>, &'a mut [f32]), &'a mut bool),
+        );
+        let run = |(index, ((env, row), needs)): Job<'_>| -> TpResult<bool> {
+            catch_unwind(AssertUnwindSafe(|| env.baseline_action(row))).map_err(|payload| {
+                *needs = true;
+                env_panic(
+                    id,
+                    index,
+                    n,
+                    "baseline_action",
+                    "baseline_actions",
+                    payload.as_ref(),
+                    "",
+                )
+            })
+        };
+        let jobs: Vec<Job<'_>> = self
+            .envs
+            .iter_mut()
+            .zip(out.chunks_mut(a))
+            .zip(self.needs_reset.iter_mut())
+            .enumerate()
+            .collect();
+        let results: Vec<TpResult<bool>> = match &self.pool {
             Some(pool) => pool.install(|| jobs.into_par_iter().map(run).collect()),
             None => jobs.into_iter().map(run).collect(),
         };
-        if ok.iter().all(|&b| b) {
+        let mut all = true;
+        let mut errors = Vec::new();
+        for r in results {
+            match r {
+                Ok(found) => all &= found,
+                Err(e) => errors.push(Err(e)),
+            }
+        }
+        combine(errors)?;
+        if all {
             Ok(())
         } else {
             Err(TpError::NotFound(format!(
@@ -578,7 +848,9 @@ impl GymBatch {
         }
     }
 
-    /// Draw environment `i`'s shaded image into `out` (`render_shape`).
+    /// Draw environment `i`'s shaded image into `out` (`render_shape`). A
+    /// panic while drawing is [`TpError::Internal`]; rendering only reads
+    /// the env, so it needs no reset.
     pub fn render(&self, i: usize, out: &mut [u8]) -> TpResult<()> {
         let env = self
             .envs
@@ -586,8 +858,15 @@ impl GymBatch {
             .ok_or_else(|| TpError::NotFound(format!("env index {i} of {}", self.envs.len())))?;
         let [h, w, c] = self.spec.render_shape;
         check_len("render", out.len(), h * w * c)?;
-        env.render_rgb(out);
-        Ok(())
+        catch_unwind(AssertUnwindSafe(|| env.render_rgb(out))).map_err(|payload| {
+            TpError::Internal(format!(
+                "{} env {i} (of {}): `render_rgb` panicked during render: {}. The image is \
+                 not valid; rendering only reads the env, which needs no reset.",
+                self.spec.id,
+                self.num_envs(),
+                panic_message(payload.as_ref())
+            ))
+        })
     }
 }
 
@@ -701,6 +980,9 @@ mod tests {
         pos: f32,
         t: u32,
         last_reward: f64,
+        /// Panic in this call (`write_obs` at t = 2, `render_rgb`,
+        /// `baseline_action`); "" never.
+        boom: &'static str,
     }
 
     impl Walk {
@@ -738,6 +1020,7 @@ mod tests {
                 pos: 0.0,
                 t: 0,
                 last_reward: 0.0,
+                boom: "",
             }
         }
     }
@@ -764,6 +1047,9 @@ mod tests {
             })
         }
         fn write_obs(&self, out: &mut [FieldBuf<'_>]) {
+            if self.boom == "write_obs" && self.t == 2 {
+                panic!("write_obs boom");
+            }
             let s = out[0].as_f32_mut().unwrap();
             s[0] = self.pos;
             s[1] = self.t as f32;
@@ -773,7 +1059,15 @@ mod tests {
             out[0] = self.last_reward;
         }
         fn render_rgb(&self, out: &mut [u8]) {
+            assert!(self.boom != "render_rgb", "render boom");
             out.fill(self.t.min(255) as u8);
+        }
+        fn baseline_action(&mut self, out: &mut [f32]) -> bool {
+            if self.boom == "baseline_action" {
+                panic!("{}", String::from("baseline boom"));
+            }
+            out[0] = -self.pos.clamp(-1.0, 1.0);
+            true
         }
     }
 
@@ -924,6 +1218,226 @@ mod tests {
         buf.reset(&mut b, &[Some(5), Some(6)]).unwrap();
         assert_eq!(buf.f32_fields[0][0], first);
         assert_ne!(buf.f32_fields[0][0], buf.f32_fields[0][2]);
+    }
+
+    /// A batch of 4 walks; env `i` of `faults` is wrapped in a
+    /// [`FaultInjected`](crate::gym::fault::FaultInjected) with that fault.
+    fn faulty_batch(threads: usize, faults: &[(usize, u64, u32)]) -> GymBatch {
+        use crate::gym::fault::{FaultInjected, FaultInjection};
+        let envs: Vec<Box<dyn GymEnv>> = (0..4)
+            .map(|i| {
+                let walk = Box::new(Walk::new(20)) as Box<dyn GymEnv>;
+                match faults.iter().find(|f| f.0 == i) {
+                    Some(&(_, seed, panic_at_step)) => Box::new(FaultInjected::new(
+                        walk,
+                        FaultInjection {
+                            seed,
+                            panic_at_step,
+                        },
+                    )) as Box<dyn GymEnv>,
+                    None => walk,
+                }
+            })
+            .collect();
+        GymBatch::new(envs, threads).unwrap()
+    }
+
+    /// Env `i`'s rows of every output buffer.
+    fn rows_of(buf: &OwnedBuffers, i: usize) -> (Vec<f32>, Vec<u8>, f32, bool, bool, Vec<f64>) {
+        (
+            buf.f32_fields[0][2 * i..2 * i + 2].to_vec(),
+            buf.u8_fields[1][4 * i..4 * i + 4].to_vec(),
+            buf.reward[i],
+            buf.terminated[i],
+            buf.truncated[i],
+            buf.info[i..i + 1].to_vec(),
+        )
+    }
+
+    fn actions_at(t: usize) -> Vec<f32> {
+        (0..4)
+            .map(|i| ((t * 7 + i * 3) % 5) as f32 / 2.0 - 1.0)
+            .collect()
+    }
+
+    #[test]
+    fn a_panicking_env_fails_alone_and_the_others_are_bit_identical() {
+        for threads in [1, 3] {
+            // Env 2 (seed 102) panics in step 3 of its first episode.
+            let mut faulty = faulty_batch(threads, &[(2, 102, 3)]);
+            let mut clean = faulty_batch(threads, &[]);
+            let mut fb = OwnedBuffers::new(faulty.spec(), 4);
+            let mut cb = OwnedBuffers::new(clean.spec(), 4);
+            let seeds: Vec<Option<u64>> = (100..104).map(Some).collect();
+            fb.reset(&mut faulty, &seeds).unwrap();
+            cb.reset(&mut clean, &seeds).unwrap();
+            // Env 2 after the panic is a fresh env on the next seed of its stream.
+            let mut alone = batch(1, 1, 20);
+            let mut ab = OwnedBuffers::new(alone.spec(), 1);
+            let mut panicked = false;
+            for t in 0..12 {
+                let actions = actions_at(t);
+                let r = fb.step(&mut faulty, &actions, true);
+                cb.step(&mut clean, &actions, true).unwrap();
+                if t == 2 {
+                    let e = r.unwrap_err();
+                    let m = e.to_string();
+                    assert!(matches!(e, TpError::Internal(_)), "{m}");
+                    for part in [
+                        "test/Walk-v0 env 2 (of 4)",
+                        "`step` panicked during the batch's step",
+                        "fault injection: panic in step 3 of the episode seeded 102",
+                        "needs a reset",
+                    ] {
+                        assert!(m.contains(part), "{part}: {m}");
+                    }
+                    assert_eq!(faulty.needs_reset(), &[false, false, true, false]);
+                    assert_eq!(
+                        rows_of(&fb, 2),
+                        (vec![0.0; 2], vec![0; 4], 0.0, false, true, vec![0.0])
+                    );
+                    assert_eq!(fb.final_f32[0][4..6], [0.0, 0.0]);
+                    panicked = true;
+                    ab.reset(&mut alone, &[Some(episode_seed(102, 1))]).unwrap();
+                } else {
+                    r.unwrap();
+                    assert!(faulty.needs_reset().iter().all(|&x| !x));
+                }
+                for i in [0, 1, 3] {
+                    assert_eq!(rows_of(&fb, i), rows_of(&cb, i), "env {i}, t = {t}");
+                    if fb.terminated[i] || fb.truncated[i] {
+                        assert_eq!(
+                            fb.final_f32[0][2 * i..2 * i + 2],
+                            cb.final_f32[0][2 * i..2 * i + 2]
+                        );
+                    }
+                }
+                if t > 2 {
+                    // The next autoreset step started env 2's next episode.
+                    ab.step(&mut alone, &actions[2..3], true).unwrap();
+                    assert_eq!(rows_of(&fb, 2), rows_of(&ab, 0), "env 2, t = {t}");
+                }
+            }
+            assert!(panicked);
+            assert_eq!(faulty.episode_steps()[..2], clean.episode_steps()[..2]);
+        }
+    }
+
+    #[test]
+    fn without_autoreset_the_panicked_env_needs_reset_first() {
+        let mut b = faulty_batch(2, &[(1, 11, 2)]);
+        let mut buf = OwnedBuffers::new(b.spec(), 4);
+        let seeds: Vec<Option<u64>> = (10..14).map(Some).collect();
+        buf.reset(&mut b, &seeds).unwrap();
+        buf.step(&mut b, &[0.0; 4], false).unwrap();
+        let e = buf.step(&mut b, &[0.0; 4], false).unwrap_err().to_string();
+        assert!(e.contains("env 1 (of 4)") && e.contains("`step`"), "{e}");
+        // The batch never counted env 1's failed step.
+        assert_eq!(b.episode_steps(), &[2, 1, 2, 2]);
+        let before = buf.f32_fields[0].clone();
+        let e = buf.step(&mut b, &[0.0; 4], false).unwrap_err();
+        assert!(
+            matches!(&e, TpError::Command(m) if m.contains("env 1") && m.contains("call reset()")),
+            "{e}"
+        );
+        assert_eq!(before, buf.f32_fields[0]);
+        assert_eq!(b.episode_steps(), &[2, 1, 2, 2]);
+        // Another seed: no panic this time.
+        buf.reset(&mut b, &[None; 4]).unwrap();
+        assert!(b.needs_reset().iter().all(|&x| !x));
+        for _ in 0..3 {
+            buf.step(&mut b, &[0.0; 4], false).unwrap();
+        }
+        // The same seed again: the same panic, deterministically.
+        buf.reset(&mut b, &seeds).unwrap();
+        buf.step(&mut b, &[0.0; 4], false).unwrap();
+        assert!(buf.step(&mut b, &[0.0; 4], false).is_err());
+    }
+
+    #[test]
+    fn a_panic_in_reset_leaves_that_env_unreset() {
+        let mut b = faulty_batch(3, &[(1, 21, 0)]);
+        let mut clean = faulty_batch(3, &[]);
+        let mut buf = OwnedBuffers::new(b.spec(), 4);
+        let mut cb = OwnedBuffers::new(b.spec(), 4);
+        let seeds: Vec<Option<u64>> = (20..24).map(Some).collect();
+        buf.f32_fields[0].fill(7.0);
+        let e = buf.reset(&mut b, &seeds).unwrap_err().to_string();
+        assert!(
+            e.contains("env 1 (of 4): `reset` panicked during the batch's reset")
+                && e.contains("panic in the reset of the episode seeded 21"),
+            "{e}"
+        );
+        cb.reset(&mut clean, &seeds).unwrap();
+        assert_eq!(b.needs_reset(), &[false, true, false, false]);
+        for i in [0, 2, 3] {
+            assert_eq!(rows_of(&buf, i), rows_of(&cb, i));
+        }
+        assert_eq!(buf.f32_fields[0][2..4], [0.0, 0.0]);
+        assert!(buf.step(&mut b, &[0.0; 4], false).is_err());
+        // With autoreset, env 1 starts its next episode in the step.
+        buf.step(&mut b, &[0.0; 4], true).unwrap();
+        cb.step(&mut clean, &[0.0; 4], true).unwrap();
+        for i in [0, 2, 3] {
+            assert_eq!(rows_of(&buf, i), rows_of(&cb, i));
+        }
+        assert!(b.needs_reset().iter().all(|&x| !x));
+        assert_eq!(b.episode_steps(), &[1, 1, 1, 1]);
+    }
+
+    #[test]
+    fn several_panics_in_one_call_are_all_reported() {
+        let mut b = faulty_batch(2, &[(3, 33, 1), (0, 30, 1)]);
+        let mut buf = OwnedBuffers::new(b.spec(), 4);
+        buf.reset(&mut b, &(30..34).map(Some).collect::<Vec<_>>())
+            .unwrap();
+        let e = buf.step(&mut b, &[0.0; 4], true).unwrap_err().to_string();
+        let (first, rest) = e.split_once("Other envs failed").unwrap();
+        assert!(first.contains("env 0 (of 4)"), "{e}");
+        assert!(
+            rest.contains("env 3 (of 4)") && rest.contains("seeded 33"),
+            "{e}"
+        );
+        assert_eq!(b.needs_reset(), &[true, false, false, true]);
+    }
+
+    #[test]
+    fn panics_outside_step_name_their_call() {
+        let mut envs: Vec<Box<dyn GymEnv>> = Vec::new();
+        for boom in ["", "write_obs", "render_rgb", "baseline_action"] {
+            let mut w = Walk::new(20);
+            w.boom = boom;
+            envs.push(Box::new(w));
+        }
+        let mut b = GymBatch::new(envs, 2).unwrap();
+        let mut buf = OwnedBuffers::new(b.spec(), 4);
+        buf.reset(&mut b, &[Some(1), Some(2), Some(3), Some(4)])
+            .unwrap();
+        let mut img = vec![0u8; 12];
+        b.render(0, &mut img).unwrap();
+        let e = b.render(2, &mut img).unwrap_err().to_string();
+        assert!(
+            e.contains("env 2 (of 4): `render_rgb` panicked") && e.contains("render boom"),
+            "{e}"
+        );
+        assert!(b.needs_reset().iter().all(|&x| !x));
+        let mut acts = vec![9.0f32; 4];
+        let e = b.baseline_actions(&mut acts).unwrap_err().to_string();
+        assert!(
+            e.contains("env 3 (of 4): `baseline_action` panicked") && e.contains("baseline boom"),
+            "{e}"
+        );
+        assert_eq!(acts[3], 9.0);
+        assert_ne!(acts[0], 9.0);
+        assert_eq!(b.needs_reset(), &[false, false, false, true]);
+        buf.reset(&mut b, &[None; 4]).unwrap();
+        buf.step(&mut b, &[0.0; 4], false).unwrap();
+        let e = buf.step(&mut b, &[0.0; 4], false).unwrap_err().to_string();
+        assert!(
+            e.contains("env 1 (of 4): `write_obs` panicked during the batch's step"),
+            "{e}"
+        );
+        assert_eq!(b.needs_reset(), &[false, true, false, false]);
     }
 
     #[test]

@@ -60,6 +60,10 @@ pub struct EnvOptions {
     /// noise on every commanded motion and perception noise on the pose
     /// estimates, as in `tightpack eval --noise`.
     pub noise: crate::noise::NoiseLevel,
+    /// A testing knob: panic inside a chosen step of a chosen episode
+    /// (`{"seed": S, "panic_at_step": K}`, see [`super::fault`]; None).
+    #[serde(deserialize_with = "super::fault::deserialize_option")]
+    pub fault_injection: Option<super::fault::FaultInjection>,
 }
 
 impl Default for EnvOptions {
@@ -74,6 +78,7 @@ impl Default for EnvOptions {
             camera_noise: true,
             success_tolerance_m: 0.01,
             noise: crate::noise::NoiseLevel::Low,
+            fault_injection: None,
         }
     }
 }

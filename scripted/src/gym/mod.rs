@@ -12,6 +12,7 @@
 pub mod batch;
 pub mod cell_core;
 pub mod common;
+pub mod fault;
 pub mod motion;
 pub mod place;
 pub mod primitive;

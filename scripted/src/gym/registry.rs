@@ -1,6 +1,7 @@
 //! The registered environment ids and their constructors.
 
 use super::common::EnvOptions;
+use super::fault::FaultInjected;
 use super::{motion, place, primitive, residual, EnvSpec, GymEnv};
 use tightpack_env::{TpError, TpResult};
 
@@ -8,15 +9,22 @@ use tightpack_env::{TpError, TpResult};
 pub const ENV_IDS: &[&str] = &[place::ID, motion::ID, primitive::ID, residual::ID];
 
 /// Build one environment of `id` from JSON options (`"{}"` for defaults).
+/// With the `fault_injection` testing option the env is wrapped in a
+/// [`FaultInjected`].
 pub fn make_env(id: &str, options_json: &str) -> TpResult<Box<dyn GymEnv>> {
     let opts = EnvOptions::from_json(options_json)?;
-    match id {
-        motion::ID => Ok(Box::new(motion::PackMotion::new(opts)?)),
-        place::ID => Ok(Box::new(place::PackPlace::new(opts)?)),
-        primitive::ID => Ok(Box::new(primitive::PackPrimitive::new(opts)?)),
-        residual::ID => Ok(Box::new(residual::PackResidual::new(opts)?)),
-        other => Err(unknown(other)),
-    }
+    let fault = opts.fault_injection;
+    let env: Box<dyn GymEnv> = match id {
+        motion::ID => Box::new(motion::PackMotion::new(opts)?),
+        place::ID => Box::new(place::PackPlace::new(opts)?),
+        primitive::ID => Box::new(primitive::PackPrimitive::new(opts)?),
+        residual::ID => Box::new(residual::PackResidual::new(opts)?),
+        other => return Err(unknown(other)),
+    };
+    Ok(match fault {
+        Some(f) => Box::new(FaultInjected::new(env, f)),
+        None => env,
+    })
 }
 
 /// The spec of `id` under the JSON options, without building a world.
