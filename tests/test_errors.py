@@ -18,6 +18,7 @@ from tightpack.envs import TightpackEnv
         (errors.ActionError, ValueError),
         (errors.NotFoundError, LookupError),
         (errors.TightpackIOError, OSError),
+        (errors.InternalError, RuntimeError),
     ],
 )
 def test_every_error_is_a_tightpack_error_and_its_builtin(cls, builtin):
@@ -34,6 +35,7 @@ def test_every_error_is_a_tightpack_error_and_its_builtin(cls, builtin):
         ("command", errors.ActionError),
         ("not_found", errors.NotFoundError),
         ("io", errors.TightpackIOError),
+        ("internal", errors.InternalError),
     ],
 )
 def test_core_error_variants_map_to_one_class_each(kind, cls):

@@ -2,7 +2,7 @@
 //! one (`tightpack deploy`), and the bridge that lets a Python camera (the
 //! SR300 through pyrealsense2) be the cell's depth source.
 
-use crate::errors::IntoPy;
+use crate::errors::{guard, internal_panic, IntoPy};
 use nalgebra::{Matrix3, Rotation3, Translation3, UnitQuaternion};
 use numpy::{PyArray1, PyArrayMethods};
 use numpy::{PyReadonlyArray2, PyUntypedArrayMethods};
@@ -141,26 +141,32 @@ pub fn deploy_policy(
 ) -> PyResult<String> {
     let depth: Option<Box<dyn DepthSource + Send>> =
         camera.map(|obj| Box::new(PyDepthSource { obj }) as Box<dyn DepthSource + Send>);
-    py.detach(move || -> Result<String, TpError> {
-        let policy: DeployPolicy = policy.parse()?;
-        let cfg = deploy_config(
-            policy,
-            DeployArgs {
-                cell_toml,
-                hardware_toml,
-                scenario_toml,
-                seed,
-                noise,
-                dry_run,
-                record_dir,
-                emulate,
-                faults_json,
-            },
-        )?;
-        let report = deploy(&cfg, depth)?;
-        serde_json::to_string(&report).map_err(|e| TpError::Io(e.to_string()))
-    })
-    .py()
+    let call = format!("deploy_policy({policy})");
+    guard(
+        move || call,
+        || {
+            py.detach(move || -> Result<String, TpError> {
+                let policy: DeployPolicy = policy.parse()?;
+                let cfg = deploy_config(
+                    policy,
+                    DeployArgs {
+                        cell_toml,
+                        hardware_toml,
+                        scenario_toml,
+                        seed,
+                        noise,
+                        dry_run,
+                        record_dir,
+                        emulate,
+                        faults_json,
+                    },
+                )?;
+                let report = deploy(&cfg, depth)?;
+                serde_json::to_string(&report).map_err(|e| TpError::Io(e.to_string()))
+            })
+            .py()
+        },
+    )
 }
 
 /// The deploy options shared by `deploy_policy` and `CellPolicyEnv`.
@@ -222,12 +228,18 @@ fn deploy_config(policy: DeployPolicy, a: DeployArgs<'_>) -> Result<DeployConfig
 /// step limit, success tolerance); the cell, the scenario and the noise
 /// level are the deploy's. Other arguments as for `deploy_policy`;
 /// `policy_name` names the policy in reports.
+///
+/// A panic under a call is `InternalError`; the episode cannot go on after
+/// it (`observe`, `step` and `baseline_action` refuse), but `finish()` still
+/// ends it (release, home, report) as far as it can.
 #[pyclass(module = "tightpack._core", unsendable)]
 pub struct CellPolicyEnv {
     env: Option<CellEnv>,
     buf: OwnedBuffers,
     info: Vec<f64>,
     spec: EnvSpec,
+    /// The message of the panic that aborted the episode, if one did.
+    aborted: Option<String>,
 }
 
 impl CellPolicyEnv {
@@ -238,6 +250,39 @@ impl CellPolicyEnv {
             ))
         })
     }
+
+    /// Run method `method`'s body `f`: refused after an earlier panic
+    /// (unless `after_abort`), and a panic in it aborts the episode.
+    fn guarded<T>(
+        &mut self,
+        method: &str,
+        after_abort: bool,
+        f: impl FnOnce(&mut Self) -> PyResult<T>,
+    ) -> PyResult<T> {
+        if let (Some(why), false) = (&self.aborted, after_abort) {
+            return Err(crate::errors::to_py(TpError::Internal(format!(
+                "CellPolicyEnv.{method} ({}): the episode was aborted by an earlier panic \
+                 ({why}); call finish() to end it",
+                self.spec.id
+            ))));
+        }
+        match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| f(self))) {
+            Ok(r) => r,
+            Err(payload) => {
+                let e = internal_panic(
+                    &format!("CellPolicyEnv.{method} ({})", self.spec.id),
+                    payload.as_ref(),
+                );
+                let TpError::Internal(m) = &e else {
+                    unreachable!("internal_panic is Internal")
+                };
+                self.aborted.get_or_insert_with(|| m.clone());
+                Err(crate::errors::to_py(TpError::Internal(format!(
+                    "{m}. The episode is aborted: call finish() to end it"
+                ))))
+            }
+        }
+    }
 }
 
 #[pymethods]
@@ -246,6 +291,87 @@ impl CellPolicyEnv {
     #[pyo3(signature = (env_id, env_kwargs_json = "{}", cell_toml = None, hardware_toml = None, scenario_toml = None, seed = 0, noise = "none", dry_run = false, record_dir = None, emulate = false, camera = None, faults_json = None, policy_name = "policy.zip"))]
     #[allow(clippy::too_many_arguments)]
     fn new(
+        env_id: &str,
+        env_kwargs_json: &str,
+        cell_toml: Option<String>,
+        hardware_toml: Option<String>,
+        scenario_toml: Option<String>,
+        seed: u64,
+        noise: &str,
+        dry_run: bool,
+        record_dir: Option<String>,
+        emulate: bool,
+        camera: Option<Py<PyAny>>,
+        faults_json: Option<String>,
+        policy_name: &str,
+    ) -> PyResult<Self> {
+        let call = format!("CellPolicyEnv({env_id})");
+        guard(
+            move || call,
+            move || {
+                Self::build(
+                    env_id,
+                    env_kwargs_json,
+                    cell_toml,
+                    hardware_toml,
+                    scenario_toml,
+                    seed,
+                    noise,
+                    dry_run,
+                    record_dir,
+                    emulate,
+                    camera,
+                    faults_json,
+                    policy_name,
+                )
+            },
+        )
+    }
+
+    /// The spec dict (as `tightpack._core.env_spec`).
+    fn spec<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        crate::spec_dict(py, &self.spec)
+    }
+
+    /// The current observation: a dict of numpy arrays (fresh copies) in
+    /// the spec's shapes and dtypes.
+    fn observe<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        self.guarded("observe", false, |me| me.observe_inner(py))
+    }
+
+    /// One step with a float32 action of the spec's length: `(reward,
+    /// terminated, truncated, info)` with `info` a dict over the spec's
+    /// `info_keys`. Bad actions raise `ActionError`-like core errors.
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        action: Vec<f32>,
+    ) -> PyResult<(f64, bool, bool, Bound<'py, PyDict>)> {
+        self.guarded("step", false, |me| me.step_inner(py, action))
+    }
+
+    /// The id's scripted baseline action from the cell's last captures
+    /// (ADAPTIVEPUSH's parameters, the zero residual, V1's primitive).
+    fn baseline_action(&mut self) -> PyResult<Vec<f32>> {
+        self.guarded("baseline_action", false, Self::baseline_inner)
+    }
+
+    /// Whether the episode ended (also after a panic aborted it).
+    fn ended(&self) -> bool {
+        self.aborted.is_some() || self.env.as_ref().is_none_or(|e| e.ended())
+    }
+
+    /// End the episode (release, home, final capture, metrics, recording):
+    /// the report JSON (`deploy`, `final_metrics`, `pipeline`, `steps`).
+    /// Allowed after a panic aborted the episode.
+    fn finish(&mut self) -> PyResult<String> {
+        self.guarded("finish", true, Self::finish_inner)
+    }
+}
+
+impl CellPolicyEnv {
+    #[allow(clippy::too_many_arguments)]
+    fn build(
         env_id: &str,
         env_kwargs_json: &str,
         cell_toml: Option<String>,
@@ -287,17 +413,11 @@ impl CellPolicyEnv {
             info: vec![0.0; spec.info_keys.len()],
             env: Some(env),
             spec,
+            aborted: None,
         })
     }
 
-    /// The spec dict (as `tightpack._core.env_spec`).
-    fn spec<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        crate::spec_dict(py, &self.spec)
-    }
-
-    /// The current observation: a dict of numpy arrays (fresh copies) in
-    /// the spec's shapes and dtypes.
-    fn observe<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+    fn observe_inner<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let spec = self.spec.clone();
         let env = self.env.as_ref().ok_or_else(|| {
             crate::errors::to_py(TpError::Command(
@@ -323,10 +443,7 @@ impl CellPolicyEnv {
         Ok(d)
     }
 
-    /// One step with a float32 action of the spec's length: `(reward,
-    /// terminated, truncated, info)` with `info` a dict over the spec's
-    /// `info_keys`. Bad actions raise `ActionError`-like core errors.
-    fn step<'py>(
+    fn step_inner<'py>(
         &mut self,
         py: Python<'py>,
         action: Vec<f32>,
@@ -346,9 +463,7 @@ impl CellPolicyEnv {
         Ok((r.reward, r.terminated, r.truncated, d))
     }
 
-    /// The id's scripted baseline action from the cell's last captures
-    /// (ADAPTIVEPUSH's parameters, the zero residual, V1's primitive).
-    fn baseline_action(&mut self) -> PyResult<Vec<f32>> {
+    fn baseline_inner(&mut self) -> PyResult<Vec<f32>> {
         let n = self.spec.action_dim();
         let env = self.env()?;
         let mut a = vec![0.0f32; n];
@@ -360,14 +475,7 @@ impl CellPolicyEnv {
         Ok(a)
     }
 
-    /// Whether the episode ended.
-    fn ended(&self) -> bool {
-        self.env.as_ref().is_none_or(|e| e.ended())
-    }
-
-    /// End the episode (release, home, final capture, metrics, recording):
-    /// the report JSON (`deploy`, `final_metrics`, `pipeline`, `steps`).
-    fn finish(&mut self) -> PyResult<String> {
+    fn finish_inner(&mut self) -> PyResult<String> {
         let env = self.env.take().ok_or_else(|| {
             crate::errors::to_py(TpError::Command(
                 "CellPolicyEnv: finish() was called already".into(),
@@ -383,6 +491,13 @@ impl CellPolicyEnv {
 /// points of the capture (N x 3, pixel order) as a flat list. For tests.
 #[pyfunction]
 pub fn _capture_through_bridge(camera: Py<PyAny>, name: &str) -> PyResult<Vec<f64>> {
+    guard(
+        || format!("_capture_through_bridge({name})"),
+        || capture_through_bridge(camera, name),
+    )
+}
+
+fn capture_through_bridge(camera: Py<PyAny>, name: &str) -> PyResult<Vec<f64>> {
     let id = match name {
         "init" => CameraId::Init,
         "goal" => CameraId::Goal,

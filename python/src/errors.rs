@@ -5,11 +5,20 @@
 //! also derive from the matching builtin: `ConfigError` is a `ValueError`,
 //! `NotFoundError` a `LookupError`, ...). The classes are looked up once and
 //! cached.
+//!
+//! No entry point lets a Rust panic reach Python: pyo3 would raise its
+//! `PanicException`, a `BaseException` that escapes `except TightpackError`
+//! (and `except Exception`). Every `#[pyfunction]` / `#[pymethods]` body
+//! that can reach simulation code runs under [`guard`], which turns a panic
+//! into `InternalError` naming the call.
+
+use std::panic::{catch_unwind, AssertUnwindSafe};
 
 use pyo3::exceptions::PyRuntimeError;
 use pyo3::prelude::*;
 use pyo3::sync::PyOnceLock;
 use pyo3::types::PyType;
+use tightpack_env::error::panic_message;
 use tightpack_env::TpError;
 
 /// The `tightpack.errors` class name for each core error variant.
@@ -55,6 +64,24 @@ impl<T> IntoPy<T> for Result<T, TpError> {
     fn py(self) -> PyResult<T> {
         self.map_err(to_py)
     }
+}
+
+/// Run the body `f` of a Python entry point; a panic inside it (also one
+/// under `py.detach`, which re-acquires the GIL while unwinding) becomes
+/// `InternalError` whose message is `call()` (what was called, e.g.
+/// `Batch.step (tightpack/PackMotion-v0, 4 envs)`), `panicked:` and the
+/// panic's message. Call it holding the GIL, around the whole body, so that
+/// the GIL is released exactly where the body releases it.
+pub fn guard<T>(call: impl FnOnce() -> String, f: impl FnOnce() -> PyResult<T>) -> PyResult<T> {
+    match catch_unwind(AssertUnwindSafe(f)) {
+        Ok(r) => r,
+        Err(payload) => Err(to_py(internal_panic(&call(), payload.as_ref()))),
+    }
+}
+
+/// The [`TpError::Internal`] of a panic caught under `call`.
+pub fn internal_panic(call: &str, payload: &(dyn std::any::Any + Send)) -> TpError {
+    TpError::Internal(format!("{call} panicked: {}", panic_message(payload)))
 }
 
 /// Raise `tightpack.errors.ActionError` with `message`.

@@ -5,6 +5,12 @@
 //! A [`Batch`] is bound once to numpy arrays allocated by Python; every
 //! `reset`/`step` then fills those arrays in place (no copies) with the GIL
 //! released (`py.detach`) while rayon steps the worlds.
+//!
+//! No Rust panic reaches Python as pyo3's `PanicException`: the batch
+//! catches a panic of each env's call itself (`GymBatch`'s module docs: the
+//! env is named, needs a reset, the others complete the call), and every
+//! entry point that reaches simulation code runs under [`errors::guard`],
+//! which turns any other panic into `InternalError` naming the call.
 
 /// Rust allocations of the extension (frames, clouds, worlds) go through
 /// mimalloc: glibc returns the pages of the ~20 MB per-capture buffers to the
@@ -23,7 +29,7 @@ use tightpack_scripted::gym::{registry, Dtype, EnvSpec, FieldBuf};
 
 mod deploy;
 mod errors;
-use errors::{action_error, IntoPy};
+use errors::{action_error, guard, IntoPy};
 
 /// One observation buffer as Python allocated it.
 enum ObsArray {
@@ -145,23 +151,28 @@ impl Batch {
         options_json: &str,
         record_dir: Option<String>,
     ) -> PyResult<Self> {
-        let batch = py
-            .detach(|| {
-                let envs = (0..num_envs)
-                    .map(|_| registry::make_env(env_id, options_json))
-                    .collect::<Result<Vec<_>, _>>()?;
-                let mut batch = GymBatch::new(envs, num_threads)?;
-                if let Some(dir) = record_dir {
-                    let cfg = RolloutConfig::new(dir, batch.spec(), options_json)?;
-                    batch.record_to(cfg)?;
-                }
-                Ok::<_, TpError>(batch)
-            })
-            .py()?;
-        Ok(Self {
-            batch,
-            buffers: None,
-        })
+        guard(
+            || format!("Batch({env_id}, {num_envs} envs)"),
+            || {
+                let batch = py
+                    .detach(|| {
+                        let envs = (0..num_envs)
+                            .map(|_| registry::make_env(env_id, options_json))
+                            .collect::<Result<Vec<_>, _>>()?;
+                        let mut batch = GymBatch::new(envs, num_threads)?;
+                        if let Some(dir) = record_dir {
+                            let cfg = RolloutConfig::new(dir, batch.spec(), options_json)?;
+                            batch.record_to(cfg)?;
+                        }
+                        Ok::<_, TpError>(batch)
+                    })
+                    .py()?;
+                Ok(Self {
+                    batch,
+                    buffers: None,
+                })
+            },
+        )
     }
 
     /// Number of environments.
@@ -174,6 +185,14 @@ impl Batch {
     #[getter]
     fn spec<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         spec_dict(py, self.batch.spec())
+    }
+
+    /// Which environments must be reset before they step again: their
+    /// episode ended without autoreset, never started, or was abandoned
+    /// after an `InternalError` (a panic).
+    #[getter]
+    fn needs_reset(&self) -> Vec<bool> {
+        self.batch.needs_reset().to_vec()
     }
 
     /// Bind the output arrays (allocated by Python, C-contiguous, shapes
@@ -222,19 +241,80 @@ impl Batch {
     /// Reset every environment: `seeds[i]` an int starts env `i`'s seed
     /// stream there, `None` moves it to its next episode.
     fn reset(&mut self, py: Python<'_>, seeds: Vec<Option<u64>>) -> PyResult<()> {
-        let bufs = self.buffers.as_ref().ok_or_else(not_bound)?;
-        let mut obs_b = borrow_obs(py, &bufs.obs)?;
-        let mut obs = slices(&mut obs_b)?;
-        let mut info_b = bufs.info.bind(py).try_readwrite()?;
-        let info = info_b.as_slice_mut().map_err(contig)?;
-        let batch = &mut self.batch;
-        py.detach(|| batch.reset(&seeds, &mut obs, info)).py()
+        let call = self.call("reset");
+        guard(call, || {
+            let bufs = self.buffers.as_ref().ok_or_else(not_bound)?;
+            let mut obs_b = borrow_obs(py, &bufs.obs)?;
+            let mut obs = slices(&mut obs_b)?;
+            let mut info_b = bufs.info.bind(py).try_readwrite()?;
+            let info = info_b.as_slice_mut().map_err(contig)?;
+            let batch = &mut self.batch;
+            py.detach(|| batch.reset(&seeds, &mut obs, info)).py()
+        })
     }
 
     /// Step every environment with `actions` (float32, C-contiguous,
     /// `(num_envs, action_dim)`); with `autoreset`, ended episodes restart in
-    /// the same step (their last obs/info go to the final buffers).
+    /// the same step (their last obs/info go to the final buffers). An env
+    /// that panics raises `InternalError` naming it once the others have
+    /// stepped; it needs a reset (see `needs_reset`).
     fn step(
+        &mut self,
+        py: Python<'_>,
+        actions: Bound<'_, PyArrayDyn<f32>>,
+        autoreset: bool,
+    ) -> PyResult<()> {
+        let call = self.call("step");
+        guard(call, || self.step_inner(py, actions, autoreset))
+    }
+
+    /// The scripted baseline's actions `(num_envs, action_dim)` for the
+    /// current states (`NotFoundError` for ids without a baseline).
+    fn baseline_actions<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f32>>> {
+        let call = self.call("baseline_actions");
+        guard(call, || {
+            let n = self.batch.num_envs();
+            let a = self.batch.spec().action_dim();
+            let mut out = vec![0f32; n * a];
+            let batch = &mut self.batch;
+            py.detach(|| batch.baseline_actions(&mut out)).py()?;
+            numpy::PyArray1::from_vec(py, out).reshape(vec![n, a])
+        })
+    }
+
+    /// Finish the open rollout recordings (if any) and stop recording;
+    /// returns the paths of the files it finished.
+    fn stop_recording(&mut self, py: Python<'_>) -> PyResult<Vec<String>> {
+        let call = self.call("stop_recording");
+        guard(call, || {
+            let batch = &mut self.batch;
+            let paths = py.detach(|| batch.stop_recording()).py()?;
+            Ok(paths.iter().map(|p| p.display().to_string()).collect())
+        })
+    }
+
+    /// A shaded RGB image `(h, w, 3)` of environment `index`.
+    fn render<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyArrayDyn<u8>>> {
+        guard(self.call("render"), || {
+            let [h, w, c] = self.batch.spec().render_shape;
+            let mut img = vec![0u8; h * w * c];
+            let batch = &self.batch;
+            py.detach(|| batch.render(index, &mut img)).py()?;
+            let arr = numpy::PyArray1::from_vec(py, img);
+            arr.reshape(vec![h, w, c])
+        })
+    }
+}
+
+impl Batch {
+    /// What `guard` names when method `method` panics.
+    fn call(&self, method: &'static str) -> impl FnOnce() -> String {
+        let id = self.batch.spec().id.clone();
+        let n = self.batch.num_envs();
+        move || format!("Batch.{method} ({id}, {n} envs)")
+    }
+
+    fn step_inner(
         &mut self,
         py: Python<'_>,
         actions: Bound<'_, PyArrayDyn<f32>>,
@@ -264,35 +344,6 @@ impl Batch {
         let batch = &mut self.batch;
         py.detach(|| batch.step(actions, autoreset, &mut out)).py()
     }
-
-    /// The scripted baseline's actions `(num_envs, action_dim)` for the
-    /// current states (`NotFoundError` for ids without a baseline).
-    fn baseline_actions<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f32>>> {
-        let n = self.batch.num_envs();
-        let a = self.batch.spec().action_dim();
-        let mut out = vec![0f32; n * a];
-        let batch = &mut self.batch;
-        py.detach(|| batch.baseline_actions(&mut out)).py()?;
-        numpy::PyArray1::from_vec(py, out).reshape(vec![n, a])
-    }
-
-    /// Finish the open rollout recordings (if any) and stop recording;
-    /// returns the paths of the files it finished.
-    fn stop_recording(&mut self, py: Python<'_>) -> PyResult<Vec<String>> {
-        let batch = &mut self.batch;
-        let paths = py.detach(|| batch.stop_recording()).py()?;
-        Ok(paths.iter().map(|p| p.display().to_string()).collect())
-    }
-
-    /// A shaded RGB image `(h, w, 3)` of environment `index`.
-    fn render<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyArrayDyn<u8>>> {
-        let [h, w, c] = self.batch.spec().render_shape;
-        let mut img = vec![0u8; h * w * c];
-        let batch = &self.batch;
-        py.detach(|| batch.render(index, &mut img)).py()?;
-        let arr = numpy::PyArray1::from_vec(py, img);
-        arr.reshape(vec![h, w, c])
-    }
 }
 
 fn not_bound() -> PyErr {
@@ -315,8 +366,13 @@ fn env_spec<'py>(
     env_id: &str,
     options_json: &str,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let spec = py.detach(|| registry::spec(env_id, options_json)).py()?;
-    spec_dict(py, &spec)
+    guard(
+        || format!("env_spec({env_id})"),
+        || {
+            let spec = py.detach(|| registry::spec(env_id, options_json)).py()?;
+            spec_dict(py, &spec)
+        },
+    )
 }
 
 /// The soap-bin reference benchmark (`shared/scenes/soap-bin.md`) as JSON:
@@ -325,11 +381,16 @@ fn env_spec<'py>(
 #[pyfunction]
 #[pyo3(signature = (quick = false))]
 fn bench_soapbin(py: Python<'_>, quick: bool) -> PyResult<String> {
-    py.detach(|| -> Result<String, TpError> {
-        let v = tightpack_env::soapbin::figures_json(quick)?;
-        Ok(v.to_string())
-    })
-    .py()
+    guard(
+        || "bench_soapbin".into(),
+        || {
+            py.detach(|| -> Result<String, TpError> {
+                let v = tightpack_env::soapbin::figures_json(quick)?;
+                Ok(v.to_string())
+            })
+            .py()
+        },
+    )
 }
 
 /// The text of a cell TOML shipped with the package: `"default"`
@@ -369,6 +430,21 @@ fn bench_raw(
     options_json: &str,
     seed: u64,
 ) -> PyResult<f64> {
+    guard(
+        || format!("bench_raw({env_id})"),
+        || bench_raw_inner(py, env_id, num_envs, steps, num_threads, options_json, seed),
+    )
+}
+
+fn bench_raw_inner(
+    py: Python<'_>,
+    env_id: &str,
+    num_envs: usize,
+    steps: usize,
+    num_threads: usize,
+    options_json: &str,
+    seed: u64,
+) -> PyResult<f64> {
     py.detach(|| -> Result<f64, TpError> {
         let envs = (0..num_envs)
             .map(|_| registry::make_env(env_id, options_json))
@@ -395,9 +471,16 @@ fn bench_raw(
 }
 
 /// Raise the exception a core error variant maps to (exposes the mapping of
-/// `errors.rs` to the tests).
+/// `errors.rs` to the tests); kind `"panic"` panics with `message` under
+/// [`errors::guard`] (an `InternalError`, never a `PanicException`).
 #[pyfunction]
 fn _raise_core_error(kind: &str, message: String) -> PyResult<()> {
+    if kind == "panic" {
+        return guard(
+            || "_raise_core_error(\"panic\")".into(),
+            || panic!("{message}"),
+        );
+    }
     let e = match kind {
         "config" => TpError::config("physics.dt_s", -1.0, "(0, 0.1]"),
         "parse" => TpError::Parse(message),
@@ -405,6 +488,7 @@ fn _raise_core_error(kind: &str, message: String) -> PyResult<()> {
         "command" => TpError::Command(message),
         "not_found" => TpError::NotFound(message),
         "io" => TpError::Io(message),
+        "internal" => TpError::Internal(message),
         other => TpError::NotFound(format!("error kind `{other}`")),
     };
     Err(errors::to_py(e))
@@ -430,41 +514,52 @@ fn evaluate_scripted(
     provide_mask: bool,
 ) -> PyResult<(String, String)> {
     use tightpack_scripted::eval::{evaluate, format_table, EvalConfig};
-    py.detach(|| -> Result<(String, String), TpError> {
-        let version = pipeline
-            .parse()
-            .map_err(|_| TpError::config("pipeline", pipeline, "v1, v2, v3, v4, v5"))?;
-        let level = noise
-            .parse()
-            .map_err(|_| TpError::config("noise", noise, "none, low, high"))?;
-        let mut cfg = EvalConfig::new(version, level, episodes, seed);
-        cfg.threads = if threads == 0 {
-            std::thread::available_parallelism().map_or(1, |n| n.get())
-        } else {
-            threads
-        };
-        if let Some(t) = cell_toml {
-            cfg.cell = tightpack_env::CellConfig::from_toml_str(&t)?;
-        }
-        if let Some(t) = scenario_toml {
-            cfg.scenario = tightpack_env::scenario::ScenarioConfig::from_toml_str(&t)?;
-        }
-        cfg.record_dir = record_dir.map(std::path::PathBuf::from);
-        cfg.provide_mask = provide_mask;
-        let report = evaluate(&cfg)?;
-        let table = format_table(std::slice::from_ref(&report));
-        let json = serde_json::to_string(&report).map_err(|e| TpError::Io(e.to_string()))?;
-        Ok((json, table))
-    })
-    .py()
+    guard(
+        || format!("evaluate_scripted({pipeline})"),
+        || {
+            py.detach(|| -> Result<(String, String), TpError> {
+                let version = pipeline
+                    .parse()
+                    .map_err(|_| TpError::config("pipeline", pipeline, "v1, v2, v3, v4, v5"))?;
+                let level = noise
+                    .parse()
+                    .map_err(|_| TpError::config("noise", noise, "none, low, high"))?;
+                let mut cfg = EvalConfig::new(version, level, episodes, seed);
+                cfg.threads = if threads == 0 {
+                    std::thread::available_parallelism().map_or(1, |n| n.get())
+                } else {
+                    threads
+                };
+                if let Some(t) = cell_toml {
+                    cfg.cell = tightpack_env::CellConfig::from_toml_str(&t)?;
+                }
+                if let Some(t) = scenario_toml {
+                    cfg.scenario = tightpack_env::scenario::ScenarioConfig::from_toml_str(&t)?;
+                }
+                cfg.record_dir = record_dir.map(std::path::PathBuf::from);
+                cfg.provide_mask = provide_mask;
+                let report = evaluate(&cfg)?;
+                let table = format_table(std::slice::from_ref(&report));
+                let json =
+                    serde_json::to_string(&report).map_err(|e| TpError::Io(e.to_string()))?;
+                Ok((json, table))
+            })
+            .py()
+        },
+    )
 }
 
 /// A printable summary of an MCAP recording (channels, message counts,
 /// metadata, attachments, time range).
 #[pyfunction]
 fn recording_summary(py: Python<'_>, path: &str) -> PyResult<String> {
-    py.detach(|| tightpack_env::record::read::summary(path).map(|s| s.to_string()))
-        .py()
+    guard(
+        || format!("recording_summary({path})"),
+        || {
+            py.detach(|| tightpack_env::record::read::summary(path).map(|s| s.to_string()))
+                .py()
+        },
+    )
 }
 
 /// Re-simulate a recording from its recorded cell config, scenario, seed
@@ -473,8 +568,15 @@ fn recording_summary(py: Python<'_>, path: &str) -> PyResult<String> {
 /// `NotFoundError`. The GIL is released while it runs.
 #[pyfunction]
 fn verify_recording(py: Python<'_>, path: &str) -> PyResult<(bool, String)> {
-    py.detach(|| tightpack_env::record::replay::verify(path).map(|r| (r.ok(), r.to_string())))
-        .py()
+    guard(
+        || format!("verify_recording({path})"),
+        || {
+            py.detach(|| {
+                tightpack_env::record::replay::verify(path).map(|r| (r.ok(), r.to_string()))
+            })
+            .py()
+        },
+    )
 }
 
 #[pymodule]

@@ -8,7 +8,12 @@ import numpy.typing as npt
 __version__: str
 
 class Batch:
-    """``num_envs`` environments of one id, stepped in parallel into bound numpy arrays."""
+    """``num_envs`` environments of one id, stepped in parallel into bound numpy arrays.
+
+    A panic in the core under any method raises ``tightpack.errors.InternalError``
+    (never ``PanicException``); in ``reset``/``step`` the env that panicked is
+    named, needs a reset (``needs_reset``) and the others complete the call.
+    """
 
     def __init__(
         self, env_id: str, num_envs: int, num_threads: int = 0, options_json: str = "{}", record_dir: str | None = None
@@ -17,6 +22,10 @@ class Batch:
     def num_envs(self) -> int: ...
     @property
     def spec(self) -> dict[str, Any]: ...
+    @property
+    def needs_reset(self) -> list[bool]:
+        """Which envs must be reset before they step again (episode over, never started, or abandoned after a panic)."""
+        ...
     def bind(
         self,
         obs: list[npt.NDArray[Any]],
@@ -35,7 +44,10 @@ class Batch:
 
 def env_ids() -> list[str]: ...
 def env_spec(env_id: str, options_json: str = "{}") -> dict[str, Any]: ...
-def _raise_core_error(kind: str, message: str) -> None: ...
+def _raise_core_error(kind: str, message: str) -> None:
+    """Raise the exception of core error ``kind`` (``config``, ``parse``, ``scenario``, ``command``,
+    ``not_found``, ``io``, ``internal``); ``panic`` panics under the boundary guard (``InternalError``)."""
+    ...
 def bench_raw(env_id: str, num_envs: int, steps: int, num_threads: int = 0, options_json: str = "{}", seed: int = 0) -> float: ...
 
 
@@ -106,7 +118,9 @@ class CellPolicyEnv:
     statistics from the simulator behind the emulated cell (on the real cell
     only the terms without ground truth). ``env_kwargs_json``: the training's
     env options; the cell, scenario and noise are the deploy's (as for
-    ``deploy_policy``)."""
+    ``deploy_policy``). A panic under a call raises ``InternalError`` and
+    aborts the episode: ``observe``/``step``/``baseline_action`` refuse
+    after it, ``finish`` still ends it."""
 
     def __init__(
         self,
@@ -134,7 +148,7 @@ class CellPolicyEnv:
         """The id's scripted baseline from the last captures (ADAPTIVEPUSH's
         parameters, the zero residual, V1's primitive choice)."""
     def ended(self) -> bool:
-        """Whether the episode ended."""
+        """Whether the episode ended (or a panic aborted it)."""
     def finish(self) -> str:
         """End the episode; the report JSON (``deploy``, ``final_metrics``,
         ``pipeline``, ``steps``)."""

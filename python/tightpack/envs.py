@@ -13,7 +13,11 @@ TOML), ``scenario`` (dict of scenario fields), ``image_size`` (64),
 ``image_dtype`` (``"uint8"`` or ``"float32"``), ``max_episode_steps``,
 ``control_hz`` (10), ``camera_noise`` (True), ``success_tolerance_m`` (0.01),
 ``noise`` (``"low"``; the Sec. VI-E execution and perception noise of the ids
-that run the scripted primitives: ``"none"``, ``"low"``, ``"high"``).
+that run the scripted primitives: ``"none"``, ``"low"``, ``"high"``), and the
+testing knob ``fault_injection`` (``{"seed": S, "panic_at_step": K}``: the
+env panics inside step ``K`` (from 1; 0: inside the reset) of every episode
+reset with seed ``S``, see ``scripted/src/gym/fault.rs``; for tests of the
+panic safety below, never for training).
 
 The ids:
 
@@ -41,6 +45,19 @@ Seeding: ``reset(seed=s)`` starts environment ``i`` of a vector env at seed
 ``s + i`` (the single env at ``s``); ``reset()`` moves on to the next episode
 of each environment's own seed stream, as do automatic resets. Rollouts are
 therefore identical for any batch size and thread count.
+
+Panics: a bug in the Rust core that panics under a call never surfaces as
+pyo3's ``PanicException`` (a ``BaseException``); it is raised as
+:class:`~tightpack.errors.InternalError` (a ``TightpackError``) whose message
+names the env id, the env index and the env's call that panicked (``step``,
+``reset``, ``write_obs``, ...). In a vector env the other environments
+complete the call normally (bit-identical to a run without the panic); the
+one that panicked has its episode abandoned and needs a reset: the next
+``step()`` starts its next episode (same-step autoreset resets it before
+applying its action, on the next seed of its stream), or ``reset()`` resets
+every environment. The single env raises
+``TightpackError("... call reset() before step()")`` on the next ``step()``
+until it is reset.
 """
 
 from __future__ import annotations
@@ -55,7 +72,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from tightpack import _core
-from tightpack.errors import ActionError, TightpackError
+from tightpack.errors import ActionError, InternalError, TightpackError
 
 __all__ = [
     "ENV_IDS",
@@ -222,6 +239,7 @@ class TightpackEnv(gym.Env):
             # First reset without a seed: draw one from gymnasium's generator
             # (itself randomly seeded) so unseeded envs differ between runs.
             seed = int(self.np_random.integers(_SEED_BOUND))
+        self._needs_reset = True  # until the core's reset succeeds
         self._core.reset([seed])
         self._was_reset = True
         self._needs_reset = False
@@ -229,8 +247,16 @@ class TightpackEnv(gym.Env):
 
     def step(self, action: Any):
         if self._needs_reset:
-            raise TightpackError("the episode is over (or never started): call reset() before step()")
-        self._core.step(action, autoreset=False, batched=False)
+            raise TightpackError(
+                "the episode is over, never started or was abandoned after an InternalError: "
+                "call reset() before step()"
+            )
+        try:
+            self._core.step(action, autoreset=False, batched=False)
+        except InternalError:
+            # The core panicked inside this env's step: its episode is abandoned.
+            self._needs_reset = True
+            raise
         terminated = bool(self._core.terminated[0])
         truncated = bool(self._core.truncated[0])
         self._needs_reset = terminated or truncated
@@ -318,6 +344,10 @@ class TightpackVectorEnv(VectorEnv):
         return self._obs(), self._infos()
 
     def step(self, actions: Any):
+        """Step every environment (same-step autoreset). An
+        :class:`~tightpack.errors.InternalError` (a panic in one env) leaves
+        the other environments stepped; the failed one starts its next
+        episode at the next ``step()`` (see the module doc)."""
         if not self._was_reset:
             raise TightpackError("call reset() before step()")
         c = self._core

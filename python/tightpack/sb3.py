@@ -5,6 +5,13 @@ SB3's protocol directly: same-step autoreset, the finished episode's last
 observation in ``info["terminal_observation"]`` and ``info["TimeLimit.truncated"]``
 for step-limit ends. It works under ``VecMonitor`` and ``VecNormalize``.
 
+A panic in the Rust core surfaces from ``step_wait`` (so from ``learn``) as
+:class:`tightpack.errors.InternalError`, a ``TightpackError``, never as pyo3's
+``PanicException``: training stops on the bug with a message naming the env
+and the call. The other environments have stepped; a caller that catches the
+error may go on stepping (the env that panicked starts its next episode at
+the next step) or call ``reset()``.
+
 A float32 image (``image_dtype="float32"``) needs
 ``policy_kwargs={"normalize_images": False}`` for ``MultiInputPolicy``
 (the images are metres, not [0, 255]); the default uint8 images work as is.
