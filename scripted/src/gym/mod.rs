@@ -13,6 +13,7 @@ pub mod batch;
 pub mod cell_core;
 pub mod common;
 pub mod episode;
+pub mod fault;
 pub mod motion;
 pub mod place;
 pub mod primitive;
