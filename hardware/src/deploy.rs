@@ -23,13 +23,13 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::str::FromStr;
 use std::time::Duration;
+use tightpack_cell::{CameraId, Cell, CellError, CellFault, Waypoint};
 use tightpack_env::config::CellConfig;
 use tightpack_env::metrics::EpisodeMetrics;
 use tightpack_env::record::world_log::log_world_state;
 use tightpack_env::record::{Recorder, RecordingMeta, RecordingSource};
 use tightpack_env::scenario::{build_scenario, ScenarioConfig};
 use tightpack_env::{TpError, TpResult};
-use tightpack_scripted::cell::{CameraId, Cell, CellError, CellFault, Waypoint};
 use tightpack_scripted::eval::{
     aggregate, return_home, run_scripted, world_metrics, EpisodeResult, EvalConfig, EvalReport,
 };

@@ -31,10 +31,10 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Duration;
+use tightpack_cell::{CameraId, CameraIntrinsics, CellError};
 use tightpack_env::camera::{DepthCamera, RenderOptions};
 use tightpack_env::geom::{Pose, SceneBox, MASK_NONE, MASK_TOOL};
 use tightpack_env::world::{SimEvent, SimWorld};
-use tightpack_scripted::cell::{CameraId, CameraIntrinsics, CellError};
 use tightpack_scripted::sim_cell::CellEventCounts;
 
 /// The simulator world shared by the emulated robot and cameras.

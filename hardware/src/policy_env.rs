@@ -47,11 +47,11 @@ use crate::deploy::{
 use crate::emulated::{EmulatedCell, SharedWorld};
 use crate::velocity::VelocityCommander;
 use serde::{Deserialize, Serialize};
+use tightpack_cell::{CameraId, Capture, Cell, CellError, CellFault, Waypoint};
 use tightpack_env::geom::Pose;
 use tightpack_env::metrics::EpisodeMetrics;
 use tightpack_env::record::Recorder;
 use tightpack_env::{TpError, TpResult};
-use tightpack_scripted::cell::{CameraId, Capture, Cell, CellError, CellFault, Waypoint};
 use tightpack_scripted::eval::{world_metrics, EvalConfig};
 use tightpack_scripted::gym::cell_core::{PlaceParams, BASE_STATS, TIME_PENALTY};
 use tightpack_scripted::gym::common::EnvOptions;
@@ -657,13 +657,13 @@ impl<'a> AfterObservation<'a> {
     }
 
     /// The outcome of a motion to where the tool already is, if `w` is one.
-    fn already_there(&self, w: &[Waypoint]) -> Option<tightpack_scripted::cell::MotionOutcome> {
+    fn already_there(&self, w: &[Waypoint]) -> Option<tightpack_cell::MotionOutcome> {
         let here = self.inner.tool_pose();
         let there = |w: &Waypoint| {
             (w.pose.translation.vector - here.translation.vector).norm() <= 1e-4
                 && w.pose.rotation.angle_to(&here.rotation) <= 1e-3
         };
-        (!w.is_empty() && w.iter().all(there)).then_some(tightpack_scripted::cell::MotionOutcome {
+        (!w.is_empty() && w.iter().all(there)).then_some(tightpack_cell::MotionOutcome {
             reached: true,
             ticks: 0,
             final_pose: here,
@@ -677,7 +677,7 @@ impl Cell for AfterObservation<'_> {
     fn move_through(
         &mut self,
         waypoints: &[Waypoint],
-    ) -> Result<tightpack_scripted::cell::MotionOutcome, CellError> {
+    ) -> Result<tightpack_cell::MotionOutcome, CellError> {
         if std::mem::take(&mut self.fresh) {
             if let Some(out) = self.already_there(waypoints) {
                 return Ok(out);

@@ -19,10 +19,10 @@
 //! arm in view, rewards) is not built.
 
 use nalgebra::{UnitQuaternion, Vector3};
+use tightpack_cell::{Cell, CellError, Waypoint};
 use tightpack_env::config::CellConfig;
 use tightpack_env::geom::Pose;
 use tightpack_env::{TpError, TpResult};
-use tightpack_scripted::cell::{Cell, CellError, Waypoint};
 use tightpack_scripted::gym::motion;
 
 /// What one velocity step did.

@@ -2,13 +2,13 @@
 //! the envelope driving the simulator's tool, suction through the FRI IO,
 //! captures, lifecycle refusals, faults as typed errors.
 
+use tightpack_cell::{CameraId, Cell, Waypoint};
 use tightpack_env::config::CellConfig;
 use tightpack_env::geom::pose_xyz_rpy;
 use tightpack_env::scenario::{build_scenario, ScenarioConfig};
 use tightpack_hardware::cell::HardwareCellOptions;
 use tightpack_hardware::emulated::{emulated_cell, EmulationOptions};
 use tightpack_hardware::lifecycle::AdapterConfig;
-use tightpack_scripted::cell::{CameraId, Cell, Waypoint};
 
 #[test]
 fn emulated_cell_moves_the_simulator_tool() {
@@ -48,6 +48,7 @@ use std::net::SocketAddr;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
+use tightpack_cell::{CellError, FaultKind};
 use tightpack_env::geom::Pose;
 use tightpack_hardware::cell::depth::{DepthImage, DepthSource};
 use tightpack_hardware::cell::link::{RealtimeLink, RobotLink};
@@ -56,7 +57,6 @@ use tightpack_hardware::emulated::EmulatedCell;
 use tightpack_hardware::emulator::{EmulatorConfig, FriEmulator, UdpFriEmulator};
 use tightpack_hardware::fri::codec::SessionState;
 use tightpack_hardware::lifecycle::{Adapter, StopReason, StopRecord};
-use tightpack_scripted::cell::{CellError, FaultKind};
 
 fn cell_with(adapter: AdapterConfig) -> (EmulatedCell, tightpack_hardware::emulated::SharedWorld) {
     let sc = build_scenario(&CellConfig::default(), &ScenarioConfig::default(), 3).unwrap();

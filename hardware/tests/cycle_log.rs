@@ -2,6 +2,7 @@
 //! recording, state changes and stops exactly, joints and pressure to the
 //! quantum, in a fraction of the full log's size; bad input is an error.
 
+use tightpack_cell::{Cell, Waypoint};
 use tightpack_env::config::CellConfig;
 use tightpack_env::geom::pose_xyz_rpy;
 use tightpack_env::scenario::{build_scenario, ScenarioConfig};
@@ -13,7 +14,6 @@ use tightpack_hardware::cycle_log::{
 use tightpack_hardware::emulated::{emulated_cell, EmulationOptions};
 use tightpack_hardware::fri::codec::SafetyState;
 use tightpack_hardware::lifecycle::{AdapterConfig, CycleRecord};
-use tightpack_scripted::cell::{Cell, Waypoint};
 
 /// A recording with motion, standing still, the valve, and a safety stop.
 fn recording() -> Vec<CycleRecord> {

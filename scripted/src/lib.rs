@@ -8,7 +8,9 @@
 //! evaluation harness.
 #![warn(missing_docs)]
 
-pub mod cell;
+/// The Cell contract (its own crate, `tightpack-cell`, so that a cell
+/// implementation depends on it without the pipelines).
+pub use tightpack_cell as cell;
 pub mod correction;
 pub mod eval;
 pub mod geometry;

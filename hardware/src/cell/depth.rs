@@ -5,8 +5,8 @@
 //! ([`crate::emulated::SimDepthSource`]).
 
 use nalgebra::Point3;
+use tightpack_cell::{CameraId, CameraIntrinsics, Capture, CellError};
 use tightpack_env::geom::{DepthFrame, PointCloud, Pose};
-use tightpack_scripted::cell::{CameraId, CameraIntrinsics, Capture, CellError};
 
 /// One depth image as a source delivers it.
 #[derive(Debug, Clone, PartialEq)]

@@ -40,13 +40,13 @@ use link::RobotLink;
 pub use planner::base_arc;
 use planner::{PlanError, Planner, Segment};
 use serde::{Deserialize, Serialize};
-use tightpack_env::geom::Pose;
-use tightpack_env::record::{PinholeIntrinsics, Recorder};
-use tightpack_env::{TpError, TpResult};
-use tightpack_scripted::cell::{
+use tightpack_cell::{
     validate_waypoints, CameraId, Capture, Cell, CellError, CellFault, FaultKind, MotionOutcome,
     Waypoint,
 };
+use tightpack_env::geom::Pose;
+use tightpack_env::record::{PinholeIntrinsics, Recorder};
+use tightpack_env::{TpError, TpResult};
 
 /// What a vacuum loss while holding a part does.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]

@@ -36,15 +36,15 @@
 //! [`Planner::can_reach`] runs the planner's first stage only (IK of the
 //! first pose nearest to the commanded joints, then the Cartesian path
 //! through the rest; no twin, arc or joint-space fallback, no envelope
-//! check): what [`tightpack_scripted::cell::Cell::can_reach`] answers.
+//! check): what [`tightpack_cell::Cell::can_reach`] answers.
 
 use super::link::RobotLink;
 use super::HardwareCellOptions;
 use crate::error::HwError;
 use crate::lifecycle::PlannedMotion;
 use crate::Joints;
+use tightpack_cell::Waypoint;
 use tightpack_env::geom::Pose;
-use tightpack_scripted::cell::Waypoint;
 
 /// Largest distance of the tool from the straight segment on a joint-space
 /// fallback motion (m).
@@ -367,10 +367,10 @@ mod tests {
     use super::*;
     use crate::emulated::{emulated_cell, EmulatedCell, EmulationOptions};
     use crate::lifecycle::AdapterConfig;
+    use tightpack_cell::Cell;
     use tightpack_env::config::CellConfig;
     use tightpack_env::geom::pose_xyz_rpy;
     use tightpack_env::scenario::{build_scenario, ScenarioConfig};
-    use tightpack_scripted::cell::Cell;
 
     fn cell() -> EmulatedCell {
         let sc = build_scenario(&CellConfig::default(), &ScenarioConfig::default(), 3).unwrap();

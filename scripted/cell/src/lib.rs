@@ -1,9 +1,12 @@
+//! # tightpack-cell
+//!
 //! The Cell contract: what a packing cell offers a policy (Sec. III "robot
 //! operations": (i) moving the arm, (ii) picking / releasing, (iii) sensing).
 //!
-//! The simulator ([`crate::sim_cell::SimCell`]) implements it now, the hardware
-//! adapter (iiwa + SR300 + suction IO) implements it later. Every scripted
-//! primitive and every pipeline is written against this trait only: a
+//! The simulator (`tightpack_scripted::sim_cell::SimCell`) and the hardware
+//! adapter (`tightpack_hardware::cell::HardwareCell`: iiwa + SR300 + suction
+//! IO, real or emulated) implement it. Every scripted primitive and every
+//! pipeline is written against this trait only: a
 //! primitive never reads simulator ground truth, it sees depth frames, point
 //! clouds, masks (where a segmenter provides them), the tool pose, the object
 //! dimensions and the target arrangement.
@@ -11,6 +14,8 @@
 //! Tool frame (shared with the world): origin at the suction-cup tip; for a
 //! top-down tool the rotation is a pure yaw about world z (tool z = world up,
 //! the cup sucks along -z).
+
+#![warn(missing_docs)]
 
 use nalgebra::Point3;
 use thiserror::Error;
