@@ -53,13 +53,13 @@ use tightpack_env::metrics::EpisodeMetrics;
 use tightpack_env::record::Recorder;
 use tightpack_env::{TpError, TpResult};
 use tightpack_scripted::eval::{world_metrics, EvalConfig};
-use tightpack_scripted::gym::cell_core::{PlaceParams, BASE_STATS, TIME_PENALTY};
 use tightpack_scripted::gym::common::EnvOptions;
 use tightpack_scripted::gym::episode::{Episode, Truth};
 use tightpack_scripted::gym::motion;
 use tightpack_scripted::gym::place::{self, place_step};
-use tightpack_scripted::gym::primitive::{self, chosen_primitive, Did, PrimitiveAgent};
+use tightpack_scripted::gym::primitive::{self, chosen_primitive, Effect, PrimitiveAgent};
 use tightpack_scripted::gym::residual::{self, residual_step};
+use tightpack_scripted::gym::sim_env::{PlaceParams, BASE_STATS, TIME_PENALTY};
 use tightpack_scripted::gym::{EnvSpec, FieldBuf, StepResult};
 use tightpack_scripted::pipeline::{
     PackingPolicy, PackingTask, PipelineVersion, ScriptedPipeline, StepOutcome,
@@ -379,7 +379,7 @@ impl CellEnv {
                 Ok(out) => {
                     self.stats.copy_from_slice(&out.stats());
                     let placed = match out.did {
-                        Did::Placed(j) => Some(j),
+                        Effect::Placed(j) => Some(j),
                         _ => None,
                     };
                     (

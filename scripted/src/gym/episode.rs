@@ -1,5 +1,5 @@
 //! One episode of a cell-based id over any [`Cell`]: the simulated cell in
-//! training ([`super::cell_core::CellCore`]), the emulated or the real cell
+//! training ([`super::sim_env::SimEnvCore`]), the emulated or the real cell
 //! in deployment (`tightpack_hardware::policy_env::CellEnv`). The same code
 //! observes, scores and writes the observation and the info vector for all
 //! of them; only where the ground truth comes from differs.
@@ -25,11 +25,11 @@ use tightpack_env::config::CellConfig;
 use tightpack_env::world::SimWorld;
 use tightpack_env::TpResult;
 
-use super::cell_core::{base_terms, BASE_STATS, BASE_TERMS};
 use super::common::{
     finite, object_out_of_bins, progress, sorted_dims, tool_yaw, write_slot_progress, zero_fields,
     EnvOptions, Progress, Sensor,
 };
+use super::sim_env::{base_terms, BASE_STATS, BASE_TERMS};
 use super::{EnvSpec, FieldBuf, ObsLayout, StepResult};
 use crate::cell::{CameraId, Capture, Cell};
 use crate::pick::MotionParams;

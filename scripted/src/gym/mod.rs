@@ -10,7 +10,6 @@
 //! environment untouched.
 
 pub mod batch;
-pub mod cell_core;
 pub mod common;
 pub mod episode;
 pub mod fault;
@@ -20,6 +19,7 @@ pub mod primitive;
 pub mod record;
 pub mod registry;
 pub mod residual;
+pub mod sim_env;
 
 use tightpack_env::{TpError, TpResult};
 

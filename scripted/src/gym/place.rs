@@ -37,8 +37,8 @@
 use tightpack_env::config::CellConfig;
 use tightpack_env::{TpError, TpResult};
 
-use super::cell_core::{info_keys, obs_fields, CellCore};
 use super::common::EnvOptions;
+use super::sim_env::{info_keys, obs_fields, SimEnvCore};
 use super::{EnvSpec, FieldBuf, GymEnv, StepResult};
 use crate::cell::{CameraId, Cell};
 use crate::noise::NoiseLevel;
@@ -83,7 +83,7 @@ pub fn spec(opts: &EnvOptions, cell: &CellConfig) -> EnvSpec {
         max_episode_steps: opts
             .max_episode_steps
             .unwrap_or(2 * opts.scenario.count.max(1) as u32),
-        render_shape: CellCore::render_shape(),
+        render_shape: SimEnvCore::render_shape(),
         step_period_s: 0.0,
     }
 }
@@ -176,12 +176,12 @@ pub fn place_step(
 /// The scripted pipeline inside `PackPlace-v0`'s step for an episode of
 /// `task` with `seed`: V2 with the paper's settings under `noise`, reset.
 pub fn pipeline_for(task: &PackingTask, noise: NoiseLevel, seed: u64) -> ScriptedPipeline {
-    super::cell_core::scripted_pipeline(PipelineVersion::V2, task, noise, seed)
+    super::sim_env::scripted_pipeline(PipelineVersion::V2, task, noise, seed)
 }
 
 /// One `PackPlace-v0` environment.
 pub struct PackPlace {
-    core: CellCore,
+    core: SimEnvCore,
     pipeline: Option<ScriptedPipeline>,
     baseline_rng: ChaCha8Rng,
     stats: [f64; 4],
@@ -193,7 +193,7 @@ impl PackPlace {
         let cell = opts.cell_config()?;
         let spec = spec(&opts, &cell);
         Ok(Self {
-            core: CellCore::new(spec, opts, cell, &[CameraId::Goal])?,
+            core: SimEnvCore::new(spec, opts, cell, &[CameraId::Goal])?,
             pipeline: None,
             baseline_rng: ChaCha8Rng::seed_from_u64(1),
             stats: [0.0; 4],

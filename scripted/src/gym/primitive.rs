@@ -52,8 +52,8 @@ use tightpack_env::config::CellConfig;
 use tightpack_env::seeds::{self, Stream};
 use tightpack_env::{TpError, TpResult};
 
-use super::cell_core::{info_keys, obs_fields, CellCore};
 use super::common::EnvOptions;
+use super::sim_env::{info_keys, obs_fields, SimEnvCore};
 use super::{EnvSpec, FieldBuf, GymEnv, StepResult};
 use crate::cell::{CameraId, Capture, Cell, CellError};
 use crate::correction::{fine_correction_step_goals, CorrectionAction, CorrectionKind, SlotGoal};
@@ -118,7 +118,7 @@ pub fn spec(opts: &EnvOptions, cell: &CellConfig) -> EnvSpec {
         max_episode_steps: opts
             .max_episode_steps
             .unwrap_or(4 * opts.scenario.count.max(1) as u32),
-        render_shape: CellCore::render_shape(),
+        render_shape: SimEnvCore::render_shape(),
         step_period_s: 0.0,
     }
 }
@@ -148,7 +148,7 @@ pub fn candidate_value(i: usize, k: usize) -> f32 {
 
 /// What a primitive did.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Did {
+pub enum Effect {
     /// Nothing to act on.
     NoOp,
     /// It moved the arm (toppled, pushed, failed a pick, dropped back).
@@ -230,7 +230,7 @@ pub struct PrimitiveStep {
     /// The primitive chosen (index into [`PRIMITIVES`]).
     pub primitive: usize,
     /// What it did.
-    pub did: Did,
+    pub did: Effect,
 }
 
 impl PrimitiveStep {
@@ -239,14 +239,14 @@ impl PrimitiveStep {
     pub fn stats(&self) -> [f64; 3] {
         [
             self.primitive as f64,
-            (self.did != Did::NoOp) as u8 as f64,
-            matches!(self.did, Did::Placed(_)) as u8 as f64,
+            (self.did != Effect::NoOp) as u8 as f64,
+            matches!(self.did, Effect::Placed(_)) as u8 as f64,
         ]
     }
 
     /// The `reward/no_op` term.
     pub fn no_op_reward(&self) -> f64 {
-        if self.did == Did::NoOp {
+        if self.did == Effect::NoOp {
             NO_OP_PENALTY
         } else {
             0.0
@@ -256,7 +256,7 @@ impl PrimitiveStep {
 
 /// One `PackPrimitive-v0` environment.
 pub struct PackPrimitive {
-    core: CellCore,
+    core: SimEnvCore,
     agent: Option<PrimitiveAgent>,
     baseline_rng: ChaCha8Rng,
     stats: [f64; 3],
@@ -268,7 +268,7 @@ impl PackPrimitive {
         let cell = opts.cell_config()?;
         let spec = spec(&opts, &cell);
         Ok(Self {
-            core: CellCore::new(spec, opts, cell, &[CameraId::Init, CameraId::Goal])?,
+            core: SimEnvCore::new(spec, opts, cell, &[CameraId::Init, CameraId::Goal])?,
             agent: None,
             baseline_rng: ChaCha8Rng::seed_from_u64(2),
             stats: [0.0; 3],
@@ -325,11 +325,11 @@ impl PrimitiveAgent {
             Ok(d) => d,
             Err(CellError::MotionTimeout { .. }) | Err(CellError::Unreachable(_)) => {
                 let _ = cell.suction(false);
-                Did::Acted
+                Effect::Acted
             }
             Err(e) => return Err(e),
         };
-        if let Did::Placed(j) = did {
+        if let Effect::Placed(j) = did {
             self.order.push(j);
         }
         Ok(PrimitiveStep {
@@ -392,12 +392,12 @@ impl PrimitiveAgent {
         next: Option<usize>,
         prim: usize,
         a: &[f32],
-    ) -> Result<Did, CellError> {
+    ) -> Result<Effect, CellError> {
         let pp = self.params.clone();
         let ex = pp.exec();
         let order = self.order.clone();
         if (prim == 0 && next.is_none()) || (prim >= 2 && order.is_empty()) {
-            return Ok(Did::NoOp);
+            return Ok(Effect::NoOp);
         }
         let m = pp.motion;
         primitives::go_home(cell, task, &m)?;
@@ -408,7 +408,7 @@ impl PrimitiveAgent {
                 let view = sense_init(&cap, task, &pp, Some(&mut self.noise));
                 let cands = if prim == 0 { &view.valid } else { &view.other };
                 if cands.is_empty() {
-                    return Ok(Did::NoOp);
+                    return Ok(Effect::NoOp);
                 }
                 let est = &cands[candidate_index(a[4], cands.len())];
                 if prim == 1 && tried_topples(&self.topple_history, est) >= 1 {
@@ -416,23 +416,23 @@ impl PrimitiveAgent {
                     // with a rigid side push instead (as the pipeline does)
                     if primitives::push_topple(cell, task, &cap, est, [0.0; 2], &ex)? {
                         self.topple_history.push(est.pose.translation.vector);
-                        return Ok(Did::Acted);
+                        return Ok(Effect::Acted);
                     }
                 }
                 let pick_p = PickPointParams::for_cup(task.cup_radius_m);
                 let Ok(pick) = select_pick_point(&view.oc, est, &pick_p) else {
-                    return Ok(Did::NoOp);
+                    return Ok(Effect::NoOp);
                 };
                 let yaw = wrap_pi(yaw_of(&est.pose));
                 match primitives::pick(cell, task, &pick.position_m, yaw, [0.0; 2], &m)? {
                     PickOutcome::Sealed => {}
-                    PickOutcome::Missed | PickOutcome::Refused => return Ok(Did::Acted),
+                    PickOutcome::Missed | PickOutcome::Refused => return Ok(Effect::Acted),
                 }
                 let (estimate, hcap) = match primitives::check_held(cell, task, &pp.held_check())? {
-                    HeldCheck::Lost => return Ok(Did::Acted),
+                    HeldCheck::Lost => return Ok(Effect::Acted),
                     HeldCheck::DoubleLift => {
                         primitives::set_down(cell, est.top_center_m.z, &m)?;
-                        return Ok(Did::Acted);
+                        return Ok(Effect::Acted);
                     }
                     HeldCheck::Held { estimate, capture } => (estimate, capture),
                 };
@@ -448,7 +448,7 @@ impl PrimitiveAgent {
                 if prim == 0 {
                     if !right {
                         primitives::drop_back(cell, task, &ex)?;
-                        return Ok(Did::Acted);
+                        return Ok(Effect::Acted);
                     }
                     let tool_from_obj = tool.inverse() * held_pose;
                     let g = primitives::placement_geometry(&*cell, task, slot_i, &tool_from_obj);
@@ -462,11 +462,11 @@ impl PrimitiveAgent {
                         &Residual::default(),
                         &ex,
                     )? {
-                        PlaceOutcome::Placed { .. } => Ok(Did::Placed(slot_i)),
-                        PlaceOutcome::Lost => Ok(Did::Acted),
+                        PlaceOutcome::Placed { .. } => Ok(Effect::Placed(slot_i)),
+                        PlaceOutcome::Lost => Ok(Effect::Acted),
                         PlaceOutcome::Refused => {
                             primitives::put_back(cell, task, &ex)?;
-                            Ok(Did::Acted)
+                            Ok(Effect::Acted)
                         }
                     }
                 } else {
@@ -486,19 +486,19 @@ impl PrimitiveAgent {
                             // lands back about where it was held
                             self.topple_history.push(held_pose.translation.vector);
                             primitives::drop_back(cell, task, &ex)?;
-                            return Ok(Did::Acted);
+                            return Ok(Effect::Acted);
                         }
                     };
                     self.topple_history.push(plan.p_plane.translation.vector);
                     primitives::execute_topple(cell, task, &plan, &ex)?;
-                    Ok(Did::Acted)
+                    Ok(Effect::Acted)
                 }
             }
             _ => {
                 let slot = order[candidate_index(a[4], order.len())];
                 let cap = cell.capture(CameraId::Goal)?;
                 let Some(mut act) = correction_for(&cap, task, slot, &pp) else {
-                    return Ok(Did::NoOp);
+                    return Ok(Effect::NoOp);
                 };
                 let want = if prim == 2 {
                     CorrectionKind::Tilt
@@ -506,7 +506,7 @@ impl PrimitiveAgent {
                     CorrectionKind::Pull
                 };
                 if act.kind != want {
-                    return Ok(Did::NoOp);
+                    return Ok(Effect::NoOp);
                 }
                 act.push_m += Vector3::new(
                     CORRECT_BOUNDS[0] * a[12] as f64,
@@ -520,7 +520,7 @@ impl PrimitiveAgent {
                 if let Some(c) = self.corrections.get_mut(slot) {
                     *c += 1;
                 }
-                Ok(Did::Acted)
+                Ok(Effect::Acted)
             }
         }
     }
@@ -561,7 +561,7 @@ impl GymEnv for PackPrimitive {
         let out = agent
             .step(sim, task, next, action)
             .map_err(|e| TpError::Command(format!("{ID}: {e}")))?;
-        if let Did::Placed(j) = out.did {
+        if let Effect::Placed(j) = out.did {
             self.core.set_placed(j);
         }
         self.stats = out.stats();

@@ -33,8 +33,8 @@
 use tightpack_env::config::CellConfig;
 use tightpack_env::{TpError, TpResult};
 
-use super::cell_core::{info_keys, obs_fields, CellCore};
 use super::common::EnvOptions;
+use super::sim_env::{info_keys, obs_fields, SimEnvCore};
 use super::{EnvSpec, FieldBuf, GymEnv, StepResult};
 use crate::cell::{CameraId, Cell};
 use crate::noise::NoiseLevel;
@@ -88,7 +88,7 @@ pub fn spec(opts: &EnvOptions, cell: &CellConfig) -> EnvSpec {
         max_episode_steps: opts
             .max_episode_steps
             .unwrap_or(6 * opts.scenario.count.max(1) as u32),
-        render_shape: CellCore::render_shape(),
+        render_shape: SimEnvCore::render_shape(),
         step_period_s: 0.0,
     }
 }
@@ -98,7 +98,7 @@ pub fn spec(opts: &EnvOptions, cell: &CellConfig) -> EnvSpec {
 /// exactly what `eval::run_episode` (and `tightpack deploy --policy
 /// scripted-v1`) builds for this seed.
 pub fn pipeline_for(task: &PackingTask, noise: NoiseLevel, seed: u64) -> ScriptedPipeline {
-    super::cell_core::scripted_pipeline(PipelineVersion::V1, task, noise, seed)
+    super::sim_env::scripted_pipeline(PipelineVersion::V1, task, noise, seed)
 }
 
 /// What one `PackResidual-v0` step did ([`residual_step`]).
@@ -147,7 +147,7 @@ pub fn residual_step(
 
 /// One `PackResidual-v0` environment.
 pub struct PackResidual {
-    core: CellCore,
+    core: SimEnvCore,
     pipeline: Option<ScriptedPipeline>,
     stats: [f64; 3],
 }
@@ -158,7 +158,7 @@ impl PackResidual {
         let cell = opts.cell_config()?;
         let spec = spec(&opts, &cell);
         Ok(Self {
-            core: CellCore::new(spec, opts, cell, &[CameraId::Init, CameraId::Goal])?,
+            core: SimEnvCore::new(spec, opts, cell, &[CameraId::Init, CameraId::Goal])?,
             pipeline: None,
             stats: [0.0; 3],
         })

@@ -129,7 +129,7 @@ pub fn scripted_pipeline(
 /// One episode of a cell-based id on the simulated cell: the scenario of
 /// the seed, the [`SimCell`] `tightpack eval` builds for it, and the
 /// [`Episode`] (observation through the cell, ground-truth rewards).
-pub struct CellCore {
+pub struct SimEnvCore {
     /// The id's spec.
     pub spec: EnvSpec,
     /// The options.
@@ -144,7 +144,7 @@ pub struct CellCore {
     render_cams: [DepthCamera; 2],
 }
 
-impl CellCore {
+impl SimEnvCore {
     /// A core for `spec` whose `depth` field has one channel per camera in
     /// `cams`.
     pub fn new(
