@@ -31,7 +31,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Duration;
-use tightpack_cell::{CameraId, CameraIntrinsics, CellError};
+use tightpack_cell::{CameraId, CellError};
 use tightpack_env::camera::{DepthCamera, RenderOptions};
 use tightpack_env::geom::{Pose, SceneBox, MASK_NONE, MASK_TOOL};
 use tightpack_env::world::{SimEvent, SimWorld};
@@ -323,14 +323,7 @@ impl DepthSource for SimDepthSource {
         let k = *cam.intrinsics();
         Ok(DepthImage {
             frame,
-            intrinsics: CameraIntrinsics {
-                width: k.width,
-                height: k.height,
-                fx: k.fx,
-                fy: k.fy,
-                cx: k.cx,
-                cy: k.cy,
-            },
+            intrinsics: k,
             world_from_camera: cam.world_from_camera(),
             has_mask: self.provide_mask,
             cloud: Some(cloud),

@@ -20,8 +20,7 @@
 //! (one `Option` check per command and tick).
 
 use crate::cell::{
-    validate_waypoints, CameraId, CameraIntrinsics, Capture, Cell, CellError, MotionOutcome,
-    Waypoint,
+    validate_waypoints, CameraId, Capture, Cell, CellError, MotionOutcome, Waypoint,
 };
 use crate::noise::{NoiseLevel, NoiseModel};
 use rand::Rng;
@@ -176,14 +175,7 @@ impl SimCell {
             frame,
             cloud,
             has_mask: true,
-            intrinsics: CameraIntrinsics {
-                width: k.width,
-                height: k.height,
-                fx: k.fx,
-                fy: k.fy,
-                cx: k.cx,
-                cy: k.cy,
-            },
+            intrinsics: k,
             world_from_camera: cam.world_from_camera(),
         }
     }
@@ -540,15 +532,7 @@ impl Cell for SimCell {
         }
         let mut frame = cam.render(&boxes, &ro, &mut self.sensor_rng, self.world.time_s());
         self.boxes = boxes;
-        let k = *cam.intrinsics();
-        let intrinsics = CameraIntrinsics {
-            width: k.width,
-            height: k.height,
-            fx: k.fx,
-            fy: k.fy,
-            cx: k.cx,
-            cy: k.cy,
-        };
+        let intrinsics = *cam.intrinsics();
         let world_from_camera = cam.world_from_camera();
         let (w, h) = (frame.width, frame.height);
         if !self.opts.provide_mask {
@@ -576,7 +560,7 @@ impl Cell for SimCell {
                 name,
                 &frame,
                 &world_from_camera,
-                &PinholeIntrinsics::from(&k),
+                &PinholeIntrinsics::from(&intrinsics),
             ) {
                 r.error.get_or_insert(e);
             }

@@ -47,23 +47,9 @@ pub enum CameraId {
 }
 
 /// Pinhole intrinsics of a capture (pixels; OpenCV convention: x right, y
-/// down, z forward). Kept in this crate so that the Cell contract does not
-/// depend on the simulator's camera type.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct CameraIntrinsics {
-    /// Image width (px).
-    pub width: usize,
-    /// Image height (px).
-    pub height: usize,
-    /// Focal length x (px).
-    pub fx: f64,
-    /// Focal length y (px).
-    pub fy: f64,
-    /// Principal point x (px).
-    pub cx: f64,
-    /// Principal point y (px).
-    pub cy: f64,
-}
+/// down, z forward; principal point in the pixel-centre convention): the
+/// one intrinsics type of the project, the simulator camera's.
+pub use tightpack_env::camera::Intrinsics as CameraIntrinsics;
 
 /// One capture of a named camera.
 #[derive(Debug, Clone, PartialEq)]
