@@ -302,3 +302,54 @@ fn motion_env_on_the_emulated_cell_runs_through_the_envelope() {
     let b = run_motion(4);
     assert_eq!(a, b, "same seed, same episode");
 }
+
+/// One sensor path: the first observation of a primitive-level id in
+/// training (the simulated cell's `observe`, arm left out of the render) and
+/// on the emulated cell (the arm moved home, the emulated SR300s) is the
+/// same image with exact depth (pixel for pixel where the scene is the
+/// same); both are the cell's capture resampled by the same `Sensor`.
+#[test]
+fn training_and_deployment_observe_the_same_image() {
+    use tightpack_scripted::gym::registry::make_env;
+    for (id, seed) in [(residual::ID, 5), (place::ID, 6)] {
+        let mut cfg = config(seed, 3);
+        cfg.hardware.emulator.sensor_noise = false;
+        let json = r#"{"image_size": 40, "camera_noise": false, "scenario": {"count": 3}}"#;
+        let opts = EnvOptions::from_json(json).unwrap();
+        let deployed = CellEnv::new(id, opts, &cfg, None).unwrap();
+        let mut sim = make_env(id, json).unwrap();
+        sim.reset(seed).unwrap();
+        let spec = deployed.spec().clone();
+        assert_eq!(&spec, sim.spec());
+        let (mut a, mut b) = (OwnedBuffers::new(&spec, 1), OwnedBuffers::new(&spec, 1));
+        deployed.write_obs(&mut a.obs_views(&spec));
+        sim.write_obs(&mut b.obs_views(&spec));
+        let (da, db) = (&a.u8_fields[0], &b.u8_fields[0]);
+        assert!(da.iter().filter(|v| **v > 0).count() > da.len() / 2);
+        // per channel (camera); the last is B_goal's
+        let px = 40 * 40;
+        let channels = da.len() / px;
+        for c in 0..channels {
+            let (ca, cb) = (&da[c * px..(c + 1) * px], &db[c * px..(c + 1) * px]);
+            let differ = ca.iter().zip(cb).filter(|(x, y)| x != y).count();
+            eprintln!("{id}: channel {c}: {differ} of {px} pixels differ");
+            if c + 1 == channels {
+                // the empty B_goal: nothing can move there
+                assert_eq!(differ, 0, "{id}: B_goal's image differs");
+            } else {
+                // the emulated world runs physics while the arm goes home:
+                // a bar of the pile may settle by a pixel's worth (measured:
+                // 14 of 1600 pixels on seed 5, all on one bar's edge)
+                assert!(
+                    differ * 50 <= px,
+                    "{id}: channel {c}: {differ} pixels differ"
+                );
+            }
+        }
+        // the task fields agree too (the same slots, nothing placed yet)
+        for f in ["object_dims", "target_slot", "task"] {
+            let i = spec.obs.iter().position(|x| x.name == f).unwrap();
+            assert_eq!(a.f32_fields[i], b.f32_fields[i], "{id}: {f}");
+        }
+    }
+}
