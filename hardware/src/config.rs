@@ -34,8 +34,11 @@ pub struct EmulatorSection {
     pub packet_loss: f64,
     /// Deliver the renderer's instance mask (a perfect segmenter). Default true.
     pub provide_mask: bool,
-    /// Render with the SR300 noise model. Default true.
-    pub sensor_noise: bool,
+    /// Render with the SR300 noise model (the switch the gym options call
+    /// `camera_noise` too; the older key `sensor_noise` is accepted).
+    /// Default true.
+    #[serde(alias = "sensor_noise")]
+    pub camera_noise: bool,
 }
 
 impl Default for EmulatorSection {
@@ -44,7 +47,7 @@ impl Default for EmulatorSection {
             send_period_ms: 5,
             packet_loss: 0.0,
             provide_mask: true,
-            sensor_noise: true,
+            camera_noise: true,
         }
     }
 }
@@ -519,6 +522,17 @@ mod tests {
         assert_eq!(a.watchdog_cycles, d.watchdog_cycles);
         assert!((a.cartesian.margin_rad - d.cartesian.margin_rad).abs() < 1e-12);
         assert_eq!(o.tick_s, 0.005);
+    }
+
+    /// One name per switch: `camera_noise`, as in the gym options; the older
+    /// key `sensor_noise` still reads.
+    #[test]
+    fn camera_noise_has_one_name_and_reads_the_old_key() {
+        for key in ["camera_noise", "sensor_noise"] {
+            let hw = HardwareConfig::from_toml_str(&format!("[emulator]\n{key} = false")).unwrap();
+            assert!(!hw.emulator.camera_noise, "{key}");
+        }
+        assert!(HardwareConfig::default().emulator.camera_noise);
     }
 
     #[test]

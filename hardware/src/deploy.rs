@@ -387,7 +387,7 @@ pub(crate) fn build_emulated(
         },
         schedule: cfg.faults.clone(),
         provide_mask: em.provide_mask,
-        sensor_noise: em.sensor_noise,
+        camera_noise: em.camera_noise,
     };
     let (mut cell, world) = emulated_cell(sc.world, adapter, opts, &emu)
         .map_err(|e| TpError::Io(format!("emulated cell: {e}")))?;

@@ -92,7 +92,7 @@ pub struct EmulationOptions {
     /// Deliver the renderer's instance mask (a perfect segmenter). Default true.
     pub provide_mask: bool,
     /// Render with the camera noise model. Default true.
-    pub sensor_noise: bool,
+    pub camera_noise: bool,
 }
 
 impl Default for EmulationOptions {
@@ -103,7 +103,7 @@ impl Default for EmulationOptions {
             faults: Faults::default(),
             schedule: Vec::new(),
             provide_mask: true,
-            sensor_noise: true,
+            camera_noise: true,
         }
     }
 }
@@ -269,7 +269,7 @@ pub struct SimDepthSource {
     goal_cam: DepthCamera,
     rng: ChaCha8Rng,
     provide_mask: bool,
-    sensor_noise: bool,
+    camera_noise: bool,
     boxes: Vec<SceneBox>,
 }
 
@@ -279,7 +279,7 @@ impl SimDepthSource {
         world: SharedWorld,
         seed: u64,
         provide_mask: bool,
-        sensor_noise: bool,
+        camera_noise: bool,
     ) -> HwResult<Self> {
         let cfg = lock(&world).config().clone();
         let cam = |c| DepthCamera::new(c).map_err(|e| HwError::Command(e.to_string()));
@@ -293,7 +293,7 @@ impl SimDepthSource {
             goal_cam,
             rng,
             provide_mask,
-            sensor_noise,
+            camera_noise,
             boxes: Vec::new(),
         })
     }
@@ -306,7 +306,7 @@ impl DepthSource for SimDepthSource {
             CameraId::Goal => &self.goal_cam,
         };
         lock(&self.world).scene_boxes_into(&mut self.boxes);
-        let ro = if self.sensor_noise {
+        let ro = if self.camera_noise {
             RenderOptions::from_config(cam.config())
         } else {
             RenderOptions::exact()
@@ -394,7 +394,7 @@ pub fn emulated_cell(
         shared.clone(),
         emu_opts.seed,
         emu_opts.provide_mask,
-        emu_opts.sensor_noise,
+        emu_opts.camera_noise,
     )
     .map_err(dev)?;
     let mut opts = cell_opts;

@@ -25,7 +25,7 @@
 //! step's own move home, finding the tool there, is not commanded again
 //! ([`AfterObservation`]): the cell receives the same commands as when the
 //! pipeline runs alone. The observation captures do draw from the
-//! emulated cameras' noise stream, so with `sensor_noise` the pipeline's
+//! emulated cameras' noise stream, so with `camera_noise` the pipeline's
 //! own captures differ from a scripted run's (equivalent, not identical).
 //!
 //! Rewards and the episode statistics need the objects' true poses: the

@@ -137,12 +137,12 @@ fn place_env_on_the_emulated_cell_is_deterministic_and_places() {
 /// deploy --policy scripted-v1` on the same cell and seed: the same
 /// commands reach the robot (cycles, motion segments), the same final
 /// state (metrics, bit for bit) and the same pipeline counters. Exact
-/// camera depth (`sensor_noise = false`): with the SR300 noise model the
+/// camera depth (`camera_noise = false`): with the SR300 noise model the
 /// observation captures draw from the emulated cameras' noise stream.
 #[test]
 fn zero_residual_on_the_emulated_cell_is_scripted_v1() {
     let mut cfg = config(0, 2);
-    cfg.hardware.emulator.sensor_noise = false;
+    cfg.hardware.emulator.camera_noise = false;
     let (log, rep) = run_id(residual::ID, &cfg);
     let mut scripted = cfg.clone();
     scripted.policy = DeployPolicy::Scripted(PipelineVersion::V1);
@@ -313,7 +313,7 @@ fn training_and_deployment_observe_the_same_image() {
     use tightpack_scripted::gym::registry::make_env;
     for (id, seed) in [(residual::ID, 5), (place::ID, 6)] {
         let mut cfg = config(seed, 3);
-        cfg.hardware.emulator.sensor_noise = false;
+        cfg.hardware.emulator.camera_noise = false;
         let json = r#"{"image_size": 40, "camera_noise": false, "scenario": {"count": 3}}"#;
         let opts = EnvOptions::from_json(json).unwrap();
         let deployed = CellEnv::new(id, opts, &cfg, None).unwrap();

@@ -58,7 +58,7 @@ pub struct SimCellOptions {
     /// Optional segmentation errors on the mask.
     pub segmentation_errors: Option<SegmentationErrors>,
     /// Render with the camera's noise model (else exact depth).
-    pub sensor_noise: bool,
+    pub camera_noise: bool,
     /// Extra ticks a motion segment may take beyond its nominal duration,
     /// as a multiple of the nominal ticks. Default 3.
     pub timeout_factor: f64,
@@ -71,7 +71,7 @@ impl Default for SimCellOptions {
             seed: 0,
             provide_mask: true,
             segmentation_errors: None,
-            sensor_noise: true,
+            camera_noise: true,
             timeout_factor: 3.0,
         }
     }
@@ -151,7 +151,7 @@ impl SimCell {
     /// A capture of `camera` as it would be taken with the arm out of view
     /// (the tool's boxes left out; the objects do not move in between), on
     /// the caller's stream `rng`, with the camera's noise model where the
-    /// cell's `sensor_noise` is on: what [`Cell::observe`] returns (on the
+    /// cell's `camera_noise` is on: what [`Cell::observe`] returns (on the
     /// cell's own observation stream) and what a baseline looks at without
     /// moving the arm or touching any of the cell's streams.
     pub fn capture_without_arm(&self, camera: CameraId, rng: &mut ChaCha8Rng) -> Capture {
@@ -162,7 +162,7 @@ impl SimCell {
             CameraId::Init => &self.init_cam,
             CameraId::Goal => &self.goal_cam,
         };
-        let ro = if self.opts.sensor_noise {
+        let ro = if self.opts.camera_noise {
             RenderOptions::from_config(cam.config())
         } else {
             RenderOptions::exact()
@@ -527,7 +527,7 @@ impl Cell for SimCell {
             CameraId::Goal => &self.goal_cam,
         };
         let mut ro = RenderOptions::from_config(cam.config());
-        if !self.opts.sensor_noise {
+        if !self.opts.camera_noise {
             ro = RenderOptions::exact();
         }
         let mut frame = cam.render(&boxes, &ro, &mut self.sensor_rng, self.world.time_s());

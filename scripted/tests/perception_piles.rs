@@ -19,7 +19,7 @@ struct Stats {
     failures: usize,
 }
 
-fn run(piles: u64, sensor_noise: bool) -> Stats {
+fn run(piles: u64, camera_noise: bool) -> Stats {
     let cfg = CellConfig::default();
     let mut st = Stats {
         trans_mm: vec![],
@@ -30,7 +30,7 @@ fn run(piles: u64, sensor_noise: bool) -> Stats {
         let world = pile_support::random_pile(&cfg, 9, 1000 + seed);
         let opts = SimCellOptions {
             seed,
-            sensor_noise,
+            camera_noise,
             ..SimCellOptions::default()
         };
         let mut cell = SimCell::new(world, opts).unwrap();

@@ -197,7 +197,7 @@ impl SimEnvCore {
                 seed,
                 provide_mask: true,
                 segmentation_errors: None,
-                sensor_noise: self.opts.camera_noise,
+                camera_noise: self.opts.camera_noise,
                 ..SimCellOptions::default()
             },
         )?;
