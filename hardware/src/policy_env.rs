@@ -1,32 +1,35 @@
 //! A learned policy on the cell: `tightpack deploy --policy PATH.zip --env
-//! ID` for the primitive-level ids ([`DEPLOYABLE_IDS`]). [`CellEnv`] is
-//! `PackPlace-v0`, `PackResidual-v0` or `PackPrimitive-v0` over the
-//! hardware cell instead of the simulator. One step is the id's own step
-//! function, the one its simulated env runs, on the cell (through the whole
-//! hardware stack: IK, envelope, FRI):
+//! ID` for every gym id ([`DEPLOYABLE_IDS`]). [`CellEnv`] is the id over the
+//! hardware cell instead of the simulator, on the same episode core
+//! ([`tightpack_scripted::gym::episode::Episode`]). One step is the id's own
+//! step function, the one its simulated env runs, on the cell (through the
+//! whole hardware stack: IK, envelope, FRI):
 //!
 //! | id | step |
 //! |---|---|
-//! | `PackPlace-v0` | [`place_step`]: V2's sensing, pick, TOPPLE and held-pose check from the cell's sensors, the placement motion the action's ADAPTIVEPUSH parameters describe |
-//! | `PackResidual-v0` | [`residual_step`]: one V1 step with the action's bounded residual added to its waypoints (the zero residual is `--policy scripted-v1` on the same cell, tested) |
+//! | `PackPlace-v0` | [`place_step`]: V2's sensing, pick, TOPPLE and held-pose check from the cell's sensors, the placement the action's ADAPTIVEPUSH parameters describe |
+//! | `PackResidual-v0` | [`residual_step`]: one V1 step with the action's bounded residual on its primitives' waypoints (the zero residual is `--policy scripted-v1` on the same cell, tested) |
 //! | `PackPrimitive-v0` | [`PrimitiveAgent::step`]: the chosen primitive with its parameters |
+//! | `PackMotion-v0` | [`VelocityCommander::step`]: the velocity action integrated into a tool target, one motion planned and checked by the envelope (a refused step holds) |
 //!
-//! Observation (the id's spec, field for field): `depth` has one channel
-//! per camera of the id (B_goal; B_init and B_goal), each the cell's camera
-//! (the emulated SR300's render, or the real SR300) captured after the arm
-//! moved home out of view and resampled into the configured camera at the
-//! observation resolution ([`Sensor::set_from_points`]); `proprio` is the
-//! cell's tool pose and vacuum sensor (the arm is at rest when observed:
-//! velocity 0; `attached` is the vacuum sensor, as the cell knows no more);
-//! `object_dims`, `target_slot` and `task` come from the task and the
-//! policy's own record of placements. Simulator ground truth never enters
-//! an observation. Moving home to observe is the motion every step starts
-//! with (the pipelines' and the primitives' own move out of view), so the
-//! step's own move home, finding the tool there, is not commanded again
-//! ([`AfterObservation`]): the cell receives the same commands as when the
-//! pipeline runs alone. The observation captures do draw from the
-//! emulated cameras' noise stream, so with `camera_noise` the pipeline's
-//! own captures differ from a scripted run's (equivalent, not identical).
+//! Observation (the id's spec, field for field), written by the episode
+//! core: `depth` has one channel per camera of the id, each the cell's
+//! camera (the emulated SR300's render, or the real SR300) resampled into
+//! the configured camera at the observation resolution, the same path as in
+//! training; captured after the arm moved home out of view for the
+//! primitive-level ids, as the cameras see it (arm in view) for
+//! `PackMotion-v0`. `proprio` is the cell's tool pose, suction valve and
+//! vacuum sensor, with velocity 0 (at rest) or `PackMotion-v0`'s commanded
+//! velocity; `object_dims`, `target_slot` and `task` come from the task and
+//! the policy's own record of placements. Simulator ground truth never
+//! enters an observation. Moving home to observe is the motion every
+//! primitive-level step starts with (the pipelines' and the primitives' own
+//! move out of view), so the step's own move home, finding the tool there,
+//! is not commanded again ([`AfterObservation`]): the cell receives the same
+//! commands as when the pipeline runs alone. The observation captures do
+//! draw from the emulated cameras' noise stream, so with `camera_noise` the
+//! pipeline's own captures differ from a scripted run's (equivalent, not
+//! identical).
 //!
 //! Rewards and the episode statistics need the objects' true poses: the
 //! emulated cell has them (the simulator behind the emulator), so they are
