@@ -69,7 +69,9 @@ impl TpError {
 }
 
 /// The message of a caught panic's payload: the `&str` or `String` that
-/// `panic!` / `unwrap` / `expect` carry, or a placeholder for other payloads.
+/// `panic!` / `unwrap` / `expect` carry; for any other payload type (only
+/// `std::panic::panic_any` makes one) the fixed text "a panic with a
+/// non-string payload".
 pub fn panic_message(payload: &(dyn Any + Send)) -> String {
     if let Some(s) = payload.downcast_ref::<&str>() {
         (*s).to_string()

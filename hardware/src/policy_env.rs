@@ -62,7 +62,7 @@ use tightpack_scripted::gym::motion;
 use tightpack_scripted::gym::place::{self, place_step};
 use tightpack_scripted::gym::primitive::{self, chosen_primitive, Effect, PrimitiveAgent};
 use tightpack_scripted::gym::residual::{self, residual_step};
-use tightpack_scripted::gym::sim_env::{PlaceParams, BASE_STATS, TIME_PENALTY};
+use tightpack_scripted::gym::sim_env::{PlaceParams, TIME_PENALTY};
 use tightpack_scripted::gym::{EnvSpec, FieldBuf, StepResult};
 use tightpack_scripted::pipeline::{
     PackingPolicy, PackingTask, PipelineVersion, ScriptedPipeline, StepOutcome,
@@ -273,12 +273,6 @@ impl CellEnv {
             Agent::Motion(_) => motion::TIME_PENALTY,
             _ => TIME_PENALTY,
         };
-        let n_terms = spec
-            .info_keys
-            .iter()
-            .filter(|k| k.starts_with("reward/"))
-            .count();
-        let n_stats = spec.info_keys.len() - n_terms - BASE_STATS.len();
         let episode = {
             let guard = world
                 .as_ref()
@@ -290,14 +284,15 @@ impl CellEnv {
             Episode::new(spec, &opts, &cfg.cell, &cams, task, truth, time_penalty)?
                 .keep_captures(true)
         };
+        let stats = vec![0.0; episode.stats_len()];
         let mut env = CellEnv {
+            stats,
             cfg: cfg.clone(),
             cell,
             world,
             episode,
             agent,
             observed: false,
-            stats: vec![0.0; n_stats],
             ended: false,
             recording,
             terminal: None,

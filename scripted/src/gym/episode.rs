@@ -180,6 +180,12 @@ impl Episode {
         self.placed.iter().position(|p| !p)
     }
 
+    /// How many id-specific statistics follow the base ones in the info
+    /// vector.
+    pub fn stats_len(&self) -> usize {
+        self.stats_len
+    }
+
     /// Steps finished.
     pub fn steps(&self) -> u32 {
         self.steps
