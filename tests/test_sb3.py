@@ -122,7 +122,9 @@ def test_every_id_has_hyperparameters_the_algorithm_accepts(algo, env_id):
 
     from tightpack.train import load_hyperparams
 
-    path = Path(__file__).resolve().parents[1] / "policies" / "hyperparams" / f"{algo}.yaml"
+    from tightpack.cli import _default_hyperparams
+
+    path = _default_hyperparams(algo)
     hp = load_hyperparams(path, env_id)
     assert hp["n_envs"] >= 1 and hp["total_timesteps"] > 0
     venv = make_sb3_vec_env(env_id, num_envs=2, seed=0, **dict(hp.get("env_kwargs", {}), **FAST))
@@ -160,3 +162,18 @@ def test_ppo_on_packplace_beats_random(tmp_path):
     )
     assert learned["episodes"] == random["episodes"] == 16
     assert learned["mean_return"] > random["mean_return"]
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_default_hyperparameters_ship_with_the_package(algo, tmp_path, monkeypatch):
+    """`tightpack train` outside the checkout finds its defaults in the
+    package (not in the working directory), and they are the files that
+    policies/hyperparams links to."""
+    import tightpack
+    from tightpack.cli import _default_hyperparams
+
+    monkeypatch.chdir(tmp_path)
+    p = _default_hyperparams(algo)
+    assert p.is_file() and Path(tightpack.__file__).parent in p.resolve().parents
+    tree = Path(__file__).resolve().parents[1] / "policies" / "hyperparams" / f"{algo}.yaml"
+    assert tree.read_bytes() == p.read_bytes()

@@ -141,7 +141,12 @@ pub struct ToolConfig {
     /// Maximum distance between the cup and the face for a pick (m). Default 0.004.
     pub contact_tolerance_m: f64,
     /// Contact force above which a contact is reported as possible damage (N).
-    /// Default 40.
+    /// Default 150: calibrated on the forces V1 produces on the default task
+    /// (`bench/results/damage-forces-2026-12-17.md`, the `damage_forces`
+    /// example). Drops, topples and pushes stay below it (their impacts are
+    /// impulse over one tick, 10-60 N for a 0.1 kg bar); above it are the
+    /// tool pressing an object into the floor (a rigid tool against a rigid
+    /// bar: the squeeze the real arm's force limit would stop).
     pub damage_force_n: f64,
 }
 
@@ -164,7 +169,7 @@ impl Default for ToolConfig {
             detach_filter_s: 0.02,
             align_tolerance_rad: 0.26,
             contact_tolerance_m: 0.004,
-            damage_force_n: 40.0,
+            damage_force_n: 150.0,
         }
     }
 }

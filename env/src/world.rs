@@ -333,7 +333,93 @@ pub struct SimWorld {
     tool: Tool,
     events: Vec<SimEvent>,
     damage_pairs: Vec<(u32, u32)>,
+    force_probe: Option<ForceProbe>,
     ticks: u64,
+}
+
+/// What a contact is between (for the force probe, [`SimWorld::enable_force_probe`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum ContactClass {
+    /// The tool (cup body) and an object.
+    ToolObject,
+    /// Two objects.
+    ObjectObject,
+    /// An object and a bin wall.
+    ObjectWall,
+    /// An object and the floor.
+    ObjectGround,
+    /// A pusher (FINECORRECTION's pull tool) and an object.
+    PusherObject,
+    /// The tool and a wall or the floor.
+    ToolStatic,
+    /// Anything else.
+    Other,
+}
+
+impl ContactClass {
+    /// Every class, in order.
+    pub const ALL: [ContactClass; 7] = [
+        Self::ToolObject,
+        Self::ObjectObject,
+        Self::ObjectWall,
+        Self::ObjectGround,
+        Self::PusherObject,
+        Self::ToolStatic,
+        Self::Other,
+    ];
+
+    /// A snake_case name for reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::ToolObject => "tool_object",
+            Self::ObjectObject => "object_object",
+            Self::ObjectWall => "object_wall",
+            Self::ObjectGround => "object_ground",
+            Self::PusherObject => "pusher_object",
+            Self::ToolStatic => "tool_static",
+            Self::Other => "other",
+        }
+    }
+
+    fn of(a: u128, b: u128) -> Self {
+        let kind = |t: u128| t & (0xffff_u128 << 64);
+        let (ka, kb) = (kind(a), kind(b));
+        let (lo, hi) = (ka.min(kb), ka.max(kb));
+        match (lo, hi) {
+            (TAG_OBJECT, TAG_OBJECT) => Self::ObjectObject,
+            (TAG_OBJECT, TAG_WALL) => Self::ObjectWall,
+            (TAG_OBJECT, TAG_TOOL) => Self::ToolObject,
+            (TAG_OBJECT, TAG_PUSHER) => Self::PusherObject,
+            (TAG_OBJECT, TAG_GROUND) => Self::ObjectGround,
+            (TAG_WALL, TAG_TOOL) | (TAG_TOOL, TAG_GROUND) => Self::ToolStatic,
+            _ => Self::Other,
+        }
+    }
+}
+
+/// One contact run seen by the force probe: a pair's total contact force
+/// (N, sum of point magnitudes) stayed above `tool.damage_force_n` on every
+/// tick from `start_s` to `end_s`; `peak_n` is its largest value.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ForcePeak {
+    /// What the contact was between.
+    pub class: ContactClass,
+    /// The largest total force of the run (N).
+    pub peak_n: f64,
+    /// First tick of the run (simulation time, s).
+    pub start_s: f64,
+    /// Last tick of the run (simulation time, s).
+    pub end_s: f64,
+    /// An object of the pair was held by the cup at the peak.
+    pub held: bool,
+}
+
+/// The force probe's state: the runs in progress (by collider pair) and the
+/// finished ones.
+#[derive(Debug, Clone, Default)]
+struct ForceProbe {
+    active: Vec<((u32, u32), ForcePeak)>,
+    done: Vec<ForcePeak>,
 }
 
 impl SimWorld {
@@ -503,8 +589,30 @@ impl SimWorld {
             tool,
             events: Vec::new(),
             damage_pairs: Vec::new(),
+            force_probe: None,
             ticks: 0,
         })
+    }
+
+    /// Start recording every contact run whose force exceeds
+    /// `tool.damage_force_n` with its peak (a diagnostic for calibrating that
+    /// threshold: lower it in the config to see the whole distribution; the
+    /// threshold only filters reports, the dynamics do not depend on it).
+    pub fn enable_force_probe(&mut self) {
+        self.force_probe.get_or_insert_with(ForceProbe::default);
+    }
+
+    /// The contact runs the force probe saw end since the last call, and
+    /// (with `flush`) those still in progress.
+    pub fn take_force_peaks(&mut self, flush: bool) -> Vec<ForcePeak> {
+        let Some(p) = &mut self.force_probe else {
+            return Vec::new();
+        };
+        let mut out = std::mem::take(&mut p.done);
+        if flush {
+            out.extend(p.active.drain(..).map(|(_, r)| r));
+        }
+        out
     }
 
     /// The configuration the world was built from.
@@ -739,6 +847,38 @@ impl SimWorld {
                 });
             }
             now.push(key);
+            if let Some(p) = &mut self.force_probe {
+                let held = self.tool.grip.as_ref().is_some_and(|g| {
+                    let o = TAG_OBJECT | g.object as u128;
+                    a == o || b == o
+                });
+                let f = f as f64;
+                match p.active.iter_mut().find(|(k, _)| *k == key) {
+                    Some((_, r)) => {
+                        r.end_s = t_s;
+                        if f > r.peak_n {
+                            r.peak_n = f;
+                            r.held = held;
+                        }
+                    }
+                    None => p.active.push((
+                        key,
+                        ForcePeak {
+                            class: ContactClass::of(a, b),
+                            peak_n: f,
+                            start_s: t_s,
+                            end_s: t_s,
+                            held,
+                        },
+                    )),
+                }
+            }
+        }
+        if let Some(p) = &mut self.force_probe {
+            let (still, ended): (Vec<_>, Vec<_>) =
+                p.active.drain(..).partition(|(k, _)| now.contains(k));
+            p.done.extend(ended.into_iter().map(|(_, r)| r));
+            p.active = still;
         }
         self.damage_pairs = now;
         // Cup load: detach when its low-pass filtered value exceeds the

@@ -3,7 +3,7 @@
 use nalgebra::Vector3;
 use tightpack_env::config::CellConfig;
 use tightpack_env::geom::{pose_xyz_rpy, Pose};
-use tightpack_env::world::{BinId, PickRefusal, SimEvent, SimWorld};
+use tightpack_env::world::{BinId, ContactClass, PickRefusal, SimEvent, SimWorld};
 
 /// A 3×3 grid of soap bars (wide face down, 5 mm gaps) on the goal bin floor.
 fn grid_world(cfg: &CellConfig) -> SimWorld {
@@ -274,7 +274,7 @@ fn crushing_a_bar_with_the_tool_reports_possible_damage_once() {
         .iter()
         .any(|e| matches!(e, SimEvent::PossibleDamage { .. })),);
     // The kinematic tool drives 1 cm into the bar: the contact force rises
-    // far above the 40 N threshold.
+    // far above the damage threshold.
     w.set_tool_target(top * Pose::translation(0.0, 0.0, -0.01))
         .unwrap();
     w.step_n(240);
@@ -293,4 +293,59 @@ fn crushing_a_bar_with_the_tool_reports_possible_damage_once() {
     assert!(dmg.iter().any(|d| d.0 == Some(0)), "{dmg:?}");
     // Reported when the force rises above the threshold, not every tick.
     assert!(dmg.len() < 20, "{} events", dmg.len());
+}
+
+/// The force probe (the calibration of `tool.damage_force_n`) sees the
+/// crush of the test above with its peak, classified, and changes nothing:
+/// the dynamics are bit-identical with and without it.
+#[test]
+fn the_force_probe_records_the_crush_peak_and_changes_nothing() {
+    let mut cfg = CellConfig::default();
+    cfg.tool.damage_force_n = 5.0;
+    let (mut plain, top) = bar_under_tool(&cfg);
+    let (mut probed, _) = bar_under_tool(&cfg);
+    probed.enable_force_probe();
+    for w in [&mut plain, &mut probed] {
+        w.set_tool_target(top * Pose::translation(0.0, 0.0, -0.01))
+            .unwrap();
+        w.step_n(240);
+    }
+    assert_eq!(plain.state_hash(), probed.state_hash());
+    assert!(plain.take_force_peaks(true).is_empty(), "not enabled");
+    let reported: f64 = probed
+        .drain_events()
+        .iter()
+        .filter_map(|e| match e {
+            SimEvent::PossibleDamage { force_n, .. } => Some(*force_n),
+            _ => None,
+        })
+        .fold(0.0, f64::max);
+    let peaks = probed.take_force_peaks(true);
+    assert!(!peaks.is_empty());
+    for p in &peaks {
+        assert!(
+            p.peak_n > cfg.tool.damage_force_n && p.end_s >= p.start_s,
+            "{p:?}"
+        );
+    }
+    let top_run = peaks
+        .iter()
+        .max_by(|a, b| a.peak_n.total_cmp(&b.peak_n))
+        .unwrap();
+    // the squeeze is far above the default threshold, and its peak is at
+    // least the force at which it was first reported
+    assert!(
+        top_run.peak_n > CellConfig::default().tool.damage_force_n,
+        "{top_run:?}"
+    );
+    assert!(top_run.peak_n >= reported);
+    assert!(
+        matches!(
+            top_run.class,
+            ContactClass::ToolObject | ContactClass::ObjectGround
+        ),
+        "{top_run:?}"
+    );
+    // taken: nothing left
+    assert!(probed.take_force_peaks(true).is_empty());
 }

@@ -561,6 +561,10 @@ fn finish(
         robot_time: out.robot_time,
         sim_time_s,
         wall_time_s: t0.elapsed().as_secs_f64(),
+        // ground-truth event counts are not carried through a deployment
+        // (the real cell has none; see the `deploy` info for what it saw)
+        damage_contacts: 0,
+        drops: 0,
     };
     Ok(DeployReport {
         metrics: aggregate(eval, vec![result]),

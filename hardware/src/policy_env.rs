@@ -456,7 +456,6 @@ impl CellEnv {
             self.episode.end_step(truth, clock_s, &extra, done)
         };
         let out_of_bins = self.episode.object_out_of_bins();
-        let damage = self.episode.last_damage() > 0;
         let terminated = r.terminated || faulted;
         let truncated =
             !terminated && self.episode.steps() >= self.episode.spec().max_episode_steps;
@@ -464,8 +463,6 @@ impl CellEnv {
             self.terminal = Some(r);
         } else if out_of_bins {
             self.terminal = Some("object_out_of_bins".into());
-        } else if damage {
-            self.terminal = Some("damage".into());
         } else if truncated {
             self.terminal = Some("step_budget".into());
         }

@@ -5,11 +5,13 @@ Subcommands:
 * ``envs`` — list the registered environment ids with their spaces.
 * ``train`` — train PPO/SAC on an env id from a hyperparameter file
   (``[train]`` extra).
-* ``evaluate`` — run a policy (``random``, ``zero`` or an SB3 zip) on an env
-  id and print/write the metrics.
-* ``eval`` — run the paper's scripted pipeline (V1-V5) on seeded random
-  piles in simulation and report the paper's metrics, optionally recording
-  every episode as MCAP.
+* ``eval`` — one evaluation for scripted and learned policies alike: the
+  scripted pipeline (``--policy v1`` .. ``v5``, optionally recording every
+  episode as MCAP) or a policy on an env id (``--env ID --policy
+  scripted-v1 | random | zero | PATH.zip``), on the piles of seeds
+  ``seed + k``, with the paper's metrics and 95 % intervals under the same
+  keys (:mod:`tightpack.evaluation`). ``evaluate`` is its old spelling for
+  env policies.
 * ``replay`` — summarize an MCAP recording (``--summary``) and/or verify it
   by re-simulation (``--verify``: exit status 1 when the state diverges).
 * ``deploy`` — run a scripted pipeline on the real cell (FRI client, SR300
@@ -67,15 +69,17 @@ def _cmd_envs(args: argparse.Namespace) -> int:
 
 
 def _default_hyperparams(algo: str) -> Path:
-    # policies/hyperparams/<algo>.yaml of the source tree, from the CWD or
-    # next to the installed package's source checkout.
-    for base in (Path.cwd(), Path(__file__).resolve().parents[2]):
-        p = base / "policies" / "hyperparams" / f"{algo}.yaml"
-        if p.exists():
-            return p
+    # The defaults ship inside the package (tightpack/hyperparams/<algo>.yaml;
+    # policies/hyperparams in the source tree links there), so training
+    # works wherever the package is installed.
+    from importlib.resources import files
+
+    p = Path(str(files("tightpack") / "hyperparams" / f"{algo}.yaml"))
+    if p.exists():
+        return p
     from tightpack.errors import NotFoundError
 
-    raise NotFoundError(f"policies/hyperparams/{algo}.yaml not found; pass --hyperparams FILE")
+    raise NotFoundError(f"no default hyperparameters for {algo!r} ({p} not found); pass --hyperparams FILE")
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
@@ -104,30 +108,13 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
-    from tightpack.train import evaluate
-
-    res = evaluate(
-        args.env,
-        args.policy,
-        episodes=args.episodes,
-        seed=args.seed,
-        num_envs=args.num_envs,
-        env_kwargs=args.env_kwargs,
-    )
-    rows = [
-        ["episodes", str(res["episodes"])],
-        ["mean_return", f"{res['mean_return']:.3f} ± {res['std_return']:.3f}"],
-        ["mean_length", f"{res['mean_length']:.1f}"],
-        ["success_rate", f"{res['success_rate']:.3f}"],
-        ["slots_filled_mean", f"{res['slots_filled_mean']:.2f}"],
-        ["slot_error_mm_mean", f"{res['slot_error_mm_mean']:.1f}"],
-        ["wall_time_s", f"{res['wall_time_s']:.2f}"],
-    ]
-    print(f"{res['env_id']}  policy={res['policy']}  seed={res['seed']}")
-    print(_table(rows, ["metric", "value"]))
-    if args.json:
-        Path(args.json).write_text(json.dumps(res, indent=2))
-    return 0
+    # the old spelling: a policy on an env id, through the one evaluation
+    args.pipeline = None
+    args.cell = args.scenario = args.count = args.record = None
+    args.no_mask = args.per_episode = False
+    args.threads = args.num_envs
+    args.quiet = True
+    return _cmd_eval(args)
 
 
 def _rate(v: float) -> str:
@@ -181,28 +168,61 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
-    from tightpack import _core
+    from tightpack import evaluation as E
+    from tightpack.errors import ConfigError
 
+    policy = args.policy or args.pipeline or "v1"
+    if args.pipeline and args.policy and args.pipeline != args.policy:
+        raise ConfigError(f"--pipeline {args.pipeline} and --policy {args.policy}: give one")
     cell = Path(args.cell).read_text() if args.cell else None
     scenario = Path(args.scenario).read_text() if args.scenario else None
     if args.count is not None:
         scenario = (scenario or "") + f"\ncount = {args.count}\n"
+    policies = list(E.PIPELINES) if policy == "all" else [policy]
     reports = []
-    pipelines = ["v1", "v2", "v3", "v4", "v5"] if args.pipeline == "all" else [args.pipeline]
-    for pl in pipelines:
-        record = str(Path(args.record) / pl) if args.record else None
+    for pl in policies:
         if not args.quiet:
-            print(f"tightpack eval: {pl}, {args.episodes} episodes, noise {args.noise} ...", file=sys.stderr, flush=True)
-        text, table = _core.evaluate_scripted(
-            pl, args.noise, args.episodes, args.seed, args.threads, cell, scenario, record, not args.no_mask
-        )
-        rep = json.loads(text)
+            where = args.env or "the pipeline"
+            print(f"tightpack eval: {pl} on {where}, {args.episodes} episodes, noise {args.noise} ...", file=sys.stderr, flush=True)
+        if pl in E.PIPELINES:
+            if args.env:
+                raise ConfigError(f"--policy {pl} is a pipeline; --env takes scripted-v1, random, zero or a model zip")
+            record = str(Path(args.record) / pl) if args.record else None
+            records, rep, table = E.run_pipeline_episodes(
+                pl,
+                noise=args.noise,
+                episodes=args.episodes,
+                seed=args.seed,
+                threads=args.threads,
+                cell_toml=cell,
+                scenario_toml=scenario,
+                record=record,
+                mask=not args.no_mask,
+            )
+            out = E.summarize(records, policy=pl, env_id=None, noise=args.noise, seed=args.seed)
+            # the pipeline's own report keys stay (failures, picks, robot time)
+            for k in ("failures", "picks_per_transfer", "robot_time_s_per_bin", "wall_time_s_per_bin", "pipeline"):
+                out[k] = rep.get(k)
+            print(table)
+            if record:
+                print(f"recordings: {record}/episode_*.mcap")
+        else:
+            out = E.evaluate(
+                pl,
+                env_id=args.env,
+                noise=args.noise,
+                episodes=args.episodes,
+                seed=args.seed,
+                workers=max(1, args.threads or 2),
+                env_kwargs=args.env_kwargs,
+                cell_toml=cell,
+                scenario_toml=scenario,
+                progress=not args.quiet and sys.stderr.isatty(),
+            )
         if not args.per_episode:
-            rep.pop("per_episode", None)
-        reports.append(rep)
-        print(table)
-        if record:
-            print(f"recordings: {record}/episode_*.mcap")
+            out.pop("per_episode", None)
+        reports.append(out)
+    print(E.markdown_table(reports))
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(reports[0] if len(reports) == 1 else reports, indent=2))
@@ -361,7 +381,7 @@ def build_parser() -> argparse.ArgumentParser:
     t = sub.add_parser("train", help="train an SB3 policy (needs the [train] extra)")
     t.add_argument("--env", required=True, help="environment id")
     t.add_argument("--algo", choices=["ppo", "sac"], default="ppo")
-    t.add_argument("--hyperparams", help="YAML file (default policies/hyperparams/ALGO.yaml)")
+    t.add_argument("--hyperparams", help="YAML file (default: the package's tightpack/hyperparams/ALGO.yaml)")
     t.add_argument("--timesteps", type=int, help="total timesteps (default from the file)")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--n-envs", type=int)
@@ -374,27 +394,38 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--verbose", type=int, default=0)
     t.set_defaults(func=_cmd_train)
 
-    v = sub.add_parser("evaluate", help="evaluate a policy on an env id")
+    v = sub.add_parser("evaluate", help="the old spelling of `eval --env ID --policy P`")
     v.add_argument("--env", required=True)
-    v.add_argument("--policy", default="random", help="random, zero, scripted-v1 (the V1 pipeline's decisions in the id's action space; alias scripted) or PATH.zip")
+    v.add_argument("--policy", default="random", help="random, zero, scripted-v1 (alias scripted) or PATH.zip")
     v.add_argument("--episodes", type=int, default=10)
     v.add_argument("--seed", type=int, default=0)
-    v.add_argument("--num-envs", type=int, default=8)
+    v.add_argument("--noise", choices=["none", "low", "high"], default="low")
+    v.add_argument("--num-envs", type=int, default=2, help="worker environments (threads)")
     v.add_argument("--env-kwargs", type=_json_arg, default={})
     v.add_argument("--json", help="write the metrics to this file")
     v.set_defaults(func=_cmd_evaluate)
 
-    ev = sub.add_parser("eval", help="run the scripted pipeline V1-V5 in simulation and report the paper's metrics")
-    ev.add_argument("--pipeline", choices=["v1", "v2", "v3", "v4", "v5", "all"], default="v1")
+    ev = sub.add_parser(
+        "eval",
+        help="evaluate a scripted pipeline (v1-v5) or a policy on an env id with the paper's metrics",
+    )
+    ev.add_argument(
+        "--policy",
+        help="v1..v5 or all (the scripted pipelines); with --env: scripted-v1 (the id's scripted action), "
+        "random, zero or PATH.zip (default v1)",
+    )
+    ev.add_argument("--pipeline", choices=["v1", "v2", "v3", "v4", "v5", "all"], help="the old spelling of --policy v1..v5")
+    ev.add_argument("--env", help="environment id for a policy that is not a pipeline")
+    ev.add_argument("--env-kwargs", type=_json_arg, default={}, help="JSON object of env options (with --env)")
     ev.add_argument("--episodes", type=int, default=20)
-    ev.add_argument("--seed", type=int, default=0, help="base seed; episode i uses seed + i")
+    ev.add_argument("--seed", type=int, default=0, help="base seed; episode k uses seed + k")
     ev.add_argument("--noise", choices=["none", "low", "high"], default="low", help="Sec. VI-E noise level")
-    ev.add_argument("--scenario", help="scenario TOML file (default: 9 soap bars, 3x3 grid)")
-    ev.add_argument("--cell", help="cell TOML file (default: config/cell.toml)")
-    ev.add_argument("--count", type=int, help="override the scenario's object count")
-    ev.add_argument("--threads", type=int, default=0, help="worker threads (0 = all cores)")
+    ev.add_argument("--scenario", help="scenario TOML file (default: 9 soap bars, 3x3 grid; pipelines)")
+    ev.add_argument("--cell", help="cell TOML file (default: config/cell.toml; pipelines)")
+    ev.add_argument("--count", type=int, help="override the scenario's object count (pipelines)")
+    ev.add_argument("--threads", type=int, default=0, help="worker threads (0 = all cores; env policies: 2)")
     ev.add_argument("--no-mask", action="store_true", help="geometric segmentation instead of the renderer's mask")
-    ev.add_argument("--record", help="folder for one MCAP recording per episode")
+    ev.add_argument("--record", help="folder for one MCAP recording per episode (pipelines)")
     ev.add_argument("--json", help="write the report to this file")
     ev.add_argument("--per-episode", action="store_true", help="keep per-episode results in the JSON")
     ev.add_argument("--quiet", action="store_true")

@@ -2,7 +2,8 @@
 
 ``tightpack train`` and ``policies/train.py`` call :func:`train`;
 ``tightpack evaluate`` calls :func:`evaluate`. Hyperparameters come from a
-YAML file with one section per env id (``policies/hyperparams/ppo.yaml``)::
+YAML file with one section per env id (the defaults ship with the package:
+``tightpack/hyperparams/ppo.yaml``, linked from ``policies/hyperparams``)::
 
     tightpack/PackMotion-v0:
       n_envs: 16

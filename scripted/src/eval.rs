@@ -94,6 +94,12 @@ pub struct EpisodeResult {
     pub sim_time_s: f64,
     /// Wall-clock time of the episode (s; a measurement, not used in simulation).
     pub wall_time_s: f64,
+    /// Contacts above `tool.damage_force_n` in the episode (ground truth).
+    #[serde(default)]
+    pub damage_contacts: u64,
+    /// Objects that fell off the cup in the episode (ground truth).
+    #[serde(default)]
+    pub drops: u64,
 }
 
 /// The aggregated report (the keys of `tightpack eval --json`).
@@ -131,6 +137,12 @@ pub struct EvalReport {
     pub wall_time_s_per_bin: f64,
     /// Simulated time per bin (s).
     pub sim_time_s_per_bin: f64,
+    /// Contacts above `tool.damage_force_n` per bin (ground truth).
+    #[serde(default)]
+    pub damage_contacts_per_bin: f64,
+    /// Objects falling off the cup per bin (ground truth).
+    #[serde(default)]
+    pub drops_per_bin: f64,
     /// Failures by reason (summed over episodes).
     pub failures: BTreeMap<String, usize>,
     /// Per-episode results.
@@ -234,6 +246,7 @@ pub fn run_episode(cfg: &EvalConfig, seed: u64) -> TpResult<EpisodeResult> {
         rec.log_metrics(t_s, &metrics)?;
         rec.finish()?;
     }
+    let events = cell.inner().event_counts();
     let world = cell.inner().world();
     Ok(EpisodeResult {
         seed,
@@ -242,6 +255,8 @@ pub fn run_episode(cfg: &EvalConfig, seed: u64) -> TpResult<EpisodeResult> {
         robot_time: cell.robot_time(),
         sim_time_s: world.time_s(),
         wall_time_s: t0.elapsed().as_secs_f64(),
+        damage_contacts: events.possible_damage,
+        drops: events.detached,
     })
 }
 
@@ -292,6 +307,8 @@ pub fn aggregate(cfg: &EvalConfig, results: Vec<EpisodeResult>) -> EvalReport {
         robot_time_s_per_bin: mean(&|r| r.robot_time.total_s()),
         wall_time_s_per_bin: mean(&|r| r.wall_time_s),
         sim_time_s_per_bin: mean(&|r| r.sim_time_s),
+        damage_contacts_per_bin: mean(&|r| r.damage_contacts as f64),
+        drops_per_bin: mean(&|r| r.drops as f64),
         failures,
         per_episode: results,
     }

@@ -29,7 +29,7 @@ use super::common::{
     finite, object_out_of_bins, progress, sorted_dims, tool_yaw, write_slot_progress, zero_fields,
     EnvOptions, Progress, Sensor,
 };
-use super::sim_env::{base_terms, BASE_STATS, BASE_TERMS};
+use super::sim_env::{base_terms, BASE_STATS, BASE_TERMS, EPISODE_STATS};
 use super::{EnvSpec, FieldBuf, ObsLayout, StepResult};
 use crate::cell::{CameraId, Capture, Cell};
 use crate::pick::MotionParams;
@@ -71,6 +71,7 @@ pub struct Episode {
     last_damage: u64,
     last_out: bool,
     has_truth: bool,
+    final_stats: [f64; EPISODE_STATS.len()],
 }
 
 fn cam_index(c: CameraId) -> usize {
@@ -110,7 +111,8 @@ impl Episode {
             .filter(|k| k.starts_with("reward/"))
             .cloned()
             .collect();
-        let stats_len = spec.info_keys.len() - term_keys.len() - BASE_STATS.len();
+        let stats_len =
+            spec.info_keys.len() - term_keys.len() - BASE_STATS.len() - EPISODE_STATS.len();
         let (prog, events, time_s) = match truth {
             Some(t) => (
                 progress(t.world, &task.target, opts.success_tolerance_m),
@@ -142,6 +144,7 @@ impl Episode {
             last_damage: 0,
             last_out: false,
             has_truth: truth.is_some(),
+            final_stats: [0.0; EPISODE_STATS.len()],
         })
     }
 
@@ -285,8 +288,12 @@ impl Episode {
     /// before and after it and the id's `extra` terms (by key), each written
     /// where the spec's `info_keys` name it (a key given by neither reads
     /// 0); `time_s` is the time the info reports where there is no truth
-    /// (the cell's clock). Terminated on success, an object outside both
-    /// bins, damage, or `policy_done`. The caller observes afterwards.
+    /// (the cell's clock). Terminated as `tightpack eval` ends a run: on
+    /// success (every slot filled), an object outside both bins (the task
+    /// can no longer succeed), or `policy_done` (the pipeline is done or
+    /// gave up). Damage and drops are reward terms only: a contact above
+    /// `tool.damage_force_n` costs [`super::common::weights::DAMAGE`] and the
+    /// episode goes on, as the pipeline does. The caller observes afterwards.
     pub fn end_step(
         &mut self,
         truth: Option<Truth<'_>>,
@@ -319,6 +326,7 @@ impl Episode {
             };
         }
         self.has_truth |= truth.is_some();
+        self.final_stats = [0.0; EPISODE_STATS.len()];
         self.prog = prog;
         self.events = ev;
         self.steps += 1;
@@ -328,7 +336,7 @@ impl Episode {
         self.last_out = out;
         StepResult {
             reward: self.terms.iter().sum(),
-            terminated: success || out || damage > 0 || policy_done,
+            terminated: success || out || policy_done,
             truncated: false,
         }
     }
@@ -362,8 +370,16 @@ impl Episode {
         );
     }
 
+    /// The paper's metrics of the final state ([`EPISODE_STATS`] order, the
+    /// first entry 1), reported in the info of the step that ended the
+    /// episode (the next `end_step` clears them).
+    pub fn set_final(&mut self, stats: [f64; EPISODE_STATS.len()]) {
+        self.final_stats = stats;
+    }
+
     /// Write the info vector (the spec's `info_keys`): the last step's reward
-    /// terms, `slots_filled`, `slot_error_m`, `success`, `sim_time_s`, then
+    /// terms, `slots_filled`, `slot_error_m`, `success`, `sim_time_s`, the
+    /// final-state metrics ([`EPISODE_STATS`], on the last step only), then
     /// the id's `stats`.
     pub fn write_info(&self, out: &mut [f64], stats: &[f64]) {
         let nt = self.terms.len();
@@ -372,7 +388,10 @@ impl Episode {
         out[nt + 1] = self.prog.mean_clipped_error_m;
         out[nt + 2] = self.success as u8 as f64;
         out[nt + 3] = self.time_s;
+        let e = nt + BASE_STATS.len();
+        out[e..e + EPISODE_STATS.len()].copy_from_slice(&self.final_stats);
+        let s = e + EPISODE_STATS.len();
         let n = stats.len().min(self.stats_len);
-        out[nt + 4..nt + 4 + n].copy_from_slice(&stats[..n]);
+        out[s..s + n].copy_from_slice(&stats[..n]);
     }
 }

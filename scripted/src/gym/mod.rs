@@ -19,6 +19,7 @@ pub mod primitive;
 pub mod record;
 pub mod registry;
 pub mod residual;
+pub mod rollout;
 pub mod sim_env;
 
 use tightpack_env::{TpError, TpResult};

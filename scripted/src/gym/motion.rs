@@ -20,7 +20,8 @@
 //! is held, ×2 per metre), success (+10), damage (−1 per contact above
 //! `tool.damage_force_n`), drop (−0.5 per object falling off the cup),
 //! failure (−5 when an object leaves both bins), time (−0.001 per step).
-//! Terminated on success, damage or an object outside both bins.
+//! Terminated on success or an object outside both bins (damage and drops
+//! are reward terms only); truncated at the step limit.
 
 use nalgebra::{Point3, Vector3};
 use rand::SeedableRng;
@@ -275,7 +276,7 @@ impl GymEnv for PackMotion {
         self.sense();
         Ok(StepResult {
             reward: self.terms.iter().sum(),
-            terminated: success || out || ev.damage > 0,
+            terminated: success || out,
             truncated: false,
         })
     }

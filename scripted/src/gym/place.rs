@@ -31,8 +31,8 @@
 //! `proprio`, `object_dims`, `target_slot` (the pipeline's next slot), `task`.
 //! Reward terms: slot_progress, success, damage, drop, failure, time (−0.01
 //! per step), pick_fail (−0.5 when the step placed nothing). Terminated on
-//! success, damage, an object outside both bins, or the pipeline done or
-//! giving up; truncated after `2 × count` steps by default.
+//! success, an object outside both bins, or the pipeline done or giving up
+//! (damage and drops are reward terms only); truncated after `2 × count` steps by default.
 
 use tightpack_env::config::CellConfig;
 use tightpack_env::{TpError, TpResult};

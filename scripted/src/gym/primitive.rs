@@ -41,8 +41,9 @@
 //! Observation: `depth` (2 channels: B_init, B_goal, arm out of view),
 //! `proprio`, `object_dims`, `target_slot` (the next slot not placed),
 //! `task`. Reward terms: slot_progress, success, damage, drop, failure, time
-//! (−0.01), no_op (−0.2). Terminated on success, damage or an object outside
-//! both bins; truncated after `4 × count` steps by default.
+//! (−0.01), no_op (−0.2). Terminated on success or an object outside both
+//! bins (damage and drops are reward terms only); truncated after
+//! `4 × count` steps by default.
 
 use nalgebra::Vector3;
 use rand::SeedableRng;

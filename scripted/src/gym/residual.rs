@@ -26,8 +26,9 @@
 //! Observation: `depth` (2 channels: B_init, B_goal, arm out of view),
 //! `proprio`, `object_dims`, `target_slot` (the pipeline's next slot),
 //! `task`. Reward terms: slot_progress, success, damage, drop, failure, time
-//! (−0.01 per step). Terminated on success, damage, an object outside both
-//! bins, or the pipeline done or giving up; truncated after `6 × count`
+//! (−0.01 per step). Terminated on success, an object outside both bins, or
+//! the pipeline done or giving up, as `tightpack eval` ends a run (damage
+//! and drops are reward terms only); truncated after `6 × count`
 //! steps (eval's budget) by default.
 
 use tightpack_env::config::CellConfig;
@@ -218,6 +219,7 @@ impl GymEnv for PackResidual {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::gym::common::object_out_of_bins;
     use crate::pipeline::PipelineParams;
     use crate::sim_cell::{SimCell, SimCellOptions};
     use tightpack_env::scenario::build_scenario;
@@ -241,28 +243,29 @@ mod tests {
         let t = zero_residual_is_v1(
             r#"{"scenario": {"count": 2}, "image_size": 16, "noise": "low"}"#,
             3,
-            6,
         );
         assert!(t >= 1);
     }
 
     /// The same on the task users run: 9 bars, the default cell, low and
-    /// high noise, the whole run (stepping on past the env's own end, which
-    /// a damage contact may bring early, until the pipeline is done).
+    /// high noise, the whole episode: it ends where `run_policy` ends the
+    /// run (the pipeline done or giving up, or every slot filled), never on
+    /// a damage contact.
     #[test]
     fn zero_residual_is_v1_on_the_default_nine_bar_task() {
         for (noise, seed) in [("low", 11), ("high", 12)] {
             let json = format!(r#"{{"image_size": 16, "noise": "{noise}"}}"#);
-            let t = zero_residual_is_v1(&json, seed, 54);
+            let t = zero_residual_is_v1(&json, seed);
             assert!(t >= 8, "{noise}: {t} of 9 bars transferred");
         }
     }
 
     /// Step `PackResidual-v0` with the zero residual and V1 on its own cell
-    /// side by side, comparing the world state after every step; returns the
-    /// transfers. A 2-bar episode stops at the env's end, a longer one at
-    /// the pipeline's.
-    fn zero_residual_is_v1(json: &str, seed: u64, max_steps: usize) -> usize {
+    /// side by side, comparing the world state after every step, until the
+    /// env's episode ends (terminated, or its step limit: eval's budget);
+    /// returns the transfers. The env must end exactly when the pipeline
+    /// does, or earlier only on success or an object outside both bins.
+    fn zero_residual_is_v1(json: &str, seed: u64) -> usize {
         let opts = EnvOptions::from_json(json).unwrap();
         let mut env = PackResidual::new(opts.clone()).unwrap();
         env.reset(seed).unwrap();
@@ -289,14 +292,31 @@ mod tests {
         );
         pipe.reset(&task, seed);
         let mut transfers = 0;
-        for step in 0..max_steps {
+        let limit = env.spec().max_episode_steps as usize;
+        assert_eq!(limit, 6 * task.count, "the step limit is eval's budget");
+        let mut info = vec![0.0; env.spec().info_keys.len()];
+        let success_at = env.spec().info_keys.iter().position(|k| k == "success");
+        for step in 0..limit {
             let r = env.step(&[0.0; 8]).unwrap();
             let out = pipe.step(&mut sim, &task);
+            if r.terminated || step + 1 == limit {
+                // the env scores its last step as eval scores a run
+                sim.release_suction();
+                crate::eval::return_home(&mut sim, &task);
+            }
             let a = env.core.sim.as_ref().unwrap().world().state_hash();
             assert_eq!(a, sim.world().state_hash(), "step {step}: {out:?}");
             transfers += matches!(out, StepOutcome::Transferred { .. }) as usize;
             let pipeline_ended = matches!(out, StepOutcome::Done | StepOutcome::Failed(_));
-            if (max_steps <= 6 && r.terminated) || pipeline_ended {
+            env.write_info(&mut info);
+            let success = info[success_at.unwrap()] == 1.0;
+            let out_of_bins = object_out_of_bins(env.core.sim.as_ref().unwrap().world()).is_some();
+            assert_eq!(
+                r.terminated,
+                pipeline_ended || success || out_of_bins,
+                "step {step}: {out:?}, success {success}, out {out_of_bins}"
+            );
+            if r.terminated {
                 break;
             }
         }

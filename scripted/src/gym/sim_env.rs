@@ -28,7 +28,7 @@ use super::common::{
 };
 use super::episode::{Episode, Truth};
 use super::{EnvSpec, FieldBuf, StepResult};
-use crate::cell::CameraId;
+use crate::cell::{CameraId, Cell};
 use crate::noise::NoiseLevel;
 use crate::pipeline::{
     PackingPolicy, PackingTask, PipelineParams, PipelineVersion, ScriptedPipeline,
@@ -48,6 +48,52 @@ pub const BASE_TERMS: [&str; 6] = [
 /// The statistics every cell-based id reports after its reward terms.
 pub const BASE_STATS: [&str; 4] = ["slots_filled", "slot_error_m", "success", "sim_time_s"];
 
+/// The paper's metrics of an episode's final state (Sec. VI-B), after the
+/// base statistics: written on the step that ends the episode (terminated,
+/// or at the step limit) and 0 on every other step. The simulated cell
+/// scores the end as `tightpack eval` scores a run: suction off, the arm
+/// home out of view, the bin settled, one capture of B_goal (volumetric
+/// error) and the ground-truth poses (slots filled by Eq. 1, ADI, recall).
+/// `episode/adi_mm_mean` reads 0 when no object reached B_goal
+/// (`episode/transfer_success_rate` 0): average it over the others.
+/// `episode/damage_contacts` and `episode/drops` are the episode's totals
+/// of contacts above `tool.damage_force_n` and of objects falling off the
+/// cup (what `tightpack eval` reports per pipeline run).
+pub const EPISODE_STATS: [&str; 10] = [
+    "episode/final",
+    "episode/slots_filled_rate",
+    "episode/transfer_success_rate",
+    "episode/volumetric_error_pct",
+    "episode/adi_mm_mean",
+    "episode/recall_5mm",
+    "episode/recall_10mm",
+    "episode/recall_20mm",
+    "episode/damage_contacts",
+    "episode/drops",
+];
+
+/// The [`EPISODE_STATS`] values of `m` and the episode's `events`, in order.
+pub fn episode_stats(
+    m: &tightpack_env::metrics::EpisodeMetrics,
+    events: &crate::sim_cell::CellEventCounts,
+) -> [f64; 10] {
+    let rate = |a: usize, b: usize| if b == 0 { 0.0 } else { a as f64 / b as f64 };
+    let recall = |k: &str| m.pose_recall.get(k).copied().unwrap_or(0.0);
+    let v = [
+        1.0,
+        rate(m.slots_filled, m.num_slots),
+        rate(m.objects_transferred, m.num_objects),
+        m.volumetric_error_pct,
+        m.adi_mm_mean.unwrap_or(0.0),
+        recall("5"),
+        recall("10"),
+        recall("20"),
+        events.possible_damage as f64,
+        events.detached as f64,
+    ];
+    v.map(|x| if x.is_finite() { x } else { 0.0 })
+}
+
 /// Time penalty per step (one step is a whole primitive or placement).
 pub const TIME_PENALTY: f64 = -0.01;
 
@@ -61,6 +107,7 @@ pub fn info_keys(extra_terms: &[&str], extra_stats: &[&str]) -> Vec<String> {
         .iter()
         .chain(extra_terms)
         .chain(BASE_STATS.iter())
+        .chain(EPISODE_STATS.iter())
         .chain(extra_stats)
         .map(|s| s.to_string())
         .collect()
@@ -252,7 +299,7 @@ impl SimEnvCore {
 
     /// Finish a step: reward terms from the ground truth (the base terms,
     /// and the id's `extra` terms by key), termination (success, an object outside
-    /// both bins, damage, or `policy_done`), a new observation through the
+    /// both bins, or `policy_done`; damage is a reward term only), a new observation through the
     /// cell.
     pub fn end_step(&mut self, extra: &[(&str, f64)], policy_done: bool) -> StepResult {
         let (Some(sim), Some(ep)) = (self.sim.as_mut(), self.episode.as_mut()) else {
@@ -268,6 +315,22 @@ impl SimEnvCore {
         };
         let time_s = sim.world().time_s();
         let r = ep.end_step(Some(truth), time_s, extra, policy_done);
+        if r.terminated || ep.steps() >= self.spec.max_episode_steps {
+            if let Some(task) = &self.task {
+                // score the end as `tightpack eval` does (the metrics feed
+                // the info only: the episode is over)
+                sim.release_suction();
+                crate::eval::return_home(sim, task);
+                if let Ok(cap) = sim.capture(CameraId::Goal) {
+                    let params = tightpack_env::metrics::MetricsParams::default();
+                    if let Ok(m) =
+                        crate::eval::world_metrics(sim.world(), &cap.cloud, task, &params)
+                    {
+                        ep.set_final(episode_stats(&m, &sim.event_counts()));
+                    }
+                }
+            }
+        }
         ep.observe(sim);
         r
     }

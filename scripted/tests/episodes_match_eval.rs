@@ -1,0 +1,189 @@
+//! The primitive-level ids' episodes are the pipeline's runs (issue 18): on
+//! the task users run (9 soap bars, the default cell) an episode ends where
+//! `tightpack eval` ends a run, never on a damage contact, and it is scored
+//! the same way (the `episode/*` info of the last step: the paper's metrics
+//! of the final state, Sec. VI-B).
+//!
+//! The committed run over 50 seeds per noise level, for every id's scripted
+//! action: `bench/results/episodes-vs-eval-2026-12-17.md` (the
+//! `episodes_vs_eval` example).
+
+use tightpack_env::config::CellConfig;
+use tightpack_env::scenario::build_scenario;
+use tightpack_scripted::cell::CameraId;
+use tightpack_scripted::eval::{run_episode, EvalConfig};
+use tightpack_scripted::gym::common::{weights, EnvOptions};
+use tightpack_scripted::gym::episode::{Episode, Truth};
+use tightpack_scripted::gym::rollout::{self, RolloutPolicy};
+use tightpack_scripted::gym::sim_env::{EPISODE_STATS, TIME_PENALTY};
+use tightpack_scripted::gym::{residual, GymEnv};
+use tightpack_scripted::noise::NoiseLevel;
+use tightpack_scripted::pipeline::{PackingTask, PipelineVersion};
+use tightpack_scripted::sim_cell::CellEventCounts;
+
+/// PackResidual-v0's zero residual is V1, so its episode is eval's run: the
+/// same number of steps, and the same final-state metrics bit for bit
+/// (slots filled, transfers, volumetric error of the final capture, ADI,
+/// recall, and the damage contacts and drops), at low and high noise.
+#[test]
+fn a_zero_residual_episode_is_scored_as_evals_v1_run() {
+    for (noise, seed) in [(NoiseLevel::Low, 31), (NoiseLevel::High, 32)] {
+        let json = format!(r#"{{"noise": "{}", "image_size": 16}}"#, noise.name());
+        let ep = rollout::run_episode(residual::ID, &json, seed, RolloutPolicy::Zero).unwrap();
+        let cfg = EvalConfig::new(PipelineVersion::V1, noise, 1, seed);
+        let ev = run_episode(&cfg, seed).unwrap();
+        let m = &ev.metrics;
+        let what = format!("{} seed {seed}: {ep:?} vs {:?}", noise.name(), ev.log);
+        assert_eq!(ep.metric("final"), 1.0, "{what}");
+        // The episode ends at the pipeline's end: where it finished or gave
+        // up, or one step earlier when the last transfer filled every slot
+        // (the env sees the success at once, the pipeline on its next step,
+        // which only senses that nothing is left and moves home).
+        let steps = ep.steps as usize;
+        assert!(
+            steps == ev.log.steps || (ev.log.completed && steps + 1 == ev.log.steps),
+            "{what}"
+        );
+        let gave_up = ev
+            .log
+            .terminal_failure
+            .as_ref()
+            .is_some_and(|f| *f != tightpack_scripted::pipeline::FailureReason::StepBudget);
+        assert_eq!(ep.terminated, ev.log.completed || gave_up, "{what}");
+        assert_eq!(
+            ep.metric("slots_filled_rate"),
+            m.slots_filled as f64 / m.num_slots as f64,
+            "{what}"
+        );
+        assert_eq!(
+            ep.metric("transfer_success_rate"),
+            m.objects_transferred as f64 / m.num_objects as f64,
+            "{what}"
+        );
+        assert_eq!(
+            ep.metric("volumetric_error_pct"),
+            m.volumetric_error_pct,
+            "{what}"
+        );
+        assert_eq!(
+            ep.metric("adi_mm_mean"),
+            m.adi_mm_mean.unwrap_or(0.0),
+            "{what}"
+        );
+        for t in ["5", "10", "20"] {
+            assert_eq!(
+                ep.metric(&format!("recall_{t}mm")),
+                m.pose_recall[t],
+                "{what}: recall@{t}"
+            );
+        }
+        assert_eq!(
+            ep.metric("damage_contacts"),
+            ev.damage_contacts as f64,
+            "{what}"
+        );
+        assert_eq!(ep.metric("drops"), ev.drops as f64, "{what}");
+        // the task users run is solved, not cut short
+        assert!(m.slots_filled >= 8, "{what}");
+    }
+}
+
+/// A damage contact costs `weights::DAMAGE` per contact and the episode
+/// goes on; what ends it is success, an object outside both bins, or the
+/// policy being done.
+#[test]
+fn damage_is_a_reward_term_and_ends_nothing() {
+    let opts = EnvOptions::from_json(r#"{"image_size": 16}"#).unwrap();
+    let cell = CellConfig::default();
+    let sc = build_scenario(&cell, &opts.scenario, 7).unwrap();
+    let task = PackingTask::new(&cell, &opts.scenario.object, sc.target).unwrap();
+    let spec = residual::spec(&opts, &cell);
+    let keys = spec.info_keys.clone();
+    let start = CellEventCounts::default();
+    let mut ep = Episode::new(
+        spec,
+        &opts,
+        &cell,
+        &[CameraId::Init, CameraId::Goal],
+        task,
+        Some(Truth {
+            world: &sc.world,
+            events: start,
+        }),
+        TIME_PENALTY,
+    )
+    .unwrap();
+    let crushed = CellEventCounts {
+        possible_damage: 3,
+        detached: 1,
+    };
+    let r = ep.end_step(
+        Some(Truth {
+            world: &sc.world,
+            events: crushed,
+        }),
+        0.0,
+        &[],
+        false,
+    );
+    assert!(!r.terminated && !r.truncated, "damage ended the episode");
+    let mut info = vec![0.0; keys.len()];
+    ep.write_info(&mut info, &[0.0; 3]);
+    let at = |k: &str| keys.iter().position(|x| x == k).unwrap();
+    assert_eq!(info[at("reward/damage")], 3.0 * weights::DAMAGE);
+    assert_eq!(info[at("reward/drop")], weights::DROP);
+    assert!((r.reward - (3.0 * weights::DAMAGE + weights::DROP + TIME_PENALTY)).abs() < 1e-12);
+    // nothing final on a step that does not end the episode
+    for k in EPISODE_STATS {
+        assert_eq!(info[at(k)], 0.0, "{k}");
+    }
+    // the policy being done ends it
+    let r = ep.end_step(
+        Some(Truth {
+            world: &sc.world,
+            events: crushed,
+        }),
+        0.0,
+        &[],
+        true,
+    );
+    assert!(r.terminated);
+}
+
+/// Every cell-based id's last step carries the final-state metrics, and
+/// only the last: on a short episode (a step limit of 2) of each id.
+#[test]
+fn only_the_last_step_of_an_episode_is_scored() {
+    use tightpack_scripted::gym::registry::make_env;
+    for id in [
+        residual::ID,
+        tightpack_scripted::gym::place::ID,
+        tightpack_scripted::gym::primitive::ID,
+    ] {
+        let mut env = make_env(
+            id,
+            r#"{"scenario": {"count": 2}, "image_size": 16, "max_episode_steps": 2}"#,
+        )
+        .unwrap();
+        env.reset(3).unwrap();
+        let keys = env.spec().info_keys.clone();
+        let fin = keys.iter().position(|k| k == "episode/final").unwrap();
+        let mut info = vec![0.0; keys.len()];
+        let mut a = vec![0.0f32; env.spec().action_low.len()];
+        for step in 0..2 {
+            assert!(env.baseline_action(&mut a));
+            let r = env.step(&a).unwrap();
+            env.write_info(&mut info);
+            let last = r.terminated || step == 1;
+            assert_eq!(info[fin], last as u8 as f64, "{id} step {step}");
+            if last {
+                let vol = keys
+                    .iter()
+                    .position(|k| k == "episode/volumetric_error_pct")
+                    .unwrap();
+                assert!(info[vol].is_finite() && info[vol] >= 0.0, "{id}");
+                break;
+            }
+        }
+    }
+}
