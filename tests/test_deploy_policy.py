@@ -98,7 +98,11 @@ def test_sb3_policy_deploys_on_the_emulated_cell_with_the_evaluate_keys(policy_z
     again = _deploy(env_id, path, tmp_path / "b.json")
     for r in (rep, again):
         r.pop("wall_time_s")
+        for e in r["per_episode"]:
+            e.pop("wall_time_s")
     assert again == rep
+    # scored from the final capture, as eval scores an episode
+    assert rep["per_episode"][0]["scored"] and rep["volumetric_error_pct"] is not None
 
 
 def test_motion_has_no_scripted_baseline(tmp_path: Path) -> None:

@@ -70,7 +70,7 @@ def test_scripted_and_scripted_v1_are_the_same_policy():
     kw = dict(episodes=2, seed=4, num_envs=2, env_kwargs=FAST)
     a = evaluate(PLACE, "scripted", **kw)
     b = evaluate(PLACE, "scripted-v1", **kw)
-    strip = lambda r: [{k: v for k, v in e.items()} for e in r["per_episode"]]  # noqa: E731
+    strip = lambda r: [{k: v for k, v in e.items() if k != "wall_time_s"} for e in r["per_episode"]]  # noqa: E731
     assert strip(a) == strip(b)
     with pytest.raises(ConfigError, match="scripted-v1"):
         evaluate(PLACE, "scripted-v9", **kw)

@@ -15,6 +15,8 @@ interval over episodes:
 * ``recall_5mm``, ``recall_10mm``, ``recall_20mm`` — pose recall;
 * ``corrections_per_bin``, ``topples_per_bin`` — where the policy reports
   them (the pipelines, and the ids whose steps count them), else ``None``;
+* ``damage_contacts_per_bin``, ``drops_per_bin`` — contacts above
+  ``tool.damage_force_n`` and objects falling off the cup (ground truth);
 * ``sim_time_s_per_bin`` and ``wall_time_s``.
 
 Policies: ``v1`` .. ``v5`` run the scripted pipeline itself (the Rust
@@ -50,6 +52,8 @@ __all__ = [
     "interval95",
     "run_env_episodes",
     "run_pipeline_episodes",
+    "episode_record",
+    "final_from_metrics",
     "summarize",
     "evaluate",
     "markdown_table",
@@ -67,6 +71,8 @@ PAPER_KEYS: tuple[str, ...] = (
     "recall_20mm",
     "corrections_per_bin",
     "topples_per_bin",
+    "damage_contacts_per_bin",
+    "drops_per_bin",
     "sim_time_s_per_bin",
 )
 
@@ -117,6 +123,76 @@ def _load_policy(policy: str) -> Any:
     return _load_model(path)
 
 
+def episode_record(
+    episode: int,
+    seed: int,
+    *,
+    ret: float,
+    length: int,
+    terminated: bool,
+    info: dict[str, float],
+    final: dict[str, float] | None,
+    corrections: float | None,
+    topples: float | None,
+    wall_time_s: float,
+) -> dict[str, Any]:
+    """The record of one env episode (simulated or deployed): how it ended,
+    its last info's ``success`` / ``slots_filled`` / ``slot_error_m``, and
+    the paper's metrics of its final state from ``final`` (the ``episode/*``
+    info without the prefix, or :func:`final_from_metrics` of a deployment;
+    ``None``: not scored, the paper's keys read ``None``)."""
+    rec: dict[str, Any] = {
+        "episode": episode,
+        "seed": seed,
+        "return": float(ret),
+        "length": int(length),
+        "terminated": bool(terminated),
+        "success": bool(info.get("success", 0.0) > 0.5),
+        "slots_filled": float(info.get("slots_filled", 0.0)),
+        "slot_error_m": float(info.get("slot_error_m", 0.0)),
+        "scored": final is not None,
+        **{k: None for k in PAPER_KEYS},
+        "sim_time_s_per_bin": float(info.get("sim_time_s", 0.0)),
+        "wall_time_s": float(wall_time_s),
+    }
+    if final is not None:
+        moved = final.get("transfer_success_rate", 0.0)
+        rec.update(
+            slots_filled_rate=final.get("slots_filled_rate", 0.0),
+            transfer_success_rate=moved,
+            all_slots_filled_rate=float(final.get("slots_filled_rate", 0.0) >= 1.0),
+            volumetric_error_pct=final.get("volumetric_error_pct", 0.0),
+            adi_mm_mean=final.get("adi_mm_mean") if moved > 0 else None,
+            recall_5mm=final.get("recall_5mm", 0.0),
+            recall_10mm=final.get("recall_10mm", 0.0),
+            recall_20mm=final.get("recall_20mm", 0.0),
+            damage_contacts_per_bin=final.get("damage_contacts"),
+            drops_per_bin=final.get("drops"),
+        )
+    rec["corrections_per_bin"] = corrections
+    rec["topples_per_bin"] = topples
+    return rec
+
+
+def final_from_metrics(m: dict[str, Any]) -> dict[str, float]:
+    """The ``final`` of :func:`episode_record` from the paper's metrics of a
+    final capture as the Rust core reports them (``EpisodeMetrics``: a
+    deployment's ``final_metrics``). The ground-truth event counts are not
+    part of it."""
+    rec = m.get("pose_recall", {})
+    out = {
+        "slots_filled_rate": m["slots_filled"] / max(1, m["num_slots"]),
+        "transfer_success_rate": m["objects_transferred"] / max(1, m["num_objects"]),
+        "volumetric_error_pct": float(m["volumetric_error_pct"]),
+        "recall_5mm": float(rec.get("5", 0.0)),
+        "recall_10mm": float(rec.get("10", 0.0)),
+        "recall_20mm": float(rec.get("20", 0.0)),
+    }
+    if m.get("adi_mm_mean") is not None:
+        out["adi_mm_mean"] = float(m["adi_mm_mean"])
+    return out
+
+
 def run_env_episodes(
     env_id: str,
     policy: str,
@@ -130,7 +206,8 @@ def run_env_episodes(
 ) -> list[dict[str, Any]]:
     """Run ``policy`` on ``env_id``, episode ``k`` seeded ``seed + k``; one
     record per episode (in episode order) with the paper's metrics of its
-    final state, its return, length and how it ended."""
+    final state (``None`` for ``PackMotion-v0``, which has no final-state
+    scoring), its return, length and how it ended."""
     from tightpack.envs import TightpackEnv
     from tightpack.errors import ConfigError
 
@@ -141,8 +218,8 @@ def run_env_episodes(
     n = max(1, min(int(workers), episodes))
     envs = [TightpackEnv(env_id, **kwargs) for _ in range(n)]
     keys = list(envs[0]._core.info_keys)
-    if "episode/final" not in keys:
-        raise ConfigError(f"{env_id}: has no final-state metrics (episode/* info); evaluate a cell-based id")
+    # PackMotion-v0 has no final-state scoring: its records carry None there
+    scored = "episode/final" in keys
     low, high = envs[0].action_space.low, envs[0].action_space.high
     bar = _progress(episodes, f"eval {env_id.split('/')[-1]} {policy}", progress)
 
@@ -169,29 +246,18 @@ def run_env_episodes(
             if term or trunc:
                 break
         f = {k_[len("episode/") :]: float(v) for k_, v in info.items() if k_.startswith("episode/")}
-        return {
-            "episode": k,
-            "seed": seed + k,
-            "return": ret,
-            "length": length,
-            "terminated": bool(term),
-            "success": bool(info.get("success", 0.0) > 0.5),
-            "slots_filled": float(info.get("slots_filled", 0.0)),
-            "slot_error_m": float(info.get("slot_error_m", 0.0)),
-            "scored": f.get("final", 0.0) > 0.5,
-            "slots_filled_rate": f.get("slots_filled_rate", 0.0),
-            "transfer_success_rate": f.get("transfer_success_rate", 0.0),
-            "all_slots_filled_rate": float(f.get("slots_filled_rate", 0.0) >= 1.0),
-            "volumetric_error_pct": f.get("volumetric_error_pct", 0.0),
-            "adi_mm_mean": f.get("adi_mm_mean") if f.get("transfer_success_rate", 0.0) > 0 else None,
-            "recall_5mm": f.get("recall_5mm", 0.0),
-            "recall_10mm": f.get("recall_10mm", 0.0),
-            "recall_20mm": f.get("recall_20mm", 0.0),
-            "corrections_per_bin": sums["corrections"] if "corrections" in keys else None,
-            "topples_per_bin": sums["topples"] if "topples" in keys else None,
-            "sim_time_s_per_bin": float(info.get("sim_time_s", 0.0)),
-            "wall_time_s": time.perf_counter() - t0,
-        }
+        return episode_record(
+            k,
+            seed + k,
+            ret=ret,
+            length=length,
+            terminated=bool(term),
+            info=info,
+            final=f if scored and f.get("final", 0.0) > 0.5 else None,
+            corrections=sums["corrections"] if "corrections" in keys else None,
+            topples=sums["topples"] if "topples" in keys else None,
+            wall_time_s=time.perf_counter() - t0,
+        )
 
     # worker w runs episodes w, w + n, ... on its own env
     def worker(w: int) -> list[dict[str, Any]]:
@@ -254,6 +320,8 @@ def run_pipeline_episodes(
                 "recall_20mm": float(rec.get("20", 0.0)),
                 "corrections_per_bin": float(stats["corrections"]),
                 "topples_per_bin": float(stats["topples"]),
+                "damage_contacts_per_bin": float(e.get("damage_contacts", 0)),
+                "drops_per_bin": float(e.get("drops", 0)),
                 "sim_time_s_per_bin": float(e["sim_time_s"]),
                 "wall_time_s": float(e["wall_time_s"]),
                 "terminal_failure": e["log"].get("terminal_failure"),
@@ -354,6 +422,7 @@ def markdown_table(reports: list[dict[str, Any]]) -> str:
         ("recall_5mm", "recall@5mm", 3),
         ("recall_10mm", "recall@10mm", 3),
         ("corrections_per_bin", "corrections/bin", 1),
+        ("damage_contacts_per_bin", "damage/bin", 2),
     ]
     head = "| policy | env | noise | episodes | " + " | ".join(c[1] for c in cols) + " |"
     sep = "|" + "---|" * (4 + len(cols))

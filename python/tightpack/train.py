@@ -23,9 +23,9 @@ from typing import Any
 
 import numpy as np
 
-from tightpack.envs import TightpackVectorEnv
+from tightpack.evaluation import SCRIPTED_POLICIES
 
-__all__ = ["ALGOS", "load_hyperparams", "train", "evaluate", "summarize_episodes", "EpisodeStats"]
+__all__ = ["ALGOS", "SCRIPTED_POLICIES", "load_hyperparams", "train", "evaluate", "summarize_episodes"]
 
 #: Algorithms with hyperparameter files.
 ALGOS = ("ppo", "sac")
@@ -150,21 +150,13 @@ def train(
     return final
 
 
-class EpisodeStats(dict):
-    """Per-episode figures: ``return``, ``length``, ``success``, ``slots_filled``."""
-
-
-#: Names of the scripted baseline policy (``baseline_actions`` of the core).
-SCRIPTED_POLICIES: tuple[str, ...] = ("scripted-v1", "scripted")
-
-
 def evaluate(
     env_id: str,
     policy: str,
     *,
     episodes: int = 10,
     seed: int = 0,
-    num_envs: int = 8,
+    num_envs: int = 2,
     deterministic: bool = True,
     env_kwargs: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
@@ -173,71 +165,32 @@ def evaluate(
     space: ADAPTIVEPUSH's parameters for ``PackPlace-v0``, V1's primitive
     choice for ``PackPrimitive-v0``, the zero residual (V1 exactly) for
     ``PackResidual-v0``; ``"scripted"`` is the same — or the path of an SB3
-    model zip) on ``env_id`` and report the metrics.
+    model zip) on ``env_id`` and report the metrics: those of
+    :func:`summarize_episodes` plus the paper's metrics of
+    :func:`tightpack.evaluation.summarize` (the one evaluation, ``tightpack
+    eval --env ID``).
 
-    Episodes are assigned round-robin to ``min(num_envs, episodes)`` envs
-    seeded ``seed + i``, so the result does not depend on timing.
+    Episode ``k`` is seeded ``seed + k`` and runs on one of
+    ``min(num_envs, episodes)`` worker envs, so the result does not depend
+    on the worker count or timing.
     """
-    from tightpack.errors import ConfigError
+    from tightpack.evaluation import run_env_episodes, summarize
 
-    env_kwargs = dict(env_kwargs or {})
-    n = max(1, min(num_envs, episodes))
-    venv = TightpackVectorEnv(env_id, num_envs=n, **env_kwargs)
-    quota = [episodes // n + (1 if i < episodes % n else 0) for i in range(n)]
-    model = None
-    rng = np.random.default_rng(seed)
-    if policy not in ("random", "zero", *SCRIPTED_POLICIES):
-        path = Path(policy)
-        if not path.exists():
-            raise ConfigError(
-                f"policy {policy!r}: not 'random', 'zero', 'scripted-v1' ('scripted') or an existing model zip"
-            )
-        from stable_baselines3.common.base_class import BaseAlgorithm
-
-        model = _load_model(path)
-        assert isinstance(model, BaseAlgorithm)
-    obs, _ = venv.reset(seed=seed)
-    ret = np.zeros(n)
-    length = np.zeros(n, dtype=np.int64)
-    done_count = [0] * n
-    results: list[EpisodeStats] = []
     t0 = time.perf_counter()
-    low, high = venv.single_action_space.low, venv.single_action_space.high
-    while any(done_count[i] < quota[i] for i in range(n)):
-        if model is not None:
-            actions, _ = model.predict(obs, deterministic=deterministic)
-            actions = np.clip(np.asarray(actions, dtype=np.float32), low, high)
-        elif policy in SCRIPTED_POLICIES:
-            actions = venv.unwrapped._core.batch.baseline_actions()
-        elif policy == "random":
-            actions = rng.uniform(low, high, size=(n, len(low))).astype(np.float32)
-        else:
-            actions = np.zeros((n, len(low)), dtype=np.float32)
-        obs, reward, term, trunc, info = venv.step(actions)
-        ret += reward
-        length += 1
-        for i in np.flatnonzero(term | trunc):
-            if done_count[i] < quota[i]:
-                fi = info["final_info"]
-                results.append(
-                    EpisodeStats(
-                        env=int(i),
-                        episode=done_count[i],
-                        **{"return": float(ret[i])},
-                        length=int(length[i]),
-                        terminated=bool(term[i]),
-                        success=bool(fi["success"][i] > 0.5),
-                        slots_filled=float(fi["slots_filled"][i]),
-                        slot_error_m=float(fi["slot_error_m"][i]),
-                    )
-                )
-                done_count[i] += 1
-            ret[i] = 0.0
-            length[i] = 0
+    records = run_env_episodes(
+        env_id,
+        policy,
+        episodes=episodes,
+        seed=seed,
+        workers=num_envs,
+        env_kwargs=env_kwargs,
+        deterministic=deterministic,
+    )
     wall = time.perf_counter() - t0
-    venv.close()
-    results.sort(key=lambda r: (r["episode"], r["env"]))
-    return summarize_episodes(env_id, policy, seed, results, wall)
+    noise = str((env_kwargs or {}).get("noise", "low"))  # the env options' default
+    paper = summarize(records, policy=policy, env_id=env_id, noise=noise, seed=seed)
+    legacy = summarize_episodes(env_id, policy, seed, records, wall)
+    return {**paper, **legacy}
 
 
 def summarize_episodes(

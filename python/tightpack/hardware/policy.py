@@ -10,8 +10,9 @@ whose placement the policy's ADAPTIVEPUSH parameters describe; PackResidual:
 a V1 step with the policy's bounded residual on its waypoints; PackPrimitive:
 the chosen primitive with its parameters), and the observation comes from
 the cell's cameras (the arm moved home out of view), never from simulator
-ground truth. The result has the keys of ``tightpack evaluate``
-(:func:`tightpack.train.evaluate`) plus ``deploy`` (what the hardware did,
+ground truth. The result has the keys of ``tightpack eval --env ID``
+(:func:`tightpack.train.evaluate`: the paper's metrics of each episode's
+final capture, with intervals) plus ``deploy`` (what the hardware did,
 one entry per episode), ``final_metrics`` (the paper's metrics of each
 episode's final state) and ``pipeline`` (the scripted pipeline's counters
 inside the steps).
@@ -121,7 +122,10 @@ def deploy_policy_env(
     finals: list[dict[str, Any]] = []
     pipelines: list[dict[str, Any]] = []
     t0 = time.perf_counter()
+    from tightpack.evaluation import episode_record, final_from_metrics
+
     for ep in range(episodes):
+        t_ep = time.perf_counter()
         env = _core.CellPolicyEnv(
             env_id,
             kwargs,
@@ -153,25 +157,30 @@ def deploy_policy_env(
             ret += reward
             length += 1
         rep = json.loads(env.finish())
+        stats = rep["pipeline"]
         results.append(
-            {
-                "env": 0,
-                "episode": ep,
-                "return": float(ret),
-                "length": length,
-                "terminated": bool(term),
-                "success": bool(info.get("success", 0.0) > 0.5),
-                "slots_filled": float(info.get("slots_filled", 0.0)),
-                "slot_error_m": float(info.get("slot_error_m", 0.0)),
-            }
+            episode_record(
+                ep,
+                seed + ep,
+                ret=ret,
+                length=length,
+                terminated=bool(term),
+                info=info,
+                final=final_from_metrics(rep["final_metrics"]),
+                corrections=float(stats.get("corrections", 0)),
+                topples=float(stats.get("topples", 0)),
+                wall_time_s=time.perf_counter() - t_ep,
+            )
         )
         deploys.append(rep["deploy"])
         finals.append(rep["final_metrics"])
         pipelines.append(rep["pipeline"])
+    from tightpack.evaluation import summarize
     from tightpack.train import summarize_episodes
 
     wall = time.perf_counter() - t0
     return {
+        **summarize(results, policy=policy, env_id=env_id, noise=noise, seed=seed),
         **summarize_episodes(env_id, policy, seed, results, wall),
         "deploy": deploys,
         "final_metrics": finals,

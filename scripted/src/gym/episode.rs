@@ -72,6 +72,8 @@ pub struct Episode {
     last_out: bool,
     has_truth: bool,
     final_stats: [f64; EPISODE_STATS.len()],
+    /// [`EPISODE_STATS`]'s length where the spec has them, else 0.
+    final_len: usize,
 }
 
 fn cam_index(c: CameraId) -> usize {
@@ -111,8 +113,13 @@ impl Episode {
             .filter(|k| k.starts_with("reward/"))
             .cloned()
             .collect();
-        let stats_len =
-            spec.info_keys.len() - term_keys.len() - BASE_STATS.len() - EPISODE_STATS.len();
+        // the final-state metrics, where the id reports them (not PackMotion-v0)
+        let has_final = spec.info_keys.iter().any(|k| k == EPISODE_STATS[0]);
+        let final_len = if has_final { EPISODE_STATS.len() } else { 0 };
+        let stats_len = spec
+            .info_keys
+            .len()
+            .saturating_sub(term_keys.len() + BASE_STATS.len() + final_len);
         let (prog, events, time_s) = match truth {
             Some(t) => (
                 progress(t.world, &task.target, opts.success_tolerance_m),
@@ -145,6 +152,7 @@ impl Episode {
             last_out: false,
             has_truth: truth.is_some(),
             final_stats: [0.0; EPISODE_STATS.len()],
+            final_len,
         })
     }
 
@@ -389,8 +397,8 @@ impl Episode {
         out[nt + 2] = self.success as u8 as f64;
         out[nt + 3] = self.time_s;
         let e = nt + BASE_STATS.len();
-        out[e..e + EPISODE_STATS.len()].copy_from_slice(&self.final_stats);
-        let s = e + EPISODE_STATS.len();
+        out[e..e + self.final_len].copy_from_slice(&self.final_stats[..self.final_len]);
+        let s = e + self.final_len;
         let n = stats.len().min(self.stats_len);
         out[s..s + n].copy_from_slice(&stats[..n]);
     }
