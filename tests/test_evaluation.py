@@ -85,3 +85,34 @@ def test_a_policy_that_does_not_exist_is_a_clear_error(argv, message, capsys):
 def test_the_library_call_raises_the_error():
     with pytest.raises(ConfigError, match="not one of"):
         E.evaluate("nonsense", env_id=RESIDUAL, episodes=1)
+
+
+def test_a_model_sees_the_normalization_it_was_trained_with(tmp_path):
+    """The VecNormalize statistics saved beside a model (tightpack train's
+    run folder) are found from the model's path (also from best/) and
+    applied frozen, exactly as VecNormalize itself normalizes."""
+    pytest.importorskip("stable_baselines3")
+    import numpy as np
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from tightpack.sb3 import make_sb3_vec_env
+
+    venv = make_sb3_vec_env(PLACE, num_envs=2, seed=0, scenario={"count": 2}, image_size=16)
+    vn = VecNormalize(venv, norm_obs_keys=["proprio", "target_slot"], norm_reward=False)
+    obs = vn.reset()
+    for _ in range(2):
+        obs, *_ = vn.step(np.zeros((2, 6), dtype=np.float32))
+    vn.save(str(tmp_path / "vecnormalize.pkl"))
+    (tmp_path / "best").mkdir()
+    raw = vn.get_original_obs()
+    vn.training = False
+    want = vn.normalize_obs(raw)
+    for model in (tmp_path / "final_model.zip", tmp_path / "best" / "best_model.zip"):
+        norm = E.load_normalizer(model)
+        assert norm is not None
+        got = norm(raw)
+        for k in want:
+            np.testing.assert_array_equal(got[k], want[k])
+    assert not np.array_equal(want["proprio"], raw["proprio"])
+    assert E.load_normalizer(tmp_path / "elsewhere" / "x" / "m.zip") is None
+    vn.close()

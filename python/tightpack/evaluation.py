@@ -53,6 +53,7 @@ __all__ = [
     "run_env_episodes",
     "run_pipeline_episodes",
     "episode_record",
+    "load_normalizer",
     "final_from_metrics",
     "summarize",
     "evaluate",
@@ -105,6 +106,26 @@ def _progress(total: int, desc: str, enabled: bool):
     except ImportError:  # pragma: no cover - tqdm comes with the train extra
         return None
     return tqdm(total=total, desc=desc, file=sys.stderr, leave=False)
+
+
+def load_normalizer(model_path: str | Path) -> Callable[[dict[str, np.ndarray]], dict[str, np.ndarray]] | None:
+    """The observation normalization a model was trained with: the
+    ``VecNormalize`` statistics ``tightpack train`` saves as
+    ``vecnormalize.pkl`` in the run folder (beside ``final_model.zip``, one
+    level above ``best/`` and ``checkpoints/``), frozen; ``None`` when the
+    run had none. Evaluation and deployment apply it to every observation
+    before ``predict``, as the policy saw them in training."""
+    import pickle
+
+    path = Path(model_path)
+    for d in (path.parent, path.parent.parent):
+        p = d / "vecnormalize.pkl"
+        if p.is_file():
+            with open(p, "rb") as f:
+                vn = pickle.load(f)
+            vn.training = False
+            return lambda obs: vn.normalize_obs(obs)
+    return None
 
 
 def _load_policy(policy: str) -> Any:
@@ -214,6 +235,7 @@ def run_env_episodes(
     if episodes < 1:
         raise ConfigError(f"episodes must be >= 1, got {episodes}")
     model = _load_policy(policy)
+    norm = load_normalizer(policy) if model is not None else None
     kwargs = dict(env_kwargs or {})
     n = max(1, min(int(workers), episodes))
     envs = [TightpackEnv(env_id, **kwargs) for _ in range(n)]
@@ -230,7 +252,7 @@ def run_env_episodes(
         t0 = time.perf_counter()
         while True:
             if model is not None:
-                a, _ = model.predict(obs, deterministic=deterministic)
+                a, _ = model.predict(norm(obs) if norm else obs, deterministic=deterministic)
                 a = np.clip(np.asarray(a, dtype=np.float32).reshape(low.shape), low, high)
             elif policy in SCRIPTED_POLICIES:
                 a = env._core.batch.baseline_actions()[0]

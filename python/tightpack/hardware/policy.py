@@ -25,8 +25,9 @@ view) and the commanded velocity. It has no scripted baseline
 (``scripted-v1`` is refused). Each step starts and ends at rest: streaming
 setpoints through the FRI motion controller is not built yet.
 
-A model trained with ``normalize`` (VecNormalize) is run on raw
-observations, as ``tightpack evaluate`` does.
+A model trained with ``normalize`` (VecNormalize) sees its observations
+normalized with the statistics saved beside it (``vecnormalize.pkl``,
+:func:`tightpack.evaluation.load_normalizer`), as in ``tightpack eval``.
 """
 
 from __future__ import annotations
@@ -116,6 +117,9 @@ def deploy_policy_env(
         from tightpack.train import _load_model
 
         model = _load_model(path)
+    from tightpack.evaluation import load_normalizer
+
+    norm = load_normalizer(policy) if model is not None else None
     kwargs = json.dumps(env_kwargs or {})
     results: list[dict[str, Any]] = []
     deploys: list[dict[str, Any]] = []
@@ -149,7 +153,7 @@ def deploy_policy_env(
         while not env.ended():
             obs = env.observe()
             if model is not None:
-                action, _ = model.predict(obs, deterministic=deterministic)
+                action, _ = model.predict(norm(obs) if norm else obs, deterministic=deterministic)
                 action = np.clip(np.asarray(action, dtype=np.float32).reshape(-1), low, high)
             else:
                 action = np.asarray(env.baseline_action(), dtype=np.float32)
