@@ -455,14 +455,11 @@ impl CellEnv {
             }
             self.episode.end_step(truth, clock_s, &extra, done)
         };
-        let out_of_bins = self.episode.object_out_of_bins();
         let terminated = r.terminated || faulted;
         let truncated =
             !terminated && self.episode.steps() >= self.episode.spec().max_episode_steps;
         if let Some(r) = failed {
             self.terminal = Some(r);
-        } else if out_of_bins {
-            self.terminal = Some("object_out_of_bins".into());
         } else if truncated {
             self.terminal = Some("step_budget".into());
         }

@@ -23,8 +23,8 @@ Policies: ``v1`` .. ``v5`` run the scripted pipeline itself (the Rust
 ``tightpack eval`` loop); on an env id (``env_id``), ``scripted-v1`` (the
 id's scripted action: the zero residual of ``PackResidual-v0`` is V1 bit for
 bit), ``random``, ``zero`` or the path of an SB3 zip. An env episode ends as
-a pipeline run does (every slot filled, an object outside both bins, the
-pipeline done or giving up, or the step budget), and the env scores its end
+a pipeline run does (every slot filled, the pipeline done or giving up, or
+the step budget), and the env scores its end
 as the pipeline run is scored: the ``episode/*`` entries of the last step's
 info.
 

@@ -14,9 +14,9 @@ use tightpack_scripted::cell::CameraId;
 use tightpack_scripted::eval::{run_episode, EvalConfig};
 use tightpack_scripted::gym::common::{weights, EnvOptions};
 use tightpack_scripted::gym::episode::{Episode, Truth};
+use tightpack_scripted::gym::residual;
 use tightpack_scripted::gym::rollout::{self, RolloutPolicy};
 use tightpack_scripted::gym::sim_env::{EPISODE_STATS, TIME_PENALTY};
-use tightpack_scripted::gym::{residual, GymEnv};
 use tightpack_scripted::noise::NoiseLevel;
 use tightpack_scripted::pipeline::{PackingTask, PipelineVersion};
 use tightpack_scripted::sim_cell::CellEventCounts;
@@ -25,9 +25,15 @@ use tightpack_scripted::sim_cell::CellEventCounts;
 /// same number of steps, and the same final-state metrics bit for bit
 /// (slots filled, transfers, volumetric error of the final capture, ADI,
 /// recall, and the damage contacts and drops), at low and high noise.
+/// Seed 2014 loses a bar outside both bins early on: the episode goes on
+/// as the pipeline does (it used to end there, one slot filled of 9).
 #[test]
 fn a_zero_residual_episode_is_scored_as_evals_v1_run() {
-    for (noise, seed) in [(NoiseLevel::Low, 31), (NoiseLevel::High, 32)] {
+    for (noise, seed) in [
+        (NoiseLevel::Low, 31),
+        (NoiseLevel::High, 32),
+        (NoiseLevel::Low, 2014),
+    ] {
         let json = format!(r#"{{"noise": "{}", "image_size": 16}}"#, noise.name());
         let ep = rollout::run_episode(residual::ID, &json, seed, RolloutPolicy::Zero).unwrap();
         let cfg = EvalConfig::new(PipelineVersion::V1, noise, 1, seed);
@@ -85,12 +91,17 @@ fn a_zero_residual_episode_is_scored_as_evals_v1_run() {
         assert_eq!(ep.metric("drops"), ev.drops as f64, "{what}");
         // the task users run is solved, not cut short
         assert!(m.slots_filled >= 8, "{what}");
+        if seed == 2014 {
+            assert!(
+                ep.metric("transfer_success_rate") < 1.0,
+                "{what}: the lost bar"
+            );
+        }
     }
 }
 
 /// A damage contact costs `weights::DAMAGE` per contact and the episode
-/// goes on; what ends it is success, an object outside both bins, or the
-/// policy being done.
+/// goes on; what ends it is success or the policy being done.
 #[test]
 fn damage_is_a_reward_term_and_ends_nothing() {
     let opts = EnvOptions::from_json(r#"{"image_size": 16}"#).unwrap();
@@ -136,6 +147,30 @@ fn damage_is_a_reward_term_and_ends_nothing() {
     // nothing final on a step that does not end the episode
     for k in EPISODE_STATS {
         assert_eq!(info[at(k)], 0.0, "{k}");
+    }
+    // an object on the floor outside both bins costs FAILURE once, on the
+    // step it is first seen there, and ends nothing (the pipeline goes on
+    // with the other slots)
+    let mut lost = sc.world.clone();
+    lost.add_object(
+        &opts.scenario.object,
+        tightpack_env::geom::Pose::translation(0.0, 3.0, 0.02),
+    )
+    .unwrap();
+    for (step, want) in [(0, weights::FAILURE), (1, 0.0)] {
+        let r = ep.end_step(
+            Some(Truth {
+                world: &lost,
+                events: crushed,
+            }),
+            0.0,
+            &[],
+            false,
+        );
+        ep.write_info(&mut info, &[0.0; 3]);
+        assert_eq!(info[at("reward/failure")], want, "step {step}");
+        assert!(!r.terminated, "an object out of the bins ended the episode");
+        assert!(ep.object_out_of_bins());
     }
     // the policy being done ends it
     let r = ep.end_step(

@@ -281,7 +281,7 @@ pub mod weights {
     pub const DAMAGE: f64 = -1.0;
     /// Per object falling off the cup.
     pub const DROP: f64 = -0.5;
-    /// When an object leaves both bins.
+    /// Per object newly outside both bins (once, on the step it leaves).
     pub const FAILURE: f64 = -5.0;
 }
 
@@ -363,9 +363,21 @@ pub fn count_events(world: &mut SimWorld) -> EventCounts {
     c
 }
 
+/// How many objects lie outside both bins ([`object_out_of_bins`]).
+pub fn objects_out_of_bins(world: &SimWorld) -> usize {
+    (0..world.num_objects())
+        .filter(|&i| out_of_bins(world, i))
+        .count()
+}
+
 /// The first object lying outside both bins (not held, below the rims,
-/// centre outside both bins' outer footprints): an irrecoverable failure.
+/// centre outside both bins' outer footprints): lost to the task (its slot
+/// can no longer be filled; the others still can, as the pipeline goes on).
 pub fn object_out_of_bins(world: &SimWorld) -> Option<usize> {
+    (0..world.num_objects()).find(|&i| out_of_bins(world, i))
+}
+
+fn out_of_bins(world: &SimWorld, i: usize) -> bool {
     let cfg = world.config();
     let inside = |p: &Point3<f64>, bin: &tightpack_env::config::BinConfig| {
         let local = bin.pose.pose().inverse_transform_point(p);
@@ -374,16 +386,14 @@ pub fn object_out_of_bins(world: &SimWorld) -> Option<usize> {
         local.x.abs() <= hx && local.y.abs() <= hy
     };
     let rim = cfg.init_bin.wall_height_m.min(cfg.goal_bin.wall_height_m);
-    (0..world.num_objects()).find(|&i| {
-        if world.attached() == Some(i) {
-            return false;
-        }
-        let p = Point3::from(world.object_pose(i).translation.vector);
-        if !p.coords.iter().all(|v| v.is_finite()) {
-            return true;
-        }
-        p.z < rim && !inside(&p, &cfg.init_bin) && !inside(&p, &cfg.goal_bin)
-    })
+    if world.attached() == Some(i) {
+        return false;
+    }
+    let p = Point3::from(world.object_pose(i).translation.vector);
+    if !p.coords.iter().all(|v| v.is_finite()) {
+        return true;
+    }
+    p.z < rim && !inside(&p, &cfg.init_bin) && !inside(&p, &cfg.goal_bin)
 }
 
 pub use crate::primitives::slot_yaw;

@@ -26,7 +26,7 @@ use tightpack_env::world::SimWorld;
 use tightpack_env::TpResult;
 
 use super::common::{
-    finite, object_out_of_bins, progress, sorted_dims, tool_yaw, write_slot_progress, zero_fields,
+    finite, objects_out_of_bins, progress, sorted_dims, tool_yaw, write_slot_progress, zero_fields,
     EnvOptions, Progress, Sensor,
 };
 use super::sim_env::{base_terms, BASE_STATS, BASE_TERMS, EPISODE_STATS};
@@ -69,7 +69,8 @@ pub struct Episode {
     success: bool,
     time_s: f64,
     last_damage: u64,
-    last_out: bool,
+    /// Objects outside both bins after the last step (ground truth).
+    out_count: usize,
     has_truth: bool,
     final_stats: [f64; EPISODE_STATS.len()],
     /// [`EPISODE_STATS`]'s length where the spec has them, else 0.
@@ -149,7 +150,7 @@ impl Episode {
             success: false,
             time_s,
             last_damage: 0,
-            last_out: false,
+            out_count: truth.map_or(0, |t| objects_out_of_bins(t.world)),
             has_truth: truth.is_some(),
             final_stats: [0.0; EPISODE_STATS.len()],
             final_len,
@@ -215,7 +216,7 @@ impl Episode {
     /// Whether an object was outside both bins (ground truth) after the
     /// last step.
     pub fn object_out_of_bins(&self) -> bool {
-        self.last_out
+        self.out_count > 0
     }
 
     /// The last observation's capture of `camera`, if kept.
@@ -297,11 +298,13 @@ impl Episode {
     /// where the spec's `info_keys` name it (a key given by neither reads
     /// 0); `time_s` is the time the info reports where there is no truth
     /// (the cell's clock). Terminated as `tightpack eval` ends a run: on
-    /// success (every slot filled), an object outside both bins (the task
-    /// can no longer succeed), or `policy_done` (the pipeline is done or
-    /// gave up). Damage and drops are reward terms only: a contact above
-    /// `tool.damage_force_n` costs [`super::common::weights::DAMAGE`] and the
-    /// episode goes on, as the pipeline does. The caller observes afterwards.
+    /// success (every slot filled) or `policy_done` (the pipeline is done or
+    /// gave up). Damage, drops and objects leaving both bins are reward
+    /// terms only (each contact above `tool.damage_force_n` costs
+    /// [`super::common::weights::DAMAGE`], each object newly outside both
+    /// bins [`super::common::weights::FAILURE`]) and the episode goes on, as
+    /// the pipeline goes on filling the other slots. The caller observes
+    /// afterwards.
     pub fn end_step(
         &mut self,
         truth: Option<Truth<'_>>,
@@ -309,19 +312,20 @@ impl Episode {
         extra: &[(&str, f64)],
         policy_done: bool,
     ) -> StepResult {
-        let (prog, ev, out, time_s) = match truth {
+        let (prog, ev, out_count, time_s) = match truth {
             Some(t) => (
                 progress(t.world, &self.task.target, self.success_tolerance_m),
                 t.events,
-                object_out_of_bins(t.world).is_some(),
+                objects_out_of_bins(t.world),
                 t.world.time_s(),
             ),
-            None => (self.prog, self.events, false, time_s),
+            None => (self.prog, self.events, self.out_count, time_s),
         };
+        let newly_out = out_count.saturating_sub(self.out_count);
         let damage = ev.possible_damage - self.events.possible_damage;
         let drops = ev.detached - self.events.detached;
         let success = truth.is_some() && prog.slots_filled == self.task.target.slots.len();
-        let mut base = base_terms(&self.prog, &prog, success, damage, drops, out);
+        let mut base = base_terms(&self.prog, &prog, success, damage, drops, newly_out);
         base[5] = self.time_penalty;
         if truth.is_none() {
             // no ground truth (the real cell): only the time term
@@ -341,10 +345,10 @@ impl Episode {
         self.success = success;
         self.time_s = time_s;
         self.last_damage = damage;
-        self.last_out = out;
+        self.out_count = out_count;
         StepResult {
             reward: self.terms.iter().sum(),
-            terminated: success || out || policy_done,
+            terminated: success || policy_done,
             truncated: false,
         }
     }

@@ -19,9 +19,9 @@
 //! the tool's distance to the nearest object not yet in B_goal while nothing
 //! is held, ×2 per metre), success (+10), damage (−1 per contact above
 //! `tool.damage_force_n`), drop (−0.5 per object falling off the cup),
-//! failure (−5 when an object leaves both bins), time (−0.001 per step).
-//! Terminated on success or an object outside both bins (damage and drops
-//! are reward terms only); truncated at the step limit.
+//! failure (−5 per object leaving both bins), time (−0.001 per step).
+//! Terminated on success (damage, drops and objects leaving the bins are
+//! reward terms only); truncated at the step limit.
 
 use nalgebra::{Point3, Vector3};
 use rand::SeedableRng;
@@ -34,7 +34,7 @@ use tightpack_env::world::SimWorld;
 use tightpack_env::{SceneBox, TpError, TpResult};
 
 use super::common::{
-    count_events, image_field, object_out_of_bins, progress, render_pair, sorted_dims,
+    count_events, image_field, objects_out_of_bins, progress, render_pair, sorted_dims,
     vector_field, weights, write_proprio, write_slot_progress, zero_fields, EnvOptions, Progress,
     Sensor, SLOT_ERROR_CAP_M,
 };
@@ -109,6 +109,8 @@ pub struct PackMotion {
     boxes: Vec<SceneBox>,
     prog: Progress,
     reach_m: f64,
+    /// Objects outside both bins after the last step.
+    out_count: usize,
     terms: [f64; 7],
     steps: u32,
     success: bool,
@@ -143,6 +145,7 @@ impl PackMotion {
             boxes: Vec::new(),
             prog: Progress::default(),
             reach_m: 0.0,
+            out_count: 0,
             terms: [0.0; 7],
             steps: 0,
             success: false,
@@ -217,6 +220,7 @@ impl GymEnv for PackMotion {
         self.rng = tightpack_env::seeds::rng(seed, tightpack_env::seeds::Stream::MotionEnv);
         self.prog = progress(&world, &sc.target, self.opts.success_tolerance_m);
         self.reach_m = Self::reach_distance(&world);
+        self.out_count = objects_out_of_bins(&world);
         self.world = Some(world);
         self.target = Some(sc.target);
         self.terms = [0.0; 7];
@@ -257,7 +261,9 @@ impl GymEnv for PackMotion {
         } else {
             self.reach_m
         };
-        let out = object_out_of_bins(world).is_some();
+        let out_count = objects_out_of_bins(world);
+        let newly_out = out_count.saturating_sub(self.out_count);
+        self.out_count = out_count;
         let success = prog.slots_filled == target.slots.len();
         self.terms = [
             weights::SLOT_PROGRESS * (self.prog.mean_clipped_error_m - prog.mean_clipped_error_m)
@@ -266,7 +272,7 @@ impl GymEnv for PackMotion {
             if success { weights::SUCCESS } else { 0.0 },
             weights::DAMAGE * ev.damage as f64,
             weights::DROP * ev.drops as f64,
-            if out { weights::FAILURE } else { 0.0 },
+            weights::FAILURE * newly_out as f64,
             TIME_PENALTY,
         ];
         self.prog = prog;
@@ -276,7 +282,7 @@ impl GymEnv for PackMotion {
         self.sense();
         Ok(StepResult {
             reward: self.terms.iter().sum(),
-            terminated: success || out,
+            terminated: success,
             truncated: false,
         })
     }

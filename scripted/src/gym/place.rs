@@ -31,8 +31,8 @@
 //! `proprio`, `object_dims`, `target_slot` (the pipeline's next slot), `task`.
 //! Reward terms: slot_progress, success, damage, drop, failure, time (−0.01
 //! per step), pick_fail (−0.5 when the step placed nothing). Terminated on
-//! success, an object outside both bins, or the pipeline done or giving up
-//! (damage and drops are reward terms only); truncated after `2 × count` steps by default.
+//! success or the pipeline done or giving up, as `tightpack eval` ends a
+//! run (damage, drops and objects leaving both bins are reward terms only); truncated after `2 × count` steps by default.
 
 use tightpack_env::config::CellConfig;
 use tightpack_env::{TpError, TpResult};

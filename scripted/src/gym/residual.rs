@@ -26,9 +26,9 @@
 //! Observation: `depth` (2 channels: B_init, B_goal, arm out of view),
 //! `proprio`, `object_dims`, `target_slot` (the pipeline's next slot),
 //! `task`. Reward terms: slot_progress, success, damage, drop, failure, time
-//! (−0.01 per step). Terminated on success, an object outside both bins, or
-//! the pipeline done or giving up, as `tightpack eval` ends a run (damage
-//! and drops are reward terms only); truncated after `6 × count`
+//! (−0.01 per step). Terminated on success or the pipeline done or giving
+//! up, as `tightpack eval` ends a run (damage, drops and objects leaving
+//! both bins are reward terms only); truncated after `6 × count`
 //! steps (eval's budget) by default.
 
 use tightpack_env::config::CellConfig;
@@ -219,7 +219,6 @@ impl GymEnv for PackResidual {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::gym::common::object_out_of_bins;
     use crate::pipeline::PipelineParams;
     use crate::sim_cell::{SimCell, SimCellOptions};
     use tightpack_env::scenario::build_scenario;
@@ -264,7 +263,7 @@ mod tests {
     /// side by side, comparing the world state after every step, until the
     /// env's episode ends (terminated, or its step limit: eval's budget);
     /// returns the transfers. The env must end exactly when the pipeline
-    /// does, or earlier only on success or an object outside both bins.
+    /// does, or earlier only on success.
     fn zero_residual_is_v1(json: &str, seed: u64) -> usize {
         let opts = EnvOptions::from_json(json).unwrap();
         let mut env = PackResidual::new(opts.clone()).unwrap();
@@ -310,11 +309,10 @@ mod tests {
             let pipeline_ended = matches!(out, StepOutcome::Done | StepOutcome::Failed(_));
             env.write_info(&mut info);
             let success = info[success_at.unwrap()] == 1.0;
-            let out_of_bins = object_out_of_bins(env.core.sim.as_ref().unwrap().world()).is_some();
             assert_eq!(
                 r.terminated,
-                pipeline_ended || success || out_of_bins,
-                "step {step}: {out:?}, success {success}, out {out_of_bins}"
+                pipeline_ended || success,
+                "step {step}: {out:?}, success {success}"
             );
             if r.terminated {
                 break;

@@ -138,14 +138,15 @@ pub fn obs_fields(
 
 /// The base reward terms of a step, in [`BASE_TERMS`] order, from the
 /// ground-truth progress before and after it, whether every slot is filled,
-/// the new damage contacts and drops, and whether an object left both bins.
+/// the new damage contacts and drops, and the objects that newly left both
+/// bins.
 pub fn base_terms(
     before: &Progress,
     after: &Progress,
     success: bool,
     damage: u64,
     drops: u64,
-    out: bool,
+    newly_out: usize,
 ) -> [f64; 6] {
     [
         weights::SLOT_PROGRESS * (before.mean_clipped_error_m - after.mean_clipped_error_m)
@@ -153,7 +154,7 @@ pub fn base_terms(
         if success { weights::SUCCESS } else { 0.0 },
         weights::DAMAGE * damage as f64,
         weights::DROP * drops as f64,
-        if out { weights::FAILURE } else { 0.0 },
+        weights::FAILURE * newly_out as f64,
         TIME_PENALTY,
     ]
 }
@@ -299,7 +300,8 @@ impl SimEnvCore {
 
     /// Finish a step: reward terms from the ground truth (the base terms,
     /// and the id's `extra` terms by key), termination (success, an object outside
-    /// both bins, or `policy_done`; damage is a reward term only), a new observation through the
+    /// `policy_done`; damage and objects leaving both bins are reward terms
+    /// only), a new observation through the
     /// cell.
     pub fn end_step(&mut self, extra: &[(&str, f64)], policy_done: bool) -> StepResult {
         let (Some(sim), Some(ep)) = (self.sim.as_mut(), self.episode.as_mut()) else {
