@@ -23,7 +23,7 @@ KW = {"scenario": {"count": 2}, "image_size": 40}
 IDS = {
     "tightpack/PackPlace-v0": 4,
     "tightpack/PackResidual-v0": 12,
-    "tightpack/PackPrimitive-v0": 8,
+    "tightpack/PackPrimitive-v0": 20,
     "tightpack/PackMotion-v0": 20,
 }
 #: The ids with a scripted baseline in their action space.

@@ -41,9 +41,12 @@
 //! Observation: `depth` (2 channels: B_init, B_goal, arm out of view),
 //! `proprio`, `object_dims`, `target_slot` (the next slot not placed),
 //! `task`. Reward terms: slot_progress, success, damage, drop, failure, time
-//! (−0.01), no_op (−0.2). Terminated on success or an object outside both
-//! bins (damage and drops are reward terms only); truncated after
-//! `4 × count` steps by default.
+//! (−0.01), no_op (−0.2). Terminated on success (damage, drops and objects
+//! leaving both bins are reward terms only); truncated after
+//! `10 × count` steps by default: `tightpack eval`'s budget of `6 × count`
+//! pipeline steps plus FINECORRECTION's 4 corrections per slot (Sec. VI-E),
+//! each of which is a step of its own here (at `4 × count` the scripted
+//! action ran out of steps in most 9-bar episodes).
 
 use nalgebra::Vector3;
 use rand::SeedableRng;
@@ -107,6 +110,9 @@ const ACTION_NAMES: [&str; 15] = [
     "correct_yaw",
 ];
 
+/// The default step limit per object (see the module docs).
+pub const STEPS_PER_OBJECT: u32 = 10;
+
 /// The spec of `PackPrimitive-v0` under `opts`.
 pub fn spec(opts: &EnvOptions, cell: &CellConfig) -> EnvSpec {
     EnvSpec {
@@ -118,7 +124,7 @@ pub fn spec(opts: &EnvOptions, cell: &CellConfig) -> EnvSpec {
         info_keys: info_keys(&EXTRA_TERMS, &EXTRA_STATS),
         max_episode_steps: opts
             .max_episode_steps
-            .unwrap_or(4 * opts.scenario.count.max(1) as u32),
+            .unwrap_or(STEPS_PER_OBJECT * opts.scenario.count.max(1) as u32),
         render_shape: SimEnvCore::render_shape(),
         step_period_s: 0.0,
     }
