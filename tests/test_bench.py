@@ -72,11 +72,18 @@ def test_every_section_is_there(quick_report):
     assert [t["target"] for t in report["targets"]] == [t[0] for t in B.TARGETS]
     for t in report["targets"]:
         assert t["verdict"] in ("met", "not met", "n/a")
-        if t["needs_peers"]:
-            assert t["verdict"] == "n/a"  # no peers in this run
+        if t["needs_peers"] or t["needs_full_run"]:
+            assert t["verdict"] == "n/a"  # no peers in this run, and it is quick
         else:
             assert t["value"] is not None
+    # whole episodes of every primitive-level id under its scripted action
+    we = report["vector_env_episodes"]["results"]
+    assert {r["env_id"] for r in we} == {i for i in ENV_IDS if i != "tightpack/PackMotion-v0"}
+    for r in we:
+        assert r["episodes"] >= 2 and r["steps"] >= r["episodes"] and r["python_steps_per_s"] > 0
+        assert 1 <= r["mean_episode_length"]
     assert "## Targets (issue 5)" in md and "## Vector env" in md and "tightpack/PackResidual-v0" in md
+    assert "## Primitive-level ids over whole episodes" in md
 
 
 def test_targets_arithmetic_against_peer_figures():

@@ -15,6 +15,10 @@ Sections of the report (a dict, written as JSON and as a markdown table):
     threads; ``python_overhead`` is ``rust / python - 1``. Ids whose step is a
     whole primitive (PackPlace, PackPrimitive, PackResidual: a pick, carry
     and placement each) run ``event_steps`` steps per repetition.
+``vector_env_episodes``
+    The primitive-level ids over whole episodes (issue 13's measure): the
+    scripted action, autoresets, N = 16 with 1 and 2 threads on the default
+    9-bar task (2 bars on the 320x240 cell, N = 2, with ``quick``).
 ``v1_bin``
     Wall time of one full V1 bin (9 soap bars, ``low`` noise, one thread) on
     the default cell: median, min and max over ``v1_episodes`` seeded bins.
@@ -62,7 +66,7 @@ import numpy as np
 from tightpack import _core
 from tightpack.envs import ENV_IDS, TightpackVectorEnv
 
-__all__ = ["bench", "fast_cell_path", "soapbin", "v1_bin", "memory_per_env", "run", "markdown", "TARGETS"]
+__all__ = ["bench", "episodes_bench", "fast_cell_path", "soapbin", "v1_bin", "memory_per_env", "run", "markdown", "TARGETS"]
 
 
 
@@ -143,6 +147,59 @@ def bench(
                     }
                 )
     return {"cpu_count": os.cpu_count(), "env_kwargs": env_kwargs, "event_kwargs": event_kwargs or {}, "results": results}
+
+
+def episodes_bench(
+    env_ids: Sequence[str],
+    num_envs: int = 16,
+    threads: Sequence[int] = (1, 2),
+    episodes: int | None = None,
+    env_kwargs: dict[str, Any] | None = None,
+    seed: int = 0,
+    progress: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
+    """Env-steps/s of the primitive-level ids over whole episodes (issue 13):
+    a vector env of ``num_envs`` under the id's scripted action (the Rust
+    ``baseline_actions``, so the episodes are the task being solved, not
+    mid-range actions stopping early), same-step autoreset, stepped until
+    ``episodes`` episodes (default ``num_envs``) have ended; every step of
+    the run counts, the first of each episode and the resets included."""
+    results = []
+    kw = dict(env_kwargs or {})
+    for env_id in env_ids:
+        for num_threads in threads:
+            if progress:
+                progress(f"whole episodes {env_id} N={num_envs} threads={num_threads}")
+            venv = TightpackVectorEnv(env_id, num_envs=int(num_envs), num_threads=int(num_threads), **kw)
+            venv.reset(seed=seed)
+            want = int(episodes or num_envs)
+            done, steps, lengths = 0, 0, []
+            cur = np.zeros(int(num_envs), dtype=np.int64)
+            t0 = time.perf_counter()
+            while done < want:
+                a = venv._core.batch.baseline_actions()
+                _, _, term, trunc, _ = venv.step(a)
+                steps += int(num_envs)
+                cur += 1
+                for i in np.flatnonzero(term | trunc):
+                    lengths.append(int(cur[i]))
+                    cur[i] = 0
+                    done += 1
+            wall = time.perf_counter() - t0
+            venv.close()
+            results.append(
+                {
+                    "env_id": env_id,
+                    "num_envs": int(num_envs),
+                    "threads": int(num_threads) or (os.cpu_count() or 1),
+                    "episodes": done,
+                    "steps": steps,
+                    "mean_episode_length": float(np.mean(lengths)),
+                    "wall_s": wall,
+                    "python_steps_per_s": steps / wall,
+                }
+            )
+    return {"env_kwargs": kw, "policy": "scripted-v1", "results": results}
 
 
 def soapbin(quick: bool = False) -> dict[str, Any]:
@@ -233,6 +290,16 @@ TARGETS = [
     ("C depth fps at 64x64 and 320x240 vs PyBullet TinyRenderer", "min over both sizes of ours / PyBullet", 10.0),
     ("wall time per full V1 bin, one thread", "median seconds (at most)", 1.0),
     ("Python overhead of the vector env at N = 16", "max over thread counts, PackMotion-v0 (at most)", 0.05),
+    (
+        "primitive-level ids, whole episodes, N = 16, 2 threads (issue 13)",
+        "min over PackPlace, PackPrimitive, PackResidual of env-steps/s",
+        100.0,
+    ),
+    (
+        "primitive-level ids, whole episodes, N = 16, 1 thread (issue 13)",
+        "min over PackPlace, PackPrimitive, PackResidual of env-steps/s",
+        50.0,
+    ),
 ]
 
 
@@ -259,6 +326,14 @@ def _targets(report: dict[str, Any]) -> list[dict[str, Any]]:
         for r in report.get("vector_env", {}).get("results", [])
         if r["env_id"] == "tightpack/PackMotion-v0" and r["num_envs"] == 16
     ]
+    def whole(threads: int) -> float | None:
+        rows = [
+            r["python_steps_per_s"]
+            for r in report.get("vector_env_episodes", {}).get("results", [])
+            if r["num_envs"] == 16 and r["threads"] == threads
+        ]
+        return min(rows) if len(rows) == 3 else None
+
     values = [
         ratio("A.steps_per_s", mj),
         ratio("D.steps_per_s", mj),
@@ -267,6 +342,8 @@ def _targets(report: dict[str, Any]) -> list[dict[str, Any]]:
         c_ratio(pb, "tinyrenderer"),
         v1,
         max(over) if over else None,
+        None if report.get("quick") else whole(2),
+        None if report.get("quick") else whole(1),
     ]
     out = []
     for (name, how, thr), v in zip(TARGETS, values):
@@ -274,7 +351,16 @@ def _targets(report: dict[str, Any]) -> list[dict[str, Any]]:
         verdict = "n/a" if v is None else ("met" if (v <= thr if at_most else v >= thr) else "not met")
         needs_peers = "MuJoCo" in how or "PyBullet" in how or "MuJoCo" in name or "PyBullet" in name
         out.append(
-            {"target": name, "measure": how, "threshold": thr, "value": v, "verdict": verdict, "needs_peers": needs_peers}
+            {
+                "target": name,
+                "measure": how,
+                "threshold": thr,
+                "value": v,
+                "verdict": verdict,
+                "needs_peers": needs_peers,
+                # measured on the 9-bar task at N = 16: not in a quick run
+                "needs_full_run": "whole episodes" in name,
+            }
         )
     return out
 
@@ -289,8 +375,8 @@ def run(
     """Every section (see the module docs) in one run. ``quick`` (for CI, no
     thresholds asserted): 2 soap-bin repetitions, N = 1 and 16 on one and two
     threads, the primitive-level ids at N = 1 only on the 320x240 cell with 2
-    bars, one V1 bin, memory of one id; well under a minute in a release
-    build."""
+    bars (and two whole 2-bar episodes each), one V1 bin, memory of one id;
+    well under a minute in a release build."""
     say = progress or (lambda _m: None)
     t_start = time.perf_counter()
     report: dict[str, Any] = {
@@ -329,6 +415,13 @@ def run(
         ev = bench(event, sizes=(1, 16, 64), threads=(1, 2), event_steps=2, reps=1, progress=say)
         ve["results"] += ev["results"]
     report["vector_env"] = ve
+    if quick:
+        report["vector_env_episodes"] = episodes_bench(
+            event, num_envs=2, threads=(1,), episodes=2,
+            env_kwargs={"scenario": {"count": 2}, "cell": fast_cell_path()}, progress=say,
+        )
+    else:
+        report["vector_env_episodes"] = episodes_bench(event, num_envs=16, threads=(1, 2), progress=say)
     say("V1 bin wall time")
     report["v1_bin"] = v1_bin(episodes=v1_episodes or (1 if quick else 5))
     say("memory per env")
@@ -426,6 +519,22 @@ def markdown(report: dict[str, Any]) -> str:
         )
     if report["vector_env"].get("event_kwargs"):
         lines.append(f"\nPrimitive-level ids ran with {json.dumps(report['vector_env']['event_kwargs'])}.")
+    we = report.get("vector_env_episodes")
+    if we:
+        lines += [
+            "",
+            "## Primitive-level ids over whole episodes (scripted action, autoreset)",
+            "",
+            "| env | N | threads | episodes | mean length | env-steps/s |",
+            "|---|---|---|---|---|---|",
+        ]
+        for r in we["results"]:
+            lines.append(
+                f"| {r['env_id']} | {r['num_envs']} | {r['threads']} | {r['episodes']} | "
+                f"{r['mean_episode_length']:.1f} | {_fmt(r['python_steps_per_s'])} |"
+            )
+        if we.get("env_kwargs"):
+            lines.append(f"\nRan with {json.dumps(we['env_kwargs'])}.")
     lines += [
         "",
         "## Memory per env (RSS growth from N = 1 to N, one thread)",
