@@ -108,10 +108,22 @@ def test_targets_arithmetic_against_peer_figures():
                 {"env_id": "tightpack/PackMotion-v0", "num_envs": 1, "python_overhead": 0.5},
             ]
         },
+        "vector_env_episodes": {
+            "results": [
+                {"env_id": f"tightpack/{i}-v0", "num_envs": 16, "threads": t, "python_steps_per_s": v * t}
+                for i, v in (("PackPlace", 60.0), ("PackPrimitive", 30.0), ("PackResidual", 80.0))
+                for t in (1, 2)
+            ]
+        },
     }
     got = {t["target"]: (t["value"], t["verdict"]) for t in B._targets(report)}
     names = [t[0] for t in B.TARGETS]
-    assert [t["needs_peers"] for t in B._targets(report)] == [True, True, False, True, True, False, False]
+    assert [t["needs_peers"] for t in B._targets(report)] == [True, True, False, True, True, False, False, False, False]
+    # whole episodes: the slowest primitive-level id at N = 16, 2 and 1 threads
+    assert got[names[7]] == (pytest.approx(60.0), "not met")
+    assert got[names[8]] == (pytest.approx(30.0), "not met")
+    report["vector_env_episodes"]["results"] = report["vector_env_episodes"]["results"][:4]
+    assert B._targets(report)[7]["verdict"] == "n/a"  # an id missing
     assert got[names[0]] == (pytest.approx(3.0), "met")
     assert got[names[1]] == (pytest.approx(10000 / 6000), "not met")
     assert got[names[2]] == (pytest.approx(1.7), "not met")
