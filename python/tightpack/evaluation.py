@@ -325,21 +325,17 @@ def run_pipeline_episodes(
     records = []
     for k, e in enumerate(rep["per_episode"]):
         m, stats = e["metrics"], e["log"]["stats"]
-        rec = m.get("pose_recall", {})
+        f = final_from_metrics(m)
         records.append(
             {
                 "episode": k,
                 "seed": int(e["seed"]),
                 "length": int(e["log"]["steps"]),
                 "success": bool(m["success"]),
-                "slots_filled_rate": m["slots_filled"] / max(1, m["num_slots"]),
-                "transfer_success_rate": m["objects_transferred"] / max(1, m["num_objects"]),
+                **{key: f[key] for key in ("slots_filled_rate", "transfer_success_rate", "volumetric_error_pct")},
                 "all_slots_filled_rate": float(bool(m["success"])),
-                "volumetric_error_pct": float(m["volumetric_error_pct"]),
-                "adi_mm_mean": m.get("adi_mm_mean"),
-                "recall_5mm": float(rec.get("5", 0.0)),
-                "recall_10mm": float(rec.get("10", 0.0)),
-                "recall_20mm": float(rec.get("20", 0.0)),
+                "adi_mm_mean": f.get("adi_mm_mean"),
+                **{key: f[key] for key in ("recall_5mm", "recall_10mm", "recall_20mm")},
                 "corrections_per_bin": float(stats["corrections"]),
                 "topples_per_bin": float(stats["topples"]),
                 "damage_contacts_per_bin": float(e.get("damage_contacts", 0)),

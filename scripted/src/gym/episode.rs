@@ -68,7 +68,6 @@ pub struct Episode {
     steps: u32,
     success: bool,
     time_s: f64,
-    last_damage: u64,
     /// Objects outside both bins after the last step (ground truth).
     out_count: usize,
     has_truth: bool,
@@ -149,7 +148,6 @@ impl Episode {
             steps: 0,
             success: false,
             time_s,
-            last_damage: 0,
             out_count: truth.map_or(0, |t| objects_out_of_bins(t.world)),
             has_truth: truth.is_some(),
             final_stats: [0.0; EPISODE_STATS.len()],
@@ -206,11 +204,6 @@ impl Episode {
     /// Every slot is filled (ground truth; never set without it).
     pub fn success(&self) -> bool {
         self.success
-    }
-
-    /// Damage contacts (ground truth) in the last step.
-    pub fn last_damage(&self) -> u64 {
-        self.last_damage
     }
 
     /// Whether an object was outside both bins (ground truth) after the
@@ -344,7 +337,6 @@ impl Episode {
         self.steps += 1;
         self.success = success;
         self.time_s = time_s;
-        self.last_damage = damage;
         self.out_count = out_count;
         StepResult {
             reward: self.terms.iter().sum(),
