@@ -7,7 +7,7 @@
 //!
 //! | id | step |
 //! |---|---|
-//! | `PackPlace-v0` | [`place_step`]: V2's sensing, pick, TOPPLE and held-pose check from the cell's sensors, the placement the action's ADAPTIVEPUSH parameters describe |
+//! | `PackPlace-v0` | [`PlaceAgent::step`]: the pending placement decision by the action (TIGHTPUSHPLACE's two push stages), then V2's sensing, pick, TOPPLE and held-pose check from the cell's sensors up to its next placement decision, whose snapshot of B_goal is the observation |
 //! | `PackResidual-v0` | [`residual_step`]: one V1 step with the action's bounded residual on its primitives' waypoints (the zero residual is `--policy scripted-v1` on the same cell, tested) |
 //! | `PackPrimitive-v0` | [`PrimitiveAgent::step`]: the chosen primitive with its parameters |
 //! | `PackMotion-v0` | [`VelocityCommander::step`]: the velocity action integrated into a tool target, one motion planned and checked by the envelope (a refused step holds) |
@@ -59,10 +59,10 @@ use tightpack_scripted::eval::{world_metrics, EvalConfig};
 use tightpack_scripted::gym::common::EnvOptions;
 use tightpack_scripted::gym::episode::{Episode, Truth};
 use tightpack_scripted::gym::motion;
-use tightpack_scripted::gym::place::{self, place_step};
+use tightpack_scripted::gym::place::{self, PlaceAgent};
 use tightpack_scripted::gym::primitive::{self, chosen_primitive, Effect, PrimitiveAgent};
 use tightpack_scripted::gym::residual::{self, residual_step};
-use tightpack_scripted::gym::sim_env::{PlaceParams, TIME_PENALTY};
+use tightpack_scripted::gym::sim_env::TIME_PENALTY;
 use tightpack_scripted::gym::{EnvSpec, FieldBuf, StepResult};
 use tightpack_scripted::pipeline::{
     PackingPolicy, PackingTask, PipelineVersion, ScriptedPipeline, StepOutcome,
@@ -175,8 +175,8 @@ pub struct PolicyDeployReport {
 
 /// The id-specific part of a deployed env: the policy state its step runs.
 enum Agent {
-    /// `PackPlace-v0`: the V2 pipeline inside the step.
-    Place(ScriptedPipeline),
+    /// `PackPlace-v0`: the V2 pipeline stopped at its placement decisions.
+    Place(PlaceAgent),
     /// `PackResidual-v0`: the V1 pipeline inside the step.
     Residual(ScriptedPipeline),
     /// `PackPrimitive-v0`: the primitives' state.
@@ -255,7 +255,7 @@ impl CellEnv {
             (Box::new(c), None, t, r)
         };
         let agent = match env_id {
-            place::ID => Agent::Place(place::pipeline_for(&task, cfg.noise, cfg.seed)),
+            place::ID => Agent::Place(PlaceAgent::new(&task, cfg.noise, cfg.seed)),
             residual::ID => Agent::Residual(residual::pipeline_for(&task, cfg.noise, cfg.seed)),
             motion::ID => {
                 let reach_m = world.as_ref().map_or(0.0, |w| {
@@ -297,6 +297,18 @@ impl CellEnv {
             recording,
             terminal: None,
         };
+        if let Agent::Place(agent) = &mut env.agent {
+            // PackPlace-v0's episode starts at the pipeline's first
+            // placement decision; its rewards count from there
+            agent.start(env.cell.as_cell(), env.episode.task());
+            let guard = env
+                .world
+                .as_ref()
+                .map(|w| w.lock().unwrap_or_else(|p| p.into_inner()));
+            if let (Some(w), Some(events)) = (&guard, env.cell.sim_events()) {
+                env.episode.rebase(Truth { world: w, events });
+            }
+        }
         env.observe();
         Ok(env)
     }
@@ -321,7 +333,8 @@ impl CellEnv {
     /// ids, the first not placed for `PackPrimitive-v0`.
     fn next_slot(&self) -> Option<usize> {
         let refused: &[bool] = match &self.agent {
-            Agent::Place(p) | Agent::Residual(p) => p.refused_slots(),
+            Agent::Place(a) => a.pipeline().refused_slots(),
+            Agent::Residual(p) => p.refused_slots(),
             Agent::Primitive(_) => &[],
             // tool-level control places nothing itself: the first slot the
             // ground truth finds empty (the first not placed without it)
@@ -344,9 +357,11 @@ impl CellEnv {
         let next = self.next_slot();
         let task = self.episode.task();
         let mut cell = AfterObservation::new(self.cell.as_cell(), self.observed);
+        let mut out_of_budget = false;
         let (placed, extra, done, failed) = match &mut self.agent {
-            Agent::Place(pipe) => {
-                let out = place_step(pipe, &mut cell, task, &PlaceParams::from_action(action));
+            Agent::Place(agent) => {
+                let out = agent.step(&mut cell, task, action);
+                out_of_budget = out.out_of_budget;
                 self.stats.copy_from_slice(&out.stats());
                 let failed = match &out.last {
                     Some(StepOutcome::Failed(r)) => Some(r.name()),
@@ -456,8 +471,8 @@ impl CellEnv {
             self.episode.end_step(truth, clock_s, &extra, done)
         };
         let terminated = r.terminated || faulted;
-        let truncated =
-            !terminated && self.episode.steps() >= self.episode.spec().max_episode_steps;
+        let truncated = !terminated
+            && (out_of_budget || self.episode.steps() >= self.episode.spec().max_episode_steps);
         if let Some(r) = failed {
             self.terminal = Some(r);
         } else if truncated {
@@ -478,12 +493,20 @@ impl CellEnv {
 
     /// Observe through the cell: with the arm moved home out of view for the
     /// primitive-level ids, as the cameras see it now (the arm in view) for
-    /// tool-level control.
+    /// tool-level control; at `PackPlace-v0`'s pending placement decision,
+    /// the pipeline's own snapshot of B_goal (no motion: the object is held).
     fn observe(&mut self) {
         match &self.agent {
             Agent::Motion(m) => {
                 let v = m.velocity_mps;
                 self.episode.observe_in_view(self.cell.as_cell(), v);
+            }
+            Agent::Place(a) if a.pending_snapshot().is_some() => {
+                if let Some(snap) = a.pending_snapshot() {
+                    self.episode
+                        .observe_capture(self.cell.as_cell(), CameraId::Goal, snap);
+                }
+                self.observed = false;
             }
             _ => self.observed = self.episode.observe(self.cell.as_cell()),
         }
@@ -503,30 +526,21 @@ impl CellEnv {
     }
 
     /// The id's scripted baseline (`tightpack deploy --env ID --policy
-    /// scripted-v1`) from the last observation's captures: ADAPTIVEPUSH's
-    /// own parameters for the next slot (`PackPlace-v0`), the zero residual
+    /// scripted-v1`): the pipeline's own decision at the pending placement
+    /// (`PackPlace-v0`), the zero residual
     /// (`PackResidual-v0`), V1's decision (`PackPrimitive-v0`). False
     /// without the captures it needs.
     pub fn baseline_action(&self, out: &mut [f32]) -> bool {
         out.iter_mut().for_each(|a| *a = 0.0);
         let task = self.episode.task();
-        let slot = self.next_slot().and_then(|j| task.target.slots.get(j));
+        let slot = self.next_slot();
         let goal = self.episode.last_capture(CameraId::Goal);
         let noise_m = self.cfg.noise.max_translation_m();
         match &self.agent {
             Agent::Residual(_) => true,
             // no scripted policy acts in tool velocities
             Agent::Motion(_) => false,
-            Agent::Place(_) => {
-                let Some(slot) = slot else {
-                    return true;
-                };
-                let Some(cap) = goal else {
-                    return false;
-                };
-                PlaceParams::adaptive_push(cap, slot, noise_m).to_action(out);
-                true
-            }
+            Agent::Place(a) => a.scripted_action(out),
             Agent::Primitive(agent) => {
                 let Some(goal) = goal else {
                     return false;
@@ -566,7 +580,8 @@ impl CellEnv {
             fri_log = Some(p.display().to_string());
         }
         let stats = match &self.agent {
-            Agent::Place(p) | Agent::Residual(p) => PackingPolicy::stats(p),
+            Agent::Place(a) => PackingPolicy::stats(a.pipeline()),
+            Agent::Residual(p) => PackingPolicy::stats(p),
             Agent::Primitive(a) => tightpack_scripted::pipeline::PolicyStats {
                 transfers: a.order().len(),
                 ..Default::default()

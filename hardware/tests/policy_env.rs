@@ -113,8 +113,8 @@ fn run_episode(seed: u64) -> (Vec<StepLog>, String) {
     (log, serde_json::to_string(&rep.final_metrics).unwrap())
 }
 
-/// The scripted baseline of this action space (ADAPTIVEPUSH from the
-/// cell's capture) through the emulated cell fills slots, every placement
+/// The scripted baseline of this action space (the pipeline's own
+/// placement decision) through the emulated cell fills slots, every placement
 /// is the action's, and the same seed gives the same episode.
 #[test]
 fn place_env_on_the_emulated_cell_is_deterministic_and_places() {
@@ -177,6 +177,45 @@ fn zero_residual_on_the_emulated_cell_is_scripted_v1() {
     );
 }
 
+/// `PackPlace-v0`'s scripted action on the emulated cell is `tightpack
+/// deploy --policy v2` on the same cell and seed: its step boundary is V2's
+/// placement decision and the scripted action is that decision, so the
+/// same commands reach the robot (cycles, motion segments) and the final
+/// state is the same bit for bit. Observing at the decision takes no
+/// capture of its own (the observation is the pipeline's snapshot), so this
+/// holds with the SR300 noise model too.
+#[test]
+fn scripted_place_on_the_emulated_cell_is_scripted_v2() {
+    let cfg = config(3, 3);
+    let (log, rep) = run_id(place::ID, &cfg);
+    let mut scripted = cfg.clone();
+    scripted.policy = DeployPolicy::Scripted(PipelineVersion::V2);
+    let d = deploy(&scripted, None).unwrap();
+    let ep = &d.metrics.per_episode[0];
+    eprintln!(
+        "{} steps; place: {:?}; scripted: {:?}, {} cycles",
+        log.len(),
+        rep.pipeline,
+        ep.log.stats,
+        d.deploy.cycles
+    );
+    assert!(ep.metrics.slots_filled >= 1, "V2 filled nothing");
+    assert_eq!(
+        serde_json::to_string(&rep.final_metrics).unwrap(),
+        serde_json::to_string(&ep.metrics).unwrap()
+    );
+    let (a, b) = (&rep.pipeline, &ep.log.stats);
+    assert_eq!(
+        (a.transfers, a.picks, a.topples, a.drops),
+        (b.transfers, b.picks, b.topples, b.drops)
+    );
+    assert_eq!(rep.deploy.cycles, d.deploy.cycles);
+    assert_eq!(rep.deploy.motions, d.deploy.motions);
+    assert_eq!(rep.deploy.completed, d.deploy.completed);
+    // one step per placement decision
+    assert_eq!(log.len(), b.transfers);
+}
+
 /// `PackPrimitive-v0` on the emulated cell: a correction chosen with nothing
 /// placed is a no-op (nothing moves), V1's decision in this action space
 /// (from the cell's captures) places bars through the primitives, and the
@@ -189,7 +228,7 @@ fn primitive_env_on_the_emulated_cell_is_deterministic_and_places() {
     {
         let opts = EnvOptions::from_json(r#"{"image_size": 40}"#).unwrap();
         let mut env = CellEnv::new(primitive::ID, opts, &cfg, None).unwrap();
-        let mut push = [0.0f32; 15];
+        let mut push = [0.0f32; primitive::ACTION_LEN];
         push[2] = 1.0;
         env.step(&push).unwrap();
         let mut info = vec![0.0; keys.len()];

@@ -145,8 +145,8 @@ class CellPolicyEnv:
     def step(self, action: list[float]) -> tuple[float, bool, bool, dict[str, float]]:
         """One step: ``(reward, terminated, truncated, info)``."""
     def baseline_action(self) -> list[float]:
-        """The id's scripted baseline from the last captures (ADAPTIVEPUSH's
-        parameters, the zero residual, V1's primitive choice)."""
+        """The id's scripted baseline (V2's own placement plan, the zero
+        residual, V1's primitive choice from the last captures)."""
     def ended(self) -> bool:
         """Whether the episode ended (or a panic aborted it)."""
     def finish(self) -> str:

@@ -22,11 +22,14 @@ panic safety below, never for training).
 The ids:
 
 * ``tightpack/PackMotion-v0`` — tool velocity (x, y, z, yaw) and suction at 10 Hz.
-* ``tightpack/PackPlace-v0`` — one step places the next object: the scripted
-  pipeline (V2) picks, topples when needed and carries it; the action sets
-  ADAPTIVEPUSH's parameters (pre-push offset, raise, push, yaw correction).
+* ``tightpack/PackPlace-v0`` — one step is one placement decision: the
+  scripted pipeline (V2) picks, topples when needed and lifts the next
+  object, then stops at its placement decision (the observation is its
+  snapshot of B_goal); the action sets TIGHTPUSHPLACE's two push stages
+  (pre-push offset, raise, push; slot frame) and a yaw correction. The
+  scripted action is V2's own plan (its episodes are V2's runs).
 * ``tightpack/PackPrimitive-v0`` — one step runs one primitive (pick-place
-  with adaptive push, topple, fine-correction push, pull) with continuous
+  with push-to-place, topple, fine-correction push, pull) with continuous
   parameters; a ``Box`` whose first four components select the primitive by
   argmax (SB3 trains on it directly).
 * ``tightpack/PackResidual-v0`` — one step of the V1 pipeline with a bounded

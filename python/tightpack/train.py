@@ -162,7 +162,7 @@ def evaluate(
 ) -> dict[str, Any]:
     """Run ``episodes`` episodes of ``policy`` (``"random"``, ``"zero"``,
     ``"scripted-v1"`` — the V1 pipeline's own decisions in the id's action
-    space: ADAPTIVEPUSH's parameters for ``PackPlace-v0``, V1's primitive
+    space: V2's own placement plan for ``PackPlace-v0``, V1's primitive
     choice for ``PackPrimitive-v0``, the zero residual (V1 exactly) for
     ``PackResidual-v0``; ``"scripted"`` is the same — or the path of an SB3
     model zip) on ``env_id`` and report the metrics: those of

@@ -54,6 +54,7 @@ fn outcome_name(o: &StepOutcome) -> String {
         StepOutcome::Progress(Some(r)) => format!("progress:{}", r.name()),
         StepOutcome::Done => "done".into(),
         StepOutcome::Failed(r) => format!("failed:{}", r.name()),
+        StepOutcome::Placing { slot } => format!("placing:{slot}"),
     }
 }
 

@@ -343,6 +343,14 @@ pub enum StepOutcome {
     Done,
     /// The policy gives up (terminal).
     Failed(FailureReason),
+    /// Only from [`ScriptedPipeline::step_to_placement`]: the step stopped
+    /// at its placement decision for slot `slot`, the object held
+    /// ([`ScriptedPipeline::pending_placement`]); it goes on with
+    /// [`ScriptedPipeline::resume_placement`].
+    Placing {
+        /// Slot index.
+        slot: usize,
+    },
 }
 
 /// The one interface of packing policies (scripted pipelines here, learned
@@ -394,7 +402,9 @@ pub fn run_policy(
                 terminal = Some(r);
                 break;
             }
-            StepOutcome::Transferred { .. } | StepOutcome::Progress(_) => {}
+            StepOutcome::Transferred { .. }
+            | StepOutcome::Progress(_)
+            | StepOutcome::Placing { .. } => {}
         }
     }
     if !completed && terminal.is_none() {
@@ -520,6 +530,42 @@ pub struct ScriptedPipeline {
     unreachable_slots: Vec<bool>,
     /// The last step's placement used [`StepDecisions::placement`].
     placed_by_decision: bool,
+    /// Stop steps at their placement decision
+    /// ([`Self::step_to_placement`]).
+    pause_at_placement: bool,
+    /// The placement decision a step stopped at.
+    pending: Option<PendingPlacement>,
+}
+
+/// A placement decision a step stopped at ([`ScriptedPipeline::step_to_placement`]):
+/// the object is held above B_goal's side at the transit height, and the
+/// pipeline has made its own decision from its snapshot of B_goal.
+#[derive(Debug, Clone)]
+pub struct PendingPlacement {
+    /// The slot the object goes to.
+    pub slot: usize,
+    /// Where the object goes ([`primitives::placement_geometry`]).
+    pub geometry: primitives::PlacementGeometry,
+    /// The sensed grasp: the held object's pose in the tool frame.
+    pub tool_from_obj: Pose,
+    /// The pipeline's own decision (TIGHTPUSHPLACE's plans, or the straight
+    /// lowering without one).
+    pub plan: PlacementPlan,
+    /// The snapshot of B_goal the decision was made on (none where the
+    /// version lowers straight without looking).
+    pub snapshot: Option<Capture>,
+}
+
+impl PendingPlacement {
+    /// The pipeline's decision as placement parameters
+    /// ([`PlaceParams::from_plan`] in the slot's frame).
+    pub fn params(&self, task: &PackingTask) -> PlaceParams {
+        PlaceParams::from_plan(
+            &self.plan,
+            &task.target.slots[self.slot].pose,
+            self.geometry.slot_yaw_rad,
+        )
+    }
 }
 
 impl ScriptedPipeline {
@@ -538,6 +584,8 @@ impl ScriptedPipeline {
             buried: Vec::new(),
             unreachable_slots: Vec::new(),
             placed_by_decision: false,
+            pause_at_placement: false,
+            pending: None,
         }
     }
 
@@ -884,7 +932,8 @@ impl ScriptedPipeline {
     /// whose placement motion the cell refuses before moving (out of the
     /// arm's reach) is skipped for the rest of the run and the next one
     /// tried; with none left the object is put back into B_init and the run
-    /// ends (`unreachable`).
+    /// ends (`unreachable`). Stopping at placement decisions, returns
+    /// [`StepOutcome::Placing`] there.
     fn place_any(
         &mut self,
         cell: &mut dyn Cell,
@@ -903,32 +952,55 @@ impl ScriptedPipeline {
                 return Ok(StepOutcome::Failed(FailureReason::Unreachable));
             };
             let placed = match tool_from_obj {
-                Some(t) => self.place_in(cell, task, t, slot_i, dec)?,
+                Some(t) => match self.place_in(cell, task, t, slot_i, dec)? {
+                    Some(out) => out,
+                    None => return Ok(StepOutcome::Placing { slot: slot_i }),
+                },
                 None => primitives::drop_over_slot(cell, task, slot_i, &ex)?,
             };
-            match placed {
-                PlaceOutcome::Refused => {
-                    self.stats.count(&FailureReason::Unreachable);
-                    if self.unreachable_slots.len() != self.filled.len() {
-                        self.unreachable_slots = vec![false; self.filled.len()];
-                    }
-                    self.unreachable_slots[slot_i] = true;
+            if let Some(out) =
+                self.after_placement(cell, task, slot_i, placed, tool_from_obj.is_some(), dec)?
+            {
+                return Ok(out);
+            }
+        }
+    }
+
+    /// What a placement into `slot_i` leads to: a refused one marks the slot
+    /// out of reach (`None`: the caller tries the next slot), a lost object
+    /// is a recoverable failure, a placed one fills the slot and is followed
+    /// by fine correction (V1; `corrects`: the object was placed with a
+    /// known grasp).
+    fn after_placement(
+        &mut self,
+        cell: &mut dyn Cell,
+        task: &PackingTask,
+        slot_i: usize,
+        placed: PlaceOutcome,
+        corrects: bool,
+        dec: &StepDecisions,
+    ) -> Result<Option<StepOutcome>, FailureReason> {
+        match placed {
+            PlaceOutcome::Refused => {
+                self.stats.count(&FailureReason::Unreachable);
+                if self.unreachable_slots.len() != self.filled.len() {
+                    self.unreachable_slots = vec![false; self.filled.len()];
                 }
-                PlaceOutcome::Lost => {
-                    return Ok(StepOutcome::Progress(Some(FailureReason::LostObject)))
+                self.unreachable_slots[slot_i] = true;
+                Ok(None)
+            }
+            PlaceOutcome::Lost => Ok(Some(StepOutcome::Progress(Some(FailureReason::LostObject)))),
+            PlaceOutcome::Placed { knocked_off } => {
+                if knocked_off {
+                    self.stats.count(&FailureReason::KnockedOffInGoal);
                 }
-                PlaceOutcome::Placed { knocked_off } => {
-                    if knocked_off {
-                        self.stats.count(&FailureReason::KnockedOffInGoal);
-                    }
-                    self.filled[slot_i] = true;
-                    self.buried.clear();
-                    self.stats.transfers += 1;
-                    if tool_from_obj.is_some() && self.version.fine_correction() {
-                        self.fine_correct(cell, task, dec)?;
-                    }
-                    return Ok(StepOutcome::Transferred { slot: slot_i });
+                self.filled[slot_i] = true;
+                self.buried.clear();
+                self.stats.transfers += 1;
+                if corrects && self.version.fine_correction() {
+                    self.fine_correct(cell, task, dec)?;
                 }
+                Ok(Some(StepOutcome::Transferred { slot: slot_i }))
             }
         }
     }
@@ -937,7 +1009,8 @@ impl ScriptedPipeline {
     /// ([`primitives::place`]): the decision's parameters if it has any,
     /// else TIGHTPUSHPLACE on a snapshot of B_goal taken with the arm above
     /// it at the transit height (push-to-place versions) or the straight
-    /// lowering (V3).
+    /// lowering (V3). Stopping at placement decisions, the decision is kept
+    /// ([`Self::pending_placement`]) and `None` returned before executing it.
     fn place_in(
         &mut self,
         cell: &mut dyn Cell,
@@ -945,10 +1018,11 @@ impl ScriptedPipeline {
         tool_from_obj: &Pose,
         slot_i: usize,
         dec: &StepDecisions,
-    ) -> Result<PlaceOutcome, FailureReason> {
+    ) -> Result<Option<PlaceOutcome>, FailureReason> {
         let m = self.params.motion;
         let transit = task.transit_z_m();
         let g = primitives::placement_geometry(&*cell, task, slot_i, tool_from_obj);
+        let mut snapshot = None;
         let plan = if let Some(p) = dec.placement {
             PlacementPlan::Params(p)
         } else if self.version.push_to_place() {
@@ -959,7 +1033,7 @@ impl ScriptedPipeline {
                 m.approach_speed_mps.max(0.1),
             )])?;
             let gcap = cell.capture(CameraId::Goal)?;
-            match push::tight_push_place(
+            let plan = match push::tight_push_place(
                 &gcap.cloud,
                 &g.variant,
                 &task.size_m,
@@ -972,10 +1046,22 @@ impl ScriptedPipeline {
                         .count(&FailureReason::PushFailed(f.reason().to_string()));
                     PlacementPlan::Lower
                 }
-            }
+            };
+            snapshot = Some(gcap);
+            plan
         } else {
             PlacementPlan::Lower
         };
+        if self.pause_at_placement && dec.placement.is_none() {
+            self.pending = Some(PendingPlacement {
+                slot: slot_i,
+                geometry: g,
+                tool_from_obj: *tool_from_obj,
+                plan,
+                snapshot,
+            });
+            return Ok(None);
+        }
         let out = primitives::place(
             cell,
             task,
@@ -988,7 +1074,7 @@ impl ScriptedPipeline {
         if matches!(out, PlaceOutcome::Placed { .. }) && dec.placement.is_some() {
             self.placed_by_decision = true;
         }
-        Ok(out)
+        Ok(Some(out))
     }
 
     /// FINECORRECTION (Alg. 4) after a placement: snapshot, act, repeat
@@ -1067,6 +1153,7 @@ impl ScriptedPipeline {
         dec: &StepDecisions,
     ) -> StepOutcome {
         self.placed_by_decision = false;
+        self.pending = None;
         if self.filled.len() != task.target.slots.len() {
             self.filled = vec![false; task.target.slots.len()];
         }
@@ -1077,7 +1164,108 @@ impl ScriptedPipeline {
             // every slot left was refused as out of the arm's reach
             return StepOutcome::Failed(FailureReason::Unreachable);
         }
-        match self.sense_and_pick(cell, task, dec) {
+        let r = self.sense_and_pick(cell, task, dec);
+        self.finish_step(cell, r)
+    }
+
+    /// One step that stops at its placement decision: as [`Self::step_with`]
+    /// (with `dec`'s residual; its placement is left to the pipeline), but
+    /// where the pipeline has decided how to place the held object it
+    /// returns [`StepOutcome::Placing`] before executing it, the decision
+    /// kept ([`Self::pending_placement`]). [`Self::resume_placement`] with
+    /// the pipeline's own decision then does exactly what the uninterrupted
+    /// step would have done, so a run of these pairs is the pipeline's run
+    /// bit for bit; with another decision, that one is executed. This is how
+    /// `PackPlace-v0` puts its step boundary at the decision point: the
+    /// observation and the scripted action are those of the decision.
+    pub fn step_to_placement(
+        &mut self,
+        cell: &mut dyn Cell,
+        task: &PackingTask,
+        dec: &StepDecisions,
+    ) -> StepOutcome {
+        let dec = StepDecisions {
+            placement: None,
+            ..*dec
+        };
+        self.pause_at_placement = true;
+        let out = self.step_with(cell, task, &dec);
+        self.pause_at_placement = false;
+        out
+    }
+
+    /// The placement decision the last [`Self::step_to_placement`] (or
+    /// [`Self::resume_placement`]) stopped at, if it did.
+    pub fn pending_placement(&self) -> Option<&PendingPlacement> {
+        self.pending.as_ref()
+    }
+
+    /// Go on with the step stopped at a placement decision: execute
+    /// `choice` (`None`: the pipeline's own decision), then what the step
+    /// does after a placement (fine correction for V1; the next slot if the
+    /// cell refused this one, which may stop at that slot's decision again:
+    /// [`StepOutcome::Placing`]). `residual` shifts the placement's and the
+    /// corrections' waypoints. Without a pending decision: `Progress(None)`,
+    /// nothing done.
+    pub fn resume_placement(
+        &mut self,
+        cell: &mut dyn Cell,
+        task: &PackingTask,
+        choice: Option<PlacementPlan>,
+        residual: &Residual,
+    ) -> StepOutcome {
+        let Some(p) = self.pending.take() else {
+            return StepOutcome::Progress(None);
+        };
+        self.placed_by_decision = false;
+        let dec = StepDecisions {
+            placement: None,
+            residual: *residual,
+        };
+        let by_choice = choice.is_some();
+        let plan = choice.unwrap_or_else(|| p.plan.clone());
+        self.pause_at_placement = true;
+        let r = self.resume_inner(cell, task, &p, &plan, by_choice, &dec);
+        self.pause_at_placement = false;
+        self.finish_step(cell, r)
+    }
+
+    fn resume_inner(
+        &mut self,
+        cell: &mut dyn Cell,
+        task: &PackingTask,
+        p: &PendingPlacement,
+        plan: &PlacementPlan,
+        by_choice: bool,
+        dec: &StepDecisions,
+    ) -> Result<StepOutcome, FailureReason> {
+        let placed = primitives::place(
+            cell,
+            task,
+            &p.geometry,
+            &p.tool_from_obj,
+            plan,
+            &dec.residual,
+            &self.params.exec(),
+        )?;
+        if matches!(placed, PlaceOutcome::Placed { .. }) && by_choice {
+            self.placed_by_decision = true;
+        }
+        match self.after_placement(cell, task, p.slot, placed, true, dec)? {
+            Some(out) => Ok(out),
+            None => self.place_any(cell, task, Some(&p.tool_from_obj), dec),
+        }
+    }
+
+    /// The end of every step: failures counted (refusals where they
+    /// happened), the suction released after a recoverable failure, cell
+    /// errors terminal.
+    fn finish_step(
+        &mut self,
+        cell: &mut dyn Cell,
+        r: Result<StepOutcome, FailureReason>,
+    ) -> StepOutcome {
+        match r {
             Ok(StepOutcome::Progress(Some(r))) => {
                 // refusals are counted where they happened
                 if r != FailureReason::Unreachable {
@@ -1119,6 +1307,7 @@ impl PackingPolicy for ScriptedPipeline {
         self.buried.clear();
         self.unreachable_slots = vec![false; task.target.slots.len()];
         self.placed_by_decision = false;
+        self.pending = None;
     }
 
     fn step(&mut self, cell: &mut dyn Cell, task: &PackingTask) -> StepOutcome {

@@ -475,85 +475,217 @@ pub fn push_topple(
     Ok(true)
 }
 
-/// The placement primitive's parameters (SI units), what ADAPTIVEPUSH
-/// (Alg. 2) decides: where the held object is lowered, how high it stops,
-/// how it is pushed into its slot. `PackPlace-v0`'s and `PackPrimitive-v0`'s
-/// action.
+/// One push stage of a placement (one ADAPTIVEPUSH plan, Alg. 2), relative
+/// to the slot: where the held object's centre is lowered to and how it is
+/// pushed from there (SI units, the slot's frame: `x` along the slot's
+/// longest horizontal axis, [`slot_yaw`]).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct PlaceParams {
-    /// Pre-push offset of the object from its slot, slot frame (m).
+pub struct PushStage {
+    /// Pre-push position of the object's centre from the slot's centre,
+    /// slot frame (m).
     pub offset_m: [f64; 2],
-    /// Height above the release height where lowering stops for the push (m).
+    /// Height of the object's centre above the slot's centre at the
+    /// pre-push pose (m).
     pub raise_m: f64,
     /// Planar push from the pre-push pose, slot frame (m).
     pub push_m: [f64; 2],
-    /// Tool yaw added to the scripted one, about the cup axis (rad).
+}
+
+/// The placement decision in parameters: TIGHTPUSHPLACE's two push stages
+/// (Alg. 3 over ADAPTIVEPUSH, Alg. 2) and a yaw correction. The held object
+/// is carried over B_goal, lowered to the `high` stage's pre-push pose and
+/// pushed (the push into the walls above the placed objects), then to the
+/// `low` stage's and pushed (the push into the slot at `h` above it), then
+/// lowered at the last push's end onto the slot and released
+/// ([`place`] with [`PlacementPlan::Params`]). `PackPlace-v0`'s and
+/// `PackPrimitive-v0`'s placement action ([`PlaceParams::from_action`],
+/// [`PLACE_ACTION_NAMES`]); the pipelines' own TIGHTPUSHPLACE plans encode
+/// into it without loss beyond rounding ([`PlaceParams::from_pushes`]).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PlaceParams {
+    /// The first stage (TIGHTPUSHPLACE line 2: from high above the slot).
+    pub high: PushStage,
+    /// The second stage (line 3: at `h` above the slot).
+    pub low: PushStage,
+    /// Tool yaw added to the placement's, about the world's vertical
+    /// through the held object's centre (rad).
     pub yaw_correction_rad: f64,
 }
 
-/// Scales of [`PlaceParams::from_action`]: offset ±3 cm, raise 0..4 cm,
-/// push ±4 cm, yaw ±0.2 rad.
-pub const PLACE_SCALE: [f64; 4] = [0.03, 0.02, 0.04, 0.2];
+/// Components of the placement action ([`PlaceParams::from_action`]).
+pub const PLACE_ACTION_LEN: usize = 11;
 
-impl PlaceParams {
-    /// Scale six validated action components in [-1, 1] (`offset_x`,
-    /// `offset_y`, `raise`, `push_x`, `push_y`, `yaw_correction`).
-    pub fn from_action(a: &[f32]) -> Self {
-        let a: Vec<f64> = a.iter().map(|&x| x as f64).collect();
-        let [o, r, p, y] = PLACE_SCALE;
+/// Names of the placement action's components, in order.
+pub const PLACE_ACTION_NAMES: [&str; PLACE_ACTION_LEN] = [
+    "high_offset_x",
+    "high_offset_y",
+    "high_raise",
+    "high_push_x",
+    "high_push_y",
+    "low_offset_x",
+    "low_offset_y",
+    "low_raise",
+    "low_push_x",
+    "low_push_y",
+    "yaw_correction",
+];
+
+/// Scales of [`PlaceParams::from_action`]: offsets ±6 cm, raises 0..12 cm
+/// (the goal bin's walls are 11 cm high), pushes ±8 cm, yaw ±0.2 rad. They
+/// cover the pipeline's own TIGHTPUSHPLACE plans on the default task
+/// (ADAPTIVEPUSH moves the pre-push pose at most `max_offset_m` = 8 cm,
+/// typically under 3 cm).
+pub const PLACE_SCALE: [f64; 4] = [0.06, 0.06, 0.08, 0.2];
+
+impl PushStage {
+    fn from_action(a: &[f64]) -> Self {
+        let [o, r, p, _] = PLACE_SCALE;
         Self {
             offset_m: [o * a[0], o * a[1]],
             raise_m: r * (a[2] + 1.0),
             push_m: [p * a[3], p * a[4]],
-            yaw_correction_rad: y * a[5],
         }
     }
 
-    /// The action components (clipped to [-1, 1]) of these parameters.
-    pub fn to_action(&self, out: &mut [f32]) {
-        let [o, r, p, y] = PLACE_SCALE;
+    fn to_action(self, out: &mut [f32]) {
+        let [o, r, p, _] = PLACE_SCALE;
         let c = |v: f64| v.clamp(-1.0, 1.0) as f32;
         out[0] = c(self.offset_m[0] / o);
         out[1] = c(self.offset_m[1] / o);
         out[2] = c(self.raise_m / r - 1.0);
         out[3] = c(self.push_m[0] / p);
         out[4] = c(self.push_m[1] / p);
-        out[5] = c(self.yaw_correction_rad / y);
     }
 
-    /// ADAPTIVEPUSH's own choice for `slot` on a capture of B_goal taken with
-    /// the arm out of view (`crate::push::adaptive_push` with the paper's
-    /// settings: `h` a quarter of the object height, expansion 1.25 × the
-    /// noise bound): its pre-push offset and push, mapped to the slot frame,
-    /// no yaw correction. Without a collision-free pre-push pose: lower
-    /// straight onto the slot from `h`.
-    pub fn adaptive_push(
-        cap: &Capture,
-        slot: &tightpack_env::arrangement::Slot,
-        noise_m: f64,
-    ) -> Self {
-        let h = vertical_extent_m(&slot.pose, &slot.size_m);
-        let params = crate::push::PushParams::paper(h, noise_m.max(0.004));
-        let sy = slot_yaw(&slot.pose, &slot.size_m);
-        let to_slot = |v: Vector3<f64>| {
-            [
-                sy.cos() * v.x + sy.sin() * v.y,
-                -sy.sin() * v.x + sy.cos() * v.y,
-            ]
-        };
-        match crate::push::adaptive_push(&cap.cloud, &slot.pose, &slot.size_m, &params) {
-            Ok(plan) => Self {
-                offset_m: to_slot(plan.pre_push.translation.vector - slot.pose.translation.vector),
-                raise_m: plan.pre_push.translation.z - slot.pose.translation.z,
-                push_m: to_slot(plan.push_m),
+    /// This stage as a push plan in the world frame for a slot at
+    /// `slot_pose` whose frame has yaw `slot_yaw_rad`.
+    pub fn to_push(&self, slot_pose: &Pose, slot_yaw_rad: f64) -> PushPlan {
+        let (c, s) = (slot_yaw_rad.cos(), slot_yaw_rad.sin());
+        let rot = |v: [f64; 2]| Vector3::new(c * v[0] - s * v[1], s * v[0] + c * v[1], 0.0);
+        let pre = slot_pose.translation.vector + rot(self.offset_m) + Vector3::z() * self.raise_m;
+        let push = rot(self.push_m);
+        PushPlan {
+            pre_push: Pose::from_parts(Translation3::from(pre), slot_pose.rotation),
+            push_m: push,
+            end: Pose::from_parts(Translation3::from(pre + push), slot_pose.rotation),
+            expansion_m: 0.0,
+            iterations: 0,
+        }
+    }
+
+    /// The stage of a world-frame push plan for a slot at `slot_pose`
+    /// whose frame has yaw `slot_yaw_rad` (the inverse of [`Self::to_push`]).
+    pub fn of_push(plan: &PushPlan, slot_pose: &Pose, slot_yaw_rad: f64) -> Self {
+        let (c, s) = (slot_yaw_rad.cos(), slot_yaw_rad.sin());
+        let to_slot = |v: Vector3<f64>| [c * v.x + s * v.y, -s * v.x + c * v.y];
+        let d = plan.pre_push.translation.vector - slot_pose.translation.vector;
+        Self {
+            offset_m: to_slot(d),
+            raise_m: d.z,
+            push_m: to_slot(plan.push_m),
+        }
+    }
+}
+
+impl PlaceParams {
+    /// Scale [`PLACE_ACTION_LEN`] validated action components in [-1, 1]
+    /// ([`PLACE_ACTION_NAMES`]).
+    pub fn from_action(a: &[f32]) -> Self {
+        let a: Vec<f64> = a.iter().map(|&x| x as f64).collect();
+        Self {
+            high: PushStage::from_action(&a[0..5]),
+            low: PushStage::from_action(&a[5..10]),
+            yaw_correction_rad: PLACE_SCALE[3] * a[10],
+        }
+    }
+
+    /// The action components (clipped to [-1, 1]) of these parameters.
+    pub fn to_action(&self, out: &mut [f32]) {
+        self.high.to_action(&mut out[0..5]);
+        self.low.to_action(&mut out[5..10]);
+        out[10] = (self.yaw_correction_rad / PLACE_SCALE[3]).clamp(-1.0, 1.0) as f32;
+    }
+
+    /// The stages as world-frame push plans, in order, for a slot at
+    /// `slot_pose` whose frame has yaw `slot_yaw_rad`.
+    pub fn pushes(&self, slot_pose: &Pose, slot_yaw_rad: f64) -> Vec<PushPlan> {
+        vec![
+            self.high.to_push(slot_pose, slot_yaw_rad),
+            self.low.to_push(slot_pose, slot_yaw_rad),
+        ]
+    }
+
+    /// The parameters of a placement plan for a slot at `slot_pose` whose
+    /// frame has yaw `slot_yaw_rad`: TIGHTPUSHPLACE's two plans as the two
+    /// stages (one plan: a `high` stage that only lowers to its pre-push
+    /// pose, two from the end: the last two); the straight lowering
+    /// ([`PlacementPlan::Lower`]) as two stages at the slot without a push
+    /// (the object lowered onto the slot, then released).
+    pub fn from_plan(plan: &PlacementPlan, slot_pose: &Pose, slot_yaw_rad: f64) -> Self {
+        match plan {
+            PlacementPlan::Params(p) => *p,
+            PlacementPlan::Lower => Self::default(),
+            PlacementPlan::Pushes(plans) => Self::from_pushes(plans, slot_pose, slot_yaw_rad),
+        }
+    }
+
+    /// [`Self::from_plan`] of [`PlacementPlan::Pushes`].
+    pub fn from_pushes(plans: &[PushPlan], slot_pose: &Pose, slot_yaw_rad: f64) -> Self {
+        let stage = |p: &PushPlan| PushStage::of_push(p, slot_pose, slot_yaw_rad);
+        match plans {
+            [] => Self::default(),
+            [only] => {
+                let low = stage(only);
+                Self {
+                    high: PushStage {
+                        push_m: [0.0; 2],
+                        ..low
+                    },
+                    low,
+                    yaw_correction_rad: 0.0,
+                }
+            }
+            [.., a, b] => Self {
+                high: stage(a),
+                low: stage(b),
                 yaw_correction_rad: 0.0,
-            },
-            Err(_) => Self {
-                raise_m: params.raise_m,
-                ..Self::default()
             },
         }
     }
+
+    /// The pipelines' placement decision for slot `slot_i` of `task` on a
+    /// capture of B_goal (TIGHTPUSHPLACE, [`crate::push::tight_push_place`],
+    /// with the paper's settings under a translation noise bound `noise_m`:
+    /// `h` a quarter of the object height, expansion 1.25 × the bound),
+    /// encoded; without a plan, the straight lowering. What the scripted
+    /// baseline of `PackPrimitive-v0` decides on its observation.
+    pub fn tight_push_place(
+        cap: &Capture,
+        task: &PackingTask,
+        slot_i: usize,
+        noise_m: f64,
+    ) -> Self {
+        let s = &task.target.slots[slot_i];
+        let h = vertical_extent_m(&s.pose, &s.size_m);
+        let params = crate::push::PushParams::paper(h, noise_m.max(0.004));
+        let container_h = container_height_m(task, slot_i);
+        let sy = slot_yaw(&s.pose, &s.size_m);
+        match crate::push::tight_push_place(&cap.cloud, &s.pose, &task.size_m, container_h, &params)
+        {
+            Ok(plans) => Self::from_pushes(&plans, &s.pose, sy),
+            Err(_) => Self::default(),
+        }
+    }
+}
+
+/// Height of B_goal's container around slot `slot_i`: from the slot's
+/// bottom to the rim (m, at least 1 cm).
+pub fn container_height_m(task: &PackingTask, slot_i: usize) -> f64 {
+    let s = &task.target.slots[slot_i];
+    let goal_bottom = task.goal_bin.pose.xyz_m[2];
+    let slot_h = vertical_extent_m(&s.pose, &s.size_m);
+    let h = task.goal_bin.wall_height_m - (s.pose.translation.z - slot_h / 2.0 - goal_bottom);
+    h.max(0.01)
 }
 
 /// Yaw (rad) of a slot's frame: the heading of the object's longest
@@ -572,35 +704,6 @@ pub fn slot_yaw(pose: &Pose, size_m: &Vector3<f64>) -> f64 {
         }
     }
     best.1
-}
-
-/// The placement motion [`PlaceParams`] describe, from the tool pose that
-/// rests the held object in its slot (`release`): over the pre-push point at
-/// `from_z_m`, down to `release + raise` there, the planar push, down to
-/// `release`. The tool turns by the yaw correction about its own axis.
-/// Speeds: the approach speed, the push at the push speed.
-pub fn place_motion(
-    release: &Pose,
-    slot_yaw_rad: f64,
-    p: &PlaceParams,
-    from_z_m: f64,
-    m: &MotionParams,
-) -> Vec<Waypoint> {
-    let (c, s) = (slot_yaw_rad.cos(), slot_yaw_rad.sin());
-    let rot = |v: [f64; 2]| Vector3::new(c * v[0] - s * v[1], s * v[0] + c * v[1], 0.0);
-    let r = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), p.yaw_correction_rad)
-        * release.rotation;
-    let base = release.translation.vector;
-    let start = base + rot(p.offset_m);
-    let end = start + rot(p.push_m);
-    let z_pre = base.z + p.raise_m;
-    let pose = |v: Vector3<f64>, z: f64| Pose::from_parts(Translation3::new(v.x, v.y, z), r);
-    vec![
-        Waypoint::new(pose(start, from_z_m.max(z_pre)), m.approach_speed_mps),
-        Waypoint::new(pose(start, z_pre), m.approach_speed_mps),
-        Waypoint::new(pose(end, z_pre), m.push_speed_mps),
-        Waypoint::new(pose(end, base.z), m.approach_speed_mps),
-    ]
 }
 
 /// A bounded residual on the primitives' waypoints (SI units; see
@@ -699,10 +802,6 @@ pub fn placement_geometry(
     // the slot target with the same vertical axis as the held object: keep
     // the held rotation's tilt, take the slot's position
     let (tool_target, variant) = tool_for_object(&slot, tool_from_obj, yaw_of(&cur));
-    let goal_bottom = task.goal_bin.pose.xyz_m[2];
-    let slot_h = vertical_extent_m(&slot, &s.size_m);
-    let container_h =
-        task.goal_bin.wall_height_m - (slot.translation.z - slot_h / 2.0 - goal_bottom);
     let (goal_region, _) = PackingTask::bin_region(&task.goal_bin, 0.0);
     let above_goal = tool_at(
         &Point3::new(
@@ -723,7 +822,7 @@ pub fn placement_geometry(
         tool_target,
         variant,
         above_goal,
-        container_h_m: container_h.max(0.01),
+        container_h_m: container_height_m(task, slot_i),
         slot_yaw_rad: slot_yaw(&slot, &s.size_m),
     }
 }
@@ -737,8 +836,10 @@ pub enum PlacementPlan {
     /// poses in the world frame, in order; then lowered at the last push's
     /// end.
     Pushes(Vec<PushPlan>),
-    /// ADAPTIVEPUSH's parameters in the slot frame ([`place_motion`] from the
-    /// release pose): the gym ids' placement action.
+    /// The placement's parameters relative to the slot ([`PlaceParams`]:
+    /// two push stages and a yaw correction): the gym ids' placement
+    /// action. Executed as [`Self::Pushes`] of [`PlaceParams::pushes`], the
+    /// tool turned by the yaw correction.
     Params(PlaceParams),
 }
 
@@ -775,10 +876,29 @@ pub fn place(
 ) -> Result<PlaceOutcome, CellError> {
     let m = &ex.motion;
     let transit = task.transit_z_m();
-    let tool_target = g.tool_target;
+    // the parameters' stages as world-frame pushes, the tool turned by the
+    // yaw correction about the vertical (a zero correction turns nothing)
+    let (pushes, yaw) = match plan {
+        PlacementPlan::Params(p) => (
+            Some(p.pushes(&g.variant, g.slot_yaw_rad)),
+            p.yaw_correction_rad,
+        ),
+        _ => (None, 0.0),
+    };
+    let tool_target = if yaw != 0.0 {
+        let turn = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw);
+        let obj = g.tool_target * Point3::from(tool_from_obj.translation.vector);
+        let r = turn * g.tool_target.rotation;
+        Pose::from_parts(
+            Translation3::from(obj.coords - r * tool_from_obj.translation.vector),
+            r,
+        )
+    } else {
+        g.tool_target
+    };
     let mut waypoints = vec![Waypoint::new(g.above_goal, m.transit_speed_mps)];
-    match plan {
-        PlacementPlan::Pushes(plans) => {
+    match (plan, &pushes) {
+        (PlacementPlan::Pushes(plans), _) | (PlacementPlan::Params(_), Some(plans)) => {
             for plan in plans {
                 // same tool yaw as for the slot; object centre at the pre-push pose
                 let off = tool_target.rotation * tool_from_obj.translation.vector;
@@ -802,37 +922,27 @@ pub fn place(
                 waypoints.push(Waypoint::new(end, m.push_speed_mps));
             }
         }
-        PlacementPlan::Lower => {
+        _ => {
             waypoints.push(Waypoint::new(
                 at_height(&tool_target, transit),
                 m.transit_speed_mps,
             ));
         }
-        PlacementPlan::Params(_) => {}
     }
-    let mut rest = match plan {
-        PlacementPlan::Params(p) => {
-            let release = at_height(&tool_target, tool_target.translation.z + m.place_gap_m);
-            place_motion(&release, g.slot_yaw_rad, p, transit, m)
-        }
-        _ => {
-            // final lowering onto the slot at the last waypoint's xy
-            let final_tool = Pose::from_parts(
-                Translation3::from(
-                    waypoints
-                        .last()
-                        .map(|w| w.pose.translation.vector)
-                        .unwrap_or(tool_target.translation.vector)
-                        .xy()
-                        .push(tool_target.translation.z + m.place_gap_m),
-                ),
-                tool_target.rotation,
-            );
-            let mut w = waypoints.split_off(1);
-            w.push(Waypoint::new(final_tool, m.approach_speed_mps));
-            w
-        }
-    };
+    // final lowering onto the slot at the last waypoint's xy
+    let final_tool = Pose::from_parts(
+        Translation3::from(
+            waypoints
+                .last()
+                .map(|w| w.pose.translation.vector)
+                .unwrap_or(tool_target.translation.vector)
+                .xy()
+                .push(tool_target.translation.z + m.place_gap_m),
+        ),
+        tool_target.rotation,
+    );
+    let mut rest = waypoints.split_off(1);
+    rest.push(Waypoint::new(final_tool, m.approach_speed_mps));
     residual.apply_to_placement(&mut waypoints, g.slot_yaw_rad, transit);
     residual.apply_to_placement(&mut rest, g.slot_yaw_rad, transit);
     // transit to above the goal bin first: losing the object there is a

@@ -14,9 +14,9 @@ use tightpack_scripted::cell::CameraId;
 use tightpack_scripted::eval::{run_episode, EvalConfig};
 use tightpack_scripted::gym::common::{weights, EnvOptions};
 use tightpack_scripted::gym::episode::{Episode, Truth};
-use tightpack_scripted::gym::residual;
 use tightpack_scripted::gym::rollout::{self, RolloutPolicy};
 use tightpack_scripted::gym::sim_env::{EPISODE_STATS, TIME_PENALTY};
+use tightpack_scripted::gym::{place, residual};
 use tightpack_scripted::noise::NoiseLevel;
 use tightpack_scripted::pipeline::{PackingTask, PipelineVersion};
 use tightpack_scripted::sim_cell::CellEventCounts;
@@ -56,39 +56,7 @@ fn a_zero_residual_episode_is_scored_as_evals_v1_run() {
             .as_ref()
             .is_some_and(|f| *f != tightpack_scripted::pipeline::FailureReason::StepBudget);
         assert_eq!(ep.terminated, ev.log.completed || gave_up, "{what}");
-        assert_eq!(
-            ep.metric("slots_filled_rate"),
-            m.slots_filled as f64 / m.num_slots as f64,
-            "{what}"
-        );
-        assert_eq!(
-            ep.metric("transfer_success_rate"),
-            m.objects_transferred as f64 / m.num_objects as f64,
-            "{what}"
-        );
-        assert_eq!(
-            ep.metric("volumetric_error_pct"),
-            m.volumetric_error_pct,
-            "{what}"
-        );
-        assert_eq!(
-            ep.metric("adi_mm_mean"),
-            m.adi_mm_mean.unwrap_or(0.0),
-            "{what}"
-        );
-        for t in ["5", "10", "20"] {
-            assert_eq!(
-                ep.metric(&format!("recall_{t}mm")),
-                m.pose_recall[t],
-                "{what}: recall@{t}"
-            );
-        }
-        assert_eq!(
-            ep.metric("damage_contacts"),
-            ev.damage_contacts as f64,
-            "{what}"
-        );
-        assert_eq!(ep.metric("drops"), ev.drops as f64, "{what}");
+        assert_same_final(&ep, &ev, &what);
         // the task users run is solved, not cut short
         assert!(m.slots_filled >= 8, "{what}");
         if seed == 2014 {
@@ -97,6 +65,70 @@ fn a_zero_residual_episode_is_scored_as_evals_v1_run() {
                 "{what}: the lost bar"
             );
         }
+    }
+}
+
+/// The episode's final-state metrics are eval's run's, bit for bit.
+fn assert_same_final(
+    ep: &rollout::RolloutEpisode,
+    ev: &tightpack_scripted::eval::EpisodeResult,
+    what: &str,
+) {
+    let m = &ev.metrics;
+    assert_eq!(
+        ep.metric("slots_filled_rate"),
+        m.slots_filled as f64 / m.num_slots as f64,
+        "{what}"
+    );
+    assert_eq!(
+        ep.metric("transfer_success_rate"),
+        m.objects_transferred as f64 / m.num_objects as f64,
+        "{what}"
+    );
+    assert_eq!(
+        ep.metric("volumetric_error_pct"),
+        m.volumetric_error_pct,
+        "{what}"
+    );
+    assert_eq!(
+        ep.metric("adi_mm_mean"),
+        m.adi_mm_mean.unwrap_or(0.0),
+        "{what}"
+    );
+    for t in ["5", "10", "20"] {
+        assert_eq!(
+            ep.metric(&format!("recall_{t}mm")),
+            m.pose_recall[t],
+            "{what}: recall@{t}"
+        );
+    }
+    assert_eq!(
+        ep.metric("damage_contacts"),
+        ev.damage_contacts as f64,
+        "{what}"
+    );
+    assert_eq!(ep.metric("drops"), ev.drops as f64, "{what}");
+}
+
+/// PackPlace-v0's scripted action is V2's own placement decision (the step
+/// boundary is the decision point), so its episode is eval's V2 run: the
+/// same final-state metrics bit for bit on the 9-bar task at low and high
+/// noise, ended where eval ends the run.
+#[test]
+fn a_scripted_packplace_episode_is_evals_v2_run() {
+    for (noise, seed) in [(NoiseLevel::Low, 31), (NoiseLevel::High, 32)] {
+        let json = format!(r#"{{"noise": "{}", "image_size": 16}}"#, noise.name());
+        let ep = rollout::run_episode(place::ID, &json, seed, RolloutPolicy::Scripted).unwrap();
+        let cfg = EvalConfig::new(PipelineVersion::V2, noise, 1, seed);
+        let ev = run_episode(&cfg, seed).unwrap();
+        let what = format!("{} seed {seed}: {ep:?} vs {:?}", noise.name(), ev.log);
+        assert_eq!(ep.metric("final"), 1.0, "{what}");
+        assert_same_final(&ep, &ev, &what);
+        // one step per placement decision: at least one per transfer
+        assert!(ep.steps as usize >= ev.log.stats.transfers, "{what}");
+        // every bar reaches B_goal (V2 has no fine correction: at high noise
+        // few end within the slot tolerance, as in the committed table)
+        assert_eq!(ep.metric("transfer_success_rate"), 1.0, "{what}");
     }
 }
 

@@ -19,7 +19,7 @@ use tightpack_scripted::pick::{at_height, segments_of, tool_at, wrap_pi, yaw_of,
 use tightpack_scripted::pipeline::{PackingTask, PipelineParams};
 use tightpack_scripted::primitives::{
     self, CorrectionOutcome, ExecParams, HeldCheck, PickOutcome, PlaceOutcome, PlaceParams,
-    PlacementPlan, Residual, ToppleOutcome,
+    PlacementPlan, PushStage, Residual, ToppleOutcome, PLACE_ACTION_LEN,
 };
 use tightpack_scripted::sim_cell::{SimCell, SimCellOptions};
 
@@ -231,16 +231,23 @@ fn held_tool_from_obj(task: &PackingTask) -> Pose {
 }
 
 #[test]
-fn place_with_parameters_runs_their_motion_from_the_release_pose() {
+fn place_with_parameters_runs_their_two_push_stages_then_lowers() {
     let task = task_of(&CellConfig::default());
     let ex = ExecParams::default();
     let m = ex.motion;
     let transit = task.transit_z_m();
     let p = PlaceParams {
-        offset_m: [0.012, -0.005],
-        raise_m: 0.02,
-        push_m: [-0.012, 0.004],
-        yaw_correction_rad: 0.05,
+        high: PushStage {
+            offset_m: [0.012, -0.005],
+            raise_m: 0.05,
+            push_m: [-0.012, 0.004],
+        },
+        low: PushStage {
+            offset_m: [0.008, 0.003],
+            raise_m: 0.009,
+            push_m: [-0.008, -0.003],
+        },
+        yaw_correction_rad: 0.0,
     };
     for slot in [0, 4, 8] {
         let mut cell = Mock::at(over_init(&task, transit));
@@ -264,19 +271,30 @@ fn place_with_parameters_runs_their_motion_from_the_release_pose() {
             moves[0],
             &vec![Waypoint::new(g.above_goal, m.transit_speed_mps)]
         );
-        let release = at_height(&g.tool_target, g.tool_target.translation.z + m.place_gap_m);
-        let want = primitives::place_motion(&release, g.slot_yaw_rad, &p, transit, &m);
-        assert_eq!(moves[1], &want);
-        // the push is the parameters' push in the slot frame, at release + raise
-        let d = want[2].pose.translation.vector - want[1].pose.translation.vector;
+        let w = moves[1];
+        assert_eq!(w.len(), 7, "per stage: over, down, push; then the lowering");
+        let slot_c = task.target.slots[slot].pose.translation.vector;
         let (c, s) = (g.slot_yaw_rad.cos(), g.slot_yaw_rad.sin());
-        let push = Vector3::new(
-            c * p.push_m[0] - s * p.push_m[1],
-            s * p.push_m[0] + c * p.push_m[1],
-            0.0,
-        );
-        assert!((d - push).norm() < 1e-12);
-        assert!((want[1].pose.translation.z - release.translation.z - p.raise_m).abs() < 1e-12);
+        let rot = |v: [f64; 2]| Vector3::new(c * v[0] - s * v[1], s * v[0] + c * v[1], 0.0);
+        // the object's centre (tool pose plus the grasp) at each stage's
+        // pre-push point, then pushed by the stage's push, in the slot frame
+        let obj = |wp: &Waypoint| (wp.pose * Point3::from(tfo.translation.vector)).coords;
+        for (k, st) in [p.high, p.low].iter().enumerate() {
+            let pre = slot_c + rot(st.offset_m) + Vector3::z() * st.raise_m;
+            assert!(
+                (obj(&w[3 * k + 1]) - pre).norm() < 1e-12,
+                "stage {k} pre-push"
+            );
+            let d = w[3 * k + 2].pose.translation.vector - w[3 * k + 1].pose.translation.vector;
+            assert!((d - rot(st.push_m)).norm() < 1e-12, "stage {k} push");
+            assert_eq!(w[3 * k + 2].speed_mps, m.push_speed_mps);
+            // from above: never lower than the previous waypoint before the descent
+            assert!(w[3 * k].pose.translation.z >= w[3 * k + 1].pose.translation.z);
+        }
+        // lowered at the last push's end to the release height
+        let last = &w[6].pose.translation.vector;
+        assert!((last.xy() - w[5].pose.translation.vector.xy()).norm() < 1e-12);
+        assert!((last.z - g.tool_target.translation.z - m.place_gap_m).abs() < 1e-12);
         // released, settled, risen straight up
         let i = cell
             .log
@@ -284,8 +302,84 @@ fn place_with_parameters_runs_their_motion_from_the_release_pose() {
             .position(|c| *c == Cmd::Suction(false))
             .unwrap();
         assert_eq!(cell.log[i + 1], Cmd::Hold(ex.settle_s));
-        assert!(close(&cell.pose, &at_height(&want[3].pose, transit)));
+        assert!(close(&cell.pose, &at_height(&w[6].pose, transit)));
         assert!(!cell.vacuum);
+    }
+}
+
+/// The pipeline's own TIGHTPUSHPLACE plans, encoded as parameters (and as
+/// the f32 action), run the same waypoints within 1e-6 m: the scripted
+/// action is no point of discontinuity for a learned placement. A yaw
+/// correction turns the tool about the held object's centre.
+#[test]
+fn tight_push_place_plans_round_trip_through_the_parameters_and_the_action() {
+    let task = task_of(&CellConfig::default());
+    let ex = ExecParams::default();
+    let tfo = Pose::from_parts(
+        nalgebra::Translation3::new(0.004, -0.003, -task.size_m.min() / 2.0),
+        UnitQuaternion::identity(),
+    );
+    let run = |plan: &PlacementPlan, slot: usize| {
+        let mut cell = Mock::at(over_init(&task, task.transit_z_m()));
+        cell.vacuum = true;
+        let g = primitives::placement_geometry(&cell, &task, slot, &tfo);
+        primitives::place(&mut cell, &task, &g, &tfo, plan, &Residual::default(), &ex).unwrap();
+        (g, cell.moves().into_iter().cloned().collect::<Vec<_>>())
+    };
+    for slot in [0, 5, 7] {
+        let g0 = primitives::placement_geometry(
+            &Mock::at(over_init(&task, task.transit_z_m())),
+            &task,
+            slot,
+            &tfo,
+        );
+        let sp = task.target.slots[slot].pose;
+        let t = g0.variant.translation.vector;
+        let plan = |dx: f64, dy: f64, dz: f64, px: f64, py: f64| {
+            let pre = t + Vector3::new(dx, dy, dz);
+            let push = Vector3::new(px, py, 0.0);
+            tightpack_scripted::push::PushPlan {
+                pre_push: Pose::from_parts(pre.into(), g0.variant.rotation),
+                push_m: push,
+                end: Pose::from_parts((pre + push).into(), g0.variant.rotation),
+                expansion_m: 0.0125,
+                iterations: 3,
+            }
+        };
+        let plans = vec![
+            plan(0.021, -0.013, 0.046, -0.021, 0.013),
+            plan(0.011, 0.007, 0.009, -0.011, -0.007),
+        ];
+        let own = PlacementPlan::Pushes(plans.clone());
+        let params = PlaceParams::from_plan(&own, &sp, g0.slot_yaw_rad);
+        let mut a = [0.0f32; PLACE_ACTION_LEN];
+        params.to_action(&mut a);
+        let decoded = PlaceParams::from_action(&a);
+        let (_, want) = run(&own, slot);
+        for p in [params, decoded] {
+            let (_, got) = run(&PlacementPlan::Params(p), slot);
+            assert_eq!(got.len(), want.len());
+            for (x, y) in got.iter().flatten().zip(want.iter().flatten()) {
+                let d = (x.pose.translation.vector - y.pose.translation.vector).norm();
+                assert!(d < 1e-6, "slot {slot}: {d} m apart");
+                assert!(x.pose.rotation.angle_to(&y.pose.rotation) < 1e-9);
+                assert_eq!(x.speed_mps, y.speed_mps);
+            }
+        }
+        // a yaw correction keeps each pre-push point of the object's centre
+        let turned = PlaceParams {
+            yaw_correction_rad: 0.15,
+            ..params
+        };
+        let (g, got) = run(&PlacementPlan::Params(turned), slot);
+        let obj = |wp: &Waypoint| (wp.pose * Point3::from(tfo.translation.vector)).coords;
+        for k in 0..2 {
+            let (x, y) = (&got[1][3 * k + 1], &want[1][3 * k + 1]);
+            assert!((obj(x) - obj(y)).norm() < 1e-6);
+            let turn = y.pose.rotation.inverse() * x.pose.rotation;
+            assert!((turn.angle() - 0.15).abs() < 1e-9, "{}", turn.angle());
+        }
+        assert_eq!(g.slot, slot);
     }
 }
 
@@ -509,7 +603,14 @@ fn on_the_simulator_pick_check_and_place_put_the_bar_into_its_slot() {
     let slot = 4;
     let g = primitives::placement_geometry(&cell, &task, slot, &tfo);
     let plan = PlacementPlan::Params(PlaceParams {
-        raise_m: 0.01,
+        high: PushStage {
+            raise_m: 0.03,
+            ..PushStage::default()
+        },
+        low: PushStage {
+            raise_m: 0.01,
+            ..PushStage::default()
+        },
         ..PlaceParams::default()
     });
     let out = primitives::place(

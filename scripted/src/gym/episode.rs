@@ -239,6 +239,32 @@ impl Episode {
         moved
     }
 
+    /// Observe `cap`, a capture of `camera` the policy took through the
+    /// cell (e.g. `PackPlace-v0`'s decision snapshot), resampled like any
+    /// other; the other cameras keep their last image. `proprio` from the
+    /// cell as it is (at rest).
+    pub fn observe_capture(&mut self, cell: &dyn Cell, camera: CameraId, cap: &Capture) {
+        let stamp = cell.elapsed_ticks() as f64 * cell.tick_s();
+        for (c, s) in self.cams.iter().zip(self.sensors.iter_mut()) {
+            if *c == camera {
+                s.set_from_points(&cap.cloud.points_m, stamp);
+                if self.keep_captures {
+                    self.last[cam_index(*c)] = Some(cap.clone());
+                }
+            }
+        }
+        self.proprio_from(cell, [0.0; 3]);
+    }
+
+    /// Take `truth` as the start of the next step's reward terms (progress,
+    /// events, objects out of the bins), without counting a step.
+    pub fn rebase(&mut self, truth: Truth<'_>) {
+        self.prog = progress(truth.world, &self.task.target, self.success_tolerance_m);
+        self.events = truth.events;
+        self.out_count = objects_out_of_bins(truth.world);
+        self.time_s = truth.world.time_s();
+    }
+
     /// Observe through the cell as its cameras see it now, the arm in view
     /// ([`Cell::capture`]; tool-level control, where the arm cannot leave
     /// the views every step); `tool_velocity_mps` is the commanded tool

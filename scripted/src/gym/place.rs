@@ -1,38 +1,50 @@
-//! `tightpack/PackPlace-v0`: one step places the next object.
+//! `tightpack/PackPlace-v0`: one step is one placement decision.
 //!
-//! Inside the step the scripted pipeline (V2 of Sec. VI-C: pose estimation,
-//! TOPPLE, push-to-place; [`crate::pipeline::ScriptedPipeline`]) runs on the
-//! [`SimCell`](crate::sim_cell::SimCell) from sensor data only: it senses
-//! B_init, picks the highest object showing the slot's face, topples one
-//! that does not (Alg. 1), checks the held pose and carries the object over
-//! B_goal. At its placement decision the action's parameters are used
-//! ([`StepDecisions::placement`], [`crate::primitives::PlacementPlan::Params`])
-//! in place of TIGHTPUSHPLACE, i.e. what ADAPTIVEPUSH (Alg. 2) decides:
+//! The scripted pipeline (V2 of Sec. VI-C: pose estimation, TOPPLE,
+//! push-to-place; [`crate::pipeline::ScriptedPipeline`]) runs on the cell
+//! from sensor data only: it senses B_init, picks the highest object showing
+//! the slot's face, topples one that does not (Alg. 1), checks the held pose,
+//! lifts the object to the transit height and takes its snapshot of B_goal.
+//! There, at its **placement decision** ([`ScriptedPipeline::step_to_placement`]),
+//! the env step ends: the observation is that snapshot, and the next action
+//! is the placement ([`PlaceParams`], TIGHTPUSHPLACE's two push stages, Alg. 3
+//! over ADAPTIVEPUSH, Alg. 2, relative to the slot):
 //!
 //! | index | name | range | meaning |
 //! |---|---|---|---|
-//! | 0, 1 | `offset_x`, `offset_y` | ±3 cm | pre-push offset of the object from the slot, slot frame |
-//! | 2 | `raise` | 0..4 cm | height above the release height at which lowering stops |
-//! | 3, 4 | `push_x`, `push_y` | ±4 cm | planar push from the pre-push pose, slot frame |
-//! | 5 | `yaw_correction` | ±0.2 rad | tool yaw added to the scripted one |
+//! | 0, 1 | `high_offset_x`, `high_offset_y` | ±6 cm | first stage: pre-push position of the object's centre from the slot's, slot frame |
+//! | 2 | `high_raise` | 0..12 cm | first stage: height of the object's centre above the slot's there |
+//! | 3, 4 | `high_push_x`, `high_push_y` | ±8 cm | first stage: planar push, slot frame |
+//! | 5-9 | `low_…` | as above | second stage |
+//! | 10 | `yaw_correction` | ±0.2 rad | tool yaw added to the placement's |
 //!
-//! (all components are in [-1, 1] and scaled; [`PlaceParams::from_action`]).
-//! After the push the object is lowered to the pipeline's release pose
-//! (which accounts for the sensed grasp offset) and released. A pipeline step
-//! that topples, drops back or fails a pick places nothing; the env step runs
-//! pipeline steps until one places an object, the pipeline is done or gives
-//! up, or [`MAX_ATTEMPTS`] steps have run.
+//! (all components in [-1, 1], scaled by [`crate::primitives::PLACE_SCALE`];
+//! the slot frame's `x` is the slot's longest horizontal axis). The object is
+//! lowered to each stage's pre-push pose and pushed, then lowered onto the
+//! slot at the last push's end and released. The step then runs the
+//! pipeline on to its next placement decision (picks, topples, drops back on
+//! the way), where it ends again; or to the end of the run.
 //!
-//! The scripted baseline in this action space ([`GymEnv::baseline_action`],
-//! `tightpack evaluate --policy scripted-v1`) is ADAPTIVEPUSH itself on a
-//! capture of B_goal ([`PlaceParams::adaptive_push`]).
+//! **The scripted action is the pipeline's decision.**
+//! [`GymEnv::baseline_action`] (`tightpack eval --env … --policy
+//! scripted-v1`) is the pipeline's own TIGHTPUSHPLACE plan for the pending
+//! placement, encoded ([`PlaceParams::from_plan`]). An action equal to it bit
+//! for bit executes that plan itself (the f32 encoding rounds the plan by
+//! about 1e-9 m; other actions are decoded, and the scripted action decoded
+//! gives the same waypoints within 1e-6 m): an episode under the scripted
+//! action *is* `tightpack eval --policy v2` on the same seed, step for step
+//! (tested on the default 9-object task).
 //!
-//! Observation: `depth` (1 channel, B_goal's camera, arm out of view),
-//! `proprio`, `object_dims`, `target_slot` (the pipeline's next slot), `task`.
-//! Reward terms: slot_progress, success, damage, drop, failure, time (−0.01
-//! per step), pick_fail (−0.5 when the step placed nothing). Terminated on
-//! success or the pipeline done or giving up, as `tightpack eval` ends a
-//! run (damage, drops and objects leaving both bins are reward terms only); truncated after `2 × count` steps by default.
+//! Observation: `depth` (1 channel: the pipeline's snapshot of B_goal at the
+//! decision; after the last step, B_goal with the arm out of view),
+//! `proprio` (the held object's tool pose, suction on), `object_dims`,
+//! `target_slot` (the slot of the pending decision), `task`. Reward terms:
+//! slot_progress, success, damage, drop, failure, time (−0.01 per step),
+//! pick_fail (−0.5 when the step placed nothing). Terminated on success or
+//! the pipeline done or giving up, as `tightpack eval` ends a run (damage,
+//! drops and objects leaving both bins are reward terms only); truncated
+//! when the pipeline has used eval's budget of [`PIPELINE_STEPS_PER_OBJECT`]
+//! × count steps (or at `max_episode_steps`, by default that many).
 
 use tightpack_env::config::CellConfig;
 use tightpack_env::{TpError, TpResult};
@@ -40,15 +52,14 @@ use tightpack_env::{TpError, TpResult};
 use super::common::EnvOptions;
 use super::sim_env::{info_keys, obs_fields, SimEnvCore};
 use super::{EnvSpec, FieldBuf, GymEnv, StepResult};
-use crate::cell::{CameraId, Cell};
+use crate::cell::{CameraId, Capture, Cell};
 use crate::noise::NoiseLevel;
 use crate::pipeline::{
-    PackingPolicy, PackingTask, PipelineVersion, ScriptedPipeline, StepDecisions, StepOutcome,
+    PackingPolicy, PackingTask, PendingPlacement, PipelineVersion, ScriptedPipeline, StepDecisions,
+    StepOutcome,
 };
 pub use crate::primitives::PlaceParams;
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
-use tightpack_env::seeds::{self, Stream};
+use crate::primitives::{PlacementPlan, Residual, PLACE_ACTION_LEN, PLACE_ACTION_NAMES};
 
 /// The registered id.
 pub const ID: &str = "tightpack/PackPlace-v0";
@@ -59,50 +70,43 @@ pub const EXTRA_TERMS: [&str; 1] = ["reward/pick_fail"];
 /// placement was the action's, topples and pipeline steps in this step.
 pub const EXTRA_STATS: [&str; 4] = ["placed", "placed_by_action", "topples", "pipeline_steps"];
 
-/// Pipeline steps one env step runs at most to get an object placed.
-pub const MAX_ATTEMPTS: usize = 4;
+/// Pipeline steps per object an episode may use: `tightpack eval`'s budget
+/// (a run of `count` objects gets `6 × count` pipeline steps).
+pub const PIPELINE_STEPS_PER_OBJECT: usize = 6;
 
 /// The spec of `PackPlace-v0` under `opts`.
 pub fn spec(opts: &EnvOptions, cell: &CellConfig) -> EnvSpec {
     EnvSpec {
         id: ID.into(),
         obs: obs_fields(opts, cell, &[CameraId::Goal]),
-        action_low: vec![-1.0; 6],
-        action_high: vec![1.0; 6],
-        action_names: [
-            "offset_x",
-            "offset_y",
-            "raise",
-            "push_x",
-            "push_y",
-            "yaw_correction",
-        ]
-        .map(String::from)
-        .to_vec(),
+        action_low: vec![-1.0; PLACE_ACTION_LEN],
+        action_high: vec![1.0; PLACE_ACTION_LEN],
+        action_names: PLACE_ACTION_NAMES.map(String::from).to_vec(),
         info_keys: info_keys(&EXTRA_TERMS, &EXTRA_STATS),
         max_episode_steps: opts
             .max_episode_steps
-            .unwrap_or(2 * opts.scenario.count.max(1) as u32),
+            .unwrap_or((PIPELINE_STEPS_PER_OBJECT * opts.scenario.count.max(1)) as u32),
         render_shape: SimEnvCore::render_shape(),
         step_period_s: 0.0,
     }
 }
 
-/// What one `PackPlace-v0` step did ([`place_step`]).
-#[derive(Debug, Clone, PartialEq)]
+/// What one `PackPlace-v0` step did ([`PlaceAgent::step`]).
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct PlaceStep {
     /// The slot an object was placed into.
     pub placed: Option<usize>,
-    /// The placement was the action's (always, when one was placed: the
-    /// pipeline's placement decision is the action).
+    /// The placement was the action's (always, when one was placed).
     pub by_action: bool,
     /// The pipeline is done or gave up (the episode ends).
     pub done: bool,
-    /// Pipeline steps run.
+    /// The pipeline has used its step budget (the episode is truncated).
+    pub out_of_budget: bool,
+    /// Pipeline steps run (begun) in this step.
     pub attempts: usize,
     /// Topples in this step.
     pub topples: usize,
-    /// The last pipeline step's outcome.
+    /// The last pipeline outcome.
     pub last: Option<StepOutcome>,
 }
 
@@ -126,64 +130,163 @@ impl PlaceStep {
             -0.5
         }
     }
-}
 
-/// The step of `PackPlace-v0` on any cell (the simulator's in training, the
-/// hardware cell in deployment): pipeline steps with `params` as their
-/// placement decision ([`StepDecisions::placement`]), until one places an
-/// object, the pipeline is done or gives up, or [`MAX_ATTEMPTS`] steps have
-/// run.
-pub fn place_step(
-    pipe: &mut ScriptedPipeline,
-    cell: &mut dyn Cell,
-    task: &PackingTask,
-    params: &PlaceParams,
-) -> PlaceStep {
-    let topples0 = pipe.stats().topples;
-    let mut out = PlaceStep {
-        placed: None,
-        by_action: false,
-        done: false,
-        attempts: 0,
-        topples: 0,
-        last: None,
-    };
-    let dec = StepDecisions {
-        placement: Some(*params),
-        ..StepDecisions::default()
-    };
-    while out.attempts < MAX_ATTEMPTS {
-        out.attempts += 1;
-        let o = pipe.step_with(cell, task, &dec);
-        out.by_action |= pipe.placed_by_decision();
-        out.last = Some(o.clone());
-        match o {
-            StepOutcome::Transferred { slot } => {
-                out.placed = Some(slot);
-                break;
-            }
-            StepOutcome::Progress(_) => {}
-            StepOutcome::Done | StepOutcome::Failed(_) => {
-                out.done = true;
-                break;
-            }
-        }
+    /// The episode ends here (done, or out of budget).
+    pub fn ends(&self) -> bool {
+        self.done || self.out_of_budget
     }
-    out.topples = pipe.stats().topples - topples0;
-    out
 }
 
-/// The scripted pipeline inside `PackPlace-v0`'s step for an episode of
-/// `task` with `seed`: V2 with the paper's settings under `noise`, reset.
+/// The scripted pipeline inside `PackPlace-v0` for an episode of `task`
+/// with `seed`: V2 with the paper's settings under `noise`, reset.
 pub fn pipeline_for(task: &PackingTask, noise: NoiseLevel, seed: u64) -> ScriptedPipeline {
     super::sim_env::scripted_pipeline(PipelineVersion::V2, task, noise, seed)
+}
+
+/// The policy state of one `PackPlace-v0` episode on any cell (the
+/// simulator's in training, the hardware cell in deployment): the V2
+/// pipeline stopped at its placement decisions, its step budget, and the
+/// pending decision's encoding (the scripted action).
+pub struct PlaceAgent {
+    pipe: ScriptedPipeline,
+    budget: usize,
+    pipeline_steps: usize,
+    scripted: Option<[f32; PLACE_ACTION_LEN]>,
+}
+
+impl PlaceAgent {
+    /// The agent of an episode of `task` with `seed` under `noise`
+    /// ([`pipeline_for`]); [`Self::start`] runs it to its first decision.
+    pub fn new(task: &PackingTask, noise: NoiseLevel, seed: u64) -> Self {
+        Self {
+            pipe: pipeline_for(task, noise, seed),
+            budget: PIPELINE_STEPS_PER_OBJECT * task.count.max(1),
+            pipeline_steps: 0,
+            scripted: None,
+        }
+    }
+
+    /// The pipeline.
+    pub fn pipeline(&self) -> &ScriptedPipeline {
+        &self.pipe
+    }
+
+    /// The placement decision the episode waits at, if any.
+    pub fn pending(&self) -> Option<&PendingPlacement> {
+        self.pipe.pending_placement()
+    }
+
+    /// The snapshot of B_goal the pending decision was made on.
+    pub fn pending_snapshot(&self) -> Option<&Capture> {
+        self.pending().and_then(|p| p.snapshot.as_ref())
+    }
+
+    /// The slot of the pending decision.
+    pub fn pending_slot(&self) -> Option<usize> {
+        self.pending().map(|p| p.slot)
+    }
+
+    /// Write the scripted action (the pending decision's encoding; zeros
+    /// when nothing is pending). Always true.
+    pub fn scripted_action(&self, out: &mut [f32]) -> bool {
+        match &self.scripted {
+            Some(a) => out[..PLACE_ACTION_LEN].copy_from_slice(a),
+            None => out.fill(0.0),
+        }
+        true
+    }
+
+    /// Run the pipeline from the start of the episode to its first
+    /// placement decision (or the end of the run).
+    pub fn start(&mut self, cell: &mut dyn Cell, task: &PackingTask) -> PlaceStep {
+        let topples0 = self.pipe.stats().topples;
+        let mut out = PlaceStep::default();
+        self.advance(cell, task, &mut out);
+        out.topples = self.pipe.stats().topples - topples0;
+        out
+    }
+
+    /// One step: the pending placement decided by `action` (a validated
+    /// action of [`PLACE_ACTION_LEN`] components; bit for bit the scripted
+    /// action: the pipeline's own plan), then the pipeline on to its next
+    /// decision or the end of the run.
+    pub fn step(&mut self, cell: &mut dyn Cell, task: &PackingTask, action: &[f32]) -> PlaceStep {
+        let topples0 = self.pipe.stats().topples;
+        let mut out = PlaceStep::default();
+        if self.pending().is_some() {
+            let own = self.scripted.is_some_and(|s| {
+                s.iter()
+                    .zip(action)
+                    .all(|(a, b)| a.to_bits() == b.to_bits())
+            });
+            let choice = (!own).then(|| PlacementPlan::Params(PlaceParams::from_action(action)));
+            self.scripted = None;
+            let o = self
+                .pipe
+                .resume_placement(cell, task, choice, &Residual::default());
+            out.last = Some(o.clone());
+            match o {
+                StepOutcome::Transferred { slot } => {
+                    out.placed = Some(slot);
+                    out.by_action = true;
+                }
+                StepOutcome::Placing { .. } => {
+                    // the cell refused this slot: the next slot's decision
+                    self.encode_pending(task);
+                }
+                StepOutcome::Done | StepOutcome::Failed(_) => out.done = true,
+                StepOutcome::Progress(_) => {}
+            }
+        }
+        if self.pending().is_none() && !out.done {
+            self.advance(cell, task, &mut out);
+        }
+        out.topples = self.pipe.stats().topples - topples0;
+        out
+    }
+
+    /// Pipeline steps until one stops at a placement decision, the run ends,
+    /// or the budget is used.
+    fn advance(&mut self, cell: &mut dyn Cell, task: &PackingTask, out: &mut PlaceStep) {
+        while self.pipeline_steps < self.budget {
+            self.pipeline_steps += 1;
+            out.attempts += 1;
+            let o = self
+                .pipe
+                .step_to_placement(cell, task, &StepDecisions::default());
+            out.last = Some(o.clone());
+            match o {
+                StepOutcome::Placing { .. } => {
+                    self.encode_pending(task);
+                    return;
+                }
+                StepOutcome::Done | StepOutcome::Failed(_) => {
+                    out.done = true;
+                    return;
+                }
+                StepOutcome::Transferred { slot } => {
+                    // a version that places without a decision (not V2)
+                    out.placed = out.placed.or(Some(slot));
+                }
+                StepOutcome::Progress(_) => {}
+            }
+        }
+        out.out_of_budget = true;
+    }
+
+    fn encode_pending(&mut self, task: &PackingTask) {
+        self.scripted = self.pending().map(|p| {
+            let mut a = [0.0f32; PLACE_ACTION_LEN];
+            p.params(task).to_action(&mut a);
+            a
+        });
+    }
 }
 
 /// One `PackPlace-v0` environment.
 pub struct PackPlace {
     core: SimEnvCore,
-    pipeline: Option<ScriptedPipeline>,
-    baseline_rng: ChaCha8Rng,
+    agent: Option<PlaceAgent>,
     stats: [f64; 4],
 }
 
@@ -194,10 +297,16 @@ impl PackPlace {
         let spec = spec(&opts, &cell);
         Ok(Self {
             core: SimEnvCore::new(spec, opts, cell, &[CameraId::Goal])?,
-            pipeline: None,
-            baseline_rng: ChaCha8Rng::seed_from_u64(1),
+            agent: None,
             stats: [0.0; 4],
         })
+    }
+
+    /// The observation after a step: the pending decision's snapshot, else
+    /// B_goal with the arm out of view.
+    fn observe(&mut self) {
+        let snap = self.agent.as_ref().and_then(|a| a.pending_snapshot());
+        self.core.observe(snap.map(|c| (CameraId::Goal, c)));
     }
 }
 
@@ -207,33 +316,44 @@ impl GymEnv for PackPlace {
     }
 
     fn reset(&mut self, seed: u64) -> TpResult<()> {
-        self.core.reset(seed)?;
-        let task = self.core.task.as_ref().expect("set by reset");
-        self.pipeline = Some(pipeline_for(task, self.core.opts.noise, seed));
-        self.baseline_rng = seeds::rng(seed, Stream::PlaceBaseline);
+        self.core.reset_unobserved(seed)?;
+        let noise = self.core.opts.noise;
+        let (sim, task) = self.core.parts()?;
+        let mut agent = PlaceAgent::new(task, noise, seed);
+        let first = agent.start(sim, task);
+        self.agent = Some(agent);
+        // the first step's rewards count from the first decision
+        self.core.rebase();
         self.stats = [0.0; 4];
+        self.stats[3] = first.attempts as f64;
+        self.observe();
         Ok(())
     }
 
     fn step(&mut self, action: &[f32]) -> TpResult<StepResult> {
-        let params = PlaceParams::from_action(action);
-        let pipe = self
-            .pipeline
+        let agent = self
+            .agent
             .as_mut()
             .ok_or_else(|| TpError::Command(format!("{ID}: reset() before step()")))?;
         let (sim, task) = self.core.parts()?;
-        let out = place_step(pipe, sim, task, &params);
+        let out = agent.step(sim, task, action);
         if let Some(j) = out.placed {
             self.core.set_placed(j);
         }
         self.stats = out.stats();
-        Ok(self
-            .core
-            .end_step(&[(EXTRA_TERMS[0], out.pick_fail_reward())], out.done))
+        let r = self.core.finish_step(
+            &[(EXTRA_TERMS[0], out.pick_fail_reward())],
+            out.done,
+            out.out_of_budget,
+        );
+        self.observe();
+        Ok(r)
     }
 
     fn write_obs(&self, out: &mut [FieldBuf<'_>]) {
-        self.core.write_obs(out);
+        let slot = self.agent.as_ref().and_then(PlaceAgent::pending_slot);
+        self.core
+            .write_obs_for(out, slot.or_else(|| self.core.next_slot()));
     }
 
     fn write_info(&self, out: &mut [f64]) {
@@ -244,21 +364,13 @@ impl GymEnv for PackPlace {
         self.core.render_rgb(out);
     }
 
-    /// ADAPTIVEPUSH (Alg. 2, [`PlaceParams::adaptive_push`]) for the next
-    /// slot on a capture of B_goal with the arm out of view, on its own
-    /// noise stream (asking does not change what later steps observe).
+    /// The pipeline's own TIGHTPUSHPLACE decision for the pending placement,
+    /// encoded (see the module docs).
     fn baseline_action(&mut self, out: &mut [f32]) -> bool {
-        let Some(sim) = &self.core.sim else {
-            return false;
-        };
-        out.fill(0.0);
-        let Some(slot) = self.core.next_slot_ref() else {
-            return true;
-        };
-        let cap = sim.capture_without_arm(CameraId::Goal, &mut self.baseline_rng);
-        let noise_m = self.core.opts.noise.max_translation_m();
-        PlaceParams::adaptive_push(&cap, slot, noise_m).to_action(out);
-        true
+        match &self.agent {
+            Some(a) => a.scripted_action(out),
+            None => false,
+        }
     }
 }
 
@@ -266,44 +378,73 @@ impl GymEnv for PackPlace {
 mod tests {
     use super::*;
     use crate::gym::registry::make_env;
+    use crate::primitives::PushStage;
 
     #[test]
     fn action_scaling_matches_the_documented_ranges() {
-        let p = PlaceParams::from_action(&[1.0, -1.0, -1.0, 0.5, -0.5, 1.0]);
-        assert_eq!(p.offset_m, [0.03, -0.03]);
-        assert_eq!(p.raise_m, 0.0);
-        assert_eq!(p.push_m, [0.02, -0.02]);
+        let a = [1.0, -1.0, -1.0, 0.5, -0.5, 0.0, 0.25, 1.0, -1.0, 1.0, 1.0];
+        let p = PlaceParams::from_action(&a);
+        assert_eq!(p.high.offset_m, [0.06, -0.06]);
+        assert_eq!(p.high.raise_m, 0.0);
+        assert_eq!(p.high.push_m, [0.04, -0.04]);
+        assert_eq!(p.low.offset_m, [0.0, 0.015]);
+        assert!((p.low.raise_m - 0.12).abs() < 1e-12);
+        assert_eq!(p.low.push_m, [-0.08, 0.08]);
         assert!((p.yaw_correction_rad - 0.2).abs() < 1e-12);
-        let up = PlaceParams::from_action(&[0.0, 0.0, 1.0, 0.0, 0.0, 0.0]);
-        assert!((up.raise_m - 0.04).abs() < 1e-12);
-        let mut a = [0.0f32; 6];
-        p.to_action(&mut a);
-        assert_eq!(a, [1.0, -1.0, -1.0, 0.5, -0.5, 1.0]);
+        let mut b = [0.0f32; PLACE_ACTION_LEN];
+        p.to_action(&mut b);
+        assert_eq!(a, b);
+        // beyond the ranges the encoding clips
+        let far = PlaceParams {
+            high: PushStage {
+                offset_m: [0.5, 0.0],
+                ..PushStage::default()
+            },
+            ..PlaceParams::default()
+        };
+        far.to_action(&mut b);
+        assert_eq!(b[0], 1.0);
+        assert_eq!(
+            spec(&EnvOptions::default(), &CellConfig::default())
+                .action_names
+                .len(),
+            11
+        );
     }
 
-    /// The full pipeline runs inside the step and the action, not the
-    /// pipeline's own push, does every placement; the scripted baseline
-    /// fills slots with it.
+    /// Every step ends at the pipeline's next placement decision: the
+    /// observation's slot is the pending one, the scripted action is the
+    /// pipeline's own plan, and any action places the held object.
     #[test]
-    fn every_placement_is_the_actions_and_the_baseline_fills_slots() {
-        let mut env = make_env(ID, r#"{"scenario": {"count": 2}, "image_size": 16}"#).unwrap();
+    fn every_step_is_a_placement_decision() {
+        let mut env = make_env(ID, r#"{"scenario": {"count": 3}, "image_size": 16}"#).unwrap();
         env.reset(0).unwrap();
         let keys = env.spec().info_keys.clone();
         let at = |k: &str| keys.iter().position(|x| x == k).unwrap();
         let mut info = vec![0.0; keys.len()];
         let mut placed = 0.0;
-        for _ in 0..4 {
-            let mut a = [0.0f32; 6];
+        let mut steps = 0;
+        for k in 0..9 {
+            let mut a = [0.0f32; PLACE_ACTION_LEN];
             assert!(env.baseline_action(&mut a));
+            // a TIGHTPUSHPLACE plan: the high stage above the low one
+            assert!(a[2] >= a[7], "{a:?}");
+            if k == 1 {
+                // not the scripted action: decoded, still placed
+                a[5] += 0.01;
+            }
             let r = env.step(&a).unwrap();
+            steps += 1;
             env.write_info(&mut info);
             assert_eq!(info[at("placed")], info[at("placed_by_action")]);
             placed += info[at("placed")];
-            if r.terminated {
+            if r.terminated || r.truncated {
                 break;
             }
         }
-        assert!(placed >= 1.0, "nothing placed");
-        assert!(info[at("slots_filled")] >= 1.0, "{info:?}");
+        assert_eq!(placed, 3.0, "{info:?}");
+        assert_eq!(steps, 3, "one step per placement");
+        assert_eq!(info[at("episode/final")], 1.0);
+        assert!(info[at("slots_filled")] >= 2.0, "{info:?}");
     }
 }

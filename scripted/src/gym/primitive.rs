@@ -14,7 +14,7 @@
 //! gymnasium's natural space here is `Dict(Discrete(4), Box(...))`, which
 //! stable-baselines3 cannot train on (its algorithms take one `Box`,
 //! `Discrete`, `MultiDiscrete` or `MultiBinary` action space). The action is
-//! therefore one `Box` in [-1, 1]^15: components 0-3 are scores, the
+//! therefore one `Box` in [-1, 1]^20: components 0-3 are scores, the
 //! primitive is their argmax (the first on ties); the other components are
 //! continuous parameters, each used by the primitive(s) it names. A Gaussian
 //! policy (PPO, SAC) learns the scores like any other output, and the
@@ -25,18 +25,23 @@
 //! |---|---|---|---|
 //! | 0-3 | `score_pick_place`, `score_topple`, `score_push`, `score_pull` | — | the primitive is the argmax |
 //! | 4 | `target` | all | which candidate: index ⌊(t+1)/2 · k⌋ of the k candidates (B_init objects by descending height; placed slots in placement order) |
-//! | 5-10 | `offset_x` … `yaw_correction` | pick_place | as `PackPlace-v0` ([`PlaceParams::from_action`]) |
-//! | 11 | `topple_eps` | topple | GETOFFSET's ε = 8 mm · (1 + 0.75 t): 2..14 mm |
-//! | 12, 13 | `correct_x`, `correct_y` | push, pull | added to FINECORRECTION's planar motion, ±1 cm, world frame |
-//! | 14 | `correct_yaw` | pull | added to the pull's yaw turn, ±0.2 rad |
+//! | 5-15 | `high_offset_x` … `yaw_correction` | pick_place | the placement as in `PackPlace-v0`: TIGHTPUSHPLACE's two push stages and a yaw correction ([`PlaceParams::from_action`]) |
+//! | 16 | `topple_eps` | topple | GETOFFSET's ε = 8 mm · (1 + 0.75 t): 2..14 mm |
+//! | 17, 18 | `correct_x`, `correct_y` | push, pull | added to FINECORRECTION's planar motion, ±1 cm, world frame |
+//! | 19 | `correct_yaw` | pull | added to the pull's yaw turn, ±0.2 rad |
 //!
 //! A primitive with nothing to act on (no candidate, FINECORRECTION finding
 //! no error of its kind on the chosen slot) does nothing and costs the
 //! `no_op` term. The scripted baseline in this space
 //! ([`GymEnv::baseline_action`], `--policy scripted-v1`) follows V1: correct
 //! a placed object FINECORRECTION finds wrong (at most 4 times per object),
-//! else pick and place an object showing the slot's face with ADAPTIVEPUSH's
-//! parameters, else topple the highest object.
+//! else pick and place an object showing the slot's face with
+//! TIGHTPUSHPLACE's plan on the B_goal observation
+//! ([`PlaceParams::tight_push_place`]), else topple the highest object.
+//! It is V1's choice re-made in this action space, not V1 itself: the
+//! pipeline decides within a step (e.g. a wrong face seen only after the
+//! pick is toppled right away, the placement planned on a snapshot taken
+//! with the object held), which one primitive per step cannot express.
 //!
 //! Observation: `depth` (2 channels: B_init, B_goal, arm out of view),
 //! `proprio`, `object_dims`, `target_slot` (the next slot not placed),
@@ -51,7 +56,6 @@
 use nalgebra::Vector3;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use tightpack_env::arrangement::Slot;
 use tightpack_env::config::CellConfig;
 use tightpack_env::seeds::{self, Stream};
 use tightpack_env::{TpError, TpResult};
@@ -69,7 +73,10 @@ use crate::perception::{
 use crate::pick::{segments_of, wrap_pi, yaw_of};
 use crate::pipeline::{PackingTask, PipelineParams};
 pub use crate::primitives::PlaceParams;
-use crate::primitives::{self, HeldCheck, PickOutcome, PlaceOutcome, PlacementPlan, Residual};
+use crate::primitives::{
+    self, HeldCheck, PickOutcome, PlaceOutcome, PlacementPlan, Residual, PLACE_ACTION_LEN,
+    PLACE_ACTION_NAMES,
+};
 use crate::topple::ToppleParams;
 
 /// The registered id.
@@ -92,23 +99,32 @@ pub const CORRECT_BOUNDS: [f64; 2] = [0.01, 0.2];
 /// Corrections per placed object the scripted baseline allows (Sec. VI-E).
 pub const BASELINE_CORRECTIONS: usize = 4;
 
-const ACTION_NAMES: [&str; 15] = [
-    "score_pick_place",
-    "score_topple",
-    "score_push",
-    "score_pull",
-    "target",
-    "offset_x",
-    "offset_y",
-    "raise",
-    "push_x",
-    "push_y",
-    "yaw_correction",
-    "topple_eps",
-    "correct_x",
-    "correct_y",
-    "correct_yaw",
-];
+/// Components of the action.
+pub const ACTION_LEN: usize = 20;
+
+/// The placement parameters' components in the action
+/// ([`PlaceParams::from_action`]).
+pub const PLACE_RANGE: std::ops::Range<usize> = 5..5 + PLACE_ACTION_LEN;
+/// Index of `topple_eps`.
+pub const TOPPLE_EPS: usize = 16;
+/// Index of `correct_x` (`correct_y`, `correct_yaw` follow).
+pub const CORRECT: usize = 17;
+
+/// The action's component names, in order.
+pub fn action_names() -> Vec<String> {
+    let mut v: Vec<String> = [
+        "score_pick_place",
+        "score_topple",
+        "score_push",
+        "score_pull",
+        "target",
+    ]
+    .map(String::from)
+    .to_vec();
+    v.extend(PLACE_ACTION_NAMES.map(String::from));
+    v.extend(["topple_eps", "correct_x", "correct_y", "correct_yaw"].map(String::from));
+    v
+}
 
 /// The default step limit per object (see the module docs).
 pub const STEPS_PER_OBJECT: u32 = 10;
@@ -118,9 +134,9 @@ pub fn spec(opts: &EnvOptions, cell: &CellConfig) -> EnvSpec {
     EnvSpec {
         id: ID.into(),
         obs: obs_fields(opts, cell, &[CameraId::Init, CameraId::Goal]),
-        action_low: vec![-1.0; ACTION_NAMES.len()],
-        action_high: vec![1.0; ACTION_NAMES.len()],
-        action_names: ACTION_NAMES.map(String::from).to_vec(),
+        action_low: vec![-1.0; ACTION_LEN],
+        action_high: vec![1.0; ACTION_LEN],
+        action_names: action_names(),
         info_keys: info_keys(&EXTRA_TERMS, &EXTRA_STATS),
         max_episode_steps: opts
             .max_episode_steps
@@ -355,7 +371,7 @@ impl PrimitiveAgent {
         goal: &Capture,
         init: impl FnOnce() -> Option<Capture>,
         task: &PackingTask,
-        slot: Option<&Slot>,
+        slot: Option<usize>,
         noise_m: f64,
         out: &mut [f32],
     ) -> bool {
@@ -384,7 +400,8 @@ impl PrimitiveAgent {
         if !view.valid.is_empty() || view.other.is_empty() {
             choose(out, 0, 0, view.valid.len().max(1));
             if let Some(slot) = slot {
-                PlaceParams::adaptive_push(goal, slot, noise_m).to_action(&mut out[5..11]);
+                PlaceParams::tight_push_place(goal, task, slot, noise_m)
+                    .to_action(&mut out[PLACE_RANGE]);
             }
         } else {
             choose(out, 1, 0, view.other.len());
@@ -459,7 +476,7 @@ impl PrimitiveAgent {
                     }
                     let tool_from_obj = tool.inverse() * held_pose;
                     let g = primitives::placement_geometry(&*cell, task, slot_i, &tool_from_obj);
-                    let plan = PlacementPlan::Params(PlaceParams::from_action(&a[5..11]));
+                    let plan = PlacementPlan::Params(PlaceParams::from_action(&a[PLACE_RANGE]));
                     match primitives::place(
                         cell,
                         task,
@@ -480,7 +497,7 @@ impl PrimitiveAgent {
                     // TOPPLE as the pipeline runs it (the reachability-
                     // filtered plane, the arc), with the action's ε
                     let params = ToppleParams {
-                        eps_m: 0.008 * (1.0 + 0.75 * a[11] as f64),
+                        eps_m: 0.008 * (1.0 + 0.75 * a[TOPPLE_EPS] as f64),
                         ..pp.topple
                     };
                     let plan = primitives::plan_topple_on(
@@ -516,12 +533,12 @@ impl PrimitiveAgent {
                     return Ok(Effect::NoOp);
                 }
                 act.push_m += Vector3::new(
-                    CORRECT_BOUNDS[0] * a[12] as f64,
-                    CORRECT_BOUNDS[0] * a[13] as f64,
+                    CORRECT_BOUNDS[0] * a[CORRECT] as f64,
+                    CORRECT_BOUNDS[0] * a[CORRECT + 1] as f64,
                     0.0,
                 );
                 if act.kind == CorrectionKind::Pull {
-                    act.yaw_rad += CORRECT_BOUNDS[1] * a[14] as f64;
+                    act.yaw_rad += CORRECT_BOUNDS[1] * a[CORRECT + 2] as f64;
                 }
                 primitives::correct(cell, task, &act, [0.0; 2], &ex)?;
                 if let Some(c) = self.corrections.get_mut(slot) {
@@ -601,7 +618,7 @@ impl GymEnv for PackPrimitive {
         let rng = &mut self.baseline_rng;
         let init = || Some(sim.capture_without_arm(CameraId::Init, rng));
         let noise_m = self.core.opts.noise.max_translation_m();
-        agent.baseline(&goal, init, task, self.core.next_slot_ref(), noise_m, out)
+        agent.baseline(&goal, init, task, self.core.next_slot(), noise_m, out)
     }
 }
 
@@ -612,7 +629,7 @@ mod tests {
 
     #[test]
     fn the_encoding_selects_primitives_and_candidates() {
-        let mut a = [0.0f32; 15];
+        let mut a = [0.0f32; ACTION_LEN];
         assert_eq!(chosen_primitive(&a), 0, "ties go to the first");
         a[2] = 0.5;
         assert_eq!(chosen_primitive(&a), 2);
@@ -638,7 +655,7 @@ mod tests {
         let keys = env.spec().info_keys.clone();
         let at = |k: &str| keys.iter().position(|x| x == k).unwrap();
         let mut info = vec![0.0; keys.len()];
-        let mut push = [0.0f32; 15];
+        let mut push = [0.0f32; ACTION_LEN];
         push[2] = 1.0;
         env.step(&push).unwrap();
         env.write_info(&mut info);
@@ -646,7 +663,7 @@ mod tests {
         assert_eq!(info[at("reward/no_op")], NO_OP_PENALTY);
         let mut placed = 0.0;
         for _ in 0..8 {
-            let mut a = [0.0f32; 15];
+            let mut a = [0.0f32; ACTION_LEN];
             assert!(env.baseline_action(&mut a));
             let r = env.step(&a).unwrap();
             env.write_info(&mut info);

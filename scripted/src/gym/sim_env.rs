@@ -234,11 +234,19 @@ impl SimEnvCore {
     /// (the same cell `tightpack eval` builds for that seed), the task, and
     /// the first observation.
     pub fn reset(&mut self, seed: u64) -> TpResult<()> {
+        self.reset_unobserved(seed)?;
+        self.observe(None);
+        Ok(())
+    }
+
+    /// [`Self::reset`] without the first observation (the caller observes,
+    /// [`Self::observe`]).
+    pub fn reset_unobserved(&mut self, seed: u64) -> TpResult<()> {
         let sc = build_scenario(&self.cell_cfg, &self.opts.scenario, seed)?;
         let task = PackingTask::new(&self.cell_cfg, &self.opts.scenario.object, sc.target)?;
         let mut world = sc.world;
         world.drain_events();
-        let mut sim = SimCell::new(
+        let sim = SimCell::new(
             world,
             SimCellOptions {
                 noise: self.opts.noise,
@@ -253,7 +261,7 @@ impl SimEnvCore {
             world: sim.world(),
             events: sim.event_counts(),
         };
-        let mut ep = Episode::new(
+        let ep = Episode::new(
             self.spec.clone(),
             &self.opts,
             &self.cell_cfg,
@@ -262,7 +270,6 @@ impl SimEnvCore {
             Some(truth),
             TIME_PENALTY,
         )?;
-        ep.observe(&mut sim);
         self.sim = Some(sim);
         self.task = Some(task);
         self.episode = Some(ep);
@@ -298,12 +305,27 @@ impl SimEnvCore {
         self.next_slot().and_then(|j| t.target.slots.get(j))
     }
 
-    /// Finish a step: reward terms from the ground truth (the base terms,
-    /// and the id's `extra` terms by key), termination (success, an object outside
-    /// `policy_done`; damage and objects leaving both bins are reward terms
-    /// only), a new observation through the
-    /// cell.
+    /// Finish a step and observe ([`Self::finish_step`], not truncating,
+    /// then [`Self::observe`] with the arm out of view).
     pub fn end_step(&mut self, extra: &[(&str, f64)], policy_done: bool) -> StepResult {
+        let r = self.finish_step(extra, policy_done, false);
+        self.observe(None);
+        r
+    }
+
+    /// Finish a step: reward terms from the ground truth (the base terms,
+    /// and the id's `extra` terms by key), termination (success or
+    /// `policy_done`; damage and objects leaving both bins are reward terms
+    /// only), truncation (`truncate`, or the step limit). The step that ends
+    /// the episode is scored as `tightpack eval` scores a run (suction off,
+    /// the arm home, one capture of B_goal, [`EPISODE_STATS`]). The caller
+    /// observes afterwards ([`Self::observe`]).
+    pub fn finish_step(
+        &mut self,
+        extra: &[(&str, f64)],
+        policy_done: bool,
+        truncate: bool,
+    ) -> StepResult {
         let (Some(sim), Some(ep)) = (self.sim.as_mut(), self.episode.as_mut()) else {
             return StepResult {
                 reward: 0.0,
@@ -316,8 +338,9 @@ impl SimEnvCore {
             events: sim.event_counts(),
         };
         let time_s = sim.world().time_s();
-        let r = ep.end_step(Some(truth), time_s, extra, policy_done);
-        if r.terminated || ep.steps() >= self.spec.max_episode_steps {
+        let mut r = ep.end_step(Some(truth), time_s, extra, policy_done);
+        r.truncated = !r.terminated && truncate;
+        if r.terminated || r.truncated || ep.steps() >= self.spec.max_episode_steps {
             if let Some(task) = &self.task {
                 // score the end as `tightpack eval` does (the metrics feed
                 // the info only: the episode is over)
@@ -333,8 +356,36 @@ impl SimEnvCore {
                 }
             }
         }
-        ep.observe(sim);
         r
+    }
+
+    /// Observe through the cell ([`Episode::observe`]: the arm out of
+    /// view), or, with `given`, that capture of its camera (a capture the
+    /// policy took through the cell, e.g. `PackPlace-v0`'s decision
+    /// snapshot; [`Episode::observe_capture`]).
+    pub fn observe(&mut self, given: Option<(CameraId, &crate::cell::Capture)>) {
+        let (Some(sim), Some(ep)) = (self.sim.as_mut(), self.episode.as_mut()) else {
+            return;
+        };
+        match given {
+            Some((cam, cap)) => ep.observe_capture(sim, cam, cap),
+            None => {
+                ep.observe(sim);
+            }
+        }
+    }
+
+    /// Take the ground truth now as the start of the next step's reward
+    /// terms ([`Episode::rebase`]: what happened before, e.g. the
+    /// pipeline's run to its first decision in a reset, is not the first
+    /// step's doing).
+    pub fn rebase(&mut self) {
+        if let (Some(sim), Some(ep)) = (self.sim.as_ref(), self.episode.as_mut()) {
+            ep.rebase(Truth {
+                world: sim.world(),
+                events: sim.event_counts(),
+            });
+        }
     }
 
     /// Write the info vector: the terms of the last step, the base stats,
@@ -346,10 +397,15 @@ impl SimEnvCore {
         }
     }
 
-    /// Write the observation.
+    /// Write the observation (`target_slot` the first slot not placed).
     pub fn write_obs(&self, out: &mut [FieldBuf<'_>]) {
+        self.write_obs_for(out, self.next_slot());
+    }
+
+    /// Write the observation with `next_slot` as its `target_slot`.
+    pub fn write_obs_for(&self, out: &mut [FieldBuf<'_>], next_slot: Option<usize>) {
         match &self.episode {
-            Some(ep) => ep.write_obs(out, ep.first_unplaced()),
+            Some(ep) => ep.write_obs(out, next_slot),
             None => zero_fields(out),
         }
     }
@@ -363,4 +419,4 @@ impl SimEnvCore {
     }
 }
 
-pub use crate::primitives::{place_motion, PlaceParams, Residual, PLACE_SCALE};
+pub use crate::primitives::{PlaceParams, PushStage, Residual, PLACE_SCALE};
