@@ -101,7 +101,7 @@ def test_a_model_sees_the_normalization_it_was_trained_with(tmp_path):
     vn = VecNormalize(venv, norm_obs_keys=["proprio", "target_slot"], norm_reward=False)
     obs = vn.reset()
     for _ in range(2):
-        obs, *_ = vn.step(np.zeros((2, 6), dtype=np.float32))
+        obs, *_ = vn.step(np.zeros((2, *venv.action_space.shape), dtype=np.float32))
     vn.save(str(tmp_path / "vecnormalize.pkl"))
     (tmp_path / "best").mkdir()
     raw = vn.get_original_obs()

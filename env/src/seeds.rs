@@ -29,7 +29,9 @@ pub enum Stream {
     /// The captures of a simulated cell's `observe` (a policy's
     /// observations), never the cell's own.
     Observation,
-    /// `PackPlace-v0`'s scripted baseline captures.
+    /// Formerly `PackPlace-v0`'s scripted baseline captures (its scripted
+    /// action is now the pipeline's own decision and draws nothing); kept
+    /// so that no other stream's derivation moves.
     PlaceBaseline,
     /// `PackPrimitive-v0`'s scripted baseline captures.
     PrimitiveBaseline,

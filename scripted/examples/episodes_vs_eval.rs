@@ -119,10 +119,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     for &n in &noises {
         md.push_str(&format!("## noise {}\n\n| run | ", n.name()));
         md.push_str(&KEYS.join(" | "));
-        md.push_str(" |\n|---|");
-        md.push_str(&"---|".repeat(KEYS.len()));
+        md.push_str(" | identical episodes |\n|---|");
+        md.push_str(&"---|".repeat(KEYS.len() + 1));
         md.push('\n');
         let mut means: Vec<Vec<f64>> = Vec::new();
+        let mut all_rows: Vec<Vec<Vec<f64>>> = Vec::new();
         for (j, job) in jobs.iter().enumerate() {
             let rows: Vec<Vec<f64>> = work
                 .iter()
@@ -170,8 +171,27 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 );
             }
             means.push(m_row);
-            md.push_str(&format!("| {} | {} |\n", job.name(), cells.join(" | ")));
-            summary.push(json!({"run": job.name(), "noise": n.name(), "metrics": keyed}));
+            // episodes whose every metric equals the reference run's on the
+            // same seed, bit for bit
+            let identical = reference.map(|r| {
+                rows.iter()
+                    .zip(&all_rows[r])
+                    .filter(|(a, b)| {
+                        a.iter()
+                            .zip(b.iter())
+                            .all(|(x, y)| x.to_bits() == y.to_bits())
+                    })
+                    .count()
+            });
+            let ident_cell =
+                identical.map_or("—".to_string(), |c| format!("{c} of {}", rows.len()));
+            md.push_str(&format!(
+                "| {} | {} | {ident_cell} |\n",
+                job.name(),
+                cells.join(" | ")
+            ));
+            summary.push(json!({"run": job.name(), "noise": n.name(), "metrics": keyed, "identical_to_reference": identical}));
+            all_rows.push(rows);
         }
         md.push('\n');
     }
