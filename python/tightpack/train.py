@@ -81,11 +81,14 @@ def train(
     progress_bar: bool = True,
     device: str = "auto",
     verbose: int = 0,
+    extra_callbacks: list[Any] | None = None,
 ) -> Path:
     """Train ``algo`` (``ppo`` or ``sac``) on ``env_id`` with TensorBoard
     logging, periodic checkpoints and an evaluation callback on a separate,
     differently seeded env. Returns the path of the final model zip (the
-    ``VecNormalize`` statistics, if any, are saved beside it)."""
+    ``VecNormalize`` statistics, if any, are saved beside it).
+    ``extra_callbacks`` (SB3 callbacks) run after those, e.g. a wall-time
+    budget that stops the run (``tightpack compare --budget-min``)."""
     from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
     from stable_baselines3.common.utils import set_random_seed
@@ -138,6 +141,7 @@ def train(
                 log_path=str(run_dir / "eval"),
                 deterministic=True,
             ),
+            *(extra_callbacks or []),
         ]
     )
     model.learn(total_timesteps=steps, callback=callbacks, progress_bar=progress_bar, tb_log_name=algo)
