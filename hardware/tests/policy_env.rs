@@ -133,29 +133,29 @@ fn place_env_on_the_emulated_cell_is_deterministic_and_places() {
     assert_eq!(ma, mb);
 }
 
-/// `PackResidual-v0`'s zero residual on the emulated cell is `tightpack
-/// deploy --policy scripted-v1` on the same cell and seed: the same
-/// commands reach the robot (cycles, motion segments), the same final
-/// state (metrics, bit for bit) and the same pipeline counters. Exact
-/// camera depth (`camera_noise = false`): with the SR300 noise model the
-/// observation captures draw from the emulated cameras' noise stream.
-#[test]
-fn zero_residual_on_the_emulated_cell_is_scripted_v1() {
-    let mut cfg = config(0, 2);
-    cfg.hardware.emulator.camera_noise = false;
-    let (log, rep) = run_id(residual::ID, &cfg);
+/// One episode of `id`'s scripted action on the emulated cell of `cfg`, and
+/// `tightpack deploy --policy <version>` on the same cell and seed: the same
+/// commands reach the robot (cycles, motion segments), the same final state
+/// (metrics, bit for bit) and the same pipeline counters. Returns the env's
+/// step count, the pipeline's and whether the run completed.
+fn assert_scripted_is_the_pipeline(
+    id: &str,
+    cfg: &DeployConfig,
+    version: PipelineVersion,
+) -> (usize, usize, bool) {
+    let (log, rep) = run_id(id, cfg);
     let mut scripted = cfg.clone();
-    scripted.policy = DeployPolicy::Scripted(PipelineVersion::V1);
+    scripted.policy = DeployPolicy::Scripted(version);
     let d = deploy(&scripted, None).unwrap();
     let ep = &d.metrics.per_episode[0];
     eprintln!(
-        "{} steps; residual: {:?}; scripted: {:?}, {} cycles",
+        "{id}: {} steps; env: {:?}; scripted: {:?}, {} cycles",
         log.len(),
         rep.pipeline,
         ep.log.stats,
         d.deploy.cycles
     );
-    assert!(ep.metrics.slots_filled >= 1, "V1 filled nothing");
+    assert!(ep.metrics.slots_filled >= 1, "{version:?} filled nothing");
     assert_eq!(
         serde_json::to_string(&rep.final_metrics).unwrap(),
         serde_json::to_string(&ep.metrics).unwrap()
@@ -169,51 +169,35 @@ fn zero_residual_on_the_emulated_cell_is_scripted_v1() {
     assert_eq!(rep.deploy.motions, d.deploy.motions);
     assert_eq!(rep.deploy.completed, d.deploy.completed);
     assert_eq!(rep.deploy.failure_reason, d.deploy.failure_reason);
+    (rep.steps as usize, ep.log.steps, d.deploy.completed)
+}
+
+/// `PackResidual-v0`'s zero residual on the emulated cell is `tightpack
+/// deploy --policy scripted-v1` on the same cell and seed. Exact camera
+/// depth (`camera_noise = false`): with the SR300 noise model the
+/// observation captures draw from the emulated cameras' noise stream.
+#[test]
+fn zero_residual_on_the_emulated_cell_is_scripted_v1() {
+    let mut cfg = config(0, 2);
+    cfg.hardware.emulator.camera_noise = false;
+    let (steps, pipeline_steps, completed) =
+        assert_scripted_is_the_pipeline(residual::ID, &cfg, PipelineVersion::V1);
     // a completed scripted run takes one more step: the one that finds
     // every slot filled (the env ends as the last bar is placed)
-    assert_eq!(
-        rep.steps as usize + d.deploy.completed as usize,
-        ep.log.steps
-    );
+    assert_eq!(steps + completed as usize, pipeline_steps);
 }
 
 /// `PackPlace-v0`'s scripted action on the emulated cell is `tightpack
 /// deploy --policy v2` on the same cell and seed: its step boundary is V2's
-/// placement decision and the scripted action is that decision, so the
-/// same commands reach the robot (cycles, motion segments) and the final
-/// state is the same bit for bit. Observing at the decision takes no
-/// capture of its own (the observation is the pipeline's snapshot), so this
-/// holds with the SR300 noise model too.
+/// placement decision and the scripted action is that decision. Observing
+/// at the decision takes no capture of its own (the observation is the
+/// pipeline's snapshot), so this holds with the SR300 noise model too.
 #[test]
 fn scripted_place_on_the_emulated_cell_is_scripted_v2() {
     let cfg = config(3, 3);
-    let (log, rep) = run_id(place::ID, &cfg);
-    let mut scripted = cfg.clone();
-    scripted.policy = DeployPolicy::Scripted(PipelineVersion::V2);
-    let d = deploy(&scripted, None).unwrap();
-    let ep = &d.metrics.per_episode[0];
-    eprintln!(
-        "{} steps; place: {:?}; scripted: {:?}, {} cycles",
-        log.len(),
-        rep.pipeline,
-        ep.log.stats,
-        d.deploy.cycles
-    );
-    assert!(ep.metrics.slots_filled >= 1, "V2 filled nothing");
-    assert_eq!(
-        serde_json::to_string(&rep.final_metrics).unwrap(),
-        serde_json::to_string(&ep.metrics).unwrap()
-    );
-    let (a, b) = (&rep.pipeline, &ep.log.stats);
-    assert_eq!(
-        (a.transfers, a.picks, a.topples, a.drops),
-        (b.transfers, b.picks, b.topples, b.drops)
-    );
-    assert_eq!(rep.deploy.cycles, d.deploy.cycles);
-    assert_eq!(rep.deploy.motions, d.deploy.motions);
-    assert_eq!(rep.deploy.completed, d.deploy.completed);
-    // one step per placement decision
-    assert_eq!(log.len(), b.transfers);
+    let (steps, _, _) = assert_scripted_is_the_pipeline(place::ID, &cfg, PipelineVersion::V2);
+    // one step per placement decision (three bars, none refused)
+    assert_eq!(steps, 3);
 }
 
 /// `PackPrimitive-v0` on the emulated cell: a correction chosen with nothing
