@@ -16,23 +16,19 @@ from tightpack import compare as C  # noqa: E402
 pytestmark = pytest.mark.train
 
 
-def test_quick_compare_writes_the_report(tmp_path):
-    doc = C.compare(
-        out=tmp_path,
-        envs=["tightpack/PackPlace-v0"],
-        algos=["ppo"],
-        quick=True,
-        timesteps=32,
-        progress=False,
-        say=lambda m: None,
-        command="test",
-    )
+def test_quick_compare_writes_the_report(tmp_path, capsys):
+    from tightpack.cli import main
+
+    argv = ["compare", "--quick", "--quiet", "--out", str(tmp_path), "--env", "PackPlace-v0"]
+    assert main([*argv, "--algo", "ppo", "--algo", "sac", "--timesteps", "24"]) == 0
+    out = capsys.readouterr().out
+    assert "tightpack/PackPlace-v0 sac noise low:" in out and "scripted action" in out
     for f in ("compare.json", "compare.md", "learning_curves.png", "metrics.png"):
         assert (tmp_path / f).stat().st_size > 0, f
     back = json.loads((tmp_path / "compare.json").read_text())
     assert back["config"]["heldout_seed"] == C.HELDOUT_SEED
     names = [r["policy"] for r in back["reports"]]
-    assert names == ["scripted-v1", "random", "ppo"]
+    assert names == ["scripted-v1", "random", "ppo", "sac"]
     for r in back["reports"]:
         assert r["episodes"] == 2 and r["noise"] == "low"
         # held-out piles: the same seeds for every policy, none a training seed
@@ -41,13 +37,14 @@ def test_quick_compare_writes_the_report(tmp_path):
     # the scripted action (V2's own plan) fills more than random actions
     rep = {r["policy"]: r for r in back["reports"]}
     assert rep["scripted-v1"]["slots_filled_rate"] > rep["random"]["slots_filled_rate"]
-    (run,) = back["trained"]
-    assert (tmp_path / "runs").exists() and run["model"].endswith("final_model.zip")
-    assert run["config"]["seed"] == 0 and run["config"]["hyperparams"]["env_kwargs"]["noise"] == "high"
-    assert len(doc["verdicts"]) == 1 and "scripted action" in doc["verdicts"][0]["verdict"]
+    assert [t["algo"] for t in back["trained"]] == ["ppo", "sac"]
+    for run in back["trained"]:
+        assert run["model"].endswith("final_model.zip") and (tmp_path / "runs").exists()
+        assert run["config"]["seed"] == 0 and run["config"]["hyperparams"]["env_kwargs"]["noise"] == "high"
+    assert len(back["verdicts"]) == 2 and all("scripted action" in v["verdict"] for v in back["verdicts"])
     md = (tmp_path / "compare.md").read_text()
     assert "--quick" in md and "| ppo | PackPlace-v0 | low | 2 |" in md
-    # reloading the run evaluates it without training again
+    # reloading the runs evaluates them without training again
     again = C.compare(
         out=tmp_path / "again",
         envs=["tightpack/PackPlace-v0"],
@@ -57,7 +54,10 @@ def test_quick_compare_writes_the_report(tmp_path):
         progress=False,
         say=lambda m: None,
     )
-    assert [r["policy"] for r in again["reports"]] == names
+    assert [r["policy"] for r in again["reports"]] == ["scripted-v1", "random", "ppo"]
+    # the same deterministic policy on the same held-out piles: the same episodes
+    strip = lambda eps: [{k: v for k, v in e.items() if k != "wall_time_s"} for e in eps]  # noqa: E731
+    assert strip(again["reports"][2]["per_episode"]) == strip(rep["ppo"]["per_episode"])
 
 
 def _rep(ve, vci, r5, rci):
@@ -71,3 +71,4 @@ def test_the_verdict_rule():
     # better on one metric only: no
     assert C.verdict(_rep(2.0, [1.5, 2.5], 0.30, [0.2, 0.4]), scripted).startswith("does not beat")
     assert C.verdict(_rep(6.0, [5.0, 7.0], 0.90, [0.8, 1.0]), scripted).startswith("does not beat")
+

@@ -19,6 +19,9 @@ Subcommands:
   the same metrics JSON as ``eval``; with ``--env tightpack/PackPlace-v0
   --policy PATH.zip`` a trained SB3 policy, with the metrics JSON of
   ``evaluate`` plus ``deploy``.
+* ``compare`` — train (or load) PPO/SAC policies and compare them with the
+  id's scripted action and random actions on held-out seeds, with JSON,
+  Markdown and plots (:mod:`tightpack.compare`; ``[train]`` extra).
 * ``bench`` — vector-env steps/s per id at several batch sizes, against the
   raw Rust batch (the Python overhead).
 
@@ -164,6 +167,34 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         Path(args.json).write_text(json.dumps(report, indent=2, sort_keys=True) + "\n")
     if args.markdown:
         Path(args.markdown).write_text(md)
+    return 0
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from tightpack import compare as C
+
+    envs = [e if "/" in e else f"tightpack/{e}" for e in (args.env or C.DEFAULT_ENVS)]
+    out = Path(args.out)
+    doc = C.compare(
+        out=out,
+        envs=envs,
+        algos=args.algo or list(C.DEFAULT_ALGOS),
+        noises=args.noise,
+        train_noise=args.train_noise,
+        episodes=args.episodes,
+        seed=args.seed,
+        timesteps=args.timesteps,
+        budget_min=args.budget_min,
+        quick=args.quick,
+        load=args.load,
+        workers=args.workers,
+        progress=not args.quiet,
+        say=(lambda m: None) if args.quiet else (lambda m: print(f"[compare] {m}", file=sys.stderr, flush=True)),
+        command="tightpack " + " ".join(sys.argv[1:]) if sys.argv[1:2] == ["compare"] else "tightpack compare",
+    )
+    print((out / "compare.md").read_text())
+    for v in doc["verdicts"]:
+        print(f"{v['env_id']} {v['algo']} noise {v['noise']}: {v['verdict']}")
     return 0
 
 
@@ -466,6 +497,28 @@ def build_parser() -> argparse.ArgumentParser:
     dp.add_argument("--per-episode", action="store_true", help="keep the per-episode results in the JSON")
     dp.add_argument("--quiet", action="store_true")
     dp.set_defaults(func=_cmd_deploy)
+
+    cp = sub.add_parser(
+        "compare",
+        help="train (or load) SB3 policies and compare them with the scripted action and random on held-out seeds",
+        description="See tightpack.compare: PPO and SAC on PackPlace-v0 and PackResidual-v0 by default, evaluated "
+        "on held-out piles at each noise level against the id's scripted action and random actions; writes "
+        "compare.json, compare.md, learning_curves.png, metrics.png and the runs under --out.",
+    )
+    cp.add_argument("--quick", action="store_true", help="a smoke run for CI (two bars, ~100 steps, 2 episodes)")
+    cp.add_argument("--out", default="compare", help="output folder (default ./compare)")
+    cp.add_argument("--env", action="append", help="env id (repeatable; default PackPlace-v0, PackResidual-v0)")
+    cp.add_argument("--algo", action="append", choices=["ppo", "sac"], help="repeatable (default ppo and sac)")
+    cp.add_argument("--noise", nargs="+", default=["low", "high"], help="evaluation noise levels")
+    cp.add_argument("--train-noise", default="high", help="noise level of the training envs (default high)")
+    cp.add_argument("--episodes", type=int, default=20, help="held-out episodes per policy and noise level")
+    cp.add_argument("--seed", type=int, default=0, help="training seed")
+    cp.add_argument("--timesteps", type=int, help="training steps per run (default: the hyperparameter file's)")
+    cp.add_argument("--budget-min", type=float, help="wall-time budget of all training runs together (minutes)")
+    cp.add_argument("--load", help="evaluate the runs of an earlier compare (its runs/ folder) instead of training")
+    cp.add_argument("--workers", type=int, default=2, help="evaluation worker threads")
+    cp.add_argument("--quiet", action="store_true", help="no progress bars or lines")
+    cp.set_defaults(func=_cmd_compare)
 
     b = sub.add_parser(
         "bench",
