@@ -5,7 +5,7 @@
 //! PackPlace-v0's pipeline: V2 with the placement as the action), scored
 //! the same way (the paper's metrics of the final state, Sec. VI-B).
 //!
-//! `cargo run --release -p tightpack-scripted --example episodes_vs_eval -- [--episodes 50] [--seed 2000] [--noise low,high] [--out bench/results/episodes-vs-eval]`
+//! `cargo run --release -p tightpack-scripted --example episodes_vs_eval -- [--episodes 50] [--seed 2000] [--noise low,high] [--jobs v1,residual,primitive,v2,place] [--out bench/results/episodes-vs-eval]`
 //!
 //! Writes `OUT.json` (every episode) and `OUT.md` (means, 95 % intervals
 //! over episodes, and the difference to V1).
@@ -89,17 +89,31 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .split(',')
         .map(|s| s.parse::<NoiseLevel>())
         .collect::<Result<_, _>>()?;
-    let jobs = [
-        Job::Eval(PipelineVersion::V1),
-        Job::Env(residual::ID),
-        Job::Env(primitive::ID),
-        Job::Eval(PipelineVersion::V2),
-        Job::Env(place::ID),
+    // --jobs: a subset of v1,residual,primitive,v2,place (each env row needs
+    // its reference: v1 for residual and primitive, v2 for place)
+    let all = [
+        ("v1", Job::Eval(PipelineVersion::V1)),
+        ("residual", Job::Env(residual::ID)),
+        ("primitive", Job::Env(primitive::ID)),
+        ("v2", Job::Eval(PipelineVersion::V2)),
+        ("place", Job::Env(place::ID)),
     ];
+    let wanted = arg("--jobs", "v1,residual,primitive,v2,place");
+    let wanted: Vec<&str> = wanted.split(',').collect();
+    if let Some(bad) = wanted.iter().find(|w| !all.iter().any(|(n, _)| n == *w)) {
+        return Err(format!("--jobs: unknown {bad:?} (v1, residual, primitive, v2, place)").into());
+    }
+    let jobs: Vec<Job> = all
+        .iter()
+        .filter(|(n, _)| wanted.contains(n))
+        .map(|(_, j)| *j)
+        .collect();
+    let position = |j: Job| jobs.iter().position(|x| x.name() == j.name());
     let work: Vec<(usize, NoiseLevel, u64)> = noises
         .iter()
         .flat_map(|&n| {
-            (0..episodes).flat_map(move |i| (0..jobs.len()).map(move |j| (j, n, seed0 + i)))
+            let nj = jobs.len();
+            (0..episodes).flat_map(move |i| (0..nj).map(move |j| (j, n, seed0 + i)))
         })
         .collect();
     let t0 = std::time::Instant::now();
@@ -109,9 +123,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .collect();
     let mut md = format!(
         "# Primitive-level episodes against the pipeline, same seeds\n\n\
-         `cargo run --release -p tightpack-scripted --example episodes_vs_eval -- --episodes {episodes} --seed {seed0} --noise {} --out {out}` ({:.0} s wall)\n\n\
+         `cargo run --release -p tightpack-scripted --example episodes_vs_eval -- --episodes {episodes} --seed {seed0} --noise {} --jobs {} --out {out}` ({:.0} s wall)\n\n\
          Mean over episodes ± 95 % interval (1.96 standard errors); Δ: the difference of the means to the row it is compared with (eval v1 for PackResidual and PackPrimitive, eval v2 for PackPlace), relative for the rates and the recall, in points for the volumetric error.\n\n",
         arg("--noise", "low,high"),
+        wanted.join(","),
         t0.elapsed().as_secs_f64()
     );
     let mut per = Vec::new();
@@ -139,8 +154,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 })
                 .collect();
             let reference = match job {
-                Job::Env(id) if *id == place::ID => Some(3),
-                Job::Env(_) => Some(0),
+                Job::Env(id) if *id == place::ID => position(Job::Eval(PipelineVersion::V2)),
+                Job::Env(_) => position(Job::Eval(PipelineVersion::V1)),
                 Job::Eval(_) => None,
             };
             let mut cells = Vec::new();

@@ -5,7 +5,7 @@
 //!
 //! | primitive | what runs |
 //! |---|---|
-//! | 0 `pick_place` | sense B_init (segmentation, cuboid pose estimation, Sec. IV-A), pick a candidate showing the slot's face ([`primitives::pick`]), post-pick pose check ([`primitives::check_held`], Sec. IV-B), carry, and place with the ADAPTIVEPUSH parameters ([`primitives::place`] with [`PlacementPlan::Params`], as in `PackPlace-v0`) into the next slot |
+//! | 0 `pick_place` | sense B_init (segmentation, cuboid pose estimation, Sec. IV-A), pick a candidate showing the slot's face ([`primitives::pick`]), post-pick pose check ([`primitives::check_held`], Sec. IV-B), carry, and place with the placement parameters ([`primitives::place`] with [`PlacementPlan::Params`], as in `PackPlace-v0`) into the next slot; held by another face after all, the object is toppled as by `topple` (as V1 does) |
 //! | 1 `topple` | sense B_init, pick a candidate showing another face, TOPPLE it (Alg. 1, [`primitives::plan_topple_on`] and [`primitives::execute_topple`], as the pipeline does) with the given GETOFFSET ε |
 //! | 2 `push` | FINECORRECTION's tilt push (Alg. 4 lines 5-9, [`fine_correction_step_goals`], [`primitives::correct`]) on a placed object, plus a residual on the push |
 //! | 3 `pull` | FINECORRECTION's pull (lines 10-13) on a placed object, plus a residual on the drag and its yaw |
@@ -469,11 +469,9 @@ impl PrimitiveAgent {
                 let (face, tilt) = face_up(&task.size_m, &held_pose);
                 let right = face == task.target_face()
                     && tilt <= pp.valid_face_tilt_rad.unwrap_or(task.align_tolerance_rad) + 0.15;
-                if prim == 0 {
-                    if !right {
-                        primitives::drop_back(cell, task, &ex)?;
-                        return Ok(Effect::Acted);
-                    }
+                // pick_place of an object the post-pick check sees on another
+                // face topples it (with the action's ε), as V1 does
+                if prim == 0 && right {
                     let tool_from_obj = tool.inverse() * held_pose;
                     let g = primitives::placement_geometry(&*cell, task, slot_i, &tool_from_obj);
                     let plan = PlacementPlan::Params(PlaceParams::from_action(&a[PLACE_RANGE]));
