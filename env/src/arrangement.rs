@@ -52,8 +52,9 @@ use serde::{Deserialize, Serialize};
 /// Relative tolerance of the "does it fit" test (see the module doc).
 const FIT_TOL: f64 = 1e-9;
 
-/// Which face of a cuboid rests on the support surface.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+/// Which face of a cuboid rests on the support surface. In TOML and JSON:
+/// `"wide"`, `"narrow"` or `"end"` in any case (written `"Wide"`, ...).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
 pub enum StableFace {
     /// Largest face down: the smallest dimension is vertical.
     Wide,
@@ -66,6 +67,41 @@ pub enum StableFace {
 impl StableFace {
     /// All three faces, widest first.
     pub const ALL: [StableFace; 3] = [StableFace::Wide, StableFace::Narrow, StableFace::End];
+
+    /// The lower-case name (`wide`, `narrow`, `end`).
+    pub fn name(self) -> &'static str {
+        match self {
+            StableFace::Wide => "wide",
+            StableFace::Narrow => "narrow",
+            StableFace::End => "end",
+        }
+    }
+}
+
+/// Case-insensitive: `"narrow"`, `"Narrow"` and `"NARROW"` are the same face;
+/// an unknown name is a [`TpError::Config`] of field `face` listing the
+/// names.
+impl std::str::FromStr for StableFace {
+    type Err = TpError;
+    fn from_str(s: &str) -> TpResult<Self> {
+        StableFace::ALL
+            .into_iter()
+            .find(|f| f.name().eq_ignore_ascii_case(s.trim()))
+            .ok_or_else(|| {
+                TpError::config("face", format!("{s:?}"), "wide, narrow or end (any case)")
+            })
+    }
+}
+
+impl<'de> Deserialize<'de> for StableFace {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let s = String::deserialize(d)?;
+        s.parse().map_err(|_| {
+            serde::de::Error::custom(format!(
+                "unknown face {s:?}: allowed wide, narrow or end (any case)"
+            ))
+        })
+    }
 }
 
 /// How a box of the catalog rests on a [`StableFace`]: which of its axes is
@@ -256,6 +292,47 @@ fn check_bin(bin: &BinConfig) -> TpResult<()> {
         )));
     }
     Ok(())
+}
+
+/// What a bin holds of one object resting on one face, by the rules of
+/// [`plan_grid`] and [`plan_grid_fixed`] (see [`grid_capacity`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct GridCapacity {
+    /// Objects per layer: the larger of the two yaw orientations' full
+    /// grids (0 when the footprint fits in neither).
+    pub per_layer: usize,
+    /// Layers that fit under the walls (at least 1).
+    pub layers: usize,
+    /// The largest grid of orientation 0 (the one [`plan_grid_fixed`]
+    /// uses), cells along the bin's (x, y).
+    pub max_grid: [usize; 2],
+}
+
+impl GridCapacity {
+    /// Objects in all layers.
+    pub fn total(&self) -> usize {
+        self.per_layer * self.layers
+    }
+}
+
+/// How many `obj` resting on `face` fit in `bin` (the planner's capacity:
+/// [`plan_grid`] fails exactly for counts above [`GridCapacity::total`]).
+pub fn grid_capacity(bin: &BinConfig, obj: &ObjectConfig, face: StableFace) -> GridCapacity {
+    let f = resting_frame(&obj.size_m, face);
+    let [lx, ly] = bin.inner_size_m;
+    let per_layer = orientations(&f)
+        .iter()
+        .map(|&(_, c)| fit_count(lx, c[0]) * fit_count(ly, c[1]))
+        .max()
+        .unwrap_or(0);
+    GridCapacity {
+        per_layer,
+        layers: max_layers(&f, bin.wall_height_m),
+        max_grid: [
+            fit_count(lx, f.footprint_m[0]),
+            fit_count(ly, f.footprint_m[1]),
+        ],
+    }
 }
 
 /// A chosen block layout.

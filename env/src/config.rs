@@ -5,6 +5,17 @@
 //! range. The paper's cell (Sec. VI-A, and the authors' released simulator) is
 //! the default and ships as `config/cell.toml`.
 //!
+//! **Omitted fields** take the default of *their own section*, the value
+//! `config/cell.toml` shows: a partial `[init_bin]`, `[init_bin.pose]` or
+//! `[init_camera.noise]` keeps the init bin's / init camera's other defaults
+//! (not those of the goal bin, which is what [`BinConfig::default`] is). An
+//! omitted section is the default section; `[[objects]]` replaces the whole
+//! catalog (an entry may omit only `friction`).
+//!
+//! **Cross-field checks** of [`CellConfig::validate`]: the bins' outer
+//! footprints must not intersect, and each camera must see the interior
+//! centre of its bin (in front of it, inside the image, within its range).
+//!
 //! ```
 //! use tightpack_env::config::CellConfig;
 //! let cfg = CellConfig::from_toml_str("[physics]\ndt_s = 0.002\n").unwrap();
@@ -15,6 +26,8 @@
 
 use crate::error::{TpError, TpResult};
 use crate::geom::{pose_xyz_rpy, Pose};
+use nalgebra::{Point3, Vector2};
+use serde::de::{DeserializeOwned, Deserializer, Error as _};
 use serde::{Deserialize, Serialize};
 
 /// The default cell, as shipped in `config/cell.toml` (kept identical by a test).
@@ -28,7 +41,9 @@ pub const FAST_CELL_TOML: &str = include_str!("../../config/cell-fast.toml");
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PoseConfig {
-    /// Translation (m).
+    /// Translation (m). Default the origin (a pose inside a cell section
+    /// defaults to that section's pose, see [`CellConfig`]).
+    #[serde(default)]
     pub xyz_m: [f64; 3],
     /// Roll, pitch, yaw (rad), `R = Rz(yaw) Ry(pitch) Rx(roll)`.
     #[serde(default)]
@@ -43,22 +58,31 @@ impl PoseConfig {
 }
 
 /// The whole cell: robot, tool, bins, object catalog, cameras, physics.
+///
+/// A missing section is the section of [`CellConfig::default`]; a section
+/// given in part keeps that section's defaults for the fields it omits, at
+/// every depth (see the module doc).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CellConfig {
     /// The robot arm.
+    #[serde(deserialize_with = "robot_over_default")]
     pub robot: RobotConfig,
     /// The suction tool and its compliant cup.
     pub tool: ToolConfig,
     /// The source bin B_init.
+    #[serde(deserialize_with = "init_bin_over_default")]
     pub init_bin: BinConfig,
     /// The target bin B_goal.
+    #[serde(deserialize_with = "goal_bin_over_default")]
     pub goal_bin: BinConfig,
     /// The object catalog (cuboid products).
     pub objects: Vec<ObjectConfig>,
     /// Camera above B_init.
+    #[serde(deserialize_with = "init_camera_over_default")]
     pub init_camera: CameraConfig,
     /// Camera above B_goal.
+    #[serde(deserialize_with = "goal_camera_over_default")]
     pub goal_camera: CameraConfig,
     /// Physics settings.
     pub physics: PhysicsConfig,
@@ -200,7 +224,8 @@ pub struct BinConfig {
 }
 
 impl BinConfig {
-    fn paper_init() -> Self {
+    /// The default source bin B_init (`[init_bin]` of `config/cell.toml`).
+    pub fn paper_init() -> Self {
         Self {
             // Authors' simulator bin: 0.45 × 0.30 × 0.11 m.
             inner_size_m: [0.30, 0.45],
@@ -216,7 +241,8 @@ impl BinConfig {
             friction: 0.5,
         }
     }
-    fn paper_goal() -> Self {
+    /// The default target bin B_goal (`[goal_bin]` of `config/cell.toml`).
+    pub fn paper_goal() -> Self {
         Self {
             // 3×3 soap grid is 0.285 × 0.204 m; the default leaves 7.5 mm /
             // 8 mm of clearance per side (the scenario option
@@ -236,6 +262,9 @@ impl BinConfig {
     }
 }
 
+/// The goal bin ([`BinConfig::paper_goal`]). `CellConfig`'s `init_bin`
+/// does not default to this: its omitted fields are those of
+/// [`BinConfig::paper_init`].
 impl Default for BinConfig {
     fn default() -> Self {
         Self::paper_goal()
@@ -294,7 +323,10 @@ pub struct CameraConfig {
 }
 
 impl CameraConfig {
-    fn above(center: [f64; 3]) -> Self {
+    /// The default camera above a bin whose floor centre is `center`: the
+    /// `[init_camera]` / `[goal_camera]` of `config/cell.toml` for the
+    /// default bins.
+    pub fn above(center: [f64; 3]) -> Self {
         Self {
             // Mounted on a frame on the far side of the bin from the robot
             // (Sec. VI-A), 0.65 m above the floor, looking at the bin centre.
@@ -315,6 +347,9 @@ impl CameraConfig {
     }
 }
 
+/// The camera above the default goal bin (`CellConfig`'s `init_camera`
+/// does not default to this: its omitted fields are those of the camera
+/// above [`BinConfig::paper_init`]).
 impl Default for CameraConfig {
     fn default() -> Self {
         Self::above([0.50, -0.20, 0.0])
@@ -423,6 +458,82 @@ impl Default for CellConfig {
     }
 }
 
+/// The cell's sections deserialized with their types' own defaults, never
+/// used as a config: [`CellConfig::from_toml_str`] parses this first so that
+/// a malformed or unknown field is reported with its key and position
+/// (deserializing a section over its own defaults goes through a merged
+/// `toml::Value`, which has neither).
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+#[allow(dead_code)]
+struct CellShape {
+    robot: Option<RobotConfig>,
+    tool: Option<ToolConfig>,
+    init_bin: Option<BinConfig>,
+    goal_bin: Option<BinConfig>,
+    objects: Option<Vec<ObjectConfig>>,
+    init_camera: Option<CameraConfig>,
+    goal_camera: Option<CameraConfig>,
+    physics: Option<PhysicsConfig>,
+}
+
+/// Overlay the TOML value `given` on `base`: tables merge key by key (at
+/// every depth), anything else replaces.
+fn merge_toml(base: &mut toml::Value, given: toml::Value) {
+    match (base, given) {
+        (toml::Value::Table(b), toml::Value::Table(g)) => {
+            for (k, v) in g {
+                match b.get_mut(&k) {
+                    Some(slot) => merge_toml(slot, v),
+                    None => {
+                        b.insert(k, v);
+                    }
+                }
+            }
+        }
+        (slot, v) => *slot = v,
+    }
+}
+
+/// Deserialize the section `section` as the fields given over `default`, the
+/// section's own default: a field the input omits (at any depth) keeps its
+/// value in `default`. Unknown fields are still rejected (the merged table
+/// is deserialized strictly).
+fn over_default<'de, D, T>(d: D, section: &str, default: T) -> Result<T, D::Error>
+where
+    D: Deserializer<'de>,
+    T: Serialize + DeserializeOwned,
+{
+    let given = toml::Value::deserialize(d)?;
+    let mut merged = toml::Value::try_from(default).map_err(D::Error::custom)?;
+    merge_toml(&mut merged, given);
+    merged
+        .try_into()
+        .map_err(|e: toml::de::Error| D::Error::custom(format!("in [{section}]: {}", e.message())))
+}
+
+fn robot_over_default<'de, D: Deserializer<'de>>(d: D) -> Result<RobotConfig, D::Error> {
+    over_default(d, "robot", RobotConfig::default())
+}
+
+fn init_bin_over_default<'de, D: Deserializer<'de>>(d: D) -> Result<BinConfig, D::Error> {
+    over_default(d, "init_bin", BinConfig::paper_init())
+}
+
+fn goal_bin_over_default<'de, D: Deserializer<'de>>(d: D) -> Result<BinConfig, D::Error> {
+    over_default(d, "goal_bin", BinConfig::paper_goal())
+}
+
+fn init_camera_over_default<'de, D: Deserializer<'de>>(d: D) -> Result<CameraConfig, D::Error> {
+    let c = CameraConfig::above(BinConfig::paper_init().pose.xyz_m);
+    over_default(d, "init_camera", c)
+}
+
+fn goal_camera_over_default<'de, D: Deserializer<'de>>(d: D) -> Result<CameraConfig, D::Error> {
+    let c = CameraConfig::above(BinConfig::paper_goal().pose.xyz_m);
+    over_default(d, "goal_camera", c)
+}
+
 fn check_range(field: &str, v: f64, lo: f64, hi: f64) -> TpResult<()> {
     if v.is_finite() && v >= lo && v <= hi {
         Ok(())
@@ -450,7 +561,10 @@ impl CellConfig {
     /// Parse TOML (unknown fields rejected, missing fields take their
     /// defaults) and validate.
     pub fn from_toml_str(s: &str) -> TpResult<Self> {
-        let cfg: CellConfig = toml::from_str(s).map_err(|e| TpError::Parse(e.to_string()))?;
+        // Malformed and unknown fields first, reported with their key and
+        // position (the merge over each section's defaults loses both).
+        toml::from_str::<CellShape>(s).map_err(|e| TpError::toml(s, &e))?;
+        let cfg: CellConfig = toml::from_str(s).map_err(|e| TpError::toml(s, &e))?;
         cfg.validate()?;
         Ok(cfg)
     }
@@ -670,6 +784,9 @@ impl CellConfig {
                 1.0,
             )?;
         }
+        self.check_bins_apart()?;
+        self.check_camera_sees_bin("init_camera", &self.init_camera, "init_bin", &self.init_bin)?;
+        self.check_camera_sees_bin("goal_camera", &self.goal_camera, "goal_bin", &self.goal_bin)?;
         let p = &self.physics;
         check_range("physics.dt_s", p.dt_s, 1e-5, 0.05)?;
         if !(1..=100).contains(&p.solver_iterations) {
@@ -683,6 +800,112 @@ impl CellConfig {
         check_positive("physics.rest_speed_mps", p.rest_speed_mps, 1.0)?;
         check_positive("physics.max_settle_s", p.max_settle_s, 600.0)?;
         Ok(())
+    }
+
+    /// The outer footprints of the two bins (inner size plus a wall
+    /// thickness on each side, turned by the bin's yaw) must not intersect
+    /// (touching is allowed). Separating-axis test on the four edge
+    /// directions; the error gives the axis of least overlap and the centre
+    /// distance along it that would separate the bins.
+    fn check_bins_apart(&self) -> TpResult<()> {
+        struct Rect {
+            c: Vector2<f64>,
+            axes: [Vector2<f64>; 2],
+            half: [f64; 2],
+        }
+        let rect = |b: &BinConfig| {
+            let yaw = b.pose.rpy_rad[2];
+            let (s, c) = yaw.sin_cos();
+            Rect {
+                c: Vector2::new(b.pose.xyz_m[0], b.pose.xyz_m[1]),
+                axes: [Vector2::new(c, s), Vector2::new(-s, c)],
+                half: [
+                    0.5 * b.inner_size_m[0] + b.wall_thickness_m,
+                    0.5 * b.inner_size_m[1] + b.wall_thickness_m,
+                ],
+            }
+        };
+        let (a, b) = (rect(&self.init_bin), rect(&self.goal_bin));
+        let radius = |r: &Rect, n: &Vector2<f64>| {
+            r.half[0] * r.axes[0].dot(n).abs() + r.half[1] * r.axes[1].dot(n).abs()
+        };
+        let d = b.c - a.c;
+        // (overlap, needed centre distance, current distance, axis name)
+        let mut least: Option<(f64, f64, f64, String)> = None;
+        for (k, n) in a.axes.iter().chain(b.axes.iter()).enumerate() {
+            let need = radius(&a, n) + radius(&b, n);
+            let dist = d.dot(n).abs();
+            let overlap = need - dist;
+            if overlap <= 1e-12 {
+                return Ok(());
+            }
+            if least.as_ref().is_none_or(|l| overlap < l.0) {
+                let name = format!(
+                    "{}'s {} axis",
+                    if k < 2 { "init_bin" } else { "goal_bin" },
+                    ["x", "y"][k % 2]
+                );
+                least = Some((overlap, need, dist, name));
+            }
+        }
+        let (overlap, need, dist, axis) = least.expect("four axes were tested");
+        Err(TpError::config(
+            "init_bin.pose.xyz_m, goal_bin.pose.xyz_m",
+            format!(
+                "bin centres {:?} and {:?} whose outer footprints (inner_size_m + 2 * \
+                 wall_thickness_m) overlap by {overlap:.4} m along {axis}",
+                self.init_bin.pose.xyz_m, self.goal_bin.pose.xyz_m
+            ),
+            format!(
+                "bins that do not intersect: centres at least {need:.4} m apart along {axis} \
+                 (now {dist:.4} m), or smaller inner_size_m"
+            ),
+        ))
+    }
+
+    /// The camera `cam` (TOML section `cam_name`) must see the interior
+    /// centre of its bin `bin` (section `bin_name`): the point half the wall
+    /// height above the floor centre is in front of the camera, projects
+    /// inside the image and lies within `[min_range_m, max_range_m]`.
+    fn check_camera_sees_bin(
+        &self,
+        cam_name: &str,
+        cam: &CameraConfig,
+        bin_name: &str,
+        bin: &BinConfig,
+    ) -> TpResult<()> {
+        let camera = crate::camera::DepthCamera::new(cam)?;
+        let centre = bin.pose.pose() * Point3::new(0.0, 0.0, 0.5 * bin.wall_height_m);
+        let c = [centre.x, centre.y, centre.z];
+        let field = format!("{cam_name}.eye_m, {cam_name}.look_at_m, {bin_name}.pose.xyz_m");
+        let (w, h) = (cam.width as f64, cam.height as f64);
+        let got = match camera.project(&centre) {
+            None => format!("the {bin_name} interior centre {c:.3?} is behind the camera"),
+            Some((u, v, _)) if !(-0.5..=w - 0.5).contains(&u) || !(-0.5..=h - 0.5).contains(&v) => {
+                format!(
+                    "the {bin_name} interior centre {c:.3?} projects to pixel ({u:.1}, {v:.1}), \
+                     outside the {}x{} image",
+                    cam.width, cam.height
+                )
+            }
+            Some((_, _, z)) if z < cam.min_range_m || z > cam.max_range_m => format!(
+                "the {bin_name} interior centre {c:.3?} is at depth {z:.3} m, outside \
+                 {cam_name}'s range"
+            ),
+            Some(_) => return Ok(()),
+        };
+        Err(TpError::config(
+            field,
+            got,
+            format!(
+                "a camera that sees its bin: the interior centre in front of it, at a pixel in \
+                 [-0.5, {}] x [-0.5, {}], at a depth in [{}, {}] m (min_range_m, max_range_m)",
+                w - 0.5,
+                h - 0.5,
+                cam.min_range_m,
+                cam.max_range_m
+            ),
+        ))
     }
 }
 

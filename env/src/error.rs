@@ -68,6 +68,34 @@ impl TpError {
     }
 }
 
+impl TpError {
+    /// [`TpError::Parse`] of a TOML error in `src`, on one line: `line L,
+    /// column C (`the line`): message` (the toml crate's own rendering spans
+    /// several lines with a source excerpt; a command line prints one).
+    pub fn toml(src: &str, e: &toml::de::Error) -> Self {
+        let msg = e.message().split_whitespace().collect::<Vec<_>>().join(" ");
+        let Some(span) = e.span() else {
+            return TpError::Parse(msg);
+        };
+        let mut start = span.start.min(src.len());
+        while !src.is_char_boundary(start) {
+            start -= 1;
+        }
+        let before = &src[..start];
+        let line = before.matches('\n').count() + 1;
+        let col = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
+        let text: String = src
+            .lines()
+            .nth(line - 1)
+            .unwrap_or("")
+            .trim()
+            .chars()
+            .take(60)
+            .collect();
+        TpError::Parse(format!("line {line}, column {col} (`{text}`): {msg}"))
+    }
+}
+
 /// The message of a caught panic's payload: the `&str` or `String` that
 /// `panic!` / `unwrap` / `expect` carry; for any other payload type (only
 /// `std::panic::panic_any` makes one) the fixed text "a panic with a
@@ -110,5 +138,16 @@ mod tests {
                 .starts_with("internal error (a bug in tightpack"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn toml_errors_are_one_line_with_position() {
+        let src = "a = 1\nb = = 2\n";
+        let e = toml::from_str::<toml::Table>(src).unwrap_err();
+        let TpError::Parse(m) = TpError::toml(src, &e) else {
+            panic!("not a parse error")
+        };
+        assert!(m.starts_with("line 2, column "), "{m}");
+        assert!(!m.contains('\n'), "{m}");
     }
 }

@@ -14,7 +14,10 @@
 //! assert_eq!(s.target.slots.len(), 3);
 //! ```
 
-use crate::arrangement::{plan_grid, plan_grid_fixed, plan_mixed, StableFace, TargetArrangement};
+use crate::arrangement::{
+    grid_capacity, plan_grid, plan_grid_fixed, plan_mixed, resting_frame, StableFace,
+    TargetArrangement,
+};
 use crate::config::{CellConfig, ObjectConfig};
 use crate::error::{TpError, TpResult};
 use crate::geom::Pose;
@@ -90,7 +93,7 @@ impl Default for ScenarioConfig {
 impl ScenarioConfig {
     /// Parse TOML (unknown fields rejected) and validate.
     pub fn from_toml_str(s: &str) -> TpResult<Self> {
-        let c: Self = toml::from_str(s).map_err(|e| TpError::Parse(e.to_string()))?;
+        let c: Self = toml::from_str(s).map_err(|e| TpError::toml(s, &e))?;
         c.validate()?;
         Ok(c)
     }
@@ -173,20 +176,102 @@ fn uniform_rotation(rng: &mut ChaCha8Rng) -> UnitQuaternion<f64> {
     ))
 }
 
+/// The catalog index and entry of `name` (NotFound naming the catalog).
+fn catalog_entry<'a>(cell: &'a CellConfig, name: &str) -> TpResult<(usize, &'a ObjectConfig)> {
+    let obj = cell.object(name)?;
+    let i = cell
+        .objects
+        .iter()
+        .position(|o| o.name == name)
+        .unwrap_or(0);
+    Ok((i, obj))
+}
+
+/// Plan Â_goal. The fit is checked first, so that a scenario whose objects
+/// cannot fit the goal bin is a [`TpError::Config`] naming the fields and the
+/// allowed range (the planner's own errors do not know the TOML fields).
 fn plan(cell: &CellConfig, sc: &ScenarioConfig) -> TpResult<TargetArrangement> {
-    let items = sc.items();
+    let bin = &cell.goal_bin;
     if sc.mixed.is_empty() {
-        let obj = cell.object(&sc.object)?;
+        let (i, obj) = catalog_entry(cell, &sc.object)?;
+        let cap = grid_capacity(bin, obj, sc.face);
+        let f = resting_frame(&obj.size_m, sc.face);
+        let what = format!(
+            "`{}` on its {:?} face ({:.4} x {:.4} m footprint, {:.4} m high)",
+            obj.name, sc.face, f.footprint_m[0], f.footprint_m[1], f.height_m
+        );
+        if cap.per_layer == 0 {
+            return Err(TpError::config(
+                format!("objects[{i}].size_m, scenario.face, goal_bin.inner_size_m"),
+                format!("{what}: {:?} m", obj.size_m),
+                format!(
+                    "a footprint that fits in goal_bin.inner_size_m {:?} m in either yaw \
+                     orientation",
+                    bin.inner_size_m
+                ),
+            ));
+        }
+        let layers = format!(
+            "{} layer(s) of {what} under goal_bin.wall_height_m = {} m in goal_bin.inner_size_m \
+             {:?} m",
+            cap.layers, bin.wall_height_m, bin.inner_size_m
+        );
         match sc.grid {
-            None => plan_grid(&cell.goal_bin, obj, sc.face, sc.count),
-            Some(g) => plan_grid_fixed(&cell.goal_bin, obj, sc.face, sc.count, g),
+            None => {
+                if sc.count > cap.total() {
+                    return Err(TpError::config(
+                        "scenario.count",
+                        sc.count,
+                        format!(
+                            "[1, {}]: {} per layer x {layers}",
+                            cap.total(),
+                            cap.per_layer
+                        ),
+                    ));
+                }
+                plan_grid(bin, obj, sc.face, sc.count)
+            }
+            Some(g) => {
+                let [mx, my] = cap.max_grid;
+                if g[0] > mx || g[1] > my {
+                    return Err(TpError::config(
+                        "scenario.grid",
+                        format!("{g:?}"),
+                        format!(
+                            "grid[0] in [1, {mx}], grid[1] in [1, {my}]: cells of {what} along \
+                             goal_bin.inner_size_m {:?} m",
+                            bin.inner_size_m
+                        ),
+                    ));
+                }
+                let most = g[0] * g[1] * cap.layers;
+                if sc.count > most {
+                    return Err(TpError::config(
+                        "scenario.count",
+                        sc.count,
+                        format!("[1, {most}]: a {}x{} grid x {layers}", g[0], g[1]),
+                    ));
+                }
+                plan_grid_fixed(bin, obj, sc.face, sc.count, g)
+            }
         }
     } else {
         let mut v: Vec<(ObjectConfig, StableFace, usize)> = Vec::new();
-        for (name, face, count) in items {
+        for (name, face, count) in sc.items() {
             v.push((cell.object(&name)?.clone(), face, count));
         }
-        plan_mixed(&cell.goal_bin, &v)
+        plan_mixed(bin, &v).map_err(|e| match e {
+            TpError::Scenario(m) => TpError::config(
+                "scenario.mixed, goal_bin.inner_size_m, goal_bin.wall_height_m",
+                m,
+                format!(
+                    "items whose blocks (one per item, side by side along x) fit in \
+                     goal_bin.inner_size_m {:?} m under goal_bin.wall_height_m = {} m",
+                    bin.inner_size_m, bin.wall_height_m
+                ),
+            ),
+            other => other,
+        })
     }
 }
 
@@ -196,47 +281,71 @@ fn plan(cell: &CellConfig, sc: &ScenarioConfig) -> TpResult<TargetArrangement> {
 /// objects already placed (bounding spheres kept `drop_clearance_m` apart),
 /// then settled for at most `physics.max_settle_s`.
 ///
-/// Errors ([`TpError::Scenario`]): an object larger than a bin (it cannot
-/// lie on its wide face inside B_init), a pile over half of B_init's volume
-/// under its walls, a target arrangement that cannot hold the objects (from
-/// the planner), a pile that does not come to rest in time. Unknown catalog
-/// names give [`TpError::NotFound`]; bad fields [`TpError::Config`].
+/// Errors: objects that cannot fit are [`TpError::Config`] naming the TOML
+/// fields and the allowed range: an object larger than B_init (it cannot
+/// lie on its wide face inside it: `objects[i].size_m, init_bin.inner_size_m`),
+/// a pile over half of B_init's volume under its walls (`scenario.count`),
+/// a target arrangement that cannot hold the objects in B_goal
+/// (`scenario.count`, `scenario.grid`, `objects[i].size_m, scenario.face,
+/// goal_bin.inner_size_m`, `scenario.mixed, ...`); like every bad field.
+/// A pile that does not come to rest in time is [`TpError::Scenario`];
+/// unknown catalog names give [`TpError::NotFound`].
 pub fn build_scenario(cell: &CellConfig, sc: &ScenarioConfig, seed: u64) -> TpResult<Scenario> {
     cell.validate()?;
     sc.validate()?;
     let mut cell = cell.clone();
+    // The pile's objects, each of which must fit in B_init.
+    let init = cell.init_bin.clone();
+    let mut objs: Vec<ObjectConfig> = Vec::new();
+    let (inner_lo, inner_hi) = (
+        init.inner_size_m[0].min(init.inner_size_m[1]),
+        init.inner_size_m[0].max(init.inner_size_m[1]),
+    );
+    for (name, _, count) in sc.items() {
+        let (i, o) = catalog_entry(&cell, &name)?;
+        let o = o.clone();
+        let mut s = o.size_m;
+        s.sort_by(f64::total_cmp);
+        if s[2] > inner_hi || s[1] > inner_lo {
+            return Err(TpError::config(
+                format!("objects[{i}].size_m, init_bin.inner_size_m"),
+                format!(
+                    "`{name}` of {:?} m in an init bin of {:?} m",
+                    o.size_m, init.inner_size_m
+                ),
+                format!(
+                    "an object that lies on its wide face in the init bin: largest extent <= \
+                     {inner_hi} m and middle extent <= {inner_lo} m"
+                ),
+            ));
+        }
+        objs.extend(std::iter::repeat_n(o, count));
+    }
+    // The target (its fit in B_goal), then the pile's volume in B_init.
     let mut target = plan(&cell, sc)?;
     if sc.fit_goal_bin {
         cell.goal_bin.inner_size_m = target.footprint_m;
         target = plan(&cell, sc)?;
     }
-    // The pile.
-    let init = cell.init_bin.clone();
-    let mut objs: Vec<ObjectConfig> = Vec::new();
-    for (name, _, count) in sc.items() {
-        let o = cell.object(&name)?.clone();
-        let mut s = o.size_m;
-        s.sort_by(f64::total_cmp);
-        let (inner_lo, inner_hi) = (
-            init.inner_size_m[0].min(init.inner_size_m[1]),
-            init.inner_size_m[0].max(init.inner_size_m[1]),
-        );
-        if s[2] > inner_hi || s[1] > inner_lo {
-            return Err(TpError::Scenario(format!(
-                "object `{name}` ({:?} m) is larger than the init bin ({:?} m inner)",
-                o.size_m, init.inner_size_m
-            )));
-        }
-        objs.extend(std::iter::repeat_n(o, count));
-    }
     let pile_volume: f64 = objs.iter().map(|o| o.size_m.iter().product::<f64>()).sum();
     let bin_volume = init.inner_size_m[0] * init.inner_size_m[1] * init.wall_height_m;
     if pile_volume > 0.5 * bin_volume {
-        return Err(TpError::Scenario(format!(
-            "a pile of {} objects ({pile_volume:.5} m³) exceeds half the init bin's volume \
-             ({bin_volume:.5} m³)",
-            objs.len()
-        )));
+        let half = format!(
+            "a pile of at most half the init bin's inner volume ({:.5} m³ of \
+             init_bin.inner_size_m x init_bin.wall_height_m = {bin_volume:.5} m³)",
+            0.5 * bin_volume
+        );
+        return Err(if sc.mixed.is_empty() {
+            let one = objs[0].size_m.iter().product::<f64>();
+            let most = ((0.5 * bin_volume / one).floor() as usize).max(1);
+            TpError::config("scenario.count", objs.len(), format!("[1, {most}]: {half}"))
+        } else {
+            TpError::config(
+                "scenario.mixed[*].count",
+                format!("{} objects, {pile_volume:.5} m³", objs.len()),
+                half,
+            )
+        });
     }
     let mut world = SimWorld::new(&cell)?;
     let mut rng = crate::seeds::rng(seed, crate::seeds::Stream::Scenario);

@@ -121,13 +121,20 @@ fn impossible_scenarios_are_clear_errors() {
         count: 1,
         ..Default::default()
     };
+    // (config errors naming the fields: env/tests/config_validation.rs)
     let e = build_scenario(&cell, &sc, 0).err().unwrap();
-    assert!(matches!(e, TpError::Scenario(_)), "{e}");
+    assert!(
+        matches!(e, TpError::Config { ref field, .. } if field == "objects[1].size_m, init_bin.inner_size_m"),
+        "{e}"
+    );
     // More objects than the goal bin holds.
     let cell = CellConfig::default();
     let sc = ScenarioConfig::from_toml_str("count = 30\ngrid = [3, 3]\n").unwrap();
     let e = build_scenario(&cell, &sc, 0).err().unwrap();
-    assert!(matches!(e, TpError::Scenario(_)), "{e}");
+    assert!(
+        matches!(e, TpError::Config { ref field, .. } if field == "scenario.count"),
+        "{e}"
+    );
     // Unknown object and unknown field.
     let sc = ScenarioConfig::from_toml_str("object = \"anvil\"\n").unwrap();
     assert!(matches!(

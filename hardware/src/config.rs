@@ -201,7 +201,7 @@ impl HardwareConfig {
     /// Parse a TOML file of its own (fields at the top level).
     pub fn from_toml_str(s: &str) -> TpResult<Self> {
         let c: HardwareConfig =
-            toml::from_str(s).map_err(|e| TpError::Parse(format!("hardware config: {e}")))?;
+            toml::from_str(s).map_err(|e| prefixed("hardware config", TpError::toml(s, &e)))?;
         c.validate().map_err(to_tp)?;
         Ok(c)
     }
@@ -471,18 +471,26 @@ impl HardwareConfig {
     }
 }
 
+/// `e` with its parse message prefixed by `what`.
+fn prefixed(what: &str, e: TpError) -> TpError {
+    match e {
+        TpError::Parse(m) => TpError::Parse(format!("{what}: {m}")),
+        other => other,
+    }
+}
+
 /// Split a cell config that may carry a `[hardware]` section: the cell
 /// (validated by the simulator's rules) and the hardware settings (defaults
 /// when absent).
 pub fn split_cell_toml(text: &str) -> TpResult<(CellConfig, HardwareConfig)> {
     let mut table: toml::Table =
-        toml::from_str(text).map_err(|e| TpError::Parse(format!("cell config: {e}")))?;
+        toml::from_str(text).map_err(|e| prefixed("cell config", TpError::toml(text, &e)))?;
     let hw = match table.remove("hardware") {
         None => HardwareConfig::default(),
         Some(toml::Value::Table(t)) => {
-            let c: HardwareConfig = t
-                .try_into()
-                .map_err(|e| TpError::Parse(format!("[hardware]: {e}")))?;
+            let c: HardwareConfig = t.try_into().map_err(|e: toml::de::Error| {
+                TpError::Parse(format!("[hardware]: {}", e.message()))
+            })?;
             c.validate().map_err(to_tp)?;
             c
         }
