@@ -66,6 +66,9 @@ fn cell(sleeping: bool) -> CellConfig {
         mass_kg: 0.1,
         friction: 0.5,
     });
+    // The goal camera above the moved bin (the figures use the
+    // specification's camera, `camera` below; the cell's must see its bin).
+    c.goal_camera = CameraConfig::above(c.goal_bin.pose.xyz_m);
     // The tool starts on the extra cuboid's top face.
     c.robot.home_xyz_m = [0.0, 0.0, 0.095 + HALF[2]];
     c
