@@ -2,7 +2,7 @@
 //! one (`tightpack deploy`), and the bridge that lets a Python camera (the
 //! SR300 through pyrealsense2) be the cell's depth source.
 
-use crate::errors::{guard, internal_panic, IntoPy};
+use crate::errors::{guard, internal_panic, IntoPy, Seed};
 use nalgebra::{Matrix3, Rotation3, Translation3, UnitQuaternion};
 use numpy::{PyArray1, PyArrayMethods};
 use numpy::{PyReadonlyArray2, PyUntypedArrayMethods};
@@ -123,7 +123,7 @@ impl DepthSource for PyDepthSource {
 /// {"held_for": N} | {"at_cycle": N}}`). The GIL is released while the cell
 /// runs (re-acquired for each camera capture).
 #[pyfunction]
-#[pyo3(signature = (policy, cell_toml = None, hardware_toml = None, scenario_toml = None, seed = 0, noise = "none", dry_run = false, record_dir = None, emulate = false, camera = None, faults_json = None))]
+#[pyo3(signature = (policy, cell_toml = None, hardware_toml = None, scenario_toml = None, seed = Seed(0), noise = "none", dry_run = false, record_dir = None, emulate = false, camera = None, faults_json = None))]
 #[allow(clippy::too_many_arguments)]
 pub fn deploy_policy(
     py: Python<'_>,
@@ -131,7 +131,7 @@ pub fn deploy_policy(
     cell_toml: Option<String>,
     hardware_toml: Option<String>,
     scenario_toml: Option<String>,
-    seed: u64,
+    seed: Seed,
     noise: &str,
     dry_run: bool,
     record_dir: Option<String>,
@@ -139,6 +139,7 @@ pub fn deploy_policy(
     camera: Option<Py<PyAny>>,
     faults_json: Option<String>,
 ) -> PyResult<String> {
+    let seed = seed.0;
     let depth: Option<Box<dyn DepthSource + Send>> =
         camera.map(|obj| Box::new(PyDepthSource { obj }) as Box<dyn DepthSource + Send>);
     let call = format!("deploy_policy({policy})");
@@ -288,7 +289,7 @@ impl CellPolicyEnv {
 #[pymethods]
 impl CellPolicyEnv {
     #[new]
-    #[pyo3(signature = (env_id, env_kwargs_json = "{}", cell_toml = None, hardware_toml = None, scenario_toml = None, seed = 0, noise = "none", dry_run = false, record_dir = None, emulate = false, camera = None, faults_json = None, policy_name = "policy.zip"))]
+    #[pyo3(signature = (env_id, env_kwargs_json = "{}", cell_toml = None, hardware_toml = None, scenario_toml = None, seed = Seed(0), noise = "none", dry_run = false, record_dir = None, emulate = false, camera = None, faults_json = None, policy_name = "policy.zip"))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         env_id: &str,
@@ -296,7 +297,7 @@ impl CellPolicyEnv {
         cell_toml: Option<String>,
         hardware_toml: Option<String>,
         scenario_toml: Option<String>,
-        seed: u64,
+        seed: Seed,
         noise: &str,
         dry_run: bool,
         record_dir: Option<String>,
@@ -305,6 +306,7 @@ impl CellPolicyEnv {
         faults_json: Option<String>,
         policy_name: &str,
     ) -> PyResult<Self> {
+        let seed = seed.0;
         let call = format!("CellPolicyEnv({env_id})");
         guard(
             move || call,

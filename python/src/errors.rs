@@ -14,7 +14,7 @@
 
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
-use pyo3::exceptions::PyRuntimeError;
+use pyo3::exceptions::{PyOverflowError, PyRuntimeError};
 use pyo3::prelude::*;
 use pyo3::sync::PyOnceLock;
 use pyo3::types::PyType;
@@ -87,4 +87,60 @@ pub fn internal_panic(call: &str, payload: &(dyn std::any::Any + Send)) -> TpErr
 /// Raise `tightpack.errors.ActionError` with `message`.
 pub fn action_error(message: String) -> PyErr {
     Python::attach(|py| py_error(py, "ActionError", message))
+}
+
+/// Seeds are integers in `[0, 2^63)` everywhere (the gymnasium wrappers, the
+/// CLI, the core's entry points): every seed fits an `i64`, and a seed is
+/// never reduced silently.
+pub const SEED_BOUND: u64 = 1 << 63;
+
+/// A seed argument: a Python int in `[0, 2^63)`. A negative one, or `2^63`
+/// or more, raises `ConfigError` naming the range (never a silent wrap);
+/// a non-integer raises pyo3's `TypeError` naming the argument.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Seed(pub u64);
+
+fn seed_range_error(py: Python<'_>, shown: &str) -> PyErr {
+    py_error(
+        py,
+        "ConfigError",
+        format!("seed {shown} is out of range: allowed integers in [0, 2**63) (0 .. 9223372036854775807)"),
+    )
+}
+
+impl<'a, 'py> FromPyObject<'a, 'py> for Seed {
+    type Error = PyErr;
+    fn extract(obj: Borrowed<'a, 'py, PyAny>) -> PyResult<Self> {
+        let py = obj.py();
+        match obj.extract::<u64>() {
+            Ok(v) if v < SEED_BOUND => Ok(Seed(v)),
+            Ok(v) => Err(seed_range_error(py, &v.to_string())),
+            Err(e) if e.is_instance_of::<PyOverflowError>(py) => {
+                let shown = obj
+                    .str()
+                    .map(|s| s.to_string())
+                    .unwrap_or_else(|_| "?".into());
+                Err(seed_range_error(py, &shown))
+            }
+            Err(e) => Err(e),
+        }
+    }
+}
+
+/// `n` consecutive seeds from `seed` (`seed + k` for `k < n`, the episodes
+/// or environments of `what`) must all lie below `2^63`.
+pub fn check_seed_span(seed: u64, n: usize, what: &str) -> Result<(), TpError> {
+    let last = seed.checked_add((n as u64).saturating_sub(1));
+    if last.is_some_and(|l| l < SEED_BOUND) {
+        Ok(())
+    } else {
+        Err(TpError::config(
+            "seed",
+            seed,
+            format!(
+                "[0, 2**63 - {n}]: the {n} {what} use seeds seed .. seed + {}, all below 2**63",
+                n.saturating_sub(1)
+            ),
+        ))
+    }
 }

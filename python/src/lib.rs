@@ -29,7 +29,7 @@ use tightpack_scripted::gym::{registry, Dtype, EnvSpec, FieldBuf};
 
 mod deploy;
 mod errors;
-use errors::{action_error, guard, IntoPy};
+use errors::{action_error, check_seed_span, guard, IntoPy, Seed};
 
 /// One observation buffer as Python allocated it.
 enum ObsArray {
@@ -240,7 +240,9 @@ impl Batch {
 
     /// Reset every environment: `seeds[i]` an int starts env `i`'s seed
     /// stream there, `None` moves it to its next episode.
-    fn reset(&mut self, py: Python<'_>, seeds: Vec<Option<u64>>) -> PyResult<()> {
+    /// Seeds are ints in `[0, 2**63)` (others raise `ConfigError`).
+    fn reset(&mut self, py: Python<'_>, seeds: Vec<Option<Seed>>) -> PyResult<()> {
+        let seeds: Vec<Option<u64>> = seeds.into_iter().map(|s| s.map(|s| s.0)).collect();
         let call = self.call("reset");
         guard(call, || {
             let bufs = self.buffers.as_ref().ok_or_else(not_bound)?;
@@ -420,7 +422,7 @@ fn build_profile() -> &'static str {
 /// seeds `seed + i`, then `steps` batch steps with the mid-range action and
 /// autoreset, into Rust-owned buffers (the reference for the Python overhead).
 #[pyfunction]
-#[pyo3(signature = (env_id, num_envs, steps, num_threads = 0, options_json = "{}", seed = 0))]
+#[pyo3(signature = (env_id, num_envs, steps, num_threads = 0, options_json = "{}", seed = Seed(0)))]
 fn bench_raw(
     py: Python<'_>,
     env_id: &str,
@@ -428,8 +430,10 @@ fn bench_raw(
     steps: usize,
     num_threads: usize,
     options_json: &str,
-    seed: u64,
+    seed: Seed,
 ) -> PyResult<f64> {
+    let seed = seed.0;
+    check_seed_span(seed, num_envs, "environments").py()?;
     guard(
         || format!("bench_raw({env_id})"),
         || bench_raw_inner(py, env_id, num_envs, steps, num_threads, options_json, seed),
@@ -499,14 +503,14 @@ fn _raise_core_error(kind: &str, message: String) -> PyResult<()> {
 /// `cell_toml` / `scenario_toml` override the defaults; `record_dir` writes one
 /// MCAP recording per episode. The GIL is released while the episodes run.
 #[pyfunction]
-#[pyo3(signature = (pipeline, noise, episodes, seed = 0, threads = 0, cell_toml = None, scenario_toml = None, record_dir = None, provide_mask = true))]
+#[pyo3(signature = (pipeline, noise, episodes, seed = Seed(0), threads = 0, cell_toml = None, scenario_toml = None, record_dir = None, provide_mask = true))]
 #[allow(clippy::too_many_arguments)]
 fn evaluate_scripted(
     py: Python<'_>,
     pipeline: &str,
     noise: &str,
     episodes: usize,
-    seed: u64,
+    seed: Seed,
     threads: usize,
     cell_toml: Option<String>,
     scenario_toml: Option<String>,
@@ -514,6 +518,8 @@ fn evaluate_scripted(
     provide_mask: bool,
 ) -> PyResult<(String, String)> {
     use tightpack_scripted::eval::{evaluate, format_table, EvalConfig};
+    let seed = seed.0;
+    check_seed_span(seed, episodes, "episodes").py()?;
     guard(
         || format!("evaluate_scripted({pipeline})"),
         || {

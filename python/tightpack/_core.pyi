@@ -1,4 +1,9 @@
-"""Type stubs of the Rust extension module ``tightpack._core``."""
+"""Type stubs of the Rust extension module ``tightpack._core``.
+
+Every ``seed`` / ``seeds`` argument is an int in ``[0, 2**63)``; where seeds
+``seed + k`` follow (``episodes``, ``num_envs``) the last one too. Others
+raise ``tightpack.errors.ConfigError`` naming the range (never reduced).
+"""
 
 from typing import Any, Protocol, Sequence
 

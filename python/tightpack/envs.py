@@ -47,7 +47,10 @@ episode ends, at the next reset, or at ``close()``.
 Seeding: ``reset(seed=s)`` starts environment ``i`` of a vector env at seed
 ``s + i`` (the single env at ``s``); ``reset()`` moves on to the next episode
 of each environment's own seed stream, as do automatic resets. Rollouts are
-therefore identical for any batch size and thread count.
+therefore identical for any batch size and thread count. Seeds are integers
+in ``[0, 2**63)`` (a vector env's ``s + num_envs - 1`` too); any other seed
+raises :class:`~tightpack.errors.ConfigError` naming the range
+(:mod:`tightpack.seeding`).
 
 Panics: a bug in the Rust core that panics under a call never surfaces as
 pyo3's ``PanicException`` (a ``BaseException``); it is raised as
@@ -76,6 +79,7 @@ from gymnasium.vector.utils import batch_space
 
 from tightpack import _core
 from tightpack.errors import ActionError, InternalError, TightpackError
+from tightpack.seeding import SEED_BOUND, check_seed
 
 __all__ = [
     "ENV_IDS",
@@ -89,7 +93,7 @@ __all__ = [
 #: Every registered environment id.
 ENV_IDS: tuple[str, ...] = tuple(_core.env_ids())
 
-_SEED_BOUND = 2**63
+_SEED_BOUND = SEED_BOUND
 
 
 def spaces_from_spec(spec: dict[str, Any]) -> tuple[spaces.Dict, spaces.Box]:
@@ -149,10 +153,12 @@ class BatchCore:
     arrays that every reset/step overwrites in place."""
 
     def __init__(self, env_id: str, num_envs: int, num_threads: int, options: dict[str, Any]):
-        if int(num_envs) < 1:
-            from tightpack.errors import ConfigError
+        from tightpack.errors import ConfigError
 
+        if int(num_envs) < 1:
             raise ConfigError(f"num_envs must be >= 1, got {num_envs}")
+        if isinstance(num_threads, bool) or not isinstance(num_threads, (int, np.integer)) or num_threads < 0:
+            raise ConfigError(f"num_threads must be an integer >= 0 (0 = all cores), got {num_threads!r}")
         options = dict(options)
         record_dir = options.pop("record_dir", None)
         self.record_dir: str | None = None if record_dir is None else str(record_dir)
@@ -186,8 +192,9 @@ class BatchCore:
         )
 
     def reset(self, seeds: Sequence[int | None]) -> None:
-        """Reset every environment (see the module doc for seeds)."""
-        self.batch.reset([None if s is None else int(s) % _SEED_BOUND for s in seeds])
+        """Reset every environment (see the module doc for seeds; each must
+        be ``None`` or an integer in ``[0, 2**63)``)."""
+        self.batch.reset([None if s is None else check_seed(s) for s in seeds])
 
     def step(self, actions: Any, autoreset: bool, batched: bool) -> None:
         """Validate and apply actions."""
@@ -237,6 +244,8 @@ class TightpackEnv(gym.Env):
         self._was_reset = False
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        if seed is not None:
+            seed = check_seed(seed, "reset(seed=...)")
         super().reset(seed=seed)
         if seed is None and not self._was_reset:
             # First reset without a seed: draw one from gymnasium's generator
@@ -325,8 +334,9 @@ class TightpackVectorEnv(VectorEnv):
     def reset(self, *, seed: int | Sequence[int | None] | None = None, options: dict[str, Any] | None = None):
         n = self.num_envs
         if isinstance(seed, (int, np.integer)):
-            super().reset(seed=int(seed))
-            seeds: list[int | None] = [int(seed) + i for i in range(n)]
+            base = check_seed(seed, "reset(seed=...)", count=n)
+            super().reset(seed=base)
+            seeds: list[int | None] = [base + i for i in range(n)]
         elif seed is None:
             if not self._was_reset:
                 super().reset(seed=None)
@@ -340,6 +350,7 @@ class TightpackVectorEnv(VectorEnv):
                 from tightpack.errors import ConfigError
 
                 raise ConfigError(f"reset(seed=list) needs {n} seeds, got {len(seeds)}")
+            seeds = [None if s is None else check_seed(s, f"reset(seed=[...])[{i}]") for i, s in enumerate(seeds)]
             first = next((s for s in seeds if s is not None), None)
             super().reset(seed=first)
         self._core.reset(seeds)

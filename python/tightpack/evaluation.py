@@ -45,6 +45,8 @@ from typing import Any, Callable
 
 import numpy as np
 
+from tightpack.seeding import check_seed
+
 __all__ = [
     "PAPER_KEYS",
     "PIPELINES",
@@ -234,6 +236,7 @@ def run_env_episodes(
 
     if episodes < 1:
         raise ConfigError(f"episodes must be >= 1, got {episodes}")
+    seed = check_seed(seed, "seed", count=episodes)
     model = _load_policy(policy)
     norm = load_normalizer(policy) if model is not None else None
     kwargs = dict(env_kwargs or {})
@@ -317,7 +320,11 @@ def run_pipeline_episodes(
     Rust); the per-episode records (the keys of :func:`run_env_episodes`),
     the Rust report and its text table."""
     from tightpack import _core
+    from tightpack.errors import ConfigError
 
+    if episodes < 1:
+        raise ConfigError(f"episodes must be >= 1, got {episodes}")
+    seed = check_seed(seed, "seed", count=episodes)
     text, table = _core.evaluate_scripted(
         version, noise, episodes, seed, threads, cell_toml, scenario_toml, record, mask
     )

@@ -24,11 +24,24 @@ from typing import Any
 import numpy as np
 
 from tightpack.evaluation import SCRIPTED_POLICIES
+from tightpack.seeding import check_seed
 
-__all__ = ["ALGOS", "SCRIPTED_POLICIES", "load_hyperparams", "train", "evaluate", "summarize_episodes"]
+__all__ = [
+    "ALGOS",
+    "SCRIPTED_POLICIES",
+    "TRAIN_SEED_BOUND",
+    "load_hyperparams",
+    "train",
+    "evaluate",
+    "summarize_episodes",
+]
 
 #: Algorithms with hyperparameter files.
 ALGOS = ("ppo", "sac")
+
+#: Training seeds lie in ``[0, 2**32)``: :func:`train` seeds numpy's global
+#: generator (SB3's ``set_random_seed``), which takes no larger seed.
+TRAIN_SEED_BOUND = 2**32
 
 
 def load_hyperparams(path: str | Path, env_id: str) -> dict[str, Any]:
@@ -88,7 +101,9 @@ def train(
     differently seeded env. Returns the path of the final model zip (the
     ``VecNormalize`` statistics, if any, are saved beside it).
     ``extra_callbacks`` (SB3 callbacks) run after those, e.g. a wall-time
-    budget that stops the run (``tightpack compare --budget-min``)."""
+    budget that stops the run (``tightpack compare --budget-min``). ``seed``
+    is an integer in ``[0, 2**32)`` (:data:`TRAIN_SEED_BOUND`)."""
+    seed = check_seed(seed, "seed", bound=TRAIN_SEED_BOUND)
     from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
     from stable_baselines3.common.utils import set_random_seed

@@ -105,6 +105,9 @@ def deploy_policy_env(
         raise ConfigError(f"env {env_id!r}: only {', '.join(DEPLOYABLE_ENV_IDS)} can be deployed on the cell")
     if episodes < 1:
         raise ConfigError(f"episodes = {episodes}, allowed >= 1")
+    from tightpack.seeding import check_seed
+
+    seed = check_seed(seed, "seed", count=episodes)
     if env_id == "tightpack/PackMotion-v0" and policy in _SCRIPTED:
         raise ConfigError(
             f"policy {policy!r}: no scripted policy acts in {env_id}'s tool velocities; pass an SB3 model zip"
