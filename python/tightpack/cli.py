@@ -25,19 +25,134 @@ Subcommands:
 * ``bench`` — vector-env steps/s per id at several batch sizes, against the
   raw Rust batch (the Python overhead).
 
-Errors of the package (``TightpackError``) are printed as one line and exit
-with status 2.
+Every error is one line on stderr naming the problem, with exit status 2
+(argparse's convention): bad arguments (``tightpack eval: error: argument
+--seed: ...``), and the package's errors (``TightpackError``: a bad config
+field, a seed out of range, ...), a missing, unreadable or binary input file
+and a missing optional package (``tightpack: error: ConfigError: ...``).
+Choice names (noise levels, pipelines, algorithms, fault kinds) are
+case-insensitive; a wrong one is listed with the allowed names.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, NoReturn, Sequence
 
 __all__ = ["main", "build_parser"]
+
+#: ``--seed`` range (the package's: :mod:`tightpack.seeding`).
+_SEED_BOUND = 2**63
+#: Worker thread counts accepted by ``--threads`` (0 = all cores).
+_MAX_THREADS = 1024
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line (``PROG: error: MESSAGE
+    (see PROG --help)``) with exit status 2, without the usage block."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {_one_line(message)} (see {self.prog} --help)\n")
+
+
+def _one_line(text: str) -> str:
+    return " ".join(part.strip() for part in str(text).strip().splitlines() if part.strip())
+
+
+def _int_arg(lo: int, hi: int | None = None, what: str = "") -> Callable[[str], int]:
+    """An argparse type: an integer in ``[lo, hi]`` (``hi`` None: no upper
+    bound); the error names the range (``[0, 2**63)`` for the seeds)."""
+
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if v < lo or (hi is not None and v > hi):
+            if hi is None:
+                allowed = f">= {lo}"
+            elif hi + 1 in (2**32, 2**63):
+                allowed = f"[{lo}, 2**{(hi + 1).bit_length() - 1})"
+            else:
+                allowed = f"[{lo}, {hi}]"
+            raise argparse.ArgumentTypeError(f"{v} is out of range: allowed {allowed}{what}")
+        return v
+
+    parse.__name__ = "integer"
+    return parse
+
+
+_seed_arg = _int_arg(0, _SEED_BOUND - 1)
+_train_seed_arg = _int_arg(0, 2**32 - 1, " (numpy's global seed)")
+_threads_arg = _int_arg(0, _MAX_THREADS, " (0 = all cores)")
+_positive = _int_arg(1)
+_non_negative = _int_arg(0)
+
+
+def _choice(*names: str) -> Callable[[str], str]:
+    """An argparse type for a case-insensitive choice among ``names``; the
+    error lists them."""
+
+    def parse(text: str) -> str:
+        v = text.strip().lower()
+        if v not in names:
+            raise argparse.ArgumentTypeError(f"{text!r} is not one of {', '.join(names)} (any case)")
+        return v
+
+    parse.__name__ = "choice"
+    return parse
+
+
+_noise_arg = _choice("none", "low", "high")
+
+
+def _policy_name(policy: str | None) -> str | None:
+    """A policy name in canonical case: the pipelines, ``all``, ``random``,
+    ``zero`` and the scripted baselines are case-insensitive; a path is kept."""
+    if policy is None:
+        return None
+    known = ("v1", "v2", "v3", "v4", "v5", "all", "random", "zero", "scripted")
+    low = policy.strip().lower()
+    if low in known or low.startswith("scripted-v"):
+        return low
+    return policy
+
+
+def _with_count(scenario: str | None, count: int) -> str:
+    """The scenario TOML with its top-level ``count`` set to ``count``
+    (``--count``): a ``count`` before the first table header is dropped and
+    the new one goes first, where it cannot land in a ``[[mixed]]`` table."""
+    lines = (scenario or "").splitlines()
+    top = next((i for i, line in enumerate(lines) if line.lstrip().startswith("[")), len(lines))
+    keep = [line for i, line in enumerate(lines) if i >= top or not re.match(r"\s*count\s*=", line)]
+    return "\n".join([f"count = {count}", *keep]) + "\n"
+
+
+def _read_text(path: str, flag: str) -> str:
+    """The text of the input file ``path`` given as ``flag``; a missing,
+    unreadable or binary file is a one-line error naming the flag."""
+    from tightpack.errors import ConfigError, TightpackIOError
+
+    p = Path(path)
+    try:
+        data = p.read_bytes()
+    except FileNotFoundError:
+        raise TightpackIOError(f"{flag} {path}: no such file") from None
+    except IsADirectoryError:
+        raise TightpackIOError(f"{flag} {path}: is a directory, expected a TOML file") from None
+    except OSError as e:
+        raise TightpackIOError(f"{flag} {path}: cannot read it ({e.strerror or e})") from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"{flag} {path}: not a UTF-8 text file (byte {e.start}); expected a TOML file") from None
+    if "\x00" in text:
+        raise ConfigError(f"{flag} {path}: a binary file (it contains NUL bytes); expected a TOML file")
+    return text
 
 
 def _json_arg(text: str) -> dict[str, Any]:
@@ -202,13 +317,14 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     from tightpack import evaluation as E
     from tightpack.errors import ConfigError
 
+    args.policy = _policy_name(args.policy)
     policy = args.policy or args.pipeline or "v1"
     if args.pipeline and args.policy and args.pipeline != args.policy:
         raise ConfigError(f"--pipeline {args.pipeline} and --policy {args.policy}: give one")
-    cell = Path(args.cell).read_text() if args.cell else None
-    scenario = Path(args.scenario).read_text() if args.scenario else None
+    cell = _read_text(args.cell, "--cell") if args.cell else None
+    scenario = _read_text(args.scenario, "--scenario") if args.scenario else None
     if args.count is not None:
-        scenario = (scenario or "") + f"\ncount = {args.count}\n"
+        scenario = _with_count(scenario, args.count)
     policies = list(E.PIPELINES) if policy == "all" else [policy]
     reports = []
     for pl in policies:
@@ -280,6 +396,7 @@ def _fault_arg(text: str) -> dict[str, Any]:
     """``KIND@HELD_CYCLES`` (after a part was held that long) or
     ``KIND@cycle=N``."""
     kind, _, when = text.partition("@")
+    kind = kind.strip().lower()
     if kind not in _FAULTS:
         raise argparse.ArgumentTypeError(f"fault `{kind}`, allowed {', '.join(_FAULTS)}")
     try:
@@ -297,11 +414,12 @@ def _fault_arg(text: str) -> dict[str, Any]:
 def _cmd_deploy(args: argparse.Namespace) -> int:
     from tightpack import _core
 
-    cell = Path(args.cell).read_text()
-    hardware = Path(args.hardware).read_text() if args.hardware else None
-    scenario = Path(args.scenario).read_text() if args.scenario else None
+    args.policy = _policy_name(args.policy)
+    cell = _read_text(args.cell, "--cell")
+    hardware = _read_text(args.hardware, "--hardware") if args.hardware else None
+    scenario = _read_text(args.scenario, "--scenario") if args.scenario else None
     if args.count is not None:
-        scenario = (scenario or "") + f"\ncount = {args.count}\n"
+        scenario = _with_count(scenario, args.count)
     camera = None
     if not args.emulate:
         if args.inject:
@@ -401,7 +519,7 @@ def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``tightpack``."""
     from tightpack import __version__
 
-    p = argparse.ArgumentParser(prog="tightpack", description="Robot tight-packing environments and tools.")
+    p = _Parser(prog="tightpack", description="Robot tight-packing environments and tools.")
     p.add_argument("--version", action="version", version=f"tightpack {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
 
@@ -411,27 +529,27 @@ def build_parser() -> argparse.ArgumentParser:
 
     t = sub.add_parser("train", help="train an SB3 policy (needs the [train] extra)")
     t.add_argument("--env", required=True, help="environment id")
-    t.add_argument("--algo", choices=["ppo", "sac"], default="ppo")
+    t.add_argument("--algo", type=_choice("ppo", "sac"), default="ppo", help="ppo or sac")
     t.add_argument("--hyperparams", help="YAML file (default: the package's tightpack/hyperparams/ALGO.yaml)")
-    t.add_argument("--timesteps", type=int, help="total timesteps (default from the file)")
-    t.add_argument("--seed", type=int, default=0)
-    t.add_argument("--n-envs", type=int)
+    t.add_argument("--timesteps", type=_positive, help="total timesteps (default from the file)")
+    t.add_argument("--seed", type=_train_seed_arg, default=0, help="in [0, 2**32)")
+    t.add_argument("--n-envs", type=_positive)
     t.add_argument("--log-dir", default="runs")
-    t.add_argument("--eval-freq", type=int, default=10_000)
-    t.add_argument("--eval-episodes", type=int, default=5)
-    t.add_argument("--checkpoint-freq", type=int, default=50_000)
+    t.add_argument("--eval-freq", type=_positive, default=10_000)
+    t.add_argument("--eval-episodes", type=_positive, default=5)
+    t.add_argument("--checkpoint-freq", type=_positive, default=50_000)
     t.add_argument("--device", default="auto")
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
-    t.add_argument("--verbose", type=int, default=0)
+    t.add_argument("--verbose", type=_non_negative, default=0)
     t.set_defaults(func=_cmd_train)
 
     v = sub.add_parser("evaluate", help="the old spelling of `eval --env ID --policy P`")
     v.add_argument("--env", required=True)
     v.add_argument("--policy", default="random", help="random, zero, scripted-v1 (alias scripted) or PATH.zip")
-    v.add_argument("--episodes", type=int, default=10)
-    v.add_argument("--seed", type=int, default=0)
-    v.add_argument("--noise", choices=["none", "low", "high"], default="low")
-    v.add_argument("--num-envs", type=int, default=2, help="worker environments (threads)")
+    v.add_argument("--episodes", type=_positive, default=10)
+    v.add_argument("--seed", type=_seed_arg, default=0, help="in [0, 2**63); episode k uses seed + k")
+    v.add_argument("--noise", type=_noise_arg, default="low", help="none, low or high")
+    v.add_argument("--num-envs", type=_int_arg(1, _MAX_THREADS), default=2, help="worker environments (threads)")
     v.add_argument("--env-kwargs", type=_json_arg, default={})
     v.add_argument("--json", help="write the metrics to this file")
     v.set_defaults(func=_cmd_evaluate)
@@ -445,16 +563,20 @@ def build_parser() -> argparse.ArgumentParser:
         help="v1..v5 or all (the scripted pipelines); with --env: scripted-v1 (the id's scripted action), "
         "random, zero or PATH.zip (default v1)",
     )
-    ev.add_argument("--pipeline", choices=["v1", "v2", "v3", "v4", "v5", "all"], help="the old spelling of --policy v1..v5")
+    ev.add_argument(
+        "--pipeline", type=_choice("v1", "v2", "v3", "v4", "v5", "all"), help="the old spelling of --policy v1..v5"
+    )
     ev.add_argument("--env", help="environment id for a policy that is not a pipeline")
     ev.add_argument("--env-kwargs", type=_json_arg, default={}, help="JSON object of env options (with --env)")
-    ev.add_argument("--episodes", type=int, default=20)
-    ev.add_argument("--seed", type=int, default=0, help="base seed; episode k uses seed + k")
-    ev.add_argument("--noise", choices=["none", "low", "high"], default="low", help="Sec. VI-E noise level")
+    ev.add_argument("--episodes", type=_positive, default=20)
+    ev.add_argument("--seed", type=_seed_arg, default=0, help="base seed in [0, 2**63); episode k uses seed + k")
+    ev.add_argument("--noise", type=_noise_arg, default="low", help="Sec. VI-E noise level: none, low or high")
     ev.add_argument("--scenario", help="scenario TOML file (default: 9 soap bars, 3x3 grid; pipelines)")
     ev.add_argument("--cell", help="cell TOML file (default: config/cell.toml; pipelines)")
-    ev.add_argument("--count", type=int, help="override the scenario's object count (pipelines)")
-    ev.add_argument("--threads", type=int, default=0, help="worker threads (0 = all cores; env policies: 2)")
+    ev.add_argument("--count", type=_positive, help="override the scenario's object count (pipelines)")
+    ev.add_argument(
+        "--threads", type=_threads_arg, default=0, help="worker threads in [0, 1024] (0 = all cores; env policies: 2)"
+    )
     ev.add_argument("--no-mask", action="store_true", help="geometric segmentation instead of the renderer's mask")
     ev.add_argument("--record", help="folder for one MCAP recording per episode (pipelines)")
     ev.add_argument("--json", help="write the report to this file")
@@ -483,11 +605,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     dp.add_argument("--env", help="env id of a learned policy's action space (tightpack/PackPlace-v0, PackResidual-v0, PackPrimitive-v0)")
     dp.add_argument("--env-kwargs", type=_json_arg, default={}, help="with --env: the training's env options (JSON; image_size, ...)")
-    dp.add_argument("--episodes", type=int, default=1, help="with --env: episodes (seeds seed, seed+1, ...)")
+    dp.add_argument("--episodes", type=_positive, default=1, help="with --env: episodes (seeds seed, seed+1, ...)")
     dp.add_argument("--scenario", help="scenario TOML file (object, count, target; in emulation also the pile)")
-    dp.add_argument("--count", type=int, help="override the scenario's object count")
-    dp.add_argument("--seed", type=int, default=0, help="the pile in emulation; the pipeline's own noise")
-    dp.add_argument("--noise", choices=["none", "low", "high"], default="none", help="injected perception noise (Sec. VI-E)")
+    dp.add_argument("--count", type=_positive, help="override the scenario's object count")
+    dp.add_argument(
+        "--seed", type=_seed_arg, default=0, help="in [0, 2**63): the pile in emulation; the pipeline's own noise"
+    )
+    dp.add_argument(
+        "--noise", type=_noise_arg, default="none", help="injected perception noise (Sec. VI-E): none, low or high"
+    )
     dp.add_argument("--dry-run", action="store_true", help="plan and record every motion, never move or switch the valve")
     dp.add_argument("--record", help="folder for the MCAP recording and the FRI cycle log")
     dp.add_argument("--emulate", action="store_true", help="the emulated cell on loopback (FRI emulator driving the simulator)")
@@ -531,20 +657,22 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--quick", action="store_true", help="a short run for CI (under a minute in a release build)")
     b.add_argument("--peers", action="store_true", help="also run PyBullet and MuJoCo (the .[peers] extra)")
     b.add_argument("--env", action="append", help="env id (repeatable; default all)")
-    b.add_argument("--v1-episodes", type=int, help="V1 bins to time (default 5, quick 1)")
+    b.add_argument("--v1-episodes", type=_positive, help="V1 bins to time (default 5, quick 1)")
     b.add_argument("--json", help="write the report to this file")
     b.add_argument("--markdown", help="write the markdown tables to this file")
     b.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     b.add_argument(
         "--vector-env-only", action="store_true", help="only the vector-env table, with the options below"
     )
-    b.add_argument("--num-envs", type=int, nargs="+", default=[1, 16, 64])
-    b.add_argument("--steps", type=int, default=50, help="steps per measurement")
-    b.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="rayon threads (0 = all cores)")
+    b.add_argument("--num-envs", type=_positive, nargs="+", default=[1, 16, 64])
+    b.add_argument("--steps", type=_positive, default=50, help="steps per measurement")
     b.add_argument(
-        "--event-steps", type=int, default=2, help="steps per measurement of the ids whose step is a whole primitive"
+        "--threads", type=_threads_arg, nargs="+", default=[1, 2], help="rayon threads in [0, 1024] (0 = all cores)"
     )
-    b.add_argument("--reps", type=int, default=3, help="timed repetitions per measurement")
+    b.add_argument(
+        "--event-steps", type=_positive, default=2, help="steps per measurement of the ids whose step is a whole primitive"
+    )
+    b.add_argument("--reps", type=_positive, default=3, help="timed repetitions per measurement")
     b.add_argument("--env-kwargs", type=_json_arg, default={})
     b.set_defaults(func=_cmd_bench)
     return p
@@ -558,8 +686,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args.func(args))
     except TightpackError as e:
-        print(f"tightpack: error: {type(e).__name__}: {e}", file=sys.stderr)
-        return 2
+        return _fail(f"{type(e).__name__}: {e}")
+    except ModuleNotFoundError as e:
+        extra = {"stable_baselines3": "train", "torch": "train", "yaml": "train", "pyrealsense2": "hardware"}
+        hint = f" (pip install 'tightpack[{extra[e.name]}]')" if e.name in extra else ""
+        return _fail(f"this command needs the Python package {e.name!r}, which is not installed{hint}")
+    except OSError as e:
+        # reading or writing a file the command was given (--json, --record, a model zip ...)
+        where = f"{e.filename}: " if e.filename else ""
+        return _fail(f"{type(e).__name__}: {where}{e.strerror or e}")
+
+
+def _fail(message: str) -> int:
+    """Print ``message`` as the one error line; the exit status 2."""
+    print(f"tightpack: error: {_one_line(message)}", file=sys.stderr)
+    return 2
 
 
 if __name__ == "__main__":
