@@ -177,6 +177,10 @@ def files(tmp_path: Path) -> dict[str, str]:
         (["train", "--env", ENV, "--algo", "dqn"], "argument --algo: 'dqn' is not one of ppo, sac"),
         (["deploy", "--cell", "c", "--policy", "p", "--inject", "meteor@3"], "fault `meteor`, allowed safety_stop"),
         (["nonsense"], "tightpack: error: argument command: invalid choice"),
+        (["compare", "--seed", "-1"], "argument --seed: -1 is out of range: allowed [0, 2**32)"),
+        (["compare", "--noise", "low", "loud"], "argument --noise: 'loud' is not one of none, low, high"),
+        (["compare", "--budget-min", "0"], "argument --budget-min: 0 is out of range: allowed a finite number > 0"),
+        (["compare", "--workers", "0"], "argument --workers: 0 is out of range"),
     ],
 )
 def test_cli_errors_are_one_line_with_status_2(capsys, files, argv, expect):
@@ -195,6 +199,8 @@ def test_cli_choice_names_are_case_insensitive():
     assert (a.noise, a.pipeline) == ("high", "v2")
     a = p.parse_args(["train", "--env", ENV, "--algo", "SAC"])
     assert a.algo == "sac"
+    a = p.parse_args(["compare", "--algo", "PPO", "--noise", "Low", "HIGH", "--train-noise", "None"])
+    assert (a.algo, a.noise, a.train_noise) == (["ppo"], ["low", "high"], "none")
     a = p.parse_args(["deploy", "--cell", "c", "--policy", "p", "--noise", "Low", "--inject", "Vacuum_Lost@5"])
     assert a.noise == "low" and a.inject == [{"fault": "vacuum_lost", "trigger": {"held_for": 5}}]
     assert cli._policy_name("V1") == "v1"

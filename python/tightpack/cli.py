@@ -110,6 +110,17 @@ def _choice(*names: str) -> Callable[[str], str]:
 _noise_arg = _choice("none", "low", "high")
 
 
+def _positive_float(text: str) -> float:
+    """An argparse type: a finite number > 0."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (v > 0 and v < float("inf")):
+        raise argparse.ArgumentTypeError(f"{text} is out of range: allowed a finite number > 0")
+    return v
+
+
 def _policy_name(policy: str | None) -> str | None:
     """A policy name in canonical case: the pipelines, ``all``, ``random``,
     ``zero`` and the scripted baselines are case-insensitive; a path is kept."""
@@ -634,15 +645,21 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("--quick", action="store_true", help="a smoke run for CI (two bars, ~100 steps, 2 episodes)")
     cp.add_argument("--out", default="compare", help="output folder (default ./compare)")
     cp.add_argument("--env", action="append", help="env id (repeatable; default PackPlace-v0, PackResidual-v0)")
-    cp.add_argument("--algo", action="append", choices=["ppo", "sac"], help="repeatable (default ppo and sac)")
-    cp.add_argument("--noise", nargs="+", default=["low", "high"], help="evaluation noise levels")
-    cp.add_argument("--train-noise", default="high", help="noise level of the training envs (default high)")
-    cp.add_argument("--episodes", type=int, default=20, help="held-out episodes per policy and noise level")
-    cp.add_argument("--seed", type=int, default=0, help="training seed")
-    cp.add_argument("--timesteps", type=int, help="training steps per run (default: the hyperparameter file's)")
-    cp.add_argument("--budget-min", type=float, help="wall-time budget of all training runs together (minutes)")
+    cp.add_argument(
+        "--algo", action="append", type=_choice("ppo", "sac"), help="ppo or sac, repeatable (default ppo and sac)"
+    )
+    cp.add_argument("--noise", nargs="+", type=_noise_arg, default=["low", "high"], help="evaluation noise levels")
+    cp.add_argument(
+        "--train-noise", type=_noise_arg, default="high", help="noise level of the training envs (default high)"
+    )
+    cp.add_argument("--episodes", type=_positive, default=20, help="held-out episodes per policy and noise level")
+    cp.add_argument("--seed", type=_train_seed_arg, default=0, help="training seed in [0, 2**32)")
+    cp.add_argument("--timesteps", type=_positive, help="training steps per run (default: the hyperparameter file's)")
+    cp.add_argument(
+        "--budget-min", type=_positive_float, help="wall-time budget of all training runs together (minutes)"
+    )
     cp.add_argument("--load", help="evaluate the runs of an earlier compare (its runs/ folder) instead of training")
-    cp.add_argument("--workers", type=int, default=2, help="evaluation worker threads")
+    cp.add_argument("--workers", type=_int_arg(1, _MAX_THREADS), default=2, help="evaluation worker threads")
     cp.add_argument("--quiet", action="store_true", help="no progress bars or lines")
     cp.set_defaults(func=_cmd_compare)
 
