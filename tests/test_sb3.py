@@ -87,9 +87,7 @@ def make_ppo(venv, n_steps: int):
 # One step of the ids built on the scripted primitives is a whole pick,
 # carry and placement (or topple, or correction). They train on
 # config/cell-fast.toml (the default cell with the cameras at 320x240, which
-# halves the perception cost) with two bars: 8192 steps then take 1-10 minutes
-# each on two cores (PackResidual, a whole V1 pipeline step per env step, is
-# the slowest).
+# halves the perception cost) with two bars.
 FAST_CELL = str(Path(__file__).resolve().parents[1] / "config" / "cell-fast.toml")
 
 
@@ -97,13 +95,31 @@ def ppo_options(env_id: str) -> dict:
     return dict(FAST, cell=FAST_CELL) if env_id in EVENT_IDS else dict(FAST)
 
 
-@pytest.mark.parametrize("env_id", ["tightpack/PackMotion-v0", *sorted(EVENT_IDS)])
-def test_ppo_runs_8192_steps(env_id, tmp_path):
+#: The ids whose env step is one or more whole pipeline steps (PackPlace-v0:
+#: a placement and the V2 pipeline's run to its next decision; PackResidual-v0:
+#: a V1 step with its fine corrections). 8192 PPO steps of each take 10-15
+#: minutes on two cores, most of CI's time: the default suite runs 4096 of
+#: them (four PPO updates, hundreds of autoresets), the slow tier
+#: (TIGHTPACK_SLOW=1) the full 8192; every other id runs 8192 by default.
+PIPELINE_STEP_IDS = frozenset({"tightpack/PackPlace-v0", "tightpack/PackResidual-v0"})
+
+
+def _ppo_cases():
+    for env_id in ["tightpack/PackMotion-v0", *sorted(EVENT_IDS)]:
+        if env_id in PIPELINE_STEP_IDS:
+            yield pytest.param(env_id, 4096, id=f"{env_id}-4096")
+            yield pytest.param(env_id, 8192, id=f"{env_id}-8192", marks=pytest.mark.slow)
+        else:
+            yield pytest.param(env_id, 8192, id=f"{env_id}-8192")
+
+
+@pytest.mark.parametrize(("env_id", "total"), list(_ppo_cases()))
+def test_ppo_trains_on_every_id(env_id, total, tmp_path):
     limit = 16 if env_id in EVENT_IDS else 64
     venv = VecMonitor(make_sb3_vec_env(env_id, num_envs=8, seed=0, max_episode_steps=limit, **ppo_options(env_id)))
     model = make_ppo(venv, 128)
-    model.learn(total_timesteps=8192)
-    assert model.num_timesteps >= 8192
+    model.learn(total_timesteps=total)
+    assert model.num_timesteps >= total
     # Episodes finished (same-step autoreset) and VecMonitor saw their returns.
     assert len(model.ep_info_buffer) >= 8
     assert all(np.isfinite(e["r"]) and e["l"] <= limit for e in model.ep_info_buffer)
