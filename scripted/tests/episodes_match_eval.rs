@@ -113,10 +113,16 @@ fn assert_same_final(
 /// PackPlace-v0's scripted action is V2's own placement decision (the step
 /// boundary is the decision point), so its episode is eval's V2 run: the
 /// same final-state metrics bit for bit on the 9-bar task at low and high
-/// noise, ended where eval ends the run.
+/// noise, ended where eval ends the run. Seed 2022 spends eval's budget of
+/// 54 pipeline steps on repeated double lifts (4 bars placed): the env
+/// truncates itself there and scores that end once.
 #[test]
 fn a_scripted_packplace_episode_is_evals_v2_run() {
-    for (noise, seed) in [(NoiseLevel::Low, 31), (NoiseLevel::High, 32)] {
+    for (noise, seed) in [
+        (NoiseLevel::Low, 31),
+        (NoiseLevel::High, 32),
+        (NoiseLevel::Low, 2022),
+    ] {
         let json = format!(r#"{{"noise": "{}", "image_size": 16}}"#, noise.name());
         let ep = rollout::run_episode(place::ID, &json, seed, RolloutPolicy::Scripted).unwrap();
         let cfg = EvalConfig::new(PipelineVersion::V2, noise, 1, seed);
@@ -126,9 +132,17 @@ fn a_scripted_packplace_episode_is_evals_v2_run() {
         assert_same_final(&ep, &ev, &what);
         // one step per placement decision: at least one per transfer
         assert!(ep.steps as usize >= ev.log.stats.transfers, "{what}");
-        // every bar reaches B_goal (V2 has no fine correction: at high noise
-        // few end within the slot tolerance, as in the committed table)
-        assert_eq!(ep.metric("transfer_success_rate"), 1.0, "{what}");
+        if seed == 2022 {
+            assert!(
+                !ep.terminated && ev.log.terminal_failure.is_some(),
+                "{what}"
+            );
+            assert_eq!(ep.steps as usize, ev.log.stats.transfers, "{what}");
+        } else {
+            // every bar reaches B_goal (V2 has no fine correction: at high
+            // noise few end within the slot tolerance, as in the study)
+            assert_eq!(ep.metric("transfer_success_rate"), 1.0, "{what}");
+        }
     }
 }
 

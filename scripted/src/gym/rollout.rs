@@ -89,6 +89,11 @@ pub fn run_episode(
             out.terminated = true;
             break;
         }
+        if r.truncated {
+            // the env truncated itself (e.g. PackPlace-v0 at eval's pipeline
+            // budget): the episode is over, as at the step limit
+            break;
+        }
     }
     out.final_stats
         .copy_from_slice(&info[first..first + EPISODE_STATS.len()]);
