@@ -155,6 +155,7 @@ def train(
                 best_model_save_path=str(run_dir / "best"),
                 log_path=str(run_dir / "eval"),
                 deterministic=True,
+                verbose=verbose,
             ),
             *(extra_callbacks or []),
         ]
