@@ -91,21 +91,17 @@ def _quick_hyperparams(algo: str, hp: dict[str, Any], n_envs: int) -> dict[str, 
     return hp
 
 
-class _WallBudget:
+def _wall_budget(seconds: float) -> Any:
     """An SB3 callback that stops training after ``seconds`` of wall time."""
+    from stable_baselines3.common.callbacks import BaseCallback
 
-    def __new__(cls, seconds: float):
-        from stable_baselines3.common.callbacks import BaseCallback
+    deadline = time.monotonic() + seconds
 
-        class WallBudget(BaseCallback):
-            def __init__(self) -> None:
-                super().__init__()
-                self.deadline = time.monotonic() + seconds
+    class WallBudget(BaseCallback):
+        def _on_step(self) -> bool:
+            return time.monotonic() < deadline
 
-            def _on_step(self) -> bool:
-                return time.monotonic() < self.deadline
-
-        return WallBudget()
+    return WallBudget()
 
 
 def _curve(run_dir: Path) -> dict[str, list[float]] | None:
@@ -202,7 +198,7 @@ def compare(
             if load is None:
                 steps = timesteps if timesteps is not None else int(hp.get("total_timesteps", 100_000))
                 say(f"train {algo} on {env_id}: up to {steps} steps (noise {train_noise})")
-                cbs = [_WallBudget(per_run_s)] if per_run_s is not None else None
+                cbs = [_wall_budget(per_run_s)] if per_run_s is not None else None
                 model = train(
                     env_id,
                     algo,

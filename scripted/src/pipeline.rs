@@ -528,8 +528,6 @@ pub struct ScriptedPipeline {
     /// Slots a placement motion was refused for (out of the arm's reach):
     /// skipped for the rest of the run.
     unreachable_slots: Vec<bool>,
-    /// The last step's placement used [`StepDecisions::placement`].
-    placed_by_decision: bool,
     /// Stop steps at their placement decision
     /// ([`Self::step_to_placement`]).
     pause_at_placement: bool,
@@ -583,7 +581,6 @@ impl ScriptedPipeline {
             topple_history: Vec::new(),
             buried: Vec::new(),
             unreachable_slots: Vec::new(),
-            placed_by_decision: false,
             pause_at_placement: false,
             pending: None,
         }
@@ -616,12 +613,6 @@ impl ScriptedPipeline {
     pub fn next_slot(&self) -> Option<usize> {
         (0..self.filled.len())
             .find(|&i| !self.filled[i] && !self.unreachable_slots.get(i).copied().unwrap_or(false))
-    }
-
-    /// Whether the last step's placement was the one
-    /// [`StepDecisions::placement`] asked for.
-    pub fn placed_by_decision(&self) -> bool {
-        self.placed_by_decision
     }
 
     fn perturb(&mut self, est: &mut crate::perception::CuboidEstimate) {
@@ -1071,9 +1062,6 @@ impl ScriptedPipeline {
             &dec.residual,
             &self.params.exec(),
         )?;
-        if matches!(out, PlaceOutcome::Placed { .. }) && dec.placement.is_some() {
-            self.placed_by_decision = true;
-        }
         Ok(Some(out))
     }
 
@@ -1152,7 +1140,6 @@ impl ScriptedPipeline {
         task: &PackingTask,
         dec: &StepDecisions,
     ) -> StepOutcome {
-        self.placed_by_decision = false;
         self.pending = None;
         if self.filled.len() != task.target.slots.len() {
             self.filled = vec![false; task.target.slots.len()];
@@ -1217,15 +1204,13 @@ impl ScriptedPipeline {
         let Some(p) = self.pending.take() else {
             return StepOutcome::Progress(None);
         };
-        self.placed_by_decision = false;
         let dec = StepDecisions {
             placement: None,
             residual: *residual,
         };
-        let by_choice = choice.is_some();
         let plan = choice.unwrap_or_else(|| p.plan.clone());
         self.pause_at_placement = true;
-        let r = self.resume_inner(cell, task, &p, &plan, by_choice, &dec);
+        let r = self.resume_inner(cell, task, &p, &plan, &dec);
         self.pause_at_placement = false;
         self.finish_step(cell, r)
     }
@@ -1236,7 +1221,6 @@ impl ScriptedPipeline {
         task: &PackingTask,
         p: &PendingPlacement,
         plan: &PlacementPlan,
-        by_choice: bool,
         dec: &StepDecisions,
     ) -> Result<StepOutcome, FailureReason> {
         let placed = primitives::place(
@@ -1248,9 +1232,6 @@ impl ScriptedPipeline {
             &dec.residual,
             &self.params.exec(),
         )?;
-        if matches!(placed, PlaceOutcome::Placed { .. }) && by_choice {
-            self.placed_by_decision = true;
-        }
         match self.after_placement(cell, task, p.slot, placed, true, dec)? {
             Some(out) => Ok(out),
             None => self.place_any(cell, task, Some(&p.tool_from_obj), dec),
@@ -1306,7 +1287,6 @@ impl PackingPolicy for ScriptedPipeline {
         self.topple_history.clear();
         self.buried.clear();
         self.unreachable_slots = vec![false; task.target.slots.len()];
-        self.placed_by_decision = false;
         self.pending = None;
     }
 

@@ -96,8 +96,6 @@ pub fn spec(opts: &EnvOptions, cell: &CellConfig) -> EnvSpec {
 pub struct PlaceStep {
     /// The slot an object was placed into.
     pub placed: Option<usize>,
-    /// The placement was the action's (always, when one was placed).
-    pub by_action: bool,
     /// The pipeline is done or gave up (the episode ends).
     pub done: bool,
     /// The pipeline has used its step budget (the episode is truncated).
@@ -116,7 +114,9 @@ impl PlaceStep {
     pub fn stats(&self) -> [f64; 4] {
         [
             self.placed.is_some() as u8 as f64,
-            self.by_action as u8 as f64,
+            // every placement is the action's (the step boundary is the
+            // placement decision)
+            self.placed.is_some() as u8 as f64,
             self.topples as f64,
             self.attempts as f64,
         ]
@@ -226,10 +226,7 @@ impl PlaceAgent {
                 .resume_placement(cell, task, choice, &Residual::default());
             out.last = Some(o.clone());
             match o {
-                StepOutcome::Transferred { slot } => {
-                    out.placed = Some(slot);
-                    out.by_action = true;
-                }
+                StepOutcome::Transferred { slot } => out.placed = Some(slot),
                 StepOutcome::Placing { .. } => {
                     // the cell refused this slot: the next slot's decision
                     self.encode_pending(task);
