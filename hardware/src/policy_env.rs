@@ -255,7 +255,12 @@ impl CellEnv {
             (Box::new(c), None, t, r)
         };
         let agent = match env_id {
-            place::ID => Agent::Place(PlaceAgent::new(&task, cfg.noise, cfg.seed)),
+            place::ID => Agent::Place(PlaceAgent::new(
+                &task,
+                cfg.noise,
+                cfg.seed,
+                opts.pipeline_steps_per_object,
+            )),
             residual::ID => Agent::Residual(residual::pipeline_for(&task, cfg.noise, cfg.seed)),
             motion::ID => {
                 let reach_m = world.as_ref().map_or(0.0, |w| {

@@ -11,6 +11,8 @@ keyword arguments forwarded to the core (unknown ones raise
 :class:`~tightpack.errors.ConfigError` naming them): ``cell`` (path of a cell
 TOML), ``scenario`` (dict of scenario fields), ``image_size`` (64),
 ``image_dtype`` (``"uint8"`` or ``"float32"``), ``max_episode_steps``,
+``pipeline_steps_per_object`` (6, ``tightpack eval``'s budget: PackPlace-v0's
+pipeline budget and PackResidual-v0's default step limit, 1-100),
 ``control_hz`` (10), ``camera_noise`` (True), ``success_tolerance_m`` (0.01),
 ``noise`` (``"low"``; the Sec. VI-E execution and perception noise of the ids
 that run the scripted primitives: ``"none"``, ``"low"``, ``"high"``), and the

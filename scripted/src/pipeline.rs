@@ -150,7 +150,28 @@ pub enum FailureReason {
     Nudged,
     /// A failed cup topple was followed by a rigid side-push topple.
     PushToppled,
+    /// Every pick candidate left had lifted a second object along, the
+    /// first of them at least [`REPEATED_DOUBLE_LIFTS`] times since the last
+    /// transfer: the highest object was nudged instead of picking again.
+    RepeatedDoubleLift,
 }
+
+/// How many of the picks at `lifted_at` (the pipeline's record since the
+/// last transfer) were at this object's position (within 3 cm).
+fn double_lifts_at(lifted_at: &[Vector3<f64>], e: &crate::perception::CuboidEstimate) -> usize {
+    let p = e.pose.translation.vector;
+    lifted_at
+        .iter()
+        .filter(|b| (b.xy() - p.xy()).norm() < 0.03)
+        .count()
+}
+
+/// After this many double lifts at one place since the last transfer, the
+/// pipeline stops picking there and nudges the highest object instead (a
+/// rider too tilted for a top-down pick would otherwise come up with the
+/// same pick until the step budget ends the run). Not in the paper, whose
+/// pipeline has no double-lift check.
+pub const REPEATED_DOUBLE_LIFTS: usize = 2;
 
 impl FailureReason {
     /// A short stable name for counting.
@@ -175,6 +196,7 @@ impl FailureReason {
             Self::KnockedOffInGoal => "knocked_off_in_goal".into(),
             Self::Nudged => "nudged".into(),
             Self::PushToppled => "push_toppled".into(),
+            Self::RepeatedDoubleLift => "repeated_double_lift".into(),
         }
     }
 }
@@ -716,23 +738,20 @@ impl ScriptedPipeline {
             }
         }
         // objects under another one (a double lift there) go last, after
-        // the topple candidates
-        let is_buried = |e: &crate::perception::CuboidEstimate| {
-            self.buried
-                .iter()
-                .any(|b| (b.xy() - e.pose.translation.vector.xy()).norm() < 0.03)
-        };
-        if !any.is_empty() && valid.iter().all(is_buried) && self.version.toppling() {
+        // the topple candidates; the more double lifts at a place, the later
+        let lifted_at = &self.buried;
+        let buried = |e: &crate::perception::CuboidEstimate| double_lifts_at(lifted_at, e);
+        if !any.is_empty() && valid.iter().all(|e| buried(e) > 0) && self.version.toppling() {
             any.append(&mut valid);
         } else {
-            valid.sort_by_key(|e| is_buried(e));
+            valid.sort_by_key(buried);
         }
         let candidates: Vec<_> = if !valid.is_empty() {
             // valid faces first; if none of them offers a pick point (e.g.
             // covered by a leaning neighbour), the topple candidates
             let mut c = valid;
             if self.version.toppling() {
-                any.sort_by_key(|e| self.tried_topples(e));
+                any.sort_by_key(|e| (buried(e), self.tried_topples(e)));
                 c.extend(any);
             }
             c
@@ -748,8 +767,9 @@ impl ScriptedPipeline {
             // topple candidates, those already toppled in vain last (by
             // position: a failed topple leaves the object where it was)
             let mut any = any;
-            // stable: keeps the height order among equally tried ones
-            any.sort_by_key(|e| self.tried_topples(e));
+            // stable: keeps the height order among equally tried ones; an
+            // object that lifted another along goes after the others
+            any.sort_by_key(|e| (buried(e), self.tried_topples(e)));
             any
         };
         let n_valid = candidates
@@ -776,6 +796,16 @@ impl ScriptedPipeline {
                     }
                     Err(e) => return Err(e.into()),
                 }
+            }
+            if buried(est) >= REPEATED_DOUBLE_LIFTS {
+                // every candidate left lifted another object along, this one
+                // repeatedly: picking it again would lift the rider again.
+                // Change the pile instead: press the highest object (the
+                // rider, often too tilted for a top-down pick) flatter or
+                // off it.
+                self.stats.count(&FailureReason::RepeatedDoubleLift);
+                primitives::nudge(cell, task, &oc, &segs[0], pick_shift, &ex)?;
+                return Ok(StepOutcome::Progress(Some(FailureReason::Nudged)));
             }
             let Ok(pick) = select_pick_point(&oc, est, &pp) else {
                 continue;

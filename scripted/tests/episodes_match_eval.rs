@@ -113,31 +113,41 @@ fn assert_same_final(
 /// PackPlace-v0's scripted action is V2's own placement decision (the step
 /// boundary is the decision point), so its episode is eval's V2 run: the
 /// same final-state metrics bit for bit on the 9-bar task at low and high
-/// noise, ended where eval ends the run. Seed 2022 spends eval's budget of
-/// 54 pipeline steps on repeated double lifts (4 bars placed): the env
-/// truncates itself there and scores that end once.
+/// noise, ended where eval ends the run. Seed 2028 needs 39 pipeline steps
+/// (13 repeated double lifts); under a budget of 3 steps per object (27,
+/// eval's `max_steps`) the env truncates itself where eval stops and scores
+/// that end once.
 #[test]
 fn a_scripted_packplace_episode_is_evals_v2_run() {
-    for (noise, seed) in [
-        (NoiseLevel::Low, 31),
-        (NoiseLevel::High, 32),
-        (NoiseLevel::Low, 2022),
+    for (noise, seed, per_object) in [
+        (NoiseLevel::Low, 31, None),
+        (NoiseLevel::High, 32, None),
+        (NoiseLevel::Low, 2028, Some(3usize)),
     ] {
-        let json = format!(r#"{{"noise": "{}", "image_size": 16}}"#, noise.name());
+        let budget = per_object.map_or(String::new(), |k| {
+            format!(r#", "pipeline_steps_per_object": {k}"#)
+        });
+        let json = format!(
+            r#"{{"noise": "{}", "image_size": 16{budget}}}"#,
+            noise.name()
+        );
         let ep = rollout::run_episode(place::ID, &json, seed, RolloutPolicy::Scripted).unwrap();
-        let cfg = EvalConfig::new(PipelineVersion::V2, noise, 1, seed);
+        let mut cfg = EvalConfig::new(PipelineVersion::V2, noise, 1, seed);
+        cfg.max_steps = per_object.map(|k| k * 9);
         let ev = run_episode(&cfg, seed).unwrap();
         let what = format!("{} seed {seed}: {ep:?} vs {:?}", noise.name(), ev.log);
         assert_eq!(ep.metric("final"), 1.0, "{what}");
         assert_same_final(&ep, &ev, &what);
         // one step per placement decision: at least one per transfer
         assert!(ep.steps as usize >= ev.log.stats.transfers, "{what}");
-        if seed == 2022 {
-            assert!(
-                !ep.terminated && ev.log.terminal_failure.is_some(),
+        if per_object.is_some() {
+            assert_eq!(
+                ev.log.terminal_failure.as_ref().map(|f| f.name()),
+                Some("step_budget".to_string()),
                 "{what}"
             );
-            assert_eq!(ep.steps as usize, ev.log.stats.transfers, "{what}");
+            assert!(!ep.terminated, "{what}");
+            assert!(ev.log.stats.transfers < 9, "{what}");
         } else {
             // every bar reaches B_goal (V2 has no fine correction: at high
             // noise few end within the slot tolerance, as in the study)

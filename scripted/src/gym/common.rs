@@ -47,6 +47,10 @@ pub struct EnvOptions {
     pub image_dtype: ImageDtype,
     /// Step limit (None: the id's default).
     pub max_episode_steps: Option<u32>,
+    /// Pipeline steps per object an episode of the ids that run the scripted
+    /// pipeline may use (`PackPlace-v0`'s budget, `PackResidual-v0`'s
+    /// default step limit): `tightpack eval`'s budget, 6 (1..=100).
+    pub pipeline_steps_per_object: usize,
     /// Control rate of the motion-level env (10 Hz).
     pub control_hz: f64,
     /// Simulate the SR300 noise model on the observation images (true).
@@ -74,6 +78,7 @@ impl Default for EnvOptions {
             image_size: 64,
             image_dtype: ImageDtype::Uint8,
             max_episode_steps: None,
+            pipeline_steps_per_object: 6,
             control_hz: 10.0,
             camera_noise: true,
             success_tolerance_m: 0.01,
@@ -102,6 +107,13 @@ impl EnvOptions {
                 "success_tolerance_m",
                 o.success_tolerance_m,
                 "(0, 0.1]",
+            ));
+        }
+        if !(1..=100).contains(&o.pipeline_steps_per_object) {
+            return Err(TpError::config(
+                "pipeline_steps_per_object",
+                o.pipeline_steps_per_object,
+                "[1, 100]",
             ));
         }
         if o.max_episode_steps == Some(0) {

@@ -43,8 +43,9 @@
 //! pick_fail (−0.5 when the step placed nothing). Terminated on success or
 //! the pipeline done or giving up, as `tightpack eval` ends a run (damage,
 //! drops and objects leaving both bins are reward terms only); truncated
-//! when the pipeline has used eval's budget of [`PIPELINE_STEPS_PER_OBJECT`]
-//! × count steps (or at `max_episode_steps`, by default that many).
+//! when the pipeline has used its budget of `pipeline_steps_per_object`
+//! × count steps (eval's, [`PIPELINE_STEPS_PER_OBJECT`] = 6, by default;
+//! or at `max_episode_steps`, by default that many).
 
 use tightpack_env::config::CellConfig;
 use tightpack_env::{TpError, TpResult};
@@ -85,7 +86,7 @@ pub fn spec(opts: &EnvOptions, cell: &CellConfig) -> EnvSpec {
         info_keys: info_keys(&EXTRA_TERMS, &EXTRA_STATS),
         max_episode_steps: opts
             .max_episode_steps
-            .unwrap_or((PIPELINE_STEPS_PER_OBJECT * opts.scenario.count.max(1)) as u32),
+            .unwrap_or((opts.pipeline_steps_per_object * opts.scenario.count.max(1)) as u32),
         render_shape: SimEnvCore::render_shape(),
         step_period_s: 0.0,
     }
@@ -156,11 +157,13 @@ pub struct PlaceAgent {
 
 impl PlaceAgent {
     /// The agent of an episode of `task` with `seed` under `noise`
-    /// ([`pipeline_for`]); [`Self::start`] runs it to its first decision.
-    pub fn new(task: &PackingTask, noise: NoiseLevel, seed: u64) -> Self {
+    /// ([`pipeline_for`]), with a budget of `steps_per_object` pipeline
+    /// steps per object ([`PIPELINE_STEPS_PER_OBJECT`] is eval's);
+    /// [`Self::start`] runs it to its first decision.
+    pub fn new(task: &PackingTask, noise: NoiseLevel, seed: u64, steps_per_object: usize) -> Self {
         Self {
             pipe: pipeline_for(task, noise, seed),
-            budget: PIPELINE_STEPS_PER_OBJECT * task.count.max(1),
+            budget: steps_per_object.max(1) * task.count.max(1),
             pipeline_steps: 0,
             scripted: None,
         }
@@ -315,8 +318,9 @@ impl GymEnv for PackPlace {
     fn reset(&mut self, seed: u64) -> TpResult<()> {
         self.core.reset_unobserved(seed)?;
         let noise = self.core.opts.noise;
+        let per_object = self.core.opts.pipeline_steps_per_object;
         let (sim, task) = self.core.parts()?;
-        let mut agent = PlaceAgent::new(task, noise, seed);
+        let mut agent = PlaceAgent::new(task, noise, seed, per_object);
         let first = agent.start(sim, task);
         self.agent = Some(agent);
         // the first step's rewards count from the first decision

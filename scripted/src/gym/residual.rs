@@ -28,8 +28,9 @@
 //! `task`. Reward terms: slot_progress, success, damage, drop, failure, time
 //! (−0.01 per step). Terminated on success or the pipeline done or giving
 //! up, as `tightpack eval` ends a run (damage, drops and objects leaving
-//! both bins are reward terms only); truncated after `6 × count`
-//! steps (eval's budget) by default.
+//! both bins are reward terms only); truncated after
+//! `pipeline_steps_per_object × count` steps (eval's budget, 6 × count) by
+//! default.
 
 use tightpack_env::config::CellConfig;
 use tightpack_env::{TpError, TpResult};
@@ -88,7 +89,7 @@ pub fn spec(opts: &EnvOptions, cell: &CellConfig) -> EnvSpec {
         info_keys: info_keys(&[], &EXTRA_STATS),
         max_episode_steps: opts
             .max_episode_steps
-            .unwrap_or(6 * opts.scenario.count.max(1) as u32),
+            .unwrap_or((opts.pipeline_steps_per_object * opts.scenario.count.max(1)) as u32),
         render_shape: SimEnvCore::render_shape(),
         step_period_s: 0.0,
     }
