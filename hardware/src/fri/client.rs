@@ -18,11 +18,25 @@
 //!
 //! Counters: `header.sequenceCounter` is our own, 0 in the first reply ever
 //! sent and +1 per reply sent (never reset); `reflectedSequenceCounter`
-//! copies the answered message's `sequenceCounter` verbatim.
+//! copies the answered message's `sequenceCounter` verbatim. Counter
+//! differences (the link-lag check) are taken modulo 2^32 in both
+//! directions: a reflected counter ahead of ours is no lag.
+//!
+//! Optional fields are optional: `monitorData` (and each of its joint
+//! vectors) may be absent, as the protocol allows. The official SDK decodes
+//! the joint vectors into buffers that persist from message to message, so a
+//! message without them is answered with the last values it received (zeros
+//! before the first); this client does the same. A joint vector that is
+//! present with another count than 7 is rejected.
+//!
+//! IO setters behave the same on every COMMANDING_ACTIVE step: the output
+//! must be registered in the message's `readIORequest`; on a step whose
+//! reply is not sent the write is accepted and dropped with the reply.
 //!
 //! Our additions (the official client does neither): in COMMANDING_ACTIVE a
-//! safety state other than NORMAL_OPERATION, a drive that is not ACTIVE, or a
-//! connection quality below [`ClientOptions::min_quality`] makes the client
+//! safety state other than NORMAL_OPERATION, a drive that is not ACTIVE, a
+//! connection quality below [`ClientOptions::min_quality`], or a message
+//! without fresh measured and commanded joint positions makes the client
 //! brake and hold instead of asking the application; every command passes the
 //! envelope (a refused one is replaced by a braking step and reported).
 
@@ -55,6 +69,10 @@ pub enum HoldReason {
         /// Replies sent but not yet reflected.
         lag: u32,
     },
+    /// The message carries no measured or no commanded joint position (the
+    /// fields are optional): the envelope cannot check a command against the
+    /// robot's state, so the client brakes instead of commanding.
+    NoJointData,
     /// The application asked to hold.
     Application(String),
 }
@@ -91,10 +109,14 @@ pub struct StepContext<'a> {
     /// client; an application that streams setpoints should only consume
     /// one when this is true.
     pub will_reply: bool,
-    /// Measured joint position.
+    /// Measured joint position (the last received when this message has
+    /// none: see [`StepContext::fresh_joints`]).
     pub measured: Joints,
-    /// The robot's commanded joint position (the last command it applied).
+    /// The robot's commanded joint position (the last command it applied;
+    /// the last received when this message has none).
     pub commanded: Joints,
+    /// Whether this message carried both joint vectors itself.
+    pub fresh_joints: bool,
 }
 
 impl StepContext<'_> {
@@ -297,6 +319,10 @@ pub struct FriClient<A: LbrApplication> {
     step_counter: u32,
     replies_sent: u64,
     silent_cycles: u32,
+    /// The last measured / commanded joint positions received (the SDK's
+    /// persistent decode buffers).
+    last_measured: Joints,
+    last_commanded: Joints,
 }
 
 fn to_joints(v: &[f64]) -> Option<Joints> {
@@ -320,6 +346,8 @@ impl<A: LbrApplication> FriClient<A> {
             step_counter: 0,
             replies_sent: 0,
             silent_cycles: 0,
+            last_measured: [0.0; NUM_JOINTS],
+            last_commanded: [0.0; NUM_JOINTS],
         }
     }
 
@@ -383,24 +411,33 @@ impl<A: LbrApplication> FriClient<A> {
             .connection_info
             .map(|c| c.session_state)
             .unwrap_or(SessionState::Idle);
-        let joints = |f: fn(&crate::fri::codec::MonitorData) -> &Option<Vec<f64>>| {
-            msg.monitor_data
-                .as_ref()
-                .and_then(|m| f(m).as_deref())
-                .and_then(to_joints)
+        // each joint vector: absent (the last received), 7 values, or
+        // rejected
+        let field = |f: fn(&crate::fri::codec::MonitorData) -> &Option<Vec<f64>>| match msg
+            .monitor_data
+            .as_ref()
+            .and_then(|m| f(m).as_deref())
+        {
+            None => Ok(None),
+            Some(v) => to_joints(v).map(Some).ok_or(v.len()),
         };
-        let commanded = joints(|m| &m.commanded_joint_position);
-        let measured = joints(|m| &m.measured_joint_position);
-        let (commanded, measured) = match (commanded, measured) {
-            (Some(c), Some(m)) => (c, m),
-            _ if new_state == SessionState::Idle => ([0.0; NUM_JOINTS], [0.0; NUM_JOINTS]),
-            _ => {
-                out.events.push(ClientEvent::Rejected(
-                    "monitorData without 7 measured and commanded joint positions".into(),
-                ));
+        let (commanded, measured) = match (
+            field(|m| &m.commanded_joint_position),
+            field(|m| &m.measured_joint_position),
+        ) {
+            (Ok(c), Ok(m)) => (c, m),
+            (Err(n), _) | (_, Err(n)) => {
+                out.events.push(ClientEvent::Rejected(format!(
+                    "monitorData joint position with {n} values (7 expected)"
+                )));
                 return out;
             }
         };
+        let fresh_joints = commanded.is_some() && measured.is_some();
+        let commanded = commanded.unwrap_or(self.last_commanded);
+        let measured = measured.unwrap_or(self.last_measured);
+        self.last_commanded = commanded;
+        self.last_measured = measured;
         out.state = Some(new_state);
         if new_state != self.state {
             out.events
@@ -421,6 +458,7 @@ impl<A: LbrApplication> FriClient<A> {
             will_reply: self.step_counter.saturating_add(1) >= rm,
             measured,
             commanded,
+            fresh_joints,
         };
         let (joint_position, io) = match new_state {
             SessionState::Idle => return out,
@@ -464,19 +502,45 @@ impl<A: LbrApplication> FriClient<A> {
         out
     }
 
+    /// Replies sent but not yet reflected by the robot, when more than
+    /// [`ClientOptions::max_reply_lag`]: the difference of the last counter
+    /// sent and the reflected one modulo 2^32, read as signed, so a counter
+    /// wrap is no lag and a reflected counter ahead of ours (a robot that
+    /// counts from elsewhere) is none either.
+    fn reply_lag(&self, reflected: u32) -> Option<u32> {
+        if self.replies_sent == 0 {
+            return None;
+        }
+        let d = self.sequence.wrapping_sub(1).wrapping_sub(reflected) as i32;
+        (d > 0 && d as u32 > self.options.max_reply_lag).then_some(d as u32)
+    }
+
     fn command_step(
         &mut self,
         ctx: &StepContext<'_>,
         out: &mut StepOutcome,
     ) -> (Vec<f64>, Vec<FriIoValue>) {
         let dt = ctx.command_period_s;
+        let registry: Vec<(String, IoType, IoDirection)> = ctx
+            .msg
+            .monitor_data
+            .as_ref()
+            .map(|m| {
+                m.read_io_request
+                    .iter()
+                    .map(|v| (v.name.clone(), v.io_type, v.direction))
+                    .collect()
+            })
+            .unwrap_or_default();
         if !ctx.will_reply {
-            // The application is still called (its step counts), but nothing
-            // of this step reaches the wire, so the envelope is not advanced.
+            // The application is still called (its step counts, and its IO
+            // setters accept what they would accept on any step), but
+            // nothing of this step reaches the wire, so the envelope is not
+            // advanced.
             let mut cmd = Command {
                 joint_position: ctx.ipo().unwrap_or(ctx.commanded).to_vec(),
                 io_writes: Vec::new(),
-                registry: Vec::new(),
+                registry,
                 hold: None,
                 quiet: false,
             };
@@ -494,33 +558,12 @@ impl<A: LbrApplication> FriClient<A> {
             Some(HoldReason::DrivesNotActive)
         } else if ctx.quality() < self.options.min_quality {
             Some(HoldReason::Quality(ctx.quality()))
-        } else if self.replies_sent > 0
-            && self
-                .sequence
-                .wrapping_sub(1)
-                .wrapping_sub(ctx.msg.header.reflected_sequence_counter)
-                > self.options.max_reply_lag
-        {
-            Some(HoldReason::LinkLatency {
-                lag: self
-                    .sequence
-                    .wrapping_sub(1)
-                    .wrapping_sub(ctx.msg.header.reflected_sequence_counter),
-            })
+        } else if !ctx.fresh_joints {
+            Some(HoldReason::NoJointData)
         } else {
-            None
+            self.reply_lag(ctx.msg.header.reflected_sequence_counter)
+                .map(|lag| HoldReason::LinkLatency { lag })
         };
-        let registry = ctx
-            .msg
-            .monitor_data
-            .as_ref()
-            .map(|m| {
-                m.read_io_request
-                    .iter()
-                    .map(|v| (v.name.clone(), v.io_type, v.direction))
-                    .collect()
-            })
-            .unwrap_or_default();
         let mut cmd = Command {
             joint_position: ctx.ipo().unwrap_or(ctx.commanded).to_vec(),
             io_writes: Vec::new(),
