@@ -1,14 +1,26 @@
 //! The codec and the client against the golden packets of KUKA's official
-//! FRI 1.15 client (`shared/fixtures/fri-1.15`).
+//! FRI 1.15 client (`shared/fixtures/fri-1.15`, or any recording in that
+//! format: `TIGHTPACK_FRI_FIXTURES=DIR cargo test -p tightpack-hardware
+//! --test fri_fixtures`).
+//!
+//! A recording may hold datagrams the official client rejected (its
+//! `client_step.returned` false, or no `decoded`): the client must reject
+//! them too (no reply, nothing counted). Robot datagrams with unknown
+//! fields or packed repeated fields need not re-encode to the same bytes
+//! (our encoder writes the canonical form); they must decode to the same
+//! message again. The one deliberate difference: in COMMANDING_ACTIVE with
+//! a safety stop this client brakes and holds where the official one passes
+//! the application's command on; there the test checks the hold instead of
+//! the reply's joints.
 #![allow(clippy::needless_range_loop)]
 
 mod common;
 
 use common::{index, packet_bytes, wide_envelope, Probe};
 use serde_json::{json, Value};
-use tightpack_hardware::fri::client::{ClientEvent, ClientOptions, FriClient};
+use tightpack_hardware::fri::client::{ClientEvent, ClientOptions, FriClient, HoldReason};
 use tightpack_hardware::fri::codec::{
-    CommandMessage, FriIoValue, MonitoringMessage, SessionState, Transformation,
+    CommandMessage, FriIoValue, MonitoringMessage, SafetyState, SessionState, Transformation,
     COMMAND_MESSAGE_ID, MONITORING_MESSAGE_ID,
 };
 use tightpack_hardware::safety::{EnvelopeConfig, SafetyEnvelope};
@@ -219,6 +231,17 @@ fn packets() -> Vec<Value> {
     index()["packets"].as_array().expect("packets").clone()
 }
 
+/// The shared recording (not one given by `TIGHTPACK_FRI_FIXTURES`): its
+/// exact counts are asserted too.
+fn shared_recording() -> bool {
+    std::env::var_os("TIGHTPACK_FRI_FIXTURES").is_none()
+}
+
+/// Whether the official client rejected this robot datagram.
+fn rejected(p: &Value) -> bool {
+    p["decoded"].is_null() || p["client_step"]["returned"] == json!(false)
+}
+
 #[test]
 fn codec_decodes_every_fixture_packet_field_by_field() {
     let mut robot = 0;
@@ -227,6 +250,17 @@ fn codec_decodes_every_fixture_packet_field_by_field() {
         let bytes = packet_bytes(p["file"].as_str().unwrap());
         assert_eq!(bytes.len() as u64, p["size"].as_u64().unwrap());
         let dir = p["direction"].as_str().unwrap();
+        if dir == "robot_to_client" && rejected(&p) {
+            // malformed, wrong identifier or a required field missing
+            let ok = MonitoringMessage::decode(&bytes)
+                .map(|m| m.header.message_identifier == MONITORING_MESSAGE_ID)
+                .unwrap_or(false);
+            if ok && !p["decoded"].is_null() {
+                // decodes, but the client rejects it (e.g. a bad joint count)
+                robot += 1;
+            }
+            continue;
+        }
         let ours = if dir == "robot_to_client" {
             let m = MonitoringMessage::decode(&bytes).unwrap_or_else(|e| panic!("{}: {e}", p["n"]));
             assert_eq!(m.header.message_identifier, MONITORING_MESSAGE_ID);
@@ -240,20 +274,41 @@ fn codec_decodes_every_fixture_packet_field_by_field() {
         };
         same(&ours, &p["decoded"], "decoded").unwrap_or_else(|e| panic!("packet {}: {e}", p["n"]));
     }
-    assert_eq!((robot, client), (244, 218));
+    if shared_recording() {
+        assert_eq!((robot, client), (244, 218));
+    }
 }
 
 #[test]
 fn codec_reencodes_every_fixture_packet_byte_for_byte() {
+    let mut canonical = 0;
     for p in packets() {
         let bytes = packet_bytes(p["file"].as_str().unwrap());
-        let re = if p["direction"] == "robot_to_client" {
-            MonitoringMessage::decode(&bytes).unwrap().encode()
+        if p["direction"] == "robot_to_client" {
+            if rejected(&p) {
+                continue;
+            }
+            let m = MonitoringMessage::decode(&bytes).unwrap();
+            let re = m.encode();
+            // the canonical form decodes to the same message
+            assert_eq!(
+                MonitoringMessage::decode(&re).unwrap(),
+                m,
+                "packet {}",
+                p["n"]
+            );
+            if re == bytes {
+                canonical += 1;
+            } else {
+                assert!(!shared_recording(), "packet {}", p["n"]);
+            }
         } else {
-            CommandMessage::decode(&bytes).unwrap().encode()
-        };
-        assert_eq!(re, bytes, "packet {}", p["n"]);
+            // every reply of the official client is canonical
+            let re = CommandMessage::decode(&bytes).unwrap().encode();
+            assert_eq!(re, bytes, "packet {}", p["n"]);
+        }
     }
+    println!("{canonical} robot datagrams re-encode to the same bytes");
 }
 
 fn run_fixtures(client: &mut FriClient<Probe>, check_probe: bool) -> (usize, usize) {
@@ -267,12 +322,37 @@ fn run_fixtures(client: &mut FriClient<Probe>, check_probe: bool) -> (usize, usi
     for p in pk.iter().filter(|p| p["direction"] == "robot_to_client") {
         let n = p["n"].as_u64().unwrap();
         let step = &p["client_step"];
-        let out = client.step(&packet_bytes(p["file"].as_str().unwrap()));
+        let bytes = packet_bytes(p["file"].as_str().unwrap());
+        let out = client.step(&bytes);
+        if rejected(p) {
+            assert!(
+                out.reply.is_none(),
+                "packet {n}: reply to a rejected datagram"
+            );
+            assert!(
+                out.events
+                    .iter()
+                    .any(|e| matches!(e, ClientEvent::Rejected(_))),
+                "packet {n}: accepted what the official client rejected: {:?}",
+                out.events
+            );
+            silent += 1;
+            continue;
+        }
+        // the deliberate difference: a safety stop in COMMANDING_ACTIVE
+        let safety_stop = MonitoringMessage::decode(&bytes).is_ok_and(|m| {
+            m.connection_info.map(|c| c.session_state) == Some(SessionState::CommandingActive)
+                && m.robot_info
+                    .and_then(|r| r.safety_state)
+                    .is_some_and(|s| s != SafetyState::NormalOperation)
+        });
         assert!(
-            !out.events.iter().any(|e| matches!(
-                e,
-                ClientEvent::Rejected(_) | ClientEvent::EnvelopeViolation(_) | ClientEvent::Held(_)
-            )),
+            !out.events.iter().any(|e| match e {
+                ClientEvent::Rejected(_) | ClientEvent::EnvelopeViolation(_) => true,
+                ClientEvent::Held(HoldReason::SafetyStop(_)) => !safety_stop,
+                ClientEvent::Held(_) => true,
+                _ => false,
+            }),
             "packet {n}: {:?}",
             out.events
         );
@@ -293,8 +373,21 @@ fn run_fixtures(client: &mut FriClient<Probe>, check_probe: bool) -> (usize, usi
                 assert_eq!(client.app().k, k.as_u64().unwrap() + 1, "packet {n}");
             }
         }
-        if step["replied"].as_bool().unwrap() {
+        if step["replied"].as_bool().unwrap_or(false) {
             let ours = out.reply.unwrap_or_else(|| panic!("packet {n}: no reply"));
+            if safety_stop {
+                // the project's own behaviour: a braking reply, reported
+                assert!(
+                    out.events
+                        .iter()
+                        .any(|e| matches!(e, ClientEvent::Held(HoldReason::SafetyStop(_)))),
+                    "packet {n}: {:?}",
+                    out.events
+                );
+                CommandMessage::decode(&ours).unwrap();
+                replies += 1;
+                continue;
+            }
             let want = by_n(step["reply"].as_u64().unwrap());
             let want_bytes = packet_bytes(want["file"].as_str().unwrap());
             let a = cmd_json(&CommandMessage::decode(&ours).unwrap());
@@ -320,10 +413,17 @@ fn client_replies_equal_the_official_client() {
         ClientOptions::default(),
     );
     let (replies, silent) = run_fixtures(&mut client, true);
-    assert_eq!((replies, silent), (218, 26));
-    assert_eq!(client.app().command_calls, 110);
-    assert_eq!(client.replies_sent(), 218);
-    assert_eq!(client.state(), SessionState::Idle);
+    let replies_recorded = packets()
+        .iter()
+        .filter(|p| p["direction"] == "client_to_robot")
+        .count();
+    assert_eq!(replies, replies_recorded);
+    assert_eq!(client.replies_sent(), replies_recorded as u64);
+    if shared_recording() {
+        assert_eq!((replies, silent), (218, 26));
+        assert_eq!(client.app().command_calls, 110);
+        assert_eq!(client.state(), SessionState::Idle);
+    }
 }
 
 #[test]
@@ -367,7 +467,9 @@ fn probe_commands_match_the_trajectory_formula() {
         }
         checked += 1;
     }
-    assert_eq!(checked, 110);
+    if shared_recording() {
+        assert_eq!(checked, 110);
+    }
 }
 
 #[test]

@@ -118,14 +118,14 @@ impl LbrApplication for Probe {
 
     fn command(&mut self, ctx: &StepContext<'_>, cmd: &mut Command) {
         self.command_calls += 1;
-        let ipo = ctx
-            .ipo()
-            .expect("ipoData.jointPosition in COMMANDING_ACTIVE");
+        // the SDK's LBRClient reads these without checking presence: the
+        // commanded position and period 0 stand in for absent fields
+        let ipo = ctx.ipo().unwrap_or(ctx.commanded);
         let sp = ctx
             .msg
             .connection_info
             .and_then(|c| c.send_period_ms)
-            .expect("sendPeriod");
+            .unwrap_or(0);
         let q = self.trajectory(&ipo, self.k, sp);
         cmd.set_joint_position(&q);
         for e in self.io.clone().iter().filter(|e| e.k == self.k) {
