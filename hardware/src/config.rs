@@ -9,7 +9,7 @@
 //! `workspace_clearance_m`, from `workspace_floor_margin_m` above the lowest
 //! bin floor to `workspace_top_m`.
 
-use crate::cell::{HardwareCellOptions, VacuumLostPolicy};
+use crate::cell::{BinZone, HardwareCellOptions, VacuumLostPolicy};
 use crate::emulator::{IO_VACUUM_PRESSURE, IO_VALVE};
 use crate::error::{HwError, HwResult};
 use crate::fri::client::ClientOptions;
@@ -114,8 +114,11 @@ pub struct HardwareConfig {
     pub pressure_input: String,
     /// Vacuum ok at or below this pressure (bar), [-1, 0]. Default -0.5.
     pub vacuum_ok_below_bar: f64,
-    /// What a vacuum loss while holding does: "stop" (a fault) or "report"
-    /// (`lost_object`, the run goes on). Default "stop".
+    /// What a vacuum loss while holding does: "stop" (a fault), "report"
+    /// (`lost_object`, the run goes on) or "by_phase" (with the cup inside
+    /// a bin, e.g. during a placement push or a correction in the goal bin,
+    /// as "report": an outcome the pipeline handles, as in simulation;
+    /// carrying over free space, as "stop"). Default "by_phase".
     pub vacuum_lost: VacuumLostPolicy,
     /// Wait after opening the valve (s), [0, 5]. Default 0.06.
     pub suction_settle_s: f64,
@@ -153,7 +156,7 @@ impl Default for HardwareConfig {
             valve_output: IO_VALVE.into(),
             pressure_input: IO_VACUUM_PRESSURE.into(),
             vacuum_ok_below_bar: -0.5,
-            vacuum_lost: VacuumLostPolicy::Stop,
+            vacuum_lost: VacuumLostPolicy::ByPhase,
             suction_settle_s: 0.06,
             motion_timeout_factor: 2.0,
             bring_up_timeout_s: 10.0,
@@ -464,6 +467,18 @@ impl HardwareConfig {
             suction_settle_s: self.suction_settle_s,
             bring_up_timeout_s: self.bring_up_timeout_s,
             vacuum_lost: self.vacuum_lost,
+            vacuum_loss_zones: [("goal", &cell.goal_bin), ("init", &cell.init_bin)].map(
+                |(name, b)| {
+                    Some(BinZone::of_bin(
+                        name,
+                        b.pose.pose(),
+                        b.inner_size_m,
+                        b.wall_thickness_m,
+                        b.wall_height_m,
+                        largest,
+                    ))
+                },
+            ),
             tick_s: f64::from(self.send_period_ms) * 1e-3,
             ..HardwareCellOptions::default()
         };

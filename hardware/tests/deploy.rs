@@ -337,3 +337,49 @@ fn default_cell_deploy_goes_on_past_unreachable_targets() {
     }
     assert!(total >= 20, "{total} of 27 slots");
 }
+
+/// A vacuum loss is judged by phase (`vacuum_lost = "by_phase"`, the
+/// default): on the deploy cell at low noise, seed 1's V1 run loses a bar
+/// off the cup during a placement push inside the goal bin. That is a
+/// placement outcome the pipeline handles, as in simulation: the run goes
+/// on and fills every slot (under `"stop"` it ended with
+/// `fault:vacuum_lost`). A loss while carrying over free space still stops
+/// the cell (`vacuum_lost_mid_transfer_is_a_typed_failure_...` above, under
+/// the same default).
+#[test]
+fn a_vacuum_loss_inside_the_goal_bin_is_a_placement_outcome() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../config/cell-deploy.toml");
+    let cell = CellConfig::from_toml_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    let run = |policy| {
+        let mut cfg = DeployConfig::new(DeployPolicy::Scripted(PipelineVersion::V1), 1);
+        cfg.cell = cell.clone();
+        cfg.noise = NoiseLevel::Low;
+        cfg.emulate = true;
+        cfg.hardware.vacuum_lost = policy;
+        deploy_emulated(&cfg).expect("deploy")
+    };
+    use tightpack_hardware::cell::VacuumLostPolicy;
+    assert_eq!(
+        tightpack_hardware::config::HardwareConfig::default().vacuum_lost,
+        VacuumLostPolicy::ByPhase
+    );
+    let r = run(VacuumLostPolicy::ByPhase);
+    let d = &r.deploy;
+    assert!(d.fault.is_none(), "{:?}", d.fault);
+    let losses: Vec<_> = d
+        .faults
+        .iter()
+        .filter(|f| f.kind.name() == "vacuum_lost")
+        .collect();
+    assert!(!losses.is_empty(), "{d:?}");
+    assert!(
+        losses.iter().all(|f| f.detail.contains("[in the goal bin")),
+        "{losses:?}"
+    );
+    assert_eq!(r.metrics.slots_filled_rate, 1.0, "{d:?}");
+    let stopped = run(VacuumLostPolicy::Stop);
+    assert_eq!(
+        stopped.deploy.failure_reason.as_deref(),
+        Some("fault:vacuum_lost")
+    );
+}

@@ -26,7 +26,12 @@
 //! further command with the same error. With
 //! [`VacuumLostPolicy::Report`] a vacuum loss instead ends the motion (the
 //! arm brakes within the cycle as well), re-arms, and is reported as
-//! `lost_object` as the simulator does.
+//! `lost_object` as the simulator does. [`VacuumLostPolicy::ByPhase`] judges
+//! by where the cup is: inside a bin's [`BinZone`] (a part released or
+//! knocked off during a placement push or a correction in the goal bin, or
+//! during a topple or a set-down in the source bin: it drops at most an
+//! object height into that bin) as `Report`, anywhere else (carrying over
+//! free space) as `Stop`.
 
 pub mod depth;
 pub mod link;
@@ -59,6 +64,56 @@ pub enum VacuumLostPolicy {
     /// Brake, end the motion, re-arm and report `lost_object` to the
     /// policy (as the simulator does), recording the event.
     Report,
+    /// By phase: a loss with the cup inside one of the bins'
+    /// [`HardwareCellOptions::vacuum_loss_zones`] (the part drops at most an
+    /// object height into that bin: a placement, topple or set-down outcome
+    /// the pipeline handles, as in simulation) is reported as with
+    /// `Report`; a loss anywhere else (carrying over free space) stops as
+    /// with `Stop`. Without zones, `Stop`.
+    ByPhase,
+}
+
+/// Where a vacuum loss is an outcome inside a bin
+/// ([`VacuumLostPolicy::ByPhase`]): the bin's footprint (walls included,
+/// plus a margin) from its floor up to the rim plus the largest object.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BinZone {
+    /// Which bin (`"goal"`, `"init"`), for the report.
+    pub bin: &'static str,
+    /// The goal bin's pose in the world (its floor centre).
+    pub world_from_bin: Pose,
+    /// Half extents of the footprint along the bin's x and y (m).
+    pub half_xy_m: [f64; 2],
+    /// Top of the zone above the bin floor (m).
+    pub top_m: f64,
+}
+
+impl BinZone {
+    /// The zone of the bin named `bin`, of `inner_size_m`, `wall_thickness_m` and
+    /// `wall_height_m` at `world_from_bin`, for objects up to
+    /// `largest_object_m`.
+    pub fn of_bin(
+        bin: &'static str,
+        world_from_bin: Pose,
+        inner_size_m: [f64; 2],
+        wall_thickness_m: f64,
+        wall_height_m: f64,
+        largest_object_m: f64,
+    ) -> Self {
+        let margin = 0.01;
+        BinZone {
+            bin,
+            world_from_bin,
+            half_xy_m: inner_size_m.map(|s| s / 2.0 + wall_thickness_m + margin),
+            top_m: wall_height_m + largest_object_m,
+        }
+    }
+
+    /// Whether the world point `p` lies in the zone.
+    pub fn contains(&self, p: &nalgebra::Point3<f64>) -> bool {
+        let q = self.world_from_bin.inverse() * p;
+        q.x.abs() <= self.half_xy_m[0] && q.y.abs() <= self.half_xy_m[1] && q.z <= self.top_m
+    }
 }
 
 /// Options of a [`HardwareCell`]; defaults per field.
@@ -87,6 +142,10 @@ pub struct HardwareCellOptions {
     pub brake_cycles: u64,
     /// Reaction to a vacuum loss while holding. Default [`VacuumLostPolicy::Stop`].
     pub vacuum_lost: VacuumLostPolicy,
+    /// Where [`VacuumLostPolicy::ByPhase`] counts a loss as an outcome
+    /// inside a bin. Default none (set from the cell's goal and source bins
+    /// by the hardware config).
+    pub vacuum_loss_zones: [Option<BinZone>; 2],
     /// A motion counts as reached when the final tool pose is within this
     /// of the last waypoint (m). Default 1e-3.
     pub reach_tolerance_m: f64,
@@ -130,6 +189,7 @@ impl Default for HardwareCellOptions {
             bring_up_timeout_s: 10.0,
             brake_cycles: 400,
             vacuum_lost: VacuumLostPolicy::Stop,
+            vacuum_loss_zones: [None; 2],
             reach_tolerance_m: 1e-3,
             tick_s: 0.005,
             half_turn_yaw: true,
@@ -518,8 +578,39 @@ impl<L: RobotLink, D: DepthSource> HardwareCell<L, D> {
             serde_json::to_value(&fault).unwrap_or_default(),
         );
         self.brake_out();
-        if fault.kind == FaultKind::VacuumLost && self.opts.vacuum_lost == VacuumLostPolicy::Report
-        {
+        let cup = self.tool_pose().translation.vector.into();
+        let zone = self
+            .opts
+            .vacuum_loss_zones
+            .iter()
+            .flatten()
+            .find(|z| z.contains(&cup))
+            .map(|z| z.bin);
+        let report = match self.opts.vacuum_lost {
+            VacuumLostPolicy::Stop => false,
+            VacuumLostPolicy::Report => true,
+            VacuumLostPolicy::ByPhase => zone.is_some(),
+        };
+        if fault.kind == FaultKind::VacuumLost {
+            let phase = match (zone, report) {
+                (Some(bin), true) => format!(
+                    "in the {bin} bin: the part came off inside it and is left to the policy"
+                ),
+                (None, true) => "reported to the policy (vacuum_lost = report)".to_string(),
+                (_, false) => {
+                    "carrying: the part came off outside both bins; the cell stops".to_string()
+                }
+            };
+            fault.detail = format!("{} [{phase}]", fault.detail);
+            if let Some(f) = self.faults_reported.last_mut() {
+                f.detail.clone_from(&fault.detail);
+            }
+            self.log_json(
+                "/hardware/vacuum_lost",
+                serde_json::json!({ "reported_as_lost_object": report, "phase": phase }),
+            );
+        }
+        if fault.kind == FaultKind::VacuumLost && report {
             let rearmed = self.link.with_adapter(|a| {
                 a.clear_stop()?;
                 a.arm()
@@ -822,4 +913,29 @@ impl<L: RobotLink, D: DepthSource> Cell for HardwareCell<L, D> {
 /// deploy command's record folder).
 pub fn adapter_log_jsonl(adapter: &Adapter) -> Result<String, HwError> {
     adapter.controller()?.log_jsonl()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::BinZone;
+    use nalgebra::{Point3, Translation3, UnitQuaternion};
+    use tightpack_env::geom::Pose;
+
+    #[test]
+    fn the_placement_zone_is_the_bins_footprint_up_to_rim_plus_object() {
+        // a 0.2 x 0.1 m bin, walls 5 mm thick and 0.06 m high, turned a
+        // quarter turn, at (0.5, 0.2, 0.01); objects up to 0.09 m
+        let pose = Pose::from_parts(
+            Translation3::new(0.5, 0.2, 0.01),
+            UnitQuaternion::from_euler_angles(0.0, 0.0, std::f64::consts::FRAC_PI_2),
+        );
+        let z = BinZone::of_bin("goal", pose, [0.2, 0.1], 0.005, 0.06, 0.09);
+        assert!((z.half_xy_m[0] - 0.115).abs() < 1e-12);
+        assert!((z.top_m - 0.15).abs() < 1e-12);
+        // the bin's x runs along the world's y
+        assert!(z.contains(&Point3::new(0.5, 0.2 + 0.114, 0.05)));
+        assert!(!z.contains(&Point3::new(0.5 + 0.114, 0.2, 0.05)));
+        assert!(z.contains(&Point3::new(0.5 + 0.064, 0.2, 0.159)));
+        assert!(!z.contains(&Point3::new(0.5, 0.2, 0.161)));
+    }
 }
