@@ -314,3 +314,104 @@ fn client_drops_bad_datagrams_and_honours_the_receive_multiplier() {
         )]
     );
 }
+
+/// Mutation fuzzing of the decoders and the client (issue 16's property
+/// test): datagrams made from valid monitoring messages of every session
+/// state by byte flips, insertions, deletions, truncation and splicing, plus
+/// pure noise, go through `MonitoringMessage::decode`,
+/// `CommandMessage::decode` and a `FriClient` that writes IO on every
+/// step. None may panic; whatever decodes re-encodes to a canonical form
+/// that decodes and re-encodes to the same bytes. `TIGHTPACK_FUZZ_CASES` sets the count (default 20,000 in
+/// the suite; the committed long run used 1,000,000, NOTES.md).
+#[test]
+fn mutated_datagrams_never_panic_the_codec_or_the_client() {
+    let cases: usize = std::env::var("TIGHTPACK_FUZZ_CASES")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(20_000);
+    struct Writer;
+    impl LbrApplication for Writer {
+        fn command(&mut self, ctx: &StepContext<'_>, cmd: &mut Command) {
+            cmd.set_joint_position(&ctx.commanded);
+            let _ = cmd.set_boolean_io("Suction.VacuumOn", true);
+            let _ = cmd.set_analog_io("Vacuum.Pressure", f64::NAN);
+        }
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(2026);
+    let mut client = FriClient::new(Writer, wide_envelope(), ClientOptions::default());
+    let states = [
+        SessionState::Idle,
+        SessionState::MonitoringWait,
+        SessionState::MonitoringReady,
+        SessionState::CommandingWait,
+        SessionState::CommandingActive,
+    ];
+    let seeds: Vec<Vec<u8>> = (0..32)
+        .map(|i| {
+            let mut m = sample_monitoring(&mut rng);
+            if let Some(c) = m.connection_info.as_mut() {
+                c.session_state = states[i % states.len()];
+            }
+            m.encode()
+        })
+        .collect();
+    let (mut decoded, mut replies) = (0usize, 0usize);
+    for k in 0..cases {
+        let base = &seeds[rng.random_range(0..seeds.len())];
+        let mut b = base.clone();
+        match k % 6 {
+            0 => {
+                for _ in 0..rng.random_range(1..8) {
+                    let i = rng.random_range(0..b.len());
+                    b[i] ^= 1 << rng.random_range(0..8);
+                }
+            }
+            1 => {
+                let i = rng.random_range(0..=b.len());
+                let extra: Vec<u8> = (0..rng.random_range(1..12)).map(|_| rng.random()).collect();
+                b.splice(i..i, extra);
+            }
+            2 => {
+                let i = rng.random_range(0..b.len());
+                let j = (i + rng.random_range(1..16)).min(b.len());
+                b.drain(i..j);
+            }
+            3 => b.truncate(rng.random_range(0..b.len())),
+            4 => {
+                let other = &seeds[rng.random_range(0..seeds.len())];
+                let (i, j) = (
+                    rng.random_range(0..b.len()),
+                    rng.random_range(0..other.len()),
+                );
+                b.truncate(i);
+                b.extend_from_slice(&other[j..]);
+            }
+            _ => {
+                b = (0..rng.random_range(0..200))
+                    .map(|_| rng.random())
+                    .collect();
+            }
+        }
+        // (compared as canonical bytes: a flipped bit may make a NaN)
+        if let Ok(m) = MonitoringMessage::decode(&b) {
+            decoded += 1;
+            let e = m.encode();
+            assert_eq!(
+                MonitoringMessage::decode(&e).unwrap().encode(),
+                e,
+                "case {k}"
+            );
+        }
+        if let Ok(c) = CommandMessage::decode(&b) {
+            let e = c.encode();
+            assert_eq!(CommandMessage::decode(&e).unwrap().encode(), e, "case {k}");
+        }
+        if client.step(&b).reply.is_some() {
+            replies += 1;
+        }
+    }
+    eprintln!("{cases} mutated datagrams: {decoded} decoded, {replies} replies, no panic");
+    // about 9 % still decode (the client paths run on them)
+    assert!(decoded > cases / 20, "{decoded} of {cases}");
+    assert!(replies > 0);
+}
