@@ -71,4 +71,10 @@ def test_the_verdict_rule():
     # better on one metric only: no
     assert C.verdict(_rep(2.0, [1.5, 2.5], 0.30, [0.2, 0.4]), scripted).startswith("does not beat")
     assert C.verdict(_rep(6.0, [5.0, 7.0], 0.90, [0.8, 1.0]), scripted).startswith("does not beat")
+    # better on both, but pushing more per placement than the scripted action: no
+    pushy = {**_rep(2.0, [1.5, 2.5], 0.80, [0.70, 0.90]), "push_mm_per_placement": 40.0}
+    calm = {**scripted, "push_mm_per_placement": 25.0}
+    assert C.verdict(pushy, calm).startswith("does not beat")
+    assert "push 40.0 vs 25.0 mm/placement" in C.verdict(pushy, calm)
+    assert C.verdict({**pushy, "push_mm_per_placement": 20.0}, calm).startswith("clearly beats")
 

@@ -17,8 +17,8 @@ from tightpack.errors import ConfigError
 RESIDUAL = "tightpack/PackResidual-v0"
 PLACE = "tightpack/PackPlace-v0"
 COMPARED = ("slots_filled_rate", "transfer_success_rate", "volumetric_error_pct", "adi_mm_mean",
-            "recall_5mm", "recall_10mm", "recall_20mm", "corrections_per_bin", "damage_contacts_per_bin",
-            "drops_per_bin")
+            "recall_5mm", "recall_10mm", "recall_20mm", "corrections_per_bin", "push_mm_per_placement",
+            "damage_contacts_per_bin", "drops_per_bin")
 
 
 def test_the_zero_residual_and_the_pipeline_stand_on_one_table(tmp_path):
@@ -35,6 +35,9 @@ def test_the_zero_residual_and_the_pipeline_stand_on_one_table(tmp_path):
         assert a[k] == b[k], (k, a[k], b[k])
     assert a["pose_recall"] == b["pose_recall"]
     assert a["slots_filled_rate"] >= 8 / 9  # the 9-bar task is solved
+    # TIGHTPUSHPLACE pushes every placement: two stages of a few cm at most
+    # (ADAPTIVEPUSH's pushes are bounded by its 8 cm offset)
+    assert 1.0 < a["push_mm_per_placement"] < 160.0
     assert a["noise"] == b["noise"] == "low"
 
 

@@ -410,7 +410,7 @@ impl CellEnv {
                 // a fault (or another cell error) ends the deployed episode
                 Err(e) => {
                     self.stats
-                        .copy_from_slice(&[chosen_primitive(action) as f64, 1.0, 0.0]);
+                        .copy_from_slice(&[chosen_primitive(action) as f64, 1.0, 0.0, 0.0]);
                     let why = match e {
                         CellError::Fault(_) => None,
                         e => Some(format!("cell_error: {e}")),
@@ -589,6 +589,7 @@ impl CellEnv {
             Agent::Residual(p) => PackingPolicy::stats(p),
             Agent::Primitive(a) => tightpack_scripted::pipeline::PolicyStats {
                 transfers: a.order().len(),
+                push_distance_m: a.push_distance_m(),
                 ..Default::default()
             },
             Agent::Motion(_) => tightpack_scripted::pipeline::PolicyStats::default(),

@@ -7,6 +7,7 @@
 use tightpack_env::config::CellConfig;
 use tightpack_env::record::read::read_file;
 use tightpack_env::scenario::ScenarioConfig;
+use tightpack_hardware::cell::VacuumLostPolicy;
 use tightpack_hardware::deploy::{deploy_emulated, DeployConfig, DeployPolicy, DeployReport};
 use tightpack_hardware::emulated::{FaultTrigger, InjectedFault, ScheduledFault};
 use tightpack_scripted::eval::{run_episode, EvalConfig};
@@ -126,11 +127,23 @@ fn temp_dir(name: &str) -> std::path::PathBuf {
 /// within `max_delay` robot cycles of the injection, and a complete
 /// recording that holds it.
 fn fault_run(fault: InjectedFault, name: &str, kind: &str, max_delay: u64) {
+    fault_run_with(fault, name, kind, max_delay, VacuumLostPolicy::ByPhase);
+}
+
+/// [`fault_run`] under the vacuum-loss rule `vacuum_lost`.
+fn fault_run_with(
+    fault: InjectedFault,
+    name: &str,
+    kind: &str,
+    max_delay: u64,
+    vacuum_lost: VacuumLostPolicy,
+) {
     let dir = temp_dir(name);
     let mut cfg = DeployConfig::new(DeployPolicy::Scripted(PipelineVersion::V2), 1);
     cfg.scenario = scenario(1);
     cfg.emulate = true;
     cfg.record_dir = Some(dir.clone());
+    cfg.hardware.vacuum_lost = vacuum_lost;
     cfg.faults = vec![ScheduledFault {
         fault,
         trigger: FaultTrigger::HeldFor(100),
@@ -151,6 +164,9 @@ fn fault_run(fault: InjectedFault, name: &str, kind: &str, max_delay: u64) {
         f.cycle
     );
     assert!(!info.completed);
+    if kind == "vacuum_lost" {
+        assert!(f.detail.contains("[carrying"), "{}", f.detail);
+    }
     assert_eq!(r.metrics.per_episode[0].metrics.objects_transferred, 0);
     // the recording is complete and holds the fault, the log and the metrics
     let rec = read_file(info.recording.as_ref().expect("recording")).expect("readable");
@@ -180,8 +196,18 @@ fn safety_stop_mid_transfer_is_a_typed_failure_with_a_complete_recording() {
 
 #[test]
 fn vacuum_lost_mid_transfer_is_a_typed_failure_with_a_complete_recording() {
-    // the pressure rises in the next message; braked in the reply to it
-    fault_run(InjectedFault::VacuumLost, "vacuum", "vacuum_lost", 2);
+    // the pressure rises in the next message; braked in the reply to it.
+    // Under `vacuum_lost = "stop"`: 0.5 s after the pick the part is still
+    // being lifted out of the init bin, where the default `"by_phase"` rule
+    // leaves the loss to the pipeline (tested in
+    // `a_vacuum_loss_inside_the_goal_bin_is_a_placement_outcome`)
+    fault_run_with(
+        InjectedFault::VacuumLost,
+        "vacuum",
+        "vacuum_lost",
+        2,
+        VacuumLostPolicy::Stop,
+    );
 }
 
 #[test]

@@ -27,7 +27,9 @@ tuned on) at every noise level asked for. Written to ``--out``:
 
 The verdict of a learned policy (issue goal): it **beats** the scripted
 action at a noise level when its mean volumetric error is lower and its mean
-recall@5mm higher; ``clearly`` when both 95 % intervals do not overlap.
+recall@5mm higher, with no more push length per placement
+(``push_mm_per_placement``); ``clearly`` when the volumetric-error and
+recall intervals do not overlap.
 Anything else is reported as it is.
 """
 
@@ -134,8 +136,13 @@ def verdict(learned: dict[str, Any], scripted: dict[str, Any]) -> str:
 
     (ve, vci), (se, sci) = get(learned, "volumetric_error_pct"), get(scripted, "volumetric_error_pct")
     (vr, rci), (sr, srci) = get(learned, "recall_5mm"), get(scripted, "recall_5mm")
+    (vp, _), (sp, _) = get(learned, "push_mm_per_placement"), get(scripted, "push_mm_per_placement")
     nums = f"vol. error {ve:.2f} % vs {se:.2f} %, recall@5mm {vr:.3f} vs {sr:.3f}"
-    if not (ve < se and vr > sr):
+    if not (math.isnan(vp) or math.isnan(sp)):
+        nums += f", push {vp:.1f} vs {sp:.1f} mm/placement"
+    # no more pushing than the scripted action (where both report it)
+    pushes_more = not (math.isnan(vp) or math.isnan(sp)) and vp > sp
+    if not (ve < se and vr > sr) or pushes_more:
         return f"does not beat the scripted action ({nums})"
     clear = vci[1] < sci[0] and rci[0] > srci[1]
     return f"{'clearly beats' if clear else 'beats (intervals overlap)'} the scripted action ({nums})"
@@ -214,13 +221,20 @@ def compare(
                     extra_callbacks=cbs,
                 )
             elif not model.exists():
-                raise ConfigError(f"--load {load}: no {model}")
+                # a run cut off before its final save still has the
+                # evaluation callback's best checkpoint: use it and say so
+                best = run_dir / "best" / "best_model.zip"
+                if not best.exists():
+                    raise ConfigError(f"--load {load}: no {model} (nor {best})")
+                say(f"{run_dir.name}: no final_model.zip (the run was cut off); using {best}")
+                model = best
             cfg = json.loads((run_dir / "config.json").read_text()) if (run_dir / "config.json").exists() else {}
             trained[f"{env_id}|{algo}"] = {
                 "env_id": env_id,
                 "algo": algo,
                 "model": str(model),
-                "train_wall_s": time.monotonic() - t,
+                "train_wall_s": None if load is not None else time.monotonic() - t,
+                "checkpoint": "final" if model.name == "final_model.zip" else "best (run cut off before its final save)",
                 "config": cfg,
                 "curve": _curve(run_dir),
                 "env_kwargs": env_kwargs,
@@ -301,13 +315,14 @@ def write_report(doc: dict[str, Any], out: str | Path) -> None:
         "",
         "## Training runs",
         "",
-        "| env | algo | timesteps | train wall time | model |",
-        "|---|---|---|---|---|",
+        "| env | algo | timesteps (last evaluation) | train wall time | checkpoint | model |",
+        "|---|---|---|---|---|---|",
     ]
     for r in doc["trained"]:
         ts = r["curve"]["timesteps"][-1] if r.get("curve") and r["curve"]["timesteps"] else "-"
+        wall = "loaded" if r.get("train_wall_s") is None else f"{r['train_wall_s'] / 60:.1f} min"
         lines.append(
-            f"| {r['env_id'].split('/')[-1]} | {r['algo']} | {ts} | {r['train_wall_s'] / 60:.1f} min | `{r['model']}` |"
+            f"| {r['env_id'].split('/')[-1]} | {r['algo']} | {ts} | {wall} | {r.get('checkpoint', 'final')} | `{r['model']}` |"
         )
     for env_id in cfg["envs"]:
         for noise in cfg["noises"]:

@@ -15,6 +15,10 @@ interval over episodes:
 * ``recall_5mm``, ``recall_10mm``, ``recall_20mm`` — pose recall;
 * ``corrections_per_bin``, ``topples_per_bin`` — where the policy reports
   them (the pipelines, and the ids whose steps count them), else ``None``;
+* ``push_mm_per_placement`` — the planar push length the placements
+  commanded (TIGHTPUSHPLACE's stages, or the action's), per object placed
+  (Fig. 9's push displacement; ``None`` without a placement or where the id
+  does not count it);
 * ``damage_contacts_per_bin``, ``drops_per_bin`` — contacts above
   ``tool.damage_force_n`` and objects falling off the cup (ground truth);
 * ``sim_time_s_per_bin`` and ``wall_time_s``.
@@ -74,6 +78,7 @@ PAPER_KEYS: tuple[str, ...] = (
     "recall_20mm",
     "corrections_per_bin",
     "topples_per_bin",
+    "push_mm_per_placement",
     "damage_contacts_per_bin",
     "drops_per_bin",
     "sim_time_s_per_bin",
@@ -158,6 +163,7 @@ def episode_record(
     corrections: float | None,
     topples: float | None,
     wall_time_s: float,
+    push_mm_per_placement: float | None = None,
 ) -> dict[str, Any]:
     """The record of one env episode (simulated or deployed): how it ended,
     its last info's ``success`` / ``slots_filled`` / ``slot_error_m``, and
@@ -194,6 +200,7 @@ def episode_record(
         )
     rec["corrections_per_bin"] = corrections
     rec["topples_per_bin"] = topples
+    rec["push_mm_per_placement"] = push_mm_per_placement
     return rec
 
 
@@ -251,7 +258,7 @@ def run_env_episodes(
     def one(k: int, env: TightpackEnv) -> dict[str, Any]:
         rng = np.random.default_rng([seed, k])
         obs, _ = env.reset(seed=seed + k)
-        ret, length, sums = 0.0, 0, {"corrections": 0.0, "topples": 0.0}
+        ret, length, sums = 0.0, 0, {"corrections": 0.0, "topples": 0.0, "push_m": 0.0, "placed": 0.0}
         t0 = time.perf_counter()
         while True:
             if model is not None:
@@ -268,6 +275,7 @@ def run_env_episodes(
             length += 1
             for s in sums:
                 sums[s] += float(info.get(s, 0.0))
+            sums["placed"] += float(info.get("transfers", 0.0))
             if term or trunc:
                 break
         f = {k_[len("episode/") :]: float(v) for k_, v in info.items() if k_.startswith("episode/")}
@@ -282,6 +290,9 @@ def run_env_episodes(
             corrections=sums["corrections"] if "corrections" in keys else None,
             topples=sums["topples"] if "topples" in keys else None,
             wall_time_s=time.perf_counter() - t0,
+            push_mm_per_placement=(
+                1000.0 * sums["push_m"] / sums["placed"] if "push_m" in keys and sums["placed"] > 0 else None
+            ),
         )
 
     # worker w runs episodes w, w + n, ... on its own env
@@ -345,6 +356,11 @@ def run_pipeline_episodes(
                 **{key: f[key] for key in ("recall_5mm", "recall_10mm", "recall_20mm")},
                 "corrections_per_bin": float(stats["corrections"]),
                 "topples_per_bin": float(stats["topples"]),
+                "push_mm_per_placement": (
+                    1000.0 * float(stats.get("push_distance_m", 0.0)) / stats["transfers"]
+                    if stats["transfers"] > 0
+                    else None
+                ),
                 "damage_contacts_per_bin": float(e.get("damage_contacts", 0)),
                 "drops_per_bin": float(e.get("drops", 0)),
                 "sim_time_s_per_bin": float(e["sim_time_s"]),
@@ -447,6 +463,7 @@ def markdown_table(reports: list[dict[str, Any]]) -> str:
         ("recall_5mm", "recall@5mm", 3),
         ("recall_10mm", "recall@10mm", 3),
         ("corrections_per_bin", "corrections/bin", 1),
+        ("push_mm_per_placement", "push mm/placement", 1),
         ("damage_contacts_per_bin", "damage/bin", 2),
     ]
     head = "| policy | env | noise | episodes | " + " | ".join(c[1] for c in cols) + " |"

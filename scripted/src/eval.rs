@@ -131,6 +131,10 @@ pub struct EvalReport {
     pub corrections_per_bin: f64,
     /// Pick attempts per transferred object.
     pub picks_per_transfer: f64,
+    /// Planar push length the placements commanded per object placed (mm;
+    /// Fig. 9's push displacement, [`PlacementPlan::push_distance_m`](crate::primitives::PlacementPlan::push_distance_m)).
+    #[serde(default)]
+    pub push_mm_per_placement: f64,
     /// Estimated real-robot time per bin (s).
     pub robot_time_s_per_bin: f64,
     /// Wall-clock time per bin (s).
@@ -304,6 +308,12 @@ pub fn aggregate(cfg: &EvalConfig, results: Vec<EpisodeResult>) -> EvalReport {
         topples_per_bin: mean(&|r| r.log.stats.topples as f64),
         corrections_per_bin: mean(&|r| r.log.stats.corrections as f64),
         picks_per_transfer: picks as f64 / transfers.max(1) as f64,
+        push_mm_per_placement: 1000.0
+            * results
+                .iter()
+                .map(|r| r.log.stats.push_distance_m)
+                .sum::<f64>()
+            / transfers.max(1) as f64,
         robot_time_s_per_bin: mean(&|r| r.robot_time.total_s()),
         wall_time_s_per_bin: mean(&|r| r.wall_time_s),
         sim_time_s_per_bin: mean(&|r| r.sim_time_s),

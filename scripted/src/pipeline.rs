@@ -339,6 +339,10 @@ pub struct PolicyStats {
     pub topples: usize,
     /// Fine-correction actions executed.
     pub corrections: usize,
+    /// Planar push length commanded by the placements that released an
+    /// object into the goal bin, summed (m; [`PlacementPlan::push_distance_m`]).
+    #[serde(default)]
+    pub push_distance_m: f64,
     /// Objects dropped back after a wrong-face pick (V4's naive topple).
     pub drops: usize,
     /// Non-terminal failures, by reason name.
@@ -1092,6 +1096,9 @@ impl ScriptedPipeline {
             &dec.residual,
             &self.params.exec(),
         )?;
+        if matches!(out, PlaceOutcome::Placed { .. }) {
+            self.stats.push_distance_m += plan.push_distance_m(&g);
+        }
         Ok(Some(out))
     }
 
@@ -1262,6 +1269,9 @@ impl ScriptedPipeline {
             &dec.residual,
             &self.params.exec(),
         )?;
+        if matches!(placed, PlaceOutcome::Placed { .. }) {
+            self.stats.push_distance_m += plan.push_distance_m(&p.geometry);
+        }
         match self.after_placement(cell, task, p.slot, placed, true, dec)? {
             Some(out) => Ok(out),
             None => self.place_any(cell, task, Some(&p.tool_from_obj), dec),

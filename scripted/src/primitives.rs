@@ -843,6 +843,21 @@ pub enum PlacementPlan {
     Params(PlaceParams),
 }
 
+impl PlacementPlan {
+    /// The planar length of the pushes this plan commands for a placement
+    /// of geometry `g` (m): the sum over its push stages of the horizontal
+    /// push vector's length (Fig. 9's push displacement); 0 for the straight
+    /// lowering.
+    pub fn push_distance_m(&self, g: &PlacementGeometry) -> f64 {
+        let planar = |plans: &[PushPlan]| plans.iter().map(|p| p.push_m.xy().norm()).sum::<f64>();
+        match self {
+            Self::Lower => 0.0,
+            Self::Pushes(plans) => planar(plans),
+            Self::Params(p) => planar(&p.pushes(&g.variant, g.slot_yaw_rad)),
+        }
+    }
+}
+
 /// What [`place`] (and [`drop_over_slot`]) did.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum PlaceOutcome {

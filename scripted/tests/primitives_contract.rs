@@ -291,6 +291,24 @@ fn place_with_parameters_runs_their_two_push_stages_then_lowers() {
             // from above: never lower than the previous waypoint before the descent
             assert!(w[3 * k].pose.translation.z >= w[3 * k + 1].pose.translation.z);
         }
+        // the push length the plan reports (Fig. 9's push displacement) is
+        // the stages' analytic planar lengths, and what the tool travelled
+        // at push speed
+        let analytic = (0.012f64.hypot(0.004)) + (0.008f64.hypot(0.003));
+        let travelled: f64 = (0..2)
+            .map(|k| {
+                (w[3 * k + 2].pose.translation.vector - w[3 * k + 1].pose.translation.vector)
+                    .xy()
+                    .norm()
+            })
+            .sum();
+        let reported = PlacementPlan::Params(p).push_distance_m(&g);
+        assert!(
+            (reported - analytic).abs() < 1e-12,
+            "{reported} vs {analytic}"
+        );
+        assert!((reported - travelled).abs() < 1e-12);
+        assert_eq!(PlacementPlan::Lower.push_distance_m(&g), 0.0);
         // lowered at the last push's end to the release height
         let last = &w[6].pose.translation.vector;
         assert!((last.xy() - w[5].pose.translation.vector.xy()).norm() < 1e-12);

@@ -177,6 +177,11 @@ def deploy_policy_env(
                 corrections=float(stats.get("corrections", 0)),
                 topples=float(stats.get("topples", 0)),
                 wall_time_s=time.perf_counter() - t_ep,
+                push_mm_per_placement=(
+                    1000.0 * float(stats.get("push_distance_m", 0.0)) / stats["transfers"]
+                    if stats.get("transfers", 0) > 0
+                    else None
+                ),
             )
         )
         deploys.append(rep["deploy"])

@@ -56,8 +56,8 @@ use super::{EnvSpec, FieldBuf, GymEnv, StepResult};
 use crate::cell::{CameraId, Capture, Cell};
 use crate::noise::NoiseLevel;
 use crate::pipeline::{
-    PackingPolicy, PackingTask, PendingPlacement, PipelineVersion, ScriptedPipeline, StepDecisions,
-    StepOutcome,
+    PackingPolicy, PackingTask, PendingPlacement, PipelineVersion, PolicyStats, ScriptedPipeline,
+    StepDecisions, StepOutcome,
 };
 pub use crate::primitives::PlaceParams;
 use crate::primitives::{PlacementPlan, Residual, PLACE_ACTION_LEN, PLACE_ACTION_NAMES};
@@ -69,7 +69,13 @@ pub const ID: &str = "tightpack/PackPlace-v0";
 pub const EXTRA_TERMS: [&str; 1] = ["reward/pick_fail"];
 /// This id's statistics after the base ones: an object was placed, the
 /// placement was the action's, topples and pipeline steps in this step.
-pub const EXTRA_STATS: [&str; 4] = ["placed", "placed_by_action", "topples", "pipeline_steps"];
+pub const EXTRA_STATS: [&str; 5] = [
+    "placed",
+    "placed_by_action",
+    "topples",
+    "pipeline_steps",
+    "push_m",
+];
 
 /// Pipeline steps per object an episode may use: `tightpack eval`'s budget
 /// (a run of `count` objects gets `6 × count` pipeline steps).
@@ -105,14 +111,16 @@ pub struct PlaceStep {
     pub attempts: usize,
     /// Topples in this step.
     pub topples: usize,
+    /// Planar push length the placements of this step commanded (m).
+    pub push_m: f64,
     /// The last pipeline outcome.
     pub last: Option<StepOutcome>,
 }
 
 impl PlaceStep {
     /// The id's statistics `placed`, `placed_by_action`, `topples`,
-    /// `pipeline_steps` ([`EXTRA_STATS`]).
-    pub fn stats(&self) -> [f64; 4] {
+    /// `pipeline_steps`, `push_m` ([`EXTRA_STATS`]).
+    pub fn stats(&self) -> [f64; 5] {
         [
             self.placed.is_some() as u8 as f64,
             // every placement is the action's (the step boundary is the
@@ -120,6 +128,7 @@ impl PlaceStep {
             self.placed.is_some() as u8 as f64,
             self.topples as f64,
             self.attempts as f64,
+            self.push_m,
         ]
     }
 
@@ -202,10 +211,10 @@ impl PlaceAgent {
     /// Run the pipeline from the start of the episode to its first
     /// placement decision (or the end of the run).
     pub fn start(&mut self, cell: &mut dyn Cell, task: &PackingTask) -> PlaceStep {
-        let topples0 = self.pipe.stats().topples;
+        let before = self.pipe.stats();
         let mut out = PlaceStep::default();
         self.advance(cell, task, &mut out);
-        out.topples = self.pipe.stats().topples - topples0;
+        self.count(&before, &mut out);
         out
     }
 
@@ -214,7 +223,7 @@ impl PlaceAgent {
     /// action: the pipeline's own plan), then the pipeline on to its next
     /// decision or the end of the run.
     pub fn step(&mut self, cell: &mut dyn Cell, task: &PackingTask, action: &[f32]) -> PlaceStep {
-        let topples0 = self.pipe.stats().topples;
+        let before = self.pipe.stats();
         let mut out = PlaceStep::default();
         if self.pending().is_some() {
             let own = self.scripted.is_some_and(|s| {
@@ -241,8 +250,15 @@ impl PlaceAgent {
         if self.pending().is_none() && !out.done {
             self.advance(cell, task, &mut out);
         }
-        out.topples = self.pipe.stats().topples - topples0;
+        self.count(&before, &mut out);
         out
+    }
+
+    /// The step's counters: what the pipeline's grew by since `before`.
+    fn count(&self, before: &PolicyStats, out: &mut PlaceStep) {
+        let after = self.pipe.stats();
+        out.topples = after.topples - before.topples;
+        out.push_m = after.push_distance_m - before.push_distance_m;
     }
 
     /// Pipeline steps until one stops at a placement decision, the run ends,
@@ -287,7 +303,7 @@ impl PlaceAgent {
 pub struct PackPlace {
     core: SimEnvCore,
     agent: Option<PlaceAgent>,
-    stats: [f64; 4],
+    stats: [f64; 5],
 }
 
 impl PackPlace {
@@ -298,7 +314,7 @@ impl PackPlace {
         Ok(Self {
             core: SimEnvCore::new(spec, opts, cell, &[CameraId::Goal])?,
             agent: None,
-            stats: [0.0; 4],
+            stats: [0.0; 5],
         })
     }
 
@@ -325,7 +341,7 @@ impl GymEnv for PackPlace {
         self.agent = Some(agent);
         // the first step's rewards count from the first decision
         self.core.rebase();
-        self.stats = [0.0; 4];
+        self.stats = [0.0; 5];
         self.stats[3] = first.attempts as f64;
         self.observe();
         Ok(())

@@ -89,8 +89,9 @@ pub const PRIMITIVES: [&str; 4] = ["pick_place", "topple", "push", "pull"];
 /// This id's reward terms after the base ones.
 pub const EXTRA_TERMS: [&str; 1] = ["reward/no_op"];
 /// This id's statistics after the base ones: the primitive chosen (index
-/// into [`PRIMITIVES`]), whether it acted, whether it placed an object.
-pub const EXTRA_STATS: [&str; 3] = ["primitive", "acted", "placed"];
+/// into [`PRIMITIVES`]), whether it acted, whether it placed an object, the
+/// planar push length its placement commanded (m).
+pub const EXTRA_STATS: [&str; 4] = ["primitive", "acted", "placed", "push_m"];
 
 /// Penalty of a primitive with nothing to act on.
 pub const NO_OP_PENALTY: f64 = -0.2;
@@ -248,22 +249,25 @@ fn correction_for(
 }
 
 /// What one `PackPrimitive-v0` step did ([`PrimitiveAgent::step`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PrimitiveStep {
     /// The primitive chosen (index into [`PRIMITIVES`]).
     pub primitive: usize,
     /// What it did.
     pub did: Effect,
+    /// Planar push length of the placement it made (m; 0 without one).
+    pub push_m: f64,
 }
 
 impl PrimitiveStep {
     /// The id's statistics ([`EXTRA_STATS`]): the primitive, whether it
-    /// acted, whether it placed an object.
-    pub fn stats(&self) -> [f64; 3] {
+    /// acted, whether it placed an object, its placement's push length.
+    pub fn stats(&self) -> [f64; 4] {
         [
             self.primitive as f64,
             (self.did != Effect::NoOp) as u8 as f64,
             matches!(self.did, Effect::Placed(_)) as u8 as f64,
+            self.push_m,
         ]
     }
 
@@ -282,7 +286,7 @@ pub struct PackPrimitive {
     core: SimEnvCore,
     agent: Option<PrimitiveAgent>,
     baseline_rng: ChaCha8Rng,
-    stats: [f64; 3],
+    stats: [f64; 4],
 }
 
 impl PackPrimitive {
@@ -294,7 +298,7 @@ impl PackPrimitive {
             core: SimEnvCore::new(spec, opts, cell, &[CameraId::Init, CameraId::Goal])?,
             agent: None,
             baseline_rng: ChaCha8Rng::seed_from_u64(2),
-            stats: [0.0; 3],
+            stats: [0.0; 4],
         })
     }
 }
@@ -313,6 +317,10 @@ pub struct PrimitiveAgent {
     corrections: Vec<usize>,
     /// Where cup topples were tried (sensed positions).
     topple_history: Vec<Vector3<f64>>,
+    /// Push length of the current step's placement (m).
+    push_m: f64,
+    /// Push length of all placements so far (m).
+    push_total_m: f64,
 }
 
 impl PrimitiveAgent {
@@ -324,7 +332,14 @@ impl PrimitiveAgent {
             order: Vec::new(),
             corrections: vec![0; task.target.slots.len()],
             topple_history: Vec::new(),
+            push_m: 0.0,
+            push_total_m: 0.0,
         }
+    }
+
+    /// Planar push length the placements so far commanded, summed (m).
+    pub fn push_distance_m(&self) -> f64 {
+        self.push_total_m
     }
 
     /// Slots placed, in placement order.
@@ -344,6 +359,7 @@ impl PrimitiveAgent {
         action: &[f32],
     ) -> Result<PrimitiveStep, CellError> {
         let prim = chosen_primitive(action);
+        self.push_m = 0.0;
         let did = match self.run(cell, task, next, prim, action) {
             Ok(d) => d,
             Err(CellError::MotionTimeout { .. }) | Err(CellError::Unreachable(_)) => {
@@ -354,10 +370,16 @@ impl PrimitiveAgent {
         };
         if let Effect::Placed(j) = did {
             self.order.push(j);
+            self.push_total_m += self.push_m;
         }
         Ok(PrimitiveStep {
             primitive: prim,
             did,
+            push_m: if matches!(did, Effect::Placed(_)) {
+                self.push_m
+            } else {
+                0.0
+            },
         })
     }
 
@@ -484,7 +506,10 @@ impl PrimitiveAgent {
                         &Residual::default(),
                         &ex,
                     )? {
-                        PlaceOutcome::Placed { .. } => Ok(Effect::Placed(slot_i)),
+                        PlaceOutcome::Placed { .. } => {
+                            self.push_m = plan.push_distance_m(&g);
+                            Ok(Effect::Placed(slot_i))
+                        }
                         PlaceOutcome::Lost => Ok(Effect::Acted),
                         PlaceOutcome::Refused => {
                             primitives::put_back(cell, task, &ex)?;
@@ -567,7 +592,7 @@ impl GymEnv for PackPrimitive {
         let task = self.core.task.as_ref().expect("set by reset");
         self.agent = Some(PrimitiveAgent::new(task, self.core.opts.noise, seed));
         self.baseline_rng = seeds::rng(seed, Stream::PrimitiveBaseline);
-        self.stats = [0.0; 3];
+        self.stats = [0.0; 4];
         Ok(())
     }
 

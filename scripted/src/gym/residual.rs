@@ -50,7 +50,7 @@ pub const ID: &str = "tightpack/PackResidual-v0";
 
 /// This id's statistics after the base ones: transfers, topples and fine
 /// corrections in this step (the pipeline's counters).
-pub const EXTRA_STATS: [&str; 3] = ["transfers", "topples", "corrections"];
+pub const EXTRA_STATS: [&str; 4] = ["transfers", "topples", "corrections", "push_m"];
 
 /// Bound of each action component in SI units (m, m, m, rad, m, m, m, m).
 pub const RESIDUAL_BOUNDS: [f64; 8] = [0.015, 0.015, 0.01, 0.1, 0.01, 0.01, 0.01, 0.01];
@@ -108,9 +108,9 @@ pub fn pipeline_for(task: &PackingTask, noise: NoiseLevel, seed: u64) -> Scripte
 pub struct ResidualStep {
     /// The pipeline step's outcome.
     pub outcome: StepOutcome,
-    /// The id's statistics ([`EXTRA_STATS`]): transfers, topples and fine
-    /// corrections in this step.
-    pub stats: [f64; 3],
+    /// The id's statistics ([`EXTRA_STATS`]): transfers, topples, fine
+    /// corrections and the placements' planar push length (m) in this step.
+    pub stats: [f64; 4],
 }
 
 impl ResidualStep {
@@ -143,6 +143,7 @@ pub fn residual_step(
             (after.transfers - before.transfers) as f64,
             (after.topples - before.topples) as f64,
             (after.corrections - before.corrections) as f64,
+            after.push_distance_m - before.push_distance_m,
         ],
     }
 }
@@ -151,7 +152,7 @@ pub fn residual_step(
 pub struct PackResidual {
     core: SimEnvCore,
     pipeline: Option<ScriptedPipeline>,
-    stats: [f64; 3],
+    stats: [f64; 4],
 }
 
 impl PackResidual {
@@ -162,7 +163,7 @@ impl PackResidual {
         Ok(Self {
             core: SimEnvCore::new(spec, opts, cell, &[CameraId::Init, CameraId::Goal])?,
             pipeline: None,
-            stats: [0.0; 3],
+            stats: [0.0; 4],
         })
     }
 }
@@ -176,7 +177,7 @@ impl GymEnv for PackResidual {
         self.core.reset(seed)?;
         let task = self.core.task.as_ref().expect("set by reset");
         self.pipeline = Some(pipeline_for(task, self.core.opts.noise, seed));
-        self.stats = [0.0; 3];
+        self.stats = [0.0; 4];
         Ok(())
     }
 
