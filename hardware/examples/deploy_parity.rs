@@ -6,7 +6,7 @@
 //!
 //! Prints one line per seed (slots filled in deploy and in simulation, the
 //! deploy's failure reason, its vacuum losses with the phase each was judged
-//! in) and the means.
+//! in; where the two differ, both runs' counters) and the means.
 
 use std::str::FromStr;
 use tightpack_env::config::CellConfig;
@@ -61,6 +61,18 @@ fn main() {
             "seed {seed}: deploy {d:.3} sim {s:.3} failure {:?} vacuum losses {losses:?}",
             rep.deploy.failure_reason
         );
+        if d != s {
+            // where the runs part: their counters side by side
+            let (a, b) = (&rep.metrics.per_episode[0].log, &sim.log);
+            println!(
+                "  deploy: {} steps, picks {}, topples {}, corrections {}, failures {:?}",
+                a.steps, a.stats.picks, a.stats.topples, a.stats.corrections, a.stats.failures
+            );
+            println!(
+                "  sim:    {} steps, picks {}, topples {}, corrections {}, failures {:?}",
+                b.steps, b.stats.picks, b.stats.topples, b.stats.corrections, b.stats.failures
+            );
+        }
     }
     let n = seeds as f64;
     println!(

@@ -344,12 +344,13 @@ fn default_cell_deploy_goes_on_past_unreachable_targets() {
         let f = &e.log.stats.failures;
         assert!(f.get("unreachable").copied().unwrap_or(0) >= 1, "{f:?}");
         assert!(!f.contains_key("cell_error"), "{f:?}");
-        // the run ends because no reachable slot or object is left (or at
-        // the step budget), never at a refusal
+        // the run ends because no reachable slot or object is left
+        // (`unreachable`, `objects_out_of_reach`) or at the step budget,
+        // never at a refusal
         assert!(
             matches!(
                 r.deploy.failure_reason.as_deref(),
-                Some("unreachable") | Some("step_budget")
+                Some("unreachable") | Some("objects_out_of_reach") | Some("step_budget")
             ),
             "{:?}",
             r.deploy.failure_reason

@@ -154,7 +154,18 @@ pub enum FailureReason {
     /// first of them at least [`REPEATED_DOUBLE_LIFTS`] times since the last
     /// transfer: the highest object was nudged instead of picking again.
     RepeatedDoubleLift,
+    /// The cell refused the pick of every candidate in
+    /// [`REFUSED_PICK_STEPS`] steps in a row: the objects left lie out of
+    /// the arm's reach (on the real arm, e.g. in a corner of B_init beyond
+    /// its reach; the simulator's free tool reaches everywhere). Terminal:
+    /// nothing the pipeline can do changes the pile.
+    ObjectsOutOfReach,
 }
+
+/// After this many steps in a row in which the cell refused the pick of
+/// every candidate, the run ends with [`FailureReason::ObjectsOutOfReach`]
+/// instead of asking again until the step budget. Not in the paper.
+pub const REFUSED_PICK_STEPS: usize = 3;
 
 /// How many of the picks at `lifted_at` (the pipeline's record since the
 /// last transfer) were at this object's position (within 3 cm).
@@ -197,6 +208,7 @@ impl FailureReason {
             Self::Nudged => "nudged".into(),
             Self::PushToppled => "push_toppled".into(),
             Self::RepeatedDoubleLift => "repeated_double_lift".into(),
+            Self::ObjectsOutOfReach => "objects_out_of_reach".into(),
         }
     }
 }
@@ -554,6 +566,8 @@ pub struct ScriptedPipeline {
     /// Slots a placement motion was refused for (out of the arm's reach):
     /// skipped for the rest of the run.
     unreachable_slots: Vec<bool>,
+    /// Steps in a row in which every pick candidate was refused.
+    refused_pick_steps: usize,
     /// Stop steps at their placement decision
     /// ([`Self::step_to_placement`]).
     pause_at_placement: bool,
@@ -607,6 +621,7 @@ impl ScriptedPipeline {
             topple_history: Vec::new(),
             buried: Vec::new(),
             unreachable_slots: Vec::new(),
+            refused_pick_steps: 0,
             pause_at_placement: false,
             pending: None,
         }
@@ -667,6 +682,8 @@ impl ScriptedPipeline {
         let m = self.params.motion;
         let ex = self.params.exec();
         let pick_shift = dec.residual.pick_xy_m;
+        // steps in a row with every pick refused, this one not yet counted
+        let streak = std::mem::take(&mut self.refused_pick_steps);
         let (region, floor) = PackingTask::bin_region(&task.init_bin, 0.0);
         primitives::go_home(cell, task, &m)?;
         let cap = cell.capture(CameraId::Init)?;
@@ -713,7 +730,7 @@ impl ScriptedPipeline {
             }
             if unreachable {
                 // counted per refused candidate
-                return Ok(StepOutcome::Progress(Some(FailureReason::Unreachable)));
+                return Ok(self.all_picks_refused(streak));
             }
             // nothing graspable: press the highest object flatter
             primitives::nudge(cell, task, &oc, &segs[0], pick_shift, &ex)?;
@@ -835,7 +852,7 @@ impl ScriptedPipeline {
         }
         if unreachable {
             // counted per refused candidate
-            return Ok(StepOutcome::Progress(Some(FailureReason::Unreachable)));
+            return Ok(self.all_picks_refused(streak));
         }
         // no candidate offers a pick point: press the highest object so the
         // pile changes (a bar leaning on another lies flatter or slides off)
@@ -1192,6 +1209,18 @@ impl ScriptedPipeline {
         self.finish_step(cell, r)
     }
 
+    /// The outcome of a step in which the cell refused the pick of every
+    /// candidate: recoverable, until [`REFUSED_PICK_STEPS`] such steps in a
+    /// row end the run ([`FailureReason::ObjectsOutOfReach`]).
+    fn all_picks_refused(&mut self, streak: usize) -> StepOutcome {
+        self.refused_pick_steps = streak + 1;
+        if self.refused_pick_steps >= REFUSED_PICK_STEPS {
+            StepOutcome::Failed(FailureReason::ObjectsOutOfReach)
+        } else {
+            StepOutcome::Progress(Some(FailureReason::Unreachable))
+        }
+    }
+
     /// One step that stops at its placement decision: as [`Self::step_with`]
     /// (with `dec`'s residual; its placement is left to the pipeline), but
     /// where the pipeline has decided how to place the held object it
@@ -1327,6 +1356,7 @@ impl PackingPolicy for ScriptedPipeline {
         self.topple_history.clear();
         self.buried.clear();
         self.unreachable_slots = vec![false; task.target.slots.len()];
+        self.refused_pick_steps = 0;
         self.pending = None;
     }
 
