@@ -309,6 +309,7 @@ def write_report(doc: dict[str, Any], out: str | Path) -> None:
         f"Command: `{doc.get('command') or 'tightpack compare'}`"
         + (" (**--quick: a smoke run, not a result**)" if doc.get("quick") else ""),
         "",
+        *([doc["note"], ""] if doc.get("note") else []),
         f"Trained at noise {cfg['train_noise']}, seed {cfg['seed']}; evaluated on {cfg['episodes']} held-out piles"
         f" per row (seeds {cfg['heldout_seed']}..{cfg['heldout_seed'] + cfg['episodes'] - 1}), mean [95 % interval]."
         f" Wall time {doc['wall_s'] / 60:.1f} min.",
