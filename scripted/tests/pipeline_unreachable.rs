@@ -3,40 +3,66 @@
 //! the pipeline that target only. Here a simulated cell refuses every motion
 //! with a waypoint low over one goal slot: the pipeline skips that slot
 //! (counted as `unreachable`), fills the others and ends `unreachable` when
-//! only the refused slot is left, without any other cell error.
+//! only the refused slot is left, without any other cell error. A pile the
+//! cell cannot reach at all ends the run as `objects_out_of_reach` after
+//! [`REFUSED_PICK_STEPS`] steps, not at the step budget.
 
 use tightpack_env::arrangement::{plan_grid, StableFace};
 use tightpack_env::config::CellConfig;
 use tightpack_env::geom::Pose;
+use tightpack_env::scenario::{build_scenario, ScenarioConfig};
 use tightpack_scripted::cell::{CameraId, Capture, Cell, CellError, MotionOutcome, Waypoint};
+use tightpack_scripted::gym::sim_env::scripted_pipeline;
 use tightpack_scripted::noise::NoiseLevel;
 use tightpack_scripted::pipeline::{
     run_policy, FailureReason, PackingTask, PipelineParams, PipelineVersion, ScriptedPipeline,
+    REFUSED_PICK_STEPS,
 };
 use tightpack_scripted::sim_cell::{SimCell, SimCellOptions};
 
 mod pile_support;
 
 /// A [`SimCell`] that refuses, before moving, every motion with a waypoint
-/// within `radius_m` (horizontally) of `xy` and below `below_z_m`.
+/// `refuses` names (as the hardware cell refuses a pose outside the arm's
+/// limits); [`Cell::can_reach`] answers the same.
 struct Refusing {
     inner: SimCell,
-    xy: [f64; 2],
-    radius_m: f64,
-    below_z_m: f64,
+    refuses: Box<dyn Fn(&Pose) -> bool>,
     refused: usize,
 }
 
 impl Refusing {
-    fn refuses(&self, p: &Pose) -> bool {
-        let t = p.translation.vector;
-        (t.x - self.xy[0]).hypot(t.y - self.xy[1]) < self.radius_m && t.z < self.below_z_m
+    /// Refusing every waypoint within `radius_m` (horizontally) of `xy` and
+    /// below `below_z_m`.
+    fn around(inner: SimCell, xy: [f64; 2], radius_m: f64, below_z_m: f64) -> Self {
+        Self::new(inner, move |p: &Pose| {
+            let t = p.translation.vector;
+            (t.x - xy[0]).hypot(t.y - xy[1]) < radius_m && t.z < below_z_m
+        })
+    }
+
+    /// Refusing every waypoint over the region `[x0, y0, x1, y1]` below
+    /// `below_z_m`.
+    fn over(inner: SimCell, region: [f64; 4], below_z_m: f64) -> Self {
+        Self::new(inner, move |p: &Pose| {
+            let t = p.translation.vector;
+            let [x0, y0, x1, y1] = region;
+            t.x >= x0 && t.x <= x1 && t.y >= y0 && t.y <= y1 && t.z < below_z_m
+        })
+    }
+
+    fn new(inner: SimCell, refuses: impl Fn(&Pose) -> bool + 'static) -> Self {
+        Self {
+            inner,
+            refuses: Box::new(refuses),
+            refused: 0,
+        }
     }
 }
 
 impl Cell for Refusing {
     fn move_through(&mut self, waypoints: &[Waypoint]) -> Result<MotionOutcome, CellError> {
-        if let Some(i) = waypoints.iter().position(|w| self.refuses(&w.pose)) {
+        if let Some(i) = waypoints.iter().position(|w| (self.refuses)(&w.pose)) {
             self.refused += 1;
             return Err(CellError::Unreachable(format!(
                 "waypoint {} out of reach",
@@ -69,6 +95,9 @@ impl Cell for Refusing {
     fn tick_s(&self) -> f64 {
         self.inner.tick_s()
     }
+    fn can_reach(&self, poses: &[Pose]) -> bool {
+        !poses.iter().any(|p| (self.refuses)(p))
+    }
 }
 
 fn run(v: PipelineVersion, count: usize, seed: u64, refused_slot: usize) {
@@ -92,13 +121,7 @@ fn run(v: PipelineVersion, count: usize, seed: u64, refused_slot: usize) {
         },
     )
     .unwrap();
-    let mut cell = Refusing {
-        inner,
-        xy: [slot.x, slot.y],
-        radius_m: 0.01,
-        below_z_m: task.transit_z_m() - 0.005,
-        refused: 0,
-    };
+    let mut cell = Refusing::around(inner, [slot.x, slot.y], 0.01, task.transit_z_m() - 0.005);
     let mut p = ScriptedPipeline::new(
         v,
         PipelineParams::paper(&task, NoiseLevel::None),
@@ -124,4 +147,58 @@ fn v2_skips_a_refused_slot_and_fills_the_others() {
 #[test]
 fn v5_skips_a_refused_slot_and_fills_the_others() {
     run(PipelineVersion::V5, 4, 1, 1);
+}
+
+/// Objects the arm cannot reach end the run with a typed reason, not with
+/// the step budget. Reference: `cargo run --release -p tightpack-hardware
+/// --example deploy_parity -- --seeds 20` (config/cell-deploy.toml, low
+/// noise): on seeds 0, 5 and 9 a bar lies in the far corner of B_init, about
+/// 0.80 m from the base axis, beyond the arm's 0.70 m; every step the cell
+/// refused its pick before moving and the pipeline asked again until the
+/// budget of 54 steps (42-49 refusals). The simulator's free tool reaches
+/// everywhere, so simulated runs never take this branch. Here the cell
+/// refuses every pose low over B_init.
+#[test]
+fn a_pile_out_of_reach_ends_the_run_after_a_few_refused_steps_and_nothing_moves() {
+    let cell = CellConfig::default();
+    let sc = ScenarioConfig::default();
+    let seed = 3;
+    let scen = build_scenario(&cell, &sc, seed).unwrap();
+    let task = PackingTask::new(&cell, &sc.object, scen.target.clone()).unwrap();
+    let opts = SimCellOptions {
+        noise: NoiseLevel::Low,
+        seed,
+        ..SimCellOptions::default()
+    };
+    let sim = SimCell::new(scen.world, opts).unwrap();
+    let before = sim.world().object_poses();
+    let (region, _) = PackingTask::bin_region(&task.init_bin, 0.0);
+    // below the transit height: the arm may pass over the bin, never reach in
+    let mut c = Refusing::over(sim, region, task.transit_z_m() - 0.01);
+    for v in [PipelineVersion::V1, PipelineVersion::V5] {
+        let mut pipe = scripted_pipeline(v, &task, NoiseLevel::Low, seed);
+        let refused0 = c.refused;
+        let log = run_policy(&mut pipe, &mut c, &task, seed, 54);
+        let what = format!("{v:?}: {log:?}");
+        assert_eq!(
+            log.terminal_failure,
+            Some(FailureReason::ObjectsOutOfReach),
+            "{what}"
+        );
+        assert_eq!(log.steps, REFUSED_PICK_STEPS, "{what}");
+        assert_eq!(log.stats.picks, 0, "{what}");
+        assert_eq!(log.stats.transfers, 0, "{what}");
+        // each step asked for every candidate, and was refused each time
+        let asked = c.refused - refused0;
+        assert!(asked >= REFUSED_PICK_STEPS, "{what}: {asked} refusals");
+        assert_eq!(log.stats.failures["unreachable"], asked, "{what}");
+    }
+    // refusals come before any motion: the pile is where it was
+    let after = c.inner.world().object_poses();
+    for (a, b) in before.iter().zip(&after) {
+        assert!(
+            (a.translation.vector - b.translation.vector).norm() < 1e-3,
+            "{a:?} -> {b:?}"
+        );
+    }
 }
