@@ -33,14 +33,20 @@ def test_deploy_emulated_reports_the_eval_keys_and_packs(tmp_path: Path) -> None
 
 
 def test_injected_vacuum_loss_is_a_typed_failure(tmp_path: Path) -> None:
+    # 0.5 s after the pick the part is still inside the init bin, where the
+    # default rule (vacuum_lost = "by_phase") leaves a loss to the pipeline:
+    # this is the stop rule's contract
     out = tmp_path / "out.json"
+    hw = tmp_path / "hardware.toml"
+    hw.write_text('vacuum_lost = "stop"\n')
     rc = main(
-        ["deploy", "--cell", CELL, "--policy", "scripted-v2", "--count", "1", "--seed", "1", "--emulate", "--inject", "vacuum_lost@100", "--record", str(tmp_path), "--json", str(out), "--quiet"]
+        ["deploy", "--cell", CELL, "--hardware", str(hw), "--policy", "scripted-v2", "--count", "1", "--seed", "1", "--emulate", "--inject", "vacuum_lost@100", "--record", str(tmp_path), "--json", str(out), "--quiet"]
     )
     assert rc == 3
     d = json.loads(out.read_text())["deploy"]
     assert d["failure_reason"] == "fault:vacuum_lost"
     assert d["fault"]["kind"] == "vacuum_lost"
+    assert "[carrying" in d["fault"]["detail"]
     assert Path(d["recording"]).stat().st_size > 0
     summary = _core.recording_summary(d["recording"])
     assert "finished" in summary and "/hardware/fault" in summary
