@@ -61,6 +61,7 @@ __all__ = [
     "episode_record",
     "load_normalizer",
     "final_from_metrics",
+    "push_mm_per_placement",
     "summarize",
     "evaluate",
     "markdown_table",
@@ -204,6 +205,13 @@ def episode_record(
     return rec
 
 
+def push_mm_per_placement(stats: dict[str, Any]) -> float | None:
+    """``push_mm_per_placement`` of a pipeline's counters (``PolicyStats``:
+    ``push_distance_m`` over ``transfers``); ``None`` without a transfer."""
+    transfers = stats.get("transfers", 0)
+    return 1000.0 * float(stats.get("push_distance_m", 0.0)) / transfers if transfers > 0 else None
+
+
 def final_from_metrics(m: dict[str, Any]) -> dict[str, float]:
     """The ``final`` of :func:`episode_record` from the paper's metrics of a
     final capture as the Rust core reports them (``EpisodeMetrics``: a
@@ -258,7 +266,8 @@ def run_env_episodes(
     def one(k: int, env: TightpackEnv) -> dict[str, Any]:
         rng = np.random.default_rng([seed, k])
         obs, _ = env.reset(seed=seed + k)
-        ret, length, sums = 0.0, 0, {"corrections": 0.0, "topples": 0.0, "push_m": 0.0, "placed": 0.0}
+        ret, length, sums = 0.0, 0, {"corrections": 0.0, "topples": 0.0, "push_m": 0.0}
+        placed = 0.0
         t0 = time.perf_counter()
         while True:
             if model is not None:
@@ -275,7 +284,8 @@ def run_env_episodes(
             length += 1
             for s in sums:
                 sums[s] += float(info.get(s, 0.0))
-            sums["placed"] += float(info.get("transfers", 0.0))
+            # objects placed this step: `placed` (PackPlace, PackPrimitive) or `transfers` (PackResidual)
+            placed += float(info.get("placed", info.get("transfers", 0.0)))
             if term or trunc:
                 break
         f = {k_[len("episode/") :]: float(v) for k_, v in info.items() if k_.startswith("episode/")}
@@ -291,7 +301,7 @@ def run_env_episodes(
             topples=sums["topples"] if "topples" in keys else None,
             wall_time_s=time.perf_counter() - t0,
             push_mm_per_placement=(
-                1000.0 * sums["push_m"] / sums["placed"] if "push_m" in keys and sums["placed"] > 0 else None
+                1000.0 * sums["push_m"] / placed if "push_m" in keys and placed > 0 else None
             ),
         )
 
@@ -356,11 +366,7 @@ def run_pipeline_episodes(
                 **{key: f[key] for key in ("recall_5mm", "recall_10mm", "recall_20mm")},
                 "corrections_per_bin": float(stats["corrections"]),
                 "topples_per_bin": float(stats["topples"]),
-                "push_mm_per_placement": (
-                    1000.0 * float(stats.get("push_distance_m", 0.0)) / stats["transfers"]
-                    if stats["transfers"] > 0
-                    else None
-                ),
+                "push_mm_per_placement": push_mm_per_placement(stats),
                 "damage_contacts_per_bin": float(e.get("damage_contacts", 0)),
                 "drops_per_bin": float(e.get("drops", 0)),
                 "sim_time_s_per_bin": float(e["sim_time_s"]),

@@ -1104,19 +1104,34 @@ impl ScriptedPipeline {
             });
             return Ok(None);
         }
+        let out = self.place_counted(cell, task, &g, tool_from_obj, &plan, &dec.residual)?;
+        Ok(Some(out))
+    }
+
+    /// [`primitives::place`] by `plan`, its push length counted when it
+    /// placed the object.
+    fn place_counted(
+        &mut self,
+        cell: &mut dyn Cell,
+        task: &PackingTask,
+        g: &primitives::PlacementGeometry,
+        tool_from_obj: &Pose,
+        plan: &PlacementPlan,
+        residual: &Residual,
+    ) -> Result<PlaceOutcome, CellError> {
         let out = primitives::place(
             cell,
             task,
-            &g,
+            g,
             tool_from_obj,
-            &plan,
-            &dec.residual,
+            plan,
+            residual,
             &self.params.exec(),
         )?;
         if matches!(out, PlaceOutcome::Placed { .. }) {
-            self.stats.push_distance_m += plan.push_distance_m(&g);
+            self.stats.push_distance_m += plan.push_distance_m(g);
         }
-        Ok(Some(out))
+        Ok(out)
     }
 
     /// FINECORRECTION (Alg. 4) after a placement: snapshot, act, repeat
@@ -1289,18 +1304,14 @@ impl ScriptedPipeline {
         plan: &PlacementPlan,
         dec: &StepDecisions,
     ) -> Result<StepOutcome, FailureReason> {
-        let placed = primitives::place(
+        let placed = self.place_counted(
             cell,
             task,
             &p.geometry,
             &p.tool_from_obj,
             plan,
             &dec.residual,
-            &self.params.exec(),
         )?;
-        if matches!(placed, PlaceOutcome::Placed { .. }) {
-            self.stats.push_distance_m += plan.push_distance_m(&p.geometry);
-        }
         match self.after_placement(cell, task, p.slot, placed, true, dec)? {
             Some(out) => Ok(out),
             None => self.place_any(cell, task, Some(&p.tool_from_obj), dec),

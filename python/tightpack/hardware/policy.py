@@ -129,7 +129,7 @@ def deploy_policy_env(
     finals: list[dict[str, Any]] = []
     pipelines: list[dict[str, Any]] = []
     t0 = time.perf_counter()
-    from tightpack.evaluation import episode_record, final_from_metrics
+    from tightpack.evaluation import episode_record, final_from_metrics, push_mm_per_placement
 
     for ep in range(episodes):
         t_ep = time.perf_counter()
@@ -177,11 +177,7 @@ def deploy_policy_env(
                 corrections=float(stats.get("corrections", 0)),
                 topples=float(stats.get("topples", 0)),
                 wall_time_s=time.perf_counter() - t_ep,
-                push_mm_per_placement=(
-                    1000.0 * float(stats.get("push_distance_m", 0.0)) / stats["transfers"]
-                    if stats.get("transfers", 0) > 0
-                    else None
-                ),
+                push_mm_per_placement=push_mm_per_placement(stats),
             )
         )
         deploys.append(rep["deploy"])

@@ -375,11 +375,8 @@ impl PrimitiveAgent {
         Ok(PrimitiveStep {
             primitive: prim,
             did,
-            push_m: if matches!(did, Effect::Placed(_)) {
-                self.push_m
-            } else {
-                0.0
-            },
+            // reset above, set only where a placement placed the object
+            push_m: self.push_m,
         })
     }
 
