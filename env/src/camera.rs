@@ -743,11 +743,29 @@ impl DepthCamera {
         out.points_m.reserve(n);
         out.mask.reserve(n);
         let w = self.intr.width;
-        for (i, (&z, &m)) in frame.depth_m.iter().zip(frame.mask.iter()).enumerate() {
-            if z > 0.0 && z.is_finite() {
-                let (u, v) = ((i % w) as f64, (i / w) as f64);
-                out.points_m.push(self.deproject(u, v, z as f64));
-                out.mask.push(m);
+        if w == 0 {
+            return Ok(());
+        }
+        // the ray's x per column and y per row, computed once per frame
+        // (the same expressions as `ray_cam`, so the points are those of
+        // `deproject` bit for bit)
+        let ray_x: Vec<f64> = (0..w)
+            .map(|u| (u as f64 - self.intr.cx) / self.intr.fx)
+            .collect();
+        for (v, (row_z, row_m)) in frame
+            .depth_m
+            .chunks_exact(w)
+            .zip(frame.mask.chunks_exact(w))
+            .enumerate()
+        {
+            let ray_y = (v as f64 - self.intr.cy) / self.intr.fy;
+            for ((&z, &m), &rx) in row_z.iter().zip(row_m).zip(&ray_x) {
+                if z > 0.0 && z.is_finite() {
+                    let ray = Vector3::new(rx, ray_y, 1.0);
+                    out.points_m
+                        .push(Point3::from(self.eye + self.rot * (ray * z as f64)));
+                    out.mask.push(m);
+                }
             }
         }
         Ok(())

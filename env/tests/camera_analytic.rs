@@ -309,3 +309,39 @@ fn render_into_reuses_buffers() {
         (64, 48, 64 * 48)
     );
 }
+
+/// The cloud of a frame holds `deproject` of every valid pixel, bit for bit,
+/// in pixel order (the per-column ray table of `point_cloud_into` may not
+/// change a point).
+#[test]
+fn the_point_cloud_is_deproject_of_every_valid_pixel_bit_for_bit() {
+    use tightpack_env::config::CellConfig;
+    let cfg = CellConfig::default();
+    let cam = DepthCamera::new(&cfg.goal_camera).unwrap();
+    let boxes = vec![];
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let frame = cam.render(
+        &boxes,
+        &RenderOptions::from_config(cam.config()),
+        &mut rng,
+        0.0,
+    );
+    let cloud = cam.point_cloud(&frame);
+    let w = frame.width;
+    let mut next = cloud.points_m.iter();
+    let mut n = 0;
+    for (i, &z) in frame.depth_m.iter().enumerate() {
+        if z > 0.0 && z.is_finite() {
+            let p = next.next().expect("a point per valid pixel");
+            let q = cam.deproject((i % w) as f64, (i / w) as f64, z as f64);
+            assert_eq!(
+                p.coords.map(f64::to_bits),
+                q.coords.map(f64::to_bits),
+                "pixel {i}"
+            );
+            n += 1;
+        }
+    }
+    assert!(next.next().is_none());
+    assert!(n > frame.depth_m.len() / 2, "{n} valid pixels");
+}

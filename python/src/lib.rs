@@ -14,8 +14,10 @@
 
 /// Rust allocations of the extension (frames, clouds, worlds) go through
 /// mimalloc: glibc returns the pages of the ~20 MB per-capture buffers to the
-/// kernel on every free and faults them in again (about 8 % of a V1 bin).
-/// Python and numpy objects keep Python's allocator.
+/// kernel on every free and faults them in again (about 8 % of a V1 bin);
+/// mimalloc's purge delay is raised at import for the same reason
+/// (`tightpack_scripted::alloc`). Python and numpy objects keep Python's
+/// allocator.
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
@@ -587,6 +589,8 @@ fn verify_recording(py: Python<'_>, path: &str) -> PyResult<(bool, String)> {
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    // keep freed capture buffers mapped between captures (issue 13)
+    tightpack_scripted::alloc::retain_freed_memory();
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add_class::<Batch>()?;
     m.add_function(wrap_pyfunction!(env_ids, m)?)?;

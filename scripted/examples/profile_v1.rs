@@ -26,6 +26,9 @@ struct Timed<C: Cell> {
     hold: Duration,
     other: Duration,
     captures: usize,
+    /// Per commanded speed (m/s, the motion's fastest waypoint): motions,
+    /// ticks and wall time.
+    by_speed: std::collections::BTreeMap<u64, (usize, u64, Duration)>,
 }
 
 impl<C: Cell> Timed<C> {
@@ -40,7 +43,17 @@ impl<C: Cell> Timed<C> {
 impl<C: Cell> Cell for Timed<C> {
     fn move_through(&mut self, w: &[Waypoint]) -> Result<MotionOutcome, CellError> {
         let inner = &mut self.inner;
-        Self::time(&mut self.motion, || inner.move_through(w))
+        let (t0, ticks0) = (Instant::now(), inner.elapsed_ticks());
+        let r = Self::time(&mut self.motion, || inner.move_through(w));
+        let v = w.iter().map(|p| p.speed_mps).fold(0.0, f64::max);
+        let e = self
+            .by_speed
+            .entry((v * 1000.0).round() as u64)
+            .or_default();
+        e.0 += 1;
+        e.1 += self.inner.elapsed_ticks() - ticks0;
+        e.2 += t0.elapsed();
+        r
     }
     fn suction(&mut self, on: bool) -> Result<bool, CellError> {
         let inner = &mut self.inner;
@@ -73,6 +86,7 @@ impl<C: Cell> Cell for Timed<C> {
 }
 
 fn main() {
+    tightpack_scripted::alloc::retain_freed_memory();
     let args: Vec<String> = std::env::args().collect();
     let get = |k: &str| {
         args.iter()
@@ -105,6 +119,7 @@ fn main() {
         hold: Duration::ZERO,
         other: Duration::ZERO,
         captures: 0,
+        by_speed: Default::default(),
     };
     let mut policy = ScriptedPipeline::new(version, PipelineParams::paper(&task, noise), noise);
     let t1 = Instant::now();
@@ -142,4 +157,12 @@ fn main() {
         "  pipeline computation (perception, planning): {:.3} s",
         total.as_secs_f64() - cell_s
     );
+    println!("  motions by commanded speed (fastest waypoint):");
+    for (mmps, (n, t, d)) in &cell.by_speed {
+        println!(
+            "    {:>5.3} m/s: {n:>3} motions, {t:>6} ticks, {:.3} s",
+            *mmps as f64 / 1000.0,
+            d.as_secs_f64()
+        );
+    }
 }

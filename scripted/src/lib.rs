@@ -11,6 +11,7 @@
 /// The Cell contract (its own crate, `tightpack-cell`, so that a cell
 /// implementation depends on it without the pipelines).
 pub use tightpack_cell as cell;
+pub mod alloc;
 pub mod correction;
 pub mod eval;
 pub mod geometry;

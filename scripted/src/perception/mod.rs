@@ -67,11 +67,21 @@ impl OrganizedCloud {
         let n = w * h;
         let mut points = vec![Point3::origin(); n];
         let mut valid = vec![false; n];
-        for v in 0..h {
-            for u in 0..w {
-                if let Some(p) = cap.pixel_point(u, v) {
-                    points[v * w + u] = p;
-                    valid[v * w + u] = true;
+        // `Capture::pixel_point` with its per-column and per-row factors
+        // computed once (the same expressions, so the same points bit for
+        // bit)
+        let k = &cap.intrinsics;
+        let fx: Vec<f64> = (0..w).map(|u| (u as f64 - k.cx) / k.fx).collect();
+        if cap.frame.depth_m.len() == n {
+            for v in 0..h {
+                let fy = (v as f64 - k.cy) / k.fy;
+                for u in 0..w {
+                    let d = cap.frame.depth_m[v * w + u] as f64;
+                    if d.is_finite() && d > 0.0 {
+                        let pc = Point3::new(fx[u] * d, fy * d, d);
+                        points[v * w + u] = cap.world_from_camera * pc;
+                        valid[v * w + u] = true;
+                    }
                 }
             }
         }
@@ -88,7 +98,7 @@ impl OrganizedCloud {
             points,
             valid,
             mask,
-            normals: vec![None; n],
+            normals: Vec::new(),
             eye,
             range_m,
         };
@@ -247,6 +257,35 @@ pub(crate) mod synth;
 mod tests {
     use super::*;
     use tightpack_env::geom::pose_xyz_rpy;
+
+    #[test]
+    fn the_organized_points_are_the_captures_pixel_points_bit_for_bit() {
+        let boxes = [synth::SynthBox {
+            pose: pose_xyz_rpy([0.02, -0.01, 0.018], [0.0, 0.0, 0.4]),
+            size_m: Vector3::new(0.095, 0.068, 0.036),
+            id: 1,
+        }];
+        let cap = synth::render(&boxes, [0.05, 0.0, 0.6], 96, 72, 80.0);
+        let oc = OrganizedCloud::from_capture(&cap);
+        let mut n_valid = 0;
+        for v in 0..cap.frame.height {
+            for u in 0..cap.frame.width {
+                let i = v * cap.frame.width + u;
+                match cap.pixel_point(u, v) {
+                    Some(p) => {
+                        n_valid += 1;
+                        assert!(oc.valid[i]);
+                        assert_eq!(
+                            oc.points[i].coords.map(f64::to_bits),
+                            p.coords.map(f64::to_bits)
+                        );
+                    }
+                    None => assert!(!oc.valid[i]),
+                }
+            }
+        }
+        assert!(n_valid > 1000, "{n_valid}");
+    }
 
     #[test]
     fn face_up_names_vertical_dimension() {

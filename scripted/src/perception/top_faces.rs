@@ -301,34 +301,129 @@ pub fn top_face_segments(
     out
 }
 
-/// Uniform hash grid over points for radius queries.
+/// Uniform grid over points for radius queries: a dense array of cells over
+/// the points' bounding box (CSR: `start[c]..start[c + 1]` indexes `idx`,
+/// each cell's points in ascending order), with cells of at least `cell`
+/// (larger where the box would need more than [`Grid::MAX_CELLS`]).
 struct Grid {
     pts: Vec<Point3<f64>>,
     cell: f64,
-    map: HashMap<Key, Vec<usize>>,
+    lo: Key,
+    dims: [i64; 3],
+    start: Vec<u32>,
+    idx: Vec<u32>,
 }
 
 impl Grid {
+    /// Upper bound on the number of cells (the goal bin at the correction's
+    /// normal radius needs about 10^4).
+    const MAX_CELLS: usize = 1 << 20;
+
     fn new(pts: Vec<Point3<f64>>, cell: f64) -> Self {
-        let mut map: HashMap<Key, Vec<usize>> = HashMap::default();
-        for (i, p) in pts.iter().enumerate() {
-            map.entry(key(p, cell)).or_default().push(i);
+        let mut cell = if cell.is_finite() && cell > 0.0 {
+            cell
+        } else {
+            1.0
+        };
+        // cell-index box of the points; `None` when it does not fit an i64
+        let extent = |cell: f64| -> Option<(Key, [i64; 3])> {
+            let (mut lo, mut hi) = ([i64::MAX; 3], [i64::MIN; 3]);
+            for p in &pts {
+                let k = key(p, cell);
+                for (a, kk) in [k.0, k.1, k.2].into_iter().enumerate() {
+                    lo[a] = lo[a].min(kk);
+                    hi[a] = hi[a].max(kk);
+                }
+            }
+            let d = |a: usize| hi[a].checked_sub(lo[a])?.checked_add(1);
+            Some(((lo[0], lo[1], lo[2]), [d(0)?, d(1)?, d(2)?]))
+        };
+        let cells = |dims: &[i64; 3]| {
+            dims.iter()
+                .try_fold(1usize, |a, &d| a.checked_mul(usize::try_from(d).ok()?))
+        };
+        let mut dense = None;
+        if !pts.is_empty() && pts.iter().all(|p| p.iter().all(|x| x.is_finite())) {
+            // coarser cells until the box fits (a few doublings at most for
+            // points in a bin; bounded for pathological input)
+            for _ in 0..64 {
+                match extent(cell) {
+                    Some(e) if cells(&e.1).is_some_and(|n| n <= Self::MAX_CELLS) => {
+                        dense = Some(e);
+                        break;
+                    }
+                    _ => cell *= 2.0,
+                }
+            }
         }
-        Self { pts, cell, map }
+        // without a dense box (no points, non-finite or absurd coordinates):
+        // one cell holding every point, scanned whole by `within`
+        let (lo, dims) = dense.unwrap_or(((0, 0, 0), [1; 3]));
+        let finite = dense.is_some();
+        let n_cells = (dims[0] * dims[1] * dims[2]) as usize;
+        let cell_of = |p: &Point3<f64>| -> usize {
+            if !finite {
+                return 0;
+            }
+            let k = key(p, cell);
+            (((k.2 - lo.2) * dims[1] + (k.1 - lo.1)) * dims[0] + (k.0 - lo.0)) as usize
+        };
+        let mut start = vec![0u32; n_cells + 1];
+        for p in &pts {
+            start[cell_of(p) + 1] += 1;
+        }
+        for c in 0..n_cells {
+            start[c + 1] += start[c];
+        }
+        let mut fill = start.clone();
+        let mut idx = vec![0u32; pts.len()];
+        for (i, p) in pts.iter().enumerate() {
+            let c = cell_of(p);
+            idx[fill[c] as usize] = i as u32;
+            fill[c] += 1;
+        }
+        Self {
+            pts,
+            cell,
+            lo,
+            dims,
+            start,
+            idx,
+        }
     }
+
+    /// The points within `r` of `p` (ascending indices).
     fn within(&self, p: &Point3<f64>, r: f64, out: &mut Vec<usize>) {
         out.clear();
+        if self.pts.is_empty() {
+            return;
+        }
+        if self.dims == [1; 3] || !p.iter().all(|x| x.is_finite()) || !self.cell.is_finite() {
+            out.extend((0..self.pts.len()).filter(|&j| (self.pts[j] - p).norm_squared() <= r * r));
+            return;
+        }
         let k = key(p, self.cell);
         let reach = (r / self.cell).ceil() as i64;
-        for dx in -reach..=reach {
-            for dy in -reach..=reach {
-                for dz in -reach..=reach {
-                    if let Some(v) = self.map.get(&(k.0 + dx, k.1 + dy, k.2 + dz)) {
-                        for &j in v {
-                            if (self.pts[j] - p).norm_squared() <= r * r {
-                                out.push(j);
-                            }
-                        }
+        let range =
+            |c: i64, lo: i64, d: i64| ((c - reach - lo).max(0), (c + reach - lo).min(d - 1));
+        let (x0, x1) = range(k.0, self.lo.0, self.dims[0]);
+        let (y0, y1) = range(k.1, self.lo.1, self.dims[1]);
+        let (z0, z1) = range(k.2, self.lo.2, self.dims[2]);
+        for z in z0..=z1 {
+            for y in y0..=y1 {
+                if x0 > x1 {
+                    continue;
+                }
+                // the cells x0..=x1 of one row are contiguous in `idx`
+                let row = (z * self.dims[1] + y) * self.dims[0];
+                let (a, b) = (
+                    self.start[(row + x0) as usize],
+                    self.start[(row + x1 + 1) as usize],
+                );
+                for &j in &self.idx[a as usize..b as usize] {
+                    let j = j as usize;
+                    if (self.pts[j] - p).norm_squared() <= r * r {
+                        out.push(j);
                     }
                 }
             }
@@ -547,5 +642,76 @@ mod tests {
         let flipped: Vec<Point3<f64>> = pts.iter().map(|p| Point3::new(p.x, p.y, -p.z)).collect();
         assert!(fit_plane_up(&flipped).unwrap().1.z > 0.0);
         assert_eq!(fit_plane_up(&pts[..2]), None);
+    }
+
+    /// The brute-force answer `Grid::within` must equal.
+    fn brute(pts: &[Point3<f64>], p: &Point3<f64>, r: f64) -> Vec<usize> {
+        (0..pts.len())
+            .filter(|&j| (pts[j] - p).norm_squared() <= r * r)
+            .collect()
+    }
+
+    #[test]
+    fn the_grid_finds_exactly_the_points_within_the_radius() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        // a goal-bin-like cloud, a wide one that needs coarser cells than
+        // asked (more than MAX_CELLS at 3 mm), and one with a far outlier
+        let bin: Vec<Point3<f64>> = (0..3000)
+            .map(|_| {
+                Point3::new(
+                    rng.random_range(0.35..0.65),
+                    rng.random_range(-0.31..-0.09),
+                    rng.random_range(0.0..0.05),
+                )
+            })
+            .collect();
+        let wide: Vec<Point3<f64>> = (0..3000)
+            .map(|_| {
+                Point3::new(
+                    rng.random_range(-5.0..5.0),
+                    rng.random_range(-5.0..5.0),
+                    rng.random_range(-5.0..5.0),
+                )
+            })
+            .collect();
+        let mut outlier = bin.clone();
+        outlier.push(Point3::new(1e9, -1e9, 3.0));
+        for (pts, r) in [
+            (&bin, 0.006),
+            (&bin, 0.02),
+            (&wide, 0.003),
+            (&wide, 0.5),
+            (&outlier, 0.006),
+        ] {
+            let grid = Grid::new(pts.clone(), r);
+            let mut out = Vec::new();
+            for q in pts
+                .iter()
+                .step_by(37)
+                .chain([Point3::new(0.5, -0.2, 0.02), Point3::new(-40.0, 0.0, 0.0)].iter())
+            {
+                grid.within(q, r, &mut out);
+                assert_eq!(out, brute(pts, q, r), "query {q:?} r {r}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_grid_handles_empty_and_non_finite_clouds() {
+        let mut out = vec![3];
+        Grid::new(Vec::new(), 0.01).within(&Point3::origin(), 0.01, &mut out);
+        assert!(out.is_empty());
+        let pts = vec![
+            Point3::new(0.0, 0.0, 0.0),
+            Point3::new(f64::NAN, 0.0, 0.0),
+            Point3::new(0.005, 0.0, 0.0),
+        ];
+        let grid = Grid::new(pts.clone(), 0.01);
+        grid.within(&Point3::origin(), 0.01, &mut out);
+        assert_eq!(out, brute(&pts, &Point3::origin(), 0.01));
+        assert_eq!(out, vec![0, 2]);
+        grid.within(&Point3::new(f64::INFINITY, 0.0, 0.0), 0.01, &mut out);
+        assert!(out.is_empty());
     }
 }
