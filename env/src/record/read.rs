@@ -73,6 +73,57 @@ pub fn read_file(path: impl AsRef<Path>) -> TpResult<RecordingContents> {
     read_bytes(&buf).map_err(|e| io_err(path, e))
 }
 
+/// The largest record the reader accepts (bytes), inside a chunk or not.
+/// Our largest record, a 640x480 point cloud, is under 10 MB. The mcap
+/// crate's `ChunkFlattener` (0.26) sets no limit and allocates whatever
+/// length a record claims before reading it: a corrupted length aborts the
+/// process (issue 17's fuzzing found a claim of 2^57 bytes).
+pub const MAX_RECORD_BYTES: usize = 1 << 30;
+
+/// The records of an MCAP buffer, chunks decompressed and flattened, as
+/// `mcap::read::ChunkFlattener` with `IgnoreEndMagic | ValidateChunkCrcs`
+/// yields them, but with [`MAX_RECORD_BYTES`] as the record length limit.
+struct Records<'a> {
+    buf: &'a [u8],
+    reader: mcap::sans_io::LinearReader,
+}
+
+impl<'a> Records<'a> {
+    fn new(buf: &'a [u8]) -> Self {
+        let opts = mcap::sans_io::LinearReaderOptions::default()
+            .with_skip_end_magic(true)
+            .with_validate_chunk_crcs(true)
+            .with_record_length_limit(MAX_RECORD_BYTES);
+        Self {
+            buf,
+            reader: mcap::sans_io::LinearReader::new_with_options(opts),
+        }
+    }
+}
+
+impl Iterator for Records<'_> {
+    type Item = mcap::McapResult<mcap::records::Record<'static>>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        use mcap::sans_io::LinearReadEvent;
+        while let Some(event) = self.reader.next_event() {
+            match event {
+                Ok(LinearReadEvent::ReadRequest(need)) => {
+                    let len = need.min(self.buf.len());
+                    self.reader.insert(len).copy_from_slice(&self.buf[..len]);
+                    self.reader.notify_read(len);
+                    self.buf = &self.buf[len..];
+                }
+                Ok(LinearReadEvent::Record { data, opcode }) => {
+                    return Some(mcap::parse_record(opcode, data).map(|r| r.into_owned()));
+                }
+                Err(e) => return Some(Err(e)),
+            }
+        }
+        None
+    }
+}
+
 /// Like [`read_file`] on an in-memory file.
 pub fn read_bytes(buf: &[u8]) -> TpResult<RecordingContents> {
     use mcap::records::Record;
@@ -85,11 +136,7 @@ pub fn read_bytes(buf: &[u8]) -> TpResult<RecordingContents> {
     };
     let mut schemas: BTreeMap<u16, StoredSchema> = BTreeMap::new();
     let mut channels: BTreeMap<u16, (String, u16, String)> = BTreeMap::new();
-    let reader = mcap::read::ChunkFlattener::new_with_options(
-        buf,
-        mcap::read::Options::IgnoreEndMagic | mcap::read::Options::ValidateChunkCrcs,
-    )
-    .map_err(|e| TpError::Io(format!("mcap: {e}")))?;
+    let reader = Records::new(buf);
     let mut data_end = false;
     for rec in reader {
         let rec = match rec {
