@@ -404,8 +404,14 @@ impl Grid {
         }
         let k = key(p, self.cell);
         let reach = (r / self.cell).ceil() as i64;
-        let range =
-            |c: i64, lo: i64, d: i64| ((c - reach - lo).max(0), (c + reach - lo).min(d - 1));
+        // saturating: a far query (a huge coordinate's key saturates) finds
+        // no cell instead of overflowing
+        let range = |c: i64, lo: i64, d: i64| {
+            (
+                c.saturating_sub(reach).saturating_sub(lo).max(0),
+                c.saturating_add(reach).saturating_sub(lo).min(d - 1),
+            )
+        };
         let (x0, x1) = range(k.0, self.lo.0, self.dims[0]);
         let (y0, y1) = range(k.1, self.lo.1, self.dims[1]);
         let (z0, z1) = range(k.2, self.lo.2, self.dims[2]);
