@@ -15,7 +15,7 @@
 /// Rust allocations of the extension (frames, clouds, worlds) go through
 /// mimalloc: glibc returns the pages of the ~20 MB per-capture buffers to the
 /// kernel on every free and faults them in again (about 8 % of a V1 bin);
-/// mimalloc's purge delay is raised at import for the same reason
+/// mimalloc's arena purge multiplier is raised at import for the same reason
 /// (`tightpack_scripted::alloc`). Python and numpy objects keep Python's
 /// allocator.
 #[global_allocator]

@@ -29,12 +29,6 @@ pub fn retain_freed_memory() {
     unsafe { libmimalloc_sys::mi_option_set(MI_OPTION_ARENA_PURGE_MULT, ARENA_PURGE_MULT as _) };
 }
 
-/// mimalloc's current arena purge multiplier.
-pub fn arena_purge_mult() -> i64 {
-    // SAFETY: reads mimalloc's option table.
-    unsafe { libmimalloc_sys::mi_option_get(MI_OPTION_ARENA_PURGE_MULT) as i64 }
-}
-
 #[cfg(test)]
 mod tests {
     fn get(option: libmimalloc_sys::mi_option_t) -> i64 {
@@ -52,9 +46,12 @@ mod tests {
             1 << 20,
             "mi_option_arena_reserve"
         );
-        let before = super::arena_purge_mult();
+        let before = get(super::MI_OPTION_ARENA_PURGE_MULT);
         assert!(before == 1 || before == super::ARENA_PURGE_MULT, "{before}");
         super::retain_freed_memory();
-        assert_eq!(super::arena_purge_mult(), super::ARENA_PURGE_MULT);
+        assert_eq!(
+            get(super::MI_OPTION_ARENA_PURGE_MULT),
+            super::ARENA_PURGE_MULT
+        );
     }
 }
