@@ -255,6 +255,45 @@ def test_every_truncation_reads_a_prefix(demo, tmp_path):
     assert prev == exp["messages"]
 
 
+def test_a_chunk_the_writer_never_closed_reads_as_truncated(demo, tmp_path):
+    """SIGKILL inside a chunk leaves mcap's placeholder chunk header (record
+    length 2^64 - 1, backfilled only when the chunk closes): the reader
+    stops there with everything before the chunk (found by ``tightpack soak``'s
+    kill test: the stock stream reader raised OverflowError)."""
+    import struct as _struct
+
+    path, _ = demo
+    data = path.read_bytes()
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    starts = sorted(c.chunk_start_offset for c in summary.chunk_indexes)
+    assert len(starts) >= 2
+    full = datasets.read_recording(path)
+    body = b"zstd-frame-in-progress" * 50
+    # The chunk header after the opcode and length: start and end time, the
+    # uncompressed size and CRC, the compression name, the compressed size,
+    # all placeholders until the chunk closes.
+    header = _struct.pack("<QQQI", 0, 0, 2**64 - 1, 2**32 - 1) + _struct.pack("<I", 4) + b"zstd"
+    header += _struct.pack("<Q", 2**64 - 1)
+    for start in starts[1:]:
+        # killed before the backfill, or between the backfilled record length
+        # and the rest of the header (two writes)
+        for length in (2**64 - 1, len(header) + len(body)):
+            cut = tmp_path / f"open-chunk-{start}-{length}.mcap"
+            cut.write_bytes(data[:start] + bytes([0x06]) + _struct.pack("<Q", length) + header + body)
+            r = datasets.read_recording(cut)
+            assert r.truncated and not r.finished, (start, length)
+            assert r.stop_reason, (start, length)
+            head = datasets.read_recording(_write(tmp_path / "head.mcap", data[:start]))
+            assert [(m.topic, m.sequence) for m in r.messages] == [(m.topic, m.sequence) for m in head.messages]
+            assert 0 < len(r.messages) < len(full.messages)
+
+
+def _write(path: Path, data: bytes) -> Path:
+    path.write_bytes(data)
+    return path
+
+
 def test_mcap_episodes_batches(demo, demo_crash):
     (p1, e1), (p2, e2) = demo, demo_crash
     ds = datasets.McapEpisodes([p1, p2], batch_size=5)

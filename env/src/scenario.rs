@@ -91,6 +91,16 @@ impl Default for ScenarioConfig {
 }
 
 impl ScenarioConfig {
+    /// Number of objects of the scenario: `count`, or the sum of the
+    /// `mixed` items' counts when there are any.
+    pub fn num_objects(&self) -> usize {
+        if self.mixed.is_empty() {
+            self.count
+        } else {
+            self.mixed.iter().map(|m| m.count).sum()
+        }
+    }
+
     /// Parse TOML (unknown fields rejected) and validate.
     pub fn from_toml_str(s: &str) -> TpResult<Self> {
         let c: Self = toml::from_str(s).map_err(|e| TpError::toml(s, &e))?;

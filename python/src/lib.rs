@@ -126,6 +126,7 @@ fn spec_dict<'py>(py: Python<'py>, spec: &EnvSpec) -> PyResult<Bound<'py, PyDict
     d.set_item("max_episode_steps", spec.max_episode_steps)?;
     d.set_item("render_shape", spec.render_shape.to_vec())?;
     d.set_item("step_period_s", spec.step_period_s)?;
+    d.set_item("reward_range", spec.reward_range.to_vec())?;
     Ok(d)
 }
 

@@ -24,6 +24,10 @@ Subcommands:
   Markdown and plots (:mod:`tightpack.compare`; ``[train]`` extra).
 * ``bench`` — vector-env steps/s per id at several batch sizes, against the
   raw Rust batch (the Python overhead).
+* ``soak`` — long vector-env runs of every id with autoresets (memory over
+  time, non-finite values, reward bounds, determinism spot checks) and
+  SIGKILL at random points of recording runs (:mod:`tightpack.soak`);
+  exit status 1 when a contract fails.
 
 Every error is one line on stderr naming the problem, with exit status 2
 (argparse's convention): bad arguments (``tightpack eval: error: argument
@@ -294,6 +298,30 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     if args.markdown:
         Path(args.markdown).write_text(md)
     return 0
+
+
+def _cmd_soak(args: argparse.Namespace) -> int:
+    from tightpack import soak as S
+
+    parts = ("soak", "crash") if args.part == "all" else (args.part,)
+    report = S.run(
+        quick=args.quick,
+        motion_steps=args.motion_steps,
+        event_steps=args.event_steps,
+        num_envs=args.num_envs,
+        threads=args.threads,
+        seed=args.seed,
+        kills=args.kills,
+        parts=parts,
+        show=not args.quiet,
+    )
+    print(S.markdown(report))
+    if args.out:
+        for f in S.write_report(report, args.out):
+            print(f"wrote {f}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(report, indent=1) + "\n")
+    return 0 if report["ok"] else 1
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
@@ -692,6 +720,30 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--reps", type=_positive, default=3, help="timed repetitions per measurement")
     b.add_argument("--env-kwargs", type=_json_arg, default={})
     b.set_defaults(func=_cmd_bench)
+
+    sk = sub.add_parser(
+        "soak",
+        help="long runs of every id (memory, NaN, reward bounds, determinism) and SIGKILL crash safety",
+        description="Soak (see tightpack.soak): 10^6 PackMotion-v0 steps and 10^4 steps of each primitive-level "
+        "id in vector envs with autoresets, each id in a fresh interpreter: RSS over time (growth after warm-up "
+        "under 2 %%), non-finite or out-of-space observation values, rewards outside the id's declared range, "
+        "sampled episodes rerun from their seeds bit for bit. Crash: SIGKILL at random points of "
+        "`tightpack eval --record` and of a recorded vector-env rollout; finished files must equal the "
+        "reference run's byte for byte, the interrupted one must read as an exact prefix. Exit status 1 when "
+        "a contract fails.",
+    )
+    sk.add_argument("--quick", action="store_true", help="the CI scale (about a minute)")
+    sk.add_argument("--part", type=_choice("soak", "crash", "all"), default="all")
+    sk.add_argument("--motion-steps", type=_positive, help="PackMotion-v0 env steps (default 10^6; quick 2400)")
+    sk.add_argument("--event-steps", type=_positive, help="env steps of each primitive-level id (default 10^4; quick 64)")
+    sk.add_argument("--num-envs", type=_positive, default=16, help="vector env size (quick: 8 motion, 4 others)")
+    sk.add_argument("--threads", type=_threads_arg, default=2, help="rayon threads in [0, 1024] (0 = all cores)")
+    sk.add_argument("--seed", type=_seed_arg, default=0)
+    sk.add_argument("--kills", type=_positive, help="SIGKILLs of each recording run (default 100; quick 3)")
+    sk.add_argument("--out", help="folder for soak.json, soak.md and soak-rss.png")
+    sk.add_argument("--json", help="write the report to this file")
+    sk.add_argument("--quiet", action="store_true", help="no progress bars")
+    sk.set_defaults(func=_cmd_soak)
     return p
 
 

@@ -37,7 +37,20 @@ except ImportError:  # zstandard is a dependency of mcap; keep the name defined
     _ZstdError = RuntimeError
 
 #: What the stream reader raises at the first incomplete or damaged record.
-_TRUNCATION_ERRORS = (McapError, EOFError, ValueError, OSError, struct.error, RuntimeError, _ZstdError)
+#: ``OverflowError``: a chunk the writer had not closed when it was killed
+#: still carries the placeholder length 2^64 - 1 (mcap's writer backfills it
+#: when the chunk ends), which the stream reader cannot even allocate.
+_TRUNCATION_ERRORS = (
+    McapError,
+    EOFError,
+    ValueError,
+    OSError,
+    struct.error,
+    RuntimeError,
+    OverflowError,
+    MemoryError,
+    _ZstdError,
+)
 
 #: Name of the metadata record written by the recorder.
 METADATA_NAME = "tightpack"
@@ -134,6 +147,8 @@ def read_recording(path: PathLike, topics: Optional[Iterable[str]] = None) -> Re
                 # frame errors); everything before it is kept.
                 rec.truncated = True
                 rec.stop_reason = f"{type(e).__name__}: {e}"
+                if isinstance(e, OverflowError):
+                    rec.stop_reason = f"a chunk the writer had not finished (placeholder size 2^64 - 1): {e}"
                 break
             if isinstance(r, mcap_records.Schema):
                 schemas[r.id] = r

@@ -240,6 +240,10 @@ class TightpackEnv(gym.Env):
         self.observation_space, self.action_space = spaces_from_spec(self._core.spec)
         self.env_id = env_id
         self.max_episode_steps = int(self._core.spec["max_episode_steps"])
+        lo, hi = self._core.spec["reward_range"]
+        #: Bounds of one step's reward (every reward lies inside; the Rust
+        #: ``common::reward_range`` derives them from the terms' weights).
+        self.reward_range = (float(lo), float(hi))
         period = float(self._core.spec["step_period_s"])  # 0 for event-driven ids (one step per placement)
         self.metadata = dict(self.metadata, render_fps=max(1, round(1.0 / period)) if period > 0 else 1)
         self._needs_reset = True
@@ -320,6 +324,9 @@ class TightpackVectorEnv(VectorEnv):
         self.single_observation_space, self.single_action_space = spaces_from_spec(self._core.spec)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
+        lo, hi = self._core.spec["reward_range"]
+        #: Bounds of one step's reward of each environment.
+        self.reward_range = (float(lo), float(hi))
         self._was_reset = False
 
     def _obs(self) -> dict[str, np.ndarray]:

@@ -1015,6 +1015,7 @@ mod tests {
                     max_episode_steps: max_steps,
                     render_shape: [2, 2, 3],
                     step_period_s: 0.1,
+                    reward_range: [-1e3, 1e3],
                 },
                 rng: ChaCha8Rng::seed_from_u64(0),
                 pos: 0.0,

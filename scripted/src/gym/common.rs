@@ -300,6 +300,42 @@ pub mod weights {
 /// Slot errors are clipped at this ADI (m) in the shaping potential.
 pub const SLOT_ERROR_CAP_M: f64 = 0.2;
 
+/// At most this many possible-damage contacts, and this many drops, count
+/// in one step's reward (the info's episode statistics count every one):
+/// a contact flickering around the threshold during a long primitive step
+/// cannot dominate a return, and every reward lies inside the spec's
+/// declared `reward_range`.
+pub const MAX_COUNTED_EVENTS_PER_STEP: u64 = 10;
+
+/// The number of damage contacts or drops `n` one step's reward counts.
+pub fn counted_events(n: u64) -> f64 {
+    n.min(MAX_COUNTED_EVENTS_PER_STEP) as f64
+}
+
+/// Bounds `[low, high]` of one step's reward for a task of `num_objects`:
+/// the base terms at their extremes (slot progress at most ±
+/// [`weights::SLOT_PROGRESS`], the mean clipped error lying in
+/// `[0, SLOT_ERROR_CAP_M]`; success once; damage and drops at most
+/// [`MAX_COUNTED_EVENTS_PER_STEP`] each; every object leaving both bins at
+/// once), the time term `time_penalty` (<= 0), and `extra_low` /
+/// `extra_high`: the sums of the id's own terms' extremes.
+pub fn reward_range(
+    num_objects: usize,
+    time_penalty: f64,
+    extra_low: f64,
+    extra_high: f64,
+) -> [f64; 2] {
+    let k = MAX_COUNTED_EVENTS_PER_STEP as f64;
+    let low = -weights::SLOT_PROGRESS
+        + weights::DAMAGE * k
+        + weights::DROP * k
+        + weights::FAILURE * num_objects.max(1) as f64
+        + time_penalty
+        + extra_low;
+    let high = weights::SLOT_PROGRESS + weights::SUCCESS + time_penalty.max(0.0) + extra_high;
+    [low, high]
+}
+
 /// Ground-truth progress of the target arrangement.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Progress {
@@ -570,5 +606,35 @@ pub fn write_proprio(out: &mut FieldBuf<'_>, world: &SimWorld) {
     ];
     if let Some(s) = out.as_f32_mut() {
         s.copy_from_slice(&proprio);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reward_range_is_the_sum_of_the_terms_extremes() {
+        // PackPlace-v0 on the default task: slot progress -10 .. 10, success
+        // 10, damage and drops at most 10 each (-10, -5), 9 objects leaving
+        // both bins (-45), time -0.01, pick_fail -0.5.
+        let [lo, hi] = reward_range(9, -0.01, -0.5, 0.0);
+        assert!(
+            (lo - (-10.0 - 10.0 - 5.0 - 45.0 - 0.01 - 0.5)).abs() < 1e-12,
+            "{lo}"
+        );
+        assert_eq!(hi, 20.0);
+        // A term's count beyond the cap does not lower the reward further.
+        assert_eq!(counted_events(3), 3.0);
+        assert_eq!(counted_events(MAX_COUNTED_EVENTS_PER_STEP), 10.0);
+        assert_eq!(counted_events(u64::MAX), 10.0);
+        // The worst step the base terms allow is exactly the bound.
+        let worst = -weights::SLOT_PROGRESS
+            + weights::DAMAGE * counted_events(1_000)
+            + weights::DROP * counted_events(1_000)
+            + weights::FAILURE * 9.0
+            - 0.01
+            - 0.5;
+        assert_eq!(worst, lo);
     }
 }

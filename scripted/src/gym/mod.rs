@@ -94,6 +94,10 @@ pub struct EnvSpec {
     pub render_shape: [usize; 3],
     /// Control period of one step in simulated seconds.
     pub step_period_s: f64,
+    /// Bounds `[low, high]` of one step's reward: every reward the env
+    /// returns lies inside (the weights of each term times the most it can
+    /// count in one step, see [`common::reward_range`]).
+    pub reward_range: [f64; 2],
 }
 
 impl EnvSpec {
@@ -287,6 +291,7 @@ mod tests {
             max_episode_steps: 10,
             render_shape: [1, 1, 3],
             step_period_s: 0.1,
+            reward_range: [-1.0, 1.0],
         }
     }
 

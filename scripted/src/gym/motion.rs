@@ -34,9 +34,9 @@ use tightpack_env::world::SimWorld;
 use tightpack_env::{SceneBox, TpError, TpResult};
 
 use super::common::{
-    count_events, image_field, objects_out_of_bins, progress, render_pair, sorted_dims,
-    vector_field, weights, write_proprio, write_slot_progress, zero_fields, EnvOptions, Progress,
-    Sensor, SLOT_ERROR_CAP_M,
+    count_events, counted_events, image_field, objects_out_of_bins, progress, render_pair,
+    reward_range, sorted_dims, vector_field, weights, write_proprio, write_slot_progress,
+    zero_fields, EnvOptions, Progress, Sensor, SLOT_ERROR_CAP_M,
 };
 use super::{EnvSpec, FieldBuf, GymEnv, ObsLayout, StepResult};
 
@@ -91,6 +91,12 @@ pub fn spec(opts: &EnvOptions, cell: &CellConfig) -> EnvSpec {
         max_episode_steps: opts.max_episode_steps.unwrap_or(1500),
         render_shape: [RENDER_H, 2 * RENDER_W, 3],
         step_period_s: 1.0 / opts.control_hz,
+        reward_range: reward_range(
+            opts.scenario.num_objects(),
+            TIME_PENALTY,
+            -REACH_WEIGHT * REACH_CAP_M,
+            REACH_WEIGHT * REACH_CAP_M,
+        ),
     }
 }
 
@@ -180,6 +186,11 @@ pub const TIME_PENALTY: f64 = -0.001;
 /// Weight of the `reward/reach` term (per metre the cup comes closer).
 pub const REACH_WEIGHT: f64 = 2.0;
 
+/// The `reward/reach` term's distance is clipped at this (m): an object
+/// knocked far off the cell changes the term by at most
+/// `REACH_WEIGHT * REACH_CAP_M` in a step.
+pub const REACH_CAP_M: f64 = 2.0;
+
 /// Distance (ground truth, m) from the cup to the top centre of the nearest
 /// object not yet inside B_goal (0 when there is none): the `reward/reach`
 /// term's measure.
@@ -205,6 +216,7 @@ pub fn reach_distance(world: &SimWorld) -> f64 {
                 Some(acc.map_or(d, |a| a.min(d)))
             })
             .unwrap_or(0.0)
+            .min(REACH_CAP_M)
     }
 }
 
@@ -270,8 +282,8 @@ impl GymEnv for PackMotion {
                 / SLOT_ERROR_CAP_M,
             REACH_WEIGHT * (self.reach_m - reach),
             if success { weights::SUCCESS } else { 0.0 },
-            weights::DAMAGE * ev.damage as f64,
-            weights::DROP * ev.drops as f64,
+            weights::DAMAGE * counted_events(ev.damage.into()),
+            weights::DROP * counted_events(ev.drops.into()),
             weights::FAILURE * newly_out as f64,
             TIME_PENALTY,
         ];

@@ -50,7 +50,7 @@
 use tightpack_env::config::CellConfig;
 use tightpack_env::{TpError, TpResult};
 
-use super::common::EnvOptions;
+use super::common::{reward_range, EnvOptions};
 use super::sim_env::{info_keys, obs_fields, SimEnvCore};
 use super::{EnvSpec, FieldBuf, GymEnv, StepResult};
 use crate::cell::{CameraId, Capture, Cell};
@@ -67,6 +67,8 @@ pub const ID: &str = "tightpack/PackPlace-v0";
 
 /// This id's reward terms after the base ones.
 pub const EXTRA_TERMS: [&str; 1] = ["reward/pick_fail"];
+/// The `reward/pick_fail` term of a step that placed nothing.
+pub const PICK_FAIL_PENALTY: f64 = -0.5;
 /// This id's statistics after the base ones: an object was placed, the
 /// placement was the action's, topples and pipeline steps in this step.
 pub const EXTRA_STATS: [&str; 5] = [
@@ -95,6 +97,12 @@ pub fn spec(opts: &EnvOptions, cell: &CellConfig) -> EnvSpec {
             .unwrap_or((opts.pipeline_steps_per_object * opts.scenario.count.max(1)) as u32),
         render_shape: SimEnvCore::render_shape(),
         step_period_s: 0.0,
+        reward_range: reward_range(
+            opts.scenario.num_objects(),
+            super::sim_env::TIME_PENALTY,
+            PICK_FAIL_PENALTY,
+            0.0,
+        ),
     }
 }
 
@@ -137,7 +145,7 @@ impl PlaceStep {
         if self.placed.is_some() {
             0.0
         } else {
-            -0.5
+            PICK_FAIL_PENALTY
         }
     }
 

@@ -35,7 +35,7 @@
 use tightpack_env::config::CellConfig;
 use tightpack_env::{TpError, TpResult};
 
-use super::common::EnvOptions;
+use super::common::{reward_range, EnvOptions};
 use super::sim_env::{info_keys, obs_fields, SimEnvCore};
 use super::{EnvSpec, FieldBuf, GymEnv, StepResult};
 use crate::cell::{CameraId, Cell};
@@ -92,6 +92,12 @@ pub fn spec(opts: &EnvOptions, cell: &CellConfig) -> EnvSpec {
             .unwrap_or((opts.pipeline_steps_per_object * opts.scenario.count.max(1)) as u32),
         render_shape: SimEnvCore::render_shape(),
         step_period_s: 0.0,
+        reward_range: reward_range(
+            opts.scenario.num_objects(),
+            super::sim_env::TIME_PENALTY,
+            0.0,
+            0.0,
+        ),
     }
 }
 

@@ -23,8 +23,8 @@ use tightpack_env::scenario::build_scenario;
 use tightpack_env::{TpError, TpResult};
 
 use super::common::{
-    image_field, render_pair, vector_field, weights, zero_fields, EnvOptions, Progress, Sensor,
-    SLOT_ERROR_CAP_M,
+    counted_events, image_field, render_pair, vector_field, weights, zero_fields, EnvOptions,
+    Progress, Sensor, SLOT_ERROR_CAP_M,
 };
 use super::episode::{Episode, Truth};
 use super::{EnvSpec, FieldBuf, StepResult};
@@ -152,8 +152,8 @@ pub fn base_terms(
         weights::SLOT_PROGRESS * (before.mean_clipped_error_m - after.mean_clipped_error_m)
             / SLOT_ERROR_CAP_M,
         if success { weights::SUCCESS } else { 0.0 },
-        weights::DAMAGE * damage as f64,
-        weights::DROP * drops as f64,
+        weights::DAMAGE * counted_events(damage),
+        weights::DROP * counted_events(drops),
         weights::FAILURE * newly_out as f64,
         TIME_PENALTY,
     ]
