@@ -1,7 +1,17 @@
 //! The codec and the client against the golden packets of KUKA's official
-//! FRI 1.15 client (`shared/fixtures/fri-1.15`, or any recording in that
-//! format: `TIGHTPACK_FRI_FIXTURES=DIR cargo test -p tightpack-hardware
-//! --test fri_fixtures`).
+//! FRI 1.15 client: the shared fixtures (`shared/fixtures/fri-1.15`) and the
+//! reference sessions recorded with the official client in
+//! `tests/fixtures/fri-1.15-*` (receiveMultiplier 2, counter wrap, IO on
+//! dropped steps, malformed, packed and unknown-field datagrams, a safety
+//! stop in COMMANDING_ACTIVE; see the README there), or any recording in
+//! that format alone: `TIGHTPACK_FRI_FIXTURES=DIR cargo test -p
+//! tightpack-hardware --test fri_fixtures`.
+//!
+//! Deliberate differences, each checked as this client's own behaviour: a
+//! joint array without 7 values is rejected (`official_quirk`: the official
+//! client echoes left-over or shifted values); COMMANDING_ACTIVE without
+//! ipoData holds (the SDK probe throws and sends nothing); a safety stop in
+//! COMMANDING_ACTIVE brakes and holds.
 //!
 //! A recording may hold datagrams the official client rejected (its
 //! `client_step.returned` false, or no `decoded`): the client must reject
@@ -16,8 +26,10 @@
 
 mod common;
 
-use common::{index, packet_bytes, wide_envelope, Probe};
+use common::{wide_envelope, Probe};
 use serde_json::{json, Value};
+use std::cell::RefCell;
+use std::path::PathBuf;
 use tightpack_hardware::fri::client::{ClientEvent, ClientOptions, FriClient, HoldReason};
 use tightpack_hardware::fri::codec::{
     CommandMessage, FriIoValue, MonitoringMessage, SafetyState, SessionState, Transformation,
@@ -227,14 +239,65 @@ fn same(a: &Value, b: &Value, path: &str) -> Result<(), String> {
     }
 }
 
+thread_local! {
+    /// The recording the current test body runs on, and whether it is the
+    /// shared one.
+    static CURRENT: RefCell<Option<(PathBuf, bool)>> = const { RefCell::new(None) };
+}
+
+/// The recordings to check: `$TIGHTPACK_FRI_FIXTURES` alone when set, else
+/// the shared fixtures and the reference sessions recorded with the
+/// official client in `tests/fixtures/fri-1.15-*` (see the README there).
+fn recordings() -> Vec<(PathBuf, bool)> {
+    if let Ok(p) = std::env::var("TIGHTPACK_FRI_FIXTURES") {
+        return vec![(PathBuf::from(p), false)];
+    }
+    let mut out = vec![(common::fixture_dir(), true)];
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures");
+    let mut ours: Vec<PathBuf> = std::fs::read_dir(&root)
+        .expect("tests/fixtures")
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.file_name()
+                .is_some_and(|n| n.to_string_lossy().starts_with("fri-1.15-"))
+                && p.join("index.json").is_file()
+        })
+        .collect();
+    ours.sort();
+    assert!(ours.len() >= 3, "the reference sessions are missing");
+    out.extend(ours.into_iter().map(|p| (p, false)));
+    out
+}
+
+/// Run `f` once per recording.
+fn each_recording(f: impl Fn()) {
+    for (dir, shared) in recordings() {
+        eprintln!("recording {}", dir.display());
+        CURRENT.with(|c| *c.borrow_mut() = Some((dir, shared)));
+        f();
+    }
+}
+
+fn current() -> (PathBuf, bool) {
+    CURRENT.with(|c| c.borrow().clone().expect("inside each_recording"))
+}
+
+fn index() -> Value {
+    let text = std::fs::read_to_string(current().0.join("index.json")).expect("index.json");
+    serde_json::from_str(&text).expect("index.json parses")
+}
+
+fn packet_bytes(file: &str) -> Vec<u8> {
+    std::fs::read(current().0.join(file)).expect("fixture file")
+}
+
 fn packets() -> Vec<Value> {
     index()["packets"].as_array().expect("packets").clone()
 }
 
-/// The shared recording (not one given by `TIGHTPACK_FRI_FIXTURES`): its
-/// exact counts are asserted too.
+/// The shared recording: its exact counts are asserted too.
 fn shared_recording() -> bool {
-    std::env::var_os("TIGHTPACK_FRI_FIXTURES").is_none()
+    current().1
 }
 
 /// Whether the official client rejected this robot datagram.
@@ -244,6 +307,10 @@ fn rejected(p: &Value) -> bool {
 
 #[test]
 fn codec_decodes_every_fixture_packet_field_by_field() {
+    each_recording(codec_decodes_every_fixture_packet_field_by_field_on);
+}
+
+fn codec_decodes_every_fixture_packet_field_by_field_on() {
     let mut robot = 0;
     let mut client = 0;
     for p in packets() {
@@ -281,6 +348,10 @@ fn codec_decodes_every_fixture_packet_field_by_field() {
 
 #[test]
 fn codec_reencodes_every_fixture_packet_byte_for_byte() {
+    each_recording(codec_reencodes_every_fixture_packet_byte_for_byte_on);
+}
+
+fn codec_reencodes_every_fixture_packet_byte_for_byte_on() {
     let mut canonical = 0;
     for p in packets() {
         let bytes = packet_bytes(p["file"].as_str().unwrap());
@@ -319,11 +390,50 @@ fn run_fixtures(client: &mut FriClient<Probe>, check_probe: bool) -> (usize, usi
             .expect("reply packet")
     };
     let (mut replies, mut silent) = (0, 0);
+    // official reply counter minus ours, after the deliberate differences
+    let mut seq_offset: i64 = 0;
     for p in pk.iter().filter(|p| p["direction"] == "robot_to_client") {
         let n = p["n"].as_u64().unwrap();
         let step = &p["client_step"];
         let bytes = packet_bytes(p["file"].as_str().unwrap());
         let out = client.step(&bytes);
+        if let Some(why) = p.get("official_quirk") {
+            // Deliberate difference: the official client answers from state
+            // it had left over; this client rejects the datagram.
+            assert!(
+                out.reply.is_none()
+                    && out
+                        .events
+                        .iter()
+                        .any(|e| matches!(e, ClientEvent::Rejected(_))),
+                "packet {n} ({why}): {:?}",
+                out.events
+            );
+            if step["replied"].as_bool().unwrap_or(false) {
+                seq_offset += 1;
+            }
+            silent += 1;
+            continue;
+        }
+        if let Some(ex) = step.get("exception") {
+            // The SDK application threw inside its callback (the probe reads
+            // ipoData, whose getter throws when the message has none): the
+            // official client sends nothing. This client has no exceptions:
+            // the probe holds instead and the client replies with a
+            // braking step.
+            assert!(
+                out.events
+                    .iter()
+                    .any(|e| matches!(e, ClientEvent::Held(HoldReason::Application(_)))),
+                "packet {n} ({ex}): {:?}",
+                out.events
+            );
+            if out.reply.is_some() {
+                seq_offset -= 1;
+                replies += 1;
+            }
+            continue;
+        }
         if rejected(p) {
             assert!(
                 out.reply.is_none(),
@@ -389,7 +499,14 @@ fn run_fixtures(client: &mut FriClient<Probe>, check_probe: bool) -> (usize, usi
                 continue;
             }
             let want = by_n(step["reply"].as_u64().unwrap());
-            let want_bytes = packet_bytes(want["file"].as_str().unwrap());
+            let mut want_bytes = packet_bytes(want["file"].as_str().unwrap());
+            if seq_offset != 0 {
+                // the official counter moved on by the differences above
+                let mut m = CommandMessage::decode(&want_bytes).unwrap();
+                m.header.sequence_counter =
+                    (i64::from(m.header.sequence_counter) - seq_offset).rem_euclid(1 << 32) as u32;
+                want_bytes = m.encode();
+            }
             let a = cmd_json(&CommandMessage::decode(&ours).unwrap());
             let b = cmd_json(&CommandMessage::decode(&want_bytes).unwrap());
             same(&a, &b, "reply").unwrap_or_else(|e| panic!("reply to {n}: {e}"));
@@ -406,6 +523,10 @@ fn run_fixtures(client: &mut FriClient<Probe>, check_probe: bool) -> (usize, usi
 
 #[test]
 fn client_replies_equal_the_official_client() {
+    each_recording(client_replies_equal_the_official_client_on);
+}
+
+fn client_replies_equal_the_official_client_on() {
     let ix = index();
     let mut client = FriClient::new(
         Probe::from_index(&ix),
@@ -413,12 +534,23 @@ fn client_replies_equal_the_official_client() {
         ClientOptions::default(),
     );
     let (replies, silent) = run_fixtures(&mut client, true);
-    let replies_recorded = packets()
+    let pk = packets();
+    let replies_recorded = pk
         .iter()
         .filter(|p| p["direction"] == "client_to_robot")
         .count();
-    assert_eq!(replies, replies_recorded);
-    assert_eq!(client.replies_sent(), replies_recorded as u64);
+    // replies the official client sent and this one deliberately does not,
+    // and the other way round
+    let quirk_replies = pk
+        .iter()
+        .filter(|p| p.get("official_quirk").is_some() && p["client_step"]["replied"] == json!(true))
+        .count();
+    let extra = pk
+        .iter()
+        .filter(|p| p["client_step"].get("exception").is_some())
+        .count();
+    assert_eq!(replies, replies_recorded - quirk_replies + extra);
+    assert_eq!(client.replies_sent(), replies as u64);
     if shared_recording() {
         assert_eq!((replies, silent), (218, 26));
         assert_eq!(client.app().command_calls, 110);
@@ -428,6 +560,10 @@ fn client_replies_equal_the_official_client() {
 
 #[test]
 fn probe_commands_match_the_trajectory_formula() {
+    each_recording(probe_commands_match_the_trajectory_formula_on);
+}
+
+fn probe_commands_match_the_trajectory_formula_on() {
     // The COMMANDING_ACTIVE replies of the fixture equal the formula
     // evaluated here (the contract's 1e-12 rad), independently of the client.
     let ix = index();
@@ -451,7 +587,9 @@ fn probe_commands_match_the_trajectory_formula() {
             k.as_u64().unwrap(),
             m.connection_info.unwrap().send_period_ms.unwrap(),
         );
-        let reply_n = p["client_step"]["reply"].as_u64().unwrap();
+        let Some(reply_n) = p["client_step"]["reply"].as_u64() else {
+            continue; // the reply was dropped (receive multiplier)
+        };
         let r = pk
             .iter()
             .find(|x| x["n"].as_u64() == Some(reply_n))
@@ -474,6 +612,10 @@ fn probe_commands_match_the_trajectory_formula() {
 
 #[test]
 fn default_envelope_refuses_the_probe_velocity_step() {
+    each_recording(default_envelope_refuses_the_probe_velocity_step_on);
+}
+
+fn default_envelope_refuses_the_probe_velocity_step_on() {
     // The probe's sinusoid starts with a velocity step (0.39 rad/s on joint 1
     // within one 5 ms cycle = 78 rad/s²): the realistic envelope brakes
     // instead, so the reply to the second COMMANDING_ACTIVE packet differs.

@@ -2,7 +2,9 @@
 #![allow(dead_code)]
 
 use std::path::PathBuf;
-use tightpack_hardware::fri::client::{Command, LbrApplication, StepContext};
+use tightpack_hardware::fri::client::{
+    ClientEvent, Command, HoldReason, LbrApplication, StepContext,
+};
 use tightpack_hardware::fri::codec::SessionState;
 use tightpack_hardware::kinematics::{IiwaModel, JointLimits};
 use tightpack_hardware::safety::{EnvelopeConfig, SafetyEnvelope};
@@ -116,11 +118,28 @@ impl LbrApplication for Probe {
         }
     }
 
+    fn on_hold(&mut self, ctx: &StepContext<'_>, event: &ClientEvent) {
+        // The official client calls command() in every COMMANDING_ACTIVE
+        // step, a safety stop included, where this client holds without
+        // calling it: count the step as the SDK probe's k does (not for the
+        // probe's own hold, where the SDK's command() threw before k += 1).
+        // (an envelope violation comes after command() ran and counted)
+        let held_without_command =
+            matches!(event, ClientEvent::Held(h) if !matches!(h, HoldReason::Application(_)));
+        if ctx.state == SessionState::CommandingActive && held_without_command {
+            self.k += 1;
+        }
+    }
+
     fn command(&mut self, ctx: &StepContext<'_>, cmd: &mut Command) {
         self.command_calls += 1;
-        // the SDK's LBRClient reads these without checking presence: the
-        // commanded position and period 0 stand in for absent fields
-        let ipo = ctx.ipo().unwrap_or(ctx.commanded);
+        // The SDK's getIpoJointPosition() throws without ipoData (the step
+        // then sends nothing and k does not advance); this client's
+        // applications have no exceptions: the probe holds instead.
+        let Some(ipo) = ctx.ipo() else {
+            cmd.hold("IPO joint position not available");
+            return;
+        };
         let sp = ctx
             .msg
             .connection_info
@@ -145,7 +164,7 @@ impl LbrApplication for Probe {
 
 use nalgebra::Vector3;
 use tightpack_hardware::emulator::{EmulatorConfig, Faults, FriEmulator};
-use tightpack_hardware::fri::client::ClientEvent;
+
 use tightpack_hardware::kinematics::{top_down_pose, Joints, Pose};
 use tightpack_hardware::lifecycle::{Adapter, AdapterConfig};
 
