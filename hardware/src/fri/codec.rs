@@ -1,6 +1,17 @@
 //! Our own protobuf codec for the KUKA FRI 1.15 messages, written from the
-//! field numbers (the field table of `shared/fixtures/fri-1.15/README.md`
-//! and the standard protobuf wire format); no KUKA SDK code is used.
+//! protocol's field table (restated by the types below) and the standard
+//! protobuf wire format; no KUKA SDK code is used.
+//!
+//! Why not prost (generated from the protocol definition), measured in
+//! `tests/prost_codec.rs` on every datagram of the golden recordings: prost
+//! encodes all 387 official replies byte for byte, but its decoder accepts
+//! datagrams the official client rejects (no `header`, no
+//! `header.sequenceCounter`: a missing proto2 required field decodes as its
+//! default; a zero-length datagram: all defaults), and it has no place for
+//! the FRI limits below. A prost codec would need optional-everywhere
+//! structs for decoding plus a validation pass restating every required
+//! field and limit, next to required-field structs for encoding; this
+//! module does both in one place.
 //!
 //! Wire types: 0 varint (uint32, uint64, int32, enums), 1 little-endian
 //! 8-byte double, 2 length-delimited (strings, sub-messages, packed
