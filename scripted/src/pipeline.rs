@@ -160,12 +160,21 @@ pub enum FailureReason {
     /// its reach; the simulator's free tool reaches everywhere). Terminal:
     /// nothing the pipeline can do changes the pile.
     ObjectsOutOfReach,
+    /// Every pick candidate was refused (out of the arm's reach), and one of
+    /// them was picked off centre, at a reachable point of its top face, low
+    /// ([`primitives::pull_height_m`]), and dropped back over B_init's
+    /// centre, where the arm reaches it ([`primitives::pull_inwards`]).
+    PulledInwards,
 }
 
 /// After this many steps in a row in which the cell refused the pick of
 /// every candidate, the run ends with [`FailureReason::ObjectsOutOfReach`]
 /// instead of asking again until the step budget. Not in the paper.
 pub const REFUSED_PICK_STEPS: usize = 3;
+
+/// An off-centre pick that pulls an object inwards keeps the cup this far
+/// inside its top face's edge, beyond the cup radius (m).
+pub const PULL_MARGIN_M: f64 = 0.005;
 
 /// How many of the picks at `lifted_at` (the pipeline's record since the
 /// last transfer) were at this object's position (within 3 cm).
@@ -209,6 +218,7 @@ impl FailureReason {
             Self::PushToppled => "push_toppled".into(),
             Self::RepeatedDoubleLift => "repeated_double_lift".into(),
             Self::ObjectsOutOfReach => "objects_out_of_reach".into(),
+            Self::PulledInwards => "pulled_inwards".into(),
         }
     }
 }
@@ -798,6 +808,7 @@ impl ScriptedPipeline {
             .filter(|e| e.face_up == target_face)
             .count();
         let mut unreachable = false;
+        let mut refused: Vec<&crate::perception::CuboidEstimate> = Vec::new();
         for est in &candidates {
             if n_valid == 0 && self.tried_topples(est) >= 1 {
                 // a cup topple of this object already failed: tip it with a
@@ -846,11 +857,36 @@ impl ScriptedPipeline {
                     self.stats.picks -= 1;
                     self.stats.count(&FailureReason::Unreachable);
                     unreachable = true;
+                    refused.push(est);
                     continue;
                 }
             }
         }
         if unreachable {
+            // Every candidate with a pick point was refused: pull one of
+            // them inwards by an off-centre pick where the arm reaches its
+            // top face (the paper's bins lie inside the reach, Sec. VI-A; a
+            // real cell's corners may not). Never on the simulator's free
+            // tool, which refuses nothing.
+            for est in refused {
+                let yaw = crate::pick::wrap_pi(yaw_of(&est.pose));
+                let Some((p, yaw)) =
+                    primitives::reachable_off_centre_pick(cell, task, est, yaw, &m, PULL_MARGIN_M)
+                else {
+                    continue;
+                };
+                self.stats.picks += 1;
+                match primitives::pull_inwards(cell, task, &p, yaw, &ex)? {
+                    PickOutcome::Sealed => {
+                        self.stats.count(&FailureReason::PulledInwards);
+                        return Ok(StepOutcome::Progress(Some(FailureReason::PulledInwards)));
+                    }
+                    PickOutcome::Missed => {
+                        return Ok(StepOutcome::Progress(Some(FailureReason::PickFailed)))
+                    }
+                    PickOutcome::Refused => self.stats.picks -= 1,
+                }
+            }
             // counted per refused candidate
             return Ok(self.all_picks_refused(streak));
         }

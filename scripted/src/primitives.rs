@@ -16,6 +16,7 @@
 //! | V5's drop over the slot | Sec. VI-C | [`drop_over_slot`] |
 //! | FINECORRECTION tilt push and pull | Alg. 4 | [`correct`] |
 //! | drop back, put back, nudge | V4's naive topple; recovery | [`drop_back`], [`put_back`], [`nudge`] |
+//! | pull inwards: an off-centre pick of an object beyond reach, low, dropped back over B_init's centre | recovery (a real cell's bin corners) | [`reachable_off_centre_pick`], [`pull_inwards`] |
 //!
 //! **Refusals.** A cell plans a whole [`Cell::move_through`] before moving
 //! and refuses an unreachable one with [`CellError::Unreachable`] having
@@ -240,6 +241,112 @@ pub fn put_back(cell: &mut dyn Cell, task: &PackingTask, ex: &ExecParams) -> Res
         Waypoint::new(over, m.transit_speed_mps),
     ])?;
     drop_back(cell, task, ex)
+}
+
+/// The height (m) at which [`pull_inwards`] moves: B_init's rim plus the
+/// largest object side plus 2 cm (clear of the pile), at most the transit
+/// height. Lower than the transit height, where the arm's top-down reach
+/// is shorter (on the iiwa model, about 0.72 m at the 0.35 m transit height
+/// against 0.80 m at 0.25 m).
+pub fn pull_height_m(task: &PackingTask) -> f64 {
+    let rim = task.init_bin.pose.xyz_m[2] + task.init_bin.wall_height_m;
+    (rim + task.size_m.max() + 0.02).min(task.transit_z_m())
+}
+
+/// Where [`pull_inwards`] can pick an object whose centre the arm cannot
+/// reach: points of the estimated top face of `est` away from its centre
+/// along its long horizontal axis (yaw `yaw_rad`), nearest the centre
+/// first, both ways, the cup kept `margin_m` inside the face's edge, each
+/// with the tool at `yaw_rad` or turned half a turn (the cup is round); the
+/// first `(point, yaw)` whose motion (over the point at [`pull_height_m`],
+/// down to it) `cell` can reach, if any. Moves nothing.
+pub fn reachable_off_centre_pick(
+    cell: &dyn Cell,
+    task: &PackingTask,
+    est: &CuboidEstimate,
+    yaw_rad: f64,
+    m: &MotionParams,
+    margin_m: f64,
+) -> Option<(Point3<f64>, f64)> {
+    let d = Vector3::new(yaw_rad.cos(), yaw_rad.sin(), 0.0);
+    // the top face's half extent along d: the box's support along d
+    let r = est.pose.rotation.to_rotation_matrix();
+    let half: f64 = (0..3)
+        .map(|i| d.dot(&r.matrix().column(i).into_owned()).abs() * 0.5 * task.size_m[i])
+        .sum();
+    let reach = half - task.cup_radius_m - margin_m;
+    if reach <= 0.0 {
+        return None;
+    }
+    let low = pull_height_m(task);
+    let c = est.top_center_m;
+    for frac in [0.5, 0.75, 1.0] {
+        for sign in [1.0, -1.0] {
+            let p = c + d * (sign * frac * reach);
+            for yaw in [
+                yaw_rad,
+                crate::pick::wrap_pi(yaw_rad + std::f64::consts::PI),
+            ] {
+                let (over, above, contact) = pull_poses(&p, yaw, low, m);
+                if cell.can_reach(&[over, above, contact]) {
+                    return Some((p, yaw));
+                }
+            }
+        }
+    }
+    None
+}
+
+fn pull_poses(p: &Point3<f64>, yaw: f64, low_z_m: f64, m: &MotionParams) -> (Pose, Pose, Pose) {
+    (
+        tool_at(&Point3::new(p.x, p.y, low_z_m), yaw),
+        tool_at(&Point3::new(p.x, p.y, p.z + m.approach_height_m), yaw),
+        tool_at(&Point3::new(p.x, p.y, p.z - m.press_m), yaw),
+    )
+}
+
+/// Pull an object whose centre lies beyond the arm's reach inwards (not in
+/// the paper, whose bins lie inside the arm's reach, Sec. VI-A; a real
+/// cell's bin corners may not): over `point` (from
+/// [`reachable_off_centre_pick`]) at [`pull_height_m`], down, suction on,
+/// back up, over B_init's centre at that height, and [`drop_back`] there,
+/// where the arm reaches it. `Refused` when the first motion is refused
+/// (nothing moved), `Missed` when the cup did not seal (released, back up).
+pub fn pull_inwards(
+    cell: &mut dyn Cell,
+    task: &PackingTask,
+    point: &Point3<f64>,
+    yaw_rad: f64,
+    ex: &ExecParams,
+) -> Result<PickOutcome, CellError> {
+    let m = &ex.motion;
+    let low = pull_height_m(task);
+    let (over, above, contact) = pull_poses(point, yaw_rad, low, m);
+    let before = cell.tool_pose();
+    match cell.move_through(&[
+        Waypoint::new(over, m.transit_speed_mps),
+        Waypoint::new(above, m.transit_speed_mps),
+        Waypoint::new(contact, m.approach_speed_mps),
+    ]) {
+        Ok(_) => {}
+        Err(CellError::Unreachable(_)) if unmoved(cell, &before) => {
+            return Ok(PickOutcome::Refused)
+        }
+        Err(e) => return Err(e),
+    }
+    let ok = cell.suction(true)?;
+    if !ok {
+        cell.suction(false)?;
+    }
+    cell.move_through(&[Waypoint::new(over, m.approach_speed_mps)])?;
+    if !(ok && cell.vacuum_ok()) {
+        return Ok(PickOutcome::Missed);
+    }
+    let c = task.init_bin.pose.xyz_m;
+    let centre = tool_at(&Point3::new(c[0], c[1], low), yaw_rad);
+    cell.move_through(&[Waypoint::new(centre, m.transit_speed_mps)])?;
+    drop_back(cell, task, ex)?;
+    Ok(PickOutcome::Sealed)
 }
 
 /// Press down on the highest point of `seg` (an object leaning on a wall

@@ -202,3 +202,62 @@ fn a_pile_out_of_reach_ends_the_run_after_a_few_refused_steps_and_nothing_moves(
         );
     }
 }
+
+/// An object whose centre lies beyond the arm's reach, with a reachable
+/// end, is pulled inwards (an off-centre pick at its reachable end, put
+/// back over B_init's centre) instead of ending the run as
+/// `objects_out_of_reach`; then every slot is filled. The cell refuses every
+/// pose low over B_init farther than `r` from the base axis, with `r` set
+/// just inside the farthest object's centre (the pile is chosen, among
+/// seeds 0..40, so that this object alone is beyond `r` and its long axis
+/// points roughly at the base). Reference, on the emulated deploy cell:
+/// `cargo run --release -p tightpack-hardware --example deploy_parity`.
+#[test]
+fn an_object_beyond_reach_is_pulled_inwards_by_its_reachable_end() {
+    let cell = CellConfig::default();
+    let sc = ScenarioConfig::default();
+    let (seed, r_lim) = (0..40u64)
+        .find_map(|seed| {
+            let w = build_scenario(&cell, &sc, seed).unwrap().world;
+            let mut d: Vec<(f64, Pose)> = w
+                .object_poses()
+                .into_iter()
+                .map(|p| (p.translation.vector.xy().norm(), p))
+                .collect();
+            d.sort_by(|a, b| b.0.total_cmp(&a.0));
+            let (far, pose) = (d[0].0, d[0].1);
+            let x = pose.rotation * nalgebra::Vector3::x();
+            let radial = pose.translation.vector.xy().normalize();
+            let along = (x.xy().dot(&radial)).abs() / x.xy().norm().max(1e-9);
+            (d[0].0 - d[1].0 > 0.04 && along > 0.8 && x.z.abs() < 0.3)
+                .then_some((seed, far - 0.012))
+        })
+        .expect("a pile with one far object");
+    let scen = build_scenario(&cell, &sc, seed).unwrap();
+    let task = PackingTask::new(&cell, &sc.object, scen.target.clone()).unwrap();
+    let opts = SimCellOptions {
+        noise: NoiseLevel::Low,
+        seed,
+        ..SimCellOptions::default()
+    };
+    let sim = SimCell::new(scen.world, opts).unwrap();
+    let (region, _) = PackingTask::bin_region(&task.init_bin, 0.0);
+    let low = task.transit_z_m() - 0.01;
+    let mut c = Refusing::new(sim, move |p: &Pose| {
+        let t = p.translation.vector;
+        let [x0, y0, x1, y1] = region;
+        t.x >= x0 && t.x <= x1 && t.y >= y0 && t.y <= y1 && t.z < low && t.xy().norm() > r_lim
+    });
+    let mut pipe = scripted_pipeline(PipelineVersion::V1, &task, NoiseLevel::Low, seed);
+    let log = run_policy(&mut pipe, &mut c, &task, seed, 54);
+    let what = format!("seed {seed}, r {r_lim:.3}: {log:?}");
+    let f = &log.stats.failures;
+    assert!(f.get("pulled_inwards").copied().unwrap_or(0) >= 1, "{what}");
+    assert_ne!(
+        log.terminal_failure,
+        Some(FailureReason::ObjectsOutOfReach),
+        "{what}"
+    );
+    assert!(!f.contains_key("cell_error"), "{what}");
+    assert_eq!(log.stats.transfers, 9, "{what}");
+}

@@ -693,3 +693,126 @@ fn on_the_simulator_topple_turns_a_bar_on_its_side_onto_its_wide_face() {
     );
     assert!(!cell.vacuum_ok());
 }
+
+/// `reachable_off_centre_pick` (pulling an object beyond the arm's reach
+/// inwards): it moves nothing, tries points along the top face's long axis
+/// nearest the centre first, keeps the cup `margin` inside the face, and
+/// returns the first point whose approach, contact and lift poses the cell
+/// can reach (or none).
+#[test]
+fn an_off_centre_pick_point_is_the_nearest_reachable_one_on_the_top_face() {
+    let task = task_of(&CellConfig::default());
+    let ex = ExecParams::default();
+    let start = over_init(&task, 0.4);
+    // a soap bar on its wide face, long axis along world x, top at z = 0.036
+    let c = Point3::new(0.6, 0.3, task.size_m.min() / 2.0);
+    let est = tightpack_scripted::perception::CuboidEstimate {
+        pose: Pose::from_parts(c.coords.into(), UnitQuaternion::identity()),
+        face_up: FaceUp::Wide,
+        tilt_rad: 0.0,
+        top_pixels: vec![],
+        top_normal: Vector3::z(),
+        top_center_m: Point3::new(c.x, c.y, task.size_m.min()),
+        rms_m: 0.0,
+        num_points: 0,
+    };
+    let margin = 0.005;
+    let reach = task.size_m.x / 2.0 - task.cup_radius_m - margin;
+    // only x <= limit is reachable (the base lies towards -x)
+    let run = |limit: f64| {
+        let mut cell = Mock::at(start);
+        cell.refuse = Box::new(move |p| p.translation.x > limit + 1e-12);
+        let p = primitives::reachable_off_centre_pick(&cell, &task, &est, 0.0, &ex.motion, margin);
+        assert!(
+            cell.log.is_empty() && close(&cell.pose, &start),
+            "moves nothing"
+        );
+        p.map(|(p, yaw)| {
+            assert_eq!(yaw, 0.0, "the yaw asked for when it is reachable");
+            p
+        })
+    };
+    // the centre is reachable: the nearest tried point is half way, towards -x
+    // (the +x one is refused)
+    let p = run(0.6).unwrap();
+    assert!(
+        (p.x - (0.6 - 0.5 * reach)).abs() < 1e-12 && p.y == 0.3,
+        "{p:?}"
+    );
+    assert_eq!(p.z, task.size_m.min());
+    // only the far end of the face is reachable
+    let p = run(0.6 - 0.9 * reach).unwrap();
+    assert!((p.x - (0.6 - reach)).abs() < 1e-12, "{p:?}");
+    // beyond the cup's reach on the face: none
+    assert!(run(0.6 - 1.01 * reach).is_none());
+    // a face too short for the cup and the margin: none
+    let big = task.size_m.x;
+    let mut cell = Mock::at(start);
+    cell.refuse = Box::new(|_| false);
+    assert!(
+        primitives::reachable_off_centre_pick(&cell, &task, &est, 0.0, &ex.motion, big).is_none()
+    );
+}
+
+/// `pull_inwards`: over the point at the pull height, down, suction, back
+/// up, over B_init's centre at that height, dropped back there; a refused
+/// first motion leaves the cell unchanged; a cup that does not seal is
+/// released and nothing is carried.
+#[test]
+fn pull_inwards_picks_low_and_drops_the_object_over_the_bin_centre() {
+    let task = task_of(&CellConfig::default());
+    let ex = ExecParams::default();
+    let m = &ex.motion;
+    let start = over_init(&task, 0.4);
+    let low = primitives::pull_height_m(&task);
+    assert!(low < task.transit_z_m() && low > task.init_bin.wall_height_m + task.size_m.max());
+    let p = Point3::new(0.62, 0.4, 0.036);
+    let mut cell = Mock::at(start);
+    let out = primitives::pull_inwards(&mut cell, &task, &p, 0.3, &ex).unwrap();
+    assert_eq!(out, PickOutcome::Sealed);
+    let moves = cell.moves();
+    let first = moves[0];
+    assert!(close(
+        &first[0].pose,
+        &tool_at(&Point3::new(p.x, p.y, low), 0.3)
+    ));
+    assert!(close(
+        &first[1].pose,
+        &tool_at(&Point3::new(p.x, p.y, p.z + m.approach_height_m), 0.3)
+    ));
+    assert!(close(
+        &first[2].pose,
+        &tool_at(&Point3::new(p.x, p.y, p.z - m.press_m), 0.3)
+    ));
+    assert_eq!(cell.log[1], Cmd::Suction(true));
+    assert!(close(
+        &moves[1][0].pose,
+        &tool_at(&Point3::new(p.x, p.y, low), 0.3)
+    ));
+    let c = task.init_bin.pose.xyz_m;
+    assert!(close(
+        &moves[2][0].pose,
+        &tool_at(&Point3::new(c[0], c[1], low), 0.3)
+    ));
+    // then drop_back: lowered over the centre and released
+    assert!(cell.log.contains(&Cmd::Suction(false)) && !cell.vacuum);
+    let last = cell.pose.translation.vector;
+    assert!((last.x - c[0]).abs() < 1e-12 && (last.y - c[1]).abs() < 1e-12 && last.z < low);
+    // refused before moving
+    let mut cell = Mock::at(start);
+    cell.refuse = Box::new(move |q| q.translation.x > 0.6);
+    assert_eq!(
+        primitives::pull_inwards(&mut cell, &task, &p, 0.3, &ex).unwrap(),
+        PickOutcome::Refused
+    );
+    assert!(cell.log.is_empty() && close(&cell.pose, &start));
+    // no seal: released, back up over the point, nothing carried
+    let mut cell = Mock::at(start);
+    cell.seals = false;
+    assert_eq!(
+        primitives::pull_inwards(&mut cell, &task, &p, 0.3, &ex).unwrap(),
+        PickOutcome::Missed
+    );
+    assert_eq!(cell.moves().len(), 2);
+    assert!(close(&cell.pose, &tool_at(&Point3::new(p.x, p.y, low), 0.3)) && !cell.vacuum);
+}
