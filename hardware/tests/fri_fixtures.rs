@@ -253,19 +253,7 @@ fn recordings() -> Vec<(PathBuf, bool)> {
         return vec![(PathBuf::from(p), false)];
     }
     let mut out = vec![(common::fixture_dir(), true)];
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures");
-    let mut ours: Vec<PathBuf> = std::fs::read_dir(&root)
-        .expect("tests/fixtures")
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| {
-            p.file_name()
-                .is_some_and(|n| n.to_string_lossy().starts_with("fri-1.15-"))
-                && p.join("index.json").is_file()
-        })
-        .collect();
-    ours.sort();
-    assert!(ours.len() >= 3, "the reference sessions are missing");
-    out.extend(ours.into_iter().map(|p| (p, false)));
+    out.extend(common::reference_sessions().into_iter().map(|p| (p, false)));
     out
 }
 

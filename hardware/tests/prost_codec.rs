@@ -194,14 +194,7 @@ struct FriCommandMessage {
 
 fn recordings() -> Vec<PathBuf> {
     let mut v = vec![common::fixture_dir()];
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures");
-    let mut ours: Vec<PathBuf> = std::fs::read_dir(root)
-        .unwrap()
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.join("index.json").is_file())
-        .collect();
-    ours.sort();
-    v.extend(ours);
+    v.extend(common::reference_sessions());
     v
 }
 

@@ -100,6 +100,22 @@ impl Cell for Refusing {
     }
 }
 
+/// The default task's pile of `seed` on a simulated cell at low noise.
+fn default_task_on_sim(
+    cell: &CellConfig,
+    sc: &ScenarioConfig,
+    seed: u64,
+) -> (PackingTask, SimCell) {
+    let scen = build_scenario(cell, sc, seed).unwrap();
+    let task = PackingTask::new(cell, &sc.object, scen.target.clone()).unwrap();
+    let opts = SimCellOptions {
+        noise: NoiseLevel::Low,
+        seed,
+        ..SimCellOptions::default()
+    };
+    (task, SimCell::new(scen.world, opts).unwrap())
+}
+
 fn run(v: PipelineVersion, count: usize, seed: u64, refused_slot: usize) {
     let cfg = CellConfig::default();
     let world = pile_support::random_pile(&cfg, count, seed);
@@ -163,14 +179,7 @@ fn a_pile_out_of_reach_ends_the_run_after_a_few_refused_steps_and_nothing_moves(
     let cell = CellConfig::default();
     let sc = ScenarioConfig::default();
     let seed = 3;
-    let scen = build_scenario(&cell, &sc, seed).unwrap();
-    let task = PackingTask::new(&cell, &sc.object, scen.target.clone()).unwrap();
-    let opts = SimCellOptions {
-        noise: NoiseLevel::Low,
-        seed,
-        ..SimCellOptions::default()
-    };
-    let sim = SimCell::new(scen.world, opts).unwrap();
+    let (task, sim) = default_task_on_sim(&cell, &sc, seed);
     let before = sim.world().object_poses();
     let (region, _) = PackingTask::bin_region(&task.init_bin, 0.0);
     // below the transit height: the arm may pass over the bin, never reach in
@@ -233,14 +242,7 @@ fn an_object_beyond_reach_is_pulled_inwards_by_its_reachable_end() {
                 .then_some((seed, far - 0.012))
         })
         .expect("a pile with one far object");
-    let scen = build_scenario(&cell, &sc, seed).unwrap();
-    let task = PackingTask::new(&cell, &sc.object, scen.target.clone()).unwrap();
-    let opts = SimCellOptions {
-        noise: NoiseLevel::Low,
-        seed,
-        ..SimCellOptions::default()
-    };
-    let sim = SimCell::new(scen.world, opts).unwrap();
+    let (task, sim) = default_task_on_sim(&cell, &sc, seed);
     let (region, _) = PackingTask::bin_region(&task.init_bin, 0.0);
     let low = task.transit_z_m() - 0.01;
     let mut c = Refusing::new(sim, move |p: &Pose| {

@@ -37,6 +37,24 @@ pub fn packet_bytes(file: &str) -> Vec<u8> {
     std::fs::read(fixture_dir().join(file)).expect("fixture file")
 }
 
+/// The reference sessions recorded with KUKA's official client
+/// (`tests/fixtures/fri-1.15-*`, see the README there), sorted.
+pub fn reference_sessions() -> Vec<PathBuf> {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures");
+    let mut ours: Vec<PathBuf> = std::fs::read_dir(&root)
+        .expect("tests/fixtures")
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.file_name()
+                .is_some_and(|n| n.to_string_lossy().starts_with("fri-1.15-"))
+                && p.join("index.json").is_file()
+        })
+        .collect();
+    ours.sort();
+    assert!(ours.len() >= 3, "the reference sessions are missing");
+    ours
+}
+
 /// An envelope wide enough for the probe trajectory of the fixtures (its
 /// sinusoid starts with a velocity step that a realistic acceleration
 /// limit refuses): it still checks counts, finiteness and position limits.
