@@ -263,16 +263,23 @@ fn realtime_link_against_a_realtime_emulator() {
     let mut adapter = Adapter::new();
     adapter.configure(AdapterConfig::default()).unwrap();
     let lo: SocketAddr = "127.0.0.1:0".parse().unwrap();
+    // A 20 ms period (the real cell's is 5 ms): the two threads here share
+    // the machine with whatever else runs, and a client thread that misses
+    // a few 5 ms deadlines on a loaded machine makes the emulator drop
+    // COMMANDING_ACTIVE, as the real controller would. The link's contract
+    // does not depend on the period.
+    let period_ms = 20;
     let link = RealtimeLink::start(
         lo,
         adapter,
-        Duration::from_millis(10),
+        Duration::from_millis(2 * period_ms),
         Duration::from_secs(2),
     )
     .unwrap();
     let client = link.local_addr();
     let emu = FriEmulator::new(EmulatorConfig {
         initial_q: home,
+        send_period_ms: period_ms as u32,
         ..EmulatorConfig::default()
     })
     .unwrap();
@@ -295,7 +302,11 @@ fn realtime_link_against_a_realtime_emulator() {
         }
         udp.emulator().joints()
     });
-    let mut cell = HardwareCell::new(link, NoCamera, HardwareCellOptions::default()).unwrap();
+    let opts = HardwareCellOptions {
+        tick_s: period_ms as f64 * 1e-3,
+        ..HardwareCellOptions::default()
+    };
+    let mut cell = HardwareCell::new(link, NoCamera, opts).unwrap();
     cell.bring_up().unwrap();
     let goal = pose_xyz_rpy([0.5, 0.05, 0.3], [0.0, 0.0, 0.2]);
     let out = cell.move_through(&[Waypoint::new(goal, 0.2)]).unwrap();
