@@ -167,6 +167,28 @@ fn panicking_writer_thread_still_finishes_the_file() {
     std::fs::remove_file(&path).unwrap();
 }
 
+/// A file that does not start like MCAP is an error, however short; one
+/// that is a prefix of the magic (or empty) is a crashed recording.
+#[test]
+fn only_a_prefix_of_the_magic_reads_as_an_empty_crashed_recording() {
+    for bad in [
+        &b"P"[..],
+        b"PK\x03\x04",
+        b"\x89MCAP0\rX",
+        b"not an mcap file at all",
+    ] {
+        let e = read_bytes(bad).unwrap_err().to_string();
+        assert!(e.contains("bad magic"), "{bad:?}: {e}");
+    }
+    for n in 0..8 {
+        let c = read_bytes(&mcap::MAGIC[..n]).unwrap();
+        assert!(
+            c.truncated && !c.finished && c.messages.is_empty(),
+            "{n} bytes"
+        );
+    }
+}
+
 /// Cutting a finished file at every length yields a prefix of its messages,
 /// never an error, and a cut at a message's end keeps that message.
 #[test]
@@ -196,7 +218,12 @@ fn every_truncation_reads_a_prefix() {
         assert!(all.finished);
         assert_eq!(all.messages.len() as u64, N_STEPS);
         let mut prev = 0;
-        for len in (8..=full.len()).step_by(7).chain([full.len()]) {
+        // from 0 bytes: a kill before the magic is complete (an empty file
+        // included) reads as a recording with no messages yet
+        for len in (0..8)
+            .chain((8..=full.len()).step_by(7))
+            .chain([full.len()])
+        {
             let c = read_bytes(&full[..len]).unwrap();
             let n = c.messages.len();
             assert!(n >= prev, "more bytes never give fewer messages");

@@ -65,8 +65,9 @@ fn io_err(path: &Path, e: impl fmt::Display) -> TpError {
 }
 
 /// Reads a recording. A crashed or truncated file is not an error: its
-/// complete messages are returned and `finished` is false. A file that is
-/// not MCAP at all is a [`TpError::Io`].
+/// complete messages are returned and `finished` is false (a file cut
+/// inside its magic, or empty, has none). A file that is not MCAP at all is
+/// a [`TpError::Io`].
 pub fn read_file(path: impl AsRef<Path>) -> TpResult<RecordingContents> {
     let path = path.as_ref();
     let buf = std::fs::read(path).map_err(|e| io_err(path, e))?;
@@ -127,6 +128,16 @@ impl Iterator for Records<'_> {
 /// Like [`read_file`] on an in-memory file.
 pub fn read_bytes(buf: &[u8]) -> TpResult<RecordingContents> {
     use mcap::records::Record;
+    if buf.len() < mcap::MAGIC.len() && mcap::MAGIC.starts_with(buf) {
+        // killed before the writer finished the magic (an empty file
+        // included): a recording with nothing in it yet (found by
+        // `tightpack soak`'s kill test: SIGKILL just after a file opened)
+        return Ok(RecordingContents {
+            bytes: buf.len() as u64,
+            truncated: true,
+            ..Default::default()
+        });
+    }
     if buf.len() < mcap::MAGIC.len() || &buf[..mcap::MAGIC.len()] != mcap::MAGIC {
         return Err(TpError::Io("not an MCAP file (bad magic)".into()));
     }
