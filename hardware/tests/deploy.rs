@@ -267,6 +267,13 @@ fn deploy_real_against_a_realtime_emulator() {
     cfg.scenario = scenario(2);
     cfg.hardware.fri_bind = client.to_string();
     cfg.max_steps = Some(0);
+    // A 20 ms period (the real cell's is 5 ms): the client thread shares the
+    // machine with whatever else runs, and a few missed 5 ms deadlines on a
+    // loaded machine make the emulator leave COMMANDING_ACTIVE, as the
+    // controller would (a fresh-clone CI run beside a soak failed so).
+    let period_ms = 20;
+    cfg.hardware.send_period_ms = period_ms;
+    cfg.hardware.receive_timeout_ms = 2 * period_ms;
     // the cameras see a simulated pile (nothing moves it: the robot is only
     // the emulator here)
     let sc = build_scenario(&cfg.cell, &cfg.scenario, 0).unwrap();
@@ -280,6 +287,7 @@ fn deploy_real_against_a_realtime_emulator() {
     .unwrap();
     let emu = FriEmulator::new(EmulatorConfig {
         initial_q: q0,
+        send_period_ms: period_ms,
         ..EmulatorConfig::default()
     })
     .unwrap();
