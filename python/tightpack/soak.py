@@ -21,7 +21,9 @@ table and PNG plots by :func:`write_report`):
     end, over its value there (must be under 2 %; judged on runs of at least
     200 vector steps). Determinism: every episode of envs
     0 and N-1 is logged (actions, and a hash of each step's observation,
-    reward and flags); ``spot_checks`` sampled finished episodes are rerun
+    reward and flags; a seeded reservoir keeps ``spot_checks`` finished ones
+    per env, so the log's memory is bounded); ``spot_checks`` sampled
+    finished episodes are rerun
     in a fresh single env from their seed (``reset(seed=s + i)``, then
     ``reset()`` k times for the k-th episode of the env's stream) and must
     match bit for bit.
@@ -218,10 +220,16 @@ def soak_env(
     obs, _ = venv.reset(seed=seed)
     checks.obs(obs)
     logged = sorted({0, n - 1})
-    # per logged env: list of finished episodes (k, actions, hashes) and the open one
+    # per logged env: the open episode (k, actions, hashes) and a reservoir of
+    # `keep` finished ones (Algorithm R, seeded): memory stays bounded however
+    # long the run (an unbounded log of every episode was 30-50 MB over 10^6
+    # motion steps, and read as RSS growth)
     first_hash = {i: _obs_hash(obs, i) for i in logged}
     open_ep: dict[int, dict[str, Any]] = {i: {"k": 0, "first": first_hash[i], "actions": [], "hashes": []} for i in logged}
     finished: dict[int, list[dict[str, Any]]] = {i: [] for i in logged}
+    seen = {i: 0 for i in logged}
+    keep = max(1, int(spot_checks))
+    reservoir_rng = random.Random(seed + 1)
     episodes = 0
     lengths: list[int] = []
     cur = np.zeros(n, dtype=np.int64)
@@ -248,7 +256,13 @@ def soak_env(
             if done[i]:
                 fo = info["final_obs"][i]
                 ep["hashes"].append(_step_hash(fo, -1, float(rew[i]), bool(term[i]), bool(trunc[i])))
-                finished[i].append(ep)
+                seen[i] += 1
+                if len(finished[i]) < keep:
+                    finished[i].append(ep)
+                else:
+                    j = reservoir_rng.randrange(seen[i])
+                    if j < keep:
+                        finished[i][j] = ep
                 open_ep[i] = {"k": ep["k"] + 1, "first": _obs_hash(obs, i), "actions": [], "hashes": []}
             else:
                 ep["hashes"].append(_step_hash(obs, i, float(rew[i]), False, False))
