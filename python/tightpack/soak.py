@@ -136,9 +136,10 @@ class _Checks:
             if k.startswith("_") or not isinstance(v, np.ndarray) or v.dtype.kind != "f":
                 continue
             self.nonfinite_info += int(v.size - np.count_nonzero(np.isfinite(v)))
-            if k.startswith("reward/") and not (info.get("_final_info") is not None and info["_final_info"].all()):
-                # rows of envs that just reset hold the new episode's zeros
-                v = v[~info["_final_info"]] if "_final_info" in info else v
+            # rows of envs that just reset hold the new episode's zeros
+            live = v[~info["_final_info"]] if "_final_info" in info else v
+            if k.startswith("reward/") and live.size:
+                v = live
                 self.term_min[k] = min(self.term_min.get(k, float("inf")), float(np.nanmin(v)))
                 self.term_max[k] = max(self.term_max.get(k, float("-inf")), float(np.nanmax(v)))
         fin = info.get("final_info")
