@@ -1,6 +1,6 @@
 """``tightpack deploy --policy PATH.zip --env ID``: a stable-baselines3
 policy of a deployable id (PackPlace-v0, PackResidual-v0,
-PackPrimitive-v0, PackMotion-v0) on the emulated cell. Its observations come from the
+PackPrimitive-v1, PackMotion-v0) on the emulated cell. Its observations come from the
 cell's cameras; the report has the keys of ``tightpack evaluate`` plus
 ``deploy``, ``final_metrics`` and ``pipeline``; the same seed gives the same
 episode."""
@@ -23,7 +23,7 @@ KW = {"scenario": {"count": 2}, "image_size": 40}
 IDS = {
     "tightpack/PackPlace-v0": 4,
     "tightpack/PackResidual-v0": 12,
-    "tightpack/PackPrimitive-v0": 20,
+    "tightpack/PackPrimitive-v1": 32,
     "tightpack/PackMotion-v0": 20,
 }
 #: The ids with a scripted baseline in their action space.

@@ -259,7 +259,7 @@ def test_all_ids_listed():
     assert set(tightpack.ENV_IDS) == {
         "tightpack/PackMotion-v0",
         "tightpack/PackPlace-v0",
-        "tightpack/PackPrimitive-v0",
+        "tightpack/PackPrimitive-v1",
         "tightpack/PackResidual-v0",
     }
     for env_id in tightpack.ENV_IDS:

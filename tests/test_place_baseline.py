@@ -17,7 +17,7 @@ from tightpack.train import evaluate
 from conftest import FAST
 
 PLACE = "tightpack/PackPlace-v0"
-PRIMITIVE = "tightpack/PackPrimitive-v0"
+PRIMITIVE = "tightpack/PackPrimitive-v1"
 RESIDUAL = "tightpack/PackResidual-v0"
 WITH_BASELINE = [PLACE, PRIMITIVE, RESIDUAL]
 
@@ -57,13 +57,19 @@ def test_residual_baseline_is_the_zero_residual():
     assert np.array_equal(venv._core.batch.baseline_actions(), np.zeros((2, 8), dtype=np.float32))
 
 
-def test_primitive_baseline_starts_with_a_pick_place_or_topple():
+def test_primitive_episodes_start_at_a_pick_decision_of_the_first_candidate():
     venv = TightpackVectorEnv(PRIMITIVE, num_envs=4, **FAST)
-    venv.reset(seed=0)
+    obs, _ = venv.reset(seed=0)
     acts = venv._core.batch.baseline_actions()
-    # One-hot scores; nothing is placed yet, so no correction is chosen.
-    assert np.all(np.sort(acts[:, :4], axis=1) == np.array([-1, -1, -1, 1], dtype=np.float32))
-    assert np.all(np.argmax(acts[:, :4], axis=1) <= 1)
+    # The first decision of every episode is which object to pick.
+    assert np.array_equal(obs["decision"][:, :4], np.tile([1, 0, 0, 0], (4, 1)).astype(np.float32))
+    rows = obs["candidates"].reshape(4, 8, 5)
+    k = rows[:, :, 4].sum(axis=1)
+    assert np.all(k >= 1)
+    # The scripted action picks the pipeline's first candidate: index 0 of k.
+    np.testing.assert_allclose(acts[:, 0], 1.0 / k - 1.0, rtol=0, atol=1e-6)
+    # candidate rows: top-face centres over the source bin, in use flags set
+    assert np.all(rows[:, 0, 2] > 0.0)
 
 
 def test_scripted_and_scripted_v1_are_the_same_policy():

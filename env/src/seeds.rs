@@ -33,7 +33,10 @@ pub enum Stream {
     /// action is now the pipeline's own decision and draws nothing); kept
     /// so that no other stream's derivation moves.
     PlaceBaseline,
-    /// `PackPrimitive-v0`'s scripted baseline captures.
+    /// The scripted baseline captures of the replaced `PackPrimitive-v0`
+    /// (unused: `PackPrimitive-v1`'s scripted action is the pipeline's own
+    /// decision and draws nothing); kept so that no other stream's
+    /// derivation moves.
     PrimitiveBaseline,
     /// `PackMotion-v0`'s own stream (its observation noise).
     MotionEnv,

@@ -479,7 +479,7 @@ fn scripted_version(cfg: &DeployConfig) -> TpResult<PipelineVersion> {
             p.display(),
             "scripted-v1 .. scripted-v5 (an SB3 PATH.zip policy runs in its env's action space: \
              `tightpack deploy --env ID` with PackPlace-v0, PackResidual-v0 or \
-             PackPrimitive-v0, policy_env::CellEnv)",
+             PackPrimitive-v1, policy_env::CellEnv)",
         )),
     }
 }

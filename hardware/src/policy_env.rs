@@ -9,7 +9,7 @@
 //! |---|---|
 //! | `PackPlace-v0` | [`PlaceAgent::step`]: the pending placement decision by the action (TIGHTPUSHPLACE's two push stages), then V2's sensing, pick, TOPPLE and held-pose check from the cell's sensors up to its next placement decision, whose snapshot of B_goal is the observation |
 //! | `PackResidual-v0` | [`residual_step`]: one V1 step with the action's bounded residual on its primitives' waypoints (the zero residual is `--policy scripted-v1` on the same cell, tested) |
-//! | `PackPrimitive-v0` | [`PrimitiveAgent::step`]: the chosen primitive with its parameters |
+//! | `PackPrimitive-v1` | [`PrimitiveAgent::step`]: the pending decision of V1 (pick, topple, placement or correction) by the action, then V1 from the cell's sensors up to its next decision, whose capture is the observation |
 //! | `PackMotion-v0` | [`VelocityCommander::step`]: the velocity action integrated into a tool target, one motion planned and checked by the envelope (a refused step holds) |
 //!
 //! Observation (the id's spec, field for field), written by the episode
@@ -60,7 +60,7 @@ use tightpack_scripted::gym::common::EnvOptions;
 use tightpack_scripted::gym::episode::{Episode, Truth};
 use tightpack_scripted::gym::motion;
 use tightpack_scripted::gym::place::{self, PlaceAgent};
-use tightpack_scripted::gym::primitive::{self, chosen_primitive, Effect, PrimitiveAgent};
+use tightpack_scripted::gym::primitive::{self, PrimitiveAgent};
 use tightpack_scripted::gym::residual::{self, residual_step};
 use tightpack_scripted::gym::sim_env::TIME_PENALTY;
 use tightpack_scripted::gym::{EnvSpec, FieldBuf, StepResult};
@@ -166,8 +166,7 @@ pub struct PolicyDeployReport {
     /// The paper's metrics of the final state.
     pub final_metrics: EpisodeMetrics,
     /// The pipeline's counters inside the steps (failures by name, picks,
-    /// topples, ...); for `PackPrimitive-v0`, which runs no pipeline, the
-    /// objects placed as `transfers`.
+    /// topples, ...).
     pub pipeline: tightpack_scripted::pipeline::PolicyStats,
     /// Steps taken.
     pub steps: u32,
@@ -179,7 +178,7 @@ enum Agent {
     Place(PlaceAgent),
     /// `PackResidual-v0`: the V1 pipeline inside the step.
     Residual(ScriptedPipeline),
-    /// `PackPrimitive-v0`: the primitives' state.
+    /// `PackPrimitive-v1`: the V1 pipeline stopped at every decision.
     Primitive(PrimitiveAgent),
     /// `PackMotion-v0`: the velocity action integrated into tool targets.
     Motion(MotionAgent),
@@ -272,7 +271,12 @@ impl CellEnv {
                     reach_m,
                 })
             }
-            _ => Agent::Primitive(PrimitiveAgent::new(&task, cfg.noise, cfg.seed)),
+            _ => Agent::Primitive(PrimitiveAgent::new(
+                &task,
+                cfg.noise,
+                cfg.seed,
+                opts.pipeline_steps_per_object,
+            )),
         };
         let time_penalty = match agent {
             Agent::Motion(_) => motion::TIME_PENALTY,
@@ -302,10 +306,26 @@ impl CellEnv {
             recording,
             terminal: None,
         };
-        if let Agent::Place(agent) = &mut env.agent {
+        let started = match &mut env.agent {
             // PackPlace-v0's episode starts at the pipeline's first
-            // placement decision; its rewards count from there
-            agent.start(env.cell.as_cell(), env.episode.task());
+            // placement decision, PackPrimitive-v1's at its first decision;
+            // the rewards count from there
+            Agent::Place(agent) => {
+                agent.start(env.cell.as_cell(), env.episode.task());
+                true
+            }
+            Agent::Primitive(agent) => {
+                // both channels first (the arm home, out of view), then the
+                // first decision's capture over its camera's channel
+                // (the pipeline's own move home then is not commanded again)
+                let observed = env.episode.observe(env.cell.as_cell());
+                let mut cell = AfterObservation::new(env.cell.as_cell(), observed);
+                agent.start(&mut cell, env.episode.task());
+                true
+            }
+            _ => false,
+        };
+        if started {
             let guard = env
                 .world
                 .as_ref()
@@ -334,13 +354,12 @@ impl CellEnv {
     }
 
     /// The next slot the policy fills: the pipeline's (the first neither
-    /// placed nor refused by the cell as out of reach) for the pipeline
-    /// ids, the first not placed for `PackPrimitive-v0`.
+    /// placed nor refused by the cell as out of reach).
     fn next_slot(&self) -> Option<usize> {
         let refused: &[bool] = match &self.agent {
             Agent::Place(a) => a.pipeline().refused_slots(),
             Agent::Residual(p) => p.refused_slots(),
-            Agent::Primitive(_) => &[],
+            Agent::Primitive(a) => a.pipeline().refused_slots(),
             // tool-level control places nothing itself: the first slot the
             // ground truth finds empty (the first not placed without it)
             Agent::Motion(_) => return self.episode.next_unfilled(),
@@ -359,7 +378,6 @@ impl CellEnv {
                 self.episode.spec().id
             )));
         }
-        let next = self.next_slot();
         let task = self.episode.task();
         let mut cell = AfterObservation::new(self.cell.as_cell(), self.observed);
         let mut out_of_budget = false;
@@ -393,31 +411,16 @@ impl CellEnv {
                 };
                 (placed, vec![], out.done(), failed)
             }
-            Agent::Primitive(agent) => match agent.step(&mut cell, task, next, action) {
-                Ok(out) => {
-                    self.stats.copy_from_slice(&out.stats());
-                    let placed = match out.did {
-                        Effect::Placed(j) => Some(j),
-                        _ => None,
-                    };
-                    (
-                        placed,
-                        vec![(primitive::EXTRA_TERMS[0], out.no_op_reward())],
-                        false,
-                        None,
-                    )
-                }
-                // a fault (or another cell error) ends the deployed episode
-                Err(e) => {
-                    self.stats
-                        .copy_from_slice(&[chosen_primitive(action) as f64, 1.0, 0.0, 0.0]);
-                    let why = match e {
-                        CellError::Fault(_) => None,
-                        e => Some(format!("cell_error: {e}")),
-                    };
-                    (None, vec![], true, why)
-                }
-            },
+            Agent::Primitive(agent) => {
+                let out = agent.step(&mut cell, task, action);
+                out_of_budget = out.inner.out_of_budget;
+                self.stats.copy_from_slice(&out.stats());
+                let failed = match &out.inner.last {
+                    Some(StepOutcome::Failed(r)) => Some(r.name()),
+                    _ => None,
+                };
+                (out.inner.placed, vec![], out.inner.done, failed)
+            }
             Agent::Motion(m) => {
                 let before = m.cmd.target().translation.vector;
                 let dt = m.cmd.dt_s();
@@ -443,8 +446,16 @@ impl CellEnv {
         }
         // a pipeline with no slot left is done: its next step would return
         // without moving (end here rather than move home to observe)
-        let pipeline_done = matches!(self.agent, Agent::Place(_) | Agent::Residual(_))
-            && self.next_slot().is_none();
+        let mid_step = match &self.agent {
+            Agent::Primitive(a) => a.mid_step(),
+            _ => false,
+        };
+        let pipeline_done = matches!(
+            self.agent,
+            Agent::Place(_) | Agent::Residual(_) | Agent::Primitive(_)
+        ) && self.next_slot().is_none()
+            && !mid_step;
+        self.episode.set_mid_step(mid_step);
         let done = done || pipeline_done;
         let failed = failed.or_else(|| {
             (pipeline_done && self.episode.placed().iter().any(|p| !p))
@@ -513,6 +524,12 @@ impl CellEnv {
                 }
                 self.observed = false;
             }
+            Agent::Primitive(a) if a.pending_capture().is_some() => {
+                if let Some((cam, cap)) = a.pending_capture() {
+                    self.episode.observe_capture(self.cell.as_cell(), cam, cap);
+                }
+                self.observed = false;
+            }
             _ => self.observed = self.episode.observe(self.cell.as_cell()),
         }
     }
@@ -520,6 +537,13 @@ impl CellEnv {
     /// Write the observation (the field order of the spec).
     pub fn write_obs(&self, out: &mut [FieldBuf<'_>]) {
         self.episode.write_obs(out, self.next_slot());
+        if let Agent::Primitive(a) = &self.agent {
+            let n = out.len();
+            let (head, tail) = out.split_at_mut(n - 1);
+            if let (Some(d), Some(c)) = (head[n - 2].as_f32_mut(), tail[0].as_f32_mut()) {
+                a.write_decision(self.episode.task(), d, c);
+            }
+        }
     }
 
     /// Write the info vector (the spec's `info_keys`): the last step's
@@ -533,26 +557,16 @@ impl CellEnv {
     /// The id's scripted baseline (`tightpack deploy --env ID --policy
     /// scripted-v1`): the pipeline's own decision at the pending placement
     /// (`PackPlace-v0`), the zero residual
-    /// (`PackResidual-v0`), V1's decision (`PackPrimitive-v0`). False
-    /// without the captures it needs.
+    /// (`PackResidual-v0`), V1's pending decision (`PackPrimitive-v1`).
+    /// False for `PackMotion-v0`.
     pub fn baseline_action(&self, out: &mut [f32]) -> bool {
         out.iter_mut().for_each(|a| *a = 0.0);
-        let task = self.episode.task();
-        let slot = self.next_slot();
-        let goal = self.episode.last_capture(CameraId::Goal);
-        let noise_m = self.cfg.noise.max_translation_m();
         match &self.agent {
             Agent::Residual(_) => true,
             // no scripted policy acts in tool velocities
             Agent::Motion(_) => false,
             Agent::Place(a) => a.scripted_action(out),
-            Agent::Primitive(agent) => {
-                let Some(goal) = goal else {
-                    return false;
-                };
-                let init = || self.episode.last_capture(CameraId::Init).cloned();
-                agent.baseline(goal, init, task, slot, noise_m, out)
-            }
+            Agent::Primitive(a) => a.scripted_action(out),
         }
     }
 
@@ -587,11 +601,7 @@ impl CellEnv {
         let stats = match &self.agent {
             Agent::Place(a) => PackingPolicy::stats(a.pipeline()),
             Agent::Residual(p) => PackingPolicy::stats(p),
-            Agent::Primitive(a) => tightpack_scripted::pipeline::PolicyStats {
-                transfers: a.order().len(),
-                push_distance_m: a.push_distance_m(),
-                ..Default::default()
-            },
+            Agent::Primitive(a) => PackingPolicy::stats(a.pipeline()),
             Agent::Motion(_) => tightpack_scripted::pipeline::PolicyStats::default(),
         };
         let emulated = self.world.is_some();
@@ -607,7 +617,7 @@ impl CellEnv {
                 if emulated {
                     "from the simulator's ground truth"
                 } else {
-                    "only the terms without ground truth (time, pick_fail, no_op)"
+                    "only the terms without ground truth (time, pick_fail)"
                 }
             ),
             completed: self.episode.placed().iter().all(|p| *p),

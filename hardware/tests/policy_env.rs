@@ -200,38 +200,60 @@ fn scripted_place_on_the_emulated_cell_is_scripted_v2() {
     assert_eq!(steps, 3);
 }
 
-/// `PackPrimitive-v0` on the emulated cell: a correction chosen with nothing
-/// placed is a no-op (nothing moves), V1's decision in this action space
-/// (from the cell's captures) places bars through the primitives, and the
-/// same seed gives the same episode.
+/// `PackPrimitive-v1`'s scripted action on the emulated cell is `tightpack
+/// deploy --policy v1` on the same cell and seed: its steps are V1's
+/// decisions and the scripted action is each decision. Exact camera depth
+/// (`camera_noise = false`): the reset's observation of both bins draws
+/// from the emulated cameras' noise stream (the decisions' observations are
+/// the pipeline's own captures).
+#[test]
+fn scripted_primitive_on_the_emulated_cell_is_scripted_v1() {
+    let mut cfg = config(3, 3);
+    cfg.hardware.emulator.camera_noise = false;
+    let (steps, pipeline_steps, _) =
+        assert_scripted_is_the_pipeline(primitive::ID, &cfg, PipelineVersion::V1);
+    // a pick and a placement decision per bar at least
+    assert!(
+        steps >= 6 && steps >= pipeline_steps,
+        "{steps} {pipeline_steps}"
+    );
+}
+
+/// `PackPrimitive-v1` on the emulated cell with actions that are not the
+/// pipeline's (the last candidate, ε at its largest, placements decoded
+/// from the action): bars are still placed through the primitives, and the
+/// same seed and actions give the same episode.
 #[test]
 fn primitive_env_on_the_emulated_cell_is_deterministic_and_places() {
     let cfg = config(0, 2);
     let keys = primitive::spec(&EnvOptions::default(), &CellConfig::default()).info_keys;
     let at = |k: &str| keys.iter().position(|x| x == k).unwrap();
-    {
+    let run = || {
         let opts = EnvOptions::from_json(r#"{"image_size": 40}"#).unwrap();
         let mut env = CellEnv::new(primitive::ID, opts, &cfg, None).unwrap();
-        let mut push = [0.0f32; primitive::ACTION_LEN];
-        push[2] = 1.0;
-        env.step(&push).unwrap();
+        let mut log = Vec::new();
         let mut info = vec![0.0; keys.len()];
-        env.write_info(&mut info);
-        assert_eq!(info[at("primitive")], 2.0);
-        assert_eq!(info[at("acted")], 0.0);
-        assert_eq!(info[at("reward/no_op")], primitive::NO_OP_PENALTY);
-        assert_eq!(env.finish().unwrap().deploy.fault, None);
-    }
-    let (a, ra) = run_id(primitive::ID, &cfg);
+        while !env.ended() {
+            let mut a = [0.0f32; primitive::ACTION_LEN];
+            assert!(env.baseline_action(&mut a));
+            a[primitive::CANDIDATE] = 1.0;
+            a[primitive::TOPPLE_EPS] = 1.0;
+            a[primitive::PLACE_RANGE.start] += 0.01;
+            let r = env.step(&a).unwrap();
+            env.write_info(&mut info);
+            log.push((r.reward, r.terminated, r.truncated, info.clone()));
+        }
+        (log, env.finish().unwrap())
+    };
+    let (a, ra) = run();
     let placed: f64 = a.iter().map(|s| s.3[at("placed")]).sum();
-    let last = &a.last().unwrap().3;
-    eprintln!("{} steps, placed {placed}, last info {last:?}", a.len());
+    eprintln!("{} steps, placed {placed}", a.len());
     assert!(placed >= 1.0, "nothing placed");
-    assert!(last[at("slots_filled")] >= 1.0);
+    assert!(a.iter().any(|s| s.3[at("own_decision")] == 0.0));
     assert_eq!(ra.pipeline.transfers as f64, placed);
     assert!(ra.final_metrics.slots_filled >= 1);
     assert!(ra.deploy.motions > 0 && ra.deploy.fault.is_none());
-    let (b, rb) = run_id(primitive::ID, &cfg);
+    let (b, rb) = run();
     assert_eq!(a, b, "same seed, same episode");
     assert_eq!(
         serde_json::to_string(&ra.final_metrics).unwrap(),

@@ -219,7 +219,7 @@ fn deploy_config(policy: DeployPolicy, a: DeployArgs<'_>) -> Result<DeployConfig
 }
 
 /// A primitive-level env id (`PackPlace-v0`, `PackResidual-v0`,
-/// `PackPrimitive-v0`) on the cell, for a learned policy (`tightpack deploy
+/// `PackPrimitive-v1`) on the cell, for a learned policy (`tightpack deploy
 /// --policy PATH.zip --env ID`): one episode on the emulated cell
 /// (`emulate`) or the real one (`camera` the SR300s). The observation comes
 /// from the cell's cameras (arm moved home), never from simulator ground

@@ -116,7 +116,7 @@ def deploy_policy(
 
 class CellPolicyEnv:
     """A primitive-level env id (``tightpack/PackPlace-v0``,
-    ``PackResidual-v0``, ``PackPrimitive-v0``) on the cell for a learned
+    ``PackResidual-v0``, ``PackPrimitive-v1``) on the cell for a learned
     policy (one episode): the emulated cell (``emulate``) or the real one
     (``camera``). Observations come from the cell's cameras with the arm
     moved home (never simulator ground truth); rewards and the info

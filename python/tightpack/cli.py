@@ -642,7 +642,7 @@ def build_parser() -> argparse.ArgumentParser:
         required=True,
         help="scripted-v1 .. scripted-v5 (the pipeline), or with --env: PATH.zip (an SB3 policy) or scripted-v1 (the id's baseline)",
     )
-    dp.add_argument("--env", help="env id of a learned policy's action space (tightpack/PackPlace-v0, PackResidual-v0, PackPrimitive-v0)")
+    dp.add_argument("--env", help="env id of a learned policy's action space (tightpack/PackPlace-v0, PackResidual-v0, PackPrimitive-v1)")
     dp.add_argument("--env-kwargs", type=_json_arg, default={}, help="with --env: the training's env options (JSON; image_size, ...)")
     dp.add_argument("--episodes", type=_positive, default=1, help="with --env: episodes (seeds seed, seed+1, ...)")
     dp.add_argument("--scenario", help="scenario TOML file (object, count, target; in emulation also the pile)")

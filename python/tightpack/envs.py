@@ -30,10 +30,12 @@ The ids:
   snapshot of B_goal); the action sets TIGHTPUSHPLACE's two push stages
   (pre-push offset, raise, push; slot frame) and a yaw correction. The
   scripted action is V2's own plan (its episodes are V2's runs).
-* ``tightpack/PackPrimitive-v0`` — one step runs one primitive (pick-place
-  with push-to-place, topple, fine-correction push, pull) with continuous
-  parameters; a ``Box`` whose first four components select the primitive by
-  argmax (SB3 trains on it directly).
+* ``tightpack/PackPrimitive-v1`` — one step is one of V1's decisions: which
+  ranked candidate to pick, TOPPLE's offset, the placement (as PackPlace), or
+  a fine correction (a residual on the push or pull, or stop); the
+  observation's ``decision`` field names the pending kind and ``candidates``
+  lists the ranked objects at a pick. The scripted action is V1's own
+  decision (its episodes are V1's runs). ``PackPrimitive-v0`` was replaced.
 * ``tightpack/PackResidual-v0`` — one step of the V1 pipeline with a bounded
   residual on its waypoints; the zero action is the scripted pipeline exactly.
 

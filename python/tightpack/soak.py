@@ -78,7 +78,7 @@ WARMUP_FRACTION = 0.2
 MIN_RSS_ITERATIONS = 200
 
 MOTION_ID = "tightpack/PackMotion-v0"
-EVENT_IDS = ("tightpack/PackPlace-v0", "tightpack/PackResidual-v0", "tightpack/PackPrimitive-v0")
+EVENT_IDS = ("tightpack/PackPlace-v0", "tightpack/PackResidual-v0", "tightpack/PackPrimitive-v1")
 
 
 def _rss_bytes() -> int:

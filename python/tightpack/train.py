@@ -182,8 +182,8 @@ def evaluate(
 ) -> dict[str, Any]:
     """Run ``episodes`` episodes of ``policy`` (``"random"``, ``"zero"``,
     ``"scripted-v1"`` — the V1 pipeline's own decisions in the id's action
-    space: V2's own placement plan for ``PackPlace-v0``, V1's primitive
-    choice for ``PackPrimitive-v0``, the zero residual (V1 exactly) for
+    space: V2's own placement plan for ``PackPlace-v0``, V1's own decision
+    for ``PackPrimitive-v1``, the zero residual (V1 exactly) for
     ``PackResidual-v0``; ``"scripted"`` is the same — or the path of an SB3
     model zip) on ``env_id`` and report the metrics: those of
     :func:`summarize_episodes` plus the paper's metrics of

@@ -55,6 +55,7 @@ fn outcome_name(o: &StepOutcome) -> String {
         StepOutcome::Done => "done".into(),
         StepOutcome::Failed(r) => format!("failed:{}", r.name()),
         StepOutcome::Placing { slot } => format!("placing:{slot}"),
+        StepOutcome::Deciding(k) => format!("deciding:{}", k.name()),
     }
 }
 

@@ -1,7 +1,7 @@
 //! Do the primitive-level ids' episodes match the pipeline they wrap? On
 //! the same seeds, each id under its scripted action (PackResidual-v0: the
-//! zero residual; PackPlace-v0: ADAPTIVEPUSH's parameters; PackPrimitive-v0:
-//! V1's primitive choice) against `tightpack eval --pipeline v1` (and v2,
+//! zero residual; PackPlace-v0: V2's own TIGHTPUSHPLACE plan;
+//! PackPrimitive-v1: V1's own decision at each decision point) against `tightpack eval --pipeline v1` (and v2,
 //! PackPlace-v0's pipeline: V2 with the placement as the action), scored
 //! the same way (the paper's metrics of the final state, Sec. VI-B).
 //!

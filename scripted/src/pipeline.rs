@@ -399,6 +399,10 @@ pub enum StepOutcome {
         /// Slot index.
         slot: usize,
     },
+    /// Only from [`ScriptedPipeline::step_to_decision`]: the step stopped at
+    /// a pick, topple or correction decision ([`ScriptedPipeline::pending`]);
+    /// it goes on with [`ScriptedPipeline::resume`].
+    Deciding(DecisionKind),
 }
 
 /// The one interface of packing policies (scripted pipelines here, learned
@@ -452,7 +456,8 @@ pub fn run_policy(
             }
             StepOutcome::Transferred { .. }
             | StepOutcome::Progress(_)
-            | StepOutcome::Placing { .. } => {}
+            | StepOutcome::Placing { .. }
+            | StepOutcome::Deciding(_) => {}
         }
     }
     if !completed && terminal.is_none() {
@@ -578,11 +583,194 @@ pub struct ScriptedPipeline {
     unreachable_slots: Vec<bool>,
     /// Steps in a row in which every pick candidate was refused.
     refused_pick_steps: usize,
-    /// Stop steps at their placement decision
-    /// ([`Self::step_to_placement`]).
-    pause_at_placement: bool,
-    /// The placement decision a step stopped at.
-    pending: Option<PendingPlacement>,
+    /// The decision points steps stop at ([`Self::step_to_decision`]).
+    pause: DecisionPoints,
+    /// The decision a step stopped at.
+    pending: Option<Pending>,
+}
+
+/// The kinds of decision the pipeline makes within a step, in the order a
+/// step meets them: which object to pick (Sec. IV-A), TOPPLE's offset for
+/// an object held by the wrong face (Alg. 1), the placement (Alg. 2-3),
+/// and each fine correction (Alg. 4).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum DecisionKind {
+    /// Which candidate of the sensed pile to pick ([`PendingPick`]).
+    Pick,
+    /// GETOFFSET's ε for the held object's topple ([`PendingTopple`]).
+    Topple,
+    /// How to place the held object ([`PendingPlacement`]).
+    Placement,
+    /// One corrective push or pull on a placed object
+    /// ([`PendingCorrection`]).
+    Correction,
+}
+
+impl DecisionKind {
+    /// Every kind, in [`Self::index`] order.
+    pub const ALL: [DecisionKind; 4] = [
+        DecisionKind::Pick,
+        DecisionKind::Topple,
+        DecisionKind::Placement,
+        DecisionKind::Correction,
+    ];
+
+    /// Position in [`Self::ALL`].
+    pub fn index(self) -> usize {
+        self as usize
+    }
+
+    /// Lower-case name for reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            DecisionKind::Pick => "pick",
+            DecisionKind::Topple => "topple",
+            DecisionKind::Placement => "placement",
+            DecisionKind::Correction => "correction",
+        }
+    }
+}
+
+/// Which decision points a step stops at ([`ScriptedPipeline::step_to_decision`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct DecisionPoints {
+    /// Stop at the pick decision.
+    pub pick: bool,
+    /// Stop at the topple decision.
+    pub topple: bool,
+    /// Stop at the placement decision.
+    pub placement: bool,
+    /// Stop at each correction decision.
+    pub correction: bool,
+}
+
+impl DecisionPoints {
+    /// No stop: a step runs through.
+    pub const NONE: Self = Self {
+        pick: false,
+        topple: false,
+        placement: false,
+        correction: false,
+    };
+    /// Only the placement decision (`PackPlace-v0`).
+    pub const PLACEMENT: Self = Self {
+        placement: true,
+        ..Self::NONE
+    };
+    /// Every decision point (`PackPrimitive-v1`).
+    pub const ALL: Self = Self {
+        pick: true,
+        topple: true,
+        placement: true,
+        correction: true,
+    };
+}
+
+/// A decision a step stopped at.
+#[derive(Debug, Clone)]
+pub enum Pending {
+    /// Which object to pick.
+    Pick(PendingPick),
+    /// TOPPLE's offset.
+    Topple(PendingTopple),
+    /// The placement.
+    Placement(PendingPlacement),
+    /// A fine correction.
+    Correction(PendingCorrection),
+}
+
+impl Pending {
+    /// Its kind.
+    pub fn kind(&self) -> DecisionKind {
+        match self {
+            Pending::Pick(_) => DecisionKind::Pick,
+            Pending::Topple(_) => DecisionKind::Topple,
+            Pending::Placement(_) => DecisionKind::Placement,
+            Pending::Correction(_) => DecisionKind::Correction,
+        }
+    }
+
+    /// The capture the decision was made on (none for a placement the
+    /// version lowers straight without looking).
+    pub fn capture(&self) -> Option<&Capture> {
+        match self {
+            Pending::Pick(p) => Some(&p.capture),
+            Pending::Topple(p) => Some(&p.capture),
+            Pending::Placement(p) => p.snapshot.as_ref(),
+            Pending::Correction(p) => Some(&p.capture),
+        }
+    }
+}
+
+/// The pick decision (Sec. IV-A): B_init sensed, its objects' poses
+/// estimated and ranked. The pipeline's own choice is the first candidate
+/// (the highest showing the slot's face, then the topple candidates; the
+/// first whose pick point the cell reaches is picked).
+#[derive(Debug, Clone)]
+pub struct PendingPick {
+    /// The ranked candidates (estimated poses, with the pipeline's
+    /// perception noise).
+    pub candidates: Vec<crate::perception::CuboidEstimate>,
+    /// How many candidates show the slot's face.
+    pub n_valid: usize,
+    /// The capture of B_init the ranking was made on.
+    pub capture: Capture,
+    cloud: OrganizedCloud,
+    segments: Vec<crate::perception::Segment>,
+    streak: usize,
+}
+
+/// The topple decision (Alg. 1): the object is held by the wrong face, its
+/// pose estimated after the pick; the pipeline's own choice is its
+/// [`ToppleParams`].
+#[derive(Debug, Clone)]
+pub struct PendingTopple {
+    /// The post-pick check's capture.
+    pub capture: Capture,
+    /// The held object's estimated pose (world).
+    pub held_pose: Pose,
+    /// The tool pose when it was estimated.
+    pub tool: Pose,
+}
+
+/// A correction decision (Alg. 4): FINECORRECTION's next action for a
+/// placed object, on a snapshot of B_goal.
+#[derive(Debug, Clone)]
+pub struct PendingCorrection {
+    /// The slot the step placed an object into (the step reports it
+    /// transferred when its corrections end).
+    pub placed_slot: usize,
+    /// FINECORRECTION's action (the pipeline's own choice).
+    pub action: crate::correction::CorrectionAction,
+    /// The snapshot of B_goal it was found on.
+    pub capture: Capture,
+    deadline_ticks: u64,
+}
+
+/// What an outer policy decides at a pending decision
+/// ([`ScriptedPipeline::resume`]).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Choice {
+    /// The pipeline's own decision.
+    Own,
+    /// Pick candidate `.0` of [`PendingPick::candidates`] first (the others
+    /// follow in the pipeline's order, as fall-backs).
+    Pick(usize),
+    /// TOPPLE with these parameters.
+    Topple(ToppleParams),
+    /// Place by this plan.
+    Placement(PlacementPlan),
+    /// Correct: `shift_m` added to the action's planar motion (world frame),
+    /// `yaw_rad` to a pull's yaw turn; `stop` ends this placement's
+    /// corrections instead.
+    Correction {
+        /// Added to the planar push or drag (m).
+        shift_m: [f64; 2],
+        /// Added to a pull's yaw turn (rad).
+        yaw_rad: f64,
+        /// Stop correcting this placement.
+        stop: bool,
+    },
 }
 
 /// A placement decision a step stopped at ([`ScriptedPipeline::step_to_placement`]):
@@ -632,7 +820,7 @@ impl ScriptedPipeline {
             buried: Vec::new(),
             unreachable_slots: Vec::new(),
             refused_pick_steps: 0,
-            pause_at_placement: false,
+            pause: DecisionPoints::NONE,
             pending: None,
         }
     }
@@ -807,6 +995,47 @@ impl ScriptedPipeline {
             .iter()
             .filter(|e| e.face_up == target_face)
             .count();
+        let sensed = PendingPick {
+            candidates,
+            n_valid,
+            capture: cap,
+            cloud: oc,
+            segments: segs,
+            streak,
+        };
+        if self.pause.pick {
+            self.pending = Some(Pending::Pick(sensed));
+            return Ok(StepOutcome::Deciding(DecisionKind::Pick));
+        }
+        self.pick_from(cell, task, sensed, dec)
+    }
+
+    /// The pick decision's execution: the candidates in `sensed`'s order
+    /// (the first whose pick point the cell reaches is picked, then checked,
+    /// toppled or placed), a rigid push topple for an object whose cup
+    /// topple failed, and the fall-backs when no candidate can be picked
+    /// (pull one inwards, nudge the pile).
+    fn pick_from(
+        &mut self,
+        cell: &mut dyn Cell,
+        task: &PackingTask,
+        sensed: PendingPick,
+        dec: &StepDecisions,
+    ) -> Result<StepOutcome, FailureReason> {
+        let m = self.params.motion;
+        let ex = self.params.exec();
+        let pick_shift = dec.residual.pick_xy_m;
+        let pp = PickPointParams::for_cup(task.cup_radius_m);
+        let PendingPick {
+            candidates,
+            n_valid,
+            capture: cap,
+            cloud: oc,
+            segments: segs,
+            streak,
+        } = sensed;
+        let lifted_at = &self.buried;
+        let buried = |e: &crate::perception::CuboidEstimate| double_lifts_at(lifted_at, e);
         let mut unreachable = false;
         let mut refused: Vec<&crate::perception::CuboidEstimate> = Vec::new();
         for est in &candidates {
@@ -936,7 +1165,16 @@ impl ScriptedPipeline {
         if face != target_face || tilt > self.valid_tilt(task) + 0.15 {
             self.stats.count(&FailureReason::WrongFace);
             if self.version.toppling() {
-                return self.topple(cell, task, &cap, &held_pose, &tool, dec);
+                if self.pause.topple {
+                    self.pending = Some(Pending::Topple(PendingTopple {
+                        capture: *cap,
+                        held_pose,
+                        tool,
+                    }));
+                    return Ok(StepOutcome::Deciding(DecisionKind::Topple));
+                }
+                let tp = self.params.topple;
+                return self.topple(cell, task, &cap, &held_pose, &tool, &tp, dec);
             }
             // V4: drop it back (a naive topple)
             primitives::drop_back(cell, task, &ex)?;
@@ -956,6 +1194,11 @@ impl ScriptedPipeline {
             .count()
     }
 
+    /// TOPPLE (Alg. 1) of the held object with `tp`
+    /// ([`primitives::plan_topple_on`], [`primitives::execute_topple`]); an
+    /// object that needs no topple after all is placed, one without a plane
+    /// dropped back.
+    #[allow(clippy::too_many_arguments)]
     fn topple(
         &mut self,
         cell: &mut dyn Cell,
@@ -963,33 +1206,27 @@ impl ScriptedPipeline {
         cap: &Capture,
         held_pose: &Pose,
         tool: &Pose,
+        tp: &ToppleParams,
         dec: &StepDecisions,
     ) -> Result<StepOutcome, FailureReason> {
         let ex = self.params.exec();
-        let plan = match primitives::plan_topple_on(
-            &*cell,
-            task,
-            cap,
-            held_pose,
-            tool,
-            &self.params.topple,
-            &ex.motion,
-        ) {
-            Ok(p) => p,
-            Err(ToppleFailure::NotNeeded) => {
-                // the face is right after all (tilt only): place it
-                let tool_from_obj = tool.inverse() * held_pose;
-                return self.place_any(cell, task, Some(&tool_from_obj), dec);
-            }
-            Err(_) => {
-                // remember where: the object lands back about here, and the
-                // next attempt on it is a rigid push-topple
-                self.topple_history.push(held_pose.translation.vector);
-                primitives::drop_back(cell, task, &ex)?;
-                self.stats.drops += 1;
-                return Ok(StepOutcome::Progress(Some(FailureReason::ToppleNoPlane)));
-            }
-        };
+        let plan =
+            match primitives::plan_topple_on(&*cell, task, cap, held_pose, tool, tp, &ex.motion) {
+                Ok(p) => p,
+                Err(ToppleFailure::NotNeeded) => {
+                    // the face is right after all (tilt only): place it
+                    let tool_from_obj = tool.inverse() * held_pose;
+                    return self.place_any(cell, task, Some(&tool_from_obj), dec);
+                }
+                Err(_) => {
+                    // remember where: the object lands back about here, and the
+                    // next attempt on it is a rigid push-topple
+                    self.topple_history.push(held_pose.translation.vector);
+                    primitives::drop_back(cell, task, &ex)?;
+                    self.stats.drops += 1;
+                    return Ok(StepOutcome::Progress(Some(FailureReason::ToppleNoPlane)));
+                }
+            };
         self.topple_history.push(plan.p_plane.translation.vector);
         match primitives::execute_topple(cell, task, &plan, &ex)? {
             ToppleOutcome::Toppled => {
@@ -1075,8 +1312,11 @@ impl ScriptedPipeline {
                 self.filled[slot_i] = true;
                 self.buried.clear();
                 self.stats.transfers += 1;
-                if corrects && self.version.fine_correction() {
-                    self.fine_correct(cell, task, dec)?;
+                if corrects
+                    && self.version.fine_correction()
+                    && self.fine_correct(cell, task, slot_i, dec)?
+                {
+                    return Ok(Some(StepOutcome::Deciding(DecisionKind::Correction)));
                 }
                 Ok(Some(StepOutcome::Transferred { slot: slot_i }))
             }
@@ -1130,14 +1370,14 @@ impl ScriptedPipeline {
         } else {
             PlacementPlan::Lower
         };
-        if self.pause_at_placement && dec.placement.is_none() {
-            self.pending = Some(PendingPlacement {
+        if self.pause.placement && dec.placement.is_none() {
+            self.pending = Some(Pending::Placement(PendingPlacement {
                 slot: slot_i,
                 geometry: g,
                 tool_from_obj: *tool_from_obj,
                 plan,
                 snapshot,
-            });
+            }));
             return Ok(None);
         }
         let out = self.place_counted(cell, task, &g, tool_from_obj, &plan, &dec.residual)?;
@@ -1170,16 +1410,34 @@ impl ScriptedPipeline {
         Ok(out)
     }
 
-    /// FINECORRECTION (Alg. 4) after a placement: snapshot, act, repeat
-    /// until the cloud agrees with the target (NoError), the per-object
-    /// budget (4, Sec. VI-E) is spent, or the tick timeout passes. Each
-    /// action is [`primitives::correct`].
+    /// FINECORRECTION (Alg. 4) after a placement into `slot`: snapshot, act,
+    /// repeat until the cloud agrees with the target (NoError), the
+    /// per-object budget (4, Sec. VI-E) is spent, or the tick timeout passes.
+    /// Each action is [`primitives::correct`]. True when the step stopped at
+    /// a correction decision ([`PendingCorrection`]).
     fn fine_correct(
         &mut self,
         cell: &mut dyn Cell,
         task: &PackingTask,
+        slot: usize,
         dec: &StepDecisions,
-    ) -> Result<(), FailureReason> {
+    ) -> Result<bool, FailureReason> {
+        let deadline =
+            cell.elapsed_ticks() + (self.params.correction_timeout_s / cell.tick_s()).ceil() as u64;
+        self.correction_loop(cell, task, slot, deadline, None, dec)
+    }
+
+    /// FINECORRECTION's loop until `deadline_ticks`, starting with `first`
+    /// (a decided action) if given, else with a snapshot.
+    fn correction_loop(
+        &mut self,
+        cell: &mut dyn Cell,
+        task: &PackingTask,
+        slot: usize,
+        deadline_ticks: u64,
+        mut first: Option<crate::correction::CorrectionAction>,
+        dec: &StepDecisions,
+    ) -> Result<bool, FailureReason> {
         let m = self.params.motion;
         let ex = self.params.exec();
         let goals: Vec<SlotGoal> = task
@@ -1192,36 +1450,50 @@ impl ScriptedPipeline {
             })
             .collect();
         let transit = task.transit_z_m();
-        let deadline =
-            cell.elapsed_ticks() + (self.params.correction_timeout_s / cell.tick_s()).ceil() as u64;
         let fc = self.correction.get_or_insert_with(|| {
             FineCorrection::new(self.params.correction.clone(), goals.len())
         });
         loop {
-            if cell.elapsed_ticks() >= deadline {
-                self.stats.count(&FailureReason::CorrectionTimeout);
-                break;
-            }
-            // snapshot without the arm in view
-            let cur = cell.tool_pose();
-            let z = transit.max(cur.translation.z);
-            let home_high = at_height(&task.home, z);
-            match cell.move_through(&[
-                Waypoint::new(at_height(&cur, z), m.approach_speed_mps.max(0.1)),
-                Waypoint::new(home_high, m.transit_speed_mps),
-            ]) {
-                Ok(_) => {}
-                Err(CellError::Unreachable(_)) => {
-                    self.stats.count(&FailureReason::Unreachable);
-                    break;
+            let action = match first.take() {
+                Some(a) => a,
+                None => {
+                    if cell.elapsed_ticks() >= deadline_ticks {
+                        self.stats.count(&FailureReason::CorrectionTimeout);
+                        break;
+                    }
+                    // snapshot without the arm in view
+                    let cur = cell.tool_pose();
+                    let z = transit.max(cur.translation.z);
+                    let home_high = at_height(&task.home, z);
+                    match cell.move_through(&[
+                        Waypoint::new(at_height(&cur, z), m.approach_speed_mps.max(0.1)),
+                        Waypoint::new(home_high, m.transit_speed_mps),
+                    ]) {
+                        Ok(_) => {}
+                        Err(CellError::Unreachable(_)) => {
+                            self.stats.count(&FailureReason::Unreachable);
+                            break;
+                        }
+                        Err(e) => return Err(e.into()),
+                    }
+                    let cap = cell.capture(CameraId::Goal)?;
+                    let action =
+                        match fc.next_action_goals(&cap.cloud, &goals, &task.target.bin_pose) {
+                            CorrectionDecision::Act(a) => a,
+                            CorrectionDecision::Done => break,
+                            CorrectionDecision::BudgetExhausted => break,
+                        };
+                    if self.pause.correction {
+                        self.pending = Some(Pending::Correction(PendingCorrection {
+                            placed_slot: slot,
+                            action,
+                            capture: cap,
+                            deadline_ticks,
+                        }));
+                        return Ok(true);
+                    }
+                    action
                 }
-                Err(e) => return Err(e.into()),
-            }
-            let cap = cell.capture(CameraId::Goal)?;
-            let action = match fc.next_action_goals(&cap.cloud, &goals, &task.target.bin_pose) {
-                CorrectionDecision::Act(a) => a,
-                CorrectionDecision::Done => break,
-                CorrectionDecision::BudgetExhausted => break,
             };
             match primitives::correct(cell, task, &action, dec.residual.correct_xy_m, &ex)? {
                 CorrectionOutcome::Done => self.stats.corrections += 1,
@@ -1233,7 +1505,7 @@ impl ScriptedPipeline {
                 }
             }
         }
-        Ok(())
+        Ok(false)
     }
 
     /// One step with the decisions of an outer policy at the named decision
@@ -1288,20 +1560,49 @@ impl ScriptedPipeline {
         task: &PackingTask,
         dec: &StepDecisions,
     ) -> StepOutcome {
+        self.step_to_decision(cell, task, dec, DecisionPoints::PLACEMENT)
+    }
+
+    /// One step that stops at the first of `points` it meets: as
+    /// [`Self::step_with`] (with `dec`'s residual; its placement is left to
+    /// the pipeline), but at a decision point in `points` it returns
+    /// [`StepOutcome::Placing`] (placement) or [`StepOutcome::Deciding`]
+    /// (pick, topple, correction) before acting on it, the decision kept
+    /// ([`Self::pending`]). [`Self::resume`] goes on from there: with
+    /// [`Choice::Own`] it does exactly what the uninterrupted step would
+    /// have done, so a run of such steps and resumes is the pipeline's run
+    /// bit for bit; with another choice, that one is executed.
+    /// `PackPrimitive-v1` puts its step boundaries at every decision point.
+    pub fn step_to_decision(
+        &mut self,
+        cell: &mut dyn Cell,
+        task: &PackingTask,
+        dec: &StepDecisions,
+        points: DecisionPoints,
+    ) -> StepOutcome {
         let dec = StepDecisions {
             placement: None,
             ..*dec
         };
-        self.pause_at_placement = true;
+        self.pause = points;
         let out = self.step_with(cell, task, &dec);
-        self.pause_at_placement = false;
+        self.pause = DecisionPoints::NONE;
         out
+    }
+
+    /// The decision the last [`Self::step_to_decision`] or [`Self::resume`]
+    /// stopped at, if it did.
+    pub fn pending(&self) -> Option<&Pending> {
+        self.pending.as_ref()
     }
 
     /// The placement decision the last [`Self::step_to_placement`] (or
     /// [`Self::resume_placement`]) stopped at, if it did.
     pub fn pending_placement(&self) -> Option<&PendingPlacement> {
-        self.pending.as_ref()
+        match &self.pending {
+            Some(Pending::Placement(p)) => Some(p),
+            _ => None,
+        }
     }
 
     /// Go on with the step stopped at a placement decision: execute
@@ -1318,6 +1619,27 @@ impl ScriptedPipeline {
         choice: Option<PlacementPlan>,
         residual: &Residual,
     ) -> StepOutcome {
+        if self.pending_placement().is_none() {
+            return StepOutcome::Progress(None);
+        }
+        let choice = choice.map_or(Choice::Own, Choice::Placement);
+        self.resume(cell, task, choice, residual, DecisionPoints::PLACEMENT)
+    }
+
+    /// Go on with the step stopped at the pending decision: `choice` decides
+    /// it ([`Choice::Own`]: the pipeline's own decision; a choice of another
+    /// kind than the pending decision's counts as `Own`), then the step goes
+    /// on to its end or to the next of `points`. `residual` shifts the
+    /// primitives' waypoints from here on. Without a pending decision:
+    /// `Progress(None)`, nothing done.
+    pub fn resume(
+        &mut self,
+        cell: &mut dyn Cell,
+        task: &PackingTask,
+        choice: Choice,
+        residual: &Residual,
+        points: DecisionPoints,
+    ) -> StepOutcome {
         let Some(p) = self.pending.take() else {
             return StepOutcome::Progress(None);
         };
@@ -1325,10 +1647,9 @@ impl ScriptedPipeline {
             placement: None,
             residual: *residual,
         };
-        let plan = choice.unwrap_or_else(|| p.plan.clone());
-        self.pause_at_placement = true;
-        let r = self.resume_inner(cell, task, &p, &plan, &dec);
-        self.pause_at_placement = false;
+        self.pause = points;
+        let r = self.resume_inner(cell, task, p, choice, &dec);
+        self.pause = DecisionPoints::NONE;
         self.finish_step(cell, r)
     }
 
@@ -1336,21 +1657,80 @@ impl ScriptedPipeline {
         &mut self,
         cell: &mut dyn Cell,
         task: &PackingTask,
-        p: &PendingPlacement,
-        plan: &PlacementPlan,
+        pending: Pending,
+        choice: Choice,
         dec: &StepDecisions,
     ) -> Result<StepOutcome, FailureReason> {
-        let placed = self.place_counted(
-            cell,
-            task,
-            &p.geometry,
-            &p.tool_from_obj,
-            plan,
-            &dec.residual,
-        )?;
-        match self.after_placement(cell, task, p.slot, placed, true, dec)? {
-            Some(out) => Ok(out),
-            None => self.place_any(cell, task, Some(&p.tool_from_obj), dec),
+        match pending {
+            Pending::Pick(mut p) => {
+                if let Choice::Pick(j) = choice {
+                    let j = j.min(p.candidates.len().saturating_sub(1));
+                    p.candidates[..=j].rotate_right(1);
+                }
+                self.pick_from(cell, task, p, dec)
+            }
+            Pending::Topple(p) => {
+                let tp = match choice {
+                    Choice::Topple(tp) => tp,
+                    _ => self.params.topple,
+                };
+                self.topple(cell, task, &p.capture, &p.held_pose, &p.tool, &tp, dec)
+            }
+            Pending::Placement(p) => {
+                let plan = match choice {
+                    Choice::Placement(plan) => plan,
+                    _ => p.plan.clone(),
+                };
+                let placed = self.place_counted(
+                    cell,
+                    task,
+                    &p.geometry,
+                    &p.tool_from_obj,
+                    &plan,
+                    &dec.residual,
+                )?;
+                match self.after_placement(cell, task, p.slot, placed, true, dec)? {
+                    Some(out) => Ok(out),
+                    None => self.place_any(cell, task, Some(&p.tool_from_obj), dec),
+                }
+            }
+            Pending::Correction(p) => {
+                let mut action = p.action;
+                let first = match choice {
+                    Choice::Correction { stop: true, .. } => None,
+                    Choice::Correction {
+                        shift_m, yaw_rad, ..
+                    } => {
+                        if shift_m != [0.0; 2] {
+                            action.push_m += Vector3::new(shift_m[0], shift_m[1], 0.0);
+                        }
+                        if yaw_rad != 0.0 && action.kind == crate::correction::CorrectionKind::Pull
+                        {
+                            action.yaw_rad += yaw_rad;
+                        }
+                        Some(action)
+                    }
+                    _ => Some(action),
+                };
+                let paused = match first {
+                    Some(a) => self.correction_loop(
+                        cell,
+                        task,
+                        p.placed_slot,
+                        p.deadline_ticks,
+                        Some(a),
+                        dec,
+                    )?,
+                    None => false,
+                };
+                Ok(if paused {
+                    StepOutcome::Deciding(DecisionKind::Correction)
+                } else {
+                    StepOutcome::Transferred {
+                        slot: p.placed_slot,
+                    }
+                })
+            }
         }
     }
 

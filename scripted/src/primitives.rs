@@ -605,7 +605,7 @@ pub struct PushStage {
 /// `low` stage's and pushed (the push into the slot at `h` above it), then
 /// lowered at the last push's end onto the slot and released
 /// ([`place`] with [`PlacementPlan::Params`]). `PackPlace-v0`'s and
-/// `PackPrimitive-v0`'s placement action ([`PlaceParams::from_action`],
+/// `PackPrimitive-v1`'s placement action ([`PlaceParams::from_action`],
 /// [`PLACE_ACTION_NAMES`]); the pipelines' own TIGHTPUSHPLACE plans encode
 /// into it without loss beyond rounding ([`PlaceParams::from_pushes`]).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -757,30 +757,6 @@ impl PlaceParams {
                 low: stage(b),
                 yaw_correction_rad: 0.0,
             },
-        }
-    }
-
-    /// The pipelines' placement decision for slot `slot_i` of `task` on a
-    /// capture of B_goal (TIGHTPUSHPLACE, [`crate::push::tight_push_place`],
-    /// with the paper's settings under a translation noise bound `noise_m`:
-    /// `h` a quarter of the object height, expansion 1.25 × the bound),
-    /// encoded; without a plan, the straight lowering. What the scripted
-    /// baseline of `PackPrimitive-v0` decides on its observation.
-    pub fn tight_push_place(
-        cap: &Capture,
-        task: &PackingTask,
-        slot_i: usize,
-        noise_m: f64,
-    ) -> Self {
-        let s = &task.target.slots[slot_i];
-        let h = vertical_extent_m(&s.pose, &s.size_m);
-        let params = crate::push::PushParams::paper(h, noise_m.max(0.004));
-        let container_h = container_height_m(task, slot_i);
-        let sy = slot_yaw(&s.pose, &s.size_m);
-        match crate::push::tight_push_place(&cap.cloud, &s.pose, &task.size_m, container_h, &params)
-        {
-            Ok(plans) => Self::from_pushes(&plans, &s.pose, sy),
-            Err(_) => Self::default(),
         }
     }
 }

@@ -156,6 +156,54 @@ fn a_scripted_packplace_episode_is_evals_v2_run() {
     }
 }
 
+/// PackPrimitive-v1's scripted action is V1's own decision at each of its
+/// decision points (pick, topple, placement, correction), so its episode is
+/// eval's V1 run: the same final-state metrics bit for bit on the 9-bar
+/// task at low and high noise, and the same corrections, ended where eval ends the run. Seed 2028
+/// (22 pipeline steps with V1) under a budget of 2 per object (18): the env
+/// truncates itself where eval stops.
+#[test]
+fn a_scripted_packprimitive_episode_is_evals_v1_run() {
+    use tightpack_scripted::gym::primitive;
+    for (noise, seed, per_object) in [
+        (NoiseLevel::Low, 31, None),
+        (NoiseLevel::High, 32, None),
+        (NoiseLevel::Low, 2028, Some(2usize)),
+    ] {
+        let budget = per_object.map_or(String::new(), |k| {
+            format!(r#", "pipeline_steps_per_object": {k}"#)
+        });
+        let json = format!(
+            r#"{{"noise": "{}", "image_size": 16{budget}}}"#,
+            noise.name()
+        );
+        let ep = rollout::run_episode(primitive::ID, &json, seed, RolloutPolicy::Scripted).unwrap();
+        let mut cfg = EvalConfig::new(PipelineVersion::V1, noise, 1, seed);
+        cfg.max_steps = per_object.map(|k| k * 9);
+        let ev = run_episode(&cfg, seed).unwrap();
+        let what = format!("{} seed {seed}: {ep:?} vs {:?}", noise.name(), ev.log);
+        assert_eq!(ep.metric("final"), 1.0, "{what}");
+        assert_same_final(&ep, &ev, &what);
+        assert_eq!(ep.corrections, ev.log.stats.corrections as f64, "{what}");
+        // one step per decision: a pick decision per attempt, a placement
+        // decision per transfer, one per correction
+        assert!(
+            ep.steps as usize >= ev.log.stats.transfers * 2 + ev.log.stats.corrections,
+            "{what}"
+        );
+        if per_object.is_some() {
+            assert!(!ep.terminated, "{what}");
+            assert_eq!(
+                ev.log.terminal_failure.as_ref().map(|f| f.name()),
+                Some("step_budget".to_string()),
+                "{what}"
+            );
+        } else {
+            assert!(ep.metric("slots_filled_rate") >= 8.0 / 9.0, "{what}");
+        }
+    }
+}
+
 /// A damage contact costs `weights::DAMAGE` per contact and the episode
 /// goes on; what ends it is success or the policy being done.
 #[test]

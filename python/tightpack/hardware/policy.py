@@ -1,6 +1,6 @@
 """A learned policy on the cell: ``tightpack deploy --policy PATH.zip --env
 ID`` for ``tightpack/PackPlace-v0``, ``PackResidual-v0``,
-``PackPrimitive-v0`` and ``PackMotion-v0``.
+``PackPrimitive-v1`` and ``PackMotion-v0``.
 
 :func:`deploy_policy_env` runs a stable-baselines3 policy (or the action
 space's scripted baseline, ``scripted-v1``) on the emulated cell or the real
@@ -8,7 +8,7 @@ one through ``tightpack._core.CellPolicyEnv``: one step is the id's own step
 function through the hardware stack (PackPlace: a scripted pipeline step
 whose placement the policy's ADAPTIVEPUSH parameters describe; PackResidual:
 a V1 step with the policy's bounded residual on its waypoints; PackPrimitive:
-the chosen primitive with its parameters), and the observation comes from
+V1's pending decision by the action, then V1 up to its next decision), and the observation comes from
 the cell's cameras (the arm moved home out of view), never from simulator
 ground truth. The result has the keys of ``tightpack eval --env ID``
 (:func:`tightpack.train.evaluate`: the paper's metrics of each episode's
@@ -45,7 +45,7 @@ __all__ = ["DEPLOYABLE_ENV_IDS", "deploy_policy_env"]
 DEPLOYABLE_ENV_IDS: tuple[str, ...] = (
     "tightpack/PackPlace-v0",
     "tightpack/PackResidual-v0",
-    "tightpack/PackPrimitive-v0",
+    "tightpack/PackPrimitive-v1",
     "tightpack/PackMotion-v0",
 )
 

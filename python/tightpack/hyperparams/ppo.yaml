@@ -51,20 +51,20 @@ tightpack/PackPlace-v0:
     norm_reward: false
     clip_obs: 10.0
 
-tightpack/PackPrimitive-v0:
+tightpack/PackPrimitive-v1:
   n_envs: 8
   total_timesteps: 100000
   env_kwargs:
     image_size: 64
   policy: MultiInputPolicy
   model:
-    n_steps: 128          # more steps per update: many choices are refused cheaply
+    n_steps: 128          # more steps per update: several decisions per placement
     batch_size: 256
     n_epochs: 10
     learning_rate: 3.0e-4
     gamma: 0.97
     gae_lambda: 0.95
-    ent_coef: 0.01        # keep exploring the discrete primitive choice
+    ent_coef: 0.01        # keep exploring the candidate choice
     clip_range: 0.2
   policy_kwargs:
     net_arch: [128, 128]

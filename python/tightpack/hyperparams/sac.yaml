@@ -41,7 +41,7 @@ tightpack/PackPlace-v0:
   policy_kwargs:
     net_arch: [128, 128]
 
-tightpack/PackPrimitive-v0:
+tightpack/PackPrimitive-v1:
   n_envs: 4
   total_timesteps: 50000
   env_kwargs:

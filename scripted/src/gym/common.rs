@@ -60,7 +60,7 @@ pub struct EnvOptions {
     pub success_tolerance_m: f64,
     /// Noise level of Sec. VI-E (`"none"`, `"low"`, `"high"`; `"low"`) for
     /// the ids that run the scripted primitives on a `SimCell`
-    /// (`PackPlace-v0`, `PackPrimitive-v0`, `PackResidual-v0`): execution
+    /// (`PackPlace-v0`, `PackPrimitive-v1`, `PackResidual-v0`): execution
     /// noise on every commanded motion and perception noise on the pose
     /// estimates, as in `tightpack eval --noise`.
     pub noise: crate::noise::NoiseLevel,

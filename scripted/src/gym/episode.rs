@@ -67,6 +67,8 @@ pub struct Episode {
     stats_len: usize,
     steps: u32,
     success: bool,
+    /// The policy is inside one of its steps ([`Self::set_mid_step`]).
+    mid_step: bool,
     time_s: f64,
     /// Objects outside both bins after the last step (ground truth).
     out_count: usize,
@@ -147,6 +149,7 @@ impl Episode {
             stats_len,
             steps: 0,
             success: false,
+            mid_step: false,
             time_s,
             out_count: truth.map_or(0, |t| objects_out_of_bins(t.world)),
             has_truth: truth.is_some(),
@@ -312,6 +315,16 @@ impl Episode {
         }
     }
 
+    /// Whether the policy is inside one of its own steps at the end of this
+    /// env step (`PackPrimitive-v1` between the decisions of one pipeline
+    /// step, e.g. a placement's corrections pending): then the arrangement
+    /// being right is not yet success (no `success` term, no termination);
+    /// it is judged where the policy's step ends, as `tightpack eval` judges
+    /// a run.
+    pub fn set_mid_step(&mut self, mid_step: bool) {
+        self.mid_step = mid_step;
+    }
+
     /// Score a finished step: the base reward terms from the ground truth
     /// before and after it and the id's `extra` terms (by key), each written
     /// where the spec's `info_keys` name it (a key given by neither reads
@@ -343,7 +356,8 @@ impl Episode {
         let newly_out = out_count.saturating_sub(self.out_count);
         let damage = ev.possible_damage - self.events.possible_damage;
         let drops = ev.detached - self.events.detached;
-        let success = truth.is_some() && prog.slots_filled == self.task.target.slots.len();
+        let success =
+            truth.is_some() && !self.mid_step && prog.slots_filled == self.task.target.slots.len();
         let mut base = base_terms(&self.prog, &prog, success, damage, drops, newly_out);
         base[5] = self.time_penalty;
         if truth.is_none() {

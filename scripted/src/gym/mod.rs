@@ -11,6 +11,7 @@
 
 pub mod batch;
 pub mod common;
+pub mod decision;
 pub mod episode;
 pub mod fault;
 pub mod motion;

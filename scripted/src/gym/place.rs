@@ -51,16 +51,16 @@ use tightpack_env::config::CellConfig;
 use tightpack_env::{TpError, TpResult};
 
 use super::common::{reward_range, EnvOptions};
+use super::decision::{DecisionAgent, DecisionStep};
 use super::sim_env::{info_keys, obs_fields, SimEnvCore};
 use super::{EnvSpec, FieldBuf, GymEnv, StepResult};
 use crate::cell::{CameraId, Capture, Cell};
 use crate::noise::NoiseLevel;
 use crate::pipeline::{
-    PackingPolicy, PackingTask, PendingPlacement, PipelineVersion, PolicyStats, ScriptedPipeline,
-    StepDecisions, StepOutcome,
+    Choice, DecisionPoints, PackingTask, PendingPlacement, PipelineVersion, ScriptedPipeline,
 };
 pub use crate::primitives::PlaceParams;
-use crate::primitives::{PlacementPlan, Residual, PLACE_ACTION_LEN, PLACE_ACTION_NAMES};
+use crate::primitives::{PlacementPlan, PLACE_ACTION_LEN, PLACE_ACTION_NAMES};
 
 /// The registered id.
 pub const ID: &str = "tightpack/PackPlace-v0";
@@ -107,25 +107,9 @@ pub fn spec(opts: &EnvOptions, cell: &CellConfig) -> EnvSpec {
 }
 
 /// What one `PackPlace-v0` step did ([`PlaceAgent::step`]).
-#[derive(Debug, Clone, PartialEq, Default)]
-pub struct PlaceStep {
-    /// The slot an object was placed into.
-    pub placed: Option<usize>,
-    /// The pipeline is done or gave up (the episode ends).
-    pub done: bool,
-    /// The pipeline has used its step budget (the episode is truncated).
-    pub out_of_budget: bool,
-    /// Pipeline steps run (begun) in this step.
-    pub attempts: usize,
-    /// Topples in this step.
-    pub topples: usize,
-    /// Planar push length the placements of this step commanded (m).
-    pub push_m: f64,
-    /// The last pipeline outcome.
-    pub last: Option<StepOutcome>,
-}
+pub type PlaceStep = DecisionStep;
 
-impl PlaceStep {
+impl DecisionStep {
     /// The id's statistics `placed`, `placed_by_action`, `topples`,
     /// `pipeline_steps`, `push_m` ([`EXTRA_STATS`]).
     pub fn stats(&self) -> [f64; 5] {
@@ -148,11 +132,6 @@ impl PlaceStep {
             PICK_FAIL_PENALTY
         }
     }
-
-    /// The episode ends here (done, or out of budget).
-    pub fn ends(&self) -> bool {
-        self.done || self.out_of_budget
-    }
 }
 
 /// The scripted pipeline inside `PackPlace-v0` for an episode of `task`
@@ -163,12 +142,10 @@ pub fn pipeline_for(task: &PackingTask, noise: NoiseLevel, seed: u64) -> Scripte
 
 /// The policy state of one `PackPlace-v0` episode on any cell (the
 /// simulator's in training, the hardware cell in deployment): the V2
-/// pipeline stopped at its placement decisions, its step budget, and the
-/// pending decision's encoding (the scripted action).
+/// pipeline stopped at its placement decisions ([`DecisionAgent`]), its
+/// step budget, and the pending decision's encoding (the scripted action).
 pub struct PlaceAgent {
-    pipe: ScriptedPipeline,
-    budget: usize,
-    pipeline_steps: usize,
+    inner: DecisionAgent,
     scripted: Option<[f32; PLACE_ACTION_LEN]>,
 }
 
@@ -179,21 +156,24 @@ impl PlaceAgent {
     /// [`Self::start`] runs it to its first decision.
     pub fn new(task: &PackingTask, noise: NoiseLevel, seed: u64, steps_per_object: usize) -> Self {
         Self {
-            pipe: pipeline_for(task, noise, seed),
-            budget: steps_per_object.max(1) * task.count.max(1),
-            pipeline_steps: 0,
+            inner: DecisionAgent::new(
+                pipeline_for(task, noise, seed),
+                DecisionPoints::PLACEMENT,
+                task,
+                steps_per_object,
+            ),
             scripted: None,
         }
     }
 
     /// The pipeline.
     pub fn pipeline(&self) -> &ScriptedPipeline {
-        &self.pipe
+        self.inner.pipeline()
     }
 
     /// The placement decision the episode waits at, if any.
     pub fn pending(&self) -> Option<&PendingPlacement> {
-        self.pipe.pending_placement()
+        self.inner.pipeline().pending_placement()
     }
 
     /// The snapshot of B_goal the pending decision was made on.
@@ -219,10 +199,8 @@ impl PlaceAgent {
     /// Run the pipeline from the start of the episode to its first
     /// placement decision (or the end of the run).
     pub fn start(&mut self, cell: &mut dyn Cell, task: &PackingTask) -> PlaceStep {
-        let before = self.pipe.stats();
-        let mut out = PlaceStep::default();
-        self.advance(cell, task, &mut out);
-        self.count(&before, &mut out);
+        let out = self.inner.start(cell, task);
+        self.encode_pending(task);
         out
     }
 
@@ -231,71 +209,19 @@ impl PlaceAgent {
     /// action: the pipeline's own plan), then the pipeline on to its next
     /// decision or the end of the run.
     pub fn step(&mut self, cell: &mut dyn Cell, task: &PackingTask, action: &[f32]) -> PlaceStep {
-        let before = self.pipe.stats();
-        let mut out = PlaceStep::default();
-        if self.pending().is_some() {
-            let own = self.scripted.is_some_and(|s| {
-                s.iter()
-                    .zip(action)
-                    .all(|(a, b)| a.to_bits() == b.to_bits())
-            });
-            let choice = (!own).then(|| PlacementPlan::Params(PlaceParams::from_action(action)));
-            self.scripted = None;
-            let o = self
-                .pipe
-                .resume_placement(cell, task, choice, &Residual::default());
-            out.last = Some(o.clone());
-            match o {
-                StepOutcome::Transferred { slot } => out.placed = Some(slot),
-                StepOutcome::Placing { .. } => {
-                    // the cell refused this slot: the next slot's decision
-                    self.encode_pending(task);
-                }
-                StepOutcome::Done | StepOutcome::Failed(_) => out.done = true,
-                StepOutcome::Progress(_) => {}
-            }
-        }
-        if self.pending().is_none() && !out.done {
-            self.advance(cell, task, &mut out);
-        }
-        self.count(&before, &mut out);
+        let own = self.scripted.is_some_and(|s| {
+            s.iter()
+                .zip(action)
+                .all(|(a, b)| a.to_bits() == b.to_bits())
+        });
+        let choice = if own {
+            Choice::Own
+        } else {
+            Choice::Placement(PlacementPlan::Params(PlaceParams::from_action(action)))
+        };
+        let out = self.inner.step(cell, task, choice);
+        self.encode_pending(task);
         out
-    }
-
-    /// The step's counters: what the pipeline's grew by since `before`.
-    fn count(&self, before: &PolicyStats, out: &mut PlaceStep) {
-        let after = self.pipe.stats();
-        out.topples = after.topples - before.topples;
-        out.push_m = after.push_distance_m - before.push_distance_m;
-    }
-
-    /// Pipeline steps until one stops at a placement decision, the run ends,
-    /// or the budget is used.
-    fn advance(&mut self, cell: &mut dyn Cell, task: &PackingTask, out: &mut PlaceStep) {
-        while self.pipeline_steps < self.budget {
-            self.pipeline_steps += 1;
-            out.attempts += 1;
-            let o = self
-                .pipe
-                .step_to_placement(cell, task, &StepDecisions::default());
-            out.last = Some(o.clone());
-            match o {
-                StepOutcome::Placing { .. } => {
-                    self.encode_pending(task);
-                    return;
-                }
-                StepOutcome::Done | StepOutcome::Failed(_) => {
-                    out.done = true;
-                    return;
-                }
-                StepOutcome::Transferred { slot } => {
-                    // a version that places without a decision (not V2)
-                    out.placed = out.placed.or(Some(slot));
-                }
-                StepOutcome::Progress(_) => {}
-            }
-        }
-        out.out_of_budget = true;
     }
 
     fn encode_pending(&mut self, task: &PackingTask) {

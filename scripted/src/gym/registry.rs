@@ -18,6 +18,7 @@ pub fn make_env(id: &str, options_json: &str) -> TpResult<Box<dyn GymEnv>> {
         motion::ID => Box::new(motion::PackMotion::new(opts)?),
         place::ID => Box::new(place::PackPlace::new(opts)?),
         primitive::ID => Box::new(primitive::PackPrimitive::new(opts)?),
+        "tightpack/PackPrimitive-v0" => return Err(removed_v0()),
         residual::ID => Box::new(residual::PackResidual::new(opts)?),
         other => return Err(unknown(other)),
     };
@@ -35,9 +36,20 @@ pub fn spec(id: &str, options_json: &str) -> TpResult<EnvSpec> {
         motion::ID => Ok(motion::spec(&opts, &cell)),
         place::ID => Ok(place::spec(&opts, &cell)),
         primitive::ID => Ok(primitive::spec(&opts, &cell)),
+        "tightpack/PackPrimitive-v0" => Err(removed_v0()),
         residual::ID => Ok(residual::spec(&opts, &cell)),
         other => Err(unknown(other)),
     }
+}
+
+/// `PackPrimitive-v0` was replaced by `PackPrimitive-v1` (its scripted
+/// action was not the pipeline's; see [`primitive`]).
+fn removed_v0() -> TpError {
+    TpError::NotFound(format!(
+        "environment id `tightpack/PackPrimitive-v0` was replaced by `{}`: one step per decision \
+         of V1 (pick, topple, placement, correction), whose scripted action is V1 itself",
+        primitive::ID
+    ))
 }
 
 fn unknown(id: &str) -> TpError {

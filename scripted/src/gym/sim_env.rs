@@ -1,5 +1,5 @@
 //! What the ids built on the scripted crate's [`SimCell`] share
-//! (`PackPlace-v0`, `PackPrimitive-v0`, `PackResidual-v0`): the episode set-up
+//! (`PackPlace-v0`, `PackPrimitive-v1`, `PackResidual-v0`): the episode set-up
 //! (scenario, `SimCell`, [`PackingTask`]), the observation, the reward terms
 //! and statistics. The actions reach the primitives as parameters at the
 //! pipeline's named decision points ([`crate::pipeline::StepDecisions`]) or
@@ -284,6 +284,13 @@ impl SimEnvCore {
                 "{}: reset() before step()",
                 self.spec.id
             ))),
+        }
+    }
+
+    /// Whether the policy is inside one of its steps ([`Episode::set_mid_step`]).
+    pub fn set_mid_step(&mut self, mid_step: bool) {
+        if let Some(ep) = self.episode.as_mut() {
+            ep.set_mid_step(mid_step);
         }
     }
 
