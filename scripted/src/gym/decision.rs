@@ -50,29 +50,67 @@ impl DecisionStep {
     }
 }
 
-/// A pipeline stopped at `points`, with a budget of pipeline steps.
+/// How an id encodes a pending decision as its action (the scripted
+/// action): the decision, the task, the action to write (zeroed).
+pub type Encoder = fn(&Pending, &PackingTask, &mut [f32]);
+
+/// A pipeline stopped at `points`, with a budget of pipeline steps, and the
+/// pending decision's encoding in the id's action space (the scripted
+/// action).
 pub struct DecisionAgent {
     pipe: ScriptedPipeline,
     points: DecisionPoints,
     budget: usize,
     pipeline_steps: usize,
+    encode: Encoder,
+    scripted: Option<Vec<f32>>,
+    action_len: usize,
 }
 
 impl DecisionAgent {
     /// `pipe` (reset for the episode) stopped at `points`, with a budget of
-    /// `steps_per_object` × the task's count pipeline steps.
+    /// `steps_per_object` × the task's count pipeline steps; `encode`
+    /// writes a pending decision as an action of `action_len` components.
     pub fn new(
         pipe: ScriptedPipeline,
         points: DecisionPoints,
         task: &PackingTask,
         steps_per_object: usize,
+        action_len: usize,
+        encode: Encoder,
     ) -> Self {
         Self {
             pipe,
             points,
             budget: steps_per_object.max(1) * task.count.max(1),
             pipeline_steps: 0,
+            encode,
+            scripted: None,
+            action_len,
         }
+    }
+
+    /// The pending decision's encoding (none when nothing is pending).
+    pub fn scripted(&self) -> Option<&[f32]> {
+        self.scripted.as_deref()
+    }
+
+    /// Write the scripted action (the pending decision's encoding; zeros
+    /// when nothing is pending). Always true.
+    pub fn scripted_action(&self, out: &mut [f32]) -> bool {
+        match &self.scripted {
+            Some(a) => out[..a.len()].copy_from_slice(a),
+            None => out.fill(0.0),
+        }
+        true
+    }
+
+    fn encode_pending(&mut self, task: &PackingTask) {
+        self.scripted = self.pipe.pending().map(|p| {
+            let mut a = vec![0.0f32; self.action_len];
+            (self.encode)(p, task, &mut a);
+            a
+        });
     }
 
     /// The pipeline.
@@ -97,6 +135,7 @@ impl DecisionAgent {
         let mut out = DecisionStep::default();
         self.advance(cell, task, &mut out);
         self.count(&before, &mut out);
+        self.encode_pending(task);
         out
     }
 
@@ -128,6 +167,7 @@ impl DecisionAgent {
             self.advance(cell, task, &mut out);
         }
         self.count(&before, &mut out);
+        self.encode_pending(task);
         out
     }
 

@@ -57,7 +57,8 @@ use super::{EnvSpec, FieldBuf, GymEnv, StepResult};
 use crate::cell::{CameraId, Capture, Cell};
 use crate::noise::NoiseLevel;
 use crate::pipeline::{
-    Choice, DecisionPoints, PackingTask, PendingPlacement, PipelineVersion, ScriptedPipeline,
+    Choice, DecisionPoints, PackingTask, Pending, PendingPlacement, PipelineVersion,
+    ScriptedPipeline,
 };
 pub use crate::primitives::PlaceParams;
 use crate::primitives::{PlacementPlan, PLACE_ACTION_LEN, PLACE_ACTION_NAMES};
@@ -146,7 +147,14 @@ pub fn pipeline_for(task: &PackingTask, noise: NoiseLevel, seed: u64) -> Scripte
 /// step budget, and the pending decision's encoding (the scripted action).
 pub struct PlaceAgent {
     inner: DecisionAgent,
-    scripted: Option<[f32; PLACE_ACTION_LEN]>,
+}
+
+/// The pipeline's plan for a pending placement, encoded
+/// ([`PlaceParams::from_plan`], [`PlaceParams::to_action`]).
+fn encode(p: &Pending, task: &PackingTask, out: &mut [f32]) {
+    if let Pending::Placement(p) = p {
+        p.params(task).to_action(out);
+    }
 }
 
 impl PlaceAgent {
@@ -161,8 +169,9 @@ impl PlaceAgent {
                 DecisionPoints::PLACEMENT,
                 task,
                 steps_per_object,
+                PLACE_ACTION_LEN,
+                encode,
             ),
-            scripted: None,
         }
     }
 
@@ -189,19 +198,13 @@ impl PlaceAgent {
     /// Write the scripted action (the pending decision's encoding; zeros
     /// when nothing is pending). Always true.
     pub fn scripted_action(&self, out: &mut [f32]) -> bool {
-        match &self.scripted {
-            Some(a) => out[..PLACE_ACTION_LEN].copy_from_slice(a),
-            None => out.fill(0.0),
-        }
-        true
+        self.inner.scripted_action(out)
     }
 
     /// Run the pipeline from the start of the episode to its first
     /// placement decision (or the end of the run).
     pub fn start(&mut self, cell: &mut dyn Cell, task: &PackingTask) -> PlaceStep {
-        let out = self.inner.start(cell, task);
-        self.encode_pending(task);
-        out
+        self.inner.start(cell, task)
     }
 
     /// One step: the pending placement decided by `action` (a validated
@@ -209,7 +212,7 @@ impl PlaceAgent {
     /// action: the pipeline's own plan), then the pipeline on to its next
     /// decision or the end of the run.
     pub fn step(&mut self, cell: &mut dyn Cell, task: &PackingTask, action: &[f32]) -> PlaceStep {
-        let own = self.scripted.is_some_and(|s| {
+        let own = self.inner.scripted().is_some_and(|s| {
             s.iter()
                 .zip(action)
                 .all(|(a, b)| a.to_bits() == b.to_bits())
@@ -219,17 +222,7 @@ impl PlaceAgent {
         } else {
             Choice::Placement(PlacementPlan::Params(PlaceParams::from_action(action)))
         };
-        let out = self.inner.step(cell, task, choice);
-        self.encode_pending(task);
-        out
-    }
-
-    fn encode_pending(&mut self, task: &PackingTask) {
-        self.scripted = self.pending().map(|p| {
-            let mut a = [0.0f32; PLACE_ACTION_LEN];
-            p.params(task).to_action(&mut a);
-            a
-        });
+        self.inner.step(cell, task, choice)
     }
 }
 

@@ -213,6 +213,22 @@ pub fn pipeline_for(task: &PackingTask, noise: NoiseLevel, seed: u64) -> Scripte
     super::sim_env::scripted_pipeline(PipelineVersion::V1, task, noise, seed)
 }
 
+/// The pipeline's own pending decision, encoded (see the module docs):
+/// candidate 0 of those listed, the placement plan, the pipeline's ε (the
+/// paper's 8 mm, the pipelines' default, is 0), the correction unchanged
+/// and not stopped.
+fn encode(p: &Pending, task: &PackingTask, a: &mut [f32]) {
+    match p {
+        Pending::Pick(p) => a[CANDIDATE] = candidate_value(0, listed(p)),
+        Pending::Topple(_) => {
+            let eps_m = ToppleParams::default().eps_m;
+            a[TOPPLE_EPS] = ((eps_m / EPS_M - 1.0) / 0.75) as f32;
+        }
+        Pending::Placement(p) => p.params(task).to_action(&mut a[PLACE_RANGE]),
+        Pending::Correction(_) => a[CORRECT + 3] = -1.0,
+    }
+}
+
 /// The policy state of one `PackPrimitive-v1` episode on any cell (the
 /// simulator's in training, the hardware cell in deployment): V1 stopped at
 /// every decision ([`DecisionAgent`]) and the pending decision's encoding
@@ -220,7 +236,6 @@ pub fn pipeline_for(task: &PackingTask, noise: NoiseLevel, seed: u64) -> Scripte
 pub struct PrimitiveAgent {
     inner: DecisionAgent,
     topple: ToppleParams,
-    scripted: Option<[f32; ACTION_LEN]>,
 }
 
 impl PrimitiveAgent {
@@ -232,9 +247,15 @@ impl PrimitiveAgent {
         let pipe = pipeline_for(task, noise, seed);
         let topple = pipe.params().topple;
         Self {
-            inner: DecisionAgent::new(pipe, DecisionPoints::ALL, task, steps_per_object),
+            inner: DecisionAgent::new(
+                pipe,
+                DecisionPoints::ALL,
+                task,
+                steps_per_object,
+                ACTION_LEN,
+                encode,
+            ),
             topple,
-            scripted: None,
         }
     }
 
@@ -266,26 +287,20 @@ impl PrimitiveAgent {
     /// Write the scripted action (the pending decision's encoding; zeros
     /// when nothing is pending). Always true.
     pub fn scripted_action(&self, out: &mut [f32]) -> bool {
-        match &self.scripted {
-            Some(a) => out[..ACTION_LEN].copy_from_slice(a),
-            None => out.fill(0.0),
-        }
-        true
+        self.inner.scripted_action(out)
     }
 
     /// Run the pipeline from the start of the episode to its first decision
     /// (or the end of the run).
     pub fn start(&mut self, cell: &mut dyn Cell, task: &PackingTask) -> DecisionStep {
-        let out = self.inner.start(cell, task);
-        self.encode_pending(task);
-        out
+        self.inner.start(cell, task)
     }
 
     /// The choice a validated action makes at the pending decision, and
     /// whether it is the pipeline's own (the decision's components equal
     /// the scripted action's bit for bit).
     pub fn choice(&self, action: &[f32]) -> (Choice, bool) {
-        let (Some(p), Some(s)) = (self.pending(), &self.scripted) else {
+        let (Some(p), Some(s)) = (self.pending(), self.inner.scripted()) else {
             return (Choice::Own, true);
         };
         let r = components(p.kind());
@@ -330,28 +345,12 @@ impl PrimitiveAgent {
         let decision = self.pending().map(Pending::kind);
         let (choice, own) = self.choice(action);
         let inner = self.inner.step(cell, task, choice);
-        self.encode_pending(task);
         PrimitiveStep {
             decision,
             own,
             inner,
             pipeline_steps: self.inner.pipeline_steps(),
         }
-    }
-
-    fn encode_pending(&mut self, task: &PackingTask) {
-        self.scripted = self.pending().map(|p| {
-            let mut a = [0.0f32; ACTION_LEN];
-            match p {
-                Pending::Pick(p) => a[CANDIDATE] = candidate_value(0, listed(p)),
-                Pending::Topple(_) => {
-                    a[TOPPLE_EPS] = ((self.topple.eps_m / EPS_M - 1.0) / 0.75) as f32;
-                }
-                Pending::Placement(p) => p.params(task).to_action(&mut a[PLACE_RANGE]),
-                Pending::Correction(_) => a[CORRECT + 3] = -1.0,
-            }
-            a
-        });
     }
 
     /// Write the `decision` and `candidates` observations of the pending
