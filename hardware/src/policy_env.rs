@@ -538,11 +538,7 @@ impl CellEnv {
     pub fn write_obs(&self, out: &mut [FieldBuf<'_>]) {
         self.episode.write_obs(out, self.next_slot());
         if let Agent::Primitive(a) = &self.agent {
-            let n = out.len();
-            let (head, tail) = out.split_at_mut(n - 1);
-            if let (Some(d), Some(c)) = (head[n - 2].as_f32_mut(), tail[0].as_f32_mut()) {
-                a.write_decision(self.episode.task(), d, c);
-            }
+            a.write_decision_fields(self.episode.task(), out);
         }
     }
 

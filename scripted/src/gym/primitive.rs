@@ -353,6 +353,19 @@ impl PrimitiveAgent {
         }
     }
 
+    /// Write the `decision` and `candidates` fields, the last two of the
+    /// spec's observation ([`spec`]), of the pending decision.
+    pub fn write_decision_fields(&self, task: &PackingTask, out: &mut [FieldBuf<'_>]) {
+        let n = out.len();
+        if n < 2 {
+            return;
+        }
+        let (head, tail) = out.split_at_mut(n - 1);
+        if let (Some(d), Some(c)) = (head[n - 2].as_f32_mut(), tail[0].as_f32_mut()) {
+            self.write_decision(task, d, c);
+        }
+    }
+
     /// Write the `decision` and `candidates` observations of the pending
     /// decision ([`DECISION_LEN`] and [`MAX_CANDIDATES`] × [`CANDIDATE_ROW`]
     /// values; zeros with nothing pending).
@@ -494,12 +507,8 @@ impl GymEnv for PackPrimitive {
 
     fn write_obs(&self, out: &mut [FieldBuf<'_>]) {
         self.core.write_obs_for(out, self.core.next_slot());
-        let n = out.len();
         if let (Some(agent), Some(task)) = (&self.agent, self.core.task.as_ref()) {
-            let (head, tail) = out.split_at_mut(n - 1);
-            if let (Some(d), Some(c)) = (head[n - 2].as_f32_mut(), tail[0].as_f32_mut()) {
-                agent.write_decision(task, d, c);
-            }
+            agent.write_decision_fields(task, out);
         }
     }
 
