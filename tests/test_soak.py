@@ -139,3 +139,28 @@ def test_checks_count_values_outside_the_contract():
     lo, hi = venv.reward_range
     c.step(np.array([lo - 1.0, np.inf]), {"reward/x": np.array([0.0, np.nan])})
     assert c.reward_out_of_range == 2 and c.nonfinite_reward == 1 and c.nonfinite_info == 1
+
+
+def test_finished_ids_are_kept_and_a_resume_runs_only_the_rest(quick, tmp_path):
+    """Each id's row is written to ``soak.partial.json`` as it finishes; a
+    ``--resume`` with the same settings keeps the finished rows and runs only
+    what is missing (here: the last id, whose row is taken out as if the run
+    had died there); other settings start afresh."""
+    _, rep, out = quick
+    part = json.loads((out / "soak.partial.json").read_text())
+    assert [s["env_id"] for s in part["soak"]] == [s["env_id"] for s in rep["soak"]]
+    assert part["settings"] == rep["settings"] and "crash" in part
+    died = dict(part, soak=part["soak"][:-1])
+    del died["crash"]
+    (tmp_path / "soak.partial.json").write_text(json.dumps(died))
+    rc = main(["soak", "--quick", "--quiet", "--part", "soak", "--out", str(tmp_path), "--resume"])
+    assert rc == 0
+    again = json.loads((tmp_path / "soak.json").read_text())
+    assert again["resumed"] == [s["env_id"] for s in part["soak"][:-1]]
+    assert [s["env_id"] for s in again["soak"]] == [s["env_id"] for s in rep["soak"]]
+    assert again["soak"][:-1] == part["soak"][:-1], "finished rows are kept as they were"
+    last = again["soak"][-1]
+    assert last["env_id"] == rep["soak"][-1]["env_id"] and last["ok"]
+    # another seed: the checkpoint is not used
+    assert S._resumable(tmp_path / "soak.partial.json", dict(rep["settings"], seed=1)) == {}
+    assert main(["soak", "--quick", "--quiet", "--resume"]) == 2  # --resume needs --out

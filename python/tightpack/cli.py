@@ -302,7 +302,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 def _cmd_soak(args: argparse.Namespace) -> int:
     from tightpack import soak as S
+    from tightpack.errors import ConfigError
 
+    if args.resume and not args.out:
+        raise ConfigError("--resume needs --out (the folder of soak.partial.json)")
     parts = ("soak", "crash") if args.part == "all" else (args.part,)
     report = S.run(
         quick=args.quick,
@@ -314,6 +317,8 @@ def _cmd_soak(args: argparse.Namespace) -> int:
         kills=args.kills,
         parts=parts,
         show=not args.quiet,
+        checkpoint=Path(args.out) / "soak.partial.json" if args.out else None,
+        resume=args.resume,
     )
     print(S.markdown(report))
     if args.out:
@@ -740,7 +745,16 @@ def build_parser() -> argparse.ArgumentParser:
     sk.add_argument("--threads", type=_threads_arg, default=2, help="rayon threads in [0, 1024] (0 = all cores)")
     sk.add_argument("--seed", type=_seed_arg, default=0)
     sk.add_argument("--kills", type=_positive, help="SIGKILLs of each recording run (default 100; quick 3)")
-    sk.add_argument("--out", help="folder for soak.json, soak.md and soak-rss.png")
+    sk.add_argument(
+        "--out",
+        help="folder for soak.json, soak.md and soak-rss.png; soak.partial.json there holds what has finished, "
+        "written as each id and the crash part end",
+    )
+    sk.add_argument(
+        "--resume",
+        action="store_true",
+        help="with --out: keep what soak.partial.json there finished (same settings) and run only the rest",
+    )
     sk.add_argument("--json", help="write the report to this file")
     sk.add_argument("--quiet", action="store_true", help="no progress bars")
     sk.set_defaults(func=_cmd_soak)

@@ -605,8 +605,16 @@ def run(
     kills: int | None = None,
     parts: Sequence[str] = ("soak", "crash"),
     show: bool = False,
+    checkpoint: str | Path | None = None,
+    resume: bool = False,
 ) -> dict[str, Any]:
-    """Both parts (see the module doc); ``quick`` is the CI scale."""
+    """Both parts (see the module doc); ``quick`` is the CI scale.
+
+    ``checkpoint``: a JSON file the report so far is written to (atomically)
+    each time an id or the crash part finishes, so a run that dies keeps
+    what it finished. ``resume``: take the finished ids (and the crash part)
+    from ``checkpoint`` when it was written with the same settings, and run
+    only the rest; the report lists them under ``resumed``."""
     from tightpack.bench import fast_cell_path
 
     t0 = time.perf_counter()
@@ -620,14 +628,35 @@ def run(
     event_kw: dict[str, Any] = {}
     if quick:
         event_kw = {"cell": fast_cell_path(), "scenario": {"count": 2}, "max_episode_steps": 6}
+    ms = int(motion_steps if motion_steps is not None else (2_400 if quick else 1_000_000))
+    es = int(event_steps if event_steps is not None else (64 if quick else 10_000))
+    k = int(kills if kills is not None else (3 if quick else 100))
+    report["settings"] = {
+        "quick": bool(quick),
+        "seed": seed,
+        "num_envs": num_envs,
+        "threads": threads,
+        "motion_steps": ms,
+        "event_steps": es,
+        "kills": k,
+    }
+    done = _resumable(checkpoint, report["settings"]) if resume else {}
+    report["resumed"] = []
+
+    def save() -> None:
+        if checkpoint is not None:
+            _write_atomic(Path(checkpoint), report)
+
     if "soak" in parts:
-        ms = int(motion_steps if motion_steps is not None else (2_400 if quick else 1_000_000))
-        es = int(event_steps if event_steps is not None else (64 if quick else 10_000))
         n_event = 4 if quick else num_envs
         motion_kw: dict[str, Any] = {"max_episode_steps": 50} if quick else {}
         jobs = [(MOTION_ID, ms, num_envs if not quick else 8, motion_kw)] + [(e, es, n_event, event_kw) for e in EVENT_IDS]
         report["soak"] = []
         for env_id, steps, n, kw in jobs:
+            if env_id in done.get("soak", {}):
+                report["soak"].append(done["soak"][env_id])
+                report["resumed"].append(env_id)
+                continue
             args = {
                 "env_id": env_id,
                 "steps": steps,
@@ -638,8 +667,11 @@ def run(
                 "spot_checks": 2 if quick else 3,
             }
             report["soak"].append(_run_worker(args, env_id.split("/")[-1], show))
-    if "crash" in parts:
-        k = int(kills if kills is not None else (3 if quick else 100))
+            save()
+    if "crash" in parts and "crash" in done:
+        report["crash"] = done["crash"]
+        report["resumed"].append("crash")
+    elif "crash" in parts:
         extra = ["--count", "2"] if quick else []
         report["crash"] = crash_safety(
             kills=k,
@@ -649,10 +681,40 @@ def run(
             eval_args=extra,
             show=show,
         )
+        save()
     report["wall_s"] = time.perf_counter() - t0
     report["loadavg_after"] = list(os.getloadavg())
     report["ok"] = all(s["ok"] for s in report.get("soak", [])) and report.get("crash", {"ok": True})["ok"]
     return report
+
+
+def _write_atomic(path: Path, report: dict[str, Any]) -> None:
+    """``report`` as JSON at ``path``, replaced in one rename (a reader or a
+    crash never sees half a file)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(report, indent=1) + "\n")
+    os.replace(tmp, path)
+
+
+def _resumable(checkpoint: str | Path | None, settings: dict[str, Any]) -> dict[str, Any]:
+    """What a checkpoint written with the same ``settings`` finished: its
+    soak rows by id and its crash part. Nothing for a missing file, another
+    run's settings, or a file that does not parse (said on stderr)."""
+    if checkpoint is None or not Path(checkpoint).exists():
+        return {}
+    try:
+        old = json.loads(Path(checkpoint).read_text())
+    except (OSError, ValueError) as e:
+        print(f"soak: checkpoint {checkpoint} not used ({e})", file=sys.stderr)
+        return {}
+    if old.get("settings") != settings:
+        print(f"soak: checkpoint {checkpoint} has other settings; starting afresh", file=sys.stderr)
+        return {}
+    out: dict[str, Any] = {"soak": {r["env_id"]: r for r in old.get("soak", [])}}
+    if "crash" in old:
+        out["crash"] = old["crash"]
+    return out
 
 
 def _mib(b: float) -> str:
