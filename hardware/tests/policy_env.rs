@@ -11,7 +11,8 @@ use tightpack_env::scenario::{build_scenario, ScenarioConfig};
 use tightpack_hardware::deploy::{deploy, DeployConfig, DeployPolicy};
 use tightpack_hardware::policy_env::{CellEnv, PolicyDeployReport};
 use tightpack_scripted::gym::batch::OwnedBuffers;
-use tightpack_scripted::gym::common::{EnvOptions, Sensor};
+use tightpack_scripted::gym::observe::Sensor;
+use tightpack_scripted::gym::options::EnvOptions;
 use tightpack_scripted::gym::{motion, place, primitive, residual};
 use tightpack_scripted::pipeline::PipelineVersion;
 

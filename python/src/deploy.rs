@@ -11,13 +11,13 @@ use pyo3::types::PyDict;
 use tightpack_env::geom::{DepthFrame, Pose};
 use tightpack_env::TpError;
 use tightpack_hardware::cell::depth::{DepthImage, DepthSource};
-use tightpack_hardware::config::{split_cell_toml, HardwareConfig};
+use tightpack_hardware::config::{split_cell_toml, to_tp, HardwareConfig};
 use tightpack_hardware::deploy::{deploy, DeployConfig, DeployPolicy};
 use tightpack_hardware::emulated::ScheduledFault;
 use tightpack_hardware::policy_env::CellEnv;
 use tightpack_scripted::cell::{CameraId, CameraIntrinsics, CellError};
 use tightpack_scripted::gym::batch::OwnedBuffers;
-use tightpack_scripted::gym::common::EnvOptions;
+use tightpack_scripted::gym::options::EnvOptions;
 use tightpack_scripted::gym::{Dtype, EnvSpec};
 
 /// A Python object with `capture(camera: str, stamp_s: float) -> dict` (keys

@@ -244,7 +244,7 @@ class TightpackEnv(gym.Env):
         self.max_episode_steps = int(self._core.spec["max_episode_steps"])
         lo, hi = self._core.spec["reward_range"]
         #: Bounds of one step's reward (every reward lies inside; the Rust
-        #: ``common::reward_range`` derives them from the terms' weights).
+        #: ``reward::reward_range`` derives them from the terms' weights).
         self.reward_range = (float(lo), float(hi))
         period = float(self._core.spec["step_period_s"])  # 0 for event-driven ids (one step per placement)
         self.metadata = dict(self.metadata, render_fps=max(1, round(1.0 / period)) if period > 0 else 1)

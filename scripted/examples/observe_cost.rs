@@ -7,8 +7,8 @@
 //! `cargo run --release -p tightpack-scripted --example observe_cost -- [--cell config/cell.toml] [--steps 12] [--seed 0]`
 use std::time::Instant;
 use tightpack_scripted::cell::CameraId;
-use tightpack_scripted::gym::common::EnvOptions;
 use tightpack_scripted::gym::episode::{Episode, Truth};
+use tightpack_scripted::gym::options::EnvOptions;
 use tightpack_scripted::gym::registry::make_env;
 use tightpack_scripted::gym::residual;
 use tightpack_scripted::gym::sim_env::TIME_PENALTY;

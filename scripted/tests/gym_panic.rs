@@ -6,7 +6,7 @@
 
 use tightpack_env::TpError;
 use tightpack_scripted::gym::batch::{GymBatch, OwnedBuffers};
-use tightpack_scripted::gym::common::EnvOptions;
+use tightpack_scripted::gym::options::EnvOptions;
 use tightpack_scripted::gym::{registry, Dtype};
 
 const ID: &str = "tightpack/PackMotion-v0";

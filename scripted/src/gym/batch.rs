@@ -59,7 +59,7 @@ use std::any::Any;
 use std::cell::Cell;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
-use super::common::zero_fields;
+use super::observe::zero_fields;
 use super::record::{EpisodeRecorder, RolloutConfig};
 use super::{episode_seed, Dtype, EnvSpec, FieldBuf, GymEnv};
 use rayon::prelude::*;

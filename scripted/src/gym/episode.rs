@@ -25,10 +25,9 @@ use tightpack_env::config::CellConfig;
 use tightpack_env::world::SimWorld;
 use tightpack_env::TpResult;
 
-use super::common::{
-    finite, objects_out_of_bins, progress, sorted_dims, tool_yaw, write_slot_progress, zero_fields,
-    EnvOptions, Progress, Sensor,
-};
+use super::observe::{finite, sorted_dims, tool_yaw, write_slot_progress, zero_fields, Sensor};
+use super::options::EnvOptions;
+use super::reward::{objects_out_of_bins, progress, Progress};
 use super::sim_env::{base_terms, BASE_STATS, BASE_TERMS, EPISODE_STATS};
 use super::{EnvSpec, FieldBuf, ObsLayout, StepResult};
 use crate::cell::{CameraId, Capture, Cell};
@@ -333,8 +332,8 @@ impl Episode {
     /// success (every slot filled) or `policy_done` (the pipeline is done or
     /// gave up). Damage, drops and objects leaving both bins are reward
     /// terms only (each contact above `tool.damage_force_n` costs
-    /// [`super::common::weights::DAMAGE`], each object newly outside both
-    /// bins [`super::common::weights::FAILURE`]) and the episode goes on, as
+    /// [`super::reward::weights::DAMAGE`], each object newly outside both
+    /// bins [`super::reward::weights::FAILURE`]) and the episode goes on, as
     /// the pipeline goes on filling the other slots. The caller observes
     /// afterwards.
     pub fn end_step(

@@ -10,16 +10,19 @@
 //! environment untouched.
 
 pub mod batch;
-pub mod common;
 pub mod decision;
 pub mod episode;
 pub mod fault;
 pub mod motion;
+pub mod observe;
+pub mod options;
 pub mod place;
 pub mod primitive;
 pub mod record;
 pub mod registry;
+pub mod render;
 pub mod residual;
+pub mod reward;
 pub mod rollout;
 pub mod sim_env;
 
@@ -97,7 +100,7 @@ pub struct EnvSpec {
     pub step_period_s: f64,
     /// Bounds `[low, high]` of one step's reward: every reward the env
     /// returns lies inside (the weights of each term times the most it can
-    /// count in one step, see [`common::reward_range`]).
+    /// count in one step, see [`reward::reward_range`]).
     pub reward_range: [f64; 2],
 }
 

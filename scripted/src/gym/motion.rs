@@ -33,10 +33,12 @@ use tightpack_env::scenario::build_scenario;
 use tightpack_env::world::SimWorld;
 use tightpack_env::{SceneBox, TpError, TpResult};
 
-use super::common::{
-    count_events, counted_events, image_field, objects_out_of_bins, progress, render_pair,
-    reward_range, sorted_dims, vector_field, weights, write_proprio, write_slot_progress,
-    zero_fields, EnvOptions, Progress, Sensor, SLOT_ERROR_CAP_M,
+use super::observe::{sorted_dims, write_proprio, write_slot_progress, zero_fields, Sensor};
+use super::options::{image_field, vector_field, EnvOptions};
+use super::render::render_pair;
+use super::reward::{
+    count_events, counted_events, objects_out_of_bins, progress, reward_range, weights, Progress,
+    SLOT_ERROR_CAP_M,
 };
 use super::{EnvSpec, FieldBuf, GymEnv, ObsLayout, StepResult};
 

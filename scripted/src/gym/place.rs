@@ -50,8 +50,9 @@
 use tightpack_env::config::CellConfig;
 use tightpack_env::{TpError, TpResult};
 
-use super::common::{reward_range, EnvOptions};
 use super::decision::{DecisionAgent, DecisionStep};
+use super::options::EnvOptions;
+use super::reward::reward_range;
 use super::sim_env::{info_keys, obs_fields, SimEnvCore};
 use super::{EnvSpec, FieldBuf, GymEnv, StepResult};
 use crate::cell::{CameraId, Capture, Cell};

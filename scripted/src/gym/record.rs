@@ -31,7 +31,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use super::common::EnvOptions;
+use super::options::EnvOptions;
 use super::{EnvSpec, FieldBuf};
 use tightpack_env::record::{
     ActionRecord, FlushPolicy, RawImageData, RecordOptions, Recorder, RecordingMeta, RewardRecord,

@@ -1,7 +1,7 @@
 //! The registered environment ids and their constructors.
 
-use super::common::EnvOptions;
 use super::fault::FaultInjected;
+use super::options::EnvOptions;
 use super::{motion, place, primitive, residual, EnvSpec, GymEnv};
 use tightpack_env::{TpError, TpResult};
 

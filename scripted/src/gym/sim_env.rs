@@ -22,11 +22,11 @@ use tightpack_env::config::CellConfig;
 use tightpack_env::scenario::build_scenario;
 use tightpack_env::{TpError, TpResult};
 
-use super::common::{
-    counted_events, image_field, render_pair, vector_field, weights, zero_fields, EnvOptions,
-    Progress, Sensor, SLOT_ERROR_CAP_M,
-};
 use super::episode::{Episode, Truth};
+use super::observe::{zero_fields, Sensor};
+use super::options::{image_field, vector_field, EnvOptions};
+use super::render::render_pair;
+use super::reward::{counted_events, weights, Progress, SLOT_ERROR_CAP_M};
 use super::{EnvSpec, FieldBuf, StepResult};
 use crate::cell::{CameraId, Cell};
 use crate::noise::NoiseLevel;
