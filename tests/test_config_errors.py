@@ -138,7 +138,12 @@ def files(tmp_path: Path) -> dict[str, str]:
     (tmp_path / "overlap.toml").write_text("[init_bin.pose]\nxyz_m = [0.5, -0.1, 0.0]\n")
     (tmp_path / "face.toml").write_text('face = "sideways"\n')
     (tmp_path / "big.toml").write_text("count = 28\n")
-    return {p.stem: str(p) for p in tmp_path.iterdir()} | {"missing": str(tmp_path / "missing.toml"), "dir": str(tmp_path)}
+    cell = Path(__file__).resolve().parent.parent / "config" / "cell-deploy.toml"
+    return {p.stem: str(p) for p in tmp_path.iterdir()} | {
+        "missing": str(tmp_path / "missing.toml"),
+        "dir": str(tmp_path),
+        "cell": str(cell),
+    }
 
 
 @pytest.mark.parametrize(
@@ -151,6 +156,16 @@ def files(tmp_path: Path) -> dict[str, str]:
         (["eval", "--scenario", "{nul}"], "ConfigError: --scenario {nul}: a binary file"),
         (["deploy", "--cell", "{missing}", "--policy", "scripted-v1", "--emulate"], "--cell {missing}: no such file"),
         (["deploy", "--cell", "{bin}", "--policy", "scripted-v1", "--emulate"], "--cell {bin}: not a UTF-8 text file"),
+        # the realtime rehearsal's settings: emulation only, in range
+        (["deploy", "--cell", "{cell}", "--policy", "scripted-v1", "--realtime"], "--realtime, --jitter-ms and --packet-loss need --emulate"),
+        (
+            ["deploy", "--cell", "{cell}", "--policy", "scripted-v1", "--emulate", "--realtime", "--jitter-ms", "7"],
+            "invalid config field `hardware.emulator.jitter_ms`: got 7, allowed [0, 5)",
+        ),
+        (
+            ["deploy", "--cell", "{cell}", "--policy", "scripted-v1", "--emulate", "--packet-loss", "0.9"],
+            "invalid config field `hardware.emulator.packet_loss`: got 0.9",
+        ),
         # config errors from the core: one line naming the field
         (["eval", "--cell", "{typo}"], "line 2, column 1 (`frction = 0.6`): unknown field `frction`"),
         (["eval", "--cell", "{overlap}"], "invalid config field `init_bin.pose.xyz_m, goal_bin.pose.xyz_m`"),

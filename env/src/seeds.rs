@@ -42,6 +42,8 @@ pub enum Stream {
     MotionEnv,
     /// The FRI robot emulator's fault and timing stream.
     Emulator,
+    /// The send-time jitter of the realtime rehearsal's robot thread.
+    RealtimeJitter,
 }
 
 /// The generator of stream `s` of `seed`.
@@ -67,6 +69,7 @@ pub fn rng(seed: u64, s: Stream) -> ChaCha8Rng {
         Stream::PlaceBaseline => ChaCha8Rng::seed_from_u64(seed ^ 0xBA5E_11E0_0000_0002),
         Stream::PrimitiveBaseline => ChaCha8Rng::seed_from_u64(seed ^ 0xBA5E_11E0_0000_0004),
         Stream::MotionEnv => ChaCha8Rng::seed_from_u64(seed ^ 0x5EED_0FCA_3E4A),
+        Stream::RealtimeJitter => with_stream(5),
     }
 }
 
@@ -108,6 +111,7 @@ mod tests {
             Stream::PlaceBaseline,
             Stream::PrimitiveBaseline,
             Stream::MotionEnv,
+            Stream::RealtimeJitter,
         ];
         let first: Vec<u64> = all.iter().map(|s| rng(7, *s).random()).collect();
         for i in 0..first.len() {

@@ -39,6 +39,14 @@ pub struct EmulatorSection {
     /// Default true.
     #[serde(alias = "sensor_noise")]
     pub camera_noise: bool,
+    /// Run the emulation on the wall clock (the realtime rehearsal,
+    /// [`crate::realtime`]): the client on its own thread as on the real
+    /// cell, the robot on a fixed period. Default false (lockstep:
+    /// deterministic and as fast as the simulator allows).
+    pub realtime: bool,
+    /// Realtime only: each datagram leaves up to this long after its period
+    /// boundary (uniform, ms), [0, send_period_ms). Default 0.5.
+    pub jitter_ms: f64,
 }
 
 impl Default for EmulatorSection {
@@ -48,6 +56,8 @@ impl Default for EmulatorSection {
             packet_loss: 0.0,
             provide_mask: true,
             camera_noise: true,
+            realtime: false,
+            jitter_ms: 0.5,
         }
     }
 }
@@ -370,6 +380,16 @@ impl HardwareConfig {
             0.5,
             false,
         )?;
+        let period = f64::from(self.emulator.send_period_ms);
+        if !(self.emulator.jitter_ms.is_finite()
+            && (0.0..period).contains(&self.emulator.jitter_ms))
+        {
+            return Err(HwError::config(
+                "hardware.emulator.jitter_ms",
+                self.emulator.jitter_ms,
+                format!("[0, {period}) (less than hardware.emulator.send_period_ms)"),
+            ));
+        }
         Ok(())
     }
 

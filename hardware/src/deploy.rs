@@ -18,6 +18,9 @@ use crate::config::{to_tp, HardwareConfig};
 use crate::emulated::{emulated_cell, EmulationOptions, ScheduledFault, SharedWorld};
 use crate::emulator::Faults;
 use crate::lifecycle::Adapter;
+use crate::realtime::{
+    realtime_emulated_cell, RealtimeEmulatedCell, RealtimeEmulatedLink, RealtimeOptions,
+};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -147,7 +150,8 @@ impl DeployConfig {
 /// What the hardware did in a deploy run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DeployInfo {
-    /// `emulated` or `real`.
+    /// `emulated` (lockstep), `emulated-realtime` (the realtime rehearsal)
+    /// or `real`.
     pub mode: String,
     /// The policy.
     pub policy: String,
@@ -178,6 +182,10 @@ pub struct DeployInfo {
     pub fri_log: Option<String>,
     /// Robot-side faults fired in emulation `(cycle, fault)`.
     pub injected: Vec<(u64, String)>,
+    /// The realtime rehearsal's timing figures (`hardware.emulator.realtime`;
+    /// `None` otherwise).
+    #[serde(default)]
+    pub realtime: Option<crate::realtime::RealtimeStats>,
 }
 
 /// The report of `tightpack deploy --json`: the keys of `tightpack eval`
@@ -209,6 +217,7 @@ struct Outcome {
     recorder: Option<(Recorder, Option<TpError>)>,
     fri_log: Option<String>,
     injected: Vec<(u64, String)>,
+    realtime: Option<crate::realtime::RealtimeStats>,
 }
 
 pub(crate) fn recording_meta(cfg: &DeployConfig, mode: &str) -> RecordingMeta {
@@ -232,7 +241,7 @@ fn run_on<L: RobotLink, D: DepthSource>(
     eval: &EvalConfig,
     mut cell: HardwareCell<L, D>,
     task: &PackingTask,
-    extract: impl FnOnce(&L) -> (Option<String>, Vec<(u64, String)>),
+    extract: impl FnOnce(&L) -> Extracted,
 ) -> Outcome {
     let mut timed = TimedCell::new(cell, eval.robot_time);
     let log = run_scripted(eval, &mut timed, task, cfg.seed);
@@ -241,7 +250,7 @@ fn run_on<L: RobotLink, D: DepthSource>(
     let robot_time = timed.robot_time();
     cell = timed.into_inner();
     let cloud = cell.capture(CameraId::Goal).ok().map(|c| c.cloud);
-    let (mut fri_log, injected) = extract(cell.link());
+    let (mut fri_log, injected, realtime) = extract(cell.link());
     if cfg.fri_log_full {
         fri_log = cell
             .link()
@@ -259,8 +268,17 @@ fn run_on<L: RobotLink, D: DepthSource>(
         recorder: cell.take_recorder(),
         fri_log,
         injected,
+        realtime,
     }
 }
+
+/// What [`run_on`] takes from the link at the end: the FRI cycle log, the
+/// faults fired in emulation, the realtime figures.
+type Extracted = (
+    Option<String>,
+    Vec<(u64, String)>,
+    Option<crate::realtime::RealtimeStats>,
+);
 
 /// The end of a deployed episode before its final observation: the valve
 /// closed and, when the cell still moves (`faulted` false), the tool up to
@@ -305,13 +323,22 @@ pub(crate) fn attach(
 }
 
 /// Deploy on the emulated cell (`--emulate`): the scenario's seeded pile in
-/// the simulator, the FRI emulator on loopback, emulated cameras.
+/// the simulator, the FRI emulator on loopback, emulated cameras; in
+/// lockstep, or on the wall clock with `hardware.emulator.realtime`
+/// ([`crate::realtime`]).
 pub fn deploy_emulated(cfg: &DeployConfig) -> TpResult<DeployReport> {
     let version = scripted_version(cfg)?;
     let t0 = std::time::Instant::now();
     let eval = cfg.eval_config(version);
-    let (cell, world, task, recording) = build_emulated(cfg)?;
-    let out = run_on(cfg, &eval, cell, &task, emulated_extract);
+    let (out, world, task, recording, mode) = if cfg.hardware.emulator.realtime {
+        let (cell, world, task, recording) = build_realtime(cfg)?;
+        let out = run_on(cfg, &eval, cell, &task, realtime_extract);
+        (out, world, task, recording, REALTIME_MODE)
+    } else {
+        let (cell, world, task, recording) = build_emulated(cfg)?;
+        let out = run_on(cfg, &eval, cell, &task, emulated_extract);
+        (out, world, task, recording, "emulated")
+    };
     let metrics = match &out.cloud {
         Some(c) => {
             let w = world.lock().unwrap_or_else(|p| p.into_inner());
@@ -328,12 +355,15 @@ pub fn deploy_emulated(cfg: &DeployConfig) -> TpResult<DeployReport> {
         metrics,
         sim_time_s,
         t0,
-        "emulated",
+        mode,
         true,
         EMULATED_NOTE,
         recording,
     )
 }
+
+/// The deploy report's `mode` of a realtime rehearsal.
+pub(crate) const REALTIME_MODE: &str = "emulated-realtime";
 
 /// How to read an emulated deploy's metrics.
 pub(crate) const EMULATED_NOTE: &str =
@@ -347,14 +377,23 @@ pub(crate) const REAL_NOTE: &str =
 /// The FRI cycle log and the fired faults of an emulated cell's link.
 pub(crate) fn emulated_extract(
     l: &crate::cell::link::LockstepLink<crate::emulated::EmulatedRobot>,
-) -> (Option<String>, Vec<(u64, String)>) {
+) -> Extracted {
     let fired = l
         .robot()
         .fired()
         .iter()
         .map(|(t, f)| (*t, format!("{f:?}")))
         .collect();
-    (l.read_adapter(|a| adapter_log_jsonl(a).ok()), fired)
+    (l.read_adapter(|a| adapter_log_jsonl(a).ok()), fired, None)
+}
+
+/// The same for the realtime emulated cell, with its timing figures.
+pub(crate) fn realtime_extract(l: &RealtimeEmulatedLink) -> Extracted {
+    (
+        l.read_adapter(|a| adapter_log_jsonl(a).ok()),
+        l.fired(),
+        Some(l.stats()),
+    )
 }
 
 /// The emulated cell of `cfg` (its scenario's pile for `cfg.seed`), brought
@@ -368,6 +407,46 @@ pub(crate) fn build_emulated(
     SharedWorld,
     PackingTask,
     Option<String>,
+)> {
+    let (world, task, adapter, opts, emu) = emulation_parts(cfg)?;
+    let (mut cell, world) = emulated_cell(world, adapter, opts, &emu)
+        .map_err(|e| TpError::Io(format!("emulated cell: {e}")))?;
+    let recording = attach(cfg, &mut cell, "emulated", Some(world.clone()))?;
+    Ok((cell, world, task, recording))
+}
+
+/// The realtime emulated cell of `cfg` ([`crate::realtime`]), as
+/// [`build_emulated`] builds the lockstep one.
+pub(crate) fn build_realtime(
+    cfg: &DeployConfig,
+) -> TpResult<(
+    RealtimeEmulatedCell,
+    SharedWorld,
+    PackingTask,
+    Option<String>,
+)> {
+    let (world, task, adapter, opts, emu) = emulation_parts(cfg)?;
+    let rt = RealtimeOptions {
+        jitter_ms: cfg.hardware.emulator.jitter_ms,
+        receive_timeout_ms: cfg.hardware.receive_timeout_ms,
+    };
+    let (mut cell, world) = realtime_emulated_cell(world, adapter, opts, &emu, rt)
+        .map_err(|e| TpError::Io(format!("realtime emulated cell: {e}")))?;
+    let recording = attach(cfg, &mut cell, REALTIME_MODE, Some(world.clone()))?;
+    Ok((cell, world, task, recording))
+}
+
+/// What both emulations are built from: the scenario's world for
+/// `cfg.seed`, the task, the adapter's configuration, the cell's options
+/// and the emulation's.
+fn emulation_parts(
+    cfg: &DeployConfig,
+) -> TpResult<(
+    tightpack_env::world::SimWorld,
+    PackingTask,
+    crate::lifecycle::AdapterConfig,
+    crate::cell::HardwareCellOptions,
+    EmulationOptions,
 )> {
     let sc = build_scenario(&cfg.cell, &cfg.scenario, cfg.seed)?;
     let task = PackingTask::new(&cfg.cell, &cfg.scenario.object, sc.target.clone())?;
@@ -389,10 +468,7 @@ pub(crate) fn build_emulated(
         provide_mask: em.provide_mask,
         camera_noise: em.camera_noise,
     };
-    let (mut cell, world) = emulated_cell(sc.world, adapter, opts, &emu)
-        .map_err(|e| TpError::Io(format!("emulated cell: {e}")))?;
-    let recording = attach(cfg, &mut cell, "emulated", Some(world.clone()))?;
-    Ok((cell, world, task, recording))
+    Ok((sc.world, task, adapter, opts, emu))
 }
 
 /// The real cell: the cell with the FRI client on `hardware.fri_bind` (its
@@ -448,7 +524,11 @@ pub fn deploy_real(
     let eval = cfg.eval_config(version);
     let (cell, task, recording) = build_real(cfg, depth)?;
     let out = run_on(cfg, &eval, cell, &task, |l| {
-        (l.read_adapter(|a| adapter_log_jsonl(a).ok()), Vec::new())
+        (
+            l.read_adapter(|a| adapter_log_jsonl(a).ok()),
+            Vec::new(),
+            None,
+        )
     });
     let metrics = match &out.cloud {
         Some(c) => Some(EpisodeMetrics::compute(
@@ -504,7 +584,7 @@ fn finish(
     };
     let failure_reason = match (&out.fault, &out.log.terminal_failure) {
         (Some(f), _) => Some(format!("fault:{}", f.kind.name())),
-        (None, Some(r)) => Some(r.name()),
+        (None, Some(r)) => Some(r.describe()),
         (None, None) => None,
     };
     let mut fri_log = None;
@@ -531,6 +611,7 @@ fn finish(
         recording,
         fri_log,
         injected: out.injected.clone(),
+        realtime: out.realtime.clone(),
     };
     if let Some((mut rec, err)) = out.recorder {
         if let Some(e) = err {

@@ -137,6 +137,11 @@ impl EmulatedRobot {
         self.emu.emulator_mut()
     }
 
+    /// The emulator's socket side (the realtime robot thread receives on it).
+    pub(crate) fn udp_mut(&mut self) -> &mut UdpFriEmulator {
+        &mut self.emu
+    }
+
     /// The simulator's events so far (objects that fell off the cup,
     /// contacts above the damage force): ground truth, for metrics only.
     pub fn event_counts(&self) -> CellEventCounts {
@@ -211,6 +216,19 @@ impl RobotSide for EmulatedRobot {
 
     fn end_cycle(&mut self, replies: usize) -> HwResult<()> {
         self.emu.collect(replies, self.reply_wait)?;
+        self.couple()
+    }
+
+    fn settled(&self) -> bool {
+        lock(&self.world).tool_at_target()
+    }
+}
+
+impl EmulatedRobot {
+    /// The arm's state after a robot cycle into the simulator: the valve
+    /// edge to the suction, FK(q) to the tool target, the world stepped to
+    /// the emulator's time, the part-present input from the world's vacuum.
+    pub(crate) fn couple(&mut self) -> HwResult<()> {
         let e = self.emu.emulator();
         let q = e.joints();
         let valve = e.valve_open();
@@ -254,10 +272,6 @@ impl RobotSide for EmulatedRobot {
         drop(w);
         self.emu.emulator_mut().set_part_present(present);
         Ok(())
-    }
-
-    fn settled(&self) -> bool {
-        lock(&self.world).tool_at_target()
     }
 }
 
@@ -359,36 +373,19 @@ pub fn emulated_cell(
 ) -> Result<(EmulatedCell, SharedWorld), CellError> {
     let dev = |e: HwError| CellError::Device(e.to_string());
     let model = adapter.envelope.model;
-    let q0 = home_joints(&model, &cell_opts.world_from_base, &world.tool_pose()).map_err(dev)?;
-    let emu = FriEmulator::new(EmulatorConfig {
-        initial_q: q0,
-        seed: emu_opts.seed,
-        send_period_ms: emu_opts.send_period_ms,
-        faults: emu_opts.faults.clone(),
-        ..EmulatorConfig::default()
-    })
-    .map_err(dev)?;
     let mut a = Adapter::new();
     a.configure(adapter).map_err(dev)?;
     let loopback = std::net::SocketAddr::from(([127, 0, 0, 1], 0));
     let udp = FriUdpClient::bind(loopback, a).map_err(dev)?;
     let client_addr = udp.local_addr().map_err(dev)?;
-    let emu = UdpFriEmulator::bind(emu, loopback, client_addr).map_err(dev)?;
     let shared: SharedWorld = Arc::new(Mutex::new(world));
-    let robot = EmulatedRobot {
-        emu,
-        world: shared.clone(),
+    let robot = emulated_robot(
+        &shared,
         model,
-        world_from_base: cell_opts.world_from_base,
-        valve: false,
-        motion_started: false,
-        held_cycles: 0,
-        schedule: emu_opts.schedule.iter().map(|s| (*s, false)).collect(),
-        fired: Vec::new(),
-        reply_wait: Duration::from_secs(2),
-        vacuum_broken: false,
-        events: CellEventCounts::default(),
-    };
+        &cell_opts.world_from_base,
+        emu_opts,
+        client_addr,
+    )?;
     let link = LockstepLink::new(udp, robot, Duration::from_secs(2));
     let depth = SimDepthSource::new(
         shared.clone(),
@@ -402,4 +399,42 @@ pub fn emulated_cell(
     let mut cell = HardwareCell::new(link, depth, opts)?;
     cell.bring_up()?;
     Ok((cell, shared))
+}
+
+/// The robot side over `world`: the emulator with the arm at the world's
+/// tool pose, on loopback, talking to the client at `client_addr`.
+pub(crate) fn emulated_robot(
+    world: &SharedWorld,
+    model: IiwaModel,
+    world_from_base: &Pose,
+    emu_opts: &EmulationOptions,
+    client_addr: std::net::SocketAddr,
+) -> Result<EmulatedRobot, CellError> {
+    let dev = |e: HwError| CellError::Device(e.to_string());
+    let tool = lock(world).tool_pose();
+    let q0 = home_joints(&model, world_from_base, &tool).map_err(dev)?;
+    let emu = FriEmulator::new(EmulatorConfig {
+        initial_q: q0,
+        seed: emu_opts.seed,
+        send_period_ms: emu_opts.send_period_ms,
+        faults: emu_opts.faults.clone(),
+        ..EmulatorConfig::default()
+    })
+    .map_err(dev)?;
+    let loopback = std::net::SocketAddr::from(([127, 0, 0, 1], 0));
+    let emu = UdpFriEmulator::bind(emu, loopback, client_addr).map_err(dev)?;
+    Ok(EmulatedRobot {
+        emu,
+        world: world.clone(),
+        model,
+        world_from_base: *world_from_base,
+        valve: false,
+        motion_started: false,
+        held_cycles: 0,
+        schedule: emu_opts.schedule.iter().map(|s| (*s, false)).collect(),
+        fired: Vec::new(),
+        reply_wait: Duration::from_secs(2),
+        vacuum_broken: false,
+        events: CellEventCounts::default(),
+    })
 }

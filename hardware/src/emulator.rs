@@ -192,6 +192,20 @@ pub struct FriEmulator {
     replies: Vec<ReceivedReply>,
     events: Vec<(u64, RobotEvent)>,
     answered_current: bool,
+    missed: MissedReplies,
+}
+
+/// Receive groups without an on-time reply, as the controller counts them
+/// for its connection quality (a lost monitoring datagram, a lost reply,
+/// or one that came after its period).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct MissedReplies {
+    /// Over the whole session (IDLE excluded).
+    pub total: u64,
+    /// While COMMANDING_ACTIVE.
+    pub commanding: u64,
+    /// Receive groups counted (IDLE excluded).
+    pub groups: u64,
 }
 
 impl FriEmulator {
@@ -260,6 +274,7 @@ impl FriEmulator {
             replies: Vec::new(),
             events: Vec::new(),
             answered_current: false,
+            missed: MissedReplies::default(),
             cfg,
         })
     }
@@ -267,6 +282,17 @@ impl FriEmulator {
     /// Current tick.
     pub fn tick_count(&self) -> u64 {
         self.tick
+    }
+
+    /// The sequence counter the next monitoring message will carry (the
+    /// last one sent carried one less, modulo 2^32).
+    pub fn next_sequence_counter(&self) -> u32 {
+        self.seq
+    }
+
+    /// Receive groups without an on-time reply so far.
+    pub fn missed_replies(&self) -> MissedReplies {
+        self.missed
     }
 
     /// Session state.
@@ -620,6 +646,13 @@ impl FriEmulator {
         let rm = u64::from(self.cfg.receive_multiplier);
         if self.state != SessionState::Idle && !self.sent.is_empty() && self.tick % rm == 0 {
             self.history.push_back(self.answered_current);
+            self.missed.groups += 1;
+            if !self.answered_current {
+                self.missed.total += 1;
+                if self.state == SessionState::CommandingActive {
+                    self.missed.commanding += 1;
+                }
+            }
             while self.history.len() > self.cfg.quality_window {
                 self.history.pop_front();
             }
@@ -873,7 +906,19 @@ impl UdpFriEmulator {
     /// replies, waiting at most `wait` in total; each goes through the fault
     /// layer. Returns the number received.
     pub fn collect(&mut self, n: usize, wait: Duration) -> HwResult<usize> {
-        let deadline = Instant::now() + wait;
+        self.collect_until(n, Instant::now() + wait, None)
+    }
+
+    /// Receive up to `n` replies until `deadline` (each goes through the
+    /// fault layer); with `arrivals`, the wall-clock instant each came in
+    /// and the sequence counter it reflects (`None` when it does not
+    /// decode), for latency statistics. Returns the number received.
+    pub fn collect_until(
+        &mut self,
+        n: usize,
+        deadline: Instant,
+        mut arrivals: Option<&mut Vec<(Instant, Option<u32>)>>,
+    ) -> HwResult<usize> {
         let mut got = 0;
         while got < n {
             let left = deadline.saturating_duration_since(Instant::now());
@@ -884,6 +929,12 @@ impl UdpFriEmulator {
             match self.socket.recv_from(&mut self.buf) {
                 Ok((k, _)) => {
                     let d = self.buf[..k].to_vec();
+                    if let Some(a) = arrivals.as_deref_mut() {
+                        let seq = CommandMessage::decode(&d)
+                            .ok()
+                            .map(|m| m.header.reflected_sequence_counter);
+                        a.push((Instant::now(), seq));
+                    }
                     self.emu.deliver(&d);
                     got += 1;
                 }

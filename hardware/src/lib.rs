@@ -67,6 +67,7 @@ pub mod kinematics;
 pub mod lifecycle;
 pub mod policy_env;
 pub mod reach;
+pub mod realtime;
 pub mod safety;
 pub mod trajectory;
 pub mod velocity;

@@ -239,6 +239,20 @@ impl Controller {
         }
     }
 
+    /// A controller with this one's configuration, command period and
+    /// commanded joints and nothing else (no motion, stream, log or stop):
+    /// for planning ([`Controller::plan_cartesian_from`],
+    /// [`Controller::check_plan`], ...) away from the adapter, so that on a
+    /// realtime link the FRI thread's lock is held only for the copy, not
+    /// for the planning (which takes milliseconds: replies came a period
+    /// late when the planner held it).
+    pub fn planning_copy(&self) -> Controller {
+        let mut c = Controller::new(self.cfg.clone());
+        c.period_s = self.period_s;
+        c.last_commanded = self.last_commanded;
+        c
+    }
+
     /// The recording, one record per answered message.
     pub fn log(&self) -> &[CycleRecord] {
         &self.log

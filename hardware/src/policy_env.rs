@@ -44,8 +44,8 @@ use crate::cell::depth::DepthSource;
 use crate::cell::link::RobotLink;
 use crate::cell::{adapter_log_jsonl, HardwareCell};
 use crate::deploy::{
-    build_emulated, build_real, emulated_extract, end_of_episode, DeployConfig, DeployInfo,
-    EMULATED_NOTE, REAL_NOTE,
+    build_emulated, build_real, build_realtime, emulated_extract, end_of_episode, realtime_extract,
+    DeployConfig, DeployInfo, EMULATED_NOTE, REALTIME_MODE, REAL_NOTE,
 };
 use crate::emulated::{EmulatedCell, SharedWorld};
 use crate::velocity::VelocityCommander;
@@ -92,6 +92,10 @@ pub trait DeployCell: Cell {
     /// The simulator's event tally behind an emulated cell (ground truth,
     /// for rewards only); `None` on the real cell.
     fn sim_events(&self) -> Option<CellEventCounts>;
+    /// The realtime rehearsal's timing figures; `None` on other cells.
+    fn realtime(&self) -> Option<crate::realtime::RealtimeStats> {
+        None
+    }
 }
 
 fn common_valve<L: RobotLink, D: DepthSource>(c: &HardwareCell<L, D>) -> bool {
@@ -116,13 +120,45 @@ impl DeployCell for EmulatedCell {
         common_valve(self)
     }
     fn extract(&self) -> (Option<String>, Vec<(u64, String)>) {
-        emulated_extract(self.link())
+        let (log, fired, _) = emulated_extract(self.link());
+        (log, fired)
     }
     fn take_recorder(&mut self) -> Option<(Recorder, Option<TpError>)> {
         HardwareCell::take_recorder(self)
     }
     fn sim_events(&self) -> Option<CellEventCounts> {
         Some(self.link().robot().event_counts())
+    }
+}
+
+impl DeployCell for crate::realtime::RealtimeEmulatedCell {
+    fn as_cell(&mut self) -> &mut dyn Cell {
+        self
+    }
+    fn fault(&self) -> Option<CellFault> {
+        HardwareCell::fault(self).cloned()
+    }
+    fn faults(&self) -> Vec<CellFault> {
+        HardwareCell::faults(self).to_vec()
+    }
+    fn motions(&self) -> u64 {
+        HardwareCell::motions(self)
+    }
+    fn valve_open(&self) -> bool {
+        common_valve(self)
+    }
+    fn extract(&self) -> (Option<String>, Vec<(u64, String)>) {
+        let (log, fired, _) = realtime_extract(self.link());
+        (log, fired)
+    }
+    fn take_recorder(&mut self) -> Option<(Recorder, Option<TpError>)> {
+        HardwareCell::take_recorder(self)
+    }
+    fn sim_events(&self) -> Option<CellEventCounts> {
+        Some(self.link().event_counts())
+    }
+    fn realtime(&self) -> Option<crate::realtime::RealtimeStats> {
+        Some(self.link().stats())
     }
 }
 
@@ -239,20 +275,24 @@ impl CellEnv {
             ),
             other => return Err(TpError::config("env", other, DEPLOYABLE_IDS.join(", "))),
         };
-        let (cell, world, task, recording): (Box<dyn DeployCell>, _, _, _) = if cfg.emulate {
-            let (c, w, t, r) = build_emulated(cfg)?;
-            (Box::new(c), Some(w), t, r)
-        } else {
-            let Some(d) = depth else {
-                return Err(TpError::config(
-                    "camera",
-                    "none",
-                    "a depth source for the real cell (the SR300 from Python), or emulate",
-                ));
+        let (cell, world, task, recording): (Box<dyn DeployCell>, _, _, _) =
+            if cfg.emulate && cfg.hardware.emulator.realtime {
+                let (c, w, t, r) = build_realtime(cfg)?;
+                (Box::new(c), Some(w), t, r)
+            } else if cfg.emulate {
+                let (c, w, t, r) = build_emulated(cfg)?;
+                (Box::new(c), Some(w), t, r)
+            } else {
+                let Some(d) = depth else {
+                    return Err(TpError::config(
+                        "camera",
+                        "none",
+                        "a depth source for the real cell (the SR300 from Python), or emulate",
+                    ));
+                };
+                let (c, t, r) = build_real(cfg, d)?;
+                (Box::new(c), None, t, r)
             };
-            let (c, t, r) = build_real(cfg, d)?;
-            (Box::new(c), None, t, r)
-        };
         let agent = match env_id {
             place::ID => Agent::Place(PlaceAgent::new(
                 &task,
@@ -387,7 +427,7 @@ impl CellEnv {
                 out_of_budget = out.out_of_budget;
                 self.stats.copy_from_slice(&out.stats());
                 let failed = match &out.last {
-                    Some(StepOutcome::Failed(r)) => Some(r.name()),
+                    Some(StepOutcome::Failed(r)) => Some(r.describe()),
                     _ => None,
                 };
                 (
@@ -406,7 +446,7 @@ impl CellEnv {
                     _ => None,
                 };
                 let failed = match &out.outcome {
-                    StepOutcome::Failed(r) => Some(r.name()),
+                    StepOutcome::Failed(r) => Some(r.describe()),
                     _ => None,
                 };
                 (placed, vec![], out.done(), failed)
@@ -416,7 +456,7 @@ impl CellEnv {
                 out_of_budget = out.inner.out_of_budget;
                 self.stats.copy_from_slice(&out.stats());
                 let failed = match &out.inner.last {
-                    Some(StepOutcome::Failed(r)) => Some(r.name()),
+                    Some(StepOutcome::Failed(r)) => Some(r.describe()),
                     _ => None,
                 };
                 (out.inner.placed, vec![], out.inner.done, failed)
@@ -601,8 +641,14 @@ impl CellEnv {
             Agent::Motion(_) => tightpack_scripted::pipeline::PolicyStats::default(),
         };
         let emulated = self.world.is_some();
+        let realtime = self.cell.realtime();
         let info = DeployInfo {
-            mode: if emulated { "emulated" } else { "real" }.into(),
+            mode: match (emulated, realtime.is_some()) {
+                (true, true) => REALTIME_MODE,
+                (true, false) => "emulated",
+                _ => "real",
+            }
+            .into(),
             policy: self.cfg.policy.name(),
             dry_run: self.cfg.dry_run,
             ground_truth_metrics: emulated,
@@ -630,6 +676,7 @@ impl CellEnv {
             recording: self.recording.clone(),
             fri_log,
             injected,
+            realtime,
         };
         if let Some((mut rec, err)) = self.cell.take_recorder() {
             if let Some(e) = err {

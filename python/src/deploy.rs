@@ -123,7 +123,7 @@ impl DepthSource for PyDepthSource {
 /// {"held_for": N} | {"at_cycle": N}}`). The GIL is released while the cell
 /// runs (re-acquired for each camera capture).
 #[pyfunction]
-#[pyo3(signature = (policy, cell_toml = None, hardware_toml = None, scenario_toml = None, seed = Seed(0), noise = "none", dry_run = false, record_dir = None, emulate = false, camera = None, faults_json = None))]
+#[pyo3(signature = (policy, cell_toml = None, hardware_toml = None, scenario_toml = None, seed = Seed(0), noise = "none", dry_run = false, record_dir = None, emulate = false, camera = None, faults_json = None, emulator_json = None))]
 #[allow(clippy::too_many_arguments)]
 pub fn deploy_policy(
     py: Python<'_>,
@@ -138,6 +138,7 @@ pub fn deploy_policy(
     emulate: bool,
     camera: Option<Py<PyAny>>,
     faults_json: Option<String>,
+    emulator_json: Option<String>,
 ) -> PyResult<String> {
     let seed = seed.0;
     let depth: Option<Box<dyn DepthSource + Send>> =
@@ -160,6 +161,7 @@ pub fn deploy_policy(
                         record_dir,
                         emulate,
                         faults_json,
+                        emulator_json,
                     },
                 )?;
                 let report = deploy(&cfg, depth)?;
@@ -181,6 +183,7 @@ struct DeployArgs<'a> {
     record_dir: Option<String>,
     emulate: bool,
     faults_json: Option<String>,
+    emulator_json: Option<String>,
 }
 
 fn deploy_config(policy: DeployPolicy, a: DeployArgs<'_>) -> Result<DeployConfig, TpError> {
@@ -215,7 +218,34 @@ fn deploy_config(policy: DeployPolicy, a: DeployArgs<'_>) -> Result<DeployConfig
         }
         cfg.faults = f;
     }
+    if let Some(j) = a.emulator_json {
+        if !a.emulate {
+            return Err(TpError::config(
+                "emulator",
+                "given",
+                "only with emulate (settings of the emulated cell)",
+            ));
+        }
+        cfg.hardware.emulator = merge_emulator(&cfg.hardware.emulator, &j)?;
+        cfg.hardware.validate().map_err(to_tp)?;
+    }
     Ok(cfg)
+}
+
+/// `base` with the fields of the JSON object `j` replaced (the keys of the
+/// `[emulator]` section of the hardware config; unknown keys are errors).
+fn merge_emulator(
+    base: &tightpack_hardware::config::EmulatorSection,
+    j: &str,
+) -> Result<tightpack_hardware::config::EmulatorSection, TpError> {
+    let over: serde_json::Map<String, serde_json::Value> = serde_json::from_str(j)
+        .map_err(|e| TpError::config("emulator", e, "a JSON object of [emulator] fields"))?;
+    let mut v = serde_json::to_value(base).map_err(|e| TpError::Io(e.to_string()))?;
+    if let Some(m) = v.as_object_mut() {
+        m.extend(over);
+    }
+    serde_json::from_value(v)
+        .map_err(|e| TpError::config("emulator", e, "fields of the [emulator] section"))
 }
 
 /// A primitive-level env id (`PackPlace-v0`, `PackResidual-v0`,
@@ -289,7 +319,7 @@ impl CellPolicyEnv {
 #[pymethods]
 impl CellPolicyEnv {
     #[new]
-    #[pyo3(signature = (env_id, env_kwargs_json = "{}", cell_toml = None, hardware_toml = None, scenario_toml = None, seed = Seed(0), noise = "none", dry_run = false, record_dir = None, emulate = false, camera = None, faults_json = None, policy_name = "policy.zip"))]
+    #[pyo3(signature = (env_id, env_kwargs_json = "{}", cell_toml = None, hardware_toml = None, scenario_toml = None, seed = Seed(0), noise = "none", dry_run = false, record_dir = None, emulate = false, camera = None, faults_json = None, policy_name = "policy.zip", emulator_json = None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         env_id: &str,
@@ -305,6 +335,7 @@ impl CellPolicyEnv {
         camera: Option<Py<PyAny>>,
         faults_json: Option<String>,
         policy_name: &str,
+        emulator_json: Option<String>,
     ) -> PyResult<Self> {
         let seed = seed.0;
         let call = format!("CellPolicyEnv({env_id})");
@@ -325,6 +356,7 @@ impl CellPolicyEnv {
                     camera,
                     faults_json,
                     policy_name,
+                    emulator_json,
                 )
             },
         )
@@ -387,6 +419,7 @@ impl CellPolicyEnv {
         camera: Option<Py<PyAny>>,
         faults_json: Option<String>,
         policy_name: &str,
+        emulator_json: Option<String>,
     ) -> PyResult<Self> {
         let depth: Option<Box<dyn DepthSource + Send>> =
             camera.map(|obj| Box::new(PyDepthSource { obj }) as Box<dyn DepthSource + Send>);
@@ -404,6 +437,7 @@ impl CellPolicyEnv {
                     record_dir,
                     emulate,
                     faults_json,
+                    emulator_json,
                 },
             )?;
             CellEnv::new(env_id, opts, &cfg, depth)

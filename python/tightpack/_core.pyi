@@ -107,10 +107,14 @@ def deploy_policy(
     emulate: bool = False,
     camera: DepthCamera | None = None,
     faults_json: str | None = None,
+    emulator_json: str | None = None,
 ) -> str:
     """Run ``scripted-v1`` .. ``scripted-v5`` on the real cell (FRI client,
     ``camera``) or the emulated one (``emulate``); returns the report JSON
-    (the keys of ``evaluate_scripted`` plus ``deploy``). ``PATH.zip`` SB3
+    (the keys of ``evaluate_scripted`` plus ``deploy``). ``emulator_json``
+    (emulation only) overrides fields of the hardware config's
+    ``[emulator]`` section, e.g. ``{"realtime": true, "packet_loss": 0.05}``
+    (the realtime rehearsal; its figures are ``deploy.realtime``). ``PATH.zip`` SB3
     policies are refused here: they run through :class:`CellPolicyEnv`
     (``tightpack deploy --env``)."""
 
@@ -142,6 +146,7 @@ class CellPolicyEnv:
         camera: DepthCamera | None = None,
         faults_json: str | None = None,
         policy_name: str = "policy.zip",
+        emulator_json: str | None = None,
     ) -> None: ...
     def spec(self) -> dict[str, Any]:
         """The spec dict (as ``env_spec``)."""

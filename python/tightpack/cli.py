@@ -464,6 +464,7 @@ def _cmd_deploy(args: argparse.Namespace) -> int:
     scenario = _read_text(args.scenario, "--scenario") if args.scenario else None
     if args.count is not None:
         scenario = _with_count(scenario, args.count)
+    emulator = _emulator_overrides(args)
     camera = None
     if not args.emulate:
         if args.inject:
@@ -479,12 +480,23 @@ def _cmd_deploy(args: argparse.Namespace) -> int:
         camera = SR300Cameras.open(args.camera_calibration)
     faults = json.dumps(args.inject) if args.inject else None
     if not args.quiet:
-        where = "emulated cell" if args.emulate else "robot"
+        where = ("realtime " if emulator.get("realtime") else "") + "emulated cell" if args.emulate else "robot"
         print(f"tightpack deploy: {args.policy} on the {where}{' (dry run)' if args.dry_run else ''} ...", file=sys.stderr, flush=True)
     if args.env or args.policy.endswith(".zip"):
-        return _deploy_env_policy(args, cell, hardware, scenario, camera, faults)
+        return _deploy_env_policy(args, cell, hardware, scenario, camera, faults, emulator)
     text = _core.deploy_policy(
-        args.policy, cell, hardware, scenario, args.seed, args.noise, args.dry_run, args.record, args.emulate, camera, faults
+        args.policy,
+        cell,
+        hardware,
+        scenario,
+        args.seed,
+        args.noise,
+        args.dry_run,
+        args.record,
+        args.emulate,
+        camera,
+        faults,
+        json.dumps(emulator) if emulator else None,
     )
     rep = json.loads(text)
     d = rep["deploy"]
@@ -498,6 +510,7 @@ def _cmd_deploy(args: argparse.Namespace) -> int:
         ["robot_time_s", f"{d['robot_time_s']:.1f}"],
         ["motions", str(d["motions"])],
     ]
+    rows += _realtime_rows(d.get("realtime"))
     print(_table(rows, ["deploy", "value"]))
     print(d["note"])
     if d["recording"]:
@@ -511,8 +524,46 @@ def _cmd_deploy(args: argparse.Namespace) -> int:
     return 0 if d["fault"] is None else 3
 
 
+def _emulator_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """The ``[emulator]`` fields the deploy flags set (``--realtime``,
+    ``--jitter-ms``, ``--packet-loss``); they need ``--emulate``."""
+    from tightpack.errors import ConfigError
+
+    over: dict[str, Any] = {}
+    if args.realtime:
+        over["realtime"] = True
+    if args.jitter_ms is not None:
+        over["jitter_ms"] = args.jitter_ms
+    if args.packet_loss is not None:
+        over["packet_loss"] = args.packet_loss
+    if over and not args.emulate:
+        raise ConfigError("--realtime, --jitter-ms and --packet-loss need --emulate (settings of the emulated cell)")
+    return over
+
+
+def _realtime_rows(rt: dict[str, Any] | None) -> list[list[str]]:
+    """The realtime rehearsal's figures as table rows (none without it)."""
+    if not rt:
+        return []
+    lat = rt["command_latency_ms"]
+    return [
+        ["realtime cycles", f"{rt['cycles']} ({rt['commanding_cycles']} commanding)"],
+        ["missed replies", f"{rt['missed_replies']} ({rt['missed_replies_commanding']} commanding, {rt['late_replies']} late)"],
+        ["command latency ms", f"p50 {lat['p50']:.3f}, p99 {lat['p99']:.3f}, max {lat['max']:.3f}"],
+        ["envelope violations", str(rt["envelope_violations"] + rt["controller_refusals"])],
+        ["commanding exits", str(rt["commanding_exits"])],
+        ["robot thread overruns", f"{rt['robot_overruns']} (worst wake {rt['robot_wake_late_max_ms']:.2f} ms)"],
+    ]
+
+
 def _deploy_env_policy(
-    args: argparse.Namespace, cell: str, hardware: str | None, scenario: str | None, camera: Any, faults: str | None
+    args: argparse.Namespace,
+    cell: str,
+    hardware: str | None,
+    scenario: str | None,
+    camera: Any,
+    faults: str | None,
+    emulator: dict[str, Any] | None = None,
 ) -> int:
     """``tightpack deploy --policy PATH.zip --env ID``: a learned policy (or
     ``scripted-v1``, the id's baseline) in an env id's action space on the
@@ -537,6 +588,7 @@ def _deploy_env_policy(
         camera=camera,
         faults_json=faults,
         env_kwargs=args.env_kwargs,
+        emulator=emulator or None,
     )
     d0 = res["deploy"][0]
     rows = [
@@ -549,6 +601,7 @@ def _deploy_env_policy(
         ["failure_reason", ", ".join(str(d["failure_reason"]) for d in res["deploy"])],
         ["robot_time_s", f"{sum(d['robot_time_s'] for d in res['deploy']):.1f}"],
     ]
+    rows += _realtime_rows(d0.get("realtime"))
     print(f"{res['env_id']}  policy={res['policy']}  seed={res['seed']}")
     print(_table(rows, ["deploy", "value"]))
     print(d0["note"])
@@ -661,6 +714,14 @@ def build_parser() -> argparse.ArgumentParser:
     dp.add_argument("--dry-run", action="store_true", help="plan and record every motion, never move or switch the valve")
     dp.add_argument("--record", help="folder for the MCAP recording and the FRI cycle log")
     dp.add_argument("--emulate", action="store_true", help="the emulated cell on loopback (FRI emulator driving the simulator)")
+    dp.add_argument(
+        "--realtime",
+        action="store_true",
+        help="with --emulate: the realtime rehearsal (client and robot on the wall clock, as on the real cell; "
+        "reports missed replies, command latency, envelope violations)",
+    )
+    dp.add_argument("--jitter-ms", type=float, help="with --emulate: send-time jitter of the emulated robot (ms, [0, period))")
+    dp.add_argument("--packet-loss", type=float, help="with --emulate: probability a datagram is lost, each direction, [0, 0.5]")
     dp.add_argument("--inject", action="append", type=_fault_arg, metavar="KIND@N", help="emulation: inject safety_stop, vacuum_lost or disconnect once a part was held N cycles (KIND@cycle=N: at cycle N); repeatable")
     dp.add_argument("--camera-calibration", help="real cell: the SR300 calibration JSON (tightpack.hardware.CellCalibration)")
     dp.add_argument("--json", help="write the report to this file")

@@ -194,6 +194,15 @@ fn double_lifts_at(lifted_at: &[Vector3<f64>], e: &crate::perception::CuboidEsti
 pub const REPEATED_DOUBLE_LIFTS: usize = 2;
 
 impl FailureReason {
+    /// [`FailureReason::name`], with the cell's message for a cell error
+    /// (`cell_error: ...`): what a report shows.
+    pub fn describe(&self) -> String {
+        match self {
+            Self::Cell(m) => format!("cell_error: {m}"),
+            other => other.name(),
+        }
+    }
+
     /// A short stable name for counting.
     pub fn name(&self) -> String {
         match self {

@@ -689,29 +689,52 @@ impl<L: RobotLink, D: DepthSource> HardwareCell<L, D> {
     }
 
     /// Command a planned segment and run it to its end. Where the arm is
-    /// not where the plan starts (the robot missed commands), the segment
-    /// is planned again from where it is.
+    /// not where the plan starts (the robot missed commands, or, on the wall
+    /// clock, its echo of the last setpoint of the previous motion came in
+    /// after that motion had ended), the segment is planned again from
+    /// where it is. The comparison and the command are one step on the
+    /// adapter, so the start cannot move in between (a few retries: the
+    /// echo settles within a cycle or two).
     fn run_planned(&mut self, mut seg: Segment, path: &mut f64) -> Result<Pose, CellError> {
-        let here = self
-            .link
-            .read_adapter(|a| a.controller().ok().and_then(|c| c.commanded()));
-        if let Some(q) = here {
-            let off = (0..7)
-                .map(|i| (q[i] - seg.plan.start[i]).abs())
-                .fold(0.0, f64::max);
-            if !self.dry_run && off > 1e-9 {
-                let replanned = self
-                    .planner()
-                    .plan_segment(&q, &seg.target_b, seg.speed_mps);
-                seg = replanned.map_err(|e| self.plan_failure(e))?;
+        const ATTEMPTS: usize = 5;
+        let dry = self.dry_run;
+        for attempt in 0..ATTEMPTS {
+            let plan = seg.plan.clone();
+            let r = self.link.with_adapter(|a| {
+                let c = a.controller_mut()?;
+                let here = c.commanded();
+                if let Some(q) = here.filter(|_| !dry) {
+                    let off = (0..7)
+                        .map(|i| (q[i] - plan.start[i]).abs())
+                        .fold(0.0, f64::max);
+                    if off > 1e-9 {
+                        return Ok(Some(q));
+                    }
+                }
+                c.execute(plan).map(|()| None)
+            });
+            match r.map_err(plan_error)? {
+                None => {
+                    let (t, v, d) = (seg.target_b, seg.speed_mps, seg.plan.duration_s);
+                    self.start_segment(&t, v, d, path)?;
+                    return Ok(t);
+                }
+                Some(q) if attempt + 1 < ATTEMPTS => {
+                    // planned outside the adapter's lock, then compared again
+                    seg = self
+                        .planner()
+                        .plan_segment(&q, &seg.target_b, seg.speed_mps)
+                        .map_err(|e| self.plan_failure(e))?;
+                }
+                Some(q) => {
+                    return Err(CellError::Device(format!(
+                        "the robot's commanded joints kept moving while a motion was planned \
+                         ({ATTEMPTS} attempts; now {q:?})"
+                    )))
+                }
             }
         }
-        let (t, v, d) = (seg.target_b, seg.speed_mps, seg.plan.duration_s);
-        self.link
-            .with_adapter(|a| a.controller_mut().and_then(|c| c.execute(seg.plan)))
-            .map_err(plan_error)?;
-        self.start_segment(&t, v, d, path)?;
-        Ok(t)
+        unreachable!("the loop returns on its last attempt")
     }
 
     fn start_segment(

@@ -8,9 +8,11 @@
 //! and whether a part is held; from the adapter's controller its
 //! configuration (kinematic model, Cartesian interpolation and its margins,
 //! planning limits, safety envelope, Cartesian speed cap) and the robot's
-//! command period, read through [`RobotLink::read_adapter`] once per
-//! planning attempt (on a [`super::link::RealtimeLink`] each read holds the
-//! FRI thread's lock for that attempt only).
+//! command period, copied through [`RobotLink::read_adapter`] once per
+//! segment (`Controller::planning_copy`): on a [`super::link::RealtimeLink`]
+//! the FRI thread's lock is held for the copy only, never while planning
+//! (the realtime rehearsal measured replies a period late when it was held
+//! for a planning attempt).
 //!
 //! **Outputs.** One [`Segment`] per waypoint: the target actually planned
 //! (base frame; maybe the half-turned twin), the joint setpoints sampled at
@@ -40,8 +42,8 @@
 
 use super::link::RobotLink;
 use super::HardwareCellOptions;
-use crate::error::HwError;
-use crate::lifecycle::PlannedMotion;
+use crate::error::{HwError, HwResult};
+use crate::lifecycle::{Controller, PlannedMotion};
 use crate::Joints;
 use tightpack_cell::Waypoint;
 use tightpack_env::geom::Pose;
@@ -97,6 +99,14 @@ impl<'a, L: RobotLink> Planner<'a, L> {
         }
     }
 
+    /// A planning copy of the adapter's controller
+    /// ([`crate::lifecycle::Controller::planning_copy`]): the link's lock
+    /// is held for the copy only, never while planning.
+    fn controller(&self) -> HwResult<Controller> {
+        self.link
+            .read_adapter(|a| a.controller().map(|c| c.planning_copy()))
+    }
+
     /// Plan a whole motion from the joints `q0`: each segment from the
     /// joints the previous one ends at. On failure, the index (0-based) of
     /// the waypoint whose segment has no plan, and why.
@@ -127,17 +137,13 @@ impl<'a, L: RobotLink> Planner<'a, L> {
         target_b: &Pose,
         speed_mps: f64,
     ) -> Result<Segment, PlanError> {
-        let (cap, model) = self.link.read_adapter(|a| {
-            a.controller().map_or((0.0, None), |c| {
-                (
-                    c.config().cartesian_speed_mps,
-                    Some(c.config().envelope.model),
-                )
-            })
-        });
-        let Some(model) = model else {
+        let Ok(ctl) = self.controller() else {
             return Err(PlanError::NotConfigured);
         };
+        let (cap, model) = (
+            ctl.config().cartesian_speed_mps,
+            ctl.config().envelope.model,
+        );
         let v = speed_mps.min(cap);
         let tool0 = model.fk_tool(q0);
         let half = |p: &Pose| {
@@ -181,16 +187,7 @@ impl<'a, L: RobotLink> Planner<'a, L> {
                 } else {
                     vec![*t]
                 };
-                let r = self.link.read_adapter(|a| {
-                    let c = a.controller()?;
-                    let plan = c.plan_cartesian_from(q0, &wps, v)?;
-                    match c.check_plan(&plan)? {
-                        Ok(()) => Ok(plan),
-                        Err(viol) => Err(HwError::Unreachable(format!(
-                            "the planned path leaves the safety envelope: {viol}"
-                        ))),
-                    }
-                });
+                let r = checked_cartesian(&ctl, q0, &wps, v);
                 match r {
                     Ok(plan) => {
                         return Ok(Segment {
@@ -208,7 +205,7 @@ impl<'a, L: RobotLink> Planner<'a, L> {
         }
         if let Some(dip) = self.opts.joint_fallback_max_dip_m {
             for t in &order {
-                match self.joint_line(q0, t, v, dip) {
+                match self.joint_line(&ctl, q0, t, v, dip) {
                     Some(Ok(plan)) => {
                         return Ok(Segment {
                             target_b: *t,
@@ -234,61 +231,59 @@ impl<'a, L: RobotLink> Planner<'a, L> {
     /// workspace box.
     fn joint_line(
         &self,
+        c: &Controller,
         q0: &Joints,
         target_b: &Pose,
         v: f64,
         max_dip_m: f64,
     ) -> Option<Result<PlannedMotion, HwError>> {
         let q0 = *q0;
-        self.link.read_adapter(|a| {
-            let c = a.controller().ok()?;
-            let cfg = c.config();
-            let (model, env, margin) = (cfg.envelope.model, cfg.envelope, cfg.cartesian.margin_rad);
-            let sol = model
-                .ik_nearest(target_b, &q0, model.arm_angle(&q0), margin)
-                .ok()?;
-            let p0 = model.fk_tool(&q0).translation.vector;
-            let p1 = target_b.translation.vector;
-            let low = p0.z.min(p1.z) - max_dip_m;
-            let seg = p1 - p0;
-            let r0 = model.fk_tool(&q0).rotation;
-            for k in 0..=64 {
-                let f = k as f64 / 64.0;
-                let q: Joints = std::array::from_fn(|i| q0[i] + f * (sol.q[i] - q0[i]));
-                let pose = model.fk_tool(&q);
-                let p = pose.translation.vector;
-                // the tool keeps to the interpolated orientation (a held part
-                // is not tilted or swung)
-                let r = r0
-                    .try_slerp(&target_b.rotation, f, 1e-9)
-                    .unwrap_or(target_b.rotation);
-                if pose.rotation.angle_to(&r) > JOINT_FALLBACK_MAX_TURN_RAD {
-                    return None;
-                }
-                // distance from the straight segment
-                let u = if seg.norm() > 1e-9 {
-                    ((p - p0).dot(&seg) / seg.norm_squared()).clamp(0.0, 1.0)
-                } else {
-                    0.0
-                };
-                let off = (p - (p0 + seg * u)).norm();
-                if p.z < low
-                    || off > JOINT_FALLBACK_MAX_DEVIATION_M
-                    || (0..3)
-                        .any(|i| p[i] < env.workspace_min_m[i] || p[i] > env.workspace_max_m[i])
-                {
-                    return None;
-                }
+        let cfg = c.config();
+        let (model, env, margin) = (cfg.envelope.model, cfg.envelope, cfg.cartesian.margin_rad);
+        let sol = model
+            .ik_nearest(target_b, &q0, model.arm_angle(&q0), margin)
+            .ok()?;
+        let p0 = model.fk_tool(&q0).translation.vector;
+        let p1 = target_b.translation.vector;
+        let low = p0.z.min(p1.z) - max_dip_m;
+        let seg = p1 - p0;
+        let r0 = model.fk_tool(&q0).rotation;
+        for k in 0..=64 {
+            let f = k as f64 / 64.0;
+            let q: Joints = std::array::from_fn(|i| q0[i] + f * (sol.q[i] - q0[i]));
+            let pose = model.fk_tool(&q);
+            let p = pose.translation.vector;
+            // the tool keeps to the interpolated orientation (a held part
+            // is not tilted or swung)
+            let r = r0
+                .try_slerp(&target_b.rotation, f, 1e-9)
+                .unwrap_or(target_b.rotation);
+            if pose.rotation.angle_to(&r) > JOINT_FALLBACK_MAX_TURN_RAD {
+                return None;
             }
-            Some(c.plan_joint_line_from(&q0, &sol.q, v).and_then(
-                |plan| match c.check_plan(&plan)? {
+            // distance from the straight segment
+            let u = if seg.norm() > 1e-9 {
+                ((p - p0).dot(&seg) / seg.norm_squared()).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            let off = (p - (p0 + seg * u)).norm();
+            if p.z < low
+                || off > JOINT_FALLBACK_MAX_DEVIATION_M
+                || (0..3).any(|i| p[i] < env.workspace_min_m[i] || p[i] > env.workspace_max_m[i])
+            {
+                return None;
+            }
+        }
+        Some(
+            c.plan_joint_line_from(&q0, &sol.q, v)
+                .and_then(|plan| match c.check_plan(&plan)? {
                     Ok(()) => Ok(plan),
                     Err(viol) => Err(HwError::Unreachable(format!(
                         "the joint-space fallback leaves the safety envelope: {viol}"
                     ))),
-                },
-            ))
-        })
+                }),
+        )
     }
 
     /// The first pose (world) by IK nearest to the robot's commanded
@@ -301,26 +296,41 @@ impl<'a, L: RobotLink> Planner<'a, L> {
             return true;
         };
         let b = |p: &Pose| self.base_from_world * p;
-        self.link.read_adapter(|a| {
-            let Ok(c) = a.controller() else {
-                return false;
-            };
-            let Some(q0) = c.commanded() else {
-                return false;
-            };
-            let cfg = c.config();
-            let model = cfg.envelope.model;
-            let Ok(sol) = model.ik_nearest(
-                &b(first),
-                &q0,
-                model.arm_angle(&q0),
-                cfg.cartesian.margin_rad,
-            ) else {
-                return false;
-            };
-            let rest: Vec<Pose> = rest.iter().map(b).collect();
-            crate::trajectory::cartesian_path(&model, &sol.q, &rest, &cfg.cartesian).is_ok()
-        })
+        let Ok(c) = self.controller() else {
+            return false;
+        };
+        let Some(q0) = c.commanded() else {
+            return false;
+        };
+        let cfg = c.config();
+        let model = cfg.envelope.model;
+        let Ok(sol) = model.ik_nearest(
+            &b(first),
+            &q0,
+            model.arm_angle(&q0),
+            cfg.cartesian.margin_rad,
+        ) else {
+            return false;
+        };
+        let rest: Vec<Pose> = rest.iter().map(b).collect();
+        crate::trajectory::cartesian_path(&model, &sol.q, &rest, &cfg.cartesian).is_ok()
+    }
+}
+
+/// The Cartesian path from `q0` through `wps` at `v`, refused
+/// ([`HwError::Unreachable`]) where it leaves the safety envelope.
+fn checked_cartesian(
+    ctl: &Controller,
+    q0: &Joints,
+    wps: &[Pose],
+    v: f64,
+) -> HwResult<PlannedMotion> {
+    let plan = ctl.plan_cartesian_from(q0, wps, v)?;
+    match ctl.check_plan(&plan)? {
+        Ok(()) => Ok(plan),
+        Err(viol) => Err(HwError::Unreachable(format!(
+            "the planned path leaves the safety envelope: {viol}"
+        ))),
     }
 }
 

@@ -89,13 +89,16 @@ def deploy_policy_env(
     faults_json: str | None = None,
     env_kwargs: dict[str, Any] | None = None,
     deterministic: bool = True,
+    emulator: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Run ``policy`` (an SB3 model zip, or ``scripted-v1``: the action
     space's scripted baseline from the cell's captures) for ``episodes``
     episodes of ``env_id`` on the cell; episode ``i`` uses seed ``seed + i``
     (in emulation the pile of that seed). Arguments as for
     ``tightpack._core.deploy_policy``; ``env_kwargs`` are the training's env
-    options (the observation's image size and dtype, the step limit).
+    options (the observation's image size and dtype, the step limit);
+    ``emulator`` overrides fields of the hardware config's ``[emulator]``
+    section in emulation (``{"realtime": True}``: the realtime rehearsal).
     Returns the metrics dict (see the module docs)."""
     from tightpack import _core
     from tightpack.envs import spaces_from_spec
@@ -147,6 +150,7 @@ def deploy_policy_env(
             camera,
             faults_json,
             Path(policy).name,
+            json.dumps(emulator) if emulator else None,
         )
         obs_space, act_space = spaces_from_spec(env.spec())
         if model is not None and ep == 0:
