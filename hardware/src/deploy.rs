@@ -236,12 +236,11 @@ pub(crate) fn recording_meta(cfg: &DeployConfig, mode: &str) -> RecordingMeta {
 }
 
 /// Run the policy on a brought-up cell, then the final observation.
-fn run_on<L: RobotLink, D: DepthSource>(
+fn run_on<L: DeployLink, D: DepthSource>(
     cfg: &DeployConfig,
     eval: &EvalConfig,
     mut cell: HardwareCell<L, D>,
     task: &PackingTask,
-    extract: impl FnOnce(&L) -> Extracted,
 ) -> Outcome {
     let mut timed = TimedCell::new(cell, eval.robot_time);
     let log = run_scripted(eval, &mut timed, task, cfg.seed);
@@ -250,7 +249,7 @@ fn run_on<L: RobotLink, D: DepthSource>(
     let robot_time = timed.robot_time();
     cell = timed.into_inner();
     let cloud = cell.capture(CameraId::Goal).ok().map(|c| c.cloud);
-    let (mut fri_log, injected, realtime) = extract(cell.link());
+    let (mut fri_log, injected, realtime) = cell.link().extract();
     if cfg.fri_log_full {
         fri_log = cell
             .link()
@@ -274,7 +273,7 @@ fn run_on<L: RobotLink, D: DepthSource>(
 
 /// What [`run_on`] takes from the link at the end: the FRI cycle log, the
 /// faults fired in emulation, the realtime figures.
-type Extracted = (
+pub type Extracted = (
     Option<String>,
     Vec<(u64, String)>,
     Option<crate::realtime::RealtimeStats>,
@@ -332,11 +331,11 @@ pub fn deploy_emulated(cfg: &DeployConfig) -> TpResult<DeployReport> {
     let eval = cfg.eval_config(version);
     let (out, world, task, recording, mode) = if cfg.hardware.emulator.realtime {
         let (cell, world, task, recording) = build_realtime(cfg)?;
-        let out = run_on(cfg, &eval, cell, &task, realtime_extract);
+        let out = run_on(cfg, &eval, cell, &task);
         (out, world, task, recording, REALTIME_MODE)
     } else {
         let (cell, world, task, recording) = build_emulated(cfg)?;
-        let out = run_on(cfg, &eval, cell, &task, emulated_extract);
+        let out = run_on(cfg, &eval, cell, &task);
         (out, world, task, recording, "emulated")
     };
     let metrics = match &out.cloud {
@@ -374,26 +373,67 @@ pub(crate) const REAL_NOTE: &str =
     "real cell: only volumetric_error_pct (from the sensed goal cloud) is measured; \
      slots, ADI, pose recall and transfer success need ground truth and read 0 here";
 
-/// The FRI cycle log and the fired faults of an emulated cell's link.
-pub(crate) fn emulated_extract(
-    l: &crate::cell::link::LockstepLink<crate::emulated::EmulatedRobot>,
-) -> Extracted {
-    let fired = l
-        .robot()
-        .fired()
-        .iter()
-        .map(|(t, f)| (*t, format!("{f:?}")))
-        .collect();
-    (l.read_adapter(|a| adapter_log_jsonl(a).ok()), fired, None)
+/// What a deploy takes from a cell's link beyond [`RobotLink`]: the
+/// lockstep emulation, the realtime one and the real robot each answer it.
+pub trait DeployLink: RobotLink {
+    /// The FRI cycle log, the faults fired in emulation and the realtime
+    /// figures (see [`Extracted`]).
+    fn extract(&self) -> Extracted;
+    /// The simulator's event tally behind an emulated cell (ground truth,
+    /// for rewards only); `None` on the real cell.
+    fn sim_events(&self) -> Option<tightpack_scripted::sim_cell::CellEventCounts>;
+    /// The realtime rehearsal's timing figures; `None` on other links.
+    fn realtime(&self) -> Option<crate::realtime::RealtimeStats> {
+        None
+    }
 }
 
-/// The same for the realtime emulated cell, with its timing figures.
-pub(crate) fn realtime_extract(l: &RealtimeEmulatedLink) -> Extracted {
-    (
-        l.read_adapter(|a| adapter_log_jsonl(a).ok()),
-        l.fired(),
-        Some(l.stats()),
-    )
+impl DeployLink for crate::cell::link::LockstepLink<crate::emulated::EmulatedRobot> {
+    fn extract(&self) -> Extracted {
+        let fired = self
+            .robot()
+            .fired()
+            .iter()
+            .map(|(t, f)| (*t, format!("{f:?}")))
+            .collect();
+        (
+            self.read_adapter(|a| adapter_log_jsonl(a).ok()),
+            fired,
+            None,
+        )
+    }
+    fn sim_events(&self) -> Option<tightpack_scripted::sim_cell::CellEventCounts> {
+        Some(self.robot().event_counts())
+    }
+}
+
+impl DeployLink for RealtimeEmulatedLink {
+    fn extract(&self) -> Extracted {
+        (
+            self.read_adapter(|a| adapter_log_jsonl(a).ok()),
+            self.fired(),
+            Some(self.stats()),
+        )
+    }
+    fn sim_events(&self) -> Option<tightpack_scripted::sim_cell::CellEventCounts> {
+        Some(self.event_counts())
+    }
+    fn realtime(&self) -> Option<crate::realtime::RealtimeStats> {
+        Some(self.stats())
+    }
+}
+
+impl DeployLink for RealtimeLink {
+    fn extract(&self) -> Extracted {
+        (
+            self.read_adapter(|a| adapter_log_jsonl(a).ok()),
+            Vec::new(),
+            None,
+        )
+    }
+    fn sim_events(&self) -> Option<tightpack_scripted::sim_cell::CellEventCounts> {
+        None
+    }
 }
 
 /// The emulated cell of `cfg` (its scenario's pile for `cfg.seed`), brought
@@ -523,13 +563,7 @@ pub fn deploy_real(
     let t0 = std::time::Instant::now();
     let eval = cfg.eval_config(version);
     let (cell, task, recording) = build_real(cfg, depth)?;
-    let out = run_on(cfg, &eval, cell, &task, |l| {
-        (
-            l.read_adapter(|a| adapter_log_jsonl(a).ok()),
-            Vec::new(),
-            None,
-        )
-    });
+    let out = run_on(cfg, &eval, cell, &task);
     let metrics = match &out.cloud {
         Some(c) => Some(EpisodeMetrics::compute(
             c,

@@ -41,13 +41,12 @@
 //! this type is driven through `tightpack._core.CellPolicyEnv`.
 
 use crate::cell::depth::DepthSource;
-use crate::cell::link::RobotLink;
-use crate::cell::{adapter_log_jsonl, HardwareCell};
+use crate::cell::HardwareCell;
 use crate::deploy::{
-    build_emulated, build_real, build_realtime, emulated_extract, end_of_episode, realtime_extract,
-    DeployConfig, DeployInfo, EMULATED_NOTE, REALTIME_MODE, REAL_NOTE,
+    build_emulated, build_real, build_realtime, end_of_episode, DeployConfig, DeployInfo,
+    DeployLink, EMULATED_NOTE, REALTIME_MODE, REAL_NOTE,
 };
-use crate::emulated::{EmulatedCell, SharedWorld};
+use crate::emulated::SharedWorld;
 use crate::velocity::VelocityCommander;
 use serde::{Deserialize, Serialize};
 use tightpack_cell::{CameraId, Capture, Cell, CellError, CellFault, Waypoint};
@@ -98,12 +97,7 @@ pub trait DeployCell: Cell {
     }
 }
 
-fn common_valve<L: RobotLink, D: DepthSource>(c: &HardwareCell<L, D>) -> bool {
-    c.link()
-        .read_adapter(|a| a.controller().map(|ctl| ctl.valve_open()).unwrap_or(false))
-}
-
-impl DeployCell for EmulatedCell {
+impl<L: DeployLink, D: DepthSource> DeployCell for HardwareCell<L, D> {
     fn as_cell(&mut self) -> &mut dyn Cell {
         self
     }
@@ -117,78 +111,21 @@ impl DeployCell for EmulatedCell {
         HardwareCell::motions(self)
     }
     fn valve_open(&self) -> bool {
-        common_valve(self)
+        self.link()
+            .read_adapter(|a| a.controller().map(|ctl| ctl.valve_open()).unwrap_or(false))
     }
     fn extract(&self) -> (Option<String>, Vec<(u64, String)>) {
-        let (log, fired, _) = emulated_extract(self.link());
+        let (log, fired, _) = self.link().extract();
         (log, fired)
     }
     fn take_recorder(&mut self) -> Option<(Recorder, Option<TpError>)> {
         HardwareCell::take_recorder(self)
     }
     fn sim_events(&self) -> Option<CellEventCounts> {
-        Some(self.link().robot().event_counts())
-    }
-}
-
-impl DeployCell for crate::realtime::RealtimeEmulatedCell {
-    fn as_cell(&mut self) -> &mut dyn Cell {
-        self
-    }
-    fn fault(&self) -> Option<CellFault> {
-        HardwareCell::fault(self).cloned()
-    }
-    fn faults(&self) -> Vec<CellFault> {
-        HardwareCell::faults(self).to_vec()
-    }
-    fn motions(&self) -> u64 {
-        HardwareCell::motions(self)
-    }
-    fn valve_open(&self) -> bool {
-        common_valve(self)
-    }
-    fn extract(&self) -> (Option<String>, Vec<(u64, String)>) {
-        let (log, fired, _) = realtime_extract(self.link());
-        (log, fired)
-    }
-    fn take_recorder(&mut self) -> Option<(Recorder, Option<TpError>)> {
-        HardwareCell::take_recorder(self)
-    }
-    fn sim_events(&self) -> Option<CellEventCounts> {
-        Some(self.link().event_counts())
+        self.link().sim_events()
     }
     fn realtime(&self) -> Option<crate::realtime::RealtimeStats> {
-        Some(self.link().stats())
-    }
-}
-
-impl DeployCell for crate::deploy::RealCell {
-    fn as_cell(&mut self) -> &mut dyn Cell {
-        self
-    }
-    fn fault(&self) -> Option<CellFault> {
-        HardwareCell::fault(self).cloned()
-    }
-    fn faults(&self) -> Vec<CellFault> {
-        HardwareCell::faults(self).to_vec()
-    }
-    fn motions(&self) -> u64 {
-        HardwareCell::motions(self)
-    }
-    fn valve_open(&self) -> bool {
-        common_valve(self)
-    }
-    fn extract(&self) -> (Option<String>, Vec<(u64, String)>) {
-        (
-            self.link().read_adapter(|a| adapter_log_jsonl(a).ok()),
-            Vec::new(),
-        )
-    }
-    fn take_recorder(&mut self) -> Option<(Recorder, Option<TpError>)> {
-        HardwareCell::take_recorder(self)
-    }
-    fn sim_events(&self) -> Option<CellEventCounts> {
-        None
+        self.link().realtime()
     }
 }
 

@@ -8,9 +8,11 @@
 use tightpack_env::geom::Pose;
 use tightpack_env::scenario::{build_scenario, ScenarioConfig};
 use tightpack_hardware::config::HardwareConfig;
-use tightpack_hardware::emulated::EmulationOptions;
+use tightpack_hardware::emulated::{EmulationOptions, SharedWorld};
 use tightpack_hardware::emulator::Faults;
-use tightpack_hardware::realtime::{realtime_emulated_cell, RealtimeOptions, RealtimeStats};
+use tightpack_hardware::realtime::{
+    realtime_emulated_cell, RealtimeEmulatedCell, RealtimeOptions, RealtimeStats,
+};
 use tightpack_scripted::cell::{Cell, Waypoint};
 
 /// The send period (ms): `TIGHTPACK_RT_PERIOD_MS`, default 20.
@@ -21,11 +23,9 @@ fn period_ms() -> u32 {
         .unwrap_or(20)
 }
 
-/// The default cell with one bar, a realtime emulated cell at `period_ms()`
-/// with `loss` per direction; the tool goes `down_m` down and back up at
-/// 0.1 m/s, then holds for `hold_s`. Returns the world's tool positions
-/// (before, at the bottom) against the motion's targets, and the figures.
-fn run(loss: f64, hold_s: f64, down_m: f64) -> (f64, RealtimeStats) {
+/// The default cell with one bar, a realtime emulated cell at
+/// `period_ms()` with `loss` per direction and `jitter_ms` of send jitter.
+fn realtime_cell(loss: f64, jitter_ms: f64) -> (RealtimeEmulatedCell, SharedWorld) {
     let cell_cfg = tightpack_env::config::CellConfig::default();
     let sc = build_scenario(
         &cell_cfg,
@@ -53,10 +53,18 @@ fn run(loss: f64, hold_s: f64, down_m: f64) -> (f64, RealtimeStats) {
         ..EmulationOptions::default()
     };
     let rt = RealtimeOptions {
-        jitter_ms: 2.0,
+        jitter_ms,
         receive_timeout_ms: 2 * period_ms(),
     };
-    let (mut cell, world) = realtime_emulated_cell(sc.world, adapter, opts, &emu, rt).unwrap();
+    realtime_emulated_cell(sc.world, adapter, opts, &emu, rt).unwrap()
+}
+
+/// A realtime emulated cell ([`realtime_cell`], 2 ms jitter) with `loss`
+/// per direction; the tool goes `down_m` down and back up at 0.1 m/s, then
+/// holds for `hold_s`. Returns the distance of the world's tool from the
+/// bottom target when it got there, and the figures.
+fn run(loss: f64, hold_s: f64, down_m: f64) -> (f64, RealtimeStats) {
+    let (mut cell, world) = realtime_cell(loss, 2.0);
     let start = cell.tool_pose();
     let mut low: Pose = start;
     low.translation.z -= down_m;
@@ -123,31 +131,7 @@ fn packet_loss_shows_as_missed_replies_and_the_session_goes_on() {
 /// clock may still change for a cycle after the previous motion ended.
 #[test]
 fn back_to_back_motions_on_the_wall_clock() {
-    let cell_cfg = tightpack_env::config::CellConfig::default();
-    let sc = build_scenario(
-        &cell_cfg,
-        &ScenarioConfig {
-            count: 1,
-            ..ScenarioConfig::default()
-        },
-        3,
-    )
-    .unwrap();
-    let hw = HardwareConfig {
-        send_period_ms: period_ms(),
-        receive_timeout_ms: 2 * period_ms(),
-        ..HardwareConfig::default()
-    };
-    let (adapter, opts) = hw.adapter(sc.world.config(), false).unwrap();
-    let emu = EmulationOptions {
-        send_period_ms: period_ms(),
-        ..EmulationOptions::default()
-    };
-    let rt = RealtimeOptions {
-        jitter_ms: 0.5,
-        receive_timeout_ms: 2 * period_ms(),
-    };
-    let (mut cell, _world) = realtime_emulated_cell(sc.world, adapter, opts, &emu, rt).unwrap();
+    let (mut cell, _world) = realtime_cell(0.0, 0.5);
     let start = cell.tool_pose();
     for k in 0..12 {
         let mut p: Pose = start;
