@@ -450,6 +450,20 @@ impl Default for CellConfig {
                     mass_kg: 0.12,
                     friction: 0.5,
                 },
+                // the scenario suite's flat box and near-cube
+                // (`config/scenarios/`)
+                ObjectConfig {
+                    name: "tea".into(),
+                    size_m: [0.12, 0.08, 0.025],
+                    mass_kg: 0.08,
+                    friction: 0.5,
+                },
+                ObjectConfig {
+                    name: "cube".into(),
+                    size_m: [0.065, 0.06, 0.055],
+                    mass_kg: 0.15,
+                    friction: 0.5,
+                },
             ],
             init_camera,
             goal_camera,

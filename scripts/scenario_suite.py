@@ -1,0 +1,233 @@
+"""V1 on the scenario suite (``config/scenarios/*.toml``) at low and high
+noise, with the renderer's mask and without it (``--no-mask``: geometric
+segmentation, what the real cell uses), against issue 15's targets.
+
+Usage::
+
+    python scripts/scenario_suite.py --out bench/results/scenario-suite-2026-12-23 [--episodes 20] [--seed 3000] [--quick]
+
+Per scenario, noise level and mask setting: ``tightpack eval --policy v1
+--scenario FILE --episodes N --seed S --noise L [--no-mask] --json``, then
+the slots filled (mean, 95 % interval over piles: 1.96 standard errors),
+the volumetric error, the transfer success and the failure reasons.
+Targets: slots filled >= 0.98 at low and >= 0.95 at high noise, and the
+``--no-mask`` run within 3 points of the masked one. ``--quick``: 2 piles
+per cell of the table.
+
+Writes ``suite.json``, ``README.md`` (the table with verdicts) and
+``suite.png`` into ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parent.parent
+SUITE = ROOT / "config" / "scenarios"
+TARGET = {"low": 0.98, "high": 0.95}
+MASK_GAP = 0.03
+
+
+def tightpack() -> list[str]:
+    exe = Path(sys.executable).with_name("tightpack")
+    return [str(exe)] if exe.exists() else [sys.executable, "-m", "tightpack.cli"]
+
+
+def mean_ci(xs: list[float]) -> tuple[float, float]:
+    if not xs:
+        return math.nan, math.nan
+    m = sum(xs) / len(xs)
+    if len(xs) < 2:
+        return m, math.nan
+    sd = math.sqrt(sum((x - m) ** 2 for x in xs) / (len(xs) - 1))
+    return m, 1.96 * sd / math.sqrt(len(xs))
+
+
+def run_cell(scn: Path, noise: str, mask: bool, episodes: int, seed: int, out: Path, threads: int = 0) -> dict[str, Any]:
+    name = f"{scn.stem}-{noise}-{'mask' if mask else 'nomask'}"
+    js = out / "runs" / f"{name}.json"
+    cmd = tightpack() + [
+        "eval",
+        "--policy",
+        "v1",
+        "--scenario",
+        str(scn),
+        "--episodes",
+        str(episodes),
+        "--seed",
+        str(seed),
+        "--noise",
+        noise,
+        "--json",
+        str(js),
+        "--per-episode",
+        "--threads",
+        str(threads),
+        "--quiet",
+    ]
+    if not mask:
+        cmd.append("--no-mask")
+    t0 = time.perf_counter()
+    p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+    row: dict[str, Any] = {
+        "scenario": scn.stem,
+        "noise": noise,
+        "mask": mask,
+        "episodes": episodes,
+        "seed": seed,
+        "rc": p.returncode,
+        "wall_s": round(time.perf_counter() - t0, 1),
+    }
+    if p.returncode != 0 or not js.exists():
+        lines = [x for x in (p.stderr or p.stdout).splitlines() if x.strip()]
+        row["error"] = lines[-1] if lines else f"exit status {p.returncode}"
+        return row
+    rep = json.loads(js.read_text())
+    eps = rep["per_episode"]
+    slots = [e["slots_filled_rate"] for e in eps]
+    vol = [e["volumetric_error_pct"] for e in eps]
+    m, h = mean_ci(slots)
+    vm, vh = mean_ci(vol)
+    fails = Counter({k: int(v) for k, v in (rep.get("failures") or {}).items()})
+    row.update(
+        slots_filled_rate=m,
+        slots_ci95=h,
+        volumetric_error_pct=vm,
+        volumetric_ci95=vh,
+        transfer_success_rate=rep["transfer_success_rate"],
+        corrections_per_bin=rep["corrections_per_bin"],
+        all_slots_filled=sum(1 for e in eps if e["slots_filled_rate"] >= 1.0),
+        terminal=dict(Counter(str(e["terminal_failure"]) for e in eps if e.get("terminal_failure"))),
+        failures=dict(fails.most_common(4)),
+        wall_s_per_bin=rep["wall_time_s_per_bin"],
+    )
+    return row
+
+
+def verdicts(rows: list[dict[str, Any]]) -> None:
+    by = {(r["scenario"], r["noise"], r["mask"]): r for r in rows}
+    for r in rows:
+        if "slots_filled_rate" not in r:
+            r["target_met"] = False
+            continue
+        ok = r["slots_filled_rate"] >= TARGET[r["noise"]]
+        if not r["mask"]:
+            m = by.get((r["scenario"], r["noise"], True), {})
+            gap = m.get("slots_filled_rate", math.nan) - r["slots_filled_rate"]
+            r["gap_to_mask"] = gap
+            ok = ok and gap <= MASK_GAP
+        r["target_met"] = ok
+
+
+def markdown(rows: list[dict[str, Any]], meta: dict[str, Any]) -> str:
+    out = [
+        "# V1 on the scenario suite",
+        "",
+        f"Command: `{meta['command']}`  ",
+        f"Commit {meta['commit']}, {meta['machine']}, {meta['date']}, {meta['wall_s']:.0f} s.  ",
+        f"{meta['episodes']} piles per row (seeds {meta['seed']}..{meta['seed'] + meta['episodes'] - 1}), default cell. "
+        "Slots filled and volumetric error: mean ± 95 % interval over piles. Target: slots >= 0.98 (low) / 0.95 (high), "
+        "and without the mask within 3 points of the masked run.",
+        "",
+        "| scenario | noise | mask | slots filled | all slots | vol. error % | corrections/bin | terminal | most frequent failures | target |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        if "slots_filled_rate" not in r:
+            out.append(f"| {r['scenario']} | {r['noise']} | {'yes' if r['mask'] else 'no'} | {r.get('error', '')[:80]} | | | | | | no |")
+            continue
+        fails = ", ".join(f"{k} {v}" for k, v in r["failures"].items()) or "-"
+        term = ", ".join(f"{k} {v}" for k, v in r["terminal"].items()) or "-"
+        gap = f" (gap {100 * r['gap_to_mask']:+.1f} pt)" if "gap_to_mask" in r else ""
+        out.append(
+            f"| {r['scenario']} | {r['noise']} | {'yes' if r['mask'] else 'no'} | "
+            f"{r['slots_filled_rate']:.3f} ± {r['slots_ci95']:.3f} | {r['all_slots_filled']}/{r['episodes']} | "
+            f"{r['volumetric_error_pct']:.2f} ± {r['volumetric_ci95']:.2f} | {r['corrections_per_bin']:.1f} | {term} | {fails} | "
+            f"{'met' if r['target_met'] else 'not met'}{gap} |"
+        )
+    met = sum(r["target_met"] for r in rows)
+    out += ["", f"Targets met in {met} of {len(rows)} rows."]
+    return "\n".join(out) + "\n"
+
+
+def plot(rows: list[dict[str, Any]], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    scns = list(dict.fromkeys(r["scenario"] for r in rows))
+    combos = [("low", True), ("low", False), ("high", True), ("high", False)]
+    by = {(r["scenario"], r["noise"], r["mask"]): r for r in rows}
+    fig, ax = plt.subplots(figsize=(max(8, 1.6 * len(scns)), 4.5))
+    x = np.arange(len(scns))
+    w = 0.2
+    for j, (n, m) in enumerate(combos):
+        ys = [by.get((s, n, m), {}).get("slots_filled_rate", np.nan) for s in scns]
+        es = [by.get((s, n, m), {}).get("slots_ci95", 0.0) for s in scns]
+        ax.bar(x + (j - 1.5) * w, ys, w, yerr=es, capsize=2, label=f"{n} noise, {'mask' if m else 'no mask'}")
+    ax.axhline(0.98, color="k", ls="--", lw=1)
+    ax.axhline(0.95, color="k", ls=":", lw=1)
+    ax.set_xticks(x, scns, rotation=20, fontsize=8)
+    ax.set_ylabel("slots filled (V1)")
+    ax.set_ylim(0, 1.05)
+    ax.legend(fontsize=7, loc="lower left")
+    ax.set_title("V1 on the scenario suite (targets: 0.98 low, 0.95 high)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--episodes", type=int, default=20)
+    ap.add_argument("--seed", type=int, default=3000)
+    ap.add_argument("--quick", action="store_true", help="2 piles per row")
+    ap.add_argument("--threads", type=int, default=0, help="eval worker threads (0 = all cores)")
+    args = ap.parse_args()
+    out = Path(args.out)
+    (out / "runs").mkdir(parents=True, exist_ok=True)
+    episodes = 2 if args.quick else args.episodes
+    scns = sorted(SUITE.glob("*.toml"))
+    cells = [(s, n, m) for s in scns for n in ("low", "high") for m in (True, False)]
+    t0 = time.perf_counter()
+    rows = []
+    try:
+        from tqdm import tqdm
+
+        it = tqdm(cells, desc="scenario suite", unit="row")
+    except ImportError:
+        it = cells
+    for s, n, m in it:
+        rows.append(run_cell(s, n, m, episodes, args.seed, out, args.threads))
+    verdicts(rows)
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
+    meta = {
+        "command": "python scripts/scenario_suite.py " + " ".join(sys.argv[1:]),
+        "commit": commit,
+        "machine": f"{os.cpu_count()} cores",
+        "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+        "episodes": episodes,
+        "seed": args.seed,
+        "wall_s": time.perf_counter() - t0,
+    }
+    (out / "suite.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1) + "\n")
+    md = markdown(rows, meta)
+    (out / "README.md").write_text(md)
+    plot(rows, out / "suite.png")
+    print(md)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

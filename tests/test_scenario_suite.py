@@ -1,0 +1,42 @@
+"""The scenario suite (``config/scenarios/``): every file is a valid
+scenario of the default cell, and V1 packs each on fixed piles.
+
+The full table (20 piles per scenario, low and high noise, with and without
+the mask) is ``scripts/scenario_suite.py``'s, committed under
+``bench/results/scenario-suite-*``; here two piles per scenario at low noise
+against a floor well below issue 15's target (0.98), so that a scenario
+the pipeline cannot do at all (a mixed pile built from ``object`` only
+filled 0.00 once, with exit status 0) fails the suite.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from tightpack import _core
+
+SUITE = Path(__file__).resolve().parent.parent / "config" / "scenarios"
+FILES = sorted(SUITE.glob("*.toml"))
+# V1 at low noise, mean slots filled over seeds 3000 and 3001 (the suite's
+# first piles); the floor for each scenario
+FLOOR = 0.75
+
+
+def test_the_suite_spans_the_products_and_variants_the_issue_names():
+    names = {f.stem for f in FILES}
+    assert {"soap-3x3", "toothpaste-long", "tea-flat", "cube", "soap-two-layers", "soap-no-clearance", "soap-narrow-face"} <= names
+
+
+@pytest.mark.parametrize("path", FILES, ids=[f.stem for f in FILES])
+def test_v1_packs_each_scenario_of_the_suite(path: Path):
+    text, _ = _core.evaluate_scripted("v1", "low", 2, seed=3000, threads=2, scenario_toml=path.read_text())
+    rep = json.loads(text)
+    eps = rep["per_episode"]
+    assert len(eps) == 2
+    for e in eps:
+        m = e["metrics"]
+        assert m["num_slots"] == m["num_objects"] > 0
+    assert rep["slots_filled_rate"] >= FLOOR, (path.stem, rep["slots_filled_rate"], rep["failures"])
