@@ -387,18 +387,31 @@ pub fn emulated_cell(
         client_addr,
     )?;
     let link = LockstepLink::new(udp, robot, Duration::from_secs(2));
+    let cell = assemble(link, &shared, cell_opts, emu_opts)?;
+    Ok((cell, shared))
+}
+
+/// The emulated cameras over `world`, the cell on `link` at the emulator's
+/// period, brought up and armed: the part both emulations (lockstep and
+/// [`crate::realtime`]) share.
+pub(crate) fn assemble<L: crate::cell::link::RobotLink>(
+    link: L,
+    world: &SharedWorld,
+    cell_opts: HardwareCellOptions,
+    emu_opts: &EmulationOptions,
+) -> Result<HardwareCell<L, SimDepthSource>, CellError> {
     let depth = SimDepthSource::new(
-        shared.clone(),
+        world.clone(),
         emu_opts.seed,
         emu_opts.provide_mask,
         emu_opts.camera_noise,
     )
-    .map_err(dev)?;
+    .map_err(|e| CellError::Device(e.to_string()))?;
     let mut opts = cell_opts;
     opts.tick_s = f64::from(emu_opts.send_period_ms) * 1e-3;
     let mut cell = HardwareCell::new(link, depth, opts)?;
     cell.bring_up()?;
-    Ok((cell, shared))
+    Ok(cell)
 }
 
 /// The robot side over `world`: the emulator with the arm at the world's

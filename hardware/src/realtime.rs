@@ -34,7 +34,7 @@
 use crate::cell::link::{RealtimeLink, RobotLink, RobotSide};
 use crate::cell::{HardwareCell, HardwareCellOptions};
 use crate::emulated::{
-    emulated_robot, EmulatedRobot, EmulationOptions, SharedWorld, SimDepthSource,
+    assemble, emulated_robot, EmulatedRobot, EmulationOptions, SharedWorld, SimDepthSource,
 };
 use crate::emulator::RobotEvent;
 use crate::error::{HwError, HwResult};
@@ -177,13 +177,19 @@ struct RobotThread {
 }
 
 impl RobotThread {
-    fn spawn(mut robot: EmulatedRobot, opts: RealtimeOptions, seed: u64) -> HwResult<Self> {
+    fn spawn(
+        mut robot: EmulatedRobot,
+        opts: RealtimeOptions,
+        emu_opts: &EmulationOptions,
+    ) -> HwResult<Self> {
+        let seed = emu_opts.seed;
         let period_s = robot.emulator().send_period_s();
         let period = Duration::from_secs_f64(period_s);
         let shared = Arc::new(Mutex::new(Shared {
             stats: RealtimeStats {
                 period_ms: period_s * 1e3,
                 jitter_ms: opts.jitter_ms,
+                packet_loss: emu_opts.faults.loss_to_client,
                 ..RealtimeStats::default()
             },
             latencies_ms: Vec::new(),
@@ -275,11 +281,14 @@ impl RobotThread {
                         if lm > s.stats.robot_wake_late_max_ms {
                             s.stats.robot_wake_late_max_ms = lm;
                         }
-                        s.fired = robot
-                            .fired()
-                            .iter()
-                            .map(|(t, f)| (*t, format!("{f:?}")))
-                            .collect();
+                        // rebuilt only when a fault fired (not every cycle)
+                        if robot.fired().len() != s.fired.len() {
+                            s.fired = robot
+                                .fired()
+                                .iter()
+                                .map(|(t, f)| (*t, format!("{f:?}")))
+                                .collect();
+                        }
                         s.events = robot.event_counts();
                         drop(s);
                         // stragglers until the period ends (tallied with the
@@ -452,29 +461,14 @@ pub fn realtime_emulated_cell(
         emu_opts,
         link.local_addr(),
     )?;
-    let mut thread = RobotThread::spawn(robot, rt, emu_opts.seed).map_err(dev)?;
-    lock(&thread.shared).stats.packet_loss = emu_opts.faults.loss_to_client;
-    let depth = match SimDepthSource::new(
-        shared.clone(),
-        emu_opts.seed,
-        emu_opts.provide_mask,
-        emu_opts.camera_noise,
-    ) {
-        Ok(d) => d,
-        Err(e) => {
-            thread.stop();
-            return Err(dev(e));
-        }
-    };
+    let thread = RobotThread::spawn(robot, rt, emu_opts).map_err(dev)?;
+    // dropping the link (on any error below) stops the robot thread
     let link = RealtimeEmulatedLink {
         link,
         robot: thread,
         world: shared.clone(),
         envelope_violations: 0,
     };
-    let mut opts = cell_opts;
-    opts.tick_s = period_ms * 1e-3;
-    let mut cell = HardwareCell::new(link, depth, opts)?;
-    cell.bring_up()?;
+    let cell = assemble(link, &shared, cell_opts, emu_opts)?;
     Ok((cell, shared))
 }
