@@ -170,6 +170,9 @@ pub struct Scenario {
     pub target: TargetArrangement,
     /// The seed.
     pub seed: u64,
+    /// Objects that fell over B_init's walls while the pile settled and were
+    /// dropped again (once per round they fell; empty for most piles).
+    pub redropped: Vec<usize>,
 }
 
 /// A uniformly distributed random rotation (Shoemake's method), so that
@@ -285,11 +288,31 @@ fn plan(cell: &CellConfig, sc: &ScenarioConfig) -> TpResult<TargetArrangement> {
     }
 }
 
+/// Rounds of dropping again the objects that left B_init while the pile
+/// settled (see [`build_scenario`]).
+const REDROP_ROUNDS: usize = 4;
+
+/// Objects whose centre is outside B_init's inner footprint (they fell over
+/// a wall while the pile settled).
+fn escaped(world: &SimWorld, init: &crate::config::BinConfig) -> Vec<usize> {
+    let inv = init.pose.pose().inverse();
+    (0..world.num_objects())
+        .filter(|&i| {
+            let t = inv * nalgebra::Point3::from(world.object_pose(i).translation.vector);
+            t.x.abs() > 0.5 * init.inner_size_m[0] || t.y.abs() > 0.5 * init.inner_size_m[1]
+        })
+        .collect()
+}
+
 /// Build the scenario of `sc` in `cell` for `seed` (deterministic: the same
 /// inputs give a bit-identical world). The pile is made by dropping the
 /// objects, uniformly randomly oriented, from just above the floor and the
 /// objects already placed (bounding spheres kept `drop_clearance_m` apart),
-/// then settled for at most `physics.max_settle_s`.
+/// then settled for at most `physics.max_settle_s`. Objects that fell over
+/// B_init's walls while the pile settled are dropped again near the bin's
+/// middle, on top of the pile, and the pile settles again (at most
+/// [`REDROP_ROUNDS`] rounds; a pile that keeps shedding objects is a
+/// [`TpError::Scenario`]). Every object of a built scenario lies in B_init.
 ///
 /// Errors: objects that cannot fit are [`TpError::Config`] naming the TOML
 /// fields and the allowed range: an object larger than B_init (it cannot
@@ -385,17 +408,64 @@ pub fn build_scenario(cell: &CellConfig, sc: &ScenarioConfig, seed: u64) -> TpRe
         world.add_object(&o.name, pose)?;
     }
     let max_ticks = (cell.physics.max_settle_s / cell.physics.dt_s).ceil() as u64;
-    if !world.settle(max_ticks) {
-        return Err(TpError::Scenario(format!(
-            "the pile of seed {seed} did not come to rest within {max_ticks} ticks \
-             (fastest point {:.4} m/s)",
-            world.max_object_speed_mps()
-        )));
+    let settle = |world: &mut SimWorld| {
+        if world.settle(max_ticks) {
+            Ok(())
+        } else {
+            Err(TpError::Scenario(format!(
+                "the pile of seed {seed} did not come to rest within {max_ticks} ticks \
+                 (fastest point {:.4} m/s)",
+                world.max_object_speed_mps()
+            )))
+        }
+    };
+    settle(&mut world)?;
+    // A tall pile can shed objects over B_init's walls while it settles.
+    // Those are dropped again, one round at a time, onto the pile near the
+    // bin's middle; a pile whose objects keep leaving is an error. A pile
+    // that kept all its objects is unchanged (no draw is made).
+    let mut redropped = Vec::new();
+    for round in 0..=REDROP_ROUNDS {
+        let out = escaped(&world, &init);
+        if out.is_empty() {
+            break;
+        }
+        redropped.extend_from_slice(&out);
+        if round == REDROP_ROUNDS {
+            return Err(TpError::Scenario(format!(
+                "the pile of seed {seed} does not stay in the init bin: objects {out:?} \
+                 fell over its walls after {REDROP_ROUNDS} drops again (lower scenario.count \
+                 or raise init_bin.wall_height_m)"
+            )));
+        }
+        // top of what stays, in the bin frame
+        let inv = bin_pose.inverse();
+        let mut top = 0.0f64;
+        for i in (0..world.num_objects()).filter(|i| !out.contains(i)) {
+            let t = inv * world.object_pose(i);
+            top = top.max(t.translation.z + 0.5 * world.object_info(i).size_m.norm());
+        }
+        for &i in &out {
+            let r = 0.5 * world.object_info(i).size_m.norm();
+            let rot = uniform_rotation(&mut rng);
+            let mut xy = [0.0; 2];
+            for (k, c) in xy.iter_mut().enumerate() {
+                let room = (0.5 * init.inner_size_m[k] - r).max(0.0) * 0.5;
+                let u: f64 = rng.random();
+                *c = (2.0 * u - 1.0) * room;
+            }
+            let z = top + r + clear;
+            top = z + r;
+            let pose = bin_pose * Pose::from_parts(Translation3::new(xy[0], xy[1], z), rot);
+            world.place_object(i, pose)?;
+        }
+        settle(&mut world)?;
     }
     world.drain_events();
     Ok(Scenario {
         world,
         target,
         seed,
+        redropped,
     })
 }

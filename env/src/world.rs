@@ -676,6 +676,26 @@ impl SimWorld {
         Ok(idx)
     }
 
+    /// Move object `i` to `pose` at rest (a teleport: zero velocity, awake).
+    /// For building scenarios only (e.g. dropping an object again that
+    /// left the bin while the pile settled), never inside an episode.
+    pub fn place_object(&mut self, i: usize, pose: Pose) -> TpResult<()> {
+        if !finite_pose(&pose) {
+            return Err(TpError::Command(format!(
+                "object pose is not finite: {pose:?}"
+            )));
+        }
+        let o = self
+            .objects
+            .get(i)
+            .ok_or_else(|| TpError::NotFound(format!("object {i}")))?;
+        let b = &mut self.bodies[o.body];
+        b.set_position(pose_rp(&pose), true);
+        b.set_linvel(v_rp(&Vector3::zeros()), true);
+        b.set_angvel(v_rp(&Vector3::zeros()), true);
+        Ok(())
+    }
+
     /// Add a kinematic box (a pusher finger, e.g. the soap-bin benchmark's
     /// pusher) at `pose`, moved at a constant velocity set by
     /// [`Self::set_pusher_velocity`]. It collides with the floor, the walls

@@ -45,10 +45,46 @@ fn fifty_seeded_piles_come_to_rest_inside_the_init_bin() {
                 not_wide += 1;
             }
         }
+        // the default pile never sheds an object, so nothing is dropped again
+        assert!(s.redropped.is_empty(), "seed {seed}: {:?}", s.redropped);
     }
     eprintln!("worst settle {worst} ticks, {not_wide} objects not on their wide face");
     // Uniform random orientations: some objects end on a narrow side.
     assert!(not_wide > 0);
+}
+
+/// Two layers (18 bars): before the re-drop these piles shed 1-2 bars over
+/// B_init's walls while settling (seeds 3000, 3004, 3006, 3008), so half the
+/// suite's two-layer bins ended with `no_objects_seen` and bars on the table.
+#[test]
+fn a_tall_pile_keeps_every_object_in_the_init_bin() {
+    let cell = CellConfig::default();
+    let sc = ScenarioConfig::from_toml_str("count = 18\n").unwrap();
+    let bin = &cell.init_bin;
+    let inv = bin.pose.pose().inverse();
+    let mut redropped = 0;
+    for seed in [3000, 3004, 3006, 3008] {
+        let s = build_scenario(&cell, &sc, seed).unwrap_or_else(|e| panic!("seed {seed}: {e}"));
+        assert_eq!(s.world.num_objects(), 18);
+        assert!(s.world.max_object_speed_mps() < cell.physics.rest_speed_mps);
+        for (i, p) in s.world.object_poses().iter().enumerate() {
+            let q = inv * p;
+            assert!(
+                q.translation.x.abs() < bin.inner_size_m[0] / 2.0
+                    && q.translation.y.abs() < bin.inner_size_m[1] / 2.0,
+                "seed {seed}: object {i} outside the init bin at {:?}",
+                p.translation.vector
+            );
+        }
+        redropped += s.redropped.len();
+        if seed == 3008 {
+            let again = build_scenario(&cell, &sc, seed).unwrap();
+            assert_eq!(again.world.state_hash(), s.world.state_hash());
+            assert_eq!(again.redropped, s.redropped);
+        }
+    }
+    // the seeds were chosen because their piles shed objects
+    assert!(redropped >= 4, "only {redropped} objects dropped again");
 }
 
 #[test]

@@ -2,7 +2,8 @@
 //! and after it every object's face, bin and offset from its nearest slot
 //! (ground truth, for debugging the pipeline; the policy never sees it).
 //!
-//! `cargo run -p tightpack-scripted --example episode_trace -- [--pipeline v1] [--seed 0] [--noise low] [--init]` (`--init`: the source bin's objects too)
+//! `cargo run -p tightpack-scripted --example episode_trace -- [--pipeline v1] [--seed 0] [--noise low] [--init] [--scenario FILE] [--cell FILE] [--no-mask]`
+//! (`--init`: the source bin's objects too; `--no-mask`: geometric segmentation)
 use std::str::FromStr;
 use tightpack_env::config::CellConfig;
 use tightpack_env::scenario::{build_scenario, ScenarioConfig};
@@ -23,8 +24,13 @@ fn main() {
     let version = PipelineVersion::from_str(&get("--pipeline").unwrap_or("v1".into())).unwrap();
     let seed: u64 = get("--seed").map_or(0, |s| s.parse().unwrap());
     let noise = NoiseLevel::from_str(&get("--noise").unwrap_or("low".into())).unwrap();
-    let cfg = CellConfig::default();
-    let scfg = ScenarioConfig::default();
+    let cfg = get("--cell").map_or_else(CellConfig::default, |p| {
+        CellConfig::from_file(&p).unwrap_or_else(|e| panic!("{p}: {e}"))
+    });
+    let scfg = get("--scenario").map_or_else(ScenarioConfig::default, |p| {
+        let s = std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{p}: {e}"));
+        ScenarioConfig::from_toml_str(&s).unwrap_or_else(|e| panic!("{p}: {e}"))
+    });
     let sc = build_scenario(&cfg, &scfg, seed).unwrap();
     let task = PackingTask::new(&cfg, &scfg.object, sc.target.clone()).unwrap();
     let mut cell = SimCell::new(
@@ -32,12 +38,28 @@ fn main() {
         SimCellOptions {
             noise,
             seed,
+            provide_mask: !args.iter().any(|a| a == "--no-mask"),
             ..SimCellOptions::default()
         },
     )
     .unwrap();
     let mut policy = ScriptedPipeline::new(version, PipelineParams::paper(&task, noise), noise);
     policy.reset(&task, seed);
+    {
+        let w = cell.world();
+        let ib = &cfg.init_bin;
+        for i in 0..w.num_objects() {
+            let t = w.object_pose(i).translation.vector;
+            if (t.x - ib.pose.xyz_m[0]).abs() > ib.inner_size_m[0] / 2.0
+                || (t.y - ib.pose.xyz_m[1]).abs() > ib.inner_size_m[1] / 2.0
+            {
+                println!(
+                    "start: obj {i} OUTSIDE the init bin at {:.3?}",
+                    t.as_slice()
+                );
+            }
+        }
+    }
     for step in 0..6 * task.count {
         let out = policy.step(&mut cell, &task);
         let st = policy.stats();
