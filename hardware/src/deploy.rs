@@ -489,7 +489,7 @@ fn emulation_parts(
     EmulationOptions,
 )> {
     let sc = build_scenario(&cfg.cell, &cfg.scenario, cfg.seed)?;
-    let task = PackingTask::new(&cfg.cell, &cfg.scenario.object, sc.target.clone())?;
+    let task = PackingTask::for_target(sc.world.config(), sc.target.clone())?;
     let (adapter, mut opts) = cfg
         .hardware
         .adapter(sc.world.config(), cfg.dry_run)
@@ -521,7 +521,7 @@ pub(crate) fn build_real(
 ) -> TpResult<(RealCell, PackingTask, Option<String>)> {
     // the target arrangement (the pile itself is the real one)
     let sc = build_scenario(&cfg.cell, &cfg.scenario, cfg.seed)?;
-    let task = PackingTask::new(&cfg.cell, &cfg.scenario.object, sc.target.clone())?;
+    let task = PackingTask::for_target(sc.world.config(), sc.target.clone())?;
     let (adapter_cfg, mut opts) = cfg
         .hardware
         .adapter(sc.world.config(), cfg.dry_run)

@@ -32,7 +32,13 @@ fn main() {
         ScenarioConfig::from_toml_str(&s).unwrap_or_else(|e| panic!("{p}: {e}"))
     });
     let sc = build_scenario(&cfg, &scfg, seed).unwrap();
-    let task = PackingTask::new(&cfg, &scfg.object, sc.target.clone()).unwrap();
+    if !sc.redropped.is_empty() {
+        println!(
+            "start: objects dropped again into B_init: {:?}",
+            sc.redropped
+        );
+    }
+    let task = PackingTask::for_target(sc.world.config(), sc.target.clone()).unwrap();
     let mut cell = SimCell::new(
         sc.world,
         SimCellOptions {

@@ -40,7 +40,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let cell = opts.cell_config()?;
     // the observation alone, on the episode's first state
     let sc = tightpack_env::scenario::build_scenario(&cell, &opts.scenario, seed)?;
-    let task = PackingTask::new(&cell, &opts.scenario.object, sc.target)?;
+    let task = PackingTask::for_target(sc.world.config(), sc.target)?;
     let mut sim = SimCell::new(
         sc.world,
         SimCellOptions {

@@ -102,7 +102,7 @@ fn main() {
     let t0 = Instant::now();
     let sc = build_scenario(&cfg, &scfg, seed).unwrap();
     let t_scene = t0.elapsed();
-    let task = PackingTask::new(&cfg, &scfg.object, sc.target.clone()).unwrap();
+    let task = PackingTask::for_target(sc.world.config(), sc.target.clone()).unwrap();
     let sim = SimCell::new(
         sc.world,
         SimCellOptions {

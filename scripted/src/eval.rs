@@ -198,7 +198,7 @@ pub fn world_metrics(
 pub fn run_episode(cfg: &EvalConfig, seed: u64) -> TpResult<EpisodeResult> {
     let t0 = std::time::Instant::now();
     let sc = build_scenario(&cfg.cell, &cfg.scenario, seed)?;
-    let task = PackingTask::new(&cfg.cell, &cfg.scenario.object, sc.target.clone())?;
+    let task = PackingTask::for_target(sc.world.config(), sc.target.clone())?;
     let opts = SimCellOptions {
         noise: cfg.noise,
         seed,
@@ -337,7 +337,7 @@ pub fn evaluate(cfg: &EvalConfig) -> TpResult<EvalReport> {
     cfg.cell.validate()?;
     // bad scenarios fail before anything runs
     let probe = build_scenario(&cfg.cell, &cfg.scenario, cfg.seed)?;
-    PackingTask::new(&cfg.cell, &cfg.scenario.object, probe.target)?;
+    PackingTask::for_target(probe.world.config(), probe.target)?;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(cfg.threads)
         .build()

@@ -22,7 +22,8 @@ use crate::noise::{NoiseLevel, NoiseModel};
 use crate::perception::pick_point::select_pick_point_unaware;
 use crate::perception::pose::PoseParams;
 use crate::perception::{
-    estimate_cuboid_pose, select_pick_point, FaceUp, OrganizedCloud, PickPointParams,
+    estimate_cuboid_pose, estimate_product_pose, select_pick_point, FaceUp, OrganizedCloud,
+    PickPointParams,
 };
 use crate::pick::{at_height, segments_of, tool_at, yaw_of, MotionParams};
 use crate::primitives::{
@@ -165,6 +166,10 @@ pub enum FailureReason {
     /// ([`primitives::pull_height_m`]), and dropped back over B_init's
     /// centre, where the arm reaches it ([`primitives::pull_inwards`]).
     PulledInwards,
+    /// The object picked was taken for a product whose slots are all
+    /// filled (a mixed pile; its segment fitted that product's model
+    /// best): put back.
+    WrongProduct,
 }
 
 /// After this many steps in a row in which the cell refused the pick of
@@ -228,6 +233,7 @@ impl FailureReason {
             Self::RepeatedDoubleLift => "repeated_double_lift".into(),
             Self::ObjectsOutOfReach => "objects_out_of_reach".into(),
             Self::PulledInwards => "pulled_inwards".into(),
+            Self::WrongProduct => "wrong_product".into(),
         }
     }
 }
@@ -248,15 +254,52 @@ pub fn vertical_extent_m(pose: &Pose, size_m: &Vector3<f64>) -> f64 {
     (0..3).map(|k| r[(2, k)].abs() * size_m[k]).sum()
 }
 
+/// One product of a task: a catalog object, its size and the face its
+/// slots rest on.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Product {
+    /// Catalog name.
+    pub object: String,
+    /// Full size (m).
+    pub size_m: Vector3<f64>,
+    /// The resting face of its slots.
+    pub face: StableFace,
+    /// Number of its slots.
+    pub count: usize,
+}
+
+impl Product {
+    /// The face that must be up in its slots.
+    pub fn face_up(&self) -> FaceUp {
+        face_up_of(self.face)
+    }
+}
+
+fn face_up_of(f: StableFace) -> FaceUp {
+    match f {
+        StableFace::Wide => FaceUp::Wide,
+        StableFace::Narrow => FaceUp::Narrow,
+        StableFace::End => FaceUp::End,
+    }
+}
+
 /// Everything a policy may know about the task: object dimensions, target
 /// arrangement, bins (geometry, known poses), tool characteristics. No
 /// object poses.
+///
+/// A mixed pile (several products, a block of slots per product, Sec. VI's
+/// demonstration) lists them in [`Self::products`]; `object`, `size_m` and
+/// `target.face` are always those of one of them, the product being handled
+/// ([`Self::for_product`] gives the task seen for another).
 #[derive(Debug, Clone)]
 pub struct PackingTask {
-    /// Catalog name of the object.
+    /// Catalog name of the object (the product being handled).
     pub object: String,
-    /// Full object size (m).
+    /// Full object size (m) (the product being handled).
     pub size_m: Vector3<f64>,
+    /// Every product of the target, in the order of its first slot; one for
+    /// a single-product task.
+    pub products: Vec<Product>,
     /// Number of objects to transfer (= slots).
     pub count: usize,
     /// The unlabeled target arrangement.
@@ -309,9 +352,16 @@ impl PackingTask {
             }
         }
         let h = cell.robot.home_xyz_m;
+        let products = vec![Product {
+            object: object.to_string(),
+            size_m,
+            face: target.face,
+            count: target.slots.len(),
+        }];
         Ok(Self {
             object: object.to_string(),
             size_m,
+            products,
             count: target.slots.len(),
             target,
             init_bin: cell.init_bin.clone(),
@@ -323,13 +373,79 @@ impl PackingTask {
         })
     }
 
-    /// The face that must be up in the target (the stable face of the slots).
-    pub fn target_face(&self) -> FaceUp {
-        match self.target.face {
-            StableFace::Wide => FaceUp::Wide,
-            StableFace::Narrow => FaceUp::Narrow,
-            StableFace::End => FaceUp::End,
+    /// The task of a target arrangement with one or several products: each
+    /// slot's product is its catalog object (`Slot::object`), with the face of
+    /// its grid region. Errors as [`Self::new`], per product.
+    pub fn for_target(cell: &CellConfig, target: TargetArrangement) -> TpResult<Self> {
+        let mut products: Vec<Product> = Vec::new();
+        for s in &target.slots {
+            if let Some(p) = products.iter_mut().find(|p| p.object == s.object) {
+                p.count += 1;
+                continue;
+            }
+            let o = cell.object(&s.object)?;
+            let face = target
+                .regions
+                .iter()
+                .find(|r| r.object == s.object)
+                .map_or(target.face, |r| r.face);
+            products.push(Product {
+                object: s.object.clone(),
+                size_m: Vector3::new(o.size_m[0], o.size_m[1], o.size_m[2]),
+                face,
+                count: 1,
+            });
         }
+        let Some(first) = products.first().cloned() else {
+            return Err(TpError::Scenario("target arrangement has no slots".into()));
+        };
+        // slot fits and bin checks, per product
+        let mut task = None;
+        for p in &products {
+            let mut t = target.clone();
+            t.slots.retain(|s| s.object == p.object);
+            let pt = Self::new(cell, &p.object, t)?;
+            task.get_or_insert(pt);
+        }
+        let mut task = task.expect("at least one product");
+        task.count = target.slots.len();
+        task.target = target;
+        task.target.face = first.face;
+        task.products = products;
+        Ok(task)
+    }
+
+    /// The task as seen while handling product `k` (`object`, `size_m` and
+    /// the target face are product `k`'s); borrowed when it already is.
+    ///
+    /// # Panics
+    /// If `k >= products.len()`.
+    pub fn for_product(&self, k: usize) -> std::borrow::Cow<'_, PackingTask> {
+        let p = &self.products[k];
+        if p.object == self.object {
+            return std::borrow::Cow::Borrowed(self);
+        }
+        let mut t = self.clone();
+        t.object = p.object.clone();
+        t.size_m = p.size_m;
+        t.target.face = p.face;
+        std::borrow::Cow::Owned(t)
+    }
+
+    /// Index in [`Self::products`] of the product of slot `i` (0 if `i` is
+    /// out of range).
+    pub fn slot_product(&self, i: usize) -> usize {
+        self.target
+            .slots
+            .get(i)
+            .and_then(|s| self.products.iter().position(|p| p.object == s.object))
+            .unwrap_or(0)
+    }
+
+    /// The face that must be up in the target (the stable face of the
+    /// slots of the product being handled).
+    pub fn target_face(&self) -> FaceUp {
+        face_up_of(self.target.face)
     }
 
     /// Interior `[xmin, ymin, xmax, ymax]` of a bin (axis-aligned bound of
@@ -596,6 +712,9 @@ pub struct ScriptedPipeline {
     pause: DecisionPoints,
     /// The decision a step stopped at.
     pending: Option<Pending>,
+    /// Index in [`PackingTask::products`] of the object being handled
+    /// (picked, toppled, placed, corrected).
+    active_product: usize,
 }
 
 /// The kinds of decision the pipeline makes within a step, in the order a
@@ -831,6 +950,7 @@ impl ScriptedPipeline {
             refused_pick_steps: 0,
             pause: DecisionPoints::NONE,
             pending: None,
+            active_product: 0,
         }
     }
 
@@ -859,8 +979,19 @@ impl ScriptedPipeline {
     /// The slot the next placement goes to: the first neither filled nor
     /// refused as out of reach.
     pub fn next_slot(&self) -> Option<usize> {
-        (0..self.filled.len())
-            .find(|&i| !self.filled[i] && !self.unreachable_slots.get(i).copied().unwrap_or(false))
+        (0..self.filled.len()).find(|&i| self.slot_open(i))
+    }
+
+    /// The slot the next placement of an `object` goes to: the first slot
+    /// for it neither filled nor refused.
+    pub fn next_slot_for(&self, task: &PackingTask, object: &str) -> Option<usize> {
+        (0..self.filled.len()).find(|&i| {
+            self.slot_open(i) && task.target.slots.get(i).is_some_and(|s| s.object == object)
+        })
+    }
+
+    fn slot_open(&self, i: usize) -> bool {
+        !self.filled[i] && !self.unreachable_slots.get(i).copied().unwrap_or(false)
     }
 
     fn perturb(&mut self, est: &mut crate::perception::CuboidEstimate) {
@@ -910,6 +1041,13 @@ impl ScriptedPipeline {
             return Err(FailureReason::NoObjectsSeen);
         }
         let pp = PickPointParams::for_cup(task.cup_radius_m);
+        // the products that still have an open slot, and their sizes (the
+        // models a segment is matched against)
+        let open: Vec<usize> = (0..task.products.len())
+            .filter(|&k| self.next_slot_for(task, &task.products[k].object).is_some())
+            .collect();
+        let open = if open.is_empty() { vec![0] } else { open };
+        let sizes: Vec<Vector3<f64>> = open.iter().map(|&k| task.products[k].size_m).collect();
         if !self.version.pose_aware() {
             // V5: pose-unaware pick at a locally graspable point of the
             // highest segment that has one
@@ -919,9 +1057,18 @@ impl ScriptedPipeline {
                     if pick.normal.z.clamp(-1.0, 1.0).acos() > task.align_tolerance_rad {
                         continue;
                     }
+                    // which product: the best-fitting model (pose-unaware
+                    // otherwise: the pose itself is not used)
+                    self.active_product = if task.products.len() > 1 {
+                        estimate_product_pose(&oc, seg, &sizes, &self.params.pose)
+                            .map_or(0, |e| open[e.model])
+                    } else {
+                        0
+                    };
+                    let view = task.for_product(self.active_product);
                     self.stats.picks += 1;
-                    match primitives::pick(cell, task, &pick.position_m, 0.0, pick_shift, &m)? {
-                        PickOutcome::Sealed => return self.place_any(cell, task, None, dec),
+                    match primitives::pick(cell, &view, &pick.position_m, 0.0, pick_shift, &m)? {
+                        PickOutcome::Sealed => return self.place_any(cell, &view, None, dec),
                         PickOutcome::Missed => {
                             return Ok(StepOutcome::Progress(Some(FailureReason::PickFailed)))
                         }
@@ -945,21 +1092,27 @@ impl ScriptedPipeline {
         }
         // Sec. IV-A: descending mean height; first object with a valid top
         // face; else (toppling versions) the highest object.
-        let target_face = task.target_face();
         let tilt_ok = self.valid_tilt(task);
         let mut valid = Vec::new();
         let mut any = Vec::new();
         for seg in &segs {
-            let Ok(mut est) = estimate_cuboid_pose(&oc, seg, &task.size_m, &self.params.pose)
-            else {
+            // one product: its model; several: the best-fitting one's, with
+            // `model` its index in `task.products`
+            let est = if sizes.len() == 1 {
+                estimate_cuboid_pose(&oc, seg, &sizes[0], &self.params.pose)
+            } else {
+                estimate_product_pose(&oc, seg, &sizes, &self.params.pose)
+            };
+            let Ok(mut est) = est else {
                 continue;
             };
+            est.model = open[est.model];
             self.perturb(&mut est);
             let top_tilt = est.top_normal.z.clamp(-1.0, 1.0).acos();
             if top_tilt > task.align_tolerance_rad {
                 continue; // no top-down pick possible
             }
-            if est.face_up == target_face && est.tilt_rad <= tilt_ok {
+            if est.face_up == task.products[est.model].face_up() && est.tilt_rad <= tilt_ok {
                 valid.push(est);
             } else {
                 any.push(est);
@@ -1002,7 +1155,7 @@ impl ScriptedPipeline {
         };
         let n_valid = candidates
             .iter()
-            .filter(|e| e.face_up == target_face)
+            .filter(|e| e.face_up == task.products[e.model].face_up())
             .count();
         let sensed = PendingPick {
             candidates,
@@ -1048,6 +1201,8 @@ impl ScriptedPipeline {
         let mut unreachable = false;
         let mut refused: Vec<&crate::perception::CuboidEstimate> = Vec::new();
         for est in &candidates {
+            self.active_product = est.model.min(task.products.len() - 1);
+            let task = &*task.for_product(self.active_product);
             if n_valid == 0 && self.tried_topples(est) >= 1 {
                 // a cup topple of this object already failed: tip it with a
                 // rigid side push instead
@@ -1107,6 +1262,8 @@ impl ScriptedPipeline {
             // real cell's corners may not). Never on the simulator's free
             // tool, which refuses nothing.
             for est in refused {
+                self.active_product = est.model.min(task.products.len() - 1);
+                let task = &*task.for_product(self.active_product);
                 let yaw = crate::pick::wrap_pi(yaw_of(&est.pose));
                 let Some((p, yaw)) =
                     primitives::reachable_off_centre_pick(cell, task, est, yaw, &m, PULL_MARGIN_M)
@@ -1267,12 +1424,17 @@ impl ScriptedPipeline {
     ) -> Result<StepOutcome, FailureReason> {
         let ex = self.params.exec();
         loop {
-            let Some(slot_i) = self.next_slot() else {
+            let Some(slot_i) = self.next_slot_for(task, &task.object) else {
                 if self.filled.iter().all(|f| *f) {
                     return Ok(StepOutcome::Done);
                 }
                 primitives::put_back(cell, task, &ex)?;
                 self.stats.drops += 1;
+                if self.next_slot().is_some() {
+                    // slots remain, none for this product (every one of
+                    // them filled: the object was taken for another product)
+                    return Ok(StepOutcome::Progress(Some(FailureReason::WrongProduct)));
+                }
                 return Ok(StepOutcome::Failed(FailureReason::Unreachable));
             };
             let placed = match tool_from_obj {
@@ -1670,6 +1832,10 @@ impl ScriptedPipeline {
         choice: Choice,
         dec: &StepDecisions,
     ) -> Result<StepOutcome, FailureReason> {
+        // the object in hand (topple, placement, correction) is the active
+        // product; a pick decision sets it per candidate
+        let held = task.for_product(self.active_product.min(task.products.len() - 1));
+        let held = &*held;
         match pending {
             Pending::Pick(mut p) => {
                 if let Choice::Pick(j) = choice {
@@ -1683,7 +1849,7 @@ impl ScriptedPipeline {
                     Choice::Topple(tp) => tp,
                     _ => self.params.topple,
                 };
-                self.topple(cell, task, &p.capture, &p.held_pose, &p.tool, &tp, dec)
+                self.topple(cell, held, &p.capture, &p.held_pose, &p.tool, &tp, dec)
             }
             Pending::Placement(p) => {
                 let plan = match choice {
@@ -1692,15 +1858,15 @@ impl ScriptedPipeline {
                 };
                 let placed = self.place_counted(
                     cell,
-                    task,
+                    held,
                     &p.geometry,
                     &p.tool_from_obj,
                     &plan,
                     &dec.residual,
                 )?;
-                match self.after_placement(cell, task, p.slot, placed, true, dec)? {
+                match self.after_placement(cell, held, p.slot, placed, true, dec)? {
                     Some(out) => Ok(out),
-                    None => self.place_any(cell, task, Some(&p.tool_from_obj), dec),
+                    None => self.place_any(cell, held, Some(&p.tool_from_obj), dec),
                 }
             }
             Pending::Correction(p) => {
@@ -1724,7 +1890,7 @@ impl ScriptedPipeline {
                 let paused = match first {
                     Some(a) => self.correction_loop(
                         cell,
-                        task,
+                        held,
                         p.placed_slot,
                         p.deadline_ticks,
                         Some(a),
@@ -1794,6 +1960,7 @@ impl PackingPolicy for ScriptedPipeline {
         self.unreachable_slots = vec![false; task.target.slots.len()];
         self.refused_pick_steps = 0;
         self.pending = None;
+        self.active_product = 0;
     }
 
     fn step(&mut self, cell: &mut dyn Cell, task: &PackingTask) -> StepOutcome {

@@ -26,8 +26,10 @@ use tightpack_scripted::sim_cell::CellEventCounts;
 /// same number of steps, and the same final-state metrics bit for bit
 /// (slots filled, transfers, volumetric error of the final capture, ADI,
 /// recall, and the damage contacts and drops), at low and high noise.
-/// Seed 2014 loses a bar outside both bins early on: the episode goes on
-/// as the pipeline does (it used to end there, one slot filled of 9).
+/// Seed 2014's pile shed a bar over B_init's wall while it settled (the
+/// bar lay on the table from the start, and the episode once ended there,
+/// one slot filled of 9); the scenario now drops it again, and every bar is
+/// transferred.
 #[test]
 fn a_zero_residual_episode_is_scored_as_evals_v1_run() {
     for (noise, seed) in [
@@ -61,9 +63,10 @@ fn a_zero_residual_episode_is_scored_as_evals_v1_run() {
         // the task users run is solved, not cut short
         assert!(m.slots_filled >= 8, "{what}");
         if seed == 2014 {
-            assert!(
-                ep.metric("transfer_success_rate") < 1.0,
-                "{what}: the lost bar"
+            assert_eq!(
+                ep.metric("transfer_success_rate"),
+                1.0,
+                "{what}: the bar dropped again"
             );
         }
     }

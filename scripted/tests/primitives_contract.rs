@@ -715,6 +715,8 @@ fn an_off_centre_pick_point_is_the_nearest_reachable_one_on_the_top_face() {
         top_center_m: Point3::new(c.x, c.y, task.size_m.min()),
         rms_m: 0.0,
         num_points: 0,
+        outline_cost_m: 0.0,
+        model: 0,
     };
     let margin = 0.005;
     let reach = task.size_m.x / 2.0 - task.cup_radius_m - margin;

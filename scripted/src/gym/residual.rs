@@ -280,7 +280,7 @@ mod tests {
         // the reference: the pipeline straight on a SimCell, as eval does
         let cell = opts.cell_config().unwrap();
         let sc = build_scenario(&cell, &opts.scenario, seed).unwrap();
-        let task = PackingTask::new(&cell, &opts.scenario.object, sc.target).unwrap();
+        let task = PackingTask::for_target(sc.world.config(), sc.target).unwrap();
         let mut world = sc.world;
         world.drain_events();
         let mut sim = SimCell::new(

@@ -243,7 +243,7 @@ impl SimEnvCore {
     /// [`Self::observe`]).
     pub fn reset_unobserved(&mut self, seed: u64) -> TpResult<()> {
         let sc = build_scenario(&self.cell_cfg, &self.opts.scenario, seed)?;
-        let task = PackingTask::new(&self.cell_cfg, &self.opts.scenario.object, sc.target)?;
+        let task = PackingTask::for_target(sc.world.config(), sc.target)?;
         let mut world = sc.world;
         world.drain_events();
         let sim = SimCell::new(

@@ -17,7 +17,7 @@ use crate::cell::Capture;
 use nalgebra::{Point3, Vector3};
 
 pub use pick_point::{select_pick_point, PickPoint, PickPointParams};
-pub use pose::{estimate_cuboid_pose, CuboidEstimate, PoseParams};
+pub use pose::{estimate_cuboid_pose, estimate_product_pose, CuboidEstimate, PoseParams};
 pub use segment::{
     geometric_segments, mask_segments, order_by_height, GeometricSegmentParams, Segment,
 };

@@ -76,6 +76,12 @@ pub struct CuboidEstimate {
     pub rms_m: f64,
     /// Number of segment points used.
     pub num_points: usize,
+    /// How badly the observed top-face outline fits the chosen model face
+    /// (m): un-occluded shortfalls and overshoots of its two sides.
+    pub outline_cost_m: f64,
+    /// Index of the model (object size) the estimate uses, in the list given
+    /// to [`estimate_product_pose`]; 0 from [`estimate_cuboid_pose`].
+    pub model: usize,
 }
 
 /// Least-squares plane through points: (centroid, unit normal). The normal is
@@ -533,7 +539,7 @@ pub fn estimate_cuboid_pose(
             }
         }
     }
-    let (_, k, i_dir, i_across) =
+    let (outline_cost_m, k, i_dir, i_across) =
         best.ok_or(PoseFailure::NoFaceMatch(rect.size[0], rect.size[1]))?;
     // (5) extend the outline towards its occluded side
     let mut center2 = rect.center;
@@ -603,7 +609,43 @@ pub fn estimate_cuboid_pose(
         top_center_m,
         rms_m,
         num_points: all.len(),
+        outline_cost_m,
+        model: 0,
     })
+}
+
+/// [`estimate_cuboid_pose`] with each of several object sizes (a mixed
+/// pile, Sec. VI's demonstration): the estimate of the model that explains
+/// the segment best, the smallest outline cost plus surface RMS (both m;
+/// the first model on a tie), with [`CuboidEstimate::model`] its index.
+/// Models for which the estimate fails are skipped; when all fail, the
+/// first model's error.
+pub fn estimate_product_pose(
+    oc: &OrganizedCloud,
+    seg: &Segment,
+    models: &[Vector3<f64>],
+    p: &PoseParams,
+) -> Result<CuboidEstimate, PoseFailure> {
+    let mut best: Option<CuboidEstimate> = None;
+    let mut first_err = None;
+    for (m, size) in models.iter().enumerate() {
+        match estimate_cuboid_pose(oc, seg, size, p) {
+            Ok(mut e) => {
+                e.model = m;
+                let score = e.outline_cost_m + e.rms_m;
+                if best
+                    .as_ref()
+                    .is_none_or(|b| score < b.outline_cost_m + b.rms_m - 1e-9)
+                {
+                    best = Some(e);
+                }
+            }
+            Err(e) => {
+                first_err.get_or_insert(e);
+            }
+        }
+    }
+    best.ok_or_else(|| first_err.unwrap_or(PoseFailure::BadModel))
 }
 
 /// Pose error between two cuboid poses modulo the box's symmetries: the
