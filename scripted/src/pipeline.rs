@@ -1200,10 +1200,16 @@ impl ScriptedPipeline {
         let buried = |e: &crate::perception::CuboidEstimate| double_lifts_at(lifted_at, e);
         let mut unreachable = false;
         let mut refused: Vec<&crate::perception::CuboidEstimate> = Vec::new();
+        // a candidate on its target face that lifted nothing along: while
+        // there is one, a cup topple that failed is not replaced by a push
+        let valid_free = n_valid > 0
+            && candidates
+                .iter()
+                .any(|e| e.face_up == task.products[e.model].face_up() && buried(e) == 0);
         for est in &candidates {
             self.active_product = est.model.min(task.products.len() - 1);
             let task = &*task.for_product(self.active_product);
-            if n_valid == 0 && self.tried_topples(est) >= 1 {
+            if !valid_free && self.tried_topples(est) >= 1 {
                 // a cup topple of this object already failed: tip it with a
                 // rigid side push instead
                 match primitives::push_topple(cell, task, &cap, est, pick_shift, &ex) {
