@@ -330,3 +330,22 @@ fn only_the_last_step_of_an_episode_is_scored() {
         }
     }
 }
+
+/// A mixed pile into one box (soap, toothpaste, near-cubes) through the env:
+/// PackResidual-v0's zero-residual episode is eval's V1 run of the same
+/// scenario, final-state metrics bit for bit, and fills the products'
+/// blocks (the env builds the task with every product of the target).
+#[test]
+fn a_mixed_pile_episode_is_evals_v1_run() {
+    let scenario = r#"{"mixed": [{"object": "soap", "count": 3}, {"object": "toothpaste", "count": 2}, {"object": "cube", "count": 2}]}"#;
+    let seed = 3001;
+    let json = format!(r#"{{"noise": "low", "image_size": 16, "scenario": {scenario}}}"#);
+    let ep = rollout::run_episode(residual::ID, &json, seed, RolloutPolicy::Zero).unwrap();
+    let mut cfg = EvalConfig::new(PipelineVersion::V1, NoiseLevel::Low, 1, seed);
+    cfg.scenario = serde_json::from_str(scenario).unwrap();
+    let ev = run_episode(&cfg, seed).unwrap();
+    let what = format!("mixed seed {seed}: {ep:?} vs {:?}", ev.log);
+    assert_eq!(ev.metrics.num_slots, 7, "{what}");
+    assert_same_final(&ep, &ev, &what);
+    assert!(ev.metrics.slots_filled >= 6, "{what}");
+}
