@@ -6,7 +6,8 @@ the mask) is ``scripts/scenario_suite.py``'s, committed under
 ``bench/results/scenario-suite-*``; here two piles per scenario at low noise
 against a floor well below issue 15's target (0.98), so that a scenario
 the pipeline cannot do at all (a mixed pile built from ``object`` only
-filled 0.00 once, with exit status 0) fails the suite.
+filled 0.00 once, with exit status 0; the two mixed piles now fill each
+product's block) fails the suite.
 """
 
 from __future__ import annotations
@@ -27,7 +28,17 @@ FLOOR = 0.75
 
 def test_the_suite_spans_the_products_and_variants_the_issue_names():
     names = {f.stem for f in FILES}
-    assert {"soap-3x3", "toothpaste-long", "tea-flat", "cube", "soap-two-layers", "soap-no-clearance", "soap-narrow-face"} <= names
+    assert {
+        "soap-3x3",
+        "toothpaste-long",
+        "tea-flat",
+        "cube",
+        "soap-two-layers",
+        "soap-no-clearance",
+        "soap-narrow-face",
+        "mixed-soap-tea",
+        "mixed-three",
+    } <= names
 
 
 @pytest.mark.parametrize("path", FILES, ids=[f.stem for f in FILES])
