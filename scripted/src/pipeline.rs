@@ -22,8 +22,7 @@ use crate::noise::{NoiseLevel, NoiseModel};
 use crate::perception::pick_point::select_pick_point_unaware;
 use crate::perception::pose::PoseParams;
 use crate::perception::{
-    estimate_cuboid_pose, estimate_product_pose, select_pick_point, FaceUp, OrganizedCloud,
-    PickPointParams,
+    estimate_product_pose, select_pick_point, FaceUp, OrganizedCloud, PickPointParams,
 };
 use crate::pick::{at_height, segments_of, tool_at, yaw_of, MotionParams};
 use crate::primitives::{
@@ -34,6 +33,7 @@ use crate::push::{self, PushParams};
 use crate::topple::{ToppleFailure, ToppleParams};
 use nalgebra::{Point3, Vector3};
 use serde::{Deserialize, Serialize};
+use std::borrow::Cow;
 use std::collections::BTreeMap;
 use std::str::FromStr;
 use tightpack_env::arrangement::{StableFace, TargetArrangement};
@@ -275,6 +275,11 @@ impl Product {
     }
 }
 
+/// Whether `e` shows the target face of the product it was taken for.
+fn on_target_face(task: &PackingTask, e: &crate::perception::CuboidEstimate) -> bool {
+    e.face_up == task.products[e.model].face_up()
+}
+
 fn face_up_of(f: StableFace) -> FaceUp {
     match f {
         StableFace::Wide => FaceUp::Wide,
@@ -420,16 +425,16 @@ impl PackingTask {
     ///
     /// # Panics
     /// If `k >= products.len()`.
-    pub fn for_product(&self, k: usize) -> std::borrow::Cow<'_, PackingTask> {
+    pub fn for_product(&self, k: usize) -> Cow<'_, PackingTask> {
         let p = &self.products[k];
         if p.object == self.object {
-            return std::borrow::Cow::Borrowed(self);
+            return Cow::Borrowed(self);
         }
         let mut t = self.clone();
         t.object = p.object.clone();
         t.size_m = p.size_m;
         t.target.face = p.face;
-        std::borrow::Cow::Owned(t)
+        Cow::Owned(t)
     }
 
     /// Index in [`Self::products`] of the product of slot `i` (0 if `i` is
@@ -990,6 +995,21 @@ impl ScriptedPipeline {
         })
     }
 
+    /// The pose estimate of `seg` with the models of the products `open`
+    /// (`sizes[j]` is product `open[j]`'s size): the best-fitting one, its
+    /// `model` the index in [`PackingTask::products`].
+    fn estimate(
+        &self,
+        oc: &OrganizedCloud,
+        seg: &crate::perception::Segment,
+        open: &[usize],
+        sizes: &[Vector3<f64>],
+    ) -> Result<crate::perception::CuboidEstimate, crate::perception::pose::PoseFailure> {
+        let mut est = estimate_product_pose(oc, seg, sizes, &self.params.pose)?;
+        est.model = open[est.model];
+        Ok(est)
+    }
+
     fn slot_open(&self, i: usize) -> bool {
         !self.filled[i] && !self.unreachable_slots.get(i).copied().unwrap_or(false)
     }
@@ -1059,13 +1079,14 @@ impl ScriptedPipeline {
                     }
                     // which product: the best-fitting model (pose-unaware
                     // otherwise: the pose itself is not used)
-                    self.active_product = if task.products.len() > 1 {
-                        estimate_product_pose(&oc, seg, &sizes, &self.params.pose)
-                            .map_or(0, |e| open[e.model])
+                    let k = if task.products.len() > 1 {
+                        self.estimate(&oc, seg, &open, &sizes)
+                            .map_or(0, |e| e.model)
                     } else {
                         0
                     };
-                    let view = task.for_product(self.active_product);
+                    self.active_product = k;
+                    let view = task.for_product(k);
                     self.stats.picks += 1;
                     match primitives::pick(cell, &view, &pick.position_m, 0.0, pick_shift, &m)? {
                         PickOutcome::Sealed => return self.place_any(cell, &view, None, dec),
@@ -1096,23 +1117,15 @@ impl ScriptedPipeline {
         let mut valid = Vec::new();
         let mut any = Vec::new();
         for seg in &segs {
-            // one product: its model; several: the best-fitting one's, with
-            // `model` its index in `task.products`
-            let est = if sizes.len() == 1 {
-                estimate_cuboid_pose(&oc, seg, &sizes[0], &self.params.pose)
-            } else {
-                estimate_product_pose(&oc, seg, &sizes, &self.params.pose)
-            };
-            let Ok(mut est) = est else {
+            let Ok(mut est) = self.estimate(&oc, seg, &open, &sizes) else {
                 continue;
             };
-            est.model = open[est.model];
             self.perturb(&mut est);
             let top_tilt = est.top_normal.z.clamp(-1.0, 1.0).acos();
             if top_tilt > task.align_tolerance_rad {
                 continue; // no top-down pick possible
             }
-            if est.face_up == task.products[est.model].face_up() && est.tilt_rad <= tilt_ok {
+            if on_target_face(task, &est) && est.tilt_rad <= tilt_ok {
                 valid.push(est);
             } else {
                 any.push(est);
@@ -1155,7 +1168,7 @@ impl ScriptedPipeline {
         };
         let n_valid = candidates
             .iter()
-            .filter(|e| e.face_up == task.products[e.model].face_up())
+            .filter(|e| on_target_face(task, e))
             .count();
         let sensed = PendingPick {
             candidates,
@@ -1205,10 +1218,10 @@ impl ScriptedPipeline {
         let valid_free = n_valid > 0
             && candidates
                 .iter()
-                .any(|e| e.face_up == task.products[e.model].face_up() && buried(e) == 0);
+                .any(|e| on_target_face(task, e) && buried(e) == 0);
         for est in &candidates {
-            self.active_product = est.model.min(task.products.len() - 1);
-            let task = &*task.for_product(self.active_product);
+            self.active_product = est.model;
+            let task = &*task.for_product(est.model);
             if !valid_free && self.tried_topples(est) >= 1 {
                 // a cup topple of this object already failed: tip it with a
                 // rigid side push instead
@@ -1268,8 +1281,8 @@ impl ScriptedPipeline {
             // real cell's corners may not). Never on the simulator's free
             // tool, which refuses nothing.
             for est in refused {
-                self.active_product = est.model.min(task.products.len() - 1);
-                let task = &*task.for_product(self.active_product);
+                self.active_product = est.model;
+                let task = &*task.for_product(est.model);
                 let yaw = crate::pick::wrap_pi(yaw_of(&est.pose));
                 let Some((p, yaw)) =
                     primitives::reachable_off_centre_pick(cell, task, est, yaw, &m, PULL_MARGIN_M)
@@ -1840,8 +1853,7 @@ impl ScriptedPipeline {
     ) -> Result<StepOutcome, FailureReason> {
         // the object in hand (topple, placement, correction) is the active
         // product; a pick decision sets it per candidate
-        let held = task.for_product(self.active_product.min(task.products.len() - 1));
-        let held = &*held;
+        let held = &*task.for_product(self.active_product);
         match pending {
             Pending::Pick(mut p) => {
                 if let Choice::Pick(j) = choice {
