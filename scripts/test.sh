@@ -35,7 +35,7 @@ if grep -qE "^test result: FAILED|^error(\[|:)" "$root/target/cargo-test.log"; t
 fi
 
 echo "== build the Python package in place (dev profile, shares cargo's artifacts)"
-maturin develop -q --extras test,train,hardware
+maturin develop -q --extras test,train,hardware,ray
 
 echo "== pytest"
 markers="not slow"

@@ -680,6 +680,8 @@ fn finish(
         // (the real cell has none; see the `deploy` info for what it saw)
         damage_contacts: 0,
         drops: 0,
+        // no ground truth per placement on the cell
+        placements: Vec::new(),
     };
     Ok(DeployReport {
         metrics: aggregate(eval, vec![result]),

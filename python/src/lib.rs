@@ -506,7 +506,7 @@ fn _raise_core_error(kind: &str, message: String) -> PyResult<()> {
 /// `cell_toml` / `scenario_toml` override the defaults; `record_dir` writes one
 /// MCAP recording per episode. The GIL is released while the episodes run.
 #[pyfunction]
-#[pyo3(signature = (pipeline, noise, episodes, seed = Seed(0), threads = 0, cell_toml = None, scenario_toml = None, record_dir = None, provide_mask = true))]
+#[pyo3(signature = (pipeline, noise, episodes, seed = Seed(0), threads = 0, cell_toml = None, scenario_toml = None, record_dir = None, provide_mask = true, ablation_json = None))]
 #[allow(clippy::too_many_arguments)]
 fn evaluate_scripted(
     py: Python<'_>,
@@ -519,8 +519,9 @@ fn evaluate_scripted(
     scenario_toml: Option<String>,
     record_dir: Option<String>,
     provide_mask: bool,
+    ablation_json: Option<String>,
 ) -> PyResult<(String, String)> {
-    use tightpack_scripted::eval::{evaluate, format_table, EvalConfig};
+    use tightpack_scripted::eval::{evaluate, format_table, Ablation, EvalConfig};
     let seed = seed.0;
     check_seed_span(seed, episodes, "episodes").py()?;
     guard(
@@ -547,6 +548,13 @@ fn evaluate_scripted(
                 }
                 cfg.record_dir = record_dir.map(std::path::PathBuf::from);
                 cfg.provide_mask = provide_mask;
+                if let Some(j) = ablation_json {
+                    cfg.ablation = serde_json::from_str::<Ablation>(&j).map_err(|e| {
+                        TpError::Command(format!(
+                            "ablation: {e} (fields: expansion_x_noise, raise_x_height, constant_push_m)"
+                        ))
+                    })?;
+                }
                 let report = evaluate(&cfg)?;
                 let table = format_table(std::slice::from_ref(&report));
                 let json =

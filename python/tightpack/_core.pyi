@@ -81,8 +81,11 @@ def evaluate_scripted(
     scenario_toml: str | None = None,
     record_dir: str | None = None,
     provide_mask: bool = True,
+    ablation_json: str | None = None,
 ) -> tuple[str, str]:
-    """Run the scripted pipeline; returns (report JSON, table)."""
+    """Run the scripted pipeline; returns (report JSON, table).
+    ``ablation_json``: a JSON object with any of ``expansion_x_noise``,
+    ``raise_x_height``, ``constant_push_m`` (Sec. VI-E's ablations)."""
 
 def recording_summary(path: str) -> str:
     """A printable summary of an MCAP recording."""

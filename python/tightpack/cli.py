@@ -22,6 +22,9 @@ Subcommands:
 * ``compare`` — train (or load) PPO/SAC policies and compare them with the
   id's scripted action and random actions on held-out seeds, with JSON,
   Markdown and plots (:mod:`tightpack.compare`; ``[train]`` extra).
+* ``reproduce`` — the paper's simulated experiments (Figs. 8-10) with the
+  paper's numbers beside ours and verdicts, on a process pool or Ray
+  (:mod:`tightpack.reproduce`).
 * ``bench`` — vector-env steps/s per id at several batch sizes, against the
   raw Rust batch (the Python overhead).
 * ``soak`` — long vector-env runs of every id with autoresets (memory over
@@ -42,6 +45,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
 import sys
 from pathlib import Path
@@ -354,6 +358,31 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     print((out / "compare.md").read_text())
     for v in doc["verdicts"]:
         print(f"{v['env_id']} {v['algo']} noise {v['noise']}: {v['verdict']}")
+    return 0
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from tightpack import reproduce as R
+
+    cell = _read_text(args.cell, "--cell") if args.cell else None
+    out = Path(args.out)
+    argv = sys.argv[1:] if sys.argv[1:2] == ["reproduce"] else ["reproduce"]
+    doc = R.reproduce(
+        out,
+        quick=args.quick,
+        piles=args.piles,
+        ablation_piles=args.ablation_piles,
+        seed=args.seed,
+        workers=args.workers or (os.cpu_count() or 1),
+        ray=args.ray,
+        cell_toml=cell,
+        progress=not args.quiet,
+        command="tightpack " + " ".join(argv),
+    )
+    for name, fig in doc["figures"].items():
+        for v in fig["verdicts"]:
+            print(f"{name}: {v['verdict']}: {v['claim']} ({v['ours']})")
+    print(f"wrote {out / 'report.md'}, {out / 'reproduce.json'} and the figures' PNGs")
     return 0
 
 
@@ -756,6 +785,35 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("--workers", type=_int_arg(1, _MAX_THREADS), default=2, help="evaluation worker threads")
     cp.add_argument("--quiet", action="store_true", help="no progress bars or lines")
     cp.set_defaults(func=_cmd_compare)
+
+    rr = sub.add_parser(
+        "reproduce",
+        help="the paper's simulated experiments (Figs. 8-10) with verdicts, plots and JSON; local pool or Ray",
+        description="See tightpack.reproduce: Fig. 8 (V1-V5 at noise none, low, high), Fig. 9 (ADAPTIVEPUSH "
+        "against the constant-displacement baseline, the expansion eps, the pre-push raise h) and Fig. 10 (V1 "
+        "against V2, ADI per placed object, corrections per placement), each number with a 95 %% interval over "
+        "piles beside the paper's and a verdict. Writes report.md, reproduce.json, fig8.png, fig9.png, "
+        "fig10.png into --out. Every bin is an independent job: the results are the same bit for bit serially, "
+        "on a process pool (--workers) or on Ray (--ray).",
+    )
+    rr.add_argument("--quick", action="store_true", help="one pile per setting (the CI scale, a few minutes)")
+    rr.add_argument("--out", default="reproduce", help="output folder (default ./reproduce)")
+    rr.add_argument(
+        "--ray",
+        metavar="local|ADDRESS",
+        help="run the bins as Ray tasks: 'local' starts a local Ray runtime, else a cluster address "
+        "(host:port); needs pip install 'tightpack[ray]'",
+    )
+    rr.add_argument(
+        "--workers", type=_int_arg(0, _MAX_THREADS), default=0,
+        help="local processes (default 0 = all cores); with --ray local, the CPUs Ray may use",
+    )
+    rr.add_argument("--piles", type=_positive, help="piles per version and noise for Figs. 8 and 10 (default 100, quick 1)")
+    rr.add_argument("--ablation-piles", type=_positive, help="piles per Fig. 9 setting (default 20, quick 1)")
+    rr.add_argument("--seed", type=_seed_arg, default=0, help="first pile's seed")
+    rr.add_argument("--cell", help="cell TOML (default: the built-in default cell)")
+    rr.add_argument("--quiet", action="store_true", help="no progress bar")
+    rr.set_defaults(func=_cmd_reproduce)
 
     b = sub.add_parser(
         "bench",

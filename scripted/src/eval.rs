@@ -6,15 +6,17 @@
 use crate::cell::{CameraId, Cell, Waypoint};
 use crate::noise::NoiseLevel;
 use crate::pipeline::{
-    run_policy, PackingTask, PipelineParams, PipelineVersion, RunLog, ScriptedPipeline,
+    run_policy_observed, vertical_extent_m, AsCell, PackingPolicy, PackingTask, PipelineParams,
+    PipelineVersion, RunLog, ScriptedPipeline, StepOutcome,
 };
+
 use crate::robot_time::{RobotTime, RobotTimeParams, TimedCell};
 use crate::sim_cell::{SegmentationErrors, SimCell, SimCellOptions};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use tightpack_env::config::CellConfig;
 use tightpack_env::geom::PointCloud;
-use tightpack_env::metrics::{EpisodeMetrics, MetricsParams, PlacedObject};
+use tightpack_env::metrics::{assign_slots, EpisodeMetrics, MetricsParams, PlacedObject};
 use tightpack_env::record::replay::ReplayInit;
 use tightpack_env::record::{Recorder, RecordingMeta};
 use tightpack_env::scenario::{build_scenario, ScenarioConfig};
@@ -55,6 +57,103 @@ pub struct EvalConfig {
     /// Ticks between recorded world states and replay state hashes
     /// (default 24: 10 Hz at 1/240 s).
     pub record_every_ticks: u64,
+    /// The parameters Sec. VI-E's ablations vary (all `None` by default:
+    /// the paper's settings).
+    pub ablation: Ablation,
+}
+
+/// The parameters of the paper's simulated ablations (Sec. VI-E, Fig. 9),
+/// relative to the task so that one setting means the same on every
+/// product and noise level. `None` keeps the paper's setting
+/// ([`PipelineParams::paper`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Ablation {
+    /// ADAPTIVEPUSH's expansion `eps` as a multiple of the noise level's
+    /// maximum translation (at least 4 mm; Fig. 9 middle). Paper: 1.25.
+    /// Range [0, 10].
+    pub expansion_x_noise: Option<f64>,
+    /// The pre-push raise `h` as a fraction of the object's height (Fig. 9
+    /// right). Paper: 0.25. Range [0, 3].
+    pub raise_x_height: Option<f64>,
+    /// The constant-displacement baseline (Fig. 9 left) instead of
+    /// TIGHTPUSHPLACE, with this displacement (m;
+    /// [`PipelineParams::constant_push_m`]). Range [0, 0.1].
+    pub constant_push_m: Option<f64>,
+}
+
+impl Ablation {
+    /// An error naming the field if a value is not finite or out of range.
+    pub fn validate(&self) -> TpResult<()> {
+        let fields = [
+            (
+                "ablation.expansion_x_noise",
+                self.expansion_x_noise,
+                10.0,
+                "[0, 10]",
+            ),
+            (
+                "ablation.raise_x_height",
+                self.raise_x_height,
+                3.0,
+                "[0, 3]",
+            ),
+            (
+                "ablation.constant_push_m",
+                self.constant_push_m,
+                0.1,
+                "[0, 0.1]",
+            ),
+        ];
+        for (name, v, hi, range) in fields {
+            if let Some(v) = v {
+                if !(v.is_finite() && (0.0..=hi).contains(&v)) {
+                    return Err(TpError::config(name, v, range));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// `params` (the paper's for `task` under `noise`) with these settings.
+    pub fn apply(
+        &self,
+        mut params: PipelineParams,
+        task: &PackingTask,
+        noise: NoiseLevel,
+    ) -> PipelineParams {
+        if let Some(k) = self.expansion_x_noise {
+            params.push.expansion_m = k * noise.max_translation_m().max(0.004);
+        }
+        if let Some(f) = self.raise_x_height {
+            let height = match task.target.slots.first() {
+                Some(s) => vertical_extent_m(&s.pose, &s.size_m),
+                None => task.size_m.min(),
+            };
+            params.push.raise_m = f * height;
+        }
+        params.constant_push_m = self.constant_push_m;
+        params
+    }
+}
+
+/// The state after one placement of an episode (Fig. 10), from the ground
+/// truth: written after every step that released an object into B_goal
+/// and finished its fine corrections.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlacementTrace {
+    /// The step (1-based) that ended with this placement.
+    pub step: usize,
+    /// The slot the object went to.
+    pub slot: usize,
+    /// Objects released into B_goal so far (this one included).
+    pub transfers: usize,
+    /// Fine corrections so far in the episode.
+    pub corrections: usize,
+    /// ADI (mm) of each slot filled so far ([`assign_slots`] over every
+    /// object), in slot order; `None` for slots not filled yet or without
+    /// an object of their product.
+    pub adi_mm_per_slot: Vec<Option<f64>>,
 }
 
 impl EvalConfig {
@@ -75,6 +174,7 @@ impl EvalConfig {
             robot_time: RobotTimeParams::default(),
             record_dir: None,
             record_every_ticks: 24,
+            ablation: Ablation::default(),
         }
     }
 }
@@ -100,6 +200,9 @@ pub struct EpisodeResult {
     /// Objects that fell off the cup in the episode (ground truth).
     #[serde(default)]
     pub drops: u64,
+    /// The ground-truth state after each placement (Fig. 10).
+    #[serde(default)]
+    pub placements: Vec<PlacementTrace>,
 }
 
 /// The aggregated report (the keys of `tightpack eval --json`).
@@ -162,10 +265,35 @@ pub fn run_scripted(
     task: &PackingTask,
     seed: u64,
 ) -> RunLog {
-    let params = PipelineParams::paper(task, cfg.noise);
+    run_scripted_observed(cfg, cell, task, seed, &mut |_, _, _| {})
+}
+
+/// [`run_scripted`] with an observer after every step
+/// ([`run_policy_observed`]).
+pub fn run_scripted_observed<C: AsCell + ?Sized>(
+    cfg: &EvalConfig,
+    cell: &mut C,
+    task: &PackingTask,
+    seed: u64,
+    observe: &mut dyn FnMut(&C, &dyn PackingPolicy, &StepOutcome),
+) -> RunLog {
+    let params = cfg
+        .ablation
+        .apply(PipelineParams::paper(task, cfg.noise), task, cfg.noise);
     let mut policy = ScriptedPipeline::new(cfg.pipeline, params, cfg.noise);
     let max_steps = cfg.max_steps.unwrap_or(6 * task.count.max(1));
-    run_policy(&mut policy, cell, task, seed, max_steps)
+    run_policy_observed(&mut policy, cell, task, seed, max_steps, observe)
+}
+
+/// The objects of `world` as the metrics see them (ground truth).
+fn placed_objects(world: &SimWorld) -> Vec<PlacedObject> {
+    (0..world.num_objects())
+        .map(|i| PlacedObject {
+            catalog: world.object_info(i).catalog.clone(),
+            size_m: world.object_info(i).size_m,
+            pose: world.object_pose(i),
+        })
+        .collect()
 }
 
 /// Move the tool home (out of both cameras' views) and let the bin settle
@@ -184,14 +312,7 @@ pub fn world_metrics(
     task: &PackingTask,
     params: &MetricsParams,
 ) -> TpResult<EpisodeMetrics> {
-    let objects: Vec<PlacedObject> = (0..world.num_objects())
-        .map(|i| PlacedObject {
-            catalog: world.object_info(i).catalog.clone(),
-            size_m: world.object_info(i).size_m,
-            pose: world.object_pose(i),
-        })
-        .collect();
-    EpisodeMetrics::compute(cloud, &task.target, &objects, params)
+    EpisodeMetrics::compute(cloud, &task.target, &placed_objects(world), params)
 }
 
 /// Run one episode with seed `seed`.
@@ -227,7 +348,30 @@ pub fn run_episode(cfg: &EvalConfig, seed: u64) -> TpResult<EpisodeResult> {
         sim.attach_replay_recorder(rec, cfg.record_every_ticks, ReplayInit::Scenario { seed })?;
     }
     let mut cell = TimedCell::new(sim, cfg.robot_time);
-    let log = run_scripted(cfg, &mut cell, &task, seed);
+    let mut placements = Vec::new();
+    let mut filled = vec![false; task.target.slots.len()];
+    let mut steps = 0;
+    let log = run_scripted_observed(cfg, &mut cell, &task, seed, &mut |c, policy, outcome| {
+        steps += 1;
+        if let StepOutcome::Transferred { slot } = outcome {
+            if let Some(f) = filled.get_mut(*slot) {
+                *f = true;
+            }
+            let matches = assign_slots(&task.target, &placed_objects(c.inner().world()));
+            let stats = policy.stats();
+            placements.push(PlacementTrace {
+                step: steps,
+                slot: *slot,
+                transfers: stats.transfers,
+                corrections: stats.corrections,
+                adi_mm_per_slot: matches
+                    .iter()
+                    .zip(&filled)
+                    .map(|(m, &f)| m.filter(|_| f).map(|m| m.adi_m * 1e3))
+                    .collect(),
+            });
+        }
+    });
     // final observation without the arm in view
     cell.inner_mut().release_suction();
     return_home(&mut cell, &task);
@@ -261,6 +405,7 @@ pub fn run_episode(cfg: &EvalConfig, seed: u64) -> TpResult<EpisodeResult> {
         wall_time_s: t0.elapsed().as_secs_f64(),
         damage_contacts: events.possible_damage,
         drops: events.detached,
+        placements,
     })
 }
 
@@ -335,6 +480,7 @@ pub fn evaluate(cfg: &EvalConfig) -> TpResult<EvalReport> {
         return Err(TpError::config("threads", 0, ">= 1"));
     }
     cfg.cell.validate()?;
+    cfg.ablation.validate()?;
     // bad scenarios fail before anything runs
     let probe = build_scenario(&cfg.cell, &cfg.scenario, cfg.seed)?;
     PackingTask::for_target(probe.world.config(), probe.target)?;

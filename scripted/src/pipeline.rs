@@ -29,9 +29,9 @@ use crate::primitives::{
     self, CorrectionOutcome, ExecParams, HeldCheck, HeldCheckParams, PickOutcome, PlaceOutcome,
     PlaceParams, PlacementPlan, Residual, ToppleOutcome,
 };
-use crate::push::{self, PushParams};
+use crate::push::{self, PushParams, PushPlan};
 use crate::topple::{ToppleFailure, ToppleParams};
-use nalgebra::{Point3, Vector3};
+use nalgebra::{Point3, Translation3, Vector3};
 use serde::{Deserialize, Serialize};
 use std::borrow::Cow;
 use std::collections::BTreeMap;
@@ -561,6 +561,27 @@ pub struct RunLog {
     pub terminal_failure: Option<FailureReason>,
 }
 
+/// A [`Cell`] seen as `&mut dyn Cell`: implemented for every sized cell and
+/// for `dyn Cell` itself, so [`run_policy_observed`] runs on either and its
+/// observer gets the concrete cell back (simulation's ground truth for
+/// metrics, never for the policy).
+pub trait AsCell {
+    /// This cell as a trait object.
+    fn as_cell(&mut self) -> &mut dyn Cell;
+}
+
+impl<C: Cell> AsCell for C {
+    fn as_cell(&mut self) -> &mut dyn Cell {
+        self
+    }
+}
+
+impl AsCell for dyn Cell + '_ {
+    fn as_cell(&mut self) -> &mut dyn Cell {
+        self
+    }
+}
+
 /// Run a policy until done, failed, or `max_steps` steps.
 pub fn run_policy(
     policy: &mut dyn PackingPolicy,
@@ -569,13 +590,29 @@ pub fn run_policy(
     seed: u64,
     max_steps: usize,
 ) -> RunLog {
+    run_policy_observed(policy, cell, task, seed, max_steps, &mut |_, _, _| {})
+}
+
+/// [`run_policy`], calling `observe(cell, policy, outcome)` after every
+/// step (e.g. a ground-truth metric per placement, Fig. 10). The observer
+/// only reads: the run is the same with any observer.
+pub fn run_policy_observed<C: AsCell + ?Sized>(
+    policy: &mut dyn PackingPolicy,
+    cell: &mut C,
+    task: &PackingTask,
+    seed: u64,
+    max_steps: usize,
+    observe: &mut dyn FnMut(&C, &dyn PackingPolicy, &StepOutcome),
+) -> RunLog {
     policy.reset(task, seed);
     let mut steps = 0;
     let mut terminal = None;
     let mut completed = false;
     while steps < max_steps {
         steps += 1;
-        match policy.step(cell, task) {
+        let outcome = policy.step(cell.as_cell(), task);
+        observe(cell, &*policy, &outcome);
+        match outcome {
             StepOutcome::Done => {
                 completed = true;
                 break;
@@ -602,6 +639,22 @@ pub fn run_policy(
         steps,
         completed,
         terminal_failure: terminal,
+    }
+}
+
+/// The constant-displacement push of Sec. VI-E's baseline
+/// ([`PipelineParams::constant_push_m`]) for an object going to `slot`:
+/// lowered at the slot raised by `raise_m` and moved `distance_m` along the
+/// goal bin's (+x, +y) diagonal, then pushed back by that much.
+pub fn constant_push(task: &PackingTask, slot: &Pose, distance_m: f64, raise_m: f64) -> PushPlan {
+    let u = task.target.bin_pose.rotation * Vector3::new(1.0, 1.0, 0.0).normalize();
+    let end = slot.translation.vector + Vector3::z() * raise_m;
+    PushPlan {
+        pre_push: Pose::from_parts(Translation3::from(end + u * distance_m), slot.rotation),
+        push_m: -u * distance_m,
+        end: Pose::from_parts(Translation3::from(end), slot.rotation),
+        expansion_m: 0.0,
+        iterations: 0,
     }
 }
 
@@ -632,6 +685,14 @@ pub struct PipelineParams {
     pub max_held_outside_fraction: f64,
     /// Settling time after a release (s). Default 0.4.
     pub settle_s: f64,
+    /// The constant-displacement baseline of Sec. VI-E (Fig. 9 left) in
+    /// place of TIGHTPUSHPLACE: the pre-push pose is the slot raised by
+    /// `push.raise_m` and moved this far (m) along the goal bin's diagonal
+    /// away from the arrangement's pivot corner (the side the slots fill
+    /// towards, where the free space is), then pushed back onto the slot.
+    /// No snapshot, no collision check. `None` (default): the pipeline's own
+    /// placement.
+    pub constant_push_m: Option<f64>,
 }
 
 impl PipelineParams {
@@ -657,6 +718,7 @@ impl PipelineParams {
             min_segment_pixels: 200,
             max_held_outside_fraction: 0.15,
             settle_s: 0.4,
+            constant_push_m: None,
         }
     }
 }
@@ -1533,6 +1595,14 @@ impl ScriptedPipeline {
         let mut snapshot = None;
         let plan = if let Some(p) = dec.placement {
             PlacementPlan::Params(p)
+        } else if let (Some(d), true) = (self.params.constant_push_m, self.version.push_to_place())
+        {
+            PlacementPlan::Pushes(vec![constant_push(
+                task,
+                &g.variant,
+                d,
+                self.params.push.raise_m,
+            )])
         } else if self.version.push_to_place() {
             // snapshot of the goal bin without the arm in view
             let here = cell.tool_pose();

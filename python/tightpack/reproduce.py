@@ -1,0 +1,1004 @@
+"""``tightpack reproduce``: the paper's simulated experiments in one command.
+
+What runs (each bin is one independent job: pile seed, version, noise
+level, ablation setting, cell):
+
+* **Fig. 8** (Sec. VI-C): V1-V5 at noise none, low and high, ``piles``
+  piles each (default 100): fraction of transfers, volumetric error,
+  corrections and topples per bin, picks per transfer, the pose-recall curve
+  over thresholds 1-20 mm.
+* **Fig. 9 left** (Sec. VI-E, "Adaptive Pushing"): ADAPTIVEPUSH against the
+  constant-displacement baseline with push distances 1-7 cm at low and high
+  noise. Both run as V2 (push-to-place without fine correction, so the push
+  is what the numbers measure) in the default cell with the goal bin 10 cm
+  larger on each axis: the baseline lowers the object up to 7 cm from its
+  slot, which the default bin's 4 mm clearance cannot hold (the paper: "such
+  a large clearance would be required").
+* **Fig. 9 middle**: ADAPTIVEPUSH's expansion eps = 0, 0.5, 1.0, 1.25 x the
+  noise level's maximum translation, V2, low and high noise: success rate
+  and the recall curve.
+* **Fig. 9 right**: the pre-push raise h = 0, 0.25, 0.5, 0.75, 1.0 x the
+  object's height, V2, low noise.
+* **Fig. 10** (Sec. VI-E, "Fine Corrections"): V1 against V2 per noise level
+  (Fig. 8's runs): final recall curves, ADI against the number of placed
+  objects (ground truth after each placement), corrections per placement.
+
+Every figure's numbers carry a 95 % interval over piles, stand beside the
+paper's, and get a verdict (``reproduced`` or ``differs``, with the reason).
+Outputs in ``out``: ``reproduce.json`` (every job's record and every
+number), ``report.md``, one PNG per figure.
+
+Distribution: jobs are independent and each is seeded by its pile, so the
+results are the same bit for bit whichever way they run: serially
+(``workers=1``), on a local process pool (``workers=N``), or as Ray tasks
+(``ray="local"`` starts a local Ray runtime, ``ray=ADDRESS`` joins a
+cluster; the ``ray`` extra). Results are gathered in job order; wall times
+are reported apart from the results.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import platform
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable, Sequence
+
+import numpy as np
+
+__all__ = [
+    "Job",
+    "PAPER",
+    "protocol",
+    "run_job",
+    "execute",
+    "analyse",
+    "reproduce",
+    "results_digest",
+    "wide_goal_cell",
+]
+
+VERSIONS = ("v1", "v2", "v3", "v4", "v5")
+NOISES = ("none", "low", "high")
+#: Recall thresholds of the curves (mm), as in Fig. 8 right.
+THRESHOLDS_MM = tuple(range(1, 21))
+#: Fig. 9 left: the baseline's constant push distances (m).
+CONSTANT_PUSH_M = (0.01, 0.02, 0.03, 0.04, 0.05, 0.06, 0.07)
+#: Fig. 9 middle: eps as multiples of the noise's maximum translation.
+EXPANSIONS = (0.0, 0.5, 1.0, 1.25)
+#: Fig. 9 right: the pre-push raise as fractions of the object height.
+RAISES = (0.0, 0.25, 0.5, 0.75, 1.0)
+#: The paper's settings (Sec. VI-E): a job with these is the plain run.
+PAPER_EXPANSION = 1.25
+PAPER_RAISE = 0.25
+#: The goal bin of Fig. 9 left grows by this on each axis (m).
+WIDE_GOAL_EXTRA_M = 0.10
+
+#: What the paper reports, by figure (Sec. VI-C, VI-E).
+PAPER: dict[str, Any] = {
+    "fig8": {
+        "source": "Sec. VI-C, Fig. 8 (10 real piles per version)",
+        "v1_transfers_all": True,
+        "v1_lowest_volumetric_error": True,
+        "corrections_per_bin_v1": 7.0,
+        "topples_per_bin_v1_v3": 4.0,
+        "picks_per_transfer": {"v2": 1.98, "v4": 2.56},
+        "v5_transfers_all": True,
+        "v5_lowest_accuracy": True,
+    },
+    "fig9_left": {
+        "source": "Sec. VI-E, Fig. 9 left",
+        "constant_wins_beyond_m": 0.05,
+    },
+    "fig9_middle": {
+        "source": "Sec. VI-E, Fig. 9 middle",
+        "success_rate": {"0": 0.072, "0.5": 0.422, "1": 0.994, "1.25": 1.0},
+    },
+    "fig9_right": {"source": "Sec. VI-E, Fig. 9 right", "best_raise_x_height": 0.25},
+    "fig10": {
+        "source": "Sec. VI-E, Fig. 10",
+        "corrections_per_placement": [1.03, 0.80],
+        "v1_keeps_recall_as_noise_grows": True,
+    },
+}
+
+
+@dataclass(frozen=True)
+class Job:
+    """One bin: a pile seed run by one version at one noise level, with the
+    ablation settings (``None``: the paper's) in a cell (``default`` or
+    ``wide-goal``)."""
+
+    version: str
+    noise: str
+    seed: int
+    cell: str = "default"
+    expansion_x_noise: float | None = None
+    raise_x_height: float | None = None
+    constant_push_m: float | None = None
+
+    def key(self) -> str:
+        """A stable name for the job (its settings, sorted)."""
+        parts = [self.version, self.noise, f"seed={self.seed}", f"cell={self.cell}"]
+        for name in ("expansion_x_noise", "raise_x_height", "constant_push_m"):
+            v = getattr(self, name)
+            if v is not None:
+                parts.append(f"{name}={v:g}")
+        return " ".join(parts)
+
+    def ablation(self) -> dict[str, float]:
+        """The ablation fields that differ from the paper's settings."""
+        a = {
+            "expansion_x_noise": self.expansion_x_noise,
+            "raise_x_height": self.raise_x_height,
+            "constant_push_m": self.constant_push_m,
+        }
+        return {k: float(v) for k, v in a.items() if v is not None}
+
+
+def _job(version: str, noise: str, seed: int, cell: str = "default", **ablation: float) -> Job:
+    """A job with the paper's settings folded to ``None`` (so the same bin is
+    one job however many figures use it)."""
+    if ablation.get("expansion_x_noise") == PAPER_EXPANSION:
+        ablation.pop("expansion_x_noise")
+    if ablation.get("raise_x_height") == PAPER_RAISE:
+        ablation.pop("raise_x_height")
+    return Job(version, noise, int(seed), cell, **ablation)
+
+
+@dataclass
+class Protocol:
+    """The jobs of a reproduction and which figure uses which."""
+
+    piles: int
+    ablation_piles: int
+    seed: int
+    figures: dict[str, list[tuple[dict[str, Any], list[Job]]]] = field(default_factory=dict)
+
+    def jobs(self) -> list[Job]:
+        """Every distinct job, in a fixed order (first use)."""
+        seen: dict[Job, None] = {}
+        for groups in self.figures.values():
+            for _, jobs in groups:
+                for j in jobs:
+                    seen.setdefault(j, None)
+        return list(seen)
+
+
+def protocol(quick: bool = False, piles: int | None = None, ablation_piles: int | None = None, seed: int = 0) -> Protocol:
+    """The paper's simulated protocol. Full: ``piles`` = 100 piles per
+    version and noise (Fig. 8, 10) and ``ablation_piles`` = 20 per ablation
+    setting (Fig. 9). ``quick``: one pile each, four baseline distances and
+    three raises (the CI scale)."""
+    n = int(piles if piles is not None else (1 if quick else 100))
+    na = int(ablation_piles if ablation_piles is not None else (1 if quick else 20))
+    if n < 1 or na < 1:
+        from tightpack.errors import ConfigError
+
+        raise ConfigError(f"piles and ablation piles must be >= 1, got {n} and {na}")
+    seeds = [seed + i for i in range(n)]
+    aseeds = [seed + i for i in range(na)]
+    p = Protocol(piles=n, ablation_piles=na, seed=seed)
+    p.figures["fig8"] = [
+        ({"version": v, "noise": z}, [_job(v, z, s) for s in seeds]) for z in NOISES for v in VERSIONS
+    ]
+    dists = (0.01, 0.03, 0.05, 0.07) if quick else CONSTANT_PUSH_M
+    left = []
+    for z in ("low", "high"):
+        left.append(({"noise": z, "method": "adaptive", "push_m": None}, [_job("v2", z, s, "wide-goal") for s in aseeds]))
+        for d in dists:
+            left.append(
+                (
+                    {"noise": z, "method": "constant", "push_m": d},
+                    [_job("v2", z, s, "wide-goal", constant_push_m=d) for s in aseeds],
+                )
+            )
+    p.figures["fig9_left"] = left
+    p.figures["fig9_middle"] = [
+        ({"noise": z, "expansion_x_noise": k}, [_job("v2", z, s, expansion_x_noise=k) for s in aseeds])
+        for z in ("low", "high")
+        for k in EXPANSIONS
+    ]
+    raises = (0.0, 0.25, 0.5, 1.0) if quick else RAISES
+    p.figures["fig9_right"] = [
+        ({"noise": "low", "raise_x_height": h}, [_job("v2", "low", s, raise_x_height=h) for s in aseeds]) for h in raises
+    ]
+    p.figures["fig10"] = [
+        ({"version": v, "noise": z}, [_job(v, z, s) for s in seeds]) for z in NOISES for v in ("v1", "v2")
+    ]
+    return p
+
+
+# ----------------------------------------------------------------------------
+# cells
+
+
+def _set_in_section(toml_text: str, section: str, key: str, value: str) -> str:
+    """``toml_text`` with ``key = value`` in ``[section]`` (replaced, or
+    added under the header, or a new section appended)."""
+    lines = toml_text.splitlines()
+    out: list[str] = []
+    current = None
+    done = False
+    for i, line in enumerate(lines):
+        s = line.strip()
+        if s.startswith("[") and not s.startswith("[["):
+            if current == section and not done:
+                out.append(f"{key} = {value}")
+                done = True
+            current = s.strip("[]").strip()
+            out.append(line)
+            continue
+        if s.startswith("[["):
+            if current == section and not done:
+                out.append(f"{key} = {value}")
+                done = True
+            current = None
+        if current == section and s.split("=")[0].strip() == key:
+            out.append(f"{key} = {value}")
+            done = True
+            continue
+        out.append(line)
+    if current == section and not done:
+        out.append(f"{key} = {value}")
+        done = True
+    if not done:
+        out += ["", f"[{section}]", f"{key} = {value}"]
+    return "\n".join(out) + "\n"
+
+
+def wide_goal_cell(cell_toml: str) -> str:
+    """``cell_toml`` with the goal bin ``WIDE_GOAL_EXTRA_M`` larger on each
+    axis (Fig. 9 left)."""
+    import tomllib
+
+    doc = tomllib.loads(cell_toml)
+    size = doc.get("goal_bin", {}).get("inner_size_m")
+    if size is None:
+        import tomllib as _t
+
+        from tightpack import _core
+
+        size = _t.loads(_core.builtin_cell_toml("default"))["goal_bin"]["inner_size_m"]
+    wide = [round(float(s) + WIDE_GOAL_EXTRA_M, 6) for s in size]
+    return _set_in_section(cell_toml, "goal_bin", "inner_size_m", f"[{wide[0]}, {wide[1]}]")
+
+
+def _cells(cell_toml: str | None) -> dict[str, str]:
+    from tightpack import _core
+
+    base = cell_toml if cell_toml is not None else _core.builtin_cell_toml("default")
+    return {"default": base, "wide-goal": wide_goal_cell(base)}
+
+
+# ----------------------------------------------------------------------------
+# running
+
+
+def run_job(job: dict[str, Any], cells: dict[str, str]) -> dict[str, Any]:
+    """Run one job (a :class:`Job` as a dict) on one thread; its record.
+    Top level and free of state, so process pools and Ray can ship it."""
+    from tightpack import _core
+
+    j = Job(**job)
+    abl = j.ablation()
+    text, _ = _core.evaluate_scripted(
+        j.version,
+        j.noise,
+        1,
+        j.seed,
+        1,
+        cells[j.cell],
+        None,
+        None,
+        True,
+        json.dumps(abl) if abl else None,
+    )
+    e = json.loads(text)["per_episode"][0]
+    m, st = e["metrics"], e["log"]["stats"]
+    return {
+        "key": j.key(),
+        "job": asdict(j),
+        "slots_filled": int(m["slots_filled"]),
+        "num_slots": int(m["num_slots"]),
+        "objects_transferred": int(m["objects_transferred"]),
+        "num_objects": int(m["num_objects"]),
+        "success": bool(m["success"]),
+        "volumetric_error_pct": float(m["volumetric_error_pct"]),
+        "adi_mm_mean": m["adi_mm_mean"],
+        "adi_mm_per_slot": m["adi_mm_per_slot"],
+        "topples": int(st["topples"]),
+        "corrections": int(st["corrections"]),
+        "picks": int(st["picks"]),
+        "transfers": int(st["transfers"]),
+        "push_mm": 1000.0 * float(st.get("push_distance_m", 0.0)),
+        "failures": st["failures"],
+        "terminal_failure": e["log"]["terminal_failure"],
+        "steps": int(e["log"]["steps"]),
+        "robot_time_s": float(sum(v for v in e["robot_time"].values() if isinstance(v, (int, float)))),
+        "sim_time_s": float(e["sim_time_s"]),
+        "placements": [
+            {"transfers": int(p["transfers"]), "corrections": int(p["corrections"]), "adi_mm_per_slot": p["adi_mm_per_slot"]}
+            for p in e.get("placements", [])
+        ],
+        "wall_time_s": float(e["wall_time_s"]),
+    }
+
+
+def _bar(total: int, enabled: bool, desc: str):
+    if not enabled:
+        return None
+    try:
+        from tqdm import tqdm
+    except ImportError:  # pragma: no cover - tqdm comes with the train extra
+        return None
+    return tqdm(total=total, desc=desc, file=sys.stderr, smoothing=0.05)
+
+
+def execute(
+    jobs: Sequence[Job],
+    cells: dict[str, str],
+    *,
+    workers: int = 1,
+    ray: str | None = None,
+    progress: bool = False,
+) -> list[dict[str, Any]]:
+    """Run ``jobs``: serially (``workers`` 1), on a local process pool, or
+    as Ray tasks (``ray``: ``"local"`` or a cluster address). The records
+    come back in job order whichever way they ran."""
+    payload = [asdict(j) for j in jobs]
+    bar = _bar(len(jobs), progress, "reproduce" + (f" (ray {ray})" if ray else f" ({workers} workers)"))
+    out: list[dict[str, Any] | None] = [None] * len(jobs)
+    try:
+        if ray is not None:
+            out = _execute_ray(payload, cells, ray, workers, bar)
+        elif workers <= 1:
+            for i, j in enumerate(payload):
+                out[i] = run_job(j, cells)
+                if bar is not None:
+                    bar.update(1)
+        else:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor, as_completed
+
+            # spawn: a forked child would inherit the parent's thread pools
+            with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+                futs = {pool.submit(run_job, j, cells): i for i, j in enumerate(payload)}
+                for f in as_completed(futs):
+                    out[futs[f]] = f.result()
+                    if bar is not None:
+                        bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
+    return [r for r in out if r is not None]
+
+
+def _execute_ray(payload: list[dict[str, Any]], cells: dict[str, str], ray_addr: str, workers: int, bar) -> list[Any]:
+    try:
+        import ray
+    except ImportError as e:  # pragma: no cover - exercised without the extra
+        from tightpack.errors import ConfigError
+
+        raise ConfigError("--ray needs the Ray package: pip install 'tightpack[ray]'") from e
+    started = False
+    if not ray.is_initialized():
+        kw: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False, "configure_logging": False}
+        if ray_addr == "local":
+            ray.init(num_cpus=max(1, workers), **kw)
+        else:
+            ray.init(address=ray_addr, **kw)
+        started = True
+    try:
+        task = ray.remote(num_cpus=1, max_retries=2)(run_job)
+        cells_ref = ray.put(cells)
+        refs = [task.remote(j, cells_ref) for j in payload]
+        index = {r: i for i, r in enumerate(refs)}
+        out: list[Any] = [None] * len(refs)
+        pending = list(refs)
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            for r in done:
+                out[index[r]] = ray.get(r)
+                if bar is not None:
+                    bar.update(1)
+        return out
+    finally:
+        if started:
+            ray.shutdown()
+
+
+# ----------------------------------------------------------------------------
+# analysis
+
+
+def _ci(values: Iterable[float | None]) -> dict[str, Any]:
+    """Mean and a 95 % interval (normal approximation) over piles."""
+    v = np.asarray([x for x in values if x is not None and math.isfinite(x)], dtype=np.float64)
+    if v.size == 0:
+        return {"mean": None, "ci95": [None, None], "n": 0}
+    m = float(v.mean())
+    h = 1.96 * float(v.std(ddof=1)) / math.sqrt(v.size) if v.size > 1 else 0.0
+    return {"mean": m, "ci95": [m - h, m + h], "n": int(v.size)}
+
+
+def _recall(adi: Sequence[float | None], t_mm: float) -> float:
+    """Fraction of slots whose object is within ``t_mm`` (ADI)."""
+    return sum(1 for a in adi if a is not None and a < t_mm) / max(1, len(adi))
+
+
+def _summary(recs: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """The Fig. 8 numbers of a group of bins."""
+    transfers = sum(r["transfers"] for r in recs)
+    s = {
+        "piles": len(recs),
+        "transfer_rate": _ci(r["objects_transferred"] / max(1, r["num_objects"]) for r in recs),
+        "slots_filled_rate": _ci(r["slots_filled"] / max(1, r["num_slots"]) for r in recs),
+        "success_rate": _ci(float(r["success"]) for r in recs),
+        "clean_run_rate": _ci(float(_clean(r)) for r in recs),
+        "clean_placement_rate": _ci(
+            1.0 - _collisions(r) / r["transfers"] for r in recs if r["transfers"] > 0
+        ),
+        "volumetric_error_pct": _ci(r["volumetric_error_pct"] for r in recs),
+        "adi_mm": _ci(r["adi_mm_mean"] for r in recs),
+        "corrections_per_bin": _ci(r["corrections"] for r in recs),
+        "topples_per_bin": _ci(r["topples"] for r in recs),
+        "picks_per_transfer": sum(r["picks"] for r in recs) / max(1, transfers),
+        "picks_per_transfer_pile": _ci(r["picks"] / r["transfers"] for r in recs if r["transfers"] > 0),
+        "push_mm_per_placement": _ci(r["push_mm"] / r["transfers"] for r in recs if r["transfers"] > 0),
+        "robot_time_s_per_bin": _ci(r["robot_time_s"] for r in recs),
+        "recall_curve": {str(t): _ci(_recall(r["adi_mm_per_slot"], t) for r in recs) for t in THRESHOLDS_MM},
+        "failures": _count_failures(recs),
+    }
+    return s
+
+
+def _clean(r: dict[str, Any]) -> bool:
+    """Fig. 9 middle's success: every object transferred and no placement
+    collided on the way down (the paper: a pre-push pose in collision with
+    a neighbour fails the run). Here a collision shows as an object knocked
+    off the cup in B_goal, and a pre-push pose ADAPTIVEPUSH could not find
+    as a push failure."""
+    bad = any(k == "knocked_off_in_goal" or k.startswith("push_failed") for k in r["failures"])
+    return r["objects_transferred"] == r["num_objects"] and not bad
+
+
+def _collisions(r: dict[str, Any]) -> int:
+    """Placements of a bin that collided (see :func:`_clean`)."""
+    return sum(int(v) for k, v in r["failures"].items() if k == "knocked_off_in_goal" or k.startswith("push_failed"))
+
+
+def _count_failures(recs: Sequence[dict[str, Any]]) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for r in recs:
+        for k, v in r["failures"].items():
+            out[k] = out.get(k, 0) + int(v)
+    return dict(sorted(out.items()))
+
+
+def _mean(s: dict[str, Any], key: str) -> float:
+    v = s[key]["mean"] if isinstance(s[key], dict) else s[key]
+    return float("nan") if v is None else float(v)
+
+
+def _placement_curves(recs: Sequence[dict[str, Any]], num_slots: int) -> dict[str, Any]:
+    """Fig. 10 right: after k placements, the mean ADI of the slots filled
+    so far and their recall at 10 mm, over piles that placed k objects;
+    and the corrections each placement took."""
+    adi_k: dict[int, list[float]] = {}
+    rec_k: dict[int, list[float]] = {}
+    per_placement: list[float] = []
+    for r in recs:
+        before = 0
+        for p in r["placements"]:
+            k = int(p["transfers"])
+            vals = [a for a in p["adi_mm_per_slot"] if a is not None]
+            if vals:
+                adi_k.setdefault(k, []).append(float(np.mean(vals)))
+                filled = sum(1 for a in p["adi_mm_per_slot"] if a is not None)
+                rec_k.setdefault(k, []).append(sum(1 for a in vals if a < 10.0) / max(1, filled))
+            per_placement.append(float(p["corrections"] - before))
+            before = int(p["corrections"])
+    ks = sorted(adi_k)
+    return {
+        "placed": ks,
+        "adi_mm": [_ci(adi_k[k]) for k in ks],
+        "recall_10mm": [_ci(rec_k[k]) for k in ks],
+        "corrections_per_placement": {
+            **_ci(per_placement),
+            "std": float(np.std(per_placement, ddof=1)) if len(per_placement) > 1 else 0.0,
+            "histogram": {str(c): per_placement.count(float(c)) for c in range(0, 6)},
+        },
+    }
+
+
+def _fmt_ci(s: dict[str, Any], scale: float = 1.0, digits: int = 3) -> str:
+    if s["mean"] is None:
+        return "n/a"
+    m, (lo, hi) = s["mean"] * scale, s["ci95"]
+    return f"{m:.{digits}f} [{lo * scale:.{digits}f}, {hi * scale:.{digits}f}]"
+
+
+def analyse(p: Protocol, records: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Every figure's numbers, the paper's beside them, and the verdicts."""
+    by_key = {r["key"]: r for r in records}
+
+    def group(jobs: Sequence[Job]) -> list[dict[str, Any]]:
+        return [by_key[j.key()] for j in jobs]
+
+    figs: dict[str, Any] = {}
+    # ---- Fig. 8
+    f8 = {}
+    for meta, jobs in p.figures["fig8"]:
+        f8.setdefault(meta["noise"], {})[meta["version"]] = _summary(group(jobs))
+    v8 = []
+    for z, rows in f8.items():
+        v1 = rows["v1"]
+        ok = _mean(v1, "transfer_rate") >= 0.98
+        v8.append(_verdict(f"noise {z}: V1 transfers every object", ok, f"V1 transfer rate {_fmt_ci(v1['transfer_rate'])}"))
+        others = {v: _mean(rows[v], "volumetric_error_pct") for v in VERSIONS if v != "v1"}
+        best = min(others, key=lambda v: others[v])
+        ok = _mean(v1, "volumetric_error_pct") <= others[best] + 1e-9
+        v8.append(
+            _verdict(
+                f"noise {z}: V1 has the lowest volumetric error",
+                ok,
+                f"V1 {_mean(v1, 'volumetric_error_pct'):.3f} % vs best other {best.upper()} {others[best]:.3f} %",
+            )
+        )
+        ppt = {v: rows[v]["picks_per_transfer"] for v in ("v2", "v4")}
+        v8.append(
+            _verdict(
+                f"noise {z}: V4 needs more picks per transfer than V2 (paper 2.56 vs 1.98)",
+                ppt["v4"] > ppt["v2"],
+                f"V4 {ppt['v4']:.2f}, V2 {ppt['v2']:.2f}",
+            )
+        )
+        v5 = rows["v5"]
+        acc = {v: rows[v]["recall_curve"]["10"]["mean"] for v in VERSIONS}
+        ok = acc["v5"] is not None and all(acc["v5"] <= (acc[v] or 0.0) + 1e-9 for v in VERSIONS)
+        v8.append(
+            _verdict(
+                f"noise {z}: V5 has the lowest accuracy (recall at 10 mm)",
+                ok,
+                ", ".join(f"{v.upper()} {acc[v]:.3f}" for v in VERSIONS if acc[v] is not None),
+            )
+        )
+        v8.append(
+            _verdict(
+                f"noise {z}: V5 transfers every object",
+                _mean(v5, "transfer_rate") >= 0.98,
+                f"V5 transfer rate {_fmt_ci(v5['transfer_rate'])}",
+            )
+        )
+        tp = _mean(v1, "topples_per_bin")
+        v8.append(
+            _verdict(
+                f"noise {z}: about 4 topples per V1 bin (real robot)",
+                2.0 <= tp <= 6.0,
+                f"V1 {_fmt_ci(v1['topples_per_bin'], digits=2)} topples per bin",
+            )
+        )
+        cb = _mean(v1, "corrections_per_bin")
+        v8.append(
+            _verdict(
+                f"noise {z}: about 7 corrections per V1 bin (real robot, Fig. 8 middle)",
+                3.5 <= cb <= 10.5,
+                f"V1 {_fmt_ci(v1['corrections_per_bin'], digits=2)} corrections per bin"
+                + (
+                    "; the paper's own simulated figure is 1.03 +- 0.80 per placement, i.e. 9.3 +- 7.2 per 9-object bin"
+                    if cb > 10.5
+                    else ""
+                ),
+            )
+        )
+    figs["fig8"] = {"paper": PAPER["fig8"], "rows": f8, "verdicts": v8}
+
+    # ---- Fig. 9 left
+    left: dict[str, Any] = {}
+    for meta, jobs in p.figures["fig9_left"]:
+        s = _summary(group(jobs))
+        name = "adaptive" if meta["method"] == "adaptive" else f"constant {meta['push_m'] * 100:.0f} cm"
+        left.setdefault(meta["noise"], []).append({**meta, "name": name, "summary": s})
+    vl = []
+    for z, rows in left.items():
+        ad = next(r for r in rows if r["method"] == "adaptive")
+        ad_err = _mean(ad["summary"], "volumetric_error_pct")
+        wins = [r["push_m"] for r in rows if r["method"] == "constant" and _mean(r["summary"], "volumetric_error_pct") < ad_err]
+        first = min(wins) if wins else None
+        ok = first is None or first >= PAPER["fig9_left"]["constant_wins_beyond_m"] - 1e-9
+        vl.append(
+            _verdict(
+                f"noise {z}: the constant push beats ADAPTIVEPUSH only beyond 5 cm",
+                ok,
+                f"ADAPTIVEPUSH {ad_err:.3f} % at {_mean(ad['summary'], 'push_mm_per_placement'):.1f} mm average push; "
+                + (f"the baseline is better from {first * 100:.0f} cm" if first is not None else "the baseline is never better"),
+            )
+        )
+    figs["fig9_left"] = {"paper": PAPER["fig9_left"], "rows": left, "verdicts": vl}
+
+    # ---- Fig. 9 middle
+    mid: dict[str, Any] = {}
+    for meta, jobs in p.figures["fig9_middle"]:
+        mid.setdefault(meta["noise"], []).append({**meta, "summary": _summary(group(jobs))})
+    vm = []
+    for z, rows in mid.items():
+        rates = {r["expansion_x_noise"]: _mean(r["summary"], "clean_run_rate") for r in rows}
+        hi_ok = rates[1.0] >= 0.9 and rates[1.25] >= 0.9
+        lo_worse = rates[0.0] < min(rates[1.0], rates[1.25]) - 0.1
+        vm.append(
+            _verdict(
+                f"noise {z}: runs without a collision grow with eps, near 100 % from eps = noise (paper 7.2, 42.2, 99.4, 100 %)",
+                hi_ok and lo_worse,
+                ", ".join(f"eps {k:g}x: {100 * v:.1f} %" for k, v in sorted(rates.items())),
+            )
+        )
+    figs["fig9_middle"] = {"paper": PAPER["fig9_middle"], "rows": mid, "verdicts": vm}
+
+    # ---- Fig. 9 right
+    right = []
+    for meta, jobs in p.figures["fig9_right"]:
+        right.append({**meta, "summary": _summary(group(jobs))})
+    rec = {r["raise_x_height"]: r["summary"]["recall_curve"]["10"] for r in right}
+    best = max(rec, key=lambda h: rec[h]["mean"] or 0.0)
+    at = rec.get(0.25)
+    ok = at is not None and at["ci95"][1] is not None and at["ci95"][1] >= (rec[best]["mean"] or 0.0) - 1e-9
+    worse_high = all((rec[h]["mean"] or 0.0) <= (at["mean"] or 0.0) + 1e-9 for h in rec if h > 0.25) if at else False
+    vr = [
+        _verdict(
+            "recall is best at h = 0.25 x the object height and worse above it",
+            ok and worse_high,
+            ", ".join(f"h {h:g}: {rec[h]['mean']:.3f}" for h in sorted(rec)),
+        )
+    ]
+    figs["fig9_right"] = {"paper": PAPER["fig9_right"], "rows": right, "verdicts": vr}
+
+    # ---- Fig. 10
+    f10: dict[str, Any] = {}
+    for meta, jobs in p.figures["fig10"]:
+        recs = group(jobs)
+        f10.setdefault(meta["noise"], {})[meta["version"]] = {
+            "summary": _summary(recs),
+            "curves": _placement_curves(recs, recs[0]["num_slots"] if recs else 0),
+        }
+    v10 = []
+    for z, rows in f10.items():
+        r1, r2 = rows["v1"]["summary"]["recall_curve"]["5"]["mean"], rows["v2"]["summary"]["recall_curve"]["5"]["mean"]
+        v10.append(
+            _verdict(
+                f"noise {z}: V1's recall at 5 mm is at least V2's",
+                (r1 or 0.0) >= (r2 or 0.0) - 1e-9,
+                f"V1 {r1:.3f}, V2 {r2:.3f}",
+            )
+        )
+        a1, a2 = _mean(rows["v1"]["summary"], "adi_mm"), _mean(rows["v2"]["summary"], "adi_mm")
+        v10.append(_verdict(f"noise {z}: V1's final ADI is below V2's", a1 <= a2, f"V1 {a1:.2f} mm, V2 {a2:.2f} mm"))
+    pm, ps = PAPER["fig10"]["corrections_per_placement"]
+    for z in f10:
+        c = f10[z]["v1"]["curves"]["corrections_per_placement"]
+        v10.append(
+            _verdict(
+                f"noise {z}: corrections per placement within the paper's 1.03 +- 0.80",
+                c["mean"] is not None and pm - ps <= c["mean"] <= pm + ps,
+                f"V1 {c['mean']:.2f} +- {c['std']:.2f} (mean +- sd over placements)",
+            )
+        )
+    if {"low", "high"} <= set(f10):
+        d1 = (f10["low"]["v1"]["summary"]["recall_curve"]["5"]["mean"] or 0) - (f10["high"]["v1"]["summary"]["recall_curve"]["5"]["mean"] or 0)
+        d2 = (f10["low"]["v2"]["summary"]["recall_curve"]["5"]["mean"] or 0) - (f10["high"]["v2"]["summary"]["recall_curve"]["5"]["mean"] or 0)
+        v10.append(
+            _verdict(
+                "V2's recall at 5 mm falls more than V1's from low to high noise",
+                d2 > d1,
+                f"low -> high: V1 loses {d1:.3f}, V2 loses {d2:.3f}",
+            )
+        )
+    figs["fig10"] = {"paper": PAPER["fig10"], "rows": f10, "verdicts": v10}
+    return figs
+
+
+def _verdict(claim: str, ok: bool, ours: str) -> dict[str, Any]:
+    return {"claim": claim, "verdict": "reproduced" if ok else "differs", "ours": ours}
+
+
+def results_digest(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The records without their wall times: what must be equal bit for bit
+    whichever way the jobs ran."""
+    return [{k: v for k, v in r.items() if k != "wall_time_s"} for r in records]
+
+
+# ----------------------------------------------------------------------------
+# report
+
+
+def _plots(doc: dict[str, Any], out: Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figs = doc["figures"]
+    paths = []
+    colors = {"v1": "C0", "v2": "C1", "v3": "C2", "v4": "C3", "v5": "C4"}
+
+    def err(s: dict[str, Any], scale: float = 1.0) -> tuple[float, list[float]]:
+        m = (s["mean"] or 0.0) * scale
+        lo, hi = s["ci95"]
+        return m, [m - (lo or 0.0) * scale if lo is not None else 0.0, (hi or 0.0) * scale - m if hi is not None else 0.0]
+
+    # Fig. 8: per noise: transfers + volumetric error, corrections + topples, recall curves
+    f8 = figs["fig8"]["rows"]
+    fig, axes = plt.subplots(len(f8), 3, figsize=(15, 3.6 * len(f8)), squeeze=False)
+    for row, (z, rows) in enumerate(f8.items()):
+        ax = axes[row][0]
+        x = np.arange(len(VERSIONS))
+        for i, v in enumerate(VERSIONS):
+            m, e = err(rows[v]["transfer_rate"])
+            ax.bar(i - 0.2, m, 0.4, yerr=np.array(e)[:, None], color="C0", label="transfers" if i == 0 else None)
+        ax2 = ax.twinx()
+        for i, v in enumerate(VERSIONS):
+            m, e = err(rows[v]["volumetric_error_pct"])
+            ax2.bar(i + 0.2, m, 0.4, yerr=np.array(e)[:, None], color="C1", label="volumetric error" if i == 0 else None)
+        ax.set_xticks(x, [v.upper() for v in VERSIONS])
+        ax.set_ylabel("fraction of transfers")
+        ax2.set_ylabel("volumetric error (%)")
+        ax.set_title(f"noise {z}: transfers and volumetric error")
+        ax.legend(loc="lower left", fontsize=8)
+        ax2.legend(loc="lower right", fontsize=8)
+        ax = axes[row][1]
+        for i, v in enumerate(VERSIONS):
+            m, e = err(rows[v]["corrections_per_bin"])
+            ax.bar(i - 0.2, m, 0.4, yerr=np.array(e)[:, None], color="C0", label="corrections" if i == 0 else None)
+            m, e = err(rows[v]["topples_per_bin"])
+            ax.bar(i + 0.2, m, 0.4, yerr=np.array(e)[:, None], color="C2", label="topples" if i == 0 else None)
+        ax.set_xticks(x, [v.upper() for v in VERSIONS])
+        ax.set_ylabel("per bin")
+        ax.set_title(f"noise {z}: corrections and topples per bin")
+        ax.legend(fontsize=8)
+        ax = axes[row][2]
+        for v in VERSIONS:
+            c = rows[v]["recall_curve"]
+            ts = sorted(int(t) for t in c)
+            ms = np.array([c[str(t)]["mean"] for t in ts])
+            lo = np.array([c[str(t)]["ci95"][0] for t in ts], dtype=float)
+            hi = np.array([c[str(t)]["ci95"][1] for t in ts], dtype=float)
+            ax.plot(ts, ms, color=colors[v], label=v.upper())
+            ax.fill_between(ts, lo, hi, color=colors[v], alpha=0.15)
+        ax.set_xlabel("threshold (mm)")
+        ax.set_ylabel("pose recall")
+        ax.set_ylim(0, 1.02)
+        ax.set_title(f"noise {z}: pose recall")
+        ax.legend(fontsize=8)
+    fig.suptitle("Fig. 8 in simulation (95 % intervals over piles)")
+    fig.tight_layout()
+    paths.append(out / "fig8.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+
+    # Fig. 9: left (vol error vs push distance), middle (recall vs eps), right (recall vs h)
+    fig, axes = plt.subplots(1, 3, figsize=(16, 4.2))
+    ax = axes[0]
+    for ci, (z, rows) in enumerate(figs["fig9_left"]["rows"].items()):
+        cons = [r for r in rows if r["method"] == "constant"]
+        xs = [100 * r["push_m"] for r in cons]
+        ms, es = zip(*[err(r["summary"]["volumetric_error_pct"]) for r in cons]) if cons else ((), ())
+        ax.errorbar(xs, ms, yerr=np.array(es).T if es else None, marker="o", color=f"C{ci}", label=f"constant, noise {z}")
+        ad = next(r for r in rows if r["method"] == "adaptive")
+        m, e = err(ad["summary"]["volumetric_error_pct"])
+        px = (ad["summary"]["push_mm_per_placement"]["mean"] or 0.0) / 10.0
+        ax.errorbar([px], [m], yerr=np.array(e)[:, None], marker="*", markersize=14, color=f"C{ci}", linestyle="none", label=f"ADAPTIVEPUSH, noise {z}")
+    ax.set_xlabel("average push displacement (cm)")
+    ax.set_ylabel("volumetric error (%)")
+    ax.set_title("Fig. 9 left: constant push vs ADAPTIVEPUSH (V2)")
+    ax.legend(fontsize=8)
+    ax = axes[1]
+    for ci, (z, rows) in enumerate(figs["fig9_middle"]["rows"].items()):
+        for k, r in enumerate(rows):
+            c = r["summary"]["recall_curve"]
+            ts = sorted(int(t) for t in c)
+            ax.plot(ts, [c[str(t)]["mean"] for t in ts], color=f"C{k}", linestyle="-" if z == "high" else "--",
+                    label=f"eps {r['expansion_x_noise']:g}x, {z}: {100 * (r['summary']['clean_run_rate']['mean'] or 0):.0f} % clean")
+    ax.set_xlabel("threshold (mm)")
+    ax.set_ylabel("pose recall")
+    ax.set_ylim(0, 1.02)
+    ax.set_title("Fig. 9 middle: expansion eps (x max translation noise)")
+    ax.legend(fontsize=7)
+    ax = axes[2]
+    for k, r in enumerate(figs["fig9_right"]["rows"]):
+        c = r["summary"]["recall_curve"]
+        ts = [int(t) for t in c]
+        ax.plot(ts, [c[str(t)]["mean"] for t in ts], color=f"C{k}", label=f"h {r['raise_x_height']:g} x height")
+    ax.set_xlabel("threshold (mm)")
+    ax.set_ylabel("pose recall")
+    ax.set_ylim(0, 1.02)
+    ax.set_title("Fig. 9 right: pre-push raise h (V2, low noise)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    paths.append(out / "fig9.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+
+    # Fig. 10: recall curves V1 vs V2 per noise; ADI vs placed objects
+    f10 = figs["fig10"]["rows"]
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
+    styles = {"none": ":", "low": "--", "high": "-"}
+    for z, rows in f10.items():
+        for v in ("v1", "v2"):
+            c = rows[v]["summary"]["recall_curve"]
+            ts = sorted(int(t) for t in c)
+            axes[0].plot(ts, [c[str(t)]["mean"] for t in ts], color=colors[v], linestyle=styles[z], label=f"{v.upper()}, noise {z}")
+            cur = rows[v]["curves"]
+            ms = [a["mean"] for a in cur["adi_mm"]]
+            lo = [a["ci95"][0] for a in cur["adi_mm"]]
+            hi = [a["ci95"][1] for a in cur["adi_mm"]]
+            axes[1].plot(cur["placed"], ms, color=colors[v], linestyle=styles[z], marker="o", markersize=3, label=f"{v.upper()}, noise {z}")
+            axes[1].fill_between(cur["placed"], lo, hi, color=colors[v], alpha=0.1)
+    axes[0].set_xlabel("threshold (mm)")
+    axes[0].set_ylabel("pose recall")
+    axes[0].set_ylim(0, 1.02)
+    axes[0].set_title("Fig. 10 left: pose recall, V1 vs V2")
+    axes[0].legend(fontsize=8)
+    axes[1].set_xlabel("objects placed")
+    axes[1].set_ylabel("mean ADI of the placed objects (mm)")
+    axes[1].set_title("Fig. 10 right: ADI against placed objects")
+    axes[1].legend(fontsize=8)
+    fig.tight_layout()
+    paths.append(out / "fig10.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+    return paths
+
+
+def markdown(doc: dict[str, Any]) -> str:
+    """The report: setup, one section per figure with our numbers beside the
+    paper's and the verdicts."""
+    f = doc["figures"]
+    L = [
+        "# The paper's simulated experiments (Figs. 8-10), reproduced",
+        "",
+        f"Command: `{doc['command']}`",
+        "",
+        f"Machine: {doc['machine']}. Jobs: {doc['jobs']} bins ({doc['protocol']['piles']} piles per version and noise, "
+        f"{doc['protocol']['ablation_piles']} per ablation setting, seeds from {doc['protocol']['seed']}), "
+        f"run {doc['ran_on']}; {doc['wall_s']:.0f} s wall, {doc['cpu_s']:.0f} s of bins.",
+        "",
+        "Intervals: 95 % of the mean over piles (normal approximation). The paper's Fig. 8 is the real robot "
+        "(10 piles per version); ours is the simulation at three noise levels. Figs. 9 and 10 are simulated in both.",
+        "",
+        "## Verdicts",
+        "",
+        "| figure | claim | verdict | ours |",
+        "|---|---|---|---|",
+    ]
+    for name in ("fig8", "fig9_left", "fig9_middle", "fig9_right", "fig10"):
+        for v in f[name]["verdicts"]:
+            L.append(f"| {name} | {v['claim']} | **{v['verdict']}** | {v['ours']} |")
+    L += ["", "## Fig. 8: V1-V5 (Sec. VI-C)", "", "![Fig. 8](fig8.png)", ""]
+    L += [
+        "| noise | version | transfers | slots filled | volumetric error % | ADI mm | corrections / bin | topples / bin | picks / transfer | recall 5 / 10 / 20 mm |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for z, rows in f["fig8"]["rows"].items():
+        for v in VERSIONS:
+            s = rows[v]
+            rc = s["recall_curve"]
+            L.append(
+                f"| {z} | {v.upper()} | {_fmt_ci(s['transfer_rate'])} | {_fmt_ci(s['slots_filled_rate'])} | "
+                f"{_fmt_ci(s['volumetric_error_pct'], digits=2)} | {_fmt_ci(s['adi_mm'], digits=2)} | "
+                f"{_fmt_ci(s['corrections_per_bin'], digits=1)} | {_fmt_ci(s['topples_per_bin'], digits=1)} | "
+                f"{s['picks_per_transfer']:.2f} | {rc['5']['mean']:.3f} / {rc['10']['mean']:.3f} / {rc['20']['mean']:.3f} |"
+            )
+    L += ["", "Paper (real robot): V1 transfers all with the lowest volumetric error; about 7 corrections and 4 topples "
+          "per V1 bin; 2.56 picks per transfer for V4, 1.98 for V2; V5 transfers everything with the lowest accuracy.", ""]
+    L += ["## Fig. 9 left: constant push against ADAPTIVEPUSH (Sec. VI-E)", "", "![Fig. 9](fig9.png)", "",
+          f"V2 in the default cell with the goal bin {WIDE_GOAL_EXTRA_M * 100:.0f} cm larger on each axis.", "",
+          "| noise | method | volumetric error % | ADI mm | average push mm | slots filled |", "|---|---|---|---|---|---|"]
+    for z, rows in f["fig9_left"]["rows"].items():
+        for r in rows:
+            s = r["summary"]
+            L.append(
+                f"| {z} | {r['name']} | {_fmt_ci(s['volumetric_error_pct'], digits=2)} | {_fmt_ci(s['adi_mm'], digits=2)} | "
+                f"{_fmt_ci(s['push_mm_per_placement'], digits=1)} | {_fmt_ci(s['slots_filled_rate'])} |"
+            )
+    L += ["", "Paper: the baseline improves with its push distance and beats ADAPTIVEPUSH only beyond 5 cm.", ""]
+    L += ["## Fig. 9 middle: expansion eps", "",
+          "A run succeeds when every object reaches B_goal and no placement collided on the way down (an object "
+          "knocked off the cup in B_goal, or no pre-push pose found): the paper's failure of a run whose pre-push "
+          "pose is in collision with a neighbour.", "",
+          "| noise | eps (x max translation) | runs without a collision | placements without a collision | all slots filled (Eq. 1) | slots filled | recall 5 / 10 / 20 mm | knocked off in B_goal | push failures |",
+          "|---|---|---|---|---|---|---|---|---|"]
+    for z, rows in f["fig9_middle"]["rows"].items():
+        for r in rows:
+            s = r["summary"]
+            rc = s["recall_curve"]
+            pf = sum(v for k, v in s["failures"].items() if k.startswith("push_failed"))
+            ko = s["failures"].get("knocked_off_in_goal", 0)
+            L.append(
+                f"| {z} | {r['expansion_x_noise']:g} | {_fmt_ci(s['clean_run_rate'])} | {_fmt_ci(s['clean_placement_rate'])} | {_fmt_ci(s['success_rate'])} | "
+                f"{_fmt_ci(s['slots_filled_rate'])} | {rc['5']['mean']:.3f} / {rc['10']['mean']:.3f} / {rc['20']['mean']:.3f} | {ko} | {pf} |"
+            )
+    L += ["", "Paper: success 7.2 %, 42.2 %, 99.4 %, 100 % at eps = 0, 0.5, 1.0, 1.25 x the noise.", ""]
+    L += ["## Fig. 9 right: pre-push raise h", "", "| h (x object height) | recall 5 / 10 / 20 mm | volumetric error % | slots filled |", "|---|---|---|---|"]
+    for r in f["fig9_right"]["rows"]:
+        s = r["summary"]
+        rc = s["recall_curve"]
+        L.append(
+            f"| {r['raise_x_height']:g} | {rc['5']['mean']:.3f} / {rc['10']['mean']:.3f} / {rc['20']['mean']:.3f} | "
+            f"{_fmt_ci(s['volumetric_error_pct'], digits=2)} | {_fmt_ci(s['slots_filled_rate'])} |"
+        )
+    L += ["", "Paper: best at h = 0.25 x the object height; worse above it.", ""]
+    L += ["## Fig. 10: fine correction, V1 against V2", "", "![Fig. 10](fig10.png)", "",
+          "| noise | version | recall 5 / 10 mm | final ADI mm | corrections per placement (mean +- sd) | corrections per placement: 0 / 1 / 2 / 3 / 4 |",
+          "|---|---|---|---|---|---|"]
+    for z, rows in f["fig10"]["rows"].items():
+        for v in ("v1", "v2"):
+            s, c = rows[v]["summary"], rows[v]["curves"]["corrections_per_placement"]
+            rc = s["recall_curve"]
+            h = c["histogram"]
+            L.append(
+                f"| {z} | {v.upper()} | {rc['5']['mean']:.3f} / {rc['10']['mean']:.3f} | {_fmt_ci(s['adi_mm'], digits=2)} | "
+                f"{(c['mean'] or 0):.2f} +- {c['std']:.2f} | {h['0']} / {h['1']} / {h['2']} / {h['3']} / {h['4']} |"
+            )
+    L += ["", "Paper: 1.03 +- 0.80 corrective actions per placement; V1 keeps its recall as noise grows, V2 does not; "
+          "V1's ADI drops after each correction while V2's stays.", ""]
+    L += ["## Failures by reason (summed over piles)", "", "| figure | group | failures |", "|---|---|---|"]
+    for z, rows in f["fig8"]["rows"].items():
+        for v in VERSIONS:
+            fl = rows[v]["failures"]
+            if fl:
+                L.append(f"| fig8 | {v.upper()} {z} | " + ", ".join(f"{k} {n}" for k, n in fl.items()) + " |")
+    return "\n".join(L) + "\n"
+
+
+def reproduce(
+    out: str | Path | None = None,
+    *,
+    quick: bool = False,
+    piles: int | None = None,
+    ablation_piles: int | None = None,
+    seed: int = 0,
+    workers: int = 1,
+    ray: str | None = None,
+    cell_toml: str | None = None,
+    progress: bool = False,
+    command: str = "tightpack reproduce",
+    plots: bool = True,
+) -> dict[str, Any]:
+    """Run the protocol, analyse it, and write ``reproduce.json``,
+    ``report.md`` and the PNGs into ``out`` (if given). Returns the
+    document (``records``: every job's record in job order)."""
+    from tightpack.errors import ConfigError
+    from tightpack.seeding import check_seed
+
+    if workers < 1:
+        raise ConfigError(f"workers must be >= 1, got {workers}")
+    p = protocol(quick=quick, piles=piles, ablation_piles=ablation_piles, seed=check_seed(seed, "seed"))
+    check_seed(seed, "seed", count=max(p.piles, p.ablation_piles))
+    cells = _cells(cell_toml)
+    jobs = p.jobs()
+    t0 = time.perf_counter()
+    records = execute(jobs, cells, workers=workers, ray=ray, progress=progress)
+    wall = time.perf_counter() - t0
+    doc = {
+        "command": command,
+        "machine": f"{os.cpu_count()} cores, {platform.platform()}, Python {platform.python_version()}",
+        "protocol": {"piles": p.piles, "ablation_piles": p.ablation_piles, "seed": p.seed, "quick": quick},
+        "ran_on": f"Ray ({ray})" if ray else (f"a local process pool of {workers}" if workers > 1 else "one process"),
+        "jobs": len(jobs),
+        "wall_s": wall,
+        "cpu_s": float(sum(r["wall_time_s"] for r in records)),
+        "figures": analyse(p, records),
+        "records": records,
+    }
+    if out is not None:
+        o = Path(out)
+        o.mkdir(parents=True, exist_ok=True)
+        (o / "reproduce.json").write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")
+        (o / "report.md").write_text(markdown(doc))
+        if plots:
+            _plots(doc, o)
+    return doc
