@@ -40,4 +40,4 @@ maturin develop -q --extras test,train,hardware,ray
 echo "== pytest"
 markers="not slow"
 [ "${TIGHTPACK_SLOW:-0}" = "1" ] && markers=""
-python -m pytest -q -m "$markers" tests
+python -m pytest -q --durations=25 -m "$markers" tests
