@@ -133,6 +133,10 @@ def test_quick_reproduction_writes_the_report_and_a_verdict_per_claim(quick_seri
     assert all(curve[str(a)]["mean"] <= curve[str(b)]["mean"] for a, b in zip(range(1, 20), range(2, 21)))
     md = (out / "report.md").read_text()
     assert "| fig9_middle |" in md and "Command: `test serial`" in md
+    # the report can be rebuilt from the saved records alone
+    again = R.reanalyse(out / "reproduce.json", out / "again")
+    assert again["figures"] == saved["figures"]
+    assert (out / "again" / "report.md").read_text() == md
 
 
 def test_a_process_pool_gives_the_serial_results_bit_for_bit(quick_serial):

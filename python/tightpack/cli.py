@@ -364,8 +364,16 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from tightpack import reproduce as R
 
+    if args.reanalyse:
+        doc = R.reanalyse(args.reanalyse, args.out)
+        out = Path(args.out) if args.out else Path(args.reanalyse).parent
+        for name, fig in doc["figures"].items():
+            for v in fig["verdicts"]:
+                print(f"{name}: {v['verdict']}: {v['claim']} ({v['ours']})")
+        print(f"wrote {out / 'report.md'}, {out / 'reproduce.json'} and the figures' PNGs")
+        return 0
     cell = _read_text(args.cell, "--cell") if args.cell else None
-    out = Path(args.out)
+    out = Path(args.out or "reproduce")
     argv = sys.argv[1:] if sys.argv[1:2] == ["reproduce"] else ["reproduce"]
     doc = R.reproduce(
         out,
@@ -797,7 +805,11 @@ def build_parser() -> argparse.ArgumentParser:
         "on a process pool (--workers) or on Ray (--ray).",
     )
     rr.add_argument("--quick", action="store_true", help="one pile per setting (the CI scale, a few minutes)")
-    rr.add_argument("--out", default="reproduce", help="output folder (default ./reproduce)")
+    rr.add_argument("--out", help="output folder (default ./reproduce; with --reanalyse the file's folder)")
+    rr.add_argument(
+        "--reanalyse", metavar="REPRODUCE_JSON",
+        help="analyse the records of a saved reproduce.json again and rewrite its report (no bin reruns)",
+    )
     rr.add_argument(
         "--ray",
         metavar="local|ADDRESS",

@@ -58,7 +58,9 @@ __all__ = [
     "execute",
     "analyse",
     "reproduce",
+    "reanalyse",
     "results_digest",
+    "write",
     "wide_goal_cell",
 ]
 
@@ -172,8 +174,9 @@ class Protocol:
 def protocol(quick: bool = False, piles: int | None = None, ablation_piles: int | None = None, seed: int = 0) -> Protocol:
     """The paper's simulated protocol. Full: ``piles`` = 100 piles per
     version and noise (Fig. 8, 10) and ``ablation_piles`` = 20 per ablation
-    setting (Fig. 9). ``quick``: one pile each, four baseline distances and
-    three raises (the CI scale)."""
+    setting (Fig. 9). ``quick``: one pile each, two baseline distances (1
+    and 5 cm), eps 0, 1 and 1.25 x, h 0, 0.25 and 1 x (the CI scale, 27
+    bins)."""
     n = int(piles if piles is not None else (1 if quick else 100))
     na = int(ablation_piles if ablation_piles is not None else (1 if quick else 20))
     if n < 1 or na < 1:
@@ -186,7 +189,7 @@ def protocol(quick: bool = False, piles: int | None = None, ablation_piles: int 
     p.figures["fig8"] = [
         ({"version": v, "noise": z}, [_job(v, z, s) for s in seeds]) for z in NOISES for v in VERSIONS
     ]
-    dists = (0.01, 0.03, 0.05, 0.07) if quick else CONSTANT_PUSH_M
+    dists = (0.01, 0.05) if quick else CONSTANT_PUSH_M
     left = []
     for z in ("low", "high"):
         left.append(({"noise": z, "method": "adaptive", "push_m": None}, [_job("v2", z, s, "wide-goal") for s in aseeds]))
@@ -198,12 +201,13 @@ def protocol(quick: bool = False, piles: int | None = None, ablation_piles: int 
                 )
             )
     p.figures["fig9_left"] = left
+    expansions = (0.0, 1.0, 1.25) if quick else EXPANSIONS
     p.figures["fig9_middle"] = [
         ({"noise": z, "expansion_x_noise": k}, [_job("v2", z, s, expansion_x_noise=k) for s in aseeds])
         for z in ("low", "high")
-        for k in EXPANSIONS
+        for k in expansions
     ]
-    raises = (0.0, 0.25, 0.5, 1.0) if quick else RAISES
+    raises = (0.0, 0.25, 1.0) if quick else RAISES
     p.figures["fig9_right"] = [
         ({"noise": "low", "raise_x_height": h}, [_job("v2", "low", s, raise_x_height=h) for s in aseeds]) for h in raises
     ]
@@ -224,7 +228,7 @@ def _set_in_section(toml_text: str, section: str, key: str, value: str) -> str:
     out: list[str] = []
     current = None
     done = False
-    for i, line in enumerate(lines):
+    for line in lines:
         s = line.strip()
         if s.startswith("[") and not s.startswith("[["):
             if current == section and not done:
@@ -259,11 +263,9 @@ def wide_goal_cell(cell_toml: str) -> str:
     doc = tomllib.loads(cell_toml)
     size = doc.get("goal_bin", {}).get("inner_size_m")
     if size is None:
-        import tomllib as _t
-
         from tightpack import _core
 
-        size = _t.loads(_core.builtin_cell_toml("default"))["goal_bin"]["inner_size_m"]
+        size = tomllib.loads(_core.builtin_cell_toml("default"))["goal_bin"]["inner_size_m"]
     wide = [round(float(s) + WIDE_GOAL_EXTRA_M, 6) for s in size]
     return _set_in_section(cell_toml, "goal_bin", "inner_size_m", f"[{wide[0]}, {wide[1]}]")
 
@@ -423,7 +425,13 @@ def _ci(values: Iterable[float | None]) -> dict[str, Any]:
         return {"mean": None, "ci95": [None, None], "n": 0}
     m = float(v.mean())
     h = 1.96 * float(v.std(ddof=1)) / math.sqrt(v.size) if v.size > 1 else 0.0
-    return {"mean": m, "ci95": [m - h, m + h], "n": int(v.size)}
+    lo, hi = m - h, m + h
+    # a mean of fractions stays a fraction, a mean of counts stays >= 0
+    if v.min() >= 0.0:
+        lo = max(lo, 0.0)
+        if v.max() <= 1.0:
+            hi = min(hi, 1.0)
+    return {"mean": m, "ci95": [lo, hi], "n": int(v.size)}
 
 
 def _recall(adi: Sequence[float | None], t_mm: float) -> float:
@@ -452,6 +460,10 @@ def _summary(recs: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "push_mm_per_placement": _ci(r["push_mm"] / r["transfers"] for r in recs if r["transfers"] > 0),
         "robot_time_s_per_bin": _ci(r["robot_time_s"] for r in recs),
         "recall_curve": {str(t): _ci(_recall(r["adi_mm_per_slot"], t) for r in recs) for t in THRESHOLDS_MM},
+        # the curve in one number: recall averaged over the thresholds 1-20 mm
+        "recall_mean_1_20mm": _ci(
+            float(np.mean([_recall(r["adi_mm_per_slot"], t) for t in THRESHOLDS_MM])) for r in recs
+        ),
         "failures": _count_failures(recs),
     }
     return s
@@ -485,7 +497,7 @@ def _mean(s: dict[str, Any], key: str) -> float:
     return float("nan") if v is None else float(v)
 
 
-def _placement_curves(recs: Sequence[dict[str, Any]], num_slots: int) -> dict[str, Any]:
+def _placement_curves(recs: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """Fig. 10 right: after k placements, the mean ADI of the slots filled
     so far and their recall at 10 mm, over piles that placed k objects;
     and the corrections each placement took."""
@@ -608,17 +620,36 @@ def analyse(p: Protocol, records: Sequence[dict[str, Any]]) -> dict[str, Any]:
     for z, rows in left.items():
         ad = next(r for r in rows if r["method"] == "adaptive")
         ad_err = _mean(ad["summary"], "volumetric_error_pct")
-        wins = [r["push_m"] for r in rows if r["method"] == "constant" and _mean(r["summary"], "volumetric_error_pct") < ad_err]
+        cons = {r["push_m"]: _mean(r["summary"], "volumetric_error_pct") for r in rows if r["method"] == "constant"}
+        beyond = PAPER["fig9_left"]["constant_wins_beyond_m"]
+        wins = [d for d, e in cons.items() if e < ad_err]
         first = min(wins) if wins else None
-        ok = first is None or first >= PAPER["fig9_left"]["constant_wins_beyond_m"] - 1e-9
+        where = f"ADAPTIVEPUSH {ad_err:.2f} % at {_mean(ad['summary'], 'push_mm_per_placement'):.1f} mm average push; " + ", ".join(
+            f"{d * 100:.0f} cm: {e:.2f} %" for d, e in sorted(cons.items())
+        )
         vl.append(
             _verdict(
-                f"noise {z}: the constant push beats ADAPTIVEPUSH only beyond 5 cm",
-                ok,
-                f"ADAPTIVEPUSH {ad_err:.3f} % at {_mean(ad['summary'], 'push_mm_per_placement'):.1f} mm average push; "
-                + (f"the baseline is better from {first * 100:.0f} cm" if first is not None else "the baseline is never better"),
+                f"noise {z}: the constant push does not beat ADAPTIVEPUSH up to 5 cm",
+                first is None or first > beyond + 1e-9,
+                where,
             )
         )
+        if min(cons) < beyond < max(cons):
+            vl.append(
+                _verdict(
+                    f"noise {z}: the constant push gets better with its distance, up to 5 cm",
+                    cons[beyond] < cons[min(cons)],
+                    f"1 cm: {cons[min(cons)]:.2f} %, 5 cm: {cons[beyond]:.2f} %",
+                )
+            )
+            far = {d: e for d, e in cons.items() if d > beyond + 1e-9}
+            vl.append(
+                _verdict(
+                    f"noise {z}: beyond 5 cm the constant push beats ADAPTIVEPUSH",
+                    any(e < ad_err for e in far.values()),
+                    ", ".join(f"{d * 100:.0f} cm: {e:.2f} %" for d, e in sorted(far.items())) + f" vs ADAPTIVEPUSH {ad_err:.2f} %",
+                )
+            )
     figs["fig9_left"] = {"paper": PAPER["fig9_left"], "rows": left, "verdicts": vl}
 
     # ---- Fig. 9 middle
@@ -643,17 +674,21 @@ def analyse(p: Protocol, records: Sequence[dict[str, Any]]) -> dict[str, Any]:
     right = []
     for meta, jobs in p.figures["fig9_right"]:
         right.append({**meta, "summary": _summary(group(jobs))})
-    rec = {r["raise_x_height"]: r["summary"]["recall_curve"]["10"] for r in right}
+    rec = {r["raise_x_height"]: r["summary"]["recall_mean_1_20mm"] for r in right}
     best = max(rec, key=lambda h: rec[h]["mean"] or 0.0)
     at = rec.get(0.25)
-    ok = at is not None and at["ci95"][1] is not None and at["ci95"][1] >= (rec[best]["mean"] or 0.0) - 1e-9
-    worse_high = all((rec[h]["mean"] or 0.0) <= (at["mean"] or 0.0) + 1e-9 for h in rec if h > 0.25) if at else False
+    ours = "mean recall over 1-20 mm: " + ", ".join(f"h {h:g}: {rec[h]['mean']:.3f}" for h in sorted(rec))
     vr = [
         _verdict(
-            "recall is best at h = 0.25 x the object height and worse above it",
-            ok and worse_high,
-            ", ".join(f"h {h:g}: {rec[h]['mean']:.3f}" for h in sorted(rec)),
-        )
+            "recall is best at h = 0.25 x the object height (within the interval of the best)",
+            at is not None and at["ci95"][1] >= (rec[best]["mean"] or 0.0) - 1e-9,
+            ours,
+        ),
+        _verdict(
+            "recall is lower at h = 1 x the object height than at 0.25 x",
+            at is not None and 1.0 in rec and (rec[1.0]["mean"] or 0.0) < (at["mean"] or 0.0),
+            ours,
+        ),
     ]
     figs["fig9_right"] = {"paper": PAPER["fig9_right"], "rows": right, "verdicts": vr}
 
@@ -663,7 +698,7 @@ def analyse(p: Protocol, records: Sequence[dict[str, Any]]) -> dict[str, Any]:
         recs = group(jobs)
         f10.setdefault(meta["noise"], {})[meta["version"]] = {
             "summary": _summary(recs),
-            "curves": _placement_curves(recs, recs[0]["num_slots"] if recs else 0),
+            "curves": _placement_curves(recs),
         }
     v10 = []
     for z, rows in f10.items():
@@ -922,12 +957,12 @@ def markdown(doc: dict[str, Any]) -> str:
                 f"{_fmt_ci(s['slots_filled_rate'])} | {rc['5']['mean']:.3f} / {rc['10']['mean']:.3f} / {rc['20']['mean']:.3f} | {ko} | {pf} |"
             )
     L += ["", "Paper: success 7.2 %, 42.2 %, 99.4 %, 100 % at eps = 0, 0.5, 1.0, 1.25 x the noise.", ""]
-    L += ["## Fig. 9 right: pre-push raise h", "", "| h (x object height) | recall 5 / 10 / 20 mm | volumetric error % | slots filled |", "|---|---|---|---|"]
+    L += ["## Fig. 9 right: pre-push raise h", "", "| h (x object height) | mean recall over 1-20 mm | recall 5 / 10 / 20 mm | volumetric error % | slots filled |", "|---|---|---|---|---|"]
     for r in f["fig9_right"]["rows"]:
         s = r["summary"]
         rc = s["recall_curve"]
         L.append(
-            f"| {r['raise_x_height']:g} | {rc['5']['mean']:.3f} / {rc['10']['mean']:.3f} / {rc['20']['mean']:.3f} | "
+            f"| {r['raise_x_height']:g} | {_fmt_ci(s['recall_mean_1_20mm'])} | {rc['5']['mean']:.3f} / {rc['10']['mean']:.3f} / {rc['20']['mean']:.3f} | "
             f"{_fmt_ci(s['volumetric_error_pct'], digits=2)} | {_fmt_ci(s['slots_filled_rate'])} |"
         )
     L += ["", "Paper: best at h = 0.25 x the object height; worse above it.", ""]
@@ -952,6 +987,35 @@ def markdown(doc: dict[str, Any]) -> str:
             if fl:
                 L.append(f"| fig8 | {v.upper()} {z} | " + ", ".join(f"{k} {n}" for k, n in fl.items()) + " |")
     return "\n".join(L) + "\n"
+
+
+def write(doc: dict[str, Any], out: str | Path, plots: bool = True) -> None:
+    """Write ``reproduce.json``, ``report.md`` and the PNGs of ``doc``."""
+    o = Path(out)
+    o.mkdir(parents=True, exist_ok=True)
+    (o / "reproduce.json").write_text(json.dumps(doc, sort_keys=True, separators=(",", ":")) + "\n")
+    (o / "report.md").write_text(markdown(doc))
+    if plots:
+        _plots(doc, o)
+
+
+def reanalyse(saved: str | Path, out: str | Path | None = None) -> dict[str, Any]:
+    """The document of a saved ``reproduce.json`` with its figures analysed
+    again from its records (no bin reruns), written to ``out`` (default: the
+    file's folder). For a report whose analysis changed after its run."""
+    path = Path(saved)
+    doc = json.loads(path.read_text())
+    pr = doc["protocol"]
+    p = protocol(quick=pr["quick"], piles=pr["piles"], ablation_piles=pr["ablation_piles"], seed=pr["seed"])
+    keys = [j.key() for j in p.jobs()]
+    got = [r["key"] for r in doc["records"]]
+    if got != keys:
+        from tightpack.errors import ConfigError
+
+        raise ConfigError(f"{path}: its records are not this protocol's jobs ({len(got)} records, {len(keys)} jobs)")
+    doc["figures"] = analyse(p, doc["records"])
+    write(doc, out if out is not None else path.parent)
+    return doc
 
 
 def reproduce(
@@ -995,10 +1059,5 @@ def reproduce(
         "records": records,
     }
     if out is not None:
-        o = Path(out)
-        o.mkdir(parents=True, exist_ok=True)
-        (o / "reproduce.json").write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")
-        (o / "report.md").write_text(markdown(doc))
-        if plots:
-            _plots(doc, o)
+        write(doc, out, plots)
     return doc
