@@ -523,7 +523,10 @@ def _placement_curves(recs: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "corrections_per_placement": {
             **_ci(per_placement),
             "std": float(np.std(per_placement, ddof=1)) if len(per_placement) > 1 else 0.0,
-            "histogram": {str(c): per_placement.count(float(c)) for c in range(0, 6)},
+            "histogram": {
+                **{str(c): per_placement.count(float(c)) for c in range(0, 5)},
+                ">4": sum(1 for c in per_placement if c > 4),
+            },
         },
     }
 
@@ -967,7 +970,7 @@ def markdown(doc: dict[str, Any]) -> str:
         )
     L += ["", "Paper: best at h = 0.25 x the object height; worse above it.", ""]
     L += ["## Fig. 10: fine correction, V1 against V2", "", "![Fig. 10](fig10.png)", "",
-          "| noise | version | recall 5 / 10 mm | final ADI mm | corrections per placement (mean +- sd) | corrections per placement: 0 / 1 / 2 / 3 / 4 |",
+          "| noise | version | recall 5 / 10 mm | final ADI mm | corrections per placement (mean +- sd) | placements with 0 / 1 / 2 / 3 / 4 / more corrections |",
           "|---|---|---|---|---|---|"]
     for z, rows in f["fig10"]["rows"].items():
         for v in ("v1", "v2"):
@@ -976,7 +979,7 @@ def markdown(doc: dict[str, Any]) -> str:
             h = c["histogram"]
             L.append(
                 f"| {z} | {v.upper()} | {rc['5']['mean']:.3f} / {rc['10']['mean']:.3f} | {_fmt_ci(s['adi_mm'], digits=2)} | "
-                f"{(c['mean'] or 0):.2f} +- {c['std']:.2f} | {h['0']} / {h['1']} / {h['2']} / {h['3']} / {h['4']} |"
+                f"{(c['mean'] or 0):.2f} +- {c['std']:.2f} | {h['0']} / {h['1']} / {h['2']} / {h['3']} / {h['4']} / {h['>4']} |"
             )
     L += ["", "Paper: 1.03 +- 0.80 corrective actions per placement; V1 keeps its recall as noise grows, V2 does not; "
           "V1's ADI drops after each correction while V2's stays.", ""]
