@@ -364,14 +364,16 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from tightpack import reproduce as R
 
-    if args.reanalyse:
-        doc = R.reanalyse(args.reanalyse, args.out)
-        out = Path(args.out) if args.out else Path(args.reanalyse).parent
+    def verdicts(doc: dict[str, Any], out: Path) -> int:
         for name, fig in doc["figures"].items():
             for v in fig["verdicts"]:
                 print(f"{name}: {v['verdict']}: {v['claim']} ({v['ours']})")
         print(f"wrote {out / 'report.md'}, {out / 'reproduce.json'} and the figures' PNGs")
         return 0
+
+    if args.reanalyse:
+        doc = R.reanalyse(args.reanalyse, args.out)
+        return verdicts(doc, Path(args.out) if args.out else Path(args.reanalyse).parent)
     cell = _read_text(args.cell, "--cell") if args.cell else None
     out = Path(args.out or "reproduce")
     argv = sys.argv[1:] if sys.argv[1:2] == ["reproduce"] else ["reproduce"]
@@ -387,11 +389,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         progress=not args.quiet,
         command="tightpack " + " ".join(argv),
     )
-    for name, fig in doc["figures"].items():
-        for v in fig["verdicts"]:
-            print(f"{name}: {v['verdict']}: {v['claim']} ({v['ours']})")
-    print(f"wrote {out / 'report.md'}, {out / 'reproduce.json'} and the figures' PNGs")
-    return 0
+    return verdicts(doc, out)
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
