@@ -321,7 +321,7 @@ def run_job(job: dict[str, Any], cells: dict[str, str]) -> dict[str, Any]:
         "failures": st["failures"],
         "terminal_failure": e["log"]["terminal_failure"],
         "steps": int(e["log"]["steps"]),
-        "robot_time_s": float(sum(v for v in e["robot_time"].values() if isinstance(v, (int, float)))),
+        "robot_time_s": float(sum(float(v) for k, v in e["robot_time"].items() if k.endswith("_s"))),
         "sim_time_s": float(e["sim_time_s"]),
         "placements": [
             {"transfers": int(p["transfers"]), "corrections": int(p["corrections"]), "adi_mm_per_slot": p["adi_mm_per_slot"]}
