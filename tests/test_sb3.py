@@ -97,11 +97,13 @@ def ppo_options(env_id: str) -> dict:
 
 #: The ids whose env step is one or more whole pipeline steps (PackPlace-v0:
 #: a placement and the V2 pipeline's run to its next decision; PackResidual-v0:
-#: a V1 step with its fine corrections). 8192 PPO steps of each take 10-15
-#: minutes on two cores, most of CI's time: the default suite runs 4096 of
-#: them (four PPO updates, hundreds of autoresets), the slow tier
-#: (TIGHTPACK_SLOW=1) the full 8192; every other id runs 8192 by default.
-PIPELINE_STEP_IDS = frozenset({"tightpack/PackPlace-v0", "tightpack/PackResidual-v0"})
+#: a V1 step with its fine corrections; PackPrimitive-v1: one V1 decision and
+#: the run to the next). 8192 PPO steps of each take 5-15 minutes on two
+#: cores, most of CI's time (about 17 of its 43 minutes on 2026-12-23): the
+#: default suite runs 4096 of them (four PPO updates, hundreds of
+#: autoresets), the slow tier (TIGHTPACK_SLOW=1) the full 8192; PackMotion-v0
+#: runs 8192 by default.
+PIPELINE_STEP_IDS = frozenset({"tightpack/PackPlace-v0", "tightpack/PackResidual-v0", "tightpack/PackPrimitive-v1"})
 
 
 def _ppo_cases():
