@@ -331,16 +331,6 @@ def run_job(job: dict[str, Any], cells: dict[str, str]) -> dict[str, Any]:
     }
 
 
-def _bar(total: int, enabled: bool, desc: str):
-    if not enabled:
-        return None
-    try:
-        from tqdm import tqdm
-    except ImportError:  # pragma: no cover - tqdm comes with the train extra
-        return None
-    return tqdm(total=total, desc=desc, file=sys.stderr, smoothing=0.05)
-
-
 def execute(
     jobs: Sequence[Job],
     cells: dict[str, str],
@@ -353,7 +343,9 @@ def execute(
     as Ray tasks (``ray``: ``"local"`` or a cluster address). The records
     come back in job order whichever way they ran."""
     payload = [asdict(j) for j in jobs]
-    bar = _bar(len(jobs), progress, "reproduce" + (f" (ray {ray})" if ray else f" ({workers} workers)"))
+    from tightpack.evaluation import _progress
+
+    bar = _progress(len(jobs), "reproduce" + (f" (ray {ray})" if ray else f" ({workers} workers)"), progress)
     out: list[dict[str, Any] | None] = [None] * len(jobs)
     try:
         if ray is not None:
