@@ -6,8 +6,8 @@
 use crate::cell::{CameraId, Cell, Waypoint};
 use crate::noise::NoiseLevel;
 use crate::pipeline::{
-    run_policy_observed, vertical_extent_m, AsCell, PackingPolicy, PackingTask, PipelineParams,
-    PipelineVersion, RunLog, ScriptedPipeline, StepOutcome,
+    expansion_noise_m, run_policy_observed, target_height_m, AsCell, PackingPolicy, PackingTask,
+    PipelineParams, PipelineVersion, RunLog, ScriptedPipeline, StepOutcome,
 };
 
 use crate::robot_time::{RobotTime, RobotTimeParams, TimedCell};
@@ -123,14 +123,10 @@ impl Ablation {
         noise: NoiseLevel,
     ) -> PipelineParams {
         if let Some(k) = self.expansion_x_noise {
-            params.push.expansion_m = k * noise.max_translation_m().max(0.004);
+            params.push.expansion_m = k * expansion_noise_m(noise);
         }
         if let Some(f) = self.raise_x_height {
-            let height = match task.target.slots.first() {
-                Some(s) => vertical_extent_m(&s.pose, &s.size_m),
-                None => task.size_m.min(),
-            };
-            params.push.raise_m = f * height;
+            params.push.raise_m = f * target_height_m(task);
         }
         params.constant_push_m = self.constant_push_m;
         params

@@ -658,6 +658,21 @@ pub fn constant_push(task: &PackingTask, slot: &Pose, distance_m: f64, raise_m: 
     }
 }
 
+/// Vertical extent of the objects in their target slots (m): what the
+/// pre-push raise `h` is a fraction of (Sec. VI-E).
+pub fn target_height_m(task: &PackingTask) -> f64 {
+    match task.target.slots.first() {
+        Some(s) => vertical_extent_m(&s.pose, &s.size_m),
+        None => task.size_m.min(),
+    }
+}
+
+/// The translation noise ADAPTIVEPUSH's expansion `eps` is a multiple of
+/// (m): the level's maximum, at least 4 mm.
+pub fn expansion_noise_m(noise: NoiseLevel) -> f64 {
+    noise.max_translation_m().max(0.004)
+}
+
 /// Parameters of the scripted pipelines.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PipelineParams {
@@ -699,11 +714,8 @@ impl PipelineParams {
     /// The paper's settings for a task under a noise level (Sec. VI-E:
     /// expansion 1.25 x the noise, h = 0.25 x the object height).
     pub fn paper(task: &PackingTask, noise: NoiseLevel) -> Self {
-        let height = match task.target.slots.first() {
-            Some(s) => vertical_extent_m(&s.pose, &s.size_m),
-            None => task.size_m.min(),
-        };
-        let noise_m = noise.max_translation_m().max(0.004);
+        let height = target_height_m(task);
+        let noise_m = expansion_noise_m(noise);
         Self {
             motion: MotionParams::default(),
             pose: PoseParams::default(),
