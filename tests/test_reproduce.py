@@ -36,10 +36,16 @@ def test_protocol_has_every_figure_and_folds_the_papers_settings_into_one_job():
     assert mid[("high", 1.25)] == v2_high[:20]
     right = {m["raise_x_height"]: jobs for m, jobs in p.figures["fig9_right"]}
     assert right[0.25] == mid[("low", 1.25)]
+    # the corrections study's "ours" row is Fig. 8's V1
+    corr = {(m["noise"], m["setting"]): jobs for m, jobs in p.figures["corrections"]}
+    v1_low = next(jobs for m, jobs in fig8 if m == {"version": "v1", "noise": "low"})
+    assert corr[("low", "ours")] == v1_low[:20]
+    assert {j.execution_noise_x for j in corr[("high", "no execution noise")]} == {0.0}
     jobs = p.jobs()
     assert len(jobs) == len(set(jobs))
-    # 1500 Fig. 8 bins + 2 x 8 x 20 Fig. 9 left + 2 x 3 x 20 middle + 4 x 20 right
-    assert len(jobs) == 1500 + 320 + 120 + 80
+    # 1500 Fig. 8 bins + 2 x 8 x 20 Fig. 9 left + 2 x 3 x 20 middle + 4 x 20
+    # right + 2 x 3 x 20 corrections
+    assert len(jobs) == 1500 + 320 + 120 + 80 + 120
     with pytest.raises(ConfigError, match="piles"):
         R.protocol(piles=0)
 
@@ -84,6 +90,12 @@ def test_the_placement_trace_matches_the_final_metrics_and_counts():
     for a, b in zip(trace[-1]["adi_mm_per_slot"], final):
         if a is not None:
             assert b == pytest.approx(a, abs=1.0)
+    # the ground truth of the drags: one per pull that gripped (a pull whose
+    # cup found no face grips nothing), short, never lifting the object
+    drags = e["drags"]
+    assert stats["corrections"] > 0 and 0 < len(drags) <= stats["corrections"]
+    for d in drags:
+        assert 0.0 <= d["tool_mm"] <= 50.0 and d["object_mm"] >= 0.0
 
 
 def test_the_constant_push_baseline_and_the_ablation_fields_change_the_run():
@@ -98,7 +110,23 @@ def test_the_constant_push_baseline_and_the_ablation_fields_change_the_run():
     for a, b in zip(same["per_episode"], base["per_episode"]):
         a.pop("wall_time_s"), b.pop("wall_time_s")
         assert a == b
-    for bad, field in (({"constant_push_m": -0.01}, "constant_push_m"), ({"raise_x_height": float("nan")}, "raise_x_height")):
+    # so are the fine correction's defaults (V1: the rules off)
+    v1 = _one("v1", "low", 5)
+    v1_same = _one("v1", "low", 5, {"min_progress_m": 0.0, "pull_overshoot_m": 0.0})
+    for a, b in zip(v1_same["per_episode"], v1["per_episode"]):
+        a.pop("wall_time_s"), b.pop("wall_time_s")
+        assert a == b
+    # and each of the correction's settings changes the V1 run
+    for abl in ({"execution_noise_x": 0.0}, {"pull_overshoot_m": 0.0025}, {"min_progress_m": 0.001}):
+        other = _one("v1", "low", 5, abl)["per_episode"][0]
+        assert (other["log"], other["drags"]) != (v1["per_episode"][0]["log"], v1["per_episode"][0]["drags"]), abl
+    for bad, field in (
+        ({"constant_push_m": -0.01}, "constant_push_m"),
+        ({"raise_x_height": float("nan")}, "raise_x_height"),
+        ({"execution_noise_x": 1.5}, "execution_noise_x"),
+        ({"min_progress_m": -0.001}, "min_progress_m"),
+        ({"pull_overshoot_m": 0.02}, "pull_overshoot_m"),
+    ):
         with pytest.raises(Exception, match=field):
             _one("v2", "low", 5, bad)
     with pytest.raises(Exception, match="expansion_x_noise, raise_x_height"):
@@ -114,15 +142,25 @@ def quick_serial(tmp_path_factory) -> tuple[Path, dict]:
 
 def test_quick_reproduction_writes_the_report_and_a_verdict_per_claim(quick_serial):
     out, doc = quick_serial
-    for f in ("report.md", "reproduce.json", "fig8.png", "fig9.png", "fig10.png"):
+    for f in ("report.md", "reproduce.json", "fig8.png", "fig9.png", "fig10.png", "corrections.png"):
         assert (out / f).stat().st_size > 1000, f
     saved = json.loads((out / "reproduce.json").read_text())
     assert saved["jobs"] == len(saved["records"]) == len(R.protocol(quick=True).jobs())
+    assert all(set(R.RECORD_FIELDS) == set(r) for r in saved["records"])
     figs = saved["figures"]
-    assert set(figs) == {"fig8", "fig9_left", "fig9_middle", "fig9_right", "fig10"}
+    assert set(figs) == {"fig8", "fig9_left", "fig9_middle", "fig9_right", "fig10", "corrections"}
     for name, fig in figs.items():
         assert fig["verdicts"], name
-        assert all(v["verdict"] in ("reproduced", "differs") for v in fig["verdicts"])
+        allowed = ("holds", "does not hold") if name == "corrections" else ("reproduced", "differs")
+        assert all(v["verdict"] in allowed for v in fig["verdicts"]), name
+        # a claim that differs says why, from the records
+        for v in fig["verdicts"]:
+            assert (v["why"] != "") == (v["verdict"] in ("differs", "does not hold")), (name, v)
+    # the corrections study: the drags' ground truth per setting
+    rows = {r["setting"]: r for r in figs["corrections"]["rows"]["low"]}
+    assert set(rows) == {n for n, _ in R.CORRECTION_SETTINGS}
+    ours = next(r for r in saved["records"] if r["key"] == "v1 low seed=0 cell=default")
+    assert rows["ours"]["drags"]["drags"] == len(ours["drags"])
     # the numbers are the records': Fig. 8's V1 at low noise over its one pile
     rec = next(r for r in saved["records"] if r["key"] == "v1 low seed=0 cell=default")
     row = figs["fig8"]["rows"]["low"]["v1"]
@@ -133,10 +171,35 @@ def test_quick_reproduction_writes_the_report_and_a_verdict_per_claim(quick_seri
     assert all(curve[str(a)]["mean"] <= curve[str(b)]["mean"] for a, b in zip(range(1, 20), range(2, 21)))
     md = (out / "report.md").read_text()
     assert "| fig9_middle |" in md and "Command: `test serial`" in md
+    assert "why it differs" in md and "## Why V1 corrects more often" in md
     # the report can be rebuilt from the saved records alone
     again = R.reanalyse(out / "reproduce.json", out / "again")
     assert again["figures"] == saved["figures"]
     assert (out / "again" / "report.md").read_text() == md
+
+
+def test_reuse_keeps_the_saved_records_and_runs_only_the_rest(quick_serial, tmp_path):
+    out, doc = quick_serial
+    saved = json.loads((out / "reproduce.json").read_text())
+    # every record reusable: nothing runs, the same results
+    again = R.reproduce(tmp_path / "all", quick=True, cell_toml=FAST_CELL, reuse=out / "reproduce.json", plots=False)
+    assert again["reused"]["records"] == again["jobs"] and again["cpu_s"] == 0.0
+    assert R.results_digest(again["records"]) == R.results_digest(doc["records"])
+    # a record without a field this version writes (an older run) runs again
+    old = dict(saved)
+    old["records"] = [dict(r) for r in saved["records"]]
+    # (a V1 bin that corrected; one without corrections is reused with no drags)
+    stale = next(r for r in old["records"] if r["corrections"] > 0)
+    del stale["drags"]
+    calm = next(r for r in old["records"] if r["corrections"] == 0)
+    del calm["drags"]
+    (tmp_path / "old.json").write_text(json.dumps(old))
+    part = R.reproduce(tmp_path / "part", quick=True, cell_toml=FAST_CELL, reuse=tmp_path / "old.json", plots=False)
+    assert part["reused"]["records"] == part["jobs"] - 1
+    assert R.results_digest(part["records"]) == R.results_digest(doc["records"])
+    assert "Records reused from" in (tmp_path / "part" / "report.md").read_text()
+    with pytest.raises(ConfigError, match="not a reproduce.json"):
+        R.reusable_records(tmp_path / "part" / "report.md")
 
 
 def test_a_process_pool_gives_the_serial_results_bit_for_bit(quick_serial):
@@ -207,3 +270,9 @@ def test_reproduce_cli_errors_are_one_line(tmp_path):
         capture_output=True, text=True,
     )
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "no such file" in r.stderr
+    r = subprocess.run(
+        [sys.executable, "-m", "tightpack.cli", "reproduce", "--quick", "--quiet", "--out", str(tmp_path / "o"),
+         "--reuse", str(tmp_path / "nope.json")],
+        capture_output=True, text=True,
+    )
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "not a reproduce.json" in r.stderr

@@ -680,8 +680,9 @@ fn finish(
         // (the real cell has none; see the `deploy` info for what it saw)
         damage_contacts: 0,
         drops: 0,
-        // no ground truth per placement on the cell
+        // no ground truth per placement or drag on the cell
         placements: Vec::new(),
+        drags: Vec::new(),
     };
     Ok(DeployReport {
         metrics: aggregate(eval, vec![result]),

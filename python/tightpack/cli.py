@@ -388,6 +388,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         cell_toml=cell,
         progress=not args.quiet,
         command="tightpack " + " ".join(argv),
+        reuse=args.reuse,
     )
     return verdicts(doc, out)
 
@@ -823,6 +824,10 @@ def build_parser() -> argparse.ArgumentParser:
     rr.add_argument("--seed", type=_seed_arg, default=0, help="first pile's seed")
     rr.add_argument("--cell", help="cell TOML (default: the built-in default cell)")
     rr.add_argument("--quiet", action="store_true", help="no progress bar")
+    rr.add_argument(
+        "--reuse", metavar="FILE",
+        help="a reproduce.json made by this version: its records of the same jobs are kept, only the rest run",
+    )
     rr.set_defaults(func=_cmd_reproduce)
 
     b = sub.add_parser(

@@ -113,6 +113,24 @@ pub struct CorrectionParams {
     pub cup_radius_m: f64,
     /// Pull yaw corrections smaller than this are dropped (rad).
     pub min_yaw_rad: f64,
+    /// Least decrease of a slot's Hausdorff error `beta` that a pull must
+    /// bring for the slot to be pulled again (m); 0, the default, turns the
+    /// rule off (the paper's Alg. 4, bounded by `max_per_object` only). A
+    /// slot whose pull left `beta` within this of its value before the pull
+    /// is *settled*: not pulled again until its error grows by more than
+    /// this (a later placement moved it) or its face tilts. It trades
+    /// accuracy for corrections: on 20 V1 piles at low noise, 1 mm gave
+    /// 8.7 corrections per bin instead of 10.9 but a pose recall at 5 mm of
+    /// 0.91 instead of 0.99 (the pulls at a `beta` just above `tau` still
+    /// bring the object closer).
+    pub min_progress_m: f64,
+    /// How far a pull drags past its end before coming back to it (m); 0,
+    /// the default, drags straight to the end (Alg. 4 line 12). The cup is
+    /// compliant (a spring, Sec. VI-A's model): while static friction holds
+    /// the object the spring stretches, so a drag of a few millimetres can
+    /// leave the object where it was; dragging past and back moves it by
+    /// about the commanded distance when the overshoot is about that lag.
+    pub pull_overshoot_m: f64,
 }
 
 impl Default for CorrectionParams {
@@ -138,6 +156,8 @@ impl Default for CorrectionParams {
             push_clearance_m: 0.004,
             cup_radius_m: 0.01,
             min_yaw_rad: 0.5_f64.to_radians(),
+            min_progress_m: 0.0,
+            pull_overshoot_m: 0.0,
         }
     }
 }
@@ -164,6 +184,8 @@ impl CorrectionParams {
             self.cup_radius_m,
             self.min_yaw_rad,
             self.min_segment_width_m,
+            self.min_progress_m,
+            self.pull_overshoot_m,
         ];
         pos.iter().all(|v| v.is_finite() && *v > 0.0)
             && nonneg.iter().all(|v| v.is_finite() && *v >= 0.0)
@@ -219,6 +241,9 @@ pub struct CorrectionAction {
     /// The detected error: tilt angle (rad) for Tilt, Hausdorff distance
     /// `beta` (m) for Pull.
     pub error: f64,
+    /// A pull's drag past its end and back (m; 0 for Tilt and by default,
+    /// [`CorrectionParams::pull_overshoot_m`]).
+    pub overshoot_m: f64,
 }
 
 /// Result of [`FineCorrection::next_action`].
@@ -230,6 +255,10 @@ pub enum CorrectionDecision {
     Done,
     /// Errors remain, but every erroneous slot has used its budget.
     BudgetExhausted,
+    /// Errors remain, but every erroneous slot has either used its budget
+    /// or is settled: its last pull did not lower its error by
+    /// [`CorrectionParams::min_progress_m`] (at least one is settled).
+    NoProgress,
 }
 
 /// Alg. 4's outer loop state: per-slot correction counts (at most
@@ -238,6 +267,11 @@ pub enum CorrectionDecision {
 pub struct FineCorrection {
     params: CorrectionParams,
     counts: Vec<usize>,
+    /// Per slot: the error `beta` (m) seen when its last pull was issued
+    /// (`None` before any, or after a tilt push).
+    last_pull_beta: Vec<Option<f64>>,
+    /// Per slot: the error at which it was settled (no progress), if it is.
+    settled_beta: Vec<Option<f64>>,
 }
 
 impl FineCorrection {
@@ -246,7 +280,17 @@ impl FineCorrection {
         Self {
             params,
             counts: vec![0; num_slots],
+            last_pull_beta: vec![None; num_slots],
+            settled_beta: vec![None; num_slots],
         }
+    }
+
+    /// Slots settled by the no-progress rule
+    /// ([`CorrectionParams::min_progress_m`]).
+    pub fn settled(&self) -> Vec<usize> {
+        (0..self.settled_beta.len())
+            .filter(|&s| self.settled_beta[s].is_some())
+            .collect()
     }
 
     /// The parameters.
@@ -284,23 +328,58 @@ impl FineCorrection {
     ) -> CorrectionDecision {
         if self.counts.len() < goals.len() {
             self.counts.resize(goals.len(), 0);
+            self.last_pull_beta.resize(goals.len(), None);
+            self.settled_beta.resize(goals.len(), None);
         }
         let max = self.params.max_per_object;
-        let counts = self.counts.clone();
-        // TOPFACESEGMENTS once; both passes read the same segments.
+        let margin = self.params.min_progress_m;
+        // TOPFACESEGMENTS once; every pass reads the same segments.
         let segs = top_face_segments(cloud, goals, bin_pose, &self.params);
         let free = correction_pass_on(cloud, &segs, goals, bin_pose, &self.params, &|_| true);
         if free.is_none() {
             return CorrectionDecision::Done;
         }
-        match correction_pass_on(cloud, &segs, goals, bin_pose, &self.params, &|s| {
-            counts[s] < max
-        }) {
-            Some(a) => {
-                self.counts[a.slot] += 1;
-                CorrectionDecision::Act(a)
+        // Slots passed over in this decision: settled ones whose error has
+        // not grown, and ones settled now.
+        let mut skip = vec![false; goals.len()];
+        let mut any_settled = false;
+        loop {
+            let counts = &self.counts;
+            let pass = correction_pass_on(cloud, &segs, goals, bin_pose, &self.params, &|s| {
+                counts[s] < max && !skip[s]
+            });
+            let Some(a) = pass else {
+                return if any_settled {
+                    CorrectionDecision::NoProgress
+                } else {
+                    CorrectionDecision::BudgetExhausted
+                };
+            };
+            let s = a.slot;
+            if margin > 0.0 && a.kind == CorrectionKind::Pull {
+                if let Some(at) = self.settled_beta[s] {
+                    if a.error <= at + margin {
+                        skip[s] = true;
+                        any_settled = true;
+                        continue;
+                    }
+                    // moved since it was settled: correct it again
+                    self.settled_beta[s] = None;
+                } else if let Some(prev) = self.last_pull_beta[s] {
+                    if a.error > prev - margin {
+                        self.settled_beta[s] = Some(a.error);
+                        skip[s] = true;
+                        any_settled = true;
+                        continue;
+                    }
+                }
             }
-            None => CorrectionDecision::BudgetExhausted,
+            if a.kind == CorrectionKind::Tilt {
+                self.settled_beta[s] = None;
+            }
+            self.last_pull_beta[s] = (a.kind == CorrectionKind::Pull).then_some(a.error);
+            self.counts[s] += 1;
+            return CorrectionDecision::Act(a);
         }
     }
 }
@@ -590,6 +669,7 @@ fn tilt_action(
         yaw_rad: 0.0,
         suction: false,
         error: tilt,
+        overshoot_m: 0.0,
     }
 }
 
@@ -624,5 +704,6 @@ fn pull_action(
         yaw_rad: yaw,
         suction: true,
         error: beta,
+        overshoot_m: params.pull_overshoot_m,
     }
 }

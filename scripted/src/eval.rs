@@ -80,6 +80,19 @@ pub struct Ablation {
     /// TIGHTPUSHPLACE, with this displacement (m;
     /// [`PipelineParams::constant_push_m`]). Range [0, 0.1].
     pub constant_push_m: Option<f64>,
+    /// The cell's execution-noise bounds as a multiple of the noise
+    /// level's perception bounds ([`SimCellOptions::execution_noise_x`]).
+    /// Ours: 0.2 (the paper lumps every source into perception). Range
+    /// [0, 1].
+    pub execution_noise_x: Option<f64>,
+    /// The fine correction's no-progress rule
+    /// ([`crate::correction::CorrectionParams::min_progress_m`]). Paper
+    /// (Alg. 4, and our default): 0, off. Range [0, 0.01].
+    pub min_progress_m: Option<f64>,
+    /// A pull's drag past its end and back
+    /// ([`crate::correction::CorrectionParams::pull_overshoot_m`]). Paper
+    /// and default: 0. Range [0, 0.01].
+    pub pull_overshoot_m: Option<f64>,
 }
 
 impl Ablation {
@@ -103,6 +116,24 @@ impl Ablation {
                 self.constant_push_m,
                 0.1,
                 "[0, 0.1]",
+            ),
+            (
+                "ablation.execution_noise_x",
+                self.execution_noise_x,
+                1.0,
+                "[0, 1]",
+            ),
+            (
+                "ablation.min_progress_m",
+                self.min_progress_m,
+                0.01,
+                "[0, 0.01]",
+            ),
+            (
+                "ablation.pull_overshoot_m",
+                self.pull_overshoot_m,
+                0.01,
+                "[0, 0.01]",
             ),
         ];
         for (name, v, hi, range) in fields {
@@ -129,6 +160,12 @@ impl Ablation {
             params.push.raise_m = f * target_height_m(task);
         }
         params.constant_push_m = self.constant_push_m;
+        if let Some(m) = self.min_progress_m {
+            params.correction.min_progress_m = m;
+        }
+        if let Some(m) = self.pull_overshoot_m {
+            params.correction.pull_overshoot_m = m;
+        }
         params
     }
 }
@@ -199,6 +236,21 @@ pub struct EpisodeResult {
     /// The ground-truth state after each placement (Fig. 10).
     #[serde(default)]
     pub placements: Vec<PlacementTrace>,
+    /// Every suction drag along the support (the fine correction's pulls),
+    /// from the ground truth: how far the tool and the object moved.
+    #[serde(default)]
+    pub drags: Vec<DragTrace>,
+}
+
+/// One suction drag ([`crate::sim_cell::GripRecord::is_drag`]), from the
+/// ground truth: diagnostics of the fine correction (issue 14), never seen
+/// by a policy.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct DragTrace {
+    /// Planar tool travel while the vacuum held the object (mm).
+    pub tool_mm: f64,
+    /// Planar travel of the object (mm).
+    pub object_mm: f64,
 }
 
 /// The aggregated report (the keys of `tightpack eval --json`).
@@ -321,6 +373,7 @@ pub fn run_episode(cfg: &EvalConfig, seed: u64) -> TpResult<EpisodeResult> {
         seed,
         provide_mask: cfg.provide_mask,
         segmentation_errors: cfg.segmentation_errors,
+        execution_noise_x: cfg.ablation.execution_noise_x,
         ..SimCellOptions::default()
     };
     let mut sim = SimCell::new(sc.world, opts)?;
@@ -391,6 +444,16 @@ pub fn run_episode(cfg: &EvalConfig, seed: u64) -> TpResult<EpisodeResult> {
         rec.finish()?;
     }
     let events = cell.inner().event_counts();
+    let drags = cell
+        .inner()
+        .grips()
+        .iter()
+        .filter(|g| g.is_drag(0.005))
+        .map(|g| DragTrace {
+            tool_mm: g.tool_travel_xy_m() * 1e3,
+            object_mm: g.object_travel_xy_m() * 1e3,
+        })
+        .collect();
     let world = cell.inner().world();
     Ok(EpisodeResult {
         seed,
@@ -402,6 +465,7 @@ pub fn run_episode(cfg: &EvalConfig, seed: u64) -> TpResult<EpisodeResult> {
         damage_contacts: events.possible_damage,
         drops: events.detached,
         placements,
+        drags,
     })
 }
 

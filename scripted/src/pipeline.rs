@@ -1753,7 +1753,8 @@ impl ScriptedPipeline {
                         match fc.next_action_goals(&cap.cloud, &goals, &task.target.bin_pose) {
                             CorrectionDecision::Act(a) => a,
                             CorrectionDecision::Done => break,
-                            CorrectionDecision::BudgetExhausted => break,
+                            CorrectionDecision::BudgetExhausted
+                            | CorrectionDecision::NoProgress => break,
                         };
                     if self.pause.correction {
                         self.pending = Some(Pending::Correction(PendingCorrection {

@@ -1157,7 +1157,20 @@ pub fn correct(
         if action.suction {
             cell.suction(true)?;
         }
-        cell.move_through(&[Waypoint::new(end, m.push_speed_mps)])?;
+        let len = action.push_m.norm();
+        if action.suction && action.overshoot_m > 0.0 && len > 1e-9 {
+            // drag past the end and back: the compliant cup's spring lags
+            // the tool while static friction holds the object, and relaxes
+            // on the way back ([`crate::correction::CorrectionParams::pull_overshoot_m`])
+            let mut past = end;
+            past.translation.vector += action.push_m / len * action.overshoot_m;
+            cell.move_through(&[
+                Waypoint::new(past, m.push_speed_mps),
+                Waypoint::new(end, m.push_speed_mps),
+            ])?;
+        } else {
+            cell.move_through(&[Waypoint::new(end, m.push_speed_mps)])?;
+        }
         if action.suction {
             cell.suction(false)?;
         }

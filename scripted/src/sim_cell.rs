@@ -62,6 +62,10 @@ pub struct SimCellOptions {
     /// Extra ticks a motion segment may take beyond its nominal duration,
     /// as a multiple of the nominal ticks. Default 3.
     pub timeout_factor: f64,
+    /// Execution-noise bounds as a multiple of the noise level's perception
+    /// bounds (Sec. VI-E lumps every source into perception; the execution
+    /// share is ours). `None`: one fifth ([`NoiseModel::new`]).
+    pub execution_noise_x: Option<f64>,
 }
 
 impl Default for SimCellOptions {
@@ -73,6 +77,7 @@ impl Default for SimCellOptions {
             segmentation_errors: None,
             camera_noise: true,
             timeout_factor: 3.0,
+            execution_noise_x: None,
         }
     }
 }
@@ -92,7 +97,65 @@ pub struct SimCell {
     stopped: bool,
     recording: Option<Recording>,
     events: CellEventCounts,
+    grips: Vec<GripRecord>,
+    /// The grip in progress: object, its pose and the tool's when gripped,
+    /// the tool's rise so far.
+    gripping: Option<(usize, Pose, Pose, f64)>,
 }
+
+/// One suction grip as the simulator saw it (ground truth, for metrics and
+/// diagnostics only, never for a policy): the gripped object's and the
+/// tool's poses when the vacuum went on and when it went off.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GripRecord {
+    /// Index of the gripped object in the world.
+    pub object: usize,
+    /// The object's pose when it was gripped.
+    pub object_on: Pose,
+    /// The object's pose when it was released.
+    pub object_off: Pose,
+    /// The tool's pose when the object was gripped.
+    pub tool_on: Pose,
+    /// The tool's pose when it was released.
+    pub tool_off: Pose,
+    /// The highest the tool rose above its gripping height at the end of a
+    /// motion segment while gripping (m).
+    pub tool_rise_m: f64,
+}
+
+impl GripRecord {
+    /// Planar distance the tool moved while gripping (m).
+    pub fn tool_travel_xy_m(&self) -> f64 {
+        (self.tool_off.translation.vector - self.tool_on.translation.vector)
+            .xy()
+            .norm()
+    }
+
+    /// Planar distance the object moved while gripped (m).
+    pub fn object_travel_xy_m(&self) -> f64 {
+        (self.object_off.translation.vector - self.object_on.translation.vector)
+            .xy()
+            .norm()
+    }
+
+    /// Whether the grip was a drag along the support (a fine correction's
+    /// pull): the object released within `tol_m` of the height it was
+    /// gripped at, the tool never lifted by `tol_m` or more (a pick, or a
+    /// pick put back after its check, lifts) and moved at most
+    /// [`DRAG_MAX_TRAVEL_M`] in the plane.
+    pub fn is_drag(&self, tol_m: f64) -> bool {
+        (self.object_off.translation.z - self.object_on.translation.z).abs() < tol_m
+            && self.tool_rise_m < tol_m
+            && self.tool_travel_xy_m() <= DRAG_MAX_TRAVEL_M
+    }
+}
+
+/// The longest planar tool travel of a grip that [`GripRecord::is_drag`]
+/// counts as a drag (m): longer than any pull, shorter than the distance
+/// between the bins.
+pub const DRAG_MAX_TRAVEL_M: f64 = 0.05;
+
+impl GripRecord {}
 
 /// World events a [`SimCell`] has seen since it was created (its motions
 /// drain the world's event queue; these counters keep what they drained, for
@@ -132,11 +195,21 @@ impl SimCell {
         let goal_cam = DepthCamera::new(&cfg.goal_camera)?;
         let sensor_rng = seeds::rng(opts.seed, Stream::Sensor);
         let mask_rng = seeds::rng(opts.seed, Stream::MaskErrors);
+        let mut exec_noise = NoiseModel::new(opts.noise, opts.seed);
+        if let Some(x) = opts.execution_noise_x {
+            if !(x.is_finite() && (0.0..=1.0).contains(&x)) {
+                return Err(TpError::config("execution_noise_x", x, "[0, 1]"));
+            }
+            exec_noise = exec_noise.with_execution_bounds(
+                x * opts.noise.max_translation_m(),
+                x * opts.noise.max_rotation_rad(),
+            )?;
+        }
         Ok(Self {
             world,
             init_cam,
             goal_cam,
-            exec_noise: NoiseModel::new(opts.noise, opts.seed),
+            exec_noise,
             observe_rng: seeds::rng(opts.seed, Stream::Observation),
             opts,
             sensor_rng,
@@ -145,6 +218,8 @@ impl SimCell {
             stopped: false,
             recording: None,
             events: CellEventCounts::default(),
+            grips: Vec::new(),
+            gripping: None,
         })
     }
 
@@ -417,6 +492,11 @@ impl SimCell {
         lost
     }
 
+    /// Every grip released so far ([`GripRecord`], ground truth), in order.
+    pub fn grips(&self) -> &[GripRecord] {
+        &self.grips
+    }
+
     /// The world events this cell's motions have drained so far (ground
     /// truth: for rewards and metrics only).
     /// Every `Cell` call drains the queue before it returns.
@@ -467,6 +547,10 @@ impl Cell for SimCell {
                 prev = now;
                 lost |= self.drain_lost();
             }
+            if let Some(g) = self.gripping.as_mut() {
+                g.3 =
+                    g.3.max(self.world.tool_pose().translation.z - g.2.translation.z);
+            }
         }
         Ok(MotionOutcome {
             reached: true,
@@ -486,8 +570,24 @@ impl Cell for SimCell {
             // let the cup spring pull the face onto the cup
             self.step_world(12);
             let _ = self.drain_lost();
+            if self.gripping.is_none() {
+                if let Some(i) = self.world.attached() {
+                    self.gripping =
+                        Some((i, self.world.object_pose(i), self.world.tool_pose(), 0.0));
+                }
+            }
             Ok(ok && self.world.vacuum_ok())
         } else {
+            if let Some((object, object_on, tool_on, tool_rise_m)) = self.gripping.take() {
+                self.grips.push(GripRecord {
+                    object,
+                    object_on,
+                    object_off: self.world.object_pose(object),
+                    tool_on,
+                    tool_off: self.world.tool_pose(),
+                    tool_rise_m,
+                });
+            }
             self.release_suction();
             self.step_world(2);
             let _ = self.drain_lost();

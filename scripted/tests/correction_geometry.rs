@@ -280,6 +280,70 @@ fn budget_of_four_per_object() {
 }
 
 #[test]
+fn the_no_progress_rule_settles_a_slot_whose_pull_did_not_help_and_reopens_it_when_it_moves() {
+    let s = grid_slot(2, 2).translation.vector;
+    let at = |dx: f64| {
+        cloud_of(
+            &arrangement(&[((2, 2), Some(resting(s.x + dx, s.y, 0.0)))]),
+            false,
+        )
+    };
+    let params = CorrectionParams {
+        min_progress_m: 0.001,
+        ..CorrectionParams::default()
+    };
+    let mut fc = FineCorrection::new(params, 9);
+    let beta = |d: CorrectionDecision| match d {
+        CorrectionDecision::Act(a) => {
+            assert_eq!(a.slot, idx(2, 2));
+            a.error
+        }
+        other => panic!("{other:?}"),
+    };
+    // the first pull at 20 mm; the object moved to 12 mm: progress, pull again
+    let b0 = beta(fc.next_action_goals(&at(0.02), &goals(), &Pose::identity()));
+    let b1 = beta(fc.next_action_goals(&at(0.012), &goals(), &Pose::identity()));
+    assert!(b1 < b0 - 0.001, "{b0} -> {b1}");
+    // the object did not move (12.3 mm): settled, nothing else to do
+    assert_eq!(
+        fc.next_action_goals(&at(0.0123), &goals(), &Pose::identity()),
+        CorrectionDecision::NoProgress
+    );
+    assert_eq!(fc.settled(), vec![idx(2, 2)]);
+    assert_eq!(fc.counts()[idx(2, 2)], 2);
+    // a later placement pushed it to 20 mm: corrected again
+    beta(fc.next_action_goals(&at(0.02), &goals(), &Pose::identity()));
+    assert!(fc.settled().is_empty());
+    assert_eq!(fc.counts()[idx(2, 2)], 3);
+    // with the rule off (the default) the same sequence pulls every time
+    let mut off = FineCorrection::new(CorrectionParams::default(), 9);
+    for dx in [0.02, 0.012, 0.0123, 0.0123] {
+        beta(off.next_action_goals(&at(dx), &goals(), &Pose::identity()));
+    }
+    assert_eq!(
+        off.next_action_goals(&at(0.0123), &goals(), &Pose::identity()),
+        CorrectionDecision::BudgetExhausted
+    );
+}
+
+#[test]
+fn a_pull_carries_its_overshoot() {
+    let s = grid_slot(2, 2).translation.vector;
+    let cloud = cloud_of(
+        &arrangement(&[((2, 2), Some(resting(s.x + 0.02, s.y, 0.0)))]),
+        false,
+    );
+    let p = CorrectionParams {
+        pull_overshoot_m: 0.0025,
+        ..CorrectionParams::default()
+    };
+    let a = step(&cloud, &p).expect("a pull");
+    assert_eq!(a.overshoot_m, 0.0025);
+    let a = step(&cloud, &CorrectionParams::default()).expect("a pull");
+    assert_eq!(a.overshoot_m, 0.0);
+}
+
+#[test]
 fn bad_input_gives_no_action() {
     let cloud = cloud_of(&arrangement(&[]), false);
     let bad = CorrectionParams {

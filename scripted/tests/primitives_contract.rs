@@ -485,6 +485,7 @@ fn a_pull_drags_with_suction_and_turns_and_a_refused_one_releases_the_cup() {
         yaw_rad: -0.05,
         suction: true,
         error: 0.004,
+        overshoot_m: 0.0,
     };
     let shift = [0.002, 0.001];
     let mut cell = Mock::at(at_height(&start, task.transit_z_m()));
