@@ -1002,6 +1002,14 @@ def _study_numbers(rows: dict[str, list[dict[str, Any]]], z: str) -> dict[str, A
     }
 
 
+def _excess_share(ours: float, fixed: float, robot: float = 7.0) -> str:
+    """How much of ``ours``' excess over ``robot`` the change to ``fixed``
+    removes, as a percentage (or "none")."""
+    if not (ours > robot) or fixed >= ours:
+        return "none"
+    return f"{100.0 * min(1.0, (ours - fixed) / (ours - robot)):.0f} %"
+
+
 def _why_corrections(corr: dict[str, Any], z: str) -> str:
     """The corrections study's reading at noise ``z`` (numbers from it)."""
     r = _study_numbers(corr["rows"], z)
@@ -1011,9 +1019,11 @@ def _why_corrections(corr: dict[str, Any], z: str) -> str:
         f"(median {r['ratio']['ours'] or 0:.2f} of a {r['tool']['ours'] or 0:.1f} mm drag): the compliant cup "
         "(a 400 N/m spring, the authors' model) stretches while friction holds the object, so a pull of a few mm "
         "leaves it where it was and the slot is pulled again, up to its budget of 4. Dragging 2.5 mm past the end "
-        f"and back moves the object as far as the tool (median {r['ratio']['overshoot'] or 0:.2f}), yet V1 then corrects "
-        f"{r['cb']['overshoot']:.1f} times per bin (ours {r['cb']['ours']:.1f}): the Hausdorff error beta of a noisy "
-        "segmented face also reads a few mm above the true offset (traced on seed 1: beta 5.0-6.6 mm at a true 2.7-3.5 mm). "
+        f"and back moves the object as far as the tool (median {r['ratio']['overshoot'] or 0:.2f}) and V1 then corrects "
+        f"{r['cb']['overshoot']:.1f} times per bin (ours {r['cb']['ours']:.1f}): the cup's lag accounts for "
+        f"{_excess_share(r['cb']['ours'], r['cb']['overshoot'])} of the excess over the robot's 7 per bin. The rest "
+        "comes from the Hausdorff error beta of a noisy segmented face, which reads a few mm above the true offset "
+        "(traced on seed 1: beta 5.0-6.6 mm at a true 2.7-3.5 mm), and from the level's injected offsets. "
         f"Execution noise is not the cause ({r['cb']['e0']:.1f} per bin without it). Cutting the pulls short "
         f"(no-progress rule, 1 mm) needs {r['cb']['np']:.1f} per bin but the recall at 5 mm falls from "
         f"{r['r5']['ours']:.3f} to {r['r5']['np']:.3f}: the repeated pulls are not wasted"
