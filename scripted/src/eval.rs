@@ -448,7 +448,7 @@ pub fn run_episode(cfg: &EvalConfig, seed: u64) -> TpResult<EpisodeResult> {
         .inner()
         .grips()
         .iter()
-        .filter(|g| g.is_drag(0.005))
+        .filter(|g| g.is_drag(crate::sim_cell::DRAG_HEIGHT_TOL_M))
         .map(|g| DragTrace {
             tool_mm: g.tool_travel_xy_m() * 1e3,
             object_mm: g.object_travel_xy_m() * 1e3,

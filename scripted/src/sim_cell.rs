@@ -98,9 +98,8 @@ pub struct SimCell {
     recording: Option<Recording>,
     events: CellEventCounts,
     grips: Vec<GripRecord>,
-    /// The grip in progress: object, its pose and the tool's when gripped,
-    /// the tool's rise so far.
-    gripping: Option<(usize, Pose, Pose, f64)>,
+    /// The grip in progress, its release poses still the grip's.
+    gripping: Option<GripRecord>,
 }
 
 /// One suction grip as the simulator saw it (ground truth, for metrics and
@@ -155,7 +154,9 @@ impl GripRecord {
 /// between the bins.
 pub const DRAG_MAX_TRAVEL_M: f64 = 0.05;
 
-impl GripRecord {}
+/// The height tolerance of [`GripRecord::is_drag`] the metrics use (m): a
+/// pick lifts by more, a drag stays within it.
+pub const DRAG_HEIGHT_TOL_M: f64 = 0.005;
 
 /// World events a [`SimCell`] has seen since it was created (its motions
 /// drain the world's event queue; these counters keep what they drained, for
@@ -548,8 +549,8 @@ impl Cell for SimCell {
                 lost |= self.drain_lost();
             }
             if let Some(g) = self.gripping.as_mut() {
-                g.3 =
-                    g.3.max(self.world.tool_pose().translation.z - g.2.translation.z);
+                let rise = self.world.tool_pose().translation.z - g.tool_on.translation.z;
+                g.tool_rise_m = g.tool_rise_m.max(rise);
             }
         }
         Ok(MotionOutcome {
@@ -571,22 +572,24 @@ impl Cell for SimCell {
             self.step_world(12);
             let _ = self.drain_lost();
             if self.gripping.is_none() {
-                if let Some(i) = self.world.attached() {
-                    self.gripping =
-                        Some((i, self.world.object_pose(i), self.world.tool_pose(), 0.0));
+                if let Some(object) = self.world.attached() {
+                    let (obj, tool) = (self.world.object_pose(object), self.world.tool_pose());
+                    self.gripping = Some(GripRecord {
+                        object,
+                        object_on: obj,
+                        object_off: obj,
+                        tool_on: tool,
+                        tool_off: tool,
+                        tool_rise_m: 0.0,
+                    });
                 }
             }
             Ok(ok && self.world.vacuum_ok())
         } else {
-            if let Some((object, object_on, tool_on, tool_rise_m)) = self.gripping.take() {
-                self.grips.push(GripRecord {
-                    object,
-                    object_on,
-                    object_off: self.world.object_pose(object),
-                    tool_on,
-                    tool_off: self.world.tool_pose(),
-                    tool_rise_m,
-                });
+            if let Some(mut g) = self.gripping.take() {
+                g.object_off = self.world.object_pose(g.object);
+                g.tool_off = self.world.tool_pose();
+                self.grips.push(g);
             }
             self.release_suction();
             self.step_world(2);
