@@ -162,6 +162,86 @@ pub struct DepthCamera {
     eye: Vector3<f64>,
 }
 
+/// How a [`DepthCamera`] turns a frame into world points (its intrinsics
+/// and pose, in the form the camera computes with), detached from the
+/// camera: a capture carries it and deprojects only when its cloud is read
+/// (issue 13: most captures of the scripted pipeline never read it).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Deprojection {
+    intr: Intrinsics,
+    rot: Matrix3<f64>,
+    eye: Vector3<f64>,
+}
+
+impl Deprojection {
+    /// The world points (and mask ids) of the pixels of `frame` with a
+    /// return (finite depth above 0), in pixel order, into `out` (reusing
+    /// its buffers). A frame of another size than the camera's image (or
+    /// with inconsistent buffers) is an error.
+    pub fn point_cloud_into(&self, frame: &DepthFrame, out: &mut PointCloud) -> TpResult<()> {
+        let n = self.intr.width * self.intr.height;
+        if frame.width != self.intr.width
+            || frame.height != self.intr.height
+            || frame.depth_m.len() != n
+            || frame.mask.len() != n
+        {
+            return Err(TpError::Command(format!(
+                "depth frame {}x{} ({} depths, {} mask ids) does not match the camera's {}x{} image",
+                frame.width,
+                frame.height,
+                frame.depth_m.len(),
+                frame.mask.len(),
+                self.intr.width,
+                self.intr.height
+            )));
+        }
+        out.points_m.clear();
+        out.mask.clear();
+        // one allocation for the valid pixels instead of repeated growth
+        let valid = frame
+            .depth_m
+            .iter()
+            .filter(|z| **z > 0.0 && z.is_finite())
+            .count();
+        out.points_m.reserve(valid);
+        out.mask.reserve(valid);
+        let w = self.intr.width;
+        if w == 0 {
+            return Ok(());
+        }
+        // the ray's x per column and y per row, computed once per frame
+        // (the same expressions as `ray_cam`, so the points are those of
+        // `deproject` bit for bit)
+        let ray_x: Vec<f64> = (0..w)
+            .map(|u| (u as f64 - self.intr.cx) / self.intr.fx)
+            .collect();
+        for (v, (row_z, row_m)) in frame
+            .depth_m
+            .chunks_exact(w)
+            .zip(frame.mask.chunks_exact(w))
+            .enumerate()
+        {
+            let ray_y = (v as f64 - self.intr.cy) / self.intr.fy;
+            for ((&z, &m), &rx) in row_z.iter().zip(row_m).zip(&ray_x) {
+                if z > 0.0 && z.is_finite() {
+                    let ray = Vector3::new(rx, ray_y, 1.0);
+                    out.points_m
+                        .push(Point3::from(self.eye + self.rot * (ray * z as f64)));
+                    out.mask.push(m);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// [`Deprojection::point_cloud_into`] into a new cloud.
+    pub fn try_point_cloud(&self, frame: &DepthFrame) -> TpResult<PointCloud> {
+        let mut pc = PointCloud::default();
+        self.point_cloud_into(frame, &mut pc)?;
+        Ok(pc)
+    }
+}
+
 /// Largest coordinate (m) a box may have and still be drawn.
 const MAX_COORD_M: f64 = 1000.0;
 /// Projected corners at a camera-frame depth at or below this (m) make a face
@@ -721,54 +801,17 @@ impl DepthCamera {
 
     /// As [`Self::try_point_cloud`], reusing `out`'s buffers.
     pub fn point_cloud_into(&self, frame: &DepthFrame, out: &mut PointCloud) -> TpResult<()> {
-        let n = self.intr.width * self.intr.height;
-        if frame.width != self.intr.width
-            || frame.height != self.intr.height
-            || frame.depth_m.len() != n
-            || frame.mask.len() != n
-        {
-            return Err(TpError::Command(format!(
-                "depth frame {}x{} ({} depths, {} mask ids) does not match the camera's {}x{} image",
-                frame.width,
-                frame.height,
-                frame.depth_m.len(),
-                frame.mask.len(),
-                self.intr.width,
-                self.intr.height
-            )));
+        self.deprojection().point_cloud_into(frame, out)
+    }
+
+    /// This camera's deprojection (pose and intrinsics): what turns its
+    /// frames into world points, to defer that until the points are read.
+    pub fn deprojection(&self) -> Deprojection {
+        Deprojection {
+            intr: self.intr,
+            rot: self.rot,
+            eye: self.eye,
         }
-        out.points_m.clear();
-        out.mask.clear();
-        // one allocation for a fresh cloud instead of repeated growth
-        out.points_m.reserve(n);
-        out.mask.reserve(n);
-        let w = self.intr.width;
-        if w == 0 {
-            return Ok(());
-        }
-        // the ray's x per column and y per row, computed once per frame
-        // (the same expressions as `ray_cam`, so the points are those of
-        // `deproject` bit for bit)
-        let ray_x: Vec<f64> = (0..w)
-            .map(|u| (u as f64 - self.intr.cx) / self.intr.fx)
-            .collect();
-        for (v, (row_z, row_m)) in frame
-            .depth_m
-            .chunks_exact(w)
-            .zip(frame.mask.chunks_exact(w))
-            .enumerate()
-        {
-            let ray_y = (v as f64 - self.intr.cy) / self.intr.fy;
-            for ((&z, &m), &rx) in row_z.iter().zip(row_m).zip(&ray_x) {
-                if z > 0.0 && z.is_finite() {
-                    let ray = Vector3::new(rx, ray_y, 1.0);
-                    out.points_m
-                        .push(Point3::from(self.eye + self.rot * (ray * z as f64)));
-                    out.mask.push(m);
-                }
-            }
-        }
-        Ok(())
     }
 
     /// The same exact image (no noise, no quantization, range limits

@@ -248,7 +248,7 @@ fn run_on<L: DeployLink, D: DepthSource>(
     end_of_episode(&mut timed, task, faulted);
     let robot_time = timed.robot_time();
     cell = timed.into_inner();
-    let cloud = cell.capture(CameraId::Goal).ok().map(|c| c.cloud);
+    let cloud = cell.capture(CameraId::Goal).ok().map(|c| c.into_cloud());
     let (mut fri_log, injected, realtime) = cell.link().extract();
     if cfg.fri_log_full {
         fri_log = cell

@@ -555,10 +555,10 @@ impl CellEnv {
             (None, _) => return Err(TpError::Io("the final goal capture failed".into())),
             (Some(c), Some(w)) => {
                 let w = w.lock().unwrap_or_else(|p| p.into_inner());
-                world_metrics(&w, &c.cloud, self.episode.task(), &eval.metrics)?
+                world_metrics(&w, c.cloud(), self.episode.task(), &eval.metrics)?
             }
             (Some(c), None) => {
-                EpisodeMetrics::compute(&c.cloud, &self.episode.task().target, &[], &eval.metrics)?
+                EpisodeMetrics::compute(c.cloud(), &self.episode.task().target, &[], &eval.metrics)?
             }
         };
         let (fri_log_text, injected) = self.cell.extract();
@@ -621,7 +621,7 @@ impl CellEnv {
             }
             let t = cycles as f64 * tick_s;
             if let Some(c) = &cap {
-                rec.log_point_cloud("goal", t, &c.cloud)?;
+                rec.log_point_cloud("goal", t, c.cloud())?;
             }
             rec.log_json(
                 "/deploy/info",

@@ -41,7 +41,7 @@ fn emulated_cell_moves_the_simulator_tool() {
     );
     assert!(wt.rotation.angle_to(&goal.rotation) < 1e-6);
     let cap = cell.capture(CameraId::Init).unwrap();
-    assert!(cap.cloud.points_m.len() > 1000);
+    assert!(cap.cloud().points_m.len() > 1000);
 }
 
 use std::net::SocketAddr;

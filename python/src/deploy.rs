@@ -551,7 +551,7 @@ fn capture_through_bridge(camera: Py<PyAny>, name: &str) -> PyResult<Vec<f64>> {
         .and_then(|img| tightpack_hardware::cell::depth::to_capture(id, img))
         .map_err(|e| crate::errors::to_py(TpError::Io(e.to_string())))?;
     Ok(cap
-        .cloud
+        .cloud()
         .points_m
         .iter()
         .flat_map(|p| [p.x, p.y, p.z])

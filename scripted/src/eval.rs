@@ -428,13 +428,13 @@ pub fn run_episode(cfg: &EvalConfig, seed: u64) -> TpResult<EpisodeResult> {
         .inner_mut()
         .capture(CameraId::Goal)
         .map_err(|e| TpError::Scenario(format!("final capture: {e}")))?;
-    let metrics = world_metrics(cell.inner().world(), &cap.cloud, &task, &cfg.metrics)?;
+    let metrics = world_metrics(cell.inner().world(), cap.cloud(), &task, &cfg.metrics)?;
     if let Some((mut rec, err)) = cell.inner_mut().take_recorder() {
         if let Some(e) = err {
             return Err(e);
         }
         let t_s = cell.inner().world().time_s();
-        rec.log_point_cloud("goal", t_s, &cap.cloud)?;
+        rec.log_point_cloud("goal", t_s, cap.cloud())?;
         rec.log_json(
             "/episode/log",
             t_s,

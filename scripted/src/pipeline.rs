@@ -1624,7 +1624,7 @@ impl ScriptedPipeline {
             )])?;
             let gcap = cell.capture(CameraId::Goal)?;
             let plan = match push::tight_push_place(
-                &gcap.cloud,
+                gcap.cloud(),
                 &g.variant,
                 &task.size_m,
                 g.container_h_m,
@@ -1750,7 +1750,7 @@ impl ScriptedPipeline {
                     }
                     let cap = cell.capture(CameraId::Goal)?;
                     let action =
-                        match fc.next_action_goals(&cap.cloud, &goals, &task.target.bin_pose) {
+                        match fc.next_action_goals(cap.cloud(), &goals, &task.target.bin_pose) {
                             CorrectionDecision::Act(a) => a,
                             CorrectionDecision::Done => break,
                             CorrectionDecision::BudgetExhausted

@@ -420,10 +420,10 @@ pub fn plan_topple_on(
     let (region, _floor) = PackingTask::bin_region(&task.init_bin, 0.005);
     let wall_top = task.init_bin.pose.xyz_m[2] + task.init_bin.wall_height_m;
     let pts: Vec<Point3<f64>> = cap
-        .cloud
+        .cloud()
         .points_m
         .iter()
-        .zip(&cap.cloud.mask)
+        .zip(&cap.cloud().mask)
         .filter(|(_, &k)| k != MASK_TOOL)
         .map(|(p, _)| *p)
         .collect();
@@ -539,7 +539,12 @@ pub fn push_topple(
     }
     d = d.normalize();
     // landing side: the lower of the two strips beside the object
-    let hm = HeightMap::from_points(cap.cloud.points_m.iter().copied(), region, 0.005, wall_top);
+    let hm = HeightMap::from_points(
+        cap.cloud().points_m.iter().copied(),
+        region,
+        0.005,
+        wall_top,
+    );
     let c = est.pose.translation.vector;
     let strip = |sign: f64| -> f64 {
         let mid = c + d * sign * (s_dim / 2.0 + 0.005 + z_dim / 2.0);

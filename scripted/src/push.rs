@@ -44,7 +44,7 @@
 
 use crate::geometry::pose_is_finite;
 use nalgebra::{Point3, Translation3, Vector2, Vector3};
-use std::collections::{HashMap, HashSet};
+use rustc_hash::{FxHashMap as HashMap, FxHashSet as HashSet};
 use tightpack_env::geom::{MASK_BIN, MASK_TOOL};
 use tightpack_env::{PointCloud, Pose, TpError};
 
@@ -565,7 +565,7 @@ fn adaptive_push_walls(
 pub fn classify_wall_points(cloud: &PointCloud, rim_z_m: f64, rim_tolerance_m: f64) -> Vec<bool> {
     const CELL: f64 = 0.005;
     let key = |p: &Point3<f64>| ((p.x / CELL).floor() as i64, (p.y / CELL).floor() as i64);
-    let mut rim_cells: HashSet<(i64, i64)> = HashSet::new();
+    let mut rim_cells: HashSet<(i64, i64)> = HashSet::default();
     let mut finite = vec![false; cloud.points_m.len()];
     for (i, p) in cloud.points_m.iter().enumerate() {
         if !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()) {
@@ -576,7 +576,7 @@ pub fn classify_wall_points(cloud: &PointCloud, rim_z_m: f64, rim_tolerance_m: f
             rim_cells.insert(key(p));
         }
     }
-    let mut near: HashMap<(i64, i64), bool> = HashMap::new();
+    let mut near: HashMap<(i64, i64), bool> = HashMap::default();
     cloud
         .points_m
         .iter()

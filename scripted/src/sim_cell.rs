@@ -245,15 +245,14 @@ impl SimCell {
         };
         let frame = cam.render(&boxes, &ro, rng, self.world.time_s());
         let k = *cam.intrinsics();
-        let cloud = cam.point_cloud(&frame);
-        Capture {
+        Capture::deferred(
             camera,
             frame,
-            cloud,
-            has_mask: true,
-            intrinsics: k,
-            world_from_camera: cam.world_from_camera(),
-        }
+            cam.deprojection(),
+            true,
+            k,
+            cam.world_from_camera(),
+        )
     }
 
     /// The world (ground truth: for metrics and tests only).
@@ -653,7 +652,7 @@ impl Cell for SimCell {
             CameraId::Init => &self.init_cam,
             CameraId::Goal => &self.goal_cam,
         };
-        let cloud = cam.point_cloud(&frame);
+        let deproject = cam.deprojection();
         if let Some(r) = self.recording.as_mut() {
             let name = match camera {
                 CameraId::Init => "init",
@@ -668,17 +667,18 @@ impl Cell for SimCell {
                 r.error.get_or_insert(e);
             }
         }
-        if cloud.points_m.is_empty() {
-            return Err(CellError::CameraUnavailable(camera));
-        }
-        Ok(Capture {
+        let cap = Capture::deferred(
             camera,
             frame,
-            cloud,
-            has_mask: self.opts.provide_mask,
+            deproject,
+            self.opts.provide_mask,
             intrinsics,
             world_from_camera,
-        })
+        );
+        if !cap.has_returns() {
+            return Err(CellError::CameraUnavailable(camera));
+        }
+        Ok(cap)
     }
 
     fn hold(&mut self, duration_s: f64) -> Result<(), CellError> {

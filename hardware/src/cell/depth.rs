@@ -102,14 +102,14 @@ pub fn to_capture(camera: CameraId, img: DepthImage) -> Result<Capture, CellErro
     if cloud.points_m.is_empty() {
         return Err(CellError::CameraUnavailable(camera));
     }
-    Ok(Capture {
+    Ok(Capture::new(
         camera,
         frame,
         cloud,
         has_mask,
-        intrinsics: k,
+        k,
         world_from_camera,
-    })
+    ))
 }
 
 /// World-frame points of the pixels with a return, in pixel order (pixel
@@ -165,15 +165,15 @@ mod tests {
         )
         .unwrap();
         assert_eq!(cap.frame.depth_m, vec![0.5, 0.0, 0.0, 0.0, 0.0, 0.25]);
-        assert_eq!(cap.cloud.points_m.len(), 2);
+        assert_eq!(cap.cloud().points_m.len(), 2);
         // pixel (0,0) at 0.5 m: camera (-0.005, -0.0025, 0.5) -> world
         // (x, -y, 1 - z)
-        let p = cap.cloud.points_m[0];
+        let p = cap.cloud().points_m[0];
         assert!((p.x + 0.005).abs() < 1e-12 && (p.y - 0.0025).abs() < 1e-12);
         assert!((p.z - 0.5).abs() < 1e-12);
         // agrees with the Capture's own pixel deprojection
         let q = cap.pixel_point(2, 1).unwrap();
-        assert!((q - cap.cloud.points_m[1]).norm() < 1e-12);
+        assert!((q - cap.cloud().points_m[1]).norm() < 1e-12);
     }
 
     #[test]

@@ -19,6 +19,7 @@
 
 use nalgebra::Point3;
 use thiserror::Error;
+use tightpack_env::camera::Deprojection;
 use tightpack_env::geom::{DepthFrame, PointCloud, Pose};
 
 /// One Cartesian waypoint of a tool motion.
@@ -52,25 +53,109 @@ pub enum CameraId {
 pub use tightpack_env::camera::Intrinsics as CameraIntrinsics;
 
 /// One capture of a named camera.
-#[derive(Debug, Clone, PartialEq)]
+///
+/// Its world point cloud is built on the first [`Capture::cloud`] where the
+/// capture was made with [`Capture::deferred`] (the simulator's: most of the
+/// scripted pipeline's captures only read the frame), or given up front
+/// ([`Capture::new`], the hardware adapter's).
+#[derive(Debug, Clone)]
 pub struct Capture {
     /// Which camera took it.
     pub camera: CameraId,
     /// The depth frame (and the renderer's instance mask in simulation).
     pub frame: DepthFrame,
-    /// World-frame point cloud of the valid pixels (pixel order).
-    pub cloud: PointCloud,
-    /// Whether `frame.mask` / `cloud.mask` carry instance ids (simulation
-    /// with a mask, or a segmenter on the robot). When false the masks are
-    /// all zero and the geometric segmenter must be used.
+    /// Whether `frame.mask` / the cloud's mask carry instance ids
+    /// (simulation with a mask, or a segmenter on the robot). When false
+    /// the masks are all zero and the geometric segmenter must be used.
     pub has_mask: bool,
     /// Camera intrinsics at the frame's resolution.
     pub intrinsics: CameraIntrinsics,
     /// Camera pose in the world (camera frame: OpenCV).
     pub world_from_camera: Pose,
+    cloud: std::sync::OnceLock<PointCloud>,
+    deproject: Option<Deprojection>,
+}
+
+impl PartialEq for Capture {
+    fn eq(&self, other: &Self) -> bool {
+        self.camera == other.camera
+            && self.frame == other.frame
+            && self.has_mask == other.has_mask
+            && self.intrinsics == other.intrinsics
+            && self.world_from_camera == other.world_from_camera
+            && self.cloud() == other.cloud()
+    }
 }
 
 impl Capture {
+    /// A capture with its world point cloud (`cloud`: the valid pixels' world
+    /// points in pixel order, with their mask ids).
+    pub fn new(
+        camera: CameraId,
+        frame: DepthFrame,
+        cloud: PointCloud,
+        has_mask: bool,
+        intrinsics: CameraIntrinsics,
+        world_from_camera: Pose,
+    ) -> Self {
+        Self {
+            camera,
+            frame,
+            has_mask,
+            intrinsics,
+            world_from_camera,
+            cloud: std::sync::OnceLock::from(cloud),
+            deproject: None,
+        }
+    }
+
+    /// A capture whose cloud `deproject` builds from the frame when it is
+    /// first read. The frame must have the deprojection's image size (a
+    /// frame of another size reads as an empty cloud).
+    pub fn deferred(
+        camera: CameraId,
+        frame: DepthFrame,
+        deproject: Deprojection,
+        has_mask: bool,
+        intrinsics: CameraIntrinsics,
+        world_from_camera: Pose,
+    ) -> Self {
+        Self {
+            camera,
+            frame,
+            has_mask,
+            intrinsics,
+            world_from_camera,
+            cloud: std::sync::OnceLock::new(),
+            deproject: Some(deproject),
+        }
+    }
+
+    /// World-frame point cloud of the valid pixels (pixel order), with the
+    /// mask id of each.
+    pub fn cloud(&self) -> &PointCloud {
+        self.cloud.get_or_init(|| {
+            self.deproject
+                .and_then(|d| d.try_point_cloud(&self.frame).ok())
+                .unwrap_or_default()
+        })
+    }
+
+    /// The cloud, taken out of the capture.
+    pub fn into_cloud(self) -> PointCloud {
+        self.cloud();
+        self.cloud.into_inner().unwrap_or_default()
+    }
+
+    /// Whether any pixel has a return (the cloud is not empty), without
+    /// building the cloud.
+    pub fn has_returns(&self) -> bool {
+        match self.cloud.get() {
+            Some(c) => !c.points_m.is_empty(),
+            None => self.frame.depth_m.iter().any(|z| *z > 0.0 && z.is_finite()),
+        }
+    }
+
     /// World point of pixel `(u, v)`, or `None` where the pixel has no return.
     pub fn pixel_point(&self, u: usize, v: usize) -> Option<Point3<f64>> {
         if u >= self.frame.width || v >= self.frame.height {
@@ -307,20 +392,20 @@ mod tests {
         };
         let mut depth = vec![0.5f32; 12];
         depth[0] = 0.0;
-        let cap = Capture {
-            camera: CameraId::Init,
-            frame: DepthFrame {
+        let cap = Capture::new(
+            CameraId::Init,
+            DepthFrame {
                 width: 4,
                 height: 3,
                 depth_m: depth,
                 mask: vec![0; 12],
                 stamp_s: 0.0,
             },
-            cloud: PointCloud::default(),
-            has_mask: false,
-            intrinsics: k,
-            world_from_camera: pose_xyz_rpy([0.0, 0.0, 1.0], [std::f64::consts::PI, 0.0, 0.0]),
-        };
+            PointCloud::default(),
+            false,
+            k,
+            pose_xyz_rpy([0.0, 0.0, 1.0], [std::f64::consts::PI, 0.0, 0.0]),
+        );
         assert!(cap.pixel_point(0, 0).is_none());
         assert!(cap.pixel_point(9, 0).is_none());
         let p = cap.pixel_point(3, 2).unwrap();

@@ -231,7 +231,7 @@ impl Episode {
         let stamp = cell.elapsed_ticks() as f64 * cell.tick_s();
         for (c, s) in self.cams.iter().zip(self.sensors.iter_mut()) {
             if let Ok(cap) = cell.observe(*c) {
-                s.set_from_points(&cap.cloud.points_m, stamp);
+                s.set_from_points(&cap.cloud().points_m, stamp);
                 if self.keep_captures {
                     self.last[cam_index(*c)] = Some(cap);
                 }
@@ -249,7 +249,7 @@ impl Episode {
         let stamp = cell.elapsed_ticks() as f64 * cell.tick_s();
         for (c, s) in self.cams.iter().zip(self.sensors.iter_mut()) {
             if *c == camera {
-                s.set_from_points(&cap.cloud.points_m, stamp);
+                s.set_from_points(&cap.cloud().points_m, stamp);
                 if self.keep_captures {
                     self.last[cam_index(*c)] = Some(cap.clone());
                 }
@@ -275,7 +275,7 @@ impl Episode {
         let stamp = cell.elapsed_ticks() as f64 * cell.tick_s();
         for (c, s) in self.cams.iter().zip(self.sensors.iter_mut()) {
             if let Ok(cap) = cell.capture(*c) {
-                s.set_from_points(&cap.cloud.points_m, stamp);
+                s.set_from_points(&cap.cloud().points_m, stamp);
                 if self.keep_captures {
                     self.last[cam_index(*c)] = Some(cap);
                 }

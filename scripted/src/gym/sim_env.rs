@@ -356,7 +356,7 @@ impl SimEnvCore {
                 if let Ok(cap) = sim.capture(CameraId::Goal) {
                     let params = tightpack_env::metrics::MetricsParams::default();
                     if let Ok(m) =
-                        crate::eval::world_metrics(sim.world(), &cap.cloud, task, &params)
+                        crate::eval::world_metrics(sim.world(), cap.cloud(), task, &params)
                     {
                         ep.set_final(episode_stats(&m, &sim.event_counts()));
                     }

@@ -383,10 +383,13 @@ pub fn dominant_face(
     seg: &Segment,
     p: &PoseParams,
 ) -> Result<PlanarFace, PoseFailure> {
+    // each pixel's normal once (the plane rounds below read them again)
+    let normals: Vec<Option<Vector3<f64>>> = seg.pixels.iter().map(|&i| oc.normal(i)).collect();
     let with_n: Vec<(usize, Vector3<f64>)> = seg
         .pixels
         .iter()
-        .filter_map(|&i| oc.normals[i].map(|n| (i, n)))
+        .zip(&normals)
+        .filter_map(|(&i, n)| n.map(|n| (i, n)))
         .collect();
     if with_n.len() < p.min_face_points {
         return Err(PoseFailure::TooFewPoints(with_n.len()));
@@ -424,11 +427,12 @@ pub fn dominant_face(
         face_px = seg
             .pixels
             .iter()
-            .copied()
-            .filter(|&i| {
+            .zip(&normals)
+            .filter(|&(&i, m)| {
                 (oc.points[i] - c).dot(&n).abs() <= p.plane_tol_m
-                    && oc.normals[i].is_none_or(|m| m.dot(&n) >= cos_tol)
+                    && m.is_none_or(|m| m.dot(&n) >= cos_tol)
             })
+            .map(|(&i, _)| i)
             .collect();
         if face_px.len() < p.min_face_points {
             return Err(PoseFailure::TooFewPoints(face_px.len()));
@@ -475,16 +479,7 @@ pub fn estimate_cuboid_pose(
         let r = rect.size[0].max(rect.size[1]) / 2.0 + 0.015;
         (2.0 * r * r).sqrt() + 1e-6
     };
-    let near: Vec<usize> = (0..oc.points.len())
-        .filter(|&i| {
-            if !oc.valid[i] {
-                return false;
-            }
-            let d = oc.points[i] - cc;
-            let (a, b) = (d.dot(&e1), d.dot(&e2));
-            a * a + b * b <= reach * reach
-        })
-        .collect();
+    let near = oc.pixels_near_axis(&cc, &n, &e1, &e2, reach);
     for (axis, d2) in [(0usize, dir2), (1usize, across2)] {
         let other = if axis == 0 { across2 } else { dir2 };
         let half = rect.size[axis] / 2.0;

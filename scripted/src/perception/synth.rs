@@ -75,9 +75,9 @@ pub fn render(boxes: &[SynthBox], eye_m: [f64; 3], w: usize, h: usize, f: f64) -
             }
         }
     }
-    Capture {
-        camera: CameraId::Init,
-        frame: DepthFrame {
+    Capture::new(
+        CameraId::Init,
+        DepthFrame {
             width: w,
             height: h,
             depth_m: depth,
@@ -85,8 +85,8 @@ pub fn render(boxes: &[SynthBox], eye_m: [f64; 3], w: usize, h: usize, f: f64) -
             stamp_s: 0.0,
         },
         cloud,
-        has_mask: true,
-        intrinsics: k,
+        true,
+        k,
         world_from_camera,
-    }
+    )
 }
