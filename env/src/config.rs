@@ -159,6 +159,12 @@ pub struct ToolConfig {
     /// a sustained pull, not under the one-tick impulse of the cup's travel
     /// stop. 0 compares the raw per-tick load.
     pub detach_filter_s: f64,
+    /// Which part of the cup load can break the seal. Default
+    /// [`SealLoad::Total`] (the whole load, as every committed result was
+    /// made); [`SealLoad::TensionAndShear`] leaves out a push along the cup
+    /// axis (an object pressed into the cup), which closes a real seal
+    /// rather than opening it.
+    pub seal_load: SealLoad,
     /// Maximum angle between the cup axis and the face normal for a pick
     /// (rad). Default 0.26 (15°).
     pub align_tolerance_rad: f64,
@@ -191,11 +197,26 @@ impl Default for ToolConfig {
             cup_angular_damping_nmsprad: 0.01,
             holding_force_n: 12.0,
             detach_filter_s: 0.02,
+            seal_load: SealLoad::Total,
             align_tolerance_rad: 0.26,
             contact_tolerance_m: 0.004,
             damage_force_n: 150.0,
         }
     }
+}
+
+/// Which part of the load the compliant cup transmits is compared with the
+/// holding force (`[tool] seal_load`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SealLoad {
+    /// The whole force (all three axes, either sign): `"total"`. Pressing
+    /// an object into the cup counts like pulling it off.
+    #[default]
+    Total,
+    /// The force across the cup axis plus a pull along it, not a push:
+    /// `"tension_and_shear"`.
+    TensionAndShear,
 }
 
 /// A bin: a floor and four walls, each wall a dynamic body on a stiff spring to
@@ -964,6 +985,24 @@ mod tests {
         assert!(
             matches!(e, TpError::Parse(ref m) if m.contains("dt")),
             "{e}"
+        );
+    }
+
+    #[test]
+    fn the_seal_rule_parses_by_name_and_a_wrong_name_lists_the_choices() {
+        let c = CellConfig::from_toml_str("[tool]\nseal_load = \"tension_and_shear\"\n").unwrap();
+        assert_eq!(c.tool.seal_load, SealLoad::TensionAndShear);
+        // the rest of [tool] keeps its defaults
+        assert_eq!(
+            c.tool.holding_force_n,
+            ToolConfig::default().holding_force_n
+        );
+        assert_eq!(CellConfig::default().tool.seal_load, SealLoad::Total);
+        let e = CellConfig::from_toml_str("[tool]\nseal_load = \"pull\"\n").unwrap_err();
+        let msg = e.to_string();
+        assert!(
+            msg.contains("seal_load") && msg.contains("total") && msg.contains("tension_and_shear"),
+            "{msg}"
         );
     }
 

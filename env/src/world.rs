@@ -24,7 +24,8 @@
 //!   constant `detach_filter_s`, exceeds `holding_force_n` (a seal fails
 //!   under a sustained pull; the travel stop's one-tick impulses, measured
 //!   at 9-13 N while carrying an off-centre pick at 0.25 m/s, do not break
-//!   it).
+//!   it). With `tool.seal_load = "tension_and_shear"` the axial part of the
+//!   load counts only as a pull ([`SimWorld::seal_load_n`]).
 //! - **Tool** as a finger: the kinematic tool body carries a box collider
 //!   (what the renderer draws is what collides), so TOPPLE and the fine
 //!   correction push objects with it.
@@ -33,7 +34,7 @@
 //!   distance and contact-recycling distance down to the millimetre scale of
 //!   tight packing.
 
-use crate::config::{BinConfig, CellConfig};
+use crate::config::{BinConfig, CellConfig, SealLoad};
 use crate::error::{TpError, TpResult};
 use crate::geom::{BoxKind, Pose, SceneBox, MASK_BIN, MASK_TOOL};
 use crate::tool::{pick_check, MotionLimits, PickTolerances, ToolCommand, ToolMotion};
@@ -903,7 +904,7 @@ impl SimWorld {
         self.damage_pairs = now;
         // Cup load: detach when its low-pass filtered value exceeds the
         // holding force.
-        if let Some(load) = self.cup_load_n() {
+        if let Some(load) = self.seal_load_n() {
             let tau = self.cfg.tool.detach_filter_s;
             let a = if tau > 0.0 {
                 (self.cfg.physics.dt_s / tau).min(1.0)
@@ -1168,15 +1169,34 @@ impl SimWorld {
     /// The force the cup transmits to the held object in the last step (N):
     /// spring motors plus travel stops, from the joint's solver impulses.
     pub fn cup_load_n(&self) -> Option<f64> {
+        let [x, y, z] = self.cup_load_xyz_n()?;
+        Some((x.powi(2) + y.powi(2) + z.powi(2)).sqrt())
+    }
+
+    /// The part of the cup load that the holding force is compared with
+    /// (N): [`Self::cup_load_n`] for [`SealLoad::Total`]; for
+    /// [`SealLoad::TensionAndShear`] the same norm with the axial component
+    /// counted only as a pull (the joint's axial impulse is negative while
+    /// the cup pulls the object towards the tool: a hanging 0.1 kg bar reads
+    /// -0.98 N, a bar pressed into the cup positive).
+    pub fn seal_load_n(&self) -> Option<f64> {
+        let [x, y, z] = self.cup_load_xyz_n()?;
+        let z = match self.cfg.tool.seal_load {
+            SealLoad::Total => z,
+            SealLoad::TensionAndShear => z.min(0.0),
+        };
+        Some((x.powi(2) + y.powi(2) + z.powi(2)).sqrt())
+    }
+
+    /// The cup load's components along the tool's x, y and z (the cup axis)
+    /// in the last step (N): spring motors plus travel stops, signed as the
+    /// joint's impulses (z negative while the cup pulls the object up).
+    pub fn cup_load_xyz_n(&self) -> Option<[f64; 3]> {
         let g = self.tool.grip.as_ref()?;
         let j = self.joints.get(g.joint)?;
         let h = self.cfg.physics.dt_s / self.params.num_solver_iterations as f64;
-        let mut f2 = 0.0;
-        for i in 0..3 {
-            let imp = j.data.motors[i].impulse as f64 + j.data.limits[i].impulse as f64;
-            f2 += (imp / h).powi(2);
-        }
-        Some(f2.sqrt())
+        let f = |i: usize| (j.data.motors[i].impulse as f64 + j.data.limits[i].impulse as f64) / h;
+        Some([f(0), f(1), f(2)])
     }
 
     /// Take the events that happened since the last call.

@@ -1,7 +1,7 @@
 //! Physics acceptance of issue 2 (resting grid, compliant walls, suction).
 
 use nalgebra::Vector3;
-use tightpack_env::config::CellConfig;
+use tightpack_env::config::{CellConfig, SealLoad};
 use tightpack_env::geom::{pose_xyz_rpy, Pose};
 use tightpack_env::world::{BinId, ContactClass, PickRefusal, SimEvent, SimWorld};
 
@@ -258,6 +258,97 @@ fn pressing_a_held_bar_into_the_floor_detaches_it() {
     assert!(det.1 > cfg.tool.holding_force_n);
     assert_eq!(w.attached(), None);
     assert!(w.suction_active() && !w.vacuum_ok());
+}
+
+/// `tool.seal_load = "tension_and_shear"`: a held bar pressed onto the
+/// floor 7 mm below its rest height (past the cup's 5 mm travel, as a
+/// placement that meets an obstacle does) pushes along the cup axis with
+/// more than the holding force. The whole-load rule lets go of it; the
+/// tension-and-shear rule keeps it, since a push closes a real seal.
+#[test]
+fn pressing_a_held_bar_past_the_cup_travel_detaches_it_only_under_the_total_rule() {
+    for rule in [SealLoad::Total, SealLoad::TensionAndShear] {
+        let mut cfg = CellConfig::default();
+        cfg.tool.seal_load = rule;
+        let (mut w, top) = bar_under_tool(&cfg);
+        assert!(w.suction_on());
+        w.set_tool_target(top * Pose::translation(0.0, 0.0, 0.02))
+            .unwrap();
+        w.step_n(240);
+        w.drain_events();
+        w.set_tool_target(top * Pose::translation(0.0, 0.0, -0.007))
+            .unwrap();
+        let mut peak_axial: f64 = 0.0;
+        for _ in 0..480 {
+            w.step_n(1);
+            let Some([x, y, z]) = w.cup_load_xyz_n() else {
+                break;
+            };
+            peak_axial = peak_axial.max(z);
+            // the seal sees the shear only while the axial load is a push
+            let seal = w.seal_load_n().unwrap();
+            let want = if z > 0.0 && rule == SealLoad::TensionAndShear {
+                x.hypot(y)
+            } else {
+                w.cup_load_n().unwrap()
+            };
+            assert!((seal - want).abs() <= 1e-9 * want.max(1.0), "{seal} vs {want}");
+        }
+        let detached = w
+            .drain_events()
+            .iter()
+            .any(|e| matches!(e, SimEvent::Detached { .. }));
+        eprintln!("{rule:?}: peak axial {peak_axial:.1} N, detached {detached}");
+        match rule {
+            SealLoad::Total => assert!(detached && w.attached().is_none()),
+            SealLoad::TensionAndShear => {
+                assert!(peak_axial > cfg.tool.holding_force_n, "{peak_axial}");
+                assert!(!detached);
+                assert_eq!(w.attached(), Some(0));
+                assert!(w.vacuum_ok());
+            }
+        }
+    }
+}
+
+/// Under either rule a pull breaks the seal: a 2 kg bar (19.6 N, above the
+/// 12 N holding force) falls off when lifted, and a hanging soap bar's
+/// axial load is its weight as a pull (negative).
+#[test]
+fn under_either_seal_rule_a_pull_above_the_holding_force_detaches() {
+    for rule in [SealLoad::Total, SealLoad::TensionAndShear] {
+        let mut cfg = CellConfig::default();
+        cfg.tool.seal_load = rule;
+        let (mut w, top) = bar_under_tool(&cfg);
+        assert!(w.suction_on());
+        w.set_tool_target(top * Pose::translation(0.0, 0.0, 0.1))
+            .unwrap();
+        w.step_n(600);
+        let [_, _, z] = w.cup_load_xyz_n().expect("held");
+        let weight = cfg.objects[0].mass_kg * 9.81;
+        assert!(
+            (z + weight).abs() < 0.05 * weight,
+            "{rule:?}: axial {z} vs -{weight}"
+        );
+        assert_eq!(w.seal_load_n(), w.cup_load_n(), "{rule:?}");
+
+        cfg.objects[0].mass_kg = 2.0;
+        let (mut w, top) = bar_under_tool(&cfg);
+        assert!(w.suction_on());
+        assert_eq!(w.attached(), Some(0));
+        w.set_tool_target(top * Pose::translation(0.0, 0.0, 0.1))
+            .unwrap();
+        w.step_n(600);
+        let det = w.drain_events().into_iter().find_map(|e| match e {
+            SimEvent::Detached { load_n, .. } => Some(load_n),
+            _ => None,
+        });
+        assert!(
+            det.is_some_and(|l| l > cfg.tool.holding_force_n),
+            "{rule:?}: {det:?}"
+        );
+        assert_eq!(w.attached(), None, "{rule:?}");
+    }
 }
 
 #[test]
