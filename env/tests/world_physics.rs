@@ -292,7 +292,10 @@ fn pressing_a_held_bar_past_the_cup_travel_detaches_it_only_under_the_total_rule
             } else {
                 w.cup_load_n().unwrap()
             };
-            assert!((seal - want).abs() <= 1e-9 * want.max(1.0), "{seal} vs {want}");
+            assert!(
+                (seal - want).abs() <= 1e-9 * want.max(1.0),
+                "{seal} vs {want}"
+            );
         }
         let detached = w
             .drain_events()
