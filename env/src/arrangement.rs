@@ -171,6 +171,10 @@ pub struct Slot {
     pub object: String,
     /// Layer index, 0 on the floor.
     pub layer: usize,
+    /// Goal bin of the slot (0: B_goal, k >= 1: the cell's
+    /// `extra_goal_bins[k - 1]`). Default 0.
+    #[serde(default)]
+    pub bin: usize,
 }
 
 /// One homogeneous grid block of an arrangement (a single-type arrangement
@@ -196,6 +200,31 @@ pub struct GridRegion {
     pub footprint_m: [f64; 2],
     /// Indices of this block's slots in [`TargetArrangement::slots`].
     pub slots: std::ops::Range<usize>,
+    /// Goal bin of the block (as [`Slot::bin`]). Default 0.
+    #[serde(default)]
+    pub bin: usize,
+}
+
+/// What an arrangement knows of one of its goal bins: the bin-level fields
+/// of [`TargetArrangement`] for that bin.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BinFrame {
+    /// Goal bin index (as [`Slot::bin`]).
+    pub bin: usize,
+    /// Cells along the bin's x and y (of its first region).
+    pub grid: [usize; 2],
+    /// Number of layers (the most of its regions).
+    pub layers: usize,
+    /// Footprint of its slots along the bin's x and y (m).
+    pub footprint_m: [f64; 2],
+    /// World pose of the bin (centre of the floor's top surface).
+    pub bin_pose: Pose,
+    /// Resting face (of its first region).
+    pub face: StableFace,
+    /// Inner size of the bin along its x and y (m).
+    pub bin_inner_size_m: [f64; 2],
+    /// Wall height of the bin (m).
+    pub bin_wall_height_m: f64,
 }
 
 /// The target arrangement Â_goal: slots in placement order.
@@ -219,6 +248,14 @@ pub struct TargetArrangement {
     pub bin_wall_height_m: f64,
     /// The homogeneous grid blocks (one for [`plan_grid`]).
     pub regions: Vec<GridRegion>,
+    /// The goal bin the fields above describe (as [`Slot::bin`]). Default 0.
+    #[serde(default)]
+    pub bin: usize,
+    /// The other goal bins that hold slots, in increasing index (an
+    /// arrangement over several goal bins, a product per bin: the mixed pile
+    /// sorted into separate boxes of Sec. VI-D). Empty for one bin.
+    #[serde(default)]
+    pub other_bins: Vec<BinFrame>,
 }
 
 impl TargetArrangement {
@@ -243,10 +280,150 @@ impl TargetArrangement {
             .sum()
     }
 
-    /// Slot poses in the bin frame (bin floor centre = origin).
+    /// Slot poses in the bin frame (bin floor centre = origin). For an
+    /// arrangement over several bins, each slot in its own bin's frame.
     pub fn slot_poses_in_bin(&self) -> Vec<Pose> {
-        let inv = self.bin_pose.inverse();
-        self.slots.iter().map(|s| inv * s.pose).collect()
+        self.slots
+            .iter()
+            .map(|s| {
+                let bp = self.frame(s.bin).map_or(self.bin_pose, |f| f.bin_pose);
+                bp.inverse() * s.pose
+            })
+            .collect()
+    }
+
+    /// The bin-level fields (as a [`BinFrame`]) of the bin they describe.
+    fn own_frame(&self) -> BinFrame {
+        BinFrame {
+            bin: self.bin,
+            grid: self.grid,
+            layers: self.layers,
+            footprint_m: self.footprint_m,
+            bin_pose: self.bin_pose,
+            face: self.face,
+            bin_inner_size_m: self.bin_inner_size_m,
+            bin_wall_height_m: self.bin_wall_height_m,
+        }
+    }
+
+    fn set_frame(&mut self, f: &BinFrame) {
+        self.bin = f.bin;
+        self.grid = f.grid;
+        self.layers = f.layers;
+        self.footprint_m = f.footprint_m;
+        self.bin_pose = f.bin_pose;
+        self.face = f.face;
+        self.bin_inner_size_m = f.bin_inner_size_m;
+        self.bin_wall_height_m = f.bin_wall_height_m;
+    }
+
+    /// The goal bins that hold slots: [`Self::bin`], then
+    /// [`Self::other_bins`].
+    pub fn bins(&self) -> Vec<usize> {
+        std::iter::once(self.bin)
+            .chain(self.other_bins.iter().map(|f| f.bin))
+            .collect()
+    }
+
+    /// Whether the slots lie in more than one goal bin.
+    pub fn spans_bins(&self) -> bool {
+        !self.other_bins.is_empty()
+    }
+
+    /// The frame of goal bin `k`, if it holds slots.
+    pub fn frame(&self, k: usize) -> Option<BinFrame> {
+        if k == self.bin {
+            Some(self.own_frame())
+        } else {
+            self.other_bins.iter().find(|f| f.bin == k).cloned()
+        }
+    }
+
+    /// The same slots (same indices), with the bin-level fields those of
+    /// goal bin `k` and its regions first (what a policy handling a product
+    /// of bin `k` reads: its pivot corner, walls, footprint). `None` if no
+    /// slot is in bin `k`.
+    pub fn seen_from_bin(&self, k: usize) -> Option<Self> {
+        if k == self.bin {
+            return Some(self.clone());
+        }
+        let f = self.frame(k)?;
+        let mut t = self.clone();
+        let own = self.own_frame();
+        t.other_bins.retain(|o| o.bin != k);
+        t.other_bins.push(own);
+        t.other_bins.sort_by_key(|o| o.bin);
+        t.set_frame(&f);
+        let (mut mine, rest): (Vec<_>, Vec<_>) = t.regions.drain(..).partition(|r| r.bin == k);
+        mine.extend(rest);
+        t.regions = mine;
+        Some(t)
+    }
+
+    /// The arrangement of goal bin `k` alone (its slots, renumbered from 0,
+    /// and its regions), with the indices its slots have in `self`. `None`
+    /// if no slot is in bin `k`.
+    pub fn only_bin(&self, k: usize) -> Option<(Self, Vec<usize>)> {
+        let f = self.frame(k)?;
+        let idx: Vec<usize> = (0..self.slots.len())
+            .filter(|&i| self.slots[i].bin == k)
+            .collect();
+        let mut t = self.clone();
+        t.set_frame(&f);
+        t.other_bins.clear();
+        t.slots = idx.iter().map(|&i| self.slots[i].clone()).collect();
+        let renumber = |i: usize| idx.iter().position(|&j| j == i);
+        t.regions = self
+            .regions
+            .iter()
+            .filter(|r| r.bin == k)
+            .map(|r| {
+                let mut r = r.clone();
+                let a = renumber(r.slots.start).unwrap_or(0);
+                r.slots = a..a + r.slots.len();
+                r
+            })
+            .collect();
+        Some((t, idx))
+    }
+
+    /// One arrangement over several goal bins from one arrangement per bin
+    /// (`parts[i].0` is the goal-bin index of `parts[i].1`, increasing):
+    /// the slots and regions of each in turn, tagged with their bin. One
+    /// part is returned as it is, tagged. Errors on no parts or a bin index
+    /// given twice.
+    pub fn combine(parts: Vec<(usize, TargetArrangement)>) -> TpResult<Self> {
+        let mut seen = Vec::new();
+        let mut out: Option<TargetArrangement> = None;
+        for (k, mut part) in parts {
+            if seen.contains(&k) {
+                return Err(TpError::Scenario(format!(
+                    "goal bin {k} given twice to a combined arrangement"
+                )));
+            }
+            seen.push(k);
+            part.bin = k;
+            part.other_bins.clear();
+            for s in &mut part.slots {
+                s.bin = k;
+            }
+            for r in &mut part.regions {
+                r.bin = k;
+            }
+            match out.as_mut() {
+                None => out = Some(part),
+                Some(t) => {
+                    let off = t.slots.len();
+                    t.other_bins.push(part.own_frame());
+                    t.slots.extend(part.slots);
+                    t.regions.extend(part.regions.into_iter().map(|mut r| {
+                        r.slots = r.slots.start + off..r.slots.end + off;
+                        r
+                    }));
+                }
+            }
+        }
+        out.ok_or_else(|| TpError::Scenario("an arrangement over no goal bin".into()))
     }
 }
 
@@ -491,6 +668,7 @@ fn push_slots(
             size_m: Vector3::from(obj.size_m),
             object: obj.name.clone(),
             layer,
+            bin: 0,
         });
     }
 }
@@ -600,8 +778,11 @@ fn build_single(
             corner_m: corner,
             footprint_m: fp,
             slots: 0..count,
+            bin: 0,
         }],
         slots,
+        bin: 0,
+        other_bins: Vec::new(),
     }
 }
 
@@ -673,6 +854,7 @@ pub fn plan_mixed(
             corner_m: corner,
             footprint_m: fp,
             slots: start..slots.len(),
+            bin: 0,
         });
     }
     let first = &regions[0];
@@ -686,6 +868,8 @@ pub fn plan_mixed(
         bin_wall_height_m: bin.wall_height_m,
         slots,
         regions,
+        bin: 0,
+        other_bins: Vec::new(),
     })
 }
 

@@ -86,6 +86,69 @@ pub struct CellConfig {
     pub goal_camera: CameraConfig,
     /// Physics settings.
     pub physics: PhysicsConfig,
+    /// Goal bins after B_goal, each with the camera above it: goal bin `k`
+    /// (k >= 1) is `extra_goal_bins[k - 1]`, goal bin 0 is `[goal_bin]` seen
+    /// by `[goal_camera]`. A heterogeneous pile is sorted into them, a block
+    /// per product in the bin its scenario item names (Sec. VI-D, "packing
+    /// them into separate boxes"). Default none (the paper's two-bin cell).
+    pub extra_goal_bins: Vec<ExtraGoalBin>,
+}
+
+/// One more goal bin and its camera (`[[extra_goal_bins]]`).
+///
+/// In TOML, `[extra_goal_bins.bin]` omits fields as `[goal_bin]` does (they
+/// take B_goal's defaults; give at least its pose, or it overlaps B_goal),
+/// and an omitted `[extra_goal_bins.camera]` is the default camera mount
+/// above this bin's centre (fields given in part keep that mount's other
+/// values).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ExtraGoalBin {
+    /// The bin.
+    pub bin: BinConfig,
+    /// The camera above it.
+    pub camera: CameraConfig,
+}
+
+impl ExtraGoalBin {
+    /// A bin with the default camera mount above its centre.
+    pub fn with_default_camera(bin: BinConfig) -> Self {
+        let camera = CameraConfig::above(bin.pose.xyz_m);
+        Self { bin, camera }
+    }
+}
+
+impl<'de> Deserialize<'de> for ExtraGoalBin {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        #[derive(Deserialize)]
+        #[serde(deny_unknown_fields)]
+        struct Raw {
+            #[serde(default)]
+            bin: Option<toml::Value>,
+            #[serde(default)]
+            camera: Option<toml::Value>,
+        }
+        let raw = Raw::deserialize(d)?;
+        fn over<T: Serialize + DeserializeOwned, E: serde::de::Error>(
+            section: &str,
+            default: T,
+            given: Option<toml::Value>,
+        ) -> Result<T, E> {
+            let mut merged = toml::Value::try_from(default).map_err(E::custom)?;
+            if let Some(g) = given {
+                merge_toml(&mut merged, g);
+            }
+            merged
+                .try_into()
+                .map_err(|e: toml::de::Error| E::custom(format!("in [{section}]: {}", e.message())))
+        }
+        let bin: BinConfig = over("extra_goal_bins.bin", BinConfig::paper_goal(), raw.bin)?;
+        let camera = over(
+            "extra_goal_bins.camera",
+            CameraConfig::above(bin.pose.xyz_m),
+            raw.camera,
+        )?;
+        Ok(Self { bin, camera })
+    }
 }
 
 /// The robot arm (KUKA LBR iiwa 14 R820).
@@ -489,6 +552,7 @@ impl Default for CellConfig {
             init_camera,
             goal_camera,
             physics: PhysicsConfig::default(),
+            extra_goal_bins: Vec::new(),
         }
     }
 }
@@ -510,6 +574,16 @@ struct CellShape {
     init_camera: Option<CameraConfig>,
     goal_camera: Option<CameraConfig>,
     physics: Option<PhysicsConfig>,
+    extra_goal_bins: Option<Vec<ExtraGoalBinShape>>,
+}
+
+/// Strict shape of `[[extra_goal_bins]]` (key and position of a bad field).
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+#[allow(dead_code)]
+struct ExtraGoalBinShape {
+    bin: Option<BinConfig>,
+    camera: Option<CameraConfig>,
 }
 
 /// Overlay the TOML value `given` on `base`: tables merge key by key (at
@@ -592,6 +666,70 @@ fn check_finite3(field: &str, v: [f64; 3], bound: f64) -> TpResult<()> {
     Ok(())
 }
 
+/// Most goal bins after B_goal (`extra_goal_bins`).
+pub const MAX_EXTRA_GOAL_BINS: usize = 8;
+
+/// The outer footprints of two bins (sections `na`, `nb`) (inner size plus a wall
+/// thickness on each side, turned by the bin's yaw) must not intersect
+/// (touching is allowed). Separating-axis test on the four edge
+/// directions; the error gives the axis of least overlap and the centre
+/// distance along it that would separate the bins.
+fn check_bins_apart(na: &str, ba: &BinConfig, nb: &str, bb: &BinConfig) -> TpResult<()> {
+    struct Rect {
+        c: Vector2<f64>,
+        axes: [Vector2<f64>; 2],
+        half: [f64; 2],
+    }
+    let rect = |b: &BinConfig| {
+        let yaw = b.pose.rpy_rad[2];
+        let (s, c) = yaw.sin_cos();
+        Rect {
+            c: Vector2::new(b.pose.xyz_m[0], b.pose.xyz_m[1]),
+            axes: [Vector2::new(c, s), Vector2::new(-s, c)],
+            half: [
+                0.5 * b.inner_size_m[0] + b.wall_thickness_m,
+                0.5 * b.inner_size_m[1] + b.wall_thickness_m,
+            ],
+        }
+    };
+    let (a, b) = (rect(ba), rect(bb));
+    let radius = |r: &Rect, n: &Vector2<f64>| {
+        r.half[0] * r.axes[0].dot(n).abs() + r.half[1] * r.axes[1].dot(n).abs()
+    };
+    let d = b.c - a.c;
+    // (overlap, needed centre distance, current distance, axis name)
+    let mut least: Option<(f64, f64, f64, String)> = None;
+    for (k, n) in a.axes.iter().chain(b.axes.iter()).enumerate() {
+        let need = radius(&a, n) + radius(&b, n);
+        let dist = d.dot(n).abs();
+        let overlap = need - dist;
+        if overlap <= 1e-12 {
+            return Ok(());
+        }
+        if least.as_ref().is_none_or(|l| overlap < l.0) {
+            let name = format!(
+                "{}'s {} axis",
+                if k < 2 { na } else { nb },
+                ["x", "y"][k % 2]
+            );
+            least = Some((overlap, need, dist, name));
+        }
+    }
+    let (overlap, need, dist, axis) = least.expect("four axes were tested");
+    Err(TpError::config(
+        format!("{na}.pose.xyz_m, {nb}.pose.xyz_m"),
+        format!(
+            "bin centres {:?} and {:?} whose outer footprints (inner_size_m + 2 * \
+             wall_thickness_m) overlap by {overlap:.4} m along {axis}",
+            ba.pose.xyz_m, bb.pose.xyz_m
+        ),
+        format!(
+            "bins that do not intersect: centres at least {need:.4} m apart along {axis} \
+             (now {dist:.4} m), or smaller inner_size_m"
+        ),
+    ))
+}
+
 impl CellConfig {
     /// Parse TOML (unknown fields rejected, missing fields take their
     /// defaults) and validate.
@@ -614,6 +752,59 @@ impl CellConfig {
     /// Serialize to TOML.
     pub fn to_toml_string(&self) -> String {
         toml::to_string_pretty(self).expect("config serializes")
+    }
+
+    /// Number of goal bins: B_goal and the `extra_goal_bins`.
+    pub fn num_goal_bins(&self) -> usize {
+        1 + self.extra_goal_bins.len()
+    }
+
+    /// Goal bin `k` (0: `goal_bin`, k >= 1: `extra_goal_bins[k - 1]`).
+    pub fn goal_bin_at(&self, k: usize) -> Option<&BinConfig> {
+        match k {
+            0 => Some(&self.goal_bin),
+            _ => self.extra_goal_bins.get(k - 1).map(|e| &e.bin),
+        }
+    }
+
+    /// The camera above goal bin `k`.
+    pub fn goal_camera_at(&self, k: usize) -> Option<&CameraConfig> {
+        match k {
+            0 => Some(&self.goal_camera),
+            _ => self.extra_goal_bins.get(k - 1).map(|e| &e.camera),
+        }
+    }
+
+    /// The TOML section of goal bin `k` (`goal_bin`, `extra_goal_bins[0].bin`, ...).
+    pub fn goal_bin_section(k: usize) -> String {
+        match k {
+            0 => "goal_bin".into(),
+            _ => format!("extra_goal_bins[{}].bin", k - 1),
+        }
+    }
+
+    /// Every bin with its TOML section: B_init, B_goal, the extra goal bins.
+    fn named_bins(&self) -> Vec<(String, &BinConfig)> {
+        let mut v = vec![
+            ("init_bin".to_string(), &self.init_bin),
+            ("goal_bin".to_string(), &self.goal_bin),
+        ];
+        for (i, e) in self.extra_goal_bins.iter().enumerate() {
+            v.push((format!("extra_goal_bins[{i}].bin"), &e.bin));
+        }
+        v
+    }
+
+    /// Every camera with its TOML section, in the order of [`Self::named_bins`].
+    fn named_cameras(&self) -> Vec<(String, &CameraConfig)> {
+        let mut v = vec![
+            ("init_camera".to_string(), &self.init_camera),
+            ("goal_camera".to_string(), &self.goal_camera),
+        ];
+        for (i, e) in self.extra_goal_bins.iter().enumerate() {
+            v.push((format!("extra_goal_bins[{i}].camera"), &e.camera));
+        }
+        v
     }
 
     /// The catalog entry named `name`.
@@ -672,7 +863,7 @@ impl CellConfig {
         check_positive("tool.align_tolerance_rad", t.align_tolerance_rad, 1.0)?;
         check_positive("tool.contact_tolerance_m", t.contact_tolerance_m, 0.05)?;
         check_positive("tool.damage_force_n", t.damage_force_n, 1e5)?;
-        for (name, b) in [("init_bin", &self.init_bin), ("goal_bin", &self.goal_bin)] {
+        for (name, b) in self.named_bins() {
             check_positive(&format!("{name}.inner_size_m[0]"), b.inner_size_m[0], 5.0)?;
             check_positive(&format!("{name}.inner_size_m[1]"), b.inner_size_m[1], 5.0)?;
             check_positive(&format!("{name}.wall_height_m"), b.wall_height_m, 2.0)?;
@@ -734,10 +925,7 @@ impl CellConfig {
             check_range(&format!("objects[{i}].mass_kg"), o.mass_kg, 0.001, 50.0)?;
             check_range(&format!("objects[{i}].friction"), o.friction, 0.0, 2.0)?;
         }
-        for (name, c) in [
-            ("init_camera", &self.init_camera),
-            ("goal_camera", &self.goal_camera),
-        ] {
+        for (name, c) in self.named_cameras() {
             check_finite3(&format!("{name}.eye_m"), c.eye_m, 10.0)?;
             check_finite3(&format!("{name}.look_at_m"), c.look_at_m, 10.0)?;
             check_finite3(&format!("{name}.up"), c.up, 10.0)?;
@@ -819,9 +1007,22 @@ impl CellConfig {
                 1.0,
             )?;
         }
-        self.check_bins_apart()?;
-        self.check_camera_sees_bin("init_camera", &self.init_camera, "init_bin", &self.init_bin)?;
-        self.check_camera_sees_bin("goal_camera", &self.goal_camera, "goal_bin", &self.goal_bin)?;
+        if self.extra_goal_bins.len() > MAX_EXTRA_GOAL_BINS {
+            return Err(TpError::config(
+                "extra_goal_bins",
+                format!("{} entries", self.extra_goal_bins.len()),
+                format!("at most {MAX_EXTRA_GOAL_BINS}"),
+            ));
+        }
+        let bins = self.named_bins();
+        for (i, (na, a)) in bins.iter().enumerate() {
+            for (nb, b) in &bins[i + 1..] {
+                check_bins_apart(na, a, nb, b)?;
+            }
+        }
+        for ((cn, c), (bn, b)) in self.named_cameras().into_iter().zip(bins) {
+            self.check_camera_sees_bin(&cn, c, &bn, b)?;
+        }
         let p = &self.physics;
         check_range("physics.dt_s", p.dt_s, 1e-5, 0.05)?;
         if !(1..=100).contains(&p.solver_iterations) {
@@ -835,67 +1036,6 @@ impl CellConfig {
         check_positive("physics.rest_speed_mps", p.rest_speed_mps, 1.0)?;
         check_positive("physics.max_settle_s", p.max_settle_s, 600.0)?;
         Ok(())
-    }
-
-    /// The outer footprints of the two bins (inner size plus a wall
-    /// thickness on each side, turned by the bin's yaw) must not intersect
-    /// (touching is allowed). Separating-axis test on the four edge
-    /// directions; the error gives the axis of least overlap and the centre
-    /// distance along it that would separate the bins.
-    fn check_bins_apart(&self) -> TpResult<()> {
-        struct Rect {
-            c: Vector2<f64>,
-            axes: [Vector2<f64>; 2],
-            half: [f64; 2],
-        }
-        let rect = |b: &BinConfig| {
-            let yaw = b.pose.rpy_rad[2];
-            let (s, c) = yaw.sin_cos();
-            Rect {
-                c: Vector2::new(b.pose.xyz_m[0], b.pose.xyz_m[1]),
-                axes: [Vector2::new(c, s), Vector2::new(-s, c)],
-                half: [
-                    0.5 * b.inner_size_m[0] + b.wall_thickness_m,
-                    0.5 * b.inner_size_m[1] + b.wall_thickness_m,
-                ],
-            }
-        };
-        let (a, b) = (rect(&self.init_bin), rect(&self.goal_bin));
-        let radius = |r: &Rect, n: &Vector2<f64>| {
-            r.half[0] * r.axes[0].dot(n).abs() + r.half[1] * r.axes[1].dot(n).abs()
-        };
-        let d = b.c - a.c;
-        // (overlap, needed centre distance, current distance, axis name)
-        let mut least: Option<(f64, f64, f64, String)> = None;
-        for (k, n) in a.axes.iter().chain(b.axes.iter()).enumerate() {
-            let need = radius(&a, n) + radius(&b, n);
-            let dist = d.dot(n).abs();
-            let overlap = need - dist;
-            if overlap <= 1e-12 {
-                return Ok(());
-            }
-            if least.as_ref().is_none_or(|l| overlap < l.0) {
-                let name = format!(
-                    "{}'s {} axis",
-                    if k < 2 { "init_bin" } else { "goal_bin" },
-                    ["x", "y"][k % 2]
-                );
-                least = Some((overlap, need, dist, name));
-            }
-        }
-        let (overlap, need, dist, axis) = least.expect("four axes were tested");
-        Err(TpError::config(
-            "init_bin.pose.xyz_m, goal_bin.pose.xyz_m",
-            format!(
-                "bin centres {:?} and {:?} whose outer footprints (inner_size_m + 2 * \
-                 wall_thickness_m) overlap by {overlap:.4} m along {axis}",
-                self.init_bin.pose.xyz_m, self.goal_bin.pose.xyz_m
-            ),
-            format!(
-                "bins that do not intersect: centres at least {need:.4} m apart along {axis} \
-                 (now {dist:.4} m), or smaller inner_size_m"
-            ),
-        ))
     }
 
     /// The camera `cam` (TOML section `cam_name`) must see the interior

@@ -67,6 +67,54 @@ pub fn volumetric_error_pct(
     target: &TargetArrangement,
     voxel_m: f64,
 ) -> TpResult<f64> {
+    if target.spans_bins() {
+        return Err(TpError::Scenario(format!(
+            "the target arrangement spans goal bins {:?}: its volumetric error needs a cloud \
+             per bin (volumetric_error_pct_bins)",
+            target.bins()
+        )));
+    }
+    let (n_empty, n_ideal) = volumetric_counts(cloud, target, voxel_m)?;
+    Ok(100.0 * n_empty as f64 / n_ideal as f64)
+}
+
+/// [`volumetric_error_pct`] of an arrangement over one or several goal
+/// bins: `clouds[i]` is the cloud of the camera above goal bin
+/// `target.bins()[i]`; the error is the empty share of the ideal voxels of
+/// all bins together. With one bin it equals [`volumetric_error_pct`].
+pub fn volumetric_error_pct_bins(
+    clouds: &[&PointCloud],
+    target: &TargetArrangement,
+    voxel_m: f64,
+) -> TpResult<f64> {
+    let bins = target.bins();
+    if clouds.len() != bins.len() {
+        return Err(TpError::Command(format!(
+            "{} clouds for a target arrangement over {} goal bin(s) {bins:?}: one per bin",
+            clouds.len(),
+            bins.len()
+        )));
+    }
+    if !target.spans_bins() {
+        return volumetric_error_pct(clouds[0], target, voxel_m);
+    }
+    let (mut e, mut n) = (0usize, 0usize);
+    for (k, cloud) in bins.iter().zip(clouds) {
+        let (part, _) = target.only_bin(*k).expect("a bin of bins()");
+        let (pe, pn) = volumetric_counts(cloud, &part, voxel_m)?;
+        e += pe;
+        n += pn;
+    }
+    Ok(100.0 * e as f64 / n as f64)
+}
+
+/// Empty and ideal voxel counts of a one-bin arrangement (see
+/// [`volumetric_error_pct`]).
+fn volumetric_counts(
+    cloud: &PointCloud,
+    target: &TargetArrangement,
+    voxel_m: f64,
+) -> TpResult<(usize, usize)> {
     if !(voxel_m.is_finite() && voxel_m > 0.0) {
         return Err(TpError::Command(format!(
             "voxel_m = {voxel_m}: must be finite and > 0"
@@ -192,7 +240,7 @@ pub fn volumetric_error_pct(
             "voxel_m = {voxel_m} is too coarse: no voxel centre falls inside the target volume"
         )));
     }
-    Ok(100.0 * n_empty as f64 / n_ideal as f64)
+    Ok((n_empty, n_ideal))
 }
 
 fn box_corners(h: &Vector3<f64>) -> [Point3<f64>; 8] {
@@ -535,20 +583,25 @@ pub fn transfer_success(
     eps_m: f64,
 ) -> TpResult<TransferSuccess> {
     check_thresholds(&[eps_m])?;
-    let bin_inv = target.bin_pose.inverse();
-    let [hx, hy] = [
-        0.5 * target.bin_inner_size_m[0],
-        0.5 * target.bin_inner_size_m[1],
-    ];
+    let frames: Vec<_> = target
+        .bins()
+        .into_iter()
+        .filter_map(|k| target.frame(k))
+        .collect();
     let per_object = objects
         .iter()
         .map(|o| {
             if !pose_finite(&o.pose) {
                 return false;
             }
-            let q = bin_inv * Point3::from(o.pose.translation.vector);
-            let zmax = target.bin_wall_height_m.max(o.size_m.abs().max());
-            q.x.abs() <= hx && q.y.abs() <= hy && q.z >= 0.0 && q.z <= zmax
+            frames.iter().any(|f| {
+                let q = f.bin_pose.inverse() * Point3::from(o.pose.translation.vector);
+                let zmax = f.bin_wall_height_m.max(o.size_m.abs().max());
+                q.x.abs() <= 0.5 * f.bin_inner_size_m[0]
+                    && q.y.abs() <= 0.5 * f.bin_inner_size_m[1]
+                    && q.z >= 0.0
+                    && q.z <= zmax
+            })
         })
         .collect();
     let per_slot = target
@@ -633,13 +686,29 @@ pub struct EpisodeMetrics {
 impl EpisodeMetrics {
     /// Compute all metrics: the volumetric error from the goal camera's
     /// world-frame `cloud`, the pose metrics from ground-truth `objects`.
+    /// An arrangement over several goal bins needs [`Self::compute_bins`].
     pub fn compute(
         cloud: &PointCloud,
         target: &TargetArrangement,
         objects: &[PlacedObject],
         params: &MetricsParams,
     ) -> TpResult<Self> {
-        let vol = volumetric_error_pct(cloud, target, params.voxel_m)?;
+        Self::compute_bins(&[cloud], target, objects, params)
+    }
+
+    /// [`Self::compute`] with a cloud per goal bin of the arrangement
+    /// (`clouds[i]` from the camera above goal bin `target.bins()[i]`): the
+    /// volumetric error over all bins ([`volumetric_error_pct_bins`]); an
+    /// object counts as transferred inside any goal bin of the arrangement,
+    /// and Eq. 1 holds for a slot when an object of its type is within
+    /// `eps_m` of it (so in its bin).
+    pub fn compute_bins(
+        clouds: &[&PointCloud],
+        target: &TargetArrangement,
+        objects: &[PlacedObject],
+        params: &MetricsParams,
+    ) -> TpResult<Self> {
+        let vol = volumetric_error_pct_bins(clouds, target, params.voxel_m)?;
         let thr: Vec<f64> = params
             .recall_thresholds_mm
             .iter()

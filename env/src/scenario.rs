@@ -38,6 +38,12 @@ pub struct MixedItem {
     /// Resting face in the target arrangement. Default Wide.
     #[serde(default = "default_face")]
     pub face: StableFace,
+    /// Goal bin the item's block goes to: 0 is `[goal_bin]`, k >= 1 the
+    /// cell's `extra_goal_bins[k - 1]` (a heterogeneous pile sorted into
+    /// separate boxes, Sec. VI-D). Items of one bin share it as blocks side
+    /// by side. Default 0.
+    #[serde(default)]
+    pub goal_bin: usize,
 }
 
 fn default_face() -> StableFace {
@@ -158,6 +164,18 @@ impl ScenarioConfig {
                 .collect()
         }
     }
+
+    /// The goal bins the scenario's items go to, increasing (`[0]` without
+    /// `mixed`).
+    pub fn goal_bins(&self) -> Vec<usize> {
+        let mut v: Vec<usize> = self.mixed.iter().map(|m| m.goal_bin).collect();
+        if v.is_empty() {
+            v.push(0);
+        }
+        v.sort_unstable();
+        v.dedup();
+        v
+    }
 }
 
 /// A built scenario: the world with the settled pile in B_init, the target
@@ -269,22 +287,45 @@ fn plan(cell: &CellConfig, sc: &ScenarioConfig) -> TpResult<TargetArrangement> {
             }
         }
     } else {
-        let mut v: Vec<(ObjectConfig, StableFace, usize)> = Vec::new();
-        for (name, face, count) in sc.items() {
-            v.push((cell.object(&name)?.clone(), face, count));
-        }
-        plan_mixed(bin, &v).map_err(|e| match e {
-            TpError::Scenario(m) => TpError::config(
-                "scenario.mixed, goal_bin.inner_size_m, goal_bin.wall_height_m",
-                m,
-                format!(
-                    "items whose blocks (one per item, side by side along x) fit in \
-                     goal_bin.inner_size_m {:?} m under goal_bin.wall_height_m = {} m",
-                    bin.inner_size_m, bin.wall_height_m
+        let mut parts = Vec::new();
+        for k in sc.goal_bins() {
+            let Some(bin) = cell.goal_bin_at(k) else {
+                let i = sc.mixed.iter().position(|m| m.goal_bin == k).unwrap_or(0);
+                return Err(TpError::config(
+                    format!("scenario.mixed[{i}].goal_bin"),
+                    k,
+                    format!(
+                        "[0, {}]: goal bin 0 ([goal_bin]) or one of the cell's {} \
+                         [[extra_goal_bins]]",
+                        cell.num_goal_bins() - 1,
+                        cell.extra_goal_bins.len()
+                    ),
+                ));
+            };
+            let section = CellConfig::goal_bin_section(k);
+            let mut v: Vec<(ObjectConfig, StableFace, usize)> = Vec::new();
+            for m in sc.mixed.iter().filter(|m| m.goal_bin == k) {
+                v.push((cell.object(&m.object)?.clone(), m.face, m.count));
+            }
+            let part = plan_mixed(bin, &v).map_err(|e| match e {
+                TpError::Scenario(m) => TpError::config(
+                    format!("scenario.mixed, {section}.inner_size_m, {section}.wall_height_m"),
+                    if k == 0 {
+                        m
+                    } else {
+                        format!("goal bin {k}: {m}")
+                    },
+                    format!(
+                        "items whose blocks (one per item, side by side along x) fit in \
+                         {section}.inner_size_m {:?} m under {section}.wall_height_m = {} m",
+                        bin.inner_size_m, bin.wall_height_m
+                    ),
                 ),
-            ),
-            other => other,
-        })
+                other => other,
+            })?;
+            parts.push((k, part));
+        }
+        TargetArrangement::combine(parts)
     }
 }
 
@@ -357,7 +398,16 @@ pub fn build_scenario(cell: &CellConfig, sc: &ScenarioConfig, seed: u64) -> TpRe
     // The target (its fit in B_goal), then the pile's volume in B_init.
     let mut target = plan(&cell, sc)?;
     if sc.fit_goal_bin {
-        cell.goal_bin.inner_size_m = target.footprint_m;
+        // every goal bin that holds slots is made exactly its footprint
+        for k in target.bins() {
+            let fp = target
+                .frame(k)
+                .map_or(target.footprint_m, |f| f.footprint_m);
+            match k {
+                0 => cell.goal_bin.inner_size_m = fp,
+                _ => cell.extra_goal_bins[k - 1].bin.inner_size_m = fp,
+            }
+        }
         target = plan(&cell, sc)?;
     }
     let pile_volume: f64 = objs.iter().map(|o| o.size_m.iter().product::<f64>()).sum();

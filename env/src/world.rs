@@ -49,8 +49,20 @@ pub use crate::tool::PickRefusal;
 pub enum BinId {
     /// The source bin B_init (random pile).
     Init,
-    /// The target bin B_goal (grid arrangement).
+    /// The target bin B_goal (grid arrangement): goal bin 0.
     Goal,
+    /// Goal bin `i + 1`, `extra_goal_bins[i]` of the cell.
+    ExtraGoal(usize),
+}
+
+impl BinId {
+    /// Goal bin `k` (0: [`BinId::Goal`], k >= 1: [`BinId::ExtraGoal`]`(k - 1)`).
+    pub fn goal(k: usize) -> Self {
+        match k {
+            0 => Self::Goal,
+            _ => Self::ExtraGoal(k - 1),
+        }
+    }
 }
 
 /// What an object of the world is (from the catalog).
@@ -470,10 +482,14 @@ impl SimWorld {
             &mut bodies,
         );
         let mut walls = Vec::new();
-        for (id, bin, on) in [
+        let mut bins = vec![
             (BinId::Init, &cfg.init_bin, layout.init_bin),
             (BinId::Goal, &cfg.goal_bin, layout.goal_bin),
-        ] {
+        ];
+        for (i, e) in cfg.extra_goal_bins.iter().enumerate() {
+            bins.push((BinId::ExtraGoal(i), &e.bin, layout.goal_bin));
+        }
+        for (id, bin, on) in bins {
             if !on {
                 continue;
             }
@@ -1250,10 +1266,14 @@ impl SimWorld {
     }
 
     /// The configuration of a bin.
+    ///
+    /// # Panics
+    /// For an [`BinId::ExtraGoal`] the cell does not have.
     pub fn bin_config(&self, bin: BinId) -> &BinConfig {
         match bin {
             BinId::Init => &self.cfg.init_bin,
             BinId::Goal => &self.cfg.goal_bin,
+            BinId::ExtraGoal(i) => &self.cfg.extra_goal_bins[i].bin,
         }
     }
 

@@ -129,11 +129,13 @@ fn heterogeneous_scenario_builds() {
                 object: "soap".into(),
                 count: 2,
                 face: StableFace::Wide,
+                goal_bin: 0,
             },
             MixedItem {
                 object: "toothpaste".into(),
                 count: 2,
                 face: StableFace::Wide,
+                goal_bin: 0,
             },
         ],
         ..Default::default()

@@ -318,6 +318,8 @@ impl DepthSource for SimDepthSource {
         let cam = match camera {
             CameraId::Init => &self.init_cam,
             CameraId::Goal => &self.goal_cam,
+            // the emulated cell has the real cell's two cameras
+            CameraId::ExtraGoal(_) => return Err(CellError::CameraUnavailable(camera)),
         };
         lock(&self.world).scene_boxes_into(&mut self.boxes);
         let ro = if self.camera_noise {

@@ -53,8 +53,9 @@ impl PyDepthSource {
         stamp_s: f64,
     ) -> PyResult<Result<DepthImage, String>> {
         let name = match camera {
-            CameraId::Init => "init",
-            CameraId::Goal => "goal",
+            CameraId::Init => "init".to_string(),
+            CameraId::Goal => "goal".to_string(),
+            CameraId::ExtraGoal(i) => format!("goal{}", i + 1),
         };
         let out = self.obj.bind(py).call_method1("capture", (name, stamp_s))?;
         let d = out.cast::<PyDict>()?;

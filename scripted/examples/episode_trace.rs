@@ -74,18 +74,21 @@ fn main() {
             st.transfers, st.picks, st.topples, st.corrections, st.failures
         );
         let w = cell.world();
-        let gb = cfg.goal_bin.pose.xyz_m;
         for i in 0..w.num_objects() {
             let p = w.object_pose(i);
             let (face, tilt) = face_up(&w.object_info(i).size_m, &p);
             let t = p.translation.vector;
-            let in_goal = (t.x - gb[0]).abs() < cfg.goal_bin.inner_size_m[0] / 2.0
-                && (t.y - gb[1]).abs() < cfg.goal_bin.inner_size_m[1] / 2.0;
+            let in_goal = (0..cfg.num_goal_bins()).any(|k| {
+                let b = cfg.goal_bin_at(k).expect("k < num_goal_bins");
+                let gb = b.pose.xyz_m;
+                (t.x - gb[0]).abs() < b.inner_size_m[0] / 2.0
+                    && (t.y - gb[1]).abs() < b.inner_size_m[1] / 2.0
+            });
             let ib = cfg.init_bin.pose.xyz_m;
             let in_init = (t.x - ib[0]).abs() < cfg.init_bin.inner_size_m[0] / 2.0
                 && (t.y - ib[1]).abs() < cfg.init_bin.inner_size_m[1] / 2.0;
             if !in_goal && !in_init {
-                println!("   obj {i}: OUTSIDE both bins at {:.3?}", t.as_slice());
+                println!("   obj {i}: OUTSIDE every bin at {:.3?}", t.as_slice());
             }
             if in_init && args.iter().any(|a| a == "--init") {
                 println!(

@@ -363,6 +363,17 @@ pub fn world_metrics(
     EpisodeMetrics::compute(cloud, &task.target, &placed_objects(world), params)
 }
 
+/// [`world_metrics`] of a task over one or several goal bins: `clouds[i]`
+/// is the final cloud of the camera above goal bin `task.target.bins()[i]`.
+pub fn world_metrics_bins(
+    world: &SimWorld,
+    clouds: &[&PointCloud],
+    task: &PackingTask,
+    params: &MetricsParams,
+) -> TpResult<EpisodeMetrics> {
+    EpisodeMetrics::compute_bins(clouds, &task.target, &placed_objects(world), params)
+}
+
 /// Run one episode with seed `seed`.
 pub fn run_episode(cfg: &EvalConfig, seed: u64) -> TpResult<EpisodeResult> {
     let t0 = std::time::Instant::now();
@@ -424,17 +435,30 @@ pub fn run_episode(cfg: &EvalConfig, seed: u64) -> TpResult<EpisodeResult> {
     // final observation without the arm in view
     cell.inner_mut().release_suction();
     return_home(&mut cell, &task);
-    let cap = cell
-        .inner_mut()
-        .capture(CameraId::Goal)
-        .map_err(|e| TpError::Scenario(format!("final capture: {e}")))?;
-    let metrics = world_metrics(cell.inner().world(), cap.cloud(), &task, &cfg.metrics)?;
+    // one final capture per goal bin of the target (B_goal alone by default)
+    let mut caps = Vec::new();
+    for k in task.target.bins() {
+        caps.push(
+            cell.inner_mut()
+                .capture(CameraId::goal(k))
+                .map_err(|e| TpError::Scenario(format!("final capture of goal bin {k}: {e}")))?,
+        );
+    }
+    let clouds: Vec<&PointCloud> = caps.iter().map(|c| c.cloud()).collect();
+    let metrics = world_metrics_bins(cell.inner().world(), &clouds, &task, &cfg.metrics)?;
     if let Some((mut rec, err)) = cell.inner_mut().take_recorder() {
         if let Some(e) = err {
             return Err(e);
         }
         let t_s = cell.inner().world().time_s();
-        rec.log_point_cloud("goal", t_s, cap.cloud())?;
+        for (k, cap) in task.target.bins().into_iter().zip(&caps) {
+            let name = if k == 0 {
+                "goal".to_string()
+            } else {
+                format!("goal{k}")
+            };
+            rec.log_point_cloud(&name, t_s, cap.cloud())?;
+        }
         rec.log_json(
             "/episode/log",
             t_s,

@@ -266,6 +266,9 @@ pub struct Product {
     pub face: StableFace,
     /// Number of its slots.
     pub count: usize,
+    /// The goal bin of its slots (0: B_goal, k >= 1: the cell's
+    /// `extra_goal_bins[k - 1]`).
+    pub goal_bin: usize,
 }
 
 impl Product {
@@ -311,8 +314,13 @@ pub struct PackingTask {
     pub target: TargetArrangement,
     /// The source bin.
     pub init_bin: BinConfig,
-    /// The target bin.
+    /// The target bin (of the product being handled).
     pub goal_bin: BinConfig,
+    /// The camera above [`Self::goal_bin`].
+    pub goal_camera: CameraId,
+    /// Every goal bin of the cell, by index (0: B_goal): transit heights
+    /// clear all of them.
+    pub goal_bins: Vec<BinConfig>,
     /// Suction cup radius (m).
     pub cup_radius_m: f64,
     /// Radius of the tool body above the cup (m): perception ignores points
@@ -334,9 +342,15 @@ impl PackingTask {
         if target.slots.is_empty() {
             return Err(TpError::Scenario("target arrangement has no slots".into()));
         }
-        let gb = &cell.goal_bin;
-        let gp = gb.pose.pose();
         for (i, s) in target.slots.iter().enumerate() {
+            let Some(gb) = cell.goal_bin_at(s.bin) else {
+                return Err(TpError::Scenario(format!(
+                    "slot {i} is in goal bin {}; the cell has {} goal bin(s)",
+                    s.bin,
+                    cell.num_goal_bins()
+                )));
+            };
+            let gp = gb.pose.pose();
             let mut a: Vec<f64> = size_m.iter().copied().collect();
             let mut b: Vec<f64> = s.size_m.iter().copied().collect();
             a.sort_by(|x, y| x.total_cmp(y));
@@ -352,7 +366,8 @@ impl PackingTask {
                 || local.y.abs() > gb.inner_size_m[1] / 2.0 + 1e-6
             {
                 return Err(TpError::Scenario(format!(
-                    "slot {i} lies outside the goal bin"
+                    "slot {i} lies outside goal bin {}",
+                    s.bin
                 )));
             }
         }
@@ -362,7 +377,12 @@ impl PackingTask {
             size_m,
             face: target.face,
             count: target.slots.len(),
+            goal_bin: target.bin,
         }];
+        let goal_bins: Vec<BinConfig> = (0..cell.num_goal_bins())
+            .filter_map(|k| cell.goal_bin_at(k).cloned())
+            .collect();
+        let bin_k = target.bin.min(goal_bins.len() - 1);
         Ok(Self {
             object: object.to_string(),
             size_m,
@@ -370,7 +390,9 @@ impl PackingTask {
             count: target.slots.len(),
             target,
             init_bin: cell.init_bin.clone(),
-            goal_bin: cell.goal_bin.clone(),
+            goal_bin: goal_bins[bin_k].clone(),
+            goal_camera: CameraId::goal(bin_k),
+            goal_bins,
             cup_radius_m: cell.tool.cup_radius_m,
             tool_body_radius_m: cell.tool.body_radius_m,
             align_tolerance_rad: cell.tool.align_tolerance_rad,
@@ -383,8 +405,15 @@ impl PackingTask {
     /// its grid region. Errors as [`Self::new`], per product.
     pub fn for_target(cell: &CellConfig, target: TargetArrangement) -> TpResult<Self> {
         let mut products: Vec<Product> = Vec::new();
-        for s in &target.slots {
+        for (i, s) in target.slots.iter().enumerate() {
             if let Some(p) = products.iter_mut().find(|p| p.object == s.object) {
+                if p.goal_bin != s.bin {
+                    return Err(TpError::Scenario(format!(
+                        "slot {i} puts `{}` into goal bin {} and an earlier slot into goal bin \
+                         {}: a product's slots lie in one goal bin",
+                        s.object, s.bin, p.goal_bin
+                    )));
+                }
                 p.count += 1;
                 continue;
             }
@@ -399,6 +428,7 @@ impl PackingTask {
                 size_m: Vector3::new(o.size_m[0], o.size_m[1], o.size_m[2]),
                 face,
                 count: 1,
+                goal_bin: s.bin,
             });
         }
         let Some(first) = products.first().cloned() else {
@@ -407,14 +437,16 @@ impl PackingTask {
         // slot fits and bin checks, per product
         let mut task = None;
         for p in &products {
-            let mut t = target.clone();
+            let mut t = target
+                .seen_from_bin(p.goal_bin)
+                .unwrap_or_else(|| target.clone());
             t.slots.retain(|s| s.object == p.object);
             let pt = Self::new(cell, &p.object, t)?;
             task.get_or_insert(pt);
         }
         let mut task = task.expect("at least one product");
         task.count = target.slots.len();
-        task.target = target;
+        task.target = target.seen_from_bin(first.goal_bin).unwrap_or(target);
         task.target.face = first.face;
         task.products = products;
         Ok(task)
@@ -427,12 +459,22 @@ impl PackingTask {
     /// If `k >= products.len()`.
     pub fn for_product(&self, k: usize) -> Cow<'_, PackingTask> {
         let p = &self.products[k];
-        if p.object == self.object {
+        if p.object == self.object && p.goal_bin == self.target.bin {
             return Cow::Borrowed(self);
         }
         let mut t = self.clone();
         t.object = p.object.clone();
         t.size_m = p.size_m;
+        if p.goal_bin != self.target.bin {
+            if let (Some(view), Some(bin)) = (
+                self.target.seen_from_bin(p.goal_bin),
+                self.goal_bins.get(p.goal_bin),
+            ) {
+                t.target = view;
+                t.goal_bin = bin.clone();
+                t.goal_camera = CameraId::goal(p.goal_bin);
+            }
+        }
         t.target.face = p.face;
         Cow::Owned(t)
     }
@@ -474,8 +516,14 @@ impl PackingTask {
 
     /// Height at which a held object clears both bins' walls (tool z, m).
     pub fn transit_z_m(&self) -> f64 {
-        let top = (self.init_bin.pose.xyz_m[2] + self.init_bin.wall_height_m)
-            .max(self.goal_bin.pose.xyz_m[2] + self.goal_bin.wall_height_m);
+        let top = self
+            .goal_bins
+            .iter()
+            .chain(std::iter::once(&self.goal_bin))
+            .fold(
+                self.init_bin.pose.xyz_m[2] + self.init_bin.wall_height_m,
+                |t, b| t.max(b.pose.xyz_m[2] + b.wall_height_m),
+            );
         top + self.size_m.max() + 0.03
     }
 }
@@ -778,7 +826,8 @@ pub struct ScriptedPipeline {
     noise: NoiseModel,
     stats: PolicyStats,
     filled: Vec<bool>,
-    correction: Option<FineCorrection>,
+    /// FINECORRECTION's state, per goal bin (one entry for a one-bin task).
+    correction: BTreeMap<usize, FineCorrection>,
     topple_history: Vec<Vector3<f64>>,
     /// Where a pick lifted a second object along (cleared by a transfer).
     buried: Vec<Vector3<f64>>,
@@ -1022,7 +1071,7 @@ impl ScriptedPipeline {
             noise: NoiseModel::new(noise, 0),
             stats: PolicyStats::default(),
             filled: Vec::new(),
-            correction: None,
+            correction: BTreeMap::new(),
             topple_history: Vec::new(),
             buried: Vec::new(),
             unreachable_slots: Vec::new(),
@@ -1622,7 +1671,7 @@ impl ScriptedPipeline {
                 at_height(&here, transit),
                 m.approach_speed_mps.max(0.1),
             )])?;
-            let gcap = cell.capture(CameraId::Goal)?;
+            let gcap = cell.capture(task.goal_camera)?;
             let plan = match push::tight_push_place(
                 gcap.cloud(),
                 &g.variant,
@@ -1712,19 +1761,24 @@ impl ScriptedPipeline {
     ) -> Result<bool, FailureReason> {
         let m = self.params.motion;
         let ex = self.params.exec();
+        // the slots of the bin being packed (every slot for a one-bin task),
+        // checked against that bin's camera
+        let bin = task.target.bin;
         let goals: Vec<SlotGoal> = task
             .target
             .slots
             .iter()
+            .filter(|s| s.bin == bin)
             .map(|s| SlotGoal {
                 pose: s.pose,
                 size_m: s.size_m,
             })
             .collect();
         let transit = task.transit_z_m();
-        let fc = self.correction.get_or_insert_with(|| {
-            FineCorrection::new(self.params.correction.clone(), goals.len())
-        });
+        let fc = self
+            .correction
+            .entry(bin)
+            .or_insert_with(|| FineCorrection::new(self.params.correction.clone(), goals.len()));
         loop {
             let action = match first.take() {
                 Some(a) => a,
@@ -1748,7 +1802,7 @@ impl ScriptedPipeline {
                         }
                         Err(e) => return Err(e.into()),
                     }
-                    let cap = cell.capture(CameraId::Goal)?;
+                    let cap = cell.capture(task.goal_camera)?;
                     let action =
                         match fc.next_action_goals(cap.cloud(), &goals, &task.target.bin_pose) {
                             CorrectionDecision::Act(a) => a,
@@ -2055,7 +2109,7 @@ impl PackingPolicy for ScriptedPipeline {
         self.stats = PolicyStats::default();
         self.filled = vec![false; task.target.slots.len()];
         self.noise = NoiseModel::new(self.noise_level, seed);
-        self.correction = None;
+        self.correction.clear();
         self.topple_history.clear();
         self.buried.clear();
         self.unreachable_slots = vec![false; task.target.slots.len()];

@@ -26,6 +26,7 @@ use crate::noise::{NoiseLevel, NoiseModel};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use tightpack_env::camera::{DepthCamera, RenderOptions};
+use tightpack_env::config::{CameraConfig, CellConfig};
 use tightpack_env::geom::{Pose, SceneBox, MASK_BIN, MASK_NONE, MASK_TOOL};
 use tightpack_env::record::replay::{ReplayEntry, ReplayInit, ReplayLogger};
 use tightpack_env::record::world_log::log_world_state;
@@ -82,11 +83,23 @@ impl Default for SimCellOptions {
     }
 }
 
+/// The configuration of camera `c` in `cell` (`None` for an extra goal
+/// camera the cell does not have).
+pub fn camera_config(cell: &CellConfig, c: CameraId) -> Option<&CameraConfig> {
+    match c {
+        CameraId::Init => Some(&cell.init_camera),
+        CameraId::Goal => Some(&cell.goal_camera),
+        CameraId::ExtraGoal(i) => cell.extra_goal_bins.get(i).map(|e| &e.camera),
+    }
+}
+
 /// The simulated packing cell.
 pub struct SimCell {
     world: SimWorld,
     init_cam: DepthCamera,
     goal_cam: DepthCamera,
+    /// The cameras above the cell's `extra_goal_bins`.
+    extra_goal_cams: Vec<DepthCamera>,
     opts: SimCellOptions,
     exec_noise: NoiseModel,
     sensor_rng: ChaCha8Rng,
@@ -194,6 +207,11 @@ impl SimCell {
         let cfg = world.config().clone();
         let init_cam = DepthCamera::new(&cfg.init_camera)?;
         let goal_cam = DepthCamera::new(&cfg.goal_camera)?;
+        let extra_goal_cams = cfg
+            .extra_goal_bins
+            .iter()
+            .map(|e| DepthCamera::new(&e.camera))
+            .collect::<TpResult<Vec<_>>>()?;
         let sensor_rng = seeds::rng(opts.seed, Stream::Sensor);
         let mask_rng = seeds::rng(opts.seed, Stream::MaskErrors);
         let mut exec_noise = NoiseModel::new(opts.noise, opts.seed);
@@ -210,6 +228,7 @@ impl SimCell {
             world,
             init_cam,
             goal_cam,
+            extra_goal_cams,
             exec_noise,
             observe_rng: seeds::rng(opts.seed, Stream::Observation),
             opts,
@@ -230,14 +249,20 @@ impl SimCell {
     /// cell's `camera_noise` is on: what [`Cell::observe`] returns (on the
     /// cell's own observation stream) and what a baseline looks at without
     /// moving the arm or touching any of the cell's streams.
-    pub fn capture_without_arm(&self, camera: CameraId, rng: &mut ChaCha8Rng) -> Capture {
+    ///
+    /// Errors with [`CellError::CameraUnavailable`] for a camera the cell
+    /// does not have (an extra goal bin it was not configured with).
+    pub fn capture_without_arm(
+        &self,
+        camera: CameraId,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<Capture, CellError> {
+        let cam = self
+            .camera(camera)
+            .ok_or(CellError::CameraUnavailable(camera))?;
         let mut boxes = Vec::new();
         self.world.scene_boxes_into(&mut boxes);
         boxes.retain(|b| b.mask_id != MASK_TOOL);
-        let cam = match camera {
-            CameraId::Init => &self.init_cam,
-            CameraId::Goal => &self.goal_cam,
-        };
         let ro = if self.opts.camera_noise {
             RenderOptions::from_config(cam.config())
         } else {
@@ -245,14 +270,14 @@ impl SimCell {
         };
         let frame = cam.render(&boxes, &ro, rng, self.world.time_s());
         let k = *cam.intrinsics();
-        Capture::deferred(
+        Ok(Capture::deferred(
             camera,
             frame,
             cam.deprojection(),
             true,
             k,
             cam.world_from_camera(),
-        )
+        ))
     }
 
     /// The world (ground truth: for metrics and tests only).
@@ -423,11 +448,13 @@ impl SimCell {
         }
     }
 
-    /// The camera of `id`.
-    pub fn camera(&self, id: CameraId) -> &DepthCamera {
+    /// The camera of `id` (`None` for an extra goal camera the cell does
+    /// not have).
+    pub fn camera(&self, id: CameraId) -> Option<&DepthCamera> {
         match id {
-            CameraId::Init => &self.init_cam,
-            CameraId::Goal => &self.goal_cam,
+            CameraId::Init => Some(&self.init_cam),
+            CameraId::Goal => Some(&self.goal_cam),
+            CameraId::ExtraGoal(i) => self.extra_goal_cams.get(i),
         }
     }
 
@@ -612,7 +639,7 @@ impl Cell for SimCell {
             return Err(CellError::Stopped);
         }
         let mut rng = self.observe_rng.clone();
-        let cap = self.capture_without_arm(camera, &mut rng);
+        let cap = self.capture_without_arm(camera, &mut rng)?;
         self.observe_rng = rng;
         Ok(cap)
     }
@@ -622,11 +649,16 @@ impl Cell for SimCell {
     }
 
     fn capture(&mut self, camera: CameraId) -> Result<Capture, CellError> {
+        if self.camera(camera).is_none() {
+            return Err(CellError::CameraUnavailable(camera));
+        }
         let mut boxes = std::mem::take(&mut self.boxes);
         self.world.scene_boxes_into(&mut boxes);
+        // field by field, so the sensor stream can be borrowed beside it
         let cam = match camera {
             CameraId::Init => &self.init_cam,
             CameraId::Goal => &self.goal_cam,
+            CameraId::ExtraGoal(i) => &self.extra_goal_cams[i],
         };
         let mut ro = RenderOptions::from_config(cam.config());
         if !self.opts.camera_noise {
@@ -648,15 +680,16 @@ impl Cell for SimCell {
             self.apply_mask_errors(&mut mask, w, h);
             frame.mask = mask;
         }
-        let cam = match camera {
-            CameraId::Init => &self.init_cam,
-            CameraId::Goal => &self.goal_cam,
-        };
-        let deproject = cam.deprojection();
+        let deproject = self.camera(camera).expect("checked above").deprojection();
         if let Some(r) = self.recording.as_mut() {
+            let extra;
             let name = match camera {
                 CameraId::Init => "init",
                 CameraId::Goal => "goal",
+                CameraId::ExtraGoal(i) => {
+                    extra = format!("goal{}", i + 1);
+                    extra.as_str()
+                }
             };
             if let Err(e) = r.rec.log_depth(
                 name,

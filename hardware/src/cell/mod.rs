@@ -870,9 +870,14 @@ impl<L: RobotLink, D: DepthSource> Cell for HardwareCell<L, D> {
         let img = self.depth.grab(camera, t)?;
         let cap = to_capture(camera, img)?;
         if let Some(r) = self.recording.as_mut() {
+            let extra;
             let name = match camera {
                 CameraId::Init => "init",
                 CameraId::Goal => "goal",
+                CameraId::ExtraGoal(i) => {
+                    extra = format!("goal{}", i + 1);
+                    extra.as_str()
+                }
             };
             let k = PinholeIntrinsics {
                 fx: cap.intrinsics.fx,

@@ -43,8 +43,20 @@ impl Waypoint {
 pub enum CameraId {
     /// The camera above the source bin B_init.
     Init,
-    /// The camera above the target bin B_goal.
+    /// The camera above the target bin B_goal (goal bin 0).
     Goal,
+    /// The camera above goal bin `i + 1` (the cell's `extra_goal_bins[i]`).
+    ExtraGoal(usize),
+}
+
+impl CameraId {
+    /// The camera above goal bin `k` (0: [`CameraId::Goal`]).
+    pub fn goal(k: usize) -> Self {
+        match k {
+            0 => Self::Goal,
+            _ => Self::ExtraGoal(k - 1),
+        }
+    }
 }
 
 /// Pinhole intrinsics of a capture (pixels; OpenCV convention: x right, y

@@ -23,7 +23,7 @@
 
 use tightpack_env::config::CellConfig;
 use tightpack_env::world::SimWorld;
-use tightpack_env::TpResult;
+use tightpack_env::{TpError, TpResult};
 
 use super::observe::{finite, sorted_dims, tool_yaw, write_slot_progress, zero_fields, Sensor};
 use super::options::EnvOptions;
@@ -81,6 +81,7 @@ fn cam_index(c: CameraId) -> usize {
     match c {
         CameraId::Init => 0,
         CameraId::Goal => 1,
+        CameraId::ExtraGoal(i) => 2 + i,
     }
 }
 
@@ -101,10 +102,9 @@ impl Episode {
         let sensors = cams
             .iter()
             .map(|c| {
-                let cfg = match c {
-                    CameraId::Init => &cell.init_camera,
-                    CameraId::Goal => &cell.goal_camera,
-                };
+                let cfg = crate::sim_cell::camera_config(cell, *c).ok_or_else(|| {
+                    TpError::NotFound(format!("camera {c:?}: the cell has no such camera"))
+                })?;
                 Sensor::new(cfg, opts.image_size, false)
             })
             .collect::<TpResult<Vec<_>>>()?;

@@ -128,6 +128,7 @@ impl PackMotion {
     /// Build from validated options.
     pub fn new(opts: EnvOptions) -> TpResult<Self> {
         let cell = opts.cell_config()?;
+        super::sim_env::one_goal_bin(&cell, ID)?;
         let spec = spec(&opts, &cell);
         let dt = cell.physics.dt_s;
         let ticks_per_step = ((1.0 / opts.control_hz) / dt).round().max(1.0) as u64;

@@ -113,6 +113,22 @@ pub fn info_keys(extra_terms: &[&str], extra_stats: &[&str]) -> Vec<String> {
         .collect()
 }
 
+/// The env ids observe one goal camera: a cell with `extra_goal_bins` is
+/// refused for id `id` with an error naming the field.
+pub(crate) fn one_goal_bin(cell: &CellConfig, id: &str) -> TpResult<()> {
+    if cell.extra_goal_bins.is_empty() {
+        return Ok(());
+    }
+    Err(TpError::config(
+        "extra_goal_bins",
+        format!("{} extra goal bin(s)", cell.extra_goal_bins.len()),
+        format!(
+            "none for {id}: the env ids observe one goal camera; a cell with several goal \
+             bins runs through the scripted pipeline (`tightpack eval --cell`)"
+        ),
+    ))
+}
+
 /// The observation fields of a cell-based id: `depth` (one channel per
 /// camera of `cams`), `proprio`, `object_dims`, `target_slot`, `task`.
 pub fn obs_fields(
@@ -122,10 +138,7 @@ pub fn obs_fields(
 ) -> Vec<super::FieldSpec> {
     let range = cams
         .iter()
-        .map(|c| match c {
-            CameraId::Init => cell.init_camera.max_range_m,
-            CameraId::Goal => cell.goal_camera.max_range_m,
-        })
+        .filter_map(|c| crate::sim_cell::camera_config(cell, *c).map(|k| k.max_range_m))
         .fold(0.0, f64::max);
     vec![
         image_field("depth", cams.len(), opts, range),
@@ -201,12 +214,12 @@ impl SimEnvCore {
         cell_cfg: CellConfig,
         cams: &[CameraId],
     ) -> TpResult<Self> {
+        one_goal_bin(&cell_cfg, &spec.id)?;
         // validate the observation cameras now (the first reset builds them)
         for c in cams {
-            let cfg = match c {
-                CameraId::Init => &cell_cfg.init_camera,
-                CameraId::Goal => &cell_cfg.goal_camera,
-            };
+            let cfg = crate::sim_cell::camera_config(&cell_cfg, *c).ok_or_else(|| {
+                TpError::NotFound(format!("camera {c:?}: the cell has no such camera"))
+            })?;
             Sensor::new(cfg, opts.image_size, false)?;
         }
         let render_cams = [
