@@ -14,6 +14,11 @@ Targets: slots filled >= 0.98 at low and >= 0.95 at high noise, and the
 ``--no-mask`` run within 3 points of the masked one. ``--quick``: 2 piles
 per cell of the table.
 
+A scenario that needs another cell than the default names it in a comment
+line ``# cell: PATH`` (relative to the repository root), e.g. the mixed pile
+sorted into two boxes needs ``config/cell-two-goal-bins.toml``; its rows
+run with ``--cell PATH``.
+
 Writes ``suite.json``, ``README.md`` (the table with verdicts) and
 ``suite.png`` into ``--out``.
 """
@@ -52,6 +57,15 @@ def mean_ci(xs: list[float]) -> tuple[float, float]:
     return m, 1.96 * sd / math.sqrt(len(xs))
 
 
+def cell_of(scn: Path) -> Path | None:
+    """The cell a scenario file names in a ``# cell: PATH`` line, if any."""
+    for line in scn.read_text().splitlines():
+        t = line.strip()
+        if t.startswith("# cell:"):
+            return ROOT / t[len("# cell:") :].strip()
+    return None
+
+
 def run_cell(scn: Path, noise: str, mask: bool, episodes: int, seed: int, out: Path, threads: int = 0) -> dict[str, Any]:
     name = f"{scn.stem}-{noise}-{'mask' if mask else 'nomask'}"
     js = out / "runs" / f"{name}.json"
@@ -76,10 +90,14 @@ def run_cell(scn: Path, noise: str, mask: bool, episodes: int, seed: int, out: P
     ]
     if not mask:
         cmd.append("--no-mask")
+    cell = cell_of(scn)
+    if cell is not None:
+        cmd += ["--cell", str(cell)]
     t0 = time.perf_counter()
     p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
     row: dict[str, Any] = {
         "scenario": scn.stem,
+        "cell": str(cell.relative_to(ROOT)) if cell is not None else "config/cell.toml",
         "noise": noise,
         "mask": mask,
         "episodes": episodes,
@@ -134,7 +152,8 @@ def markdown(rows: list[dict[str, Any]], meta: dict[str, Any]) -> str:
         "",
         f"Command: `{meta['command']}`  ",
         f"Commit {meta['commit']}, {meta['machine']}, {meta['date']}, {meta['wall_s']:.0f} s.  ",
-        f"{meta['episodes']} piles per row (seeds {meta['seed']}..{meta['seed'] + meta['episodes'] - 1}), default cell. "
+        f"{meta['episodes']} piles per row (seeds {meta['seed']}..{meta['seed'] + meta['episodes'] - 1}), default cell "
+        "unless the row names one. "
         "Slots filled and volumetric error: mean ± 95 % interval over piles. Target: slots >= 0.98 (low) / 0.95 (high), "
         "and without the mask within 3 points of the masked run.",
         "",
@@ -148,8 +167,9 @@ def markdown(rows: list[dict[str, Any]], meta: dict[str, Any]) -> str:
         fails = ", ".join(f"{k} {v}" for k, v in r["failures"].items()) or "-"
         term = ", ".join(f"{k} {v}" for k, v in r["terminal"].items()) or "-"
         gap = f" (gap {100 * r['gap_to_mask']:+.1f} pt)" if "gap_to_mask" in r else ""
+        scn = r["scenario"] + (f" (`{r['cell']}`)" if r.get("cell", "config/cell.toml") != "config/cell.toml" else "")
         out.append(
-            f"| {r['scenario']} | {r['noise']} | {'yes' if r['mask'] else 'no'} | "
+            f"| {scn} | {r['noise']} | {'yes' if r['mask'] else 'no'} | "
             f"{r['slots_filled_rate']:.3f} ± {r['slots_ci95']:.3f} | {r['all_slots_filled']}/{r['episodes']} | "
             f"{r['volumetric_error_pct']:.2f} ± {r['volumetric_ci95']:.2f} | {r['corrections_per_bin']:.1f} | {term} | {fails} | "
             f"{'met' if r['target_met'] else 'not met'}{gap} |"
@@ -194,11 +214,17 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=3000)
     ap.add_argument("--quick", action="store_true", help="2 piles per row")
     ap.add_argument("--threads", type=int, default=0, help="eval worker threads (0 = all cores)")
+    ap.add_argument("--only", nargs="+", metavar="NAME", help="run only these scenarios (file stems)")
     args = ap.parse_args()
     out = Path(args.out)
     (out / "runs").mkdir(parents=True, exist_ok=True)
     episodes = 2 if args.quick else args.episodes
     scns = sorted(SUITE.glob("*.toml"))
+    if args.only:
+        unknown = set(args.only) - {s.stem for s in scns}
+        if unknown:
+            ap.error(f"--only: no scenario {sorted(unknown)} in {SUITE}")
+        scns = [s for s in scns if s.stem in args.only]
     cells = [(s, n, m) for s in scns for n in ("low", "high") for m in (True, False)]
     t0 = time.perf_counter()
     rows = []

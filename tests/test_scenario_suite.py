@@ -1,5 +1,6 @@
 """The scenario suite (``config/scenarios/``): every file is a valid
-scenario of the default cell, and V1 packs each on fixed piles.
+scenario of the default cell (or of the cell it names in a ``# cell: PATH``
+line), and V1 packs each on fixed piles.
 
 The full table (20 piles per scenario, low and high noise, with and without
 the mask) is ``scripts/scenario_suite.py``'s, committed under
@@ -19,7 +20,8 @@ import pytest
 
 from tightpack import _core
 
-SUITE = Path(__file__).resolve().parent.parent / "config" / "scenarios"
+ROOT = Path(__file__).resolve().parent.parent
+SUITE = ROOT / "config" / "scenarios"
 FILES = sorted(SUITE.glob("*.toml"))
 # V1 at low noise, mean slots filled over seeds 3000 and 3001 (the suite's
 # first piles); the floor for each scenario
@@ -38,12 +40,23 @@ def test_the_suite_spans_the_products_and_variants_the_issue_names():
         "soap-narrow-face",
         "mixed-soap-tea",
         "mixed-three",
+        "sorted-soap-toothpaste",
     } <= names
+
+
+def cell_of(path: Path) -> str | None:
+    """The cell TOML a scenario names in a ``# cell: PATH`` line."""
+    for line in path.read_text().splitlines():
+        if line.strip().startswith("# cell:"):
+            return (ROOT / line.strip()[len("# cell:") :].strip()).read_text()
+    return None
 
 
 @pytest.mark.parametrize("path", FILES, ids=[f.stem for f in FILES])
 def test_v1_packs_each_scenario_of_the_suite(path: Path):
-    text, _ = _core.evaluate_scripted("v1", "low", 2, seed=3000, threads=2, scenario_toml=path.read_text())
+    text, _ = _core.evaluate_scripted(
+        "v1", "low", 2, seed=3000, threads=2, cell_toml=cell_of(path), scenario_toml=path.read_text()
+    )
     rep = json.loads(text)
     eps = rep["per_episode"]
     assert len(eps) == 2

@@ -488,6 +488,7 @@ fn emulation_parts(
     crate::cell::HardwareCellOptions,
     EmulationOptions,
 )> {
+    two_camera_cell(cfg)?;
     let sc = build_scenario(&cfg.cell, &cfg.scenario, cfg.seed)?;
     let task = PackingTask::for_target(sc.world.config(), sc.target.clone())?;
     let (adapter, mut opts) = cfg
@@ -520,6 +521,7 @@ pub(crate) fn build_real(
     depth: Box<dyn DepthSource + Send>,
 ) -> TpResult<(RealCell, PackingTask, Option<String>)> {
     // the target arrangement (the pile itself is the real one)
+    two_camera_cell(cfg)?;
     let sc = build_scenario(&cfg.cell, &cfg.scenario, cfg.seed)?;
     let task = PackingTask::for_target(sc.world.config(), sc.target.clone())?;
     let (adapter_cfg, mut opts) = cfg
@@ -688,6 +690,21 @@ fn finish(
         metrics: aggregate(eval, vec![result]),
         deploy: info,
     })
+}
+
+/// The hardware cell (real and emulated) has the paper's two SR300s: a
+/// cell with extra goal bins is refused, naming the field.
+fn two_camera_cell(cfg: &DeployConfig) -> TpResult<()> {
+    if !cfg.cell.extra_goal_bins.is_empty() {
+        Err(TpError::config(
+            "extra_goal_bins",
+            format!("{} extra goal bin(s)", cfg.cell.extra_goal_bins.len()),
+            "none for deploy: the hardware cell has one camera over B_init and one over \
+             B_goal; a cell with several goal bins runs in simulation (`tightpack eval --cell`)",
+        ))
+    } else {
+        Ok(())
+    }
 }
 
 /// Deploy per `cfg.emulate`; the real cell needs a depth source.

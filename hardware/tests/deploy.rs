@@ -418,3 +418,20 @@ fn a_vacuum_loss_inside_the_goal_bin_is_a_placement_outcome() {
         Some("fault:vacuum_lost")
     );
 }
+
+/// The hardware cell has the paper's two cameras: a cell with an extra goal
+/// bin is refused before anything is built, with the field named.
+#[test]
+fn deploy_refuses_a_cell_with_extra_goal_bins() {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../config/cell-two-goal-bins.toml"
+    );
+    let mut cfg = DeployConfig::new(DeployPolicy::Scripted(PipelineVersion::V1), 0);
+    cfg.cell = CellConfig::from_file(path).expect("config/cell-two-goal-bins.toml");
+    cfg.emulate = true;
+    let Err(e) = deploy_emulated(&cfg) else {
+        panic!("a cell with an extra goal bin was deployed")
+    };
+    assert!(e.to_string().contains("extra_goal_bins"), "{e}");
+}

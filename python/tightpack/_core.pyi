@@ -94,7 +94,8 @@ class DepthCamera(Protocol):
     """What ``deploy_policy`` accepts as ``camera`` (e.g.
     ``tightpack.hardware.SR300Cameras``): ``capture(camera, stamp_s)`` returns
     ``{"depth_m": float32 H x W, "intrinsics": {width, height, fx, fy, cx, cy},
-    "world_from_camera": 4 x 4}`` for camera ``"init"`` or ``"goal"``."""
+    "world_from_camera": 4 x 4}`` for camera ``"init"`` or ``"goal"`` (``"goal1"``,
+    ``"goal2"``, ... for a cell's extra goal bins)."""
 
     def capture(self, camera: str, stamp_s: float) -> dict[str, Any]: ...
 

@@ -77,6 +77,8 @@ pub struct Episode {
     final_len: usize,
 }
 
+/// Index of `c` in the episode's kept captures (the env ids observe
+/// B_init's and B_goal's cameras; an extra goal camera has none).
 fn cam_index(c: CameraId) -> usize {
     match c {
         CameraId::Init => 0,
@@ -216,7 +218,7 @@ impl Episode {
 
     /// The last observation's capture of `camera`, if kept.
     pub fn last_capture(&self, camera: CameraId) -> Option<&Capture> {
-        self.last[cam_index(camera)].as_ref()
+        self.last.get(cam_index(camera)).and_then(|c| c.as_ref())
     }
 
     /// Observe through the cell: move the arm out of both views first where
@@ -233,7 +235,9 @@ impl Episode {
             if let Ok(cap) = cell.observe(*c) {
                 s.set_from_points(&cap.cloud().points_m, stamp);
                 if self.keep_captures {
-                    self.last[cam_index(*c)] = Some(cap);
+                    if let Some(slot) = self.last.get_mut(cam_index(*c)) {
+                        *slot = Some(cap);
+                    }
                 }
             }
         }
@@ -251,7 +255,9 @@ impl Episode {
             if *c == camera {
                 s.set_from_points(&cap.cloud().points_m, stamp);
                 if self.keep_captures {
-                    self.last[cam_index(*c)] = Some(cap.clone());
+                    if let Some(slot) = self.last.get_mut(cam_index(*c)) {
+                        *slot = Some(cap.clone());
+                    }
                 }
             }
         }
@@ -277,7 +283,9 @@ impl Episode {
             if let Ok(cap) = cell.capture(*c) {
                 s.set_from_points(&cap.cloud().points_m, stamp);
                 if self.keep_captures {
-                    self.last[cam_index(*c)] = Some(cap);
+                    if let Some(slot) = self.last.get_mut(cam_index(*c)) {
+                        *slot = Some(cap);
+                    }
                 }
             }
         }
