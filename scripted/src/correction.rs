@@ -228,7 +228,8 @@ impl CorrectionKind {
 pub struct CorrectionAction {
     /// Tilt push or pull.
     pub kind: CorrectionKind,
-    /// Index of the slot being corrected.
+    /// Index of the slot being corrected, among the goals FINECORRECTION was
+    /// given (the pipeline gives it the slots of the goal bin it checks).
     pub slot: usize,
     /// Tool pose (cup tip, top-down, yaw only) to start from.
     pub start: Pose,

@@ -14,6 +14,10 @@ use tightpack_scripted::noise::NoiseLevel;
 use tightpack_scripted::pipeline::{PackingTask, PipelineVersion};
 
 const CELL: &str = include_str!("../../config/cell-two-goal-bins.toml");
+const CELL_PATH: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/../config/cell-two-goal-bins.toml"
+);
 const SORTED: &str = include_str!("../../config/scenarios/sorted-soap-toothpaste.toml");
 
 fn cell() -> CellConfig {
@@ -149,23 +153,73 @@ fn a_goal_bin_the_cell_lacks_is_an_error_naming_the_item() {
     assert!(e.contains("[0, 0]"), "{e}");
 }
 
+/// The env ids over a cell with several goal bins: a `depth` channel per
+/// goal camera (after B_init's where the id observes it); PackMotion-v0,
+/// whose tool workspace spans the paper's two bins, refuses such a cell.
 #[test]
-fn the_env_ids_refuse_a_cell_with_several_goal_bins() {
+fn the_env_ids_observe_every_goal_camera() {
     use tightpack_scripted::gym::registry::make_env;
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../config/cell-two-goal-bins.toml"
-    );
-    let opts = serde_json::json!({ "cell": path }).to_string();
-    for id in [
-        "tightpack/PackPlace-v0",
-        "tightpack/PackMotion-v0",
-        "tightpack/PackPrimitive-v1",
-        "tightpack/PackResidual-v0",
+    let opts = serde_json::json!({ "cell": CELL_PATH, "image_size": 16 }).to_string();
+    for (id, channels) in [
+        ("tightpack/PackPlace-v0", 2),
+        ("tightpack/PackPrimitive-v1", 3),
+        ("tightpack/PackResidual-v0", 3),
     ] {
-        let e = make_env(id, &opts).err().unwrap().to_string();
-        assert!(e.contains("extra_goal_bins"), "{id}: {e}");
+        let env = make_env(id, &opts).unwrap();
+        let depth = env.spec().obs.iter().find(|f| f.name == "depth").unwrap();
+        assert_eq!(depth.shape, [channels, 16, 16], "{id}");
+        let base = make_env(id, r#"{"image_size": 16}"#).unwrap();
+        let d0 = base.spec().obs.iter().find(|f| f.name == "depth").unwrap();
+        assert_eq!(d0.shape[0] + 1, channels, "{id}");
     }
+    let e = make_env("tightpack/PackMotion-v0", &opts)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("extra_goal_bins"), "{e}");
+}
+
+/// PackResidual-v0's zero-residual episode on the sorted pile is eval's V1
+/// run of it: the final metrics over both bins bit for bit.
+#[test]
+fn a_sorted_pile_episode_is_evals_v1_run() {
+    use tightpack_scripted::gym::rollout::{run_episode as rollout, RolloutPolicy};
+    let seed = 4001;
+    let scenario: serde_json::Value =
+        serde_json::to_value(ScenarioConfig::from_toml_str(SORTED).unwrap()).unwrap();
+    let opts = serde_json::json!({
+        "cell": CELL_PATH, "noise": "low", "image_size": 16, "scenario": scenario
+    })
+    .to_string();
+    let ep = rollout(
+        "tightpack/PackResidual-v0",
+        &opts,
+        seed,
+        RolloutPolicy::Zero,
+    )
+    .unwrap();
+    let mut cfg = EvalConfig::new(PipelineVersion::V1, NoiseLevel::Low, 1, seed);
+    cfg.cell = cell();
+    cfg.scenario = ScenarioConfig::from_toml_str(SORTED).unwrap();
+    let ev = run_episode(&cfg, seed).unwrap();
+    let m = &ev.metrics;
+    let what = format!("seed {seed}: {ep:?} vs {:?}", ev.log);
+    assert_eq!(
+        ep.metric("slots_filled_rate"),
+        m.slots_filled as f64 / m.num_slots as f64,
+        "{what}"
+    );
+    assert_eq!(
+        ep.metric("volumetric_error_pct"),
+        m.volumetric_error_pct,
+        "{what}"
+    );
+    assert_eq!(
+        ep.metric("transfer_success_rate"),
+        m.objects_transferred as f64 / m.num_objects as f64,
+        "{what}"
+    );
+    assert!(m.slots_filled >= 6, "{what}");
 }
 
 /// V1 sorts the pile: over 3 low-noise piles every slot of both bins is

@@ -246,11 +246,12 @@ impl PackPlace {
         })
     }
 
-    /// The observation after a step: the pending decision's snapshot, else
-    /// B_goal with the arm out of view.
+    /// The observation after a step: the pending decision's snapshot (of
+    /// the goal bin it places into), else the goal bins with the arm out of
+    /// view.
     fn observe(&mut self) {
         let snap = self.agent.as_ref().and_then(|a| a.pending_snapshot());
-        self.core.observe(snap.map(|c| (CameraId::Goal, c)));
+        self.core.observe(snap.map(|c| (c.camera, c)));
     }
 }
 

@@ -147,7 +147,7 @@ pub fn objects_out_of_bins(world: &SimWorld) -> usize {
 }
 
 /// The first object lying outside both bins (not held, below the rims,
-/// centre outside both bins' outer footprints): lost to the task (its slot
+/// centre outside every bin's outer footprint): lost to the task (its slot
 /// can no longer be filled; the others still can, as the pipeline goes on).
 pub fn object_out_of_bins(world: &SimWorld) -> Option<usize> {
     (0..world.num_objects()).find(|&i| out_of_bins(world, i))
@@ -161,7 +161,12 @@ fn out_of_bins(world: &SimWorld, i: usize) -> bool {
         let hy = 0.5 * bin.inner_size_m[1] + bin.wall_thickness_m;
         local.x.abs() <= hx && local.y.abs() <= hy
     };
-    let rim = cfg.init_bin.wall_height_m.min(cfg.goal_bin.wall_height_m);
+    let goals: Vec<_> = (0..cfg.num_goal_bins())
+        .filter_map(|k| cfg.goal_bin_at(k))
+        .collect();
+    let rim = goals
+        .iter()
+        .fold(cfg.init_bin.wall_height_m, |r, b| r.min(b.wall_height_m));
     if world.attached() == Some(i) {
         return false;
     }
@@ -169,7 +174,7 @@ fn out_of_bins(world: &SimWorld, i: usize) -> bool {
     if !p.coords.iter().all(|v| v.is_finite()) {
         return true;
     }
-    p.z < rim && !inside(&p, &cfg.init_bin) && !inside(&p, &cfg.goal_bin)
+    p.z < rim && !inside(&p, &cfg.init_bin) && !goals.iter().any(|b| inside(&p, b))
 }
 
 #[cfg(test)]

@@ -129,6 +129,17 @@ pub(crate) fn one_goal_bin(cell: &CellConfig, id: &str) -> TpResult<()> {
     ))
 }
 
+/// The cameras an id observes in `cell`: `base` (the id's: B_init's and/or
+/// B_goal's), and where it observes B_goal, the camera of every extra goal
+/// bin after it (one `depth` channel each).
+pub fn observed_cameras(cell: &CellConfig, base: &[CameraId]) -> Vec<CameraId> {
+    let mut v = base.to_vec();
+    if base.contains(&CameraId::Goal) {
+        v.extend((0..cell.extra_goal_bins.len()).map(CameraId::ExtraGoal));
+    }
+    v
+}
+
 /// The observation fields of a cell-based id: `depth` (one channel per
 /// camera of `cams`), `proprio`, `object_dims`, `target_slot`, `task`.
 pub fn obs_fields(
@@ -136,6 +147,7 @@ pub fn obs_fields(
     cell: &CellConfig,
     cams: &[CameraId],
 ) -> Vec<super::FieldSpec> {
+    let cams = &observed_cameras(cell, cams);
     let range = cams
         .iter()
         .filter_map(|c| crate::sim_cell::camera_config(cell, *c).map(|k| k.max_range_m))
@@ -214,9 +226,9 @@ impl SimEnvCore {
         cell_cfg: CellConfig,
         cams: &[CameraId],
     ) -> TpResult<Self> {
-        one_goal_bin(&cell_cfg, &spec.id)?;
         // validate the observation cameras now (the first reset builds them)
-        for c in cams {
+        let cams = observed_cameras(&cell_cfg, cams);
+        for c in &cams {
             let cfg = crate::sim_cell::camera_config(&cell_cfg, *c).ok_or_else(|| {
                 TpError::NotFound(format!("camera {c:?}: the cell has no such camera"))
             })?;
@@ -230,7 +242,7 @@ impl SimEnvCore {
             spec,
             opts,
             cell_cfg,
-            cams: cams.to_vec(),
+            cams,
             sim: None,
             task: None,
             episode: None,
@@ -366,10 +378,18 @@ impl SimEnvCore {
                 // the info only: the episode is over)
                 sim.release_suction();
                 crate::eval::return_home(sim, task);
-                if let Ok(cap) = sim.capture(CameraId::Goal) {
+                // a final capture per goal bin of the target
+                let caps: Result<Vec<_>, _> = task
+                    .target
+                    .bins()
+                    .into_iter()
+                    .map(|k| sim.capture(CameraId::goal(k)))
+                    .collect();
+                if let Ok(caps) = caps {
+                    let clouds: Vec<_> = caps.iter().map(|c| c.cloud()).collect();
                     let params = tightpack_env::metrics::MetricsParams::default();
                     if let Ok(m) =
-                        crate::eval::world_metrics(sim.world(), cap.cloud(), task, &params)
+                        crate::eval::world_metrics_bins(sim.world(), &clouds, task, &params)
                     {
                         ep.set_final(episode_stats(&m, &sim.event_counts()));
                     }
