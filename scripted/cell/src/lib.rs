@@ -110,15 +110,16 @@ impl Capture {
         intrinsics: CameraIntrinsics,
         world_from_camera: Pose,
     ) -> Self {
-        Self {
+        let c = std::sync::OnceLock::from(cloud);
+        Self::with(
             camera,
             frame,
+            c,
+            None,
             has_mask,
             intrinsics,
             world_from_camera,
-            cloud: std::sync::OnceLock::from(cloud),
-            deproject: None,
-        }
+        )
     }
 
     /// A capture whose cloud `deproject` builds from the frame when it is
@@ -132,14 +133,28 @@ impl Capture {
         intrinsics: CameraIntrinsics,
         world_from_camera: Pose,
     ) -> Self {
+        let c = std::sync::OnceLock::new();
+        let d = Some(deproject);
+        Self::with(camera, frame, c, d, has_mask, intrinsics, world_from_camera)
+    }
+
+    fn with(
+        camera: CameraId,
+        frame: DepthFrame,
+        cloud: std::sync::OnceLock<PointCloud>,
+        deproject: Option<Deprojection>,
+        has_mask: bool,
+        intrinsics: CameraIntrinsics,
+        world_from_camera: Pose,
+    ) -> Self {
         Self {
             camera,
             frame,
             has_mask,
             intrinsics,
             world_from_camera,
-            cloud: std::sync::OnceLock::new(),
-            deproject: Some(deproject),
+            cloud,
+            deproject,
         }
     }
 
