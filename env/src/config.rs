@@ -27,7 +27,7 @@
 use crate::error::{TpError, TpResult};
 use crate::geom::{pose_xyz_rpy, Pose};
 use nalgebra::{Point3, Vector2};
-use serde::de::{DeserializeOwned, Deserializer, Error as _};
+use serde::de::{DeserializeOwned, Deserializer};
 use serde::{Deserialize, Serialize};
 
 /// The default cell, as shipped in `config/cell.toml` (kept identical by a test).
@@ -128,21 +128,8 @@ impl<'de> Deserialize<'de> for ExtraGoalBin {
             camera: Option<toml::Value>,
         }
         let raw = Raw::deserialize(d)?;
-        fn over<T: Serialize + DeserializeOwned, E: serde::de::Error>(
-            section: &str,
-            default: T,
-            given: Option<toml::Value>,
-        ) -> Result<T, E> {
-            let mut merged = toml::Value::try_from(default).map_err(E::custom)?;
-            if let Some(g) = given {
-                merge_toml(&mut merged, g);
-            }
-            merged
-                .try_into()
-                .map_err(|e: toml::de::Error| E::custom(format!("in [{section}]: {}", e.message())))
-        }
-        let bin: BinConfig = over("extra_goal_bins.bin", BinConfig::paper_goal(), raw.bin)?;
-        let camera = over(
+        let bin: BinConfig = merged_over("extra_goal_bins.bin", BinConfig::paper_goal(), raw.bin)?;
+        let camera = merged_over(
             "extra_goal_bins.camera",
             CameraConfig::above(bin.pose.xyz_m),
             raw.camera,
@@ -614,11 +601,23 @@ where
     T: Serialize + DeserializeOwned,
 {
     let given = toml::Value::deserialize(d)?;
-    let mut merged = toml::Value::try_from(default).map_err(D::Error::custom)?;
-    merge_toml(&mut merged, given);
+    merged_over(section, default, Some(given))
+}
+
+/// `given` (if any) overlaid on `default` ([`merge_toml`]) and read back
+/// strictly; an error names the section.
+fn merged_over<T, E>(section: &str, default: T, given: Option<toml::Value>) -> Result<T, E>
+where
+    T: Serialize + DeserializeOwned,
+    E: serde::de::Error,
+{
+    let mut merged = toml::Value::try_from(default).map_err(E::custom)?;
+    if let Some(g) = given {
+        merge_toml(&mut merged, g);
+    }
     merged
         .try_into()
-        .map_err(|e: toml::de::Error| D::Error::custom(format!("in [{section}]: {}", e.message())))
+        .map_err(|e: toml::de::Error| E::custom(format!("in [{section}]: {}", e.message())))
 }
 
 fn robot_over_default<'de, D: Deserializer<'de>>(d: D) -> Result<RobotConfig, D::Error> {
@@ -790,7 +789,7 @@ impl CellConfig {
             ("goal_bin".to_string(), &self.goal_bin),
         ];
         for (i, e) in self.extra_goal_bins.iter().enumerate() {
-            v.push((format!("extra_goal_bins[{i}].bin"), &e.bin));
+            v.push((Self::goal_bin_section(i + 1), &e.bin));
         }
         v
     }

@@ -583,10 +583,12 @@ pub fn transfer_success(
     eps_m: f64,
 ) -> TpResult<TransferSuccess> {
     check_thresholds(&[eps_m])?;
+    // each goal bin's frame with its inverse pose, once
     let frames: Vec<_> = target
         .bins()
         .into_iter()
         .filter_map(|k| target.frame(k))
+        .map(|f| (f.bin_pose.inverse(), f))
         .collect();
     let per_object = objects
         .iter()
@@ -594,8 +596,8 @@ pub fn transfer_success(
             if !pose_finite(&o.pose) {
                 return false;
             }
-            frames.iter().any(|f| {
-                let q = f.bin_pose.inverse() * Point3::from(o.pose.translation.vector);
+            frames.iter().any(|(inv, f)| {
+                let q = inv * Point3::from(o.pose.translation.vector);
                 let zmax = f.bin_wall_height_m.max(o.size_m.abs().max());
                 q.x.abs() <= 0.5 * f.bin_inner_size_m[0]
                     && q.y.abs() <= 0.5 * f.bin_inner_size_m[1]

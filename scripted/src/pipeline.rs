@@ -516,14 +516,11 @@ impl PackingTask {
 
     /// Height at which a held object clears both bins' walls (tool z, m).
     pub fn transit_z_m(&self) -> f64 {
-        let top = self
-            .goal_bins
-            .iter()
-            .chain(std::iter::once(&self.goal_bin))
-            .fold(
-                self.init_bin.pose.xyz_m[2] + self.init_bin.wall_height_m,
-                |t, b| t.max(b.pose.xyz_m[2] + b.wall_height_m),
-            );
+        // `goal_bin` is one of `goal_bins`
+        let top = self.goal_bins.iter().fold(
+            self.init_bin.pose.xyz_m[2] + self.init_bin.wall_height_m,
+            |t, b| t.max(b.pose.xyz_m[2] + b.wall_height_m),
+        );
         top + self.size_m.max() + 0.03
     }
 }

@@ -88,8 +88,8 @@ impl Default for SimCellOptions {
 pub fn camera_config(cell: &CellConfig, c: CameraId) -> Option<&CameraConfig> {
     match c {
         CameraId::Init => Some(&cell.init_camera),
-        CameraId::Goal => Some(&cell.goal_camera),
-        CameraId::ExtraGoal(i) => cell.extra_goal_bins.get(i).map(|e| &e.camera),
+        CameraId::Goal => cell.goal_camera_at(0),
+        CameraId::ExtraGoal(i) => cell.goal_camera_at(i + 1),
     }
 }
 
