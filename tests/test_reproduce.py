@@ -202,6 +202,39 @@ def test_reuse_keeps_the_saved_records_and_runs_only_the_rest(quick_serial, tmp_
         R.reusable_records(tmp_path / "part" / "report.md")
 
 
+def test_rerun_if_failure_reruns_exactly_the_records_that_count_it(quick_serial, tmp_path):
+    out, doc = quick_serial
+    saved = json.loads((out / "reproduce.json").read_text())
+    # mark two records as having had a failure no quick bin counts: exactly
+    # those run again, and give what they gave (same code), the rest is kept
+    doc2 = dict(saved)
+    doc2["records"] = [dict(r, failures=dict(r["failures"])) for r in saved["records"]]
+    for r in doc2["records"][:2]:
+        r["failures"]["made_up_failure"] = 1
+    (tmp_path / "marked.json").write_text(json.dumps(doc2))
+    keep = R.reusable_records(tmp_path / "marked.json", ["made_up_failure"])
+    assert set(keep) == {r["key"] for r in saved["records"][2:]}
+    assert len(R.reusable_records(tmp_path / "marked.json")) == len(saved["records"])
+    part = R.reproduce(tmp_path / "p", quick=True, cell_toml=FAST_CELL, reuse=tmp_path / "marked.json",
+                       rerun_failures=["made_up_failure"], plots=False)
+    assert part["reused"]["records"] == part["jobs"] - 2
+    assert part["reused"]["rerun_failures"] == ["made_up_failure"]
+    assert R.results_digest(part["records"]) == R.results_digest(doc["records"])
+    assert "every saved bin that counted `made_up_failure`" in (tmp_path / "p" / "report.md").read_text()
+    with pytest.raises(ConfigError, match="needs --reuse"):
+        R.reproduce(None, quick=True, cell_toml=FAST_CELL, rerun_failures=["double_lift"])
+    # NAME>=K: only the records that count it at least K times
+    doc2["records"][0]["failures"]["made_up_failure"] = 3
+    (tmp_path / "marked.json").write_text(json.dumps(doc2))
+    keep = R.reusable_records(tmp_path / "marked.json", ["made_up_failure>=2"])
+    assert set(keep) == {r["key"] for r in saved["records"][1:]}
+    assert R.parse_rerun_failure("push_toppled>=2") == ("push_toppled", 2)
+    assert R.parse_rerun_failure("push_failed:push_max_iters") == ("push_failed:push_max_iters", 1)
+    for bad in ("a b", "", "x>=0", "x>=", ">=2", "x>=two"):
+        with pytest.raises(ConfigError, match="not a failure name"):
+            R.reproduce(None, quick=True, cell_toml=FAST_CELL, reuse=tmp_path / "marked.json", rerun_failures=[bad])
+
+
 def test_a_process_pool_gives_the_serial_results_bit_for_bit(quick_serial):
     _, doc = quick_serial
     p = R.protocol(quick=True)

@@ -389,6 +389,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         progress=not args.quiet,
         command="tightpack " + " ".join(argv),
         reuse=args.reuse,
+        rerun_failures=args.rerun_if_failure,
     )
     return verdicts(doc, out)
 
@@ -827,6 +828,11 @@ def build_parser() -> argparse.ArgumentParser:
     rr.add_argument(
         "--reuse", metavar="FILE",
         help="a reproduce.json made by this version: its records of the same jobs are kept, only the rest run",
+    )
+    rr.add_argument(
+        "--rerun-if-failure", metavar="NAME", action="append", default=[],
+        help="with --reuse: saved records that count this failure (NAME, e.g. double_lift) or count it at least K "
+        "times (NAME>=K, e.g. push_toppled>=2) run again, for code that changed only after it (repeatable)",
     )
     rr.set_defaults(func=_cmd_reproduce)
 

@@ -67,6 +67,8 @@ __all__ = [
     "reproduce",
     "reanalyse",
     "results_digest",
+    "reusable_records",
+    "parse_rerun_failure",
     "write",
     "wide_goal_cell",
 ]
@@ -320,13 +322,35 @@ RECORD_FIELDS = (
 )
 
 
-def reusable_records(saved: str | Path) -> dict[str, dict[str, Any]]:
+def parse_rerun_failure(spec: str) -> tuple[str, int]:
+    """``NAME`` or ``NAME>=K`` (K >= 1) of ``--rerun-if-failure``: the
+    failure and the least count at which a saved record runs again."""
+    from tightpack.errors import ConfigError
+
+    name, sep, k = spec.partition(">=")
+    ok = bool(name) and all(c.isalnum() or c in "_:" for c in name)
+    if ok and sep:
+        ok = k.isdigit() and int(k) >= 1
+    if not ok:
+        raise ConfigError(
+            f"--rerun-if-failure: {spec!r} is not a failure name or NAME>=K with K >= 1 (e.g. double_lift, "
+            "push_toppled>=2)"
+        )
+    return name, int(k) if sep else 1
+
+
+def reusable_records(saved: str | Path, rerun_failures: Sequence[str] = ()) -> dict[str, dict[str, Any]]:
     """The records of a saved ``reproduce.json`` that this version can
     reuse, by job key: those with every field :data:`RECORD_FIELDS` names
     (a record from before a field was added runs again; one without
     ``drags`` but also without corrections gets none). A bin's record is a
     function of its job and the code, so reuse records of the same code
-    only."""
+    only, or of code that differs only after one of the failures named in
+    ``rerun_failures``: a record that counts any of them runs again (a
+    change to what the pipeline does after a double lift leaves every bin
+    without a double lift as it was, so ``("double_lift",)`` reruns exactly
+    the bins it can change). An entry ``NAME>=K`` reruns the records that
+    count it at least K times (:func:`parse_rerun_failure`)."""
     from tightpack.errors import ConfigError
 
     path = Path(saved)
@@ -336,6 +360,7 @@ def reusable_records(saved: str | Path) -> dict[str, dict[str, Any]]:
     except (OSError, ValueError, KeyError, TypeError) as e:
         raise ConfigError(f"--reuse {path}: not a reproduce.json ({e})") from e
     want = set(RECORD_FIELDS)
+    rerun = [parse_rerun_failure(f) for f in rerun_failures]
     out = {}
     for r in recs:
         if not isinstance(r, dict):
@@ -344,8 +369,12 @@ def reusable_records(saved: str | Path) -> dict[str, dict[str, Any]]:
             # a record from before drags were traced: they are the fine
             # correction's pulls, so a run without corrections had none
             r = {**r, "drags": []}
-        if want <= set(r):
-            out[r["key"]] = r
+        if not want <= set(r):
+            continue
+        fails = r.get("failures") or {}
+        if any(fails.get(name, 0) >= k for name, k in rerun):
+            continue
+        out[r["key"]] = r
     return out
 
 
@@ -1274,7 +1303,13 @@ def markdown(doc: dict[str, Any]) -> str:
         L[4:4] = [
             f"Records reused from `{ru['from']}`: {ru['records']} of {doc['jobs']} bins (same job, every field this "
             "version writes; a bin's record is a function of its job, so a reused record is what a rerun gives). "
-            f"{doc['jobs'] - ru['records']} bins ran here.",
+            f"{doc['jobs'] - ru['records']} bins ran here"
+            + (
+                f", among them every saved bin that counted {', '.join(f'`{n}`' for n in ru['rerun_failures'])} "
+                "(the code changed only after such a failure)."
+                if ru.get("rerun_failures")
+                else "."
+            ),
             "",
         ]
     L += ["", "## Fig. 8: V1-V5 (Sec. VI-C)", "", "![Fig. 8](fig8.png)", ""]
@@ -1419,12 +1454,14 @@ def reproduce(
     command: str = "tightpack reproduce",
     plots: bool = True,
     reuse: str | Path | None = None,
+    rerun_failures: Sequence[str] = (),
 ) -> dict[str, Any]:
     """Run the protocol, analyse it, and write ``reproduce.json``,
     ``report.md`` and the PNGs into ``out`` (if given). Returns the
     document (``records``: every job's record in job order). ``reuse``: a
     saved ``reproduce.json`` whose records of the same jobs are kept
-    (:func:`reusable_records`); only the other jobs run."""
+    (:func:`reusable_records`); only the other jobs run, and those of the
+    saved records that count a failure named in ``rerun_failures``."""
     from tightpack.errors import ConfigError
     from tightpack.seeding import check_seed
 
@@ -1434,7 +1471,11 @@ def reproduce(
     check_seed(seed, "seed", count=max(p.piles, p.ablation_piles))
     cells = _cells(cell_toml)
     jobs = p.jobs()
-    saved = reusable_records(reuse) if reuse is not None else {}
+    if rerun_failures and reuse is None:
+        raise ConfigError("--rerun-if-failure needs --reuse (it names which saved records run again)")
+    for spec in rerun_failures:
+        parse_rerun_failure(spec)
+    saved = reusable_records(reuse, rerun_failures) if reuse is not None else {}
     todo = [j for j in jobs if j.key() not in saved]
     t0 = time.perf_counter()
     ran_list = execute(todo, cells, workers=workers, ray=ray, progress=progress) if todo else []
@@ -1454,7 +1495,11 @@ def reproduce(
         "wall_s": wall,
         # the bins that ran here
         "cpu_s": float(sum(r["wall_time_s"] for r in ran_list)),
-        "reused": {"from": str(reuse), "records": len(jobs) - len(todo)} if reuse is not None else None,
+        "reused": (
+            {"from": str(reuse), "records": len(jobs) - len(todo), "rerun_failures": list(rerun_failures)}
+            if reuse is not None
+            else None
+        ),
         "figures": None,
         "records": records,
     }

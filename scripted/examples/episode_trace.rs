@@ -92,7 +92,8 @@ fn main() {
             }
             if in_init && args.iter().any(|a| a == "--init") {
                 println!(
-                    "   init obj {i}: {face:?} tilt {:.1} deg at {:.3?}",
+                    "   init obj {i} ({:.3?} m): {face:?} tilt {:.1} deg at {:.3?}",
+                    w.object_info(i).size_m.as_slice(),
                     tilt.to_degrees(),
                     t.as_slice()
                 );

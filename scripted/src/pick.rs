@@ -119,6 +119,7 @@ pub fn segments_of(
 /// radius `tool_body_radius_m` above the cup are the tool's) and estimate its pose; also report how
 /// much of that segment lies outside the estimated box (a second object
 /// lifted along).
+#[allow(clippy::too_many_arguments)]
 pub fn estimate_held(
     cell: &mut dyn Cell,
     camera: CameraId,
@@ -127,6 +128,7 @@ pub fn estimate_held(
     above_z_m: f64,
     tool_body_radius_m: f64,
     pose_params: &PoseParams,
+    moved: Option<MovedOnly<'_>>,
 ) -> Result<HeldView, CellError> {
     let cap = cell.capture(camera)?;
     let tool = cell.tool_pose();
@@ -158,6 +160,7 @@ pub fn estimate_held(
             estimate: None,
             capture: cap,
             outside_fraction: 0.0,
+            static_pixels: 0,
         });
     }
     let n = pixels.len() as f64;
@@ -171,7 +174,61 @@ pub fn estimate_held(
         mean_z_m: c.z,
         centroid_m: Point3::from(c),
     };
-    let est = estimate_cuboid_pose(&oc, &seg, size_m, pose_params).ok();
+    let (est, outside_fraction) = held_box(&oc, &seg, size_m, pose_params);
+    let mut view = HeldView {
+        estimate: est,
+        capture: cap,
+        outside_fraction,
+        static_pixels: 0,
+    };
+    if let Some(m) = moved {
+        if outside_fraction > m.max_outside_fraction && m.before.depth_m.len() == oc.points.len() {
+            // Too much outside one box. Before taking it for a second object
+            // lifted along, drop the pixels that read the same depth as
+            // before the pick: a bystander that did not move (e.g. a bar
+            // leaning on the rim, its upper end above it, near the tool) is
+            // not riding on the held object; a rider rose with it.
+            let moved_px: Vec<usize> = seg
+                .pixels
+                .iter()
+                .copied()
+                .filter(|&i| {
+                    let (a, b) = (view.capture.frame.depth_m[i], m.before.depth_m[i]);
+                    b <= 0.0 || (a - b).abs() as f64 > STATIC_DEPTH_TOLERANCE_M
+                })
+                .collect();
+            let n_static = seg.pixels.len() - moved_px.len();
+            if n_static > 0 && moved_px.len() >= 50 {
+                let n = moved_px.len() as f64;
+                let c = moved_px
+                    .iter()
+                    .fold(Vector3::zeros(), |a, &i| a + oc.points[i].coords)
+                    / n;
+                let seg = Segment {
+                    label: 1,
+                    pixels: moved_px,
+                    mean_z_m: c.z,
+                    centroid_m: Point3::from(c),
+                };
+                let (est, frac) = held_box(&oc, &seg, size_m, pose_params);
+                view.estimate = est;
+                view.outside_fraction = frac;
+                view.static_pixels = n_static;
+            }
+        }
+    }
+    Ok(view)
+}
+
+/// The held segment's box estimate and the fraction of its pixels outside
+/// it by more than [`HELD_OUTSIDE_MARGIN_M`] (1 when no box fits).
+fn held_box(
+    oc: &OrganizedCloud,
+    seg: &Segment,
+    size_m: &Vector3<f64>,
+    pose_params: &PoseParams,
+) -> (Option<CuboidEstimate>, f64) {
+    let est = estimate_cuboid_pose(oc, seg, size_m, pose_params).ok();
     // no single box explains the points: count them all as outside
     let outside_fraction = est.as_ref().map_or(1.0, |e| {
         let half = size_m / 2.0;
@@ -186,12 +243,25 @@ pub fn estimate_held(
             .count();
         out as f64 / seg.pixels.len() as f64
     });
-    Ok(HeldView {
-        estimate: est,
-        capture: cap,
-        outside_fraction,
-    })
+    (est, outside_fraction)
 }
+
+/// The second look of [`estimate_held`] at a held segment with too much
+/// outside one box: only the pixels whose depth changed since `before`.
+#[derive(Debug, Clone, Copy)]
+pub struct MovedOnly<'a> {
+    /// The depth frame of the same camera before the pick (the pick's
+    /// sensing capture).
+    pub before: &'a tightpack_env::geom::DepthFrame,
+    /// Above this outside fraction the second look is taken (the caller's
+    /// double-lift threshold): below it, nothing changes.
+    pub max_outside_fraction: f64,
+}
+
+/// A held-segment pixel whose depth differs from the pre-pick frame's by at
+/// most this much did not move with the tool (m). Far above the sensor's
+/// depth noise at the source bin's range, far below the lift.
+pub const STATIC_DEPTH_TOLERANCE_M: f64 = 0.01;
 
 /// A held-segment point farther than this outside the estimated box counts
 /// as not belonging to the held object (m).
@@ -208,8 +278,12 @@ pub struct HeldView {
     /// [`HELD_OUTSIDE_MARGIN_M`] outside the estimated box: near 0 for one
     /// object, large when a second object was lifted with it (e.g. one that
     /// leaned on it and rides along). 1 when the segment has points but no
-    /// single box fits them; 0 when there is no segment.
+    /// single box fits them; 0 when there is no segment. After a second
+    /// look ([`MovedOnly`]), over the pixels that moved.
     pub outside_fraction: f64,
+    /// How many pixels of the held segment the second look dropped as
+    /// static (0 when it was not taken).
+    pub static_pixels: usize,
 }
 
 /// The tool pose straight above the current one at height `z_m` (or the

@@ -153,7 +153,8 @@ pub enum FailureReason {
     PushToppled,
     /// Every pick candidate left had lifted a second object along, the
     /// first of them at least [`REPEATED_DOUBLE_LIFTS`] times since the last
-    /// transfer: the highest object was nudged instead of picking again.
+    /// transfer: the highest object was nudged instead of picking again; after
+    /// [`MAX_REPEATED_DOUBLE_LIFT_NUDGES`] such nudges, terminal.
     RepeatedDoubleLift,
     /// The cell refused the pick of every candidate in
     /// [`REFUSED_PICK_STEPS`] steps in a row: the objects left lie out of
@@ -197,6 +198,19 @@ fn double_lifts_at(lifted_at: &[Vector3<f64>], e: &crate::perception::CuboidEsti
 /// same pick until the step budget ends the run). Not in the paper, whose
 /// pipeline has no double-lift check.
 pub const REPEATED_DOUBLE_LIFTS: usize = 2;
+
+/// After this many nudges for [`FailureReason::RepeatedDoubleLift`] since
+/// the last transfer, the next one ends the run with that reason instead of
+/// nudging the same pile again until the step budget. Not in the paper.
+pub const MAX_REPEATED_DOUBLE_LIFT_NUDGES: usize = 2;
+
+/// At most this many rigid push topples ([`primitives::push_topple`]) at one
+/// place: a bar pushed that slides instead of tipping (a toothpaste box on
+/// its narrow side) is then picked again and toppled with the cup
+/// ([`primitives::plan_topple_on`]), instead of being pushed back and forth
+/// until the step budget. Not in the paper, whose pipeline has no push
+/// topple.
+pub const MAX_PUSH_TOPPLES_AT: usize = 2;
 
 impl FailureReason {
     /// [`FailureReason::name`], with the cell's message for a cell error
@@ -828,6 +842,12 @@ pub struct ScriptedPipeline {
     topple_history: Vec<Vector3<f64>>,
     /// Where a pick lifted a second object along (cleared by a transfer).
     buried: Vec<Vector3<f64>>,
+    /// Where a rigid push topple moved an object (the object's position
+    /// before the push).
+    push_history: Vec<Vector3<f64>>,
+    /// Nudges after [`FailureReason::RepeatedDoubleLift`] since the last
+    /// transfer.
+    rdl_nudges: usize,
     /// Slots a placement motion was refused for (out of the arm's reach):
     /// skipped for the rest of the run.
     unreachable_slots: Vec<bool>,
@@ -1071,6 +1091,8 @@ impl ScriptedPipeline {
             correction: BTreeMap::new(),
             topple_history: Vec::new(),
             buried: Vec::new(),
+            push_history: Vec::new(),
+            rdl_nudges: 0,
             unreachable_slots: Vec::new(),
             refused_pick_steps: 0,
             pause: DecisionPoints::NONE,
@@ -1342,12 +1364,18 @@ impl ScriptedPipeline {
         for est in &candidates {
             self.active_product = est.model;
             let task = &*task.for_product(est.model);
-            if !valid_free && self.tried_topples(est) >= 1 {
+            if !valid_free
+                && self.tried_topples(est) >= 1
+                && self.push_topples_at(task, est) < MAX_PUSH_TOPPLES_AT
+            {
                 // a cup topple of this object already failed: tip it with a
-                // rigid side push instead
+                // rigid side push instead (at most MAX_PUSH_TOPPLES_AT
+                // times at one place: a bar that slides instead of tipping
+                // goes back to the cup and TOPPLE)
                 match primitives::push_topple(cell, task, &cap, est, pick_shift, &ex) {
                     Ok(true) => {
                         self.topple_history.push(est.pose.translation.vector);
+                        self.push_history.push(est.pose.translation.vector);
                         self.stats.topples += 1;
                         return Ok(StepOutcome::Progress(Some(FailureReason::PushToppled)));
                     }
@@ -1367,7 +1395,15 @@ impl ScriptedPipeline {
                 // Change the pile instead: press the highest object (the
                 // rider, often too tilted for a top-down pick) flatter or
                 // off it.
+                // At most MAX_REPEATED_DOUBLE_LIFT_NUDGES such nudges
+                // since the last transfer; then give up by name (each
+                // nudge pressed the same pile, and the double-lift record
+                // keeps every candidate here until a transfer).
                 self.stats.count(&FailureReason::RepeatedDoubleLift);
+                if self.rdl_nudges >= MAX_REPEATED_DOUBLE_LIFT_NUDGES {
+                    return Ok(StepOutcome::Failed(FailureReason::RepeatedDoubleLift));
+                }
+                self.rdl_nudges += 1;
                 primitives::nudge(cell, task, &oc, &segs[0], pick_shift, &ex)?;
                 return Ok(StepOutcome::Progress(Some(FailureReason::Nudged)));
             }
@@ -1379,7 +1415,7 @@ impl ScriptedPipeline {
             let yaw = crate::pick::wrap_pi(yaw_of(&est.pose));
             self.stats.picks += 1;
             match primitives::pick(cell, task, &pick.position_m, yaw, pick_shift, &m)? {
-                PickOutcome::Sealed => return self.after_pick(cell, task, est, dec),
+                PickOutcome::Sealed => return self.after_pick(cell, task, est, Some(&cap), dec),
                 PickOutcome::Missed => {
                     return Ok(StepOutcome::Progress(Some(FailureReason::PickFailed)))
                 }
@@ -1436,11 +1472,13 @@ impl ScriptedPipeline {
         cell: &mut dyn Cell,
         task: &PackingTask,
         pre: &crate::perception::CuboidEstimate,
+        before: Option<&Capture>,
         dec: &StepDecisions,
     ) -> Result<StepOutcome, FailureReason> {
         let ex = self.params.exec();
         // post-pick pose check (Sec. IV-B)
-        let (estimate, cap) = match primitives::check_held(cell, task, &self.params.held_check())? {
+        let held = primitives::check_held(cell, task, &self.params.held_check(), before)?;
+        let (estimate, cap) = match held {
             HeldCheck::Lost => return Ok(StepOutcome::Progress(Some(FailureReason::LostObject))),
             HeldCheck::DoubleLift => {
                 // a second object came up with the held one (it lies on it):
@@ -1488,6 +1526,18 @@ impl ScriptedPipeline {
         }
         let tool_from_obj = tool.inverse() * held_pose;
         self.place_any(cell, task, Some(&tool_from_obj), dec)
+    }
+
+    /// How many rigid push topples moved an object at this object's
+    /// position (within half its longest side, at least 4 cm: a bar that
+    /// slides instead of tipping moves by a few centimetres each time).
+    fn push_topples_at(&self, task: &PackingTask, e: &crate::perception::CuboidEstimate) -> usize {
+        let p = e.pose.translation.vector;
+        let r = (task.size_m.max() / 2.0).max(0.04);
+        self.push_history
+            .iter()
+            .filter(|q| (q.xy() - p.xy()).norm() < r)
+            .count()
     }
 
     /// How many topples were attempted at this object's position.
@@ -1621,6 +1671,7 @@ impl ScriptedPipeline {
                 }
                 self.filled[slot_i] = true;
                 self.buried.clear();
+                self.rdl_nudges = 0;
                 self.stats.transfers += 1;
                 if corrects
                     && self.version.fine_correction()
@@ -2109,6 +2160,8 @@ impl PackingPolicy for ScriptedPipeline {
         self.correction.clear();
         self.topple_history.clear();
         self.buried.clear();
+        self.push_history.clear();
+        self.rdl_nudges = 0;
         self.unreachable_slots = vec![false; task.target.slots.len()];
         self.refused_pick_steps = 0;
         self.pending = None;

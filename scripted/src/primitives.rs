@@ -36,7 +36,7 @@ use crate::perception::pose::PoseParams;
 use crate::perception::{CuboidEstimate, OrganizedCloud, Segment};
 use crate::pick::{
     at_height, estimate_held, pick_at, rise_from_current, tool_at, tool_for_object, yaw_of,
-    MotionParams,
+    MotionParams, MovedOnly,
 };
 use crate::pipeline::{vertical_extent_m, PackingTask};
 use crate::push::PushPlan;
@@ -156,10 +156,16 @@ pub enum HeldCheck {
 
 /// The post-pick check (Sec. IV-B): capture B_init with the object held
 /// above it and estimate the held object's pose ([`estimate_held`]).
+/// `before`: B_init's capture the pick was decided on. With it, a held
+/// segment with too much outside one box is looked at again without the
+/// pixels that did not move since ([`MovedOnly`]: a bystander near the tool
+/// is not a second object lifted along); without it (`None`), every pixel
+/// of the segment counts, as the paper's check has it.
 pub fn check_held(
     cell: &mut dyn Cell,
     task: &PackingTask,
     params: &HeldCheckParams,
+    before: Option<&Capture>,
 ) -> Result<HeldCheck, CellError> {
     let (region, _floor) = PackingTask::bin_region(&task.init_bin, 0.0);
     let wall_top = task.init_bin.pose.xyz_m[2] + task.init_bin.wall_height_m;
@@ -171,6 +177,12 @@ pub fn check_held(
         wall_top + 0.005,
         task.tool_body_radius_m,
         &params.pose,
+        before
+            .filter(|b| b.camera == CameraId::Init)
+            .map(|b| MovedOnly {
+                before: &b.frame,
+                max_outside_fraction: params.max_outside_fraction,
+            }),
     )?;
     if !cell.vacuum_ok() {
         return Ok(HeldCheck::Lost);

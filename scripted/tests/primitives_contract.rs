@@ -15,7 +15,9 @@ use tightpack_scripted::perception::pose::PoseParams;
 use tightpack_scripted::perception::{
     estimate_cuboid_pose, face_up, select_pick_point, FaceUp, OrganizedCloud, PickPointParams,
 };
-use tightpack_scripted::pick::{at_height, segments_of, tool_at, wrap_pi, yaw_of, MotionParams};
+use tightpack_scripted::pick::{
+    at_height, estimate_held, segments_of, tool_at, wrap_pi, yaw_of, MotionParams, MovedOnly,
+};
 use tightpack_scripted::pipeline::{PackingTask, PipelineParams};
 use tightpack_scripted::primitives::{
     self, CorrectionOutcome, ExecParams, HeldCheck, PickOutcome, PlaceOutcome, PlaceParams,
@@ -607,7 +609,7 @@ fn on_the_simulator_pick_check_and_place_put_the_bar_into_its_slot() {
         "ground truth: the bar is on the cup"
     );
     let HeldCheck::Held { estimate, .. } =
-        primitives::check_held(&mut cell, &task, &pp.held_check()).unwrap()
+        primitives::check_held(&mut cell, &task, &pp.held_check(), None).unwrap()
     else {
         panic!("not held")
     };
@@ -669,7 +671,7 @@ fn on_the_simulator_topple_turns_a_bar_on_its_side_onto_its_wide_face() {
     let (out, pre) = sense_and_pick(&mut cell, &task);
     assert_eq!(out, PickOutcome::Sealed);
     let HeldCheck::Held { estimate, capture } =
-        primitives::check_held(&mut cell, &task, &pp.held_check()).unwrap()
+        primitives::check_held(&mut cell, &task, &pp.held_check(), None).unwrap()
     else {
         panic!("not held")
     };
@@ -818,4 +820,149 @@ fn pull_inwards_picks_low_and_drops_the_object_over_the_bin_centre() {
     );
     assert_eq!(cell.moves().len(), 2);
     assert!(close(&cell.pose, &tool_at(&Point3::new(p.x, p.y, low), 0.3)) && !cell.vacuum);
+}
+
+/// The post-pick check's second look (issue 15's double-lift retry loop):
+/// a box standing beside the picked bar, its top above B_init's rim near the
+/// tool, is in the held segment and fails the paper's one-box test, but it
+/// did not move since the pick's sensing capture, so with that capture the
+/// check holds the bar (and estimates it without the bystander); a box that
+/// rose with the bar (a rider) is still a double lift.
+#[test]
+fn on_the_simulator_a_static_bystander_is_no_double_lift_but_a_rider_is() {
+    let cfg = CellConfig::default();
+    let task = task_of(&cfg);
+    let pp = PipelineParams::paper(&task, NoiseLevel::None);
+    let mut world = SimWorld::new(&cfg).unwrap();
+    let c = cfg.init_bin.pose.xyz_m;
+    let bar_z = task.size_m.min() / 2.0 + 0.002;
+    world
+        .add_object("soap", pose_xyz_rpy([c[0], c[1], c[2] + bar_z], [0.0; 3]))
+        .unwrap();
+    // a toothpaste box (0.19 m long) standing on its end 7.5 cm beside it
+    let tooth = world
+        .add_object(
+            "toothpaste",
+            pose_xyz_rpy(
+                [c[0], c[1] + 0.075, c[2] + 0.095 + 0.002],
+                [0.0, std::f64::consts::FRAC_PI_2, 0.0],
+            ),
+        )
+        .unwrap();
+    world.settle(2400);
+    let standing = world.object_pose(tooth);
+    let tooth_size = world.object_info(tooth).size_m;
+    assert_eq!(
+        face_up(&tooth_size, &standing).0,
+        FaceUp::End,
+        "set-up: it stands"
+    );
+    let wall_top = c[2] + cfg.init_bin.wall_height_m;
+    assert!(
+        standing.translation.z + 0.09 > wall_top + 0.05,
+        "set-up: above the rim"
+    );
+    let mut cell = SimCell::new(
+        world,
+        SimCellOptions {
+            seed: 3,
+            noise: NoiseLevel::None,
+            ..SimCellOptions::default()
+        },
+    )
+    .unwrap();
+    // sense and pick the bar (the lowest segment, not the standing box)
+    let m = MotionParams::default();
+    primitives::go_home(&mut cell, &task, &m).unwrap();
+    let before = cell.capture(CameraId::Init).unwrap();
+    let oc = OrganizedCloud::from_capture(&before);
+    let (region, floor) = PackingTask::bin_region(&task.init_bin, 0.0);
+    let segs = segments_of(&before, &oc, floor, region, 200);
+    let seg = segs
+        .iter()
+        .min_by(|a, b| a.mean_z_m.total_cmp(&b.mean_z_m))
+        .unwrap();
+    let est = estimate_cuboid_pose(&oc, seg, &task.size_m, &PoseParams::default()).unwrap();
+    let pick = select_pick_point(&oc, &est, &PickPointParams::for_cup(task.cup_radius_m)).unwrap();
+    let yaw = wrap_pi(yaw_of(&est.pose));
+    let out = primitives::pick(&mut cell, &task, &pick.position_m, yaw, [0.0; 2], &m).unwrap();
+    assert_eq!(out, PickOutcome::Sealed);
+    assert_eq!(
+        cell.world().attached(),
+        Some(0),
+        "ground truth: the bar alone"
+    );
+    let hc = pp.held_check();
+    let held_view = |cell: &mut SimCell, moved: Option<MovedOnly<'_>>| {
+        estimate_held(
+            cell,
+            CameraId::Init,
+            &task.size_m,
+            region,
+            wall_top + 0.005,
+            task.tool_body_radius_m,
+            &hc.pose,
+            moved,
+        )
+        .unwrap()
+    };
+    // the paper's check: the standing box's top is in the held segment
+    let raw = held_view(&mut cell, None);
+    assert!(
+        raw.outside_fraction > hc.max_outside_fraction,
+        "set-up: the one-box test fails ({})",
+        raw.outside_fraction
+    );
+    assert!(matches!(
+        primitives::check_held(&mut cell, &task, &hc, None).unwrap(),
+        HeldCheck::DoubleLift
+    ));
+    // the second look drops the pixels that read the same depth as before
+    let moved = MovedOnly {
+        before: &before.frame,
+        max_outside_fraction: hc.max_outside_fraction,
+    };
+    let second = held_view(&mut cell, Some(moved));
+    assert!(second.static_pixels > 0);
+    assert!(second.outside_fraction <= hc.max_outside_fraction);
+    let HeldCheck::Held { estimate, .. } =
+        primitives::check_held(&mut cell, &task, &hc, Some(&before)).unwrap()
+    else {
+        panic!("the bar is held alone")
+    };
+    let truth = cell.world().object_pose(0);
+    let e = estimate.expect("the bar's segment");
+    assert!(
+        (e.pose.translation.vector - truth.translation.vector).norm() < 0.005,
+        "estimated {:?} vs truth {:?}",
+        e.pose.translation,
+        truth.translation
+    );
+    // below the threshold nothing changes: the bar alone, no bystander
+    cell.world_mut()
+        .place_object(tooth, pose_xyz_rpy([c[0] + 2.0, c[1], 0.02], [0.0; 3]))
+        .unwrap();
+    let alone = held_view(&mut cell, None);
+    let alone_moved = held_view(&mut cell, Some(moved));
+    assert!(alone.outside_fraction <= hc.max_outside_fraction);
+    assert_eq!(alone_moved.outside_fraction, alone.outside_fraction);
+    assert_eq!(alone_moved.static_pixels, 0);
+    // a rider: the box lying on the held bar's top beside the cup rose with
+    // it, so its pixels moved: still a double lift with the second look
+    let tool = cell.tool_pose();
+    let rider = Pose::from_parts(
+        nalgebra::Translation3::new(
+            tool.translation.x,
+            tool.translation.y + 0.035,
+            tool.translation.z + tooth_size.min() / 2.0 + 0.001,
+        ),
+        UnitQuaternion::identity(),
+    );
+    cell.world_mut().place_object(tooth, rider).unwrap();
+    let riding = held_view(&mut cell, Some(moved));
+    assert_eq!(riding.static_pixels, 0, "nothing of it was there before");
+    assert!(matches!(
+        primitives::check_held(&mut cell, &task, &hc, Some(&before)).unwrap(),
+        HeldCheck::DoubleLift
+    ));
 }
