@@ -26,11 +26,10 @@ FILES = sorted(SUITE.glob("*.toml"))
 # V1 at low noise, mean slots filled over seeds 3000 and 3001 (the suite's
 # first piles); the floor for each scenario
 FLOOR = 0.75
-# Lower floors, each with its reason. The sorted pile's seed 3001 ends in
-# V1's nudge retry loop after repeated double lifts (3 of 7 slots; NOTES,
-# session 17): 10 of 14 slots over the two piles. 0.70 still fails a run
-# that sorts nothing into the second box (4 of 7 per pile at most).
-FLOORS = {"sorted-soap-toothpaste": 0.70}
+# Lower floors, each with its reason (none now: the sorted pile's seed 3001,
+# which V1's nudge retry loop after false double lifts left at 3 of 7 slots,
+# packs 7 of 7 since the post-pick check's second look; NOTES, session 18).
+FLOORS: dict[str, float] = {}
 
 
 def test_the_suite_spans_the_products_and_variants_the_issue_names():
