@@ -1,7 +1,8 @@
 """Issue 15, several goal bins: a heterogeneous pile sorted into separate
 boxes (Sec. VI-D) through the Python front ends: ``tightpack eval --cell
 --scenario`` scores both boxes, the pipeline-level env ids observe a depth
-channel per goal camera, and what cannot take such a cell says so."""
+channel per goal camera (PackMotion-v0's workspace grows to cover the second
+box), and what cannot take such a cell (deploy) says so."""
 
 from __future__ import annotations
 
@@ -14,7 +15,6 @@ import pytest
 
 import tightpack
 from tightpack import cli
-from tightpack.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parent.parent
 CELL = str(ROOT / "config" / "cell-two-goal-bins.toml")
@@ -69,6 +69,34 @@ def test_env_ids_observe_each_goal_camera(env_id, channels):
         env.close()
 
 
-def test_packmotion_refuses_several_goal_bins():
-    with pytest.raises(ConfigError, match="extra_goal_bins"):
-        gym.make("tightpack/PackMotion-v0", cell=CELL)
+def _drive_tool_to(env: gym.Env, xy: np.ndarray, steps: int = 60) -> np.ndarray:
+    """Command PackMotion-v0's tool towards ``xy`` (world m) at its height;
+    where it got (``proprio``'s tool x, y)."""
+    obs, _ = env.reset(seed=4001)
+    for _ in range(steps):
+        a = np.zeros(env.action_space.shape, np.float32)
+        a[:2] = np.clip((xy - obs["proprio"][:2]) / 0.05, -1.0, 1.0)
+        obs, r, term, trunc, _ = env.step(a)
+        assert np.isfinite(r) and env.observation_space.contains(obs)
+    return obs["proprio"][:2].astype(float)
+
+
+def test_packmotion_observes_and_reaches_the_second_box():
+    import tomllib
+
+    extra = tomllib.loads(Path(CELL).read_text())["extra_goal_bins"][0]["bin"]
+    centre = np.array(extra["pose"]["xyz_m"][:2])
+    env = gym.make("tightpack/PackMotion-v0", cell=CELL, scenario=SCENARIO, image_size=16)
+    base = gym.make("tightpack/PackMotion-v0", image_size=16)
+    try:
+        assert env.observation_space["depth"].shape == (3, 16, 16)
+        obs, _ = env.reset(seed=4001)
+        assert obs["depth"][2].any(), "the third channel is the second box's camera"
+        # its workspace covers the second box: the tool gets over its centre
+        assert np.linalg.norm(_drive_tool_to(env, centre) - centre) < 0.01
+        # the paper's cell keeps the constant workspace: y stops at -0.40
+        y = _drive_tool_to(base, centre)[1]
+        assert -0.42 < y < -0.38, y
+    finally:
+        env.close()
+        base.close()

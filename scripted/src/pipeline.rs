@@ -171,6 +171,12 @@ pub enum FailureReason {
     /// filled (a mixed pile; its segment fitted that product's model
     /// best): put back.
     WrongProduct,
+    /// The last [`MAX_NUDGES_IN_A_ROW`] steps each nudged the pile (no
+    /// object offered a pick) and it still offers none: terminal, instead of
+    /// pressing the same pile until the step budget (e.g. two toothpaste
+    /// boxes side by side on their narrow face, one segment without the
+    /// mask). Not in the paper.
+    RepeatedNudges,
 }
 
 /// After this many steps in a row in which the cell refused the pick of
@@ -212,6 +218,14 @@ pub const MAX_REPEATED_DOUBLE_LIFT_NUDGES: usize = 2;
 /// topple.
 pub const MAX_PUSH_TOPPLES_AT: usize = 2;
 
+/// After this many steps in a row that nudged the pile, a step that would
+/// nudge it again ends the run with [`FailureReason::RepeatedNudges`]. Not in
+/// the paper. A bar leaning at 46 deg needed five presses to lie flat enough
+/// for a pick (default pile 16, each press lowering it by 2-14 deg); two flat
+/// boxes that form one segment without the mask never change (mixed-three
+/// pile 3006: 36 presses until the step budget).
+pub const MAX_NUDGES_IN_A_ROW: usize = 6;
+
 impl FailureReason {
     /// [`FailureReason::name`], with the cell's message for a cell error
     /// (`cell_error: ...`): what a report shows.
@@ -248,6 +262,7 @@ impl FailureReason {
             Self::ObjectsOutOfReach => "objects_out_of_reach".into(),
             Self::PulledInwards => "pulled_inwards".into(),
             Self::WrongProduct => "wrong_product".into(),
+            Self::RepeatedNudges => "repeated_nudges".into(),
         }
     }
 }
@@ -848,6 +863,8 @@ pub struct ScriptedPipeline {
     /// Nudges after [`FailureReason::RepeatedDoubleLift`] since the last
     /// transfer.
     rdl_nudges: usize,
+    /// Steps in a row that ended in a nudge.
+    nudge_streak: usize,
     /// Slots a placement motion was refused for (out of the arm's reach):
     /// skipped for the rest of the run.
     unreachable_slots: Vec<bool>,
@@ -1093,6 +1110,7 @@ impl ScriptedPipeline {
             buried: Vec::new(),
             push_history: Vec::new(),
             rdl_nudges: 0,
+            nudge_streak: 0,
             unreachable_slots: Vec::new(),
             refused_pick_steps: 0,
             pause: DecisionPoints::NONE,
@@ -1180,7 +1198,6 @@ impl ScriptedPipeline {
         dec: &StepDecisions,
     ) -> Result<StepOutcome, FailureReason> {
         let m = self.params.motion;
-        let ex = self.params.exec();
         let pick_shift = dec.residual.pick_xy_m;
         // steps in a row with every pick refused, this one not yet counted
         let streak = std::mem::take(&mut self.refused_pick_steps);
@@ -1250,8 +1267,7 @@ impl ScriptedPipeline {
                 return Ok(self.all_picks_refused(streak));
             }
             // nothing graspable: press the highest object flatter
-            primitives::nudge(cell, task, &oc, &segs[0], pick_shift, &ex)?;
-            return Ok(StepOutcome::Progress(Some(FailureReason::Nudged)));
+            return self.nudge_or_give_up(cell, task, &oc, &segs[0], pick_shift);
         }
         // Sec. IV-A: descending mean height; first object with a valid top
         // face; else (toppling versions) the highest object.
@@ -1297,8 +1313,7 @@ impl ScriptedPipeline {
         } else if any.is_empty() {
             // no top-down pickable face at all (objects leaning on a wall or
             // on each other): press the highest point down so it lies flatter
-            primitives::nudge(cell, task, &oc, &segs[0], pick_shift, &ex)?;
-            return Ok(StepOutcome::Progress(Some(FailureReason::Nudged)));
+            return self.nudge_or_give_up(cell, task, &oc, &segs[0], pick_shift);
         } else {
             // topple candidates, those already toppled in vain last (by
             // position: a failed topple leaves the object where it was)
@@ -1463,7 +1478,24 @@ impl ScriptedPipeline {
         // no candidate offers a pick point: press the highest object so the
         // pile changes (a bar leaning on another lies flatter or slides off)
         self.stats.count(&FailureReason::NoPickPoint);
-        primitives::nudge(cell, task, &oc, &segs[0], pick_shift, &ex)?;
+        self.nudge_or_give_up(cell, task, &oc, &segs[0], pick_shift)
+    }
+
+    /// Nudge the highest object ([`primitives::nudge`] of `seg`), unless the
+    /// last [`MAX_NUDGES_IN_A_ROW`] steps nudged already: then give up by
+    /// name ([`FailureReason::RepeatedNudges`]).
+    fn nudge_or_give_up(
+        &mut self,
+        cell: &mut dyn Cell,
+        task: &PackingTask,
+        oc: &OrganizedCloud,
+        seg: &crate::perception::Segment,
+        pick_shift: [f64; 2],
+    ) -> Result<StepOutcome, FailureReason> {
+        if self.nudge_streak >= MAX_NUDGES_IN_A_ROW {
+            return Ok(StepOutcome::Failed(FailureReason::RepeatedNudges));
+        }
+        primitives::nudge(cell, task, oc, seg, pick_shift, &self.params.exec())?;
         Ok(StepOutcome::Progress(Some(FailureReason::Nudged)))
     }
 
@@ -2120,6 +2152,21 @@ impl ScriptedPipeline {
         cell: &mut dyn Cell,
         r: Result<StepOutcome, FailureReason>,
     ) -> StepOutcome {
+        let out = self.finish_outcome(cell, r);
+        match &out {
+            StepOutcome::Progress(Some(FailureReason::Nudged)) => self.nudge_streak += 1,
+            // a decision point is within a step
+            StepOutcome::Deciding(_) | StepOutcome::Placing { .. } => {}
+            _ => self.nudge_streak = 0,
+        }
+        out
+    }
+
+    fn finish_outcome(
+        &mut self,
+        cell: &mut dyn Cell,
+        r: Result<StepOutcome, FailureReason>,
+    ) -> StepOutcome {
         match r {
             Ok(StepOutcome::Progress(Some(r))) => {
                 // refusals are counted where they happened
@@ -2162,6 +2209,7 @@ impl PackingPolicy for ScriptedPipeline {
         self.buried.clear();
         self.push_history.clear();
         self.rdl_nudges = 0;
+        self.nudge_streak = 0;
         self.unreachable_slots = vec![false; task.target.slots.len()];
         self.refused_pick_steps = 0;
         self.pending = None;

@@ -14,18 +14,23 @@
 //!   side slid instead of tipping under the rigid push topple and was pushed
 //!   back and forth 23 times (5 of 6 slots). Now at most
 //!   [`MAX_PUSH_TOPPLES_AT`] pushes at one place, then the cup and TOPPLE.
+//! - V4 pile 72 of the default task nudged after repeated double lifts 51
+//!   times; mixed-three pile 3006 without the mask nudged a pile that never
+//!   changed 36 times. Both now give up by name after a few nudges.
 
 use tightpack_env::config::CellConfig;
 use tightpack_env::scenario::ScenarioConfig;
 use tightpack_scripted::eval::{run_episode, EpisodeResult, EvalConfig};
 use tightpack_scripted::noise::NoiseLevel;
 use tightpack_scripted::pipeline::{
-    FailureReason, PipelineVersion, MAX_PUSH_TOPPLES_AT, MAX_REPEATED_DOUBLE_LIFT_NUDGES,
+    FailureReason, PipelineVersion, MAX_NUDGES_IN_A_ROW, MAX_PUSH_TOPPLES_AT,
+    MAX_REPEATED_DOUBLE_LIFT_NUDGES,
 };
 
 const TWO_BIN_CELL: &str = include_str!("../../config/cell-two-goal-bins.toml");
 const SORTED: &str = include_str!("../../config/scenarios/sorted-soap-toothpaste.toml");
 const TOOTHPASTE: &str = include_str!("../../config/scenarios/toothpaste-long.toml");
+const MIXED_THREE: &str = include_str!("../../config/scenarios/mixed-three.toml");
 
 fn v1(cell: CellConfig, scenario: &str, seed: u64, mask: bool) -> EpisodeResult {
     let mut cfg = EvalConfig::new(PipelineVersion::V1, NoiseLevel::Low, 1, seed);
@@ -94,4 +99,27 @@ fn repeated_double_lifts_give_up_by_name_after_a_few_nudges() {
         MAX_REPEATED_DOUBLE_LIFT_NUDGES + 2
     );
     assert!(r.log.steps < 20, "{} steps (before: 54)", r.log.steps);
+}
+
+/// mixed-three, pile 3006, low noise, no mask: two toothpaste boxes side by
+/// side on their narrow face form one segment, no pick is found, and the
+/// pile was nudged 36 times until the step budget without changing. Now
+/// [`MAX_NUDGES_IN_A_ROW`] nudges, then the run ends by name.
+#[test]
+fn nudges_that_change_nothing_end_by_name() {
+    let r = v1(CellConfig::default(), MIXED_THREE, 3006, false);
+    eprintln!(
+        "{} of {} in {} steps, {:?}",
+        r.metrics.slots_filled, r.metrics.num_slots, r.log.steps, r.log.stats.failures
+    );
+    assert_eq!(r.log.terminal_failure, Some(FailureReason::RepeatedNudges));
+    assert_eq!(count(&r, FailureReason::Nudged), MAX_NUDGES_IN_A_ROW);
+    assert!(r.log.steps < 20, "{} steps (before: 42)", r.log.steps);
+    // the default pile 16 needs five presses in a row to flatten a bar, and
+    // still gets them (8 of 9 slots, as before the bound)
+    let cfg = EvalConfig::new(PipelineVersion::V1, NoiseLevel::Low, 1, 16);
+    let r = run_episode(&cfg, 16).unwrap();
+    assert_eq!(count(&r, FailureReason::Nudged), 5);
+    assert_eq!(r.metrics.slots_filled, 8);
+    assert_ne!(r.log.terminal_failure, Some(FailureReason::RepeatedNudges));
 }

@@ -154,16 +154,19 @@ fn a_goal_bin_the_cell_lacks_is_an_error_naming_the_item() {
 }
 
 /// The env ids over a cell with several goal bins: a `depth` channel per
-/// goal camera (after B_init's where the id observes it); PackMotion-v0,
-/// whose tool workspace spans the paper's two bins, refuses such a cell.
+/// goal camera (after B_init's where the id observes it). PackMotion-v0's
+/// tool workspace grows to cover the extra box (the paper's cell keeps its
+/// constant box).
 #[test]
 fn the_env_ids_observe_every_goal_camera() {
+    use tightpack_scripted::gym::motion::{workspace_m, WS_BIN_MARGIN_M, WS_MAX, WS_MIN};
     use tightpack_scripted::gym::registry::make_env;
     let opts = serde_json::json!({ "cell": CELL_PATH, "image_size": 16 }).to_string();
     for (id, channels) in [
         ("tightpack/PackPlace-v0", 2),
         ("tightpack/PackPrimitive-v1", 3),
         ("tightpack/PackResidual-v0", 3),
+        ("tightpack/PackMotion-v0", 3),
     ] {
         let env = make_env(id, &opts).unwrap();
         let depth = env.spec().obs.iter().find(|f| f.name == "depth").unwrap();
@@ -172,11 +175,18 @@ fn the_env_ids_observe_every_goal_camera() {
         let d0 = base.spec().obs.iter().find(|f| f.name == "depth").unwrap();
         assert_eq!(d0.shape[0] + 1, channels, "{id}");
     }
-    let e = make_env("tightpack/PackMotion-v0", &opts)
-        .err()
-        .unwrap()
-        .to_string();
-    assert!(e.contains("extra_goal_bins"), "{e}");
+    assert_eq!(workspace_m(&CellConfig::default()), (WS_MIN, WS_MAX));
+    let c = cell();
+    let (lo, hi) = workspace_m(&c);
+    let b = c.goal_bin_at(1).unwrap();
+    let [x, y, _] = b.pose.xyz_m;
+    let hx = 0.5 * b.inner_size_m[0] + b.wall_thickness_m + WS_BIN_MARGIN_M;
+    let hy = 0.5 * b.inner_size_m[1] + b.wall_thickness_m + WS_BIN_MARGIN_M;
+    // the shipped box is axis-aligned: its footprint plus the margin, exactly
+    assert!(b.pose.rpy_rad == [0.0; 3]);
+    assert!((lo[1] - (y - hy).min(WS_MIN[1])).abs() < 1e-12 && lo[1] < WS_MIN[1]);
+    assert!(lo[0] <= x - hx && hi[0] >= x + hx && hi[1] >= y + hy);
+    assert_eq!((lo[2], hi[2]), (WS_MIN[2], WS_MAX[2]));
 }
 
 /// PackResidual-v0's zero-residual episode on the sorted pile is eval's V1

@@ -4,10 +4,13 @@
 //! fractions of the cell's limits (`tool.max_speed_mps`,
 //! `tool.max_yaw_rate_radps`), and suction (> 0 on, <= 0 off). The tool is
 //! kept inside a workspace box over both bins (velocity components pushing
-//! out of it are zeroed). The whole task — pick from the random pile in
-//! B_init, carry, place in the grid of B_goal (Sec. III) — is learnable here.
+//! out of it are zeroed; [`workspace_m`]). The whole task — pick from the
+//! random pile in B_init, carry, place in the grid of B_goal (Sec. III) — is
+//! learnable here; a cell with `[[extra_goal_bins]]` (a pile sorted into
+//! separate boxes, Sec. VI-D) works the same way over every goal bin.
 //!
-//! Observation: `depth` (2 channels: B_init's camera, B_goal's camera),
+//! Observation: `depth` (B_init's camera, B_goal's camera, then the camera
+//! of every extra goal bin: 2 channels for the paper's cell),
 //! `proprio` (tool x, y, z, cos yaw, sin yaw, vx, vy, vz, suction, attached,
 //! vacuum-ok), `object_dims` (of the held object, else of the next slot's
 //! object; largest first), `target_slot` (x, y, z, cos yaw, sin yaw of the
@@ -63,22 +66,51 @@ pub const INFO_KEYS: [&str; 11] = [
 const RENDER_W: usize = 160;
 const RENDER_H: usize = 120;
 
-/// Lower corner of the tool workspace (world m): over both bins, below
-/// the cameras.
+/// Lower corner of the tool workspace (world m): over both bins of the
+/// default cell, below the cameras.
 pub const WS_MIN: [f64; 3] = [0.25, -0.40, 0.0];
 /// Upper corner of the tool workspace (world m).
 pub const WS_MAX: [f64; 3] = [0.75, 0.55, 0.45];
 
+/// How far the workspace reaches beyond an extra goal bin's outer walls
+/// (m, in x and y).
+pub const WS_BIN_MARGIN_M: f64 = 0.05;
+
+/// The tool workspace of `cell` (world m, lower and upper corner):
+/// [`WS_MIN`]..[`WS_MAX`], grown in x and y to cover every extra goal bin's
+/// outer footprint plus [`WS_BIN_MARGIN_M`]. The paper's cell (no extra goal
+/// bin) keeps the constant box.
+pub fn workspace_m(cell: &CellConfig) -> ([f64; 3], [f64; 3]) {
+    let (mut lo, mut hi) = (WS_MIN, WS_MAX);
+    for k in 1..cell.num_goal_bins() {
+        let Some(b) = cell.goal_bin_at(k) else {
+            continue;
+        };
+        let pose = b.pose.pose();
+        let hx = 0.5 * b.inner_size_m[0] + b.wall_thickness_m + WS_BIN_MARGIN_M;
+        let hy = 0.5 * b.inner_size_m[1] + b.wall_thickness_m + WS_BIN_MARGIN_M;
+        for (sx, sy) in [(-1.0, -1.0), (-1.0, 1.0), (1.0, -1.0), (1.0, 1.0)] {
+            let c = pose * Point3::new(sx * hx, sy * hy, 0.0);
+            for (j, v) in [c.x, c.y].into_iter().enumerate() {
+                lo[j] = lo[j].min(v);
+                hi[j] = hi[j].max(v);
+            }
+        }
+    }
+    (lo, hi)
+}
+
 /// The spec of `PackMotion-v0` under `opts`.
 pub fn spec(opts: &EnvOptions, cell: &CellConfig) -> EnvSpec {
-    let max_range = cell
-        .goal_camera
-        .max_range_m
-        .max(cell.init_camera.max_range_m);
+    let cams = cameras(cell);
+    let max_range = cams
+        .iter()
+        .filter_map(|c| crate::sim_cell::camera_config(cell, *c).map(|k| k.max_range_m))
+        .fold(0.0, f64::max);
     EnvSpec {
         id: ID.into(),
         obs: vec![
-            image_field("depth", 2, opts, max_range),
+            image_field("depth", cams.len(), opts, max_range),
             vector_field("proprio", 11, -10.0, 10.0),
             vector_field("object_dims", 3, 0.0, 1.0),
             vector_field("target_slot", 5, -10.0, 10.0),
@@ -102,6 +134,13 @@ pub fn spec(opts: &EnvOptions, cell: &CellConfig) -> EnvSpec {
     }
 }
 
+/// The cameras observed, one `depth` channel each: B_init's, B_goal's, then
+/// every extra goal bin's.
+fn cameras(cell: &CellConfig) -> Vec<crate::cell::CameraId> {
+    use crate::cell::CameraId;
+    super::sim_env::observed_cameras(cell, &[CameraId::Init, CameraId::Goal])
+}
+
 /// One `PackMotion-v0` environment.
 pub struct PackMotion {
     spec: EnvSpec,
@@ -111,8 +150,10 @@ pub struct PackMotion {
     ticks_per_step: u64,
     world: Option<SimWorld>,
     target: Option<TargetArrangement>,
-    sensors: [Sensor; 2],
+    sensors: Vec<Sensor>,
     render_cams: [DepthCamera; 2],
+    /// The tool workspace ([`workspace_m`]).
+    workspace_m: ([f64; 3], [f64; 3]),
     rng: ChaCha8Rng,
     boxes: Vec<SceneBox>,
     prog: Progress,
@@ -128,14 +169,19 @@ impl PackMotion {
     /// Build from validated options.
     pub fn new(opts: EnvOptions) -> TpResult<Self> {
         let cell = opts.cell_config()?;
-        super::sim_env::one_goal_bin(&cell, ID)?;
         let spec = spec(&opts, &cell);
         let dt = cell.physics.dt_s;
         let ticks_per_step = ((1.0 / opts.control_hz) / dt).round().max(1.0) as u64;
-        let sensors = [
-            Sensor::new(&cell.init_camera, opts.image_size, opts.camera_noise)?,
-            Sensor::new(&cell.goal_camera, opts.image_size, opts.camera_noise)?,
-        ];
+        let sensors = cameras(&cell)
+            .into_iter()
+            .map(|c| {
+                let cfg = crate::sim_cell::camera_config(&cell, c).ok_or_else(|| {
+                    TpError::NotFound(format!("camera {c:?}: the cell has no such camera"))
+                })?;
+                Sensor::new(cfg, opts.image_size, opts.camera_noise)
+            })
+            .collect::<TpResult<Vec<_>>>()?;
+        let workspace_m = workspace_m(&cell);
         let render_cams = [
             DepthCamera::new(&cell.init_camera)?.with_resolution(RENDER_W, RENDER_H)?,
             DepthCamera::new(&cell.goal_camera)?.with_resolution(RENDER_W, RENDER_H)?,
@@ -150,6 +196,7 @@ impl PackMotion {
             target: None,
             sensors,
             render_cams,
+            workspace_m,
             rng: ChaCha8Rng::seed_from_u64(0),
             boxes: Vec::new(),
             prog: Progress::default(),
@@ -171,7 +218,7 @@ impl PackMotion {
     }
 
     /// Distance from the cup to the top centre of the nearest object not yet
-    /// inside B_goal (0 when there is none).
+    /// inside a goal bin (0 when there is none).
     fn reach_distance(world: &SimWorld) -> f64 {
         reach_distance(world)
     }
@@ -195,19 +242,23 @@ pub const REACH_WEIGHT: f64 = 2.0;
 pub const REACH_CAP_M: f64 = 2.0;
 
 /// Distance (ground truth, m) from the cup to the top centre of the nearest
-/// object not yet inside B_goal (0 when there is none): the `reward/reach`
-/// term's measure.
+/// object not yet inside a goal bin (B_goal or an extra goal bin; 0 when
+/// there is none): the `reward/reach` term's measure.
 pub fn reach_distance(world: &SimWorld) -> f64 {
     {
         let tool = Point3::from(world.tool_pose().translation.vector);
-        let goal = world.config().goal_bin.clone();
-        let gp = goal.pose.pose();
+        let cfg = world.config();
+        let goals: Vec<_> = (0..cfg.num_goal_bins())
+            .filter_map(|k| cfg.goal_bin_at(k))
+            .map(|b| (b.pose.pose(), b.inner_size_m))
+            .collect();
         (0..world.num_objects())
             .filter(|&i| {
                 let p = Point3::from(world.object_pose(i).translation.vector);
-                let l = gp.inverse_transform_point(&p);
-                !(l.x.abs() <= 0.5 * goal.inner_size_m[0]
-                    && l.y.abs() <= 0.5 * goal.inner_size_m[1])
+                !goals.iter().any(|(gp, inner)| {
+                    let l = gp.inverse_transform_point(&p);
+                    l.x.abs() <= 0.5 * inner[0] && l.y.abs() <= 0.5 * inner[1]
+                })
             })
             .map(|i| {
                 let pose = world.object_pose(i);
@@ -256,8 +307,9 @@ impl GymEnv for PackMotion {
         let (max_v, max_w) = (tool_cfg.max_speed_mps, tool_cfg.max_yaw_rate_radps);
         let p = world.tool_pose().translation.vector;
         let mut v = Vector3::new(action[0] as f64, action[1] as f64, action[2] as f64) * max_v;
+        let (lo, hi) = self.workspace_m;
         for k in 0..3 {
-            if (p[k] <= WS_MIN[k] && v[k] < 0.0) || (p[k] >= WS_MAX[k] && v[k] > 0.0) {
+            if (p[k] <= lo[k] && v[k] < 0.0) || (p[k] >= hi[k] && v[k] > 0.0) {
                 v[k] = 0.0;
             }
         }
@@ -309,8 +361,9 @@ impl GymEnv for PackMotion {
             return;
         };
         let l = self.layout;
-        self.sensors[0].write(&mut out[l.depth], 0);
-        self.sensors[1].write(&mut out[l.depth], 1);
+        for (c, s) in self.sensors.iter().enumerate() {
+            s.write(&mut out[l.depth], c);
+        }
         write_proprio(&mut out[l.proprio], world);
         let slot = self.prog.next_slot.and_then(|j| target.slots.get(j));
         let dims = match (world.attached(), slot) {

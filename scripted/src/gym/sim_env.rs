@@ -113,22 +113,6 @@ pub fn info_keys(extra_terms: &[&str], extra_stats: &[&str]) -> Vec<String> {
         .collect()
 }
 
-/// The env ids observe one goal camera: a cell with `extra_goal_bins` is
-/// refused for id `id` with an error naming the field.
-pub(crate) fn one_goal_bin(cell: &CellConfig, id: &str) -> TpResult<()> {
-    if cell.extra_goal_bins.is_empty() {
-        return Ok(());
-    }
-    Err(TpError::config(
-        "extra_goal_bins",
-        format!("{} extra goal bin(s)", cell.extra_goal_bins.len()),
-        format!(
-            "none for {id}: the env ids observe one goal camera; a cell with several goal \
-             bins runs through the scripted pipeline (`tightpack eval --cell`)"
-        ),
-    ))
-}
-
 /// The cameras an id observes in `cell`: `base` (the id's: B_init's and/or
 /// B_goal's), and where it observes B_goal, the camera of every extra goal
 /// bin after it (one `depth` channel each).
