@@ -223,8 +223,13 @@ pub const MAX_PUSH_TOPPLES_AT: usize = 2;
 /// the paper. A bar leaning at 46 deg needed five presses to lie flat enough
 /// for a pick (default pile 16, each press lowering it by 2-14 deg); two flat
 /// boxes that form one segment without the mask never change (mixed-three
-/// pile 3006: 36 presses until the step budget).
-pub const MAX_NUDGES_IN_A_ROW: usize = 6;
+/// pile 3006: 36 presses until the step budget). The bound costs slots
+/// where a long run of presses did free a bar in the end: in the reproduce
+/// run, 10 of 4,700 bins lost 1-4 slots at 8 (13 at 6), e.g. default pile 53
+/// without noise, whose last bar stands on its end in a corner and fell at
+/// the ninth press. A press that changes nothing calls for another action
+/// (a side push); not built yet.
+pub const MAX_NUDGES_IN_A_ROW: usize = 8;
 
 impl FailureReason {
     /// [`FailureReason::name`], with the cell's message for a cell error
