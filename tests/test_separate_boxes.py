@@ -85,18 +85,20 @@ def test_packmotion_observes_and_reaches_the_second_box():
     import tomllib
 
     extra = tomllib.loads(Path(CELL).read_text())["extra_goal_bins"][0]["bin"]
-    centre = np.array(extra["pose"]["xyz_m"][:2])
+    # over the second box's far half: 6 cm beyond its centre, away from B_goal
+    far = np.array(extra["pose"]["xyz_m"][:2]) - np.array([0.0, 0.06])
     env = gym.make("tightpack/PackMotion-v0", cell=CELL, scenario=SCENARIO, image_size=16)
     base = gym.make("tightpack/PackMotion-v0", image_size=16)
     try:
         assert env.observation_space["depth"].shape == (3, 16, 16)
         obs, _ = env.reset(seed=4001)
         assert obs["depth"][2].any(), "the third channel is the second box's camera"
-        # its workspace covers the second box: the tool gets over its centre
-        assert np.linalg.norm(_drive_tool_to(env, centre) - centre) < 0.01
-        # the paper's cell keeps the constant workspace: y stops at -0.40
-        y = _drive_tool_to(base, centre)[1]
-        assert -0.42 < y < -0.38, y
+        # its workspace covers the second box: the tool gets there
+        assert np.linalg.norm(_drive_tool_to(env, far) - far) < 0.01
+        # the paper's cell keeps the constant workspace: y stops near -0.40
+        # (the velocity is zeroed once past it: about a step's travel beyond)
+        y = _drive_tool_to(base, far)[1]
+        assert -0.46 < y < -0.39, y
     finally:
         env.close()
         base.close()
