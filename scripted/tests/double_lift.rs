@@ -15,7 +15,7 @@ use tightpack_scripted::pipeline::{PipelineVersion, REPEATED_DOUBLE_LIFTS};
 
 #[test]
 fn repeated_double_lifts_change_the_strategy_and_the_bin_gets_packed() {
-    let mut nudged_for_repeats = 0;
+    let mut double_lifts = 0;
     for seed in [2022u64, 2028, 2031] {
         let cfg = EvalConfig::new(PipelineVersion::V2, NoiseLevel::Low, 1, seed);
         let ev = run_episode(&cfg, seed).unwrap();
@@ -29,10 +29,14 @@ fn repeated_double_lifts_change_the_strategy_and_the_bin_gets_packed() {
         // never the same pick dozens of times
         assert!(count("double_lift") <= 10, "{what}");
         assert!(count("repeated_double_lift") <= count("nudged"), "{what}");
-        nudged_for_repeats += count("repeated_double_lift");
+        double_lifts += count("double_lift");
     }
-    // seed 2028's rider only comes off when it is pressed: the new branch
-    // is exercised, not only the reordering
-    assert!(nudged_for_repeats > 0);
+    // Until session 18 seed 2028's "rider" only came off when pressed (the
+    // repeated-double-lift branch). Most of those double lifts were a box
+    // beside the pick that the post-pick check took for a rider; with its
+    // second look (pixels that did not move are not lifted along) they are
+    // gone, and the branch is exercised by
+    // `retry_loops.rs::repeated_double_lifts_give_up_by_name_after_a_few_nudges`.
+    assert!(double_lifts <= 30);
     assert_eq!(REPEATED_DOUBLE_LIFTS, 2);
 }
