@@ -117,16 +117,16 @@ fn assert_same_final(
 /// PackPlace-v0's scripted action is V2's own placement decision (the step
 /// boundary is the decision point), so its episode is eval's V2 run: the
 /// same final-state metrics bit for bit on the 9-bar task at low and high
-/// noise, ended where eval ends the run. Seed 2028 needs 39 pipeline steps
-/// (13 repeated double lifts); under a budget of 3 steps per object (27,
-/// eval's `max_steps`) the env truncates itself where eval stops and scores
-/// that end once.
+/// noise, ended where eval ends the run. Seed 2028 needs 16 pipeline steps
+/// (39 before session 18, when a box beside its picks counted as a rider);
+/// under a budget of 1 step per object (9, eval's `max_steps`) the env
+/// truncates itself where eval stops and scores that end once.
 #[test]
 fn a_scripted_packplace_episode_is_evals_v2_run() {
     for (noise, seed, per_object) in [
         (NoiseLevel::Low, 31, None),
         (NoiseLevel::High, 32, None),
-        (NoiseLevel::Low, 2028, Some(3usize)),
+        (NoiseLevel::Low, 2028, Some(1usize)),
     ] {
         let budget = per_object.map_or(String::new(), |k| {
             format!(r#", "pipeline_steps_per_object": {k}"#)
@@ -164,15 +164,15 @@ fn a_scripted_packplace_episode_is_evals_v2_run() {
 /// decision points (pick, topple, placement, correction), so its episode is
 /// eval's V1 run: the same final-state metrics bit for bit on the 9-bar
 /// task at low and high noise, and the same corrections, ended where eval ends the run. Seed 2028
-/// (22 pipeline steps with V1) under a budget of 2 per object (18): the env
-/// truncates itself where eval stops.
+/// (17 pipeline steps with V1; 22 before session 18) under a budget of 1 per
+/// object (9): the env truncates itself where eval stops.
 #[test]
 fn a_scripted_packprimitive_episode_is_evals_v1_run() {
     use tightpack_scripted::gym::primitive;
     for (noise, seed, per_object) in [
         (NoiseLevel::Low, 31, None),
         (NoiseLevel::High, 32, None),
-        (NoiseLevel::Low, 2028, Some(2usize)),
+        (NoiseLevel::Low, 2028, Some(1usize)),
     ] {
         let budget = per_object.map_or(String::new(), |k| {
             format!(r#", "pipeline_steps_per_object": {k}"#)
