@@ -62,9 +62,19 @@ pub struct PushParams {
     /// Iteration budget of the while loop (MaxIters), counted over all
     /// expansion levels.
     pub max_iters: usize,
-    /// Local-minimum check: if the total penetration has not decreased for
-    /// this many consecutive steps, `eps` is shrunk.
+    /// Local-minimum check: if the total penetration has not decreased by
+    /// [`Self::min_progress_fraction`] of its best value for this many
+    /// consecutive steps, `eps` is shrunk.
     pub stall_iters: usize,
+    /// What counts as progress for the local-minimum check: a step whose
+    /// total penetration is below `(1 - min_progress_fraction)` times the
+    /// best so far (in `[0, 1)`). Default 0.02. At 0 any decrease counts;
+    /// then a box wedged between two obstacles can creep by a fraction of a
+    /// millimetre per step, each step a hair better than the last, and spend
+    /// the whole iteration budget at the first expansion level (measured at
+    /// the noise level high: the middle slot along a wall failed that way in
+    /// most 9-bar bins).
+    pub min_progress_fraction: f64,
     /// Factor applied to `eps` at a local minimum (0 < f < 1).
     pub shrink_factor: f64,
     /// Smallest expansion the local-minimum check may shrink to (m). Below
@@ -99,6 +109,7 @@ impl Default for PushParams {
             step_m: 0.005,
             max_iters: 120,
             stall_iters: 4,
+            min_progress_fraction: 0.02,
             shrink_factor: 0.5,
             min_expansion_m: 0.0,
             max_offset_m: 0.08,
@@ -124,7 +135,12 @@ impl PushParams {
     }
 
     fn validate(&self) -> Result<(), PushFailure> {
-        let checks: [(&str, f64, bool); 10] = [
+        let checks: [(&str, f64, bool); 11] = [
+            (
+                "min_progress_fraction",
+                self.min_progress_fraction,
+                (0.0..1.0).contains(&self.min_progress_fraction),
+            ),
             ("expansion_m", self.expansion_m, self.expansion_m >= 0.0),
             ("raise_m", self.raise_m, self.raise_m >= 0.0),
             ("step_m", self.step_m, self.step_m > 0.0),
@@ -503,7 +519,7 @@ fn adaptive_push_walls(
                 iterations: iter,
             });
         }
-        if c.cost < best - 1e-9 {
+        if c.cost < best * (1.0 - params.min_progress_fraction) - 1e-9 {
             best = c.cost;
             stalled = 0;
         } else {
