@@ -235,6 +235,35 @@ def test_rerun_if_failure_reruns_exactly_the_records_that_count_it(quick_serial,
             R.reproduce(None, quick=True, cell_toml=FAST_CELL, reuse=tmp_path / "marked.json", rerun_failures=[bad])
 
 
+def test_rerun_if_job_reruns_exactly_the_records_of_matching_jobs(quick_serial, tmp_path):
+    out, doc = quick_serial
+    saved = out / "reproduce.json"
+    recs = json.loads(saved.read_text())["records"]
+    # one version, all its bins; a conjunction narrows it; entries are OR'ed
+    v2 = {r["key"] for r in recs if r["job"]["version"] == "v2"}
+    v2_adaptive = {r["key"] for r in recs if r["job"]["version"] == "v2" and r["job"]["constant_push_m"] is None}
+    v4 = {r["key"] for r in recs if r["job"]["version"] == "v4"}
+    assert v2_adaptive and v2_adaptive < v2 and v4
+    everything = {r["key"] for r in recs}
+    assert set(R.reusable_records(saved, rerun_jobs=["version=v2"])) == everything - v2
+    assert set(R.reusable_records(saved, rerun_jobs=["version=V2,constant_push_m=none"])) == everything - v2_adaptive
+    assert set(R.reusable_records(saved, rerun_jobs=["version=v2,constant_push_m=none", "version=v4"])) == (
+        everything - v2_adaptive - v4
+    )
+    # with the same code the rerun bins give what they gave
+    part = R.reproduce(tmp_path / "p", quick=True, cell_toml=FAST_CELL, reuse=saved, rerun_jobs=["version=v4"],
+                       plots=False)
+    assert part["reused"]["records"] == part["jobs"] - len(v4)
+    assert part["reused"]["rerun_jobs"] == ["version=v4"]
+    assert R.results_digest(part["records"]) == R.results_digest(doc["records"])
+    assert "every saved bin whose job matched `version=v4`" in (tmp_path / "p" / "report.md").read_text()
+    with pytest.raises(ConfigError, match="needs --reuse"):
+        R.reproduce(None, quick=True, cell_toml=FAST_CELL, rerun_jobs=["version=v1"])
+    for bad in ("version", "pipeline=v1", "version=", "version=v1,,noise=low"):
+        with pytest.raises(ConfigError, match="not FIELD=VALUE"):
+            R.reproduce(None, quick=True, cell_toml=FAST_CELL, reuse=saved, rerun_jobs=[bad])
+
+
 def test_a_process_pool_gives_the_serial_results_bit_for_bit(quick_serial):
     _, doc = quick_serial
     p = R.protocol(quick=True)

@@ -390,6 +390,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         command="tightpack " + " ".join(argv),
         reuse=args.reuse,
         rerun_failures=args.rerun_if_failure,
+        rerun_jobs=args.rerun_if_job,
     )
     return verdicts(doc, out)
 
@@ -833,6 +834,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--rerun-if-failure", metavar="NAME", action="append", default=[],
         help="with --reuse: saved records that count this failure (NAME, e.g. double_lift) or count it at least K "
         "times (NAME>=K, e.g. push_toppled>=2) run again, for code that changed only after it (repeatable)",
+    )
+    rr.add_argument(
+        "--rerun-if-job", metavar="FIELD=VALUE[,...]", action="append", default=[],
+        help="with --reuse: saved records whose job has every FIELD=VALUE given (version, noise, seed, cell or an "
+        "ablation field, 'none' when unset; e.g. version=v2,constant_push_m=none) run again, for code that changed "
+        "what those jobs do (repeatable: any entry)",
     )
     rr.set_defaults(func=_cmd_reproduce)
 

@@ -51,7 +51,7 @@ import os
 import platform
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields as dataclass_fields
 from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
 
@@ -69,6 +69,7 @@ __all__ = [
     "results_digest",
     "reusable_records",
     "parse_rerun_failure",
+    "parse_rerun_job",
     "write",
     "wide_goal_cell",
 ]
@@ -339,7 +340,39 @@ def parse_rerun_failure(spec: str) -> tuple[str, int]:
     return name, int(k) if sep else 1
 
 
-def reusable_records(saved: str | Path, rerun_failures: Sequence[str] = ()) -> dict[str, dict[str, Any]]:
+def _job_value(v: Any) -> str:
+    """A job field's value as ``--rerun-if-job`` spells it: ``none`` for an
+    unset ablation field, ``%g`` for a number, else the text."""
+    if v is None:
+        return "none"
+    if isinstance(v, float):
+        return f"{v:g}"
+    return str(v)
+
+
+def parse_rerun_job(spec: str) -> list[tuple[str, str]]:
+    """``FIELD=VALUE[,FIELD=VALUE...]`` of ``--rerun-if-job``: the job fields
+    (:class:`Job`'s: version, noise, seed, cell and the ablation fields, an
+    unset one spelled ``none``) a saved record's job must all have to run
+    again."""
+    from tightpack.errors import ConfigError
+
+    names = [f.name for f in dataclass_fields(Job)]
+    out = []
+    for part in spec.split(","):
+        name, sep, value = part.strip().partition("=")
+        if not sep or name not in names or not value:
+            raise ConfigError(
+                f"--rerun-if-job: {spec!r} is not FIELD=VALUE[,FIELD=VALUE...] over the job fields "
+                f"({', '.join(names)}; an unset ablation field is 'none'), e.g. 'version=v2,constant_push_m=none'"
+            )
+        out.append((name, value.lower() if name in ("version", "noise") else value))
+    return out
+
+
+def reusable_records(
+    saved: str | Path, rerun_failures: Sequence[str] = (), rerun_jobs: Sequence[str] = ()
+) -> dict[str, dict[str, Any]]:
     """The records of a saved ``reproduce.json`` that this version can
     reuse, by job key: those with every field :data:`RECORD_FIELDS` names
     (a record from before a field was added runs again; one without
@@ -350,7 +383,10 @@ def reusable_records(saved: str | Path, rerun_failures: Sequence[str] = ()) -> d
     change to what the pipeline does after a double lift leaves every bin
     without a double lift as it was, so ``("double_lift",)`` reruns exactly
     the bins it can change). An entry ``NAME>=K`` reruns the records that
-    count it at least K times (:func:`parse_rerun_failure`)."""
+    count it at least K times (:func:`parse_rerun_failure`). A record whose
+    job matches any entry of ``rerun_jobs`` (``FIELD=VALUE,...``, every pair
+    must hold: :func:`parse_rerun_job`) runs again too: for code that changed
+    what some versions do (``version=v1``) and nothing else."""
     from tightpack.errors import ConfigError
 
     path = Path(saved)
@@ -361,6 +397,7 @@ def reusable_records(saved: str | Path, rerun_failures: Sequence[str] = ()) -> d
         raise ConfigError(f"--reuse {path}: not a reproduce.json ({e})") from e
     want = set(RECORD_FIELDS)
     rerun = [parse_rerun_failure(f) for f in rerun_failures]
+    rerun_if = [parse_rerun_job(j) for j in rerun_jobs]
     out = {}
     for r in recs:
         if not isinstance(r, dict):
@@ -373,6 +410,9 @@ def reusable_records(saved: str | Path, rerun_failures: Sequence[str] = ()) -> d
             continue
         fails = r.get("failures") or {}
         if any(fails.get(name, 0) >= k for name, k in rerun):
+            continue
+        job = r.get("job") or {}
+        if any(all(_job_value(job.get(f)) == v for f, v in pairs) for pairs in rerun_if):
             continue
         out[r["key"]] = r
     return out
@@ -1306,10 +1346,17 @@ def markdown(doc: dict[str, Any]) -> str:
             f"{doc['jobs'] - ru['records']} bins ran here"
             + (
                 f", among them every saved bin that counted {', '.join(f'`{n}`' for n in ru['rerun_failures'])} "
-                "(the code changed only after such a failure)."
+                "(the code changed only after such a failure)"
                 if ru.get("rerun_failures")
-                else "."
-            ),
+                else ""
+            )
+            + (
+                f"{' and' if ru.get('rerun_failures') else ', among them'} every saved bin whose job matched "
+                f"{' or '.join(f'`{j}`' for j in ru['rerun_jobs'])} (the code changed what those jobs do)"
+                if ru.get("rerun_jobs")
+                else ""
+            )
+            + ".",
             "",
         ]
     L += ["", "## Fig. 8: V1-V5 (Sec. VI-C)", "", "![Fig. 8](fig8.png)", ""]
@@ -1455,13 +1502,15 @@ def reproduce(
     plots: bool = True,
     reuse: str | Path | None = None,
     rerun_failures: Sequence[str] = (),
+    rerun_jobs: Sequence[str] = (),
 ) -> dict[str, Any]:
     """Run the protocol, analyse it, and write ``reproduce.json``,
     ``report.md`` and the PNGs into ``out`` (if given). Returns the
     document (``records``: every job's record in job order). ``reuse``: a
     saved ``reproduce.json`` whose records of the same jobs are kept
     (:func:`reusable_records`); only the other jobs run, and those of the
-    saved records that count a failure named in ``rerun_failures``."""
+    saved records that count a failure named in ``rerun_failures`` or whose
+    job matches an entry of ``rerun_jobs``."""
     from tightpack.errors import ConfigError
     from tightpack.seeding import check_seed
 
@@ -1473,9 +1522,13 @@ def reproduce(
     jobs = p.jobs()
     if rerun_failures and reuse is None:
         raise ConfigError("--rerun-if-failure needs --reuse (it names which saved records run again)")
+    if rerun_jobs and reuse is None:
+        raise ConfigError("--rerun-if-job needs --reuse (it names which saved records run again)")
     for spec in rerun_failures:
         parse_rerun_failure(spec)
-    saved = reusable_records(reuse, rerun_failures) if reuse is not None else {}
+    for spec in rerun_jobs:
+        parse_rerun_job(spec)
+    saved = reusable_records(reuse, rerun_failures, rerun_jobs) if reuse is not None else {}
     todo = [j for j in jobs if j.key() not in saved]
     t0 = time.perf_counter()
     ran_list = execute(todo, cells, workers=workers, ray=ray, progress=progress) if todo else []
@@ -1496,7 +1549,12 @@ def reproduce(
         # the bins that ran here
         "cpu_s": float(sum(r["wall_time_s"] for r in ran_list)),
         "reused": (
-            {"from": str(reuse), "records": len(jobs) - len(todo), "rerun_failures": list(rerun_failures)}
+            {
+                "from": str(reuse),
+                "records": len(jobs) - len(todo),
+                "rerun_failures": list(rerun_failures),
+                "rerun_jobs": list(rerun_jobs),
+            }
             if reuse is not None
             else None
         ),
