@@ -5,6 +5,7 @@ segmentation, what the real cell uses), against issue 15's targets.
 Usage::
 
     python scripts/scenario_suite.py --out bench/results/scenario-suite-2026-12-23 [--episodes 20] [--seed 3000] [--quick]
+    python scripts/scenario_suite.py --out DIR --masks no --reuse OLD/suite.json   # rerun the rows without the mask
 
 Per scenario, noise level and mask setting: ``tightpack eval --policy v1
 --scenario FILE --episodes N --seed S --noise L [--no-mask] --json``, then
@@ -156,6 +157,11 @@ def markdown(rows: list[dict[str, Any]], meta: dict[str, Any]) -> str:
         "unless the row names one. "
         "Slots filled and volumetric error: mean ± 95 % interval over piles. Target: slots >= 0.98 (low) / 0.95 (high), "
         "and without the mask within 3 points of the masked run.",
+    ]
+    if meta.get("reused_from"):
+        ran = "with the mask" if meta["masks_run"] == "yes" else "without the mask"
+        out.append(f"Only the rows {ran} ran here; the others are reused from `{meta['reused_from']}`.")
+    out += [
         "",
         "| scenario | noise | mask | slots filled | all slots | vol. error % | corrections/bin | terminal | most frequent failures | target |",
         "|---|---|---|---|---|---|---|---|---|---|",
@@ -215,7 +221,21 @@ def main() -> int:
     ap.add_argument("--quick", action="store_true", help="2 piles per row")
     ap.add_argument("--threads", type=int, default=0, help="eval worker threads (0 = all cores)")
     ap.add_argument("--only", nargs="+", metavar="NAME", help="run only these scenarios (file stems)")
+    ap.add_argument(
+        "--masks",
+        choices=("both", "yes", "no"),
+        default="both",
+        help="which mask settings run (default both); the other rows come from --reuse",
+    )
+    ap.add_argument(
+        "--reuse",
+        metavar="SUITE_JSON",
+        help="a saved suite.json (same episodes and seed): its rows of the mask setting that --masks leaves out are "
+        "kept, with their runs/ files copied (for a change that acts only with or only without the mask)",
+    )
     args = ap.parse_args()
+    if (args.masks == "both") != (args.reuse is None):
+        ap.error("--masks yes|no needs --reuse (the other rows come from it), and --reuse needs --masks yes|no")
     out = Path(args.out)
     (out / "runs").mkdir(parents=True, exist_ok=True)
     episodes = 2 if args.quick else args.episodes
@@ -226,6 +246,17 @@ def main() -> int:
             ap.error(f"--only: no scenario {sorted(unknown)} in {SUITE}")
         scns = [s for s in scns if s.stem in args.only]
     cells = [(s, n, m) for s in scns for n in ("low", "high") for m in (True, False)]
+    saved: dict[tuple[str, str, bool], dict[str, Any]] = {}
+    if args.reuse:
+        src = Path(args.reuse)
+        try:
+            doc = json.loads(src.read_text())
+            saved = {(r["scenario"], r["noise"], bool(r["mask"])): r for r in doc["rows"]}
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            ap.error(f"--reuse {src}: not a suite.json ({e})")
+        if doc.get("meta", {}).get("episodes") != episodes or doc.get("meta", {}).get("seed") != args.seed:
+            ap.error(f"--reuse {src}: made with other --episodes/--seed than this run")
+    run_mask = {"both": (True, False), "yes": (True,), "no": (False,)}[args.masks]
     t0 = time.perf_counter()
     rows = []
     try:
@@ -235,7 +266,18 @@ def main() -> int:
     except ImportError:
         it = cells
     for s, n, m in it:
-        rows.append(run_cell(s, n, m, episodes, args.seed, out, args.threads))
+        if m in run_mask:
+            rows.append(run_cell(s, n, m, episodes, args.seed, out, args.threads))
+            continue
+        key = (s.stem, n, m)
+        if key not in saved:
+            ap.error(f"--reuse {args.reuse}: no row {key}")
+        row = dict(saved[key], reused_from=str(args.reuse))
+        name = f"{s.stem}-{n}-{'mask' if m else 'nomask'}.json"
+        run = Path(args.reuse).parent / "runs" / name
+        if run.exists():
+            (out / "runs" / name).write_text(run.read_text())
+        rows.append(row)
     verdicts(rows)
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
     meta = {
@@ -246,6 +288,8 @@ def main() -> int:
         "episodes": episodes,
         "seed": args.seed,
         "wall_s": time.perf_counter() - t0,
+        "masks_run": args.masks,
+        "reused_from": args.reuse,
     }
     (out / "suite.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1) + "\n")
     md = markdown(rows, meta)

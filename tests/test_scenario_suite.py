@@ -68,3 +68,45 @@ def test_v1_packs_each_scenario_of_the_suite(path: Path):
         m = e["metrics"]
         assert m["num_slots"] == m["num_objects"] > 0
     assert rep["slots_filled_rate"] >= FLOORS.get(path.stem, FLOOR), (path.stem, rep["slots_filled_rate"], rep["failures"])
+
+
+def test_the_suite_script_reruns_one_mask_setting_and_reuses_the_other(tmp_path: Path):
+    """``--masks no --reuse OLD``: the rows without the mask run, the masked
+    ones come from OLD (with their runs/ files), and the mask gap is taken
+    against the reused rows."""
+    import subprocess
+    import sys
+
+    script = ROOT / "scripts" / "scenario_suite.py"
+    old = tmp_path / "old"
+    (old / "runs").mkdir(parents=True)
+    fake = {
+        "meta": {"episodes": 2, "seed": 3000},
+        "rows": [
+            {"scenario": "cube", "noise": n, "mask": True, "episodes": 2, "seed": 3000, "rc": 0, "wall_s": 1.0,
+             "slots_filled_rate": 0.5, "slots_ci95": 0.0, "volumetric_error_pct": 1.0, "volumetric_ci95": 0.0,
+             "transfer_success_rate": 1.0, "corrections_per_bin": 1.0, "all_slots_filled": 0, "terminal": {},
+             "failures": {}, "wall_s_per_bin": 1.0}
+            for n in ("low", "high")
+        ],
+    }
+    (old / "suite.json").write_text(json.dumps(fake))
+    (old / "runs" / "cube-low-mask.json").write_text("{}")
+    out = tmp_path / "new"
+    cmd = [sys.executable, str(script), "--out", str(out), "--quick", "--only", "cube", "--threads", "2"]
+    p = subprocess.run(cmd + ["--masks", "no", "--reuse", str(old / "suite.json")], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    rows = json.loads((out / "suite.json").read_text())["rows"]
+    assert [(r["noise"], r["mask"]) for r in rows] == [("low", True), ("low", False), ("high", True), ("high", False)]
+    for r in rows:
+        if r["mask"]:
+            assert r["slots_filled_rate"] == 0.5 and r["reused_from"] == str(old / "suite.json")
+        else:
+            assert "reused_from" not in r and r["rc"] == 0
+            assert r["gap_to_mask"] == pytest.approx(0.5 - r["slots_filled_rate"])
+    assert (out / "runs" / "cube-low-mask.json").read_text() == "{}"
+    assert "reused from" in (out / "README.md").read_text()
+    # --masks without --reuse (and the reverse) is an error; so is a file of another seed
+    for bad in (["--masks", "no"], ["--reuse", str(old / "suite.json")], ["--masks", "no", "--reuse", str(old / "suite.json"), "--seed", "7"]):
+        q = subprocess.run(cmd + bad, capture_output=True, text=True)
+        assert q.returncode == 2, (bad, q.stderr)
