@@ -427,3 +427,114 @@ fn robust_to_depth_noise_and_dropouts() {
         assert_eq!((t.kind, t.slot), (CorrectionKind::Tilt, idx(2, 1)));
     }
 }
+
+/// Slot `(i, j)` of a 3x3 soap grid with `gap_m` between neighbouring bars
+/// (the default goal bin leaves about 7 mm), centred at the origin.
+fn gap_slot(i: usize, j: usize, gap_m: f64) -> Pose {
+    resting(
+        (i as f64 - 1.0) * (SOAP[0] + gap_m),
+        (j as f64 - 1.0) * (SOAP[1] + gap_m),
+        0.0,
+    )
+}
+
+fn gap_goals(gap_m: f64) -> Vec<SlotGoal> {
+    let mut g = Vec::new();
+    for j in 0..3 {
+        for i in 0..3 {
+            g.push(SlotGoal {
+                pose: gap_slot(i, j, gap_m),
+                size_m: soap(),
+            });
+        }
+    }
+    g
+}
+
+fn mask_free_cloud(objects: &[Pose]) -> PointCloud {
+    let mut cloud = scene_cloud(objects, 0.0015);
+    cloud.mask.iter_mut().for_each(|m| *m = 0);
+    cloud
+}
+
+/// The mask-free segments' centres, by the slot nearest each (m).
+fn mask_free_centres(objects: &[Pose], goals: &[SlotGoal]) -> Vec<(usize, Point3<f64>)> {
+    let segs = top_face_segments(
+        &mask_free_cloud(objects),
+        goals,
+        &Pose::identity(),
+        &CorrectionParams::default(),
+    );
+    segs.iter()
+        .map(|s| {
+            let d =
+                |k: usize| (goals[k].pose.translation.vector.xy() - s.centre_m.coords.xy()).norm();
+            let k = (0..goals.len())
+                .min_by(|&a, &b| d(a).total_cmp(&d(b)))
+                .unwrap();
+            (k, s.centre_m)
+        })
+        .collect()
+}
+
+#[test]
+fn without_masks_a_bar_touching_its_neighbour_keeps_its_offset() {
+    // Column i = 0: the bar of (0, 1) 9 mm towards (0, 0), which is 2 mm off
+    // the other way, so the two touch across the 7 mm gap; (0, 2) moved with
+    // (0, 1). The slots' cells would cut (0, 1) at the middle of the gap and
+    // give the cut-off sliver to (0, 0): both read 4 mm wrong. The anchored
+    // rectangles read every bar within 2 mm (a bar alone reads 0.7-1.2 mm off
+    // in this synthetic cloud: the voxels of its edges).
+    let gap = 0.007;
+    let goals = gap_goals(gap);
+    let mut objects = Vec::new();
+    let mut truth = Vec::new();
+    for j in 0..3 {
+        for i in 0..3 {
+            let s = gap_slot(i, j, gap).translation.vector;
+            let dy = match (i, j) {
+                (0, 0) => -0.002,
+                (0, _) => -0.009,
+                _ => 0.0,
+            };
+            objects.push(resting(s.x, s.y + dy, 0.0));
+            truth.push(Point3::new(s.x, s.y + dy, SOAP[2]));
+        }
+    }
+    let segs = mask_free_centres(&objects, &goals);
+    assert_eq!(segs.len(), 9, "{segs:?}");
+    let errs: Vec<(usize, f64)> = segs
+        .iter()
+        .map(|(k, c)| (*k, (c.xy() - truth[*k].xy()).norm() * 1e3))
+        .collect();
+    assert!(errs.iter().all(|(_, e)| *e < 2.0), "{errs:.2?}");
+    // so fine correction pulls (0, 1) by its offset
+    let a = fine_correction_step_goals(
+        &mask_free_cloud(&objects),
+        &goals,
+        &Pose::identity(),
+        &CorrectionParams::default(),
+    )
+    .expect("a pull");
+    assert_eq!((a.kind, a.slot), (CorrectionKind::Pull, idx(0, 1)));
+    assert!(
+        (a.push_m.y - 0.009).abs() < 0.002 && a.push_m.x.abs() < 0.002,
+        "{a:?}"
+    );
+}
+
+#[test]
+fn without_masks_one_bar_across_two_slots_is_one_segment() {
+    // The first bar placed 30 mm off slot (0, 0) towards (0, 1): its face
+    // reaches well into the next slot's cell but holds one face's points.
+    let gap = 0.007;
+    let goals = gap_goals(gap);
+    let s = gap_slot(0, 0, gap).translation.vector;
+    let segs = mask_free_centres(&[resting(s.x, s.y + 0.03, 0.0)], &goals);
+    assert_eq!(segs.len(), 1, "{segs:?}");
+    let c = segs[0].1;
+    assert!(
+        (c.x - s.x).abs() < 0.002 && (c.y - s.y - 0.03).abs() < 0.002,
+        "{c:?}"
+    );
+}

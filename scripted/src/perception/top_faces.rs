@@ -592,37 +592,159 @@ fn absorb_small_regions(
 }
 
 /// Touching, coplanar top faces (a tight grid seen without instance ids)
-/// grow into one region. A region with enough points near two or more slots
-/// is split by the nearest slot rectangle; a region over one slot stays whole
-/// (so a single object's offset stays visible).
+/// grow into one region. A region with parts of at least
+/// [`SPLIT_MIN_FACE_FRACTION`] of a face near two or more slots is split
+/// between those slots; a region over one slot stays whole (so a single
+/// object's offset stays visible).
+///
+/// Not by the slots' cells: an object off its slot and touching a
+/// neighbour would be cut at the cell boundary and each part's centre
+/// pulled towards its slot's, hiding the offset fine correction must see.
+/// Each part is explained by a rectangle of the slot's size anchored on the
+/// object's visible edges: along each slot axis, a side of the part that no
+/// other part touches is a true edge (the region ends there), so the centre
+/// lies half the extent inside it; where both sides touch, the part's
+/// mid-extent. Points go to the nearest rectangle; [`SPLIT_ROUNDS`] rounds.
+/// The region is split into at most as many parts as its size holds faces.
 fn split_by_slot(
     group: Vec<usize>,
     voxels: &[Vox],
     rects: &[SlotRect],
     params: &CorrectionParams,
 ) -> Vec<Vec<usize>> {
-    let mut parts: Vec<Vec<usize>> = vec![Vec::new(); rects.len()];
-    for &i in &group {
-        let q = Vector2::new(voxels[i].p.x, voxels[i].p.y);
-        let mut best = (f64::INFINITY, 0usize);
-        for (k, r) in rects.iter().enumerate() {
-            let d = r.dist(&q) + 1e-6 * (q - r.c).norm();
-            if d < best.0 {
-                best = (d, k);
+    let assign = |est: &[Option<SlotRect>]| -> Vec<Vec<usize>> {
+        let mut parts: Vec<Vec<usize>> = vec![Vec::new(); est.len()];
+        for &i in &group {
+            let q = Vector2::new(voxels[i].p.x, voxels[i].p.y);
+            let mut best = (f64::INFINITY, usize::MAX);
+            for (k, r) in est.iter().enumerate() {
+                let Some(r) = r else { continue };
+                let d = r.dist(&q) + 1e-6 * (q - r.c).norm();
+                if d < best.0 {
+                    best = (d, k);
+                }
+            }
+            if best.1 != usize::MAX {
+                parts[best.1].push(i);
             }
         }
-        parts[best.1].push(i);
-    }
-    let big = parts
+        parts
+    };
+    let all: Vec<Option<SlotRect>> = rects.iter().copied().map(Some).collect();
+    let mut parts = assign(&all);
+    let v0 = params.voxel_m;
+    let mut big: Vec<bool> = parts
         .iter()
-        .filter(|p| p.len() >= params.min_segment_voxels)
-        .count();
-    if big <= 1 {
-        vec![group]
-    } else {
-        parts.into_iter().filter(|p| !p.is_empty()).collect()
+        .zip(rects)
+        .map(|(p, r)| {
+            let face = (2.0 * r.half[0] / v0 + 1.0) * (2.0 * r.half[1] / v0 + 1.0);
+            p.len() >= params.min_segment_voxels && p.len() as f64 >= SPLIT_MIN_FACE_FRACTION * face
+        })
+        .collect();
+    let nbig = big.iter().filter(|b| **b).count();
+    if nbig <= 1 {
+        return vec![group];
     }
+    let v = params.voxel_m;
+    let mut per_face: Vec<f64> = rects
+        .iter()
+        .zip(&big)
+        .filter(|(_, b)| **b)
+        .map(|(r, _)| (2.0 * r.half[0] / v + 1.0) * (2.0 * r.half[1] / v + 1.0))
+        .collect();
+    per_face.sort_by(f64::total_cmp);
+    let faces = (group.len() as f64 / per_face[per_face.len() / 2]).round() as usize;
+    if faces <= 1 {
+        return vec![group];
+    }
+    if faces < nbig {
+        let mut order: Vec<usize> = (0..rects.len()).filter(|&k| big[k]).collect();
+        order.sort_by(|&a, &b| parts[b].len().cmp(&parts[a].len()).then(a.cmp(&b)));
+        for &k in &order[faces..] {
+            big[k] = false;
+        }
+        let keep: Vec<Option<SlotRect>> = rects
+            .iter()
+            .zip(&big)
+            .map(|(r, b)| b.then_some(*r))
+            .collect();
+        parts = assign(&keep);
+    }
+    let mut est: Vec<Option<SlotRect>> = rects
+        .iter()
+        .zip(&big)
+        .map(|(r, b)| b.then_some(*r))
+        .collect();
+    let mut part_of = vec![usize::MAX; voxels.len()];
+    let touch = 2.0 * params.voxel_m;
+    for _ in 0..SPLIT_ROUNDS {
+        for (k, p) in parts.iter().enumerate() {
+            for &i in p {
+                part_of[i] = k;
+            }
+        }
+        let mut next = est.clone();
+        for (k, p) in parts.iter().enumerate() {
+            let Some(slot) = est[k].map(|_| rects[k]) else {
+                continue;
+            };
+            if p.len() < params.min_segment_voxels {
+                continue;
+            }
+            let local = |i: usize| slot.local(&Vector2::new(voxels[i].p.x, voxels[i].p.y));
+            let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+            for &i in p {
+                let l = local(i);
+                for a in 0..2 {
+                    lo[a] = lo[a].min(l[a]);
+                    hi[a] = hi[a].max(l[a]);
+                }
+            }
+            let (mut t_lo, mut t_hi) = ([false; 2], [false; 2]);
+            for &j in &group {
+                if part_of[j] == k {
+                    continue;
+                }
+                let l = local(j);
+                for a in 0..2 {
+                    let b = 1 - a;
+                    if l[b] < lo[b] - touch || l[b] > hi[b] + touch {
+                        continue;
+                    }
+                    if l[a] < lo[a] && l[a] >= lo[a] - touch {
+                        t_lo[a] = true;
+                    }
+                    if l[a] > hi[a] && l[a] <= hi[a] + touch {
+                        t_hi[a] = true;
+                    }
+                }
+            }
+            let mut c = [0.0; 2];
+            for a in 0..2 {
+                let h = slot.half[a];
+                c[a] = match (t_lo[a], t_hi[a]) {
+                    (false, false) | (true, true) => 0.5 * (lo[a] + hi[a]),
+                    (true, false) => hi[a] - h,
+                    (false, true) => lo[a] + h,
+                };
+            }
+            let mut r = slot;
+            r.c = slot.world(&Vector2::new(c[0], c[1]));
+            next[k] = Some(r);
+        }
+        est = next;
+        parts = assign(&est);
+    }
+    parts.into_iter().filter(|p| !p.is_empty()).collect()
 }
+
+/// Rounds of [`split_by_slot`]'s refinement (fit, then reassign).
+const SPLIT_ROUNDS: usize = 3;
+
+/// A part of a merged region smaller than this fraction of a face's voxels
+/// is a sliver of a neighbour, not an object of its own (a 68-voxel sliver
+/// kept as a part was anchored 6 cm away and took half of a bar).
+const SPLIT_MIN_FACE_FRACTION: f64 = 0.35;
 
 #[cfg(test)]
 mod tests {
