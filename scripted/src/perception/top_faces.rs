@@ -632,25 +632,27 @@ fn split_by_slot(
     };
     let all: Vec<Option<SlotRect>> = rects.iter().copied().map(Some).collect();
     let mut parts = assign(&all);
-    let v0 = params.voxel_m;
+    // voxels of a face of the slot's size: about (L / v + 1) (W / v + 1)
+    let face_voxels = |r: &SlotRect| {
+        (2.0 * r.half[0] / params.voxel_m + 1.0) * (2.0 * r.half[1] / params.voxel_m + 1.0)
+    };
     let mut big: Vec<bool> = parts
         .iter()
         .zip(rects)
         .map(|(p, r)| {
-            let face = (2.0 * r.half[0] / v0 + 1.0) * (2.0 * r.half[1] / v0 + 1.0);
-            p.len() >= params.min_segment_voxels && p.len() as f64 >= SPLIT_MIN_FACE_FRACTION * face
+            p.len() >= params.min_segment_voxels
+                && p.len() as f64 >= SPLIT_MIN_FACE_FRACTION * face_voxels(r)
         })
         .collect();
     let nbig = big.iter().filter(|b| **b).count();
     if nbig <= 1 {
         return vec![group];
     }
-    let v = params.voxel_m;
     let mut per_face: Vec<f64> = rects
         .iter()
         .zip(&big)
         .filter(|(_, b)| **b)
-        .map(|(r, _)| (2.0 * r.half[0] / v + 1.0) * (2.0 * r.half[1] / v + 1.0))
+        .map(|(r, _)| face_voxels(r))
         .collect();
     per_face.sort_by(f64::total_cmp);
     let faces = (group.len() as f64 / per_face[per_face.len() / 2]).round() as usize;
@@ -663,18 +665,16 @@ fn split_by_slot(
         for &k in &order[faces..] {
             big[k] = false;
         }
-        let keep: Vec<Option<SlotRect>> = rects
-            .iter()
-            .zip(&big)
-            .map(|(r, b)| b.then_some(*r))
-            .collect();
-        parts = assign(&keep);
     }
+    // the slots that keep a part, at their rectangles to start with
     let mut est: Vec<Option<SlotRect>> = rects
         .iter()
         .zip(&big)
         .map(|(r, b)| b.then_some(*r))
         .collect();
+    if faces < nbig {
+        parts = assign(&est);
+    }
     let mut part_of = vec![usize::MAX; voxels.len()];
     let touch = 2.0 * params.voxel_m;
     for _ in 0..SPLIT_ROUNDS {
