@@ -914,9 +914,63 @@ impl Quantizer {
     #[inline(always)]
     pub(crate) fn apply(&self, d: f64) -> f64 {
         if self.unit > 0.0 {
-            (d * self.inv).round() * self.unit
+            round_half_away(d * self.inv) * self.unit
         } else {
             d
+        }
+    }
+}
+
+/// `x.round()` (half away from zero), bit for bit, without the libm call
+/// on the common case: for `0 < x < 2^52` the integer part is a truncating
+/// conversion and `x - floor(x)` is exact.
+#[inline(always)]
+pub(crate) fn round_half_away(x: f64) -> f64 {
+    if x > 0.0 && x < 4_503_599_627_370_496.0 {
+        // (the select compiles to a mask, not a branch: the fraction is
+        // random per pixel, so a branch would mispredict half the time)
+        let t = x as i64 as f64;
+        t + f64::from(u8::from(x - t >= 0.5))
+    } else {
+        x.round()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::round_half_away;
+    use rand::{Rng, SeedableRng};
+
+    /// The quantizer's rounding is `f64::round` bit for bit: on ties, signed
+    /// zeros, non-finite values, the 2^52 boundary, depths of 0.05-3 m in
+    /// units of 1/8 mm, and arbitrary bit patterns.
+    #[test]
+    fn round_half_away_is_round_bit_for_bit() {
+        let mut vals = vec![
+            0.0,
+            -0.0,
+            0.5,
+            1.5,
+            2.5,
+            0.499_999_999_999_999_94,
+            4_503_599_627_370_495.5,
+            4_503_599_627_370_496.0,
+            1e300,
+            -0.5,
+            -2.5,
+            f64::NAN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::MIN_POSITIVE,
+        ];
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        for _ in 0..200_000 {
+            vals.push(rng.random_range(400.0..24_000.0));
+            vals.push(rng.random_range(0..24_000) as f64 + 0.5);
+            vals.push(f64::from_bits(rng.random()));
+        }
+        for x in vals {
+            assert_eq!(round_half_away(x).to_bits(), x.round().to_bits(), "{x:e}");
         }
     }
 }
