@@ -1077,12 +1077,50 @@ pub fn place(
         r => r?,
     };
     let knocked_off = out.lost_object || !cell.vacuum_ok();
+    if out.lost_object && !out.reached {
+        // The cell stopped where the object came off its cup (next to its
+        // slot): with the vacuum off, finish the planned placement from the
+        // segment it stopped on, so the cup presses the part down into the
+        // slot as the plan meant to put it there.
+        cell.suction(false)?;
+        let from = waypoints.last().map_or(g.above_goal, |w| w.pose);
+        let k = stopped_segment(&from, &rest, &cell.tool_pose());
+        match cell.move_through(&rest[k..]) {
+            Ok(_) | Err(CellError::Unreachable(_)) => {}
+            Err(e) => return Err(e),
+        }
+    }
     cell.suction(false)?;
     cell.hold(ex.settle_s)?;
-    let last = rest.last().map_or(tool_target, |w| w.pose);
-    let up = at_height(&last, transit);
+    // straight up from where the tool is (a motion that lost its object
+    // stopped there, short of its last waypoint)
+    let up = at_height(&cell.tool_pose(), transit);
     cell.move_through(&[Waypoint::new(up, m.approach_speed_mps)])?;
     Ok(PlaceOutcome::Placed { knocked_off })
+}
+
+/// The index of the waypoint that ends the segment of the polyline `from`,
+/// `rest[0]`, `rest[1]`, ... nearest to the tool position `at` (the first
+/// on a tie): where a motion through `rest` that stopped at `at` was.
+fn stopped_segment(from: &Pose, rest: &[Waypoint], at: &Pose) -> usize {
+    let q = at.translation.vector;
+    let mut a = from.translation.vector;
+    let mut best = (f64::INFINITY, 0);
+    for (i, w) in rest.iter().enumerate() {
+        let b = w.pose.translation.vector;
+        let ab = b - a;
+        let t = if ab.norm_squared() > 0.0 {
+            ((q - a).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        let d = (a + ab * t - q).norm();
+        if d < best.0 {
+            best = (d, i);
+        }
+        a = b;
+    }
+    best.1
 }
 
 /// V5's placement: carry the held object over slot `slot_i` at the transit
@@ -1122,6 +1160,14 @@ pub fn drop_over_slot(
         r => r?,
     };
     let knocked_off = out.lost_object || !cell.vacuum_ok();
+    if out.lost_object && !out.reached {
+        // stopped where the object came off: finish the descent, vacuum off
+        cell.suction(false)?;
+        match cell.move_through(&[Waypoint::new(drop, m.approach_speed_mps)]) {
+            Ok(_) | Err(CellError::Unreachable(_)) => {}
+            Err(e) => return Err(e),
+        }
+    }
     cell.suction(false)?;
     cell.hold(ex.settle_s)?;
     cell.move_through(&[Waypoint::new(above, m.approach_speed_mps)])?;

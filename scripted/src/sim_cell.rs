@@ -389,6 +389,33 @@ impl SimCell {
         }
     }
 
+    /// Stop the tool at its acceleration limit: the target becomes the pose
+    /// the current velocity reaches when braking at `tool.max_accel_mps2`
+    /// (`v |v| / 2a` ahead, the rotation where it is), and the tool is
+    /// stepped until it rests there (at most 2 s of ticks).
+    fn brake(&mut self, path: &mut f64, prev: &mut Pose) -> Result<(), CellError> {
+        let (v, _) = self.world.tool_velocity();
+        let a = self.world.config().tool.max_accel_mps2;
+        let now = self.world.tool_pose();
+        let stop = Pose::from_parts(
+            (now.translation.vector + v * (v.norm() / (2.0 * a))).into(),
+            now.rotation,
+        );
+        self.set_target(stop)
+            .map_err(|e| CellError::InvalidCommand(e.to_string()))?;
+        let limit = (2.0 / self.world.dt_s()).ceil() as u64;
+        let mut n = 0u64;
+        while !self.world.tool_at_target() && n < limit {
+            self.step_world(1);
+            n += 1;
+            let p = self.world.tool_pose();
+            *path += (p.translation.vector - prev.translation.vector).norm();
+            *prev = p;
+            let _ = self.drain_lost();
+        }
+        Ok(())
+    }
+
     fn set_speed_limit(&mut self, v: f64) -> TpResult<()> {
         self.replay_before();
         self.world.set_tool_speed_limit(v)?;
@@ -547,7 +574,7 @@ impl Cell for SimCell {
         let max_speed = self.world.config().tool.max_speed_mps;
         let max_yaw = self.world.config().tool.max_yaw_rate_radps;
         let accel = self.world.config().tool.max_accel_mps2;
-        for w in waypoints {
+        'waypoints: for w in waypoints {
             let target = off.apply(&w.pose);
             let from = self.world.tool_pose();
             let dist = (target.translation.vector - from.translation.vector).norm();
@@ -572,7 +599,15 @@ impl Cell for SimCell {
                 let now = self.world.tool_pose();
                 path += (now.translation.vector - prev.translation.vector).norm();
                 prev = now;
-                lost |= self.drain_lost();
+                if self.drain_lost() {
+                    // As the real cell does (its vacuum switch trips a stop;
+                    // `HardwareCell::move_through` skips the remaining
+                    // segments): the tool brakes to rest where the object
+                    // came off, and the motion ends there.
+                    lost = true;
+                    self.brake(&mut path, &mut prev)?;
+                    break 'waypoints;
+                }
             }
             if let Some(g) = self.gripping.as_mut() {
                 let rise = self.world.tool_pose().translation.z - g.tool_on.translation.z;
@@ -580,7 +615,7 @@ impl Cell for SimCell {
             }
         }
         Ok(MotionOutcome {
-            reached: true,
+            reached: !lost,
             ticks: self.world.ticks() - start_ticks,
             final_pose: self.world.tool_pose(),
             path_length_m: path,

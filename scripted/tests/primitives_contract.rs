@@ -83,9 +83,15 @@ impl Cell for Mock {
         }
         self.moves += 1;
         self.log.push(Cmd::Move(waypoints.to_vec()));
-        self.pose = waypoints.last().unwrap().pose;
+        // the `Cell` contract: a motion that loses its object stops there
+        // (here: at its first waypoint, the rest skipped)
+        self.pose = if lost {
+            waypoints[0].pose
+        } else {
+            waypoints.last().unwrap().pose
+        };
         Ok(MotionOutcome {
-            reached: true,
+            reached: !lost,
             ticks: 10,
             final_pose: self.pose,
             path_length_m: 0.0,
@@ -428,6 +434,25 @@ fn place_reports_lost_and_knocked_off_objects() {
         .unwrap();
         assert_eq!(out, want);
         assert!(cell.log.contains(&Cmd::Suction(false)));
+        if k == 1 {
+            // knocked off while lowering, the cell stopped at the first
+            // waypoint: vacuum off, then the rest of the planned lowering
+            // from the segment it stopped on, then release and up
+            let lowering = match &cell.log[1] {
+                Cmd::Move(w) => w.clone(),
+                c => panic!("{c:?}"),
+            };
+            assert_eq!(cell.log[2], Cmd::Suction(false));
+            let Cmd::Move(finish) = &cell.log[3] else {
+                panic!("{:?}", cell.log[3]);
+            };
+            assert_eq!(finish.last(), lowering.last());
+            assert!(finish.len() <= lowering.len());
+            let up = cell.moves().last().unwrap()[0].pose;
+            let end = lowering.last().unwrap().pose;
+            assert!((up.translation.vector.xy() - end.translation.vector.xy()).norm() < 1e-12);
+            assert!((up.translation.z - task.transit_z_m()).abs() < 1e-12);
+        }
     }
 }
 
@@ -965,4 +990,40 @@ fn on_the_simulator_a_static_bystander_is_no_double_lift_but_a_rider_is() {
         primitives::check_held(&mut cell, &task, &hc, Some(&before)).unwrap(),
         HeldCheck::DoubleLift
     ));
+}
+
+/// The `Cell` contract on the simulator: a motion that knocks its object
+/// off the cup stops there. The held bar is pressed 2 cm into the floor of
+/// B_init (past the cup's travel: the seal breaks), and the motion's next
+/// waypoint, 10 cm to the side, is never started: the tool brakes to rest
+/// near the press, `lost_object` is set and `reached` is not.
+#[test]
+fn on_the_simulator_a_motion_that_loses_its_object_stops_there() {
+    let cfg = CellConfig::default();
+    let task = task_of(&cfg);
+    let mut cell = sim_with_bar(&cfg, [0.0, 0.0, 0.4], task.size_m.min() / 2.0 + 0.002);
+    let (out, _) = sense_and_pick(&mut cell, &task);
+    assert_eq!(out, PickOutcome::Sealed);
+    let tool = cell.tool_pose();
+    let bar = cell.world().object_pose(0);
+    // the bar's lowest point below the tool, pressed 2 cm into the floor
+    let below = tool.translation.z - (bar.translation.z - task.size_m.min() / 2.0);
+    let press = at_height(&tool, below - 0.02);
+    let mut aside = press;
+    aside.translation.x += 0.10;
+    let out = cell
+        .move_through(&[Waypoint::new(press, 0.05), Waypoint::new(aside, 0.05)])
+        .unwrap();
+    assert!(out.lost_object && !out.reached, "{out:?}");
+    assert!(!cell.vacuum_ok());
+    let at = cell.tool_pose().translation.vector;
+    assert!(
+        (at.x - press.translation.x).abs() < 0.005,
+        "the tool went on towards the next waypoint: x {} vs press {}",
+        at.x,
+        press.translation.x
+    );
+    let (v, w) = cell.world().tool_velocity();
+    assert!(v.norm() == 0.0 && w.norm() == 0.0, "not at rest: {v} {w}");
+    assert_eq!(out.final_pose, cell.tool_pose());
 }

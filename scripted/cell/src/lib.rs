@@ -318,7 +318,10 @@ pub trait Cell {
     /// Move the tool through the waypoints, in order, each segment at most at
     /// its waypoint's speed. Returns how the motion went; a motion that does
     /// not converge within the cell's tick budget returns
-    /// [`CellError::MotionTimeout`].
+    /// [`CellError::MotionTimeout`]. A motion during which the attached
+    /// object comes off the cup stops there: the tool brakes to rest, the
+    /// remaining waypoints are skipped, and the outcome has `lost_object`
+    /// set and `reached` false (a real cell's vacuum switch trips a stop).
     fn move_through(&mut self, waypoints: &[Waypoint]) -> Result<MotionOutcome, CellError>;
     /// Switch the vacuum on (`true`) or off. Returns whether the vacuum is ok
     /// afterwards, i.e. an object is attached (always `false` after off).
