@@ -131,6 +131,13 @@ pub struct CorrectionParams {
     /// leave the object where it was; dragging past and back moves it by
     /// about the commanded distance when the overshoot is about that lag.
     pub pull_overshoot_m: f64,
+    /// A slot that has used its `max_per_object` corrections gets a fresh
+    /// budget, once, when its error `beta` has grown by more than this
+    /// since its last pull (m): something else (a later placement, another
+    /// slot's correction) moved its object after its corrections were
+    /// spent. 0 turns the rule off (the paper's Alg. 4, bounded by
+    /// `max_per_object` only). Default 5 mm (`tau`).
+    pub refresh_growth_m: f64,
 }
 
 impl Default for CorrectionParams {
@@ -158,6 +165,7 @@ impl Default for CorrectionParams {
             min_yaw_rad: 0.5_f64.to_radians(),
             min_progress_m: 0.0,
             pull_overshoot_m: 0.0,
+            refresh_growth_m: 0.005,
         }
     }
 }
@@ -186,6 +194,7 @@ impl CorrectionParams {
             self.min_segment_width_m,
             self.min_progress_m,
             self.pull_overshoot_m,
+            self.refresh_growth_m,
         ];
         pos.iter().all(|v| v.is_finite() && *v > 0.0)
             && nonneg.iter().all(|v| v.is_finite() && *v >= 0.0)
@@ -273,6 +282,9 @@ pub struct FineCorrection {
     last_pull_beta: Vec<Option<f64>>,
     /// Per slot: the error at which it was settled (no progress), if it is.
     settled_beta: Vec<Option<f64>>,
+    /// Per slot: whether its budget was refreshed
+    /// ([`CorrectionParams::refresh_growth_m`]).
+    refreshed: Vec<bool>,
 }
 
 impl FineCorrection {
@@ -283,6 +295,7 @@ impl FineCorrection {
             counts: vec![0; num_slots],
             last_pull_beta: vec![None; num_slots],
             settled_beta: vec![None; num_slots],
+            refreshed: vec![false; num_slots],
         }
     }
 
@@ -332,6 +345,9 @@ impl FineCorrection {
             self.last_pull_beta.resize(goals.len(), None);
             self.settled_beta.resize(goals.len(), None);
         }
+        if self.refreshed.len() < goals.len() {
+            self.refreshed.resize(goals.len(), false);
+        }
         let max = self.params.max_per_object;
         let margin = self.params.min_progress_m;
         // TOPFACESEGMENTS once; every pass reads the same segments.
@@ -350,6 +366,9 @@ impl FineCorrection {
                 counts[s] < max && !skip[s]
             });
             let Some(a) = pass else {
+                if self.refresh_disturbed(cloud, &segs, goals, bin_pose) {
+                    continue;
+                }
                 return if any_settled {
                     CorrectionDecision::NoProgress
                 } else {
@@ -381,6 +400,53 @@ impl FineCorrection {
             self.last_pull_beta[s] = (a.kind == CorrectionKind::Pull).then_some(a.error);
             self.counts[s] += 1;
             return CorrectionDecision::Act(a);
+        }
+    }
+}
+
+impl FineCorrection {
+    /// Give a fresh budget to the slots that have used theirs, not been
+    /// refreshed yet, and whose error has grown by more than
+    /// [`CorrectionParams::refresh_growth_m`] since their last pull (every
+    /// erroneous slot is visited once, in pivot order). Returns whether any
+    /// was refreshed.
+    fn refresh_disturbed(
+        &mut self,
+        cloud: &PointCloud,
+        segs: &[TopFaceSegment],
+        goals: &[SlotGoal],
+        bin_pose: &Pose,
+    ) -> bool {
+        let growth = self.params.refresh_growth_m;
+        if growth <= 0.0 {
+            return false;
+        }
+        let max = self.params.max_per_object;
+        let mut seen = vec![false; goals.len()];
+        let mut any = false;
+        loop {
+            let candidates = |t: usize| {
+                !seen[t]
+                    && !self.refreshed[t]
+                    && self.counts[t] >= max
+                    && self.last_pull_beta[t].is_some()
+            };
+            let Some(a) =
+                correction_pass_on(cloud, segs, goals, bin_pose, &self.params, &candidates)
+            else {
+                return any;
+            };
+            let s = a.slot;
+            seen[s] = true;
+            if a.kind == CorrectionKind::Pull
+                && self.last_pull_beta[s].is_some_and(|b| a.error > b + growth)
+            {
+                self.counts[s] = 0;
+                self.refreshed[s] = true;
+                self.last_pull_beta[s] = None;
+                self.settled_beta[s] = None;
+                any = true;
+            }
         }
     }
 }

@@ -327,6 +327,59 @@ fn the_no_progress_rule_settles_a_slot_whose_pull_did_not_help_and_reopens_it_wh
 }
 
 #[test]
+fn a_slot_moved_after_its_budget_was_spent_gets_one_fresh_budget() {
+    let s = grid_slot(2, 2).translation.vector;
+    let at = |dx: f64| {
+        cloud_of(
+            &arrangement(&[((2, 2), Some(resting(s.x + dx, s.y, 0.0)))]),
+            false,
+        )
+    };
+    let run = |params: CorrectionParams| {
+        let mut fc = FineCorrection::new(params, 9);
+        // four pulls that leave the bar 8 mm off: the budget is spent
+        for _ in 0..4 {
+            assert!(matches!(
+                fc.next_action_goals(&at(0.008), &goals(), &Pose::identity()),
+                CorrectionDecision::Act(_)
+            ));
+        }
+        let same = fc.next_action_goals(&at(0.008), &goals(), &Pose::identity());
+        // a later placement shoves it to 20 mm
+        let shoved = fc.next_action_goals(&at(0.02), &goals(), &Pose::identity());
+        (fc, same, shoved)
+    };
+    let (mut fc, same, shoved) = run(CorrectionParams::default());
+    assert_eq!(
+        same,
+        CorrectionDecision::BudgetExhausted,
+        "no growth, no refresh"
+    );
+    match shoved {
+        CorrectionDecision::Act(a) => assert_eq!(a.slot, idx(2, 2)),
+        other => panic!("not refreshed: {other:?}"),
+    }
+    assert_eq!(fc.counts()[idx(2, 2)], 1);
+    // the fresh budget is the only one: spent again, a second shove is left
+    for _ in 0..3 {
+        assert!(matches!(
+            fc.next_action_goals(&at(0.008), &goals(), &Pose::identity()),
+            CorrectionDecision::Act(_)
+        ));
+    }
+    assert_eq!(
+        fc.next_action_goals(&at(0.03), &goals(), &Pose::identity()),
+        CorrectionDecision::BudgetExhausted
+    );
+    // with the rule off (Alg. 4 as published) the shove is left as well
+    let (_, _, off) = run(CorrectionParams {
+        refresh_growth_m: 0.0,
+        ..CorrectionParams::default()
+    });
+    assert_eq!(off, CorrectionDecision::BudgetExhausted);
+}
+
+#[test]
 fn a_pull_carries_its_overshoot() {
     let s = grid_slot(2, 2).translation.vector;
     let cloud = cloud_of(
