@@ -418,8 +418,17 @@ impl CellEnv {
                 }
             }
         };
-        if let Some(j) = placed {
-            self.episode.set_placed(j);
+        // the pipeline's record where there is one: a placement fills a
+        // slot, a re-pick from the goal bin empties one again
+        match &self.agent {
+            Agent::Place(a) => self.episode.sync_placed(a.pipeline().filled_slots()),
+            Agent::Primitive(a) => self.episode.sync_placed(a.pipeline().filled_slots()),
+            Agent::Residual(p) => self.episode.sync_placed(p.filled_slots()),
+            Agent::Motion(_) => {
+                if let Some(j) = placed {
+                    self.episode.set_placed(j);
+                }
+            }
         }
         // a pipeline with no slot left is done: its next step would return
         // without moving (end here rather than move home to observe)

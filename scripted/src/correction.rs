@@ -138,6 +138,18 @@ pub struct CorrectionParams {
     /// spent. 0 turns the rule off (the paper's Alg. 4, bounded by
     /// `max_per_object` only). Default 5 mm (`tau`).
     pub refresh_growth_m: f64,
+    /// Re-pick (not in the paper): a top face in the goal bin that stands
+    /// higher than the top of the slots under it by more than this fraction
+    /// of their object's smallest side is a part on the wrong face, on top
+    /// of another, or lying across a neighbour, which no push or pull turns
+    /// ([`find_misplaced`]); the pipeline picks it up and puts it back into
+    /// B_init. 0 turns the check off (the paper's Alg. 4). Default 0.4
+    /// (14 mm for the soap bar; a bar on its narrow face stands 32 mm
+    /// higher, one on its end 58 mm).
+    pub repick_rise_fraction: f64,
+    /// Re-pick attempts (sealed or not) allowed per goal bin and run
+    /// ([`Self::repick_rise_fraction`]). Default 4.
+    pub max_repicks: usize,
 }
 
 impl Default for CorrectionParams {
@@ -166,6 +178,8 @@ impl Default for CorrectionParams {
             min_progress_m: 0.0,
             pull_overshoot_m: 0.0,
             refresh_growth_m: 0.005,
+            repick_rise_fraction: 0.4,
+            max_repicks: 4,
         }
     }
 }
@@ -195,6 +209,7 @@ impl CorrectionParams {
             self.min_progress_m,
             self.pull_overshoot_m,
             self.refresh_growth_m,
+            self.repick_rise_fraction,
         ];
         pos.iter().all(|v| v.is_finite() && *v > 0.0)
             && nonneg.iter().all(|v| v.is_finite() && *v >= 0.0)
@@ -348,11 +363,32 @@ impl FineCorrection {
         if self.refreshed.len() < goals.len() {
             self.refreshed.resize(goals.len(), false);
         }
-        let max = self.params.max_per_object;
-        let margin = self.params.min_progress_m;
         // TOPFACESEGMENTS once; every pass reads the same segments.
         let segs = top_face_segments(cloud, goals, bin_pose, &self.params);
-        let free = correction_pass_on(cloud, &segs, goals, bin_pose, &self.params, &|_| true);
+        self.next_action_on(cloud, &segs, goals, bin_pose)
+    }
+
+    /// [`FineCorrection::next_action_goals`] on the segments `segs`
+    /// ([`top_face_segments`] of `cloud` with these parameters), computed
+    /// once by a caller that reads them for [`find_misplaced`] too.
+    pub fn next_action_on(
+        &mut self,
+        cloud: &PointCloud,
+        segs: &[TopFaceSegment],
+        goals: &[SlotGoal],
+        bin_pose: &Pose,
+    ) -> CorrectionDecision {
+        if self.counts.len() < goals.len() {
+            self.counts.resize(goals.len(), 0);
+            self.last_pull_beta.resize(goals.len(), None);
+            self.settled_beta.resize(goals.len(), None);
+        }
+        if self.refreshed.len() < goals.len() {
+            self.refreshed.resize(goals.len(), false);
+        }
+        let max = self.params.max_per_object;
+        let margin = self.params.min_progress_m;
+        let free = correction_pass_on(cloud, segs, goals, bin_pose, &self.params, &|_| true);
         if free.is_none() {
             return CorrectionDecision::Done;
         }
@@ -362,11 +398,11 @@ impl FineCorrection {
         let mut any_settled = false;
         loop {
             let counts = &self.counts;
-            let pass = correction_pass_on(cloud, &segs, goals, bin_pose, &self.params, &|s| {
+            let pass = correction_pass_on(cloud, segs, goals, bin_pose, &self.params, &|s| {
                 counts[s] < max && !skip[s]
             });
             let Some(a) = pass else {
-                if self.refresh_disturbed(cloud, &segs, goals, bin_pose) {
+                if self.refresh_disturbed(cloud, segs, goals, bin_pose) {
                     continue;
                 }
                 return if any_settled {
@@ -449,6 +485,145 @@ impl FineCorrection {
             }
         }
     }
+}
+
+impl FineCorrection {
+    /// Forget slot `slot`'s corrections (its object was taken out again,
+    /// [`find_misplaced`]): the next object placed there starts with a
+    /// fresh budget.
+    pub fn forget_slot(&mut self, slot: usize) {
+        if let Some(c) = self.counts.get_mut(slot) {
+            *c = 0;
+        }
+        if let Some(b) = self.last_pull_beta.get_mut(slot) {
+            *b = None;
+        }
+        if let Some(b) = self.settled_beta.get_mut(slot) {
+            *b = None;
+        }
+        if let Some(r) = self.refreshed.get_mut(slot) {
+            *r = false;
+        }
+    }
+}
+
+/// A part in the goal bin that fine correction cannot fix: its top face
+/// stands higher than the slots under it by more than
+/// [`CorrectionParams::repick_rise_fraction`] of their object's smallest
+/// side (it lies on the wrong face, on top of another part, or across a
+/// neighbour). Not in the paper; the pipeline picks it at
+/// [`Misplaced::pick_m`] and puts it back into B_init.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Misplaced {
+    /// The slot to free, among the goals given: of the filled slots that
+    /// show no top face at their own height, the one placed last (the part
+    /// most likely knocked off its cup; a part on top of another hides
+    /// that one's face too); when each filled slot shows one, the filled
+    /// slot nearest to the part.
+    pub slot: usize,
+    /// Pick point: the centroid of the raised top face (world, m).
+    pub pick_m: Point3<f64>,
+    /// Tool yaw for the pick: the face's long axis (rad; 0 when square).
+    pub yaw_rad: f64,
+    /// Height of the face's centroid above the highest slot top under it
+    /// (m).
+    pub rise_m: f64,
+    /// Angle of the face's normal from vertical (rad): a face tilted beyond
+    /// the cup's alignment tolerance cannot be picked top-down.
+    pub tilt_rad: f64,
+}
+
+/// The raised top faces among `segs` ([`top_face_segments`] of the goal
+/// bin), highest rise first ([`Misplaced`]). `placed[i]`: when goal `i`'s
+/// object was placed (a larger number later; `None`: the slot is empty); a
+/// raised face frees one of the placed slots. None when no goal is placed
+/// or the check is off (`repick_rise_fraction` 0).
+///
+/// A face's "slots under it" are the goals whose footprint centre lies
+/// within `assoc_radius_m` of the face's centre (every goal of a column in
+/// a layered arrangement; the highest top counts), else the nearest goal.
+pub fn find_misplaced(
+    segs: &[TopFaceSegment],
+    goals: &[SlotGoal],
+    placed: &[Option<usize>],
+    params: &CorrectionParams,
+) -> Vec<Misplaced> {
+    let frac = params.repick_rise_fraction;
+    if frac <= 0.0 || !params.valid() {
+        return Vec::new();
+    }
+    let rects: Vec<Option<SlotRect>> = goals.iter().map(SlotRect::of).collect();
+    let order = |i: usize| placed.get(i).copied().flatten();
+    let is_filled = |i: usize| order(i).is_some();
+    if !(0..goals.len()).any(is_filled) {
+        return Vec::new();
+    }
+    // Per segment: the rise above the slots under it, if over the bound.
+    let rise_of = |s: &TopFaceSegment| -> Option<f64> {
+        let c = Vector2::new(s.centre_m.x, s.centre_m.y);
+        let mut top = f64::NEG_INFINITY;
+        let mut side = f64::INFINITY;
+        let mut nearest: Option<(f64, usize)> = None;
+        for (i, r) in rects.iter().enumerate() {
+            let Some(r) = r else { continue };
+            let d = (c - r.c).norm();
+            if nearest.is_none_or(|(bd, _)| d < bd) {
+                nearest = Some((d, i));
+            }
+            if d <= params.assoc_radius_m {
+                top = top.max(r.top_z);
+                side = side.min(goals[i].size_m.min());
+            }
+        }
+        if top == f64::NEG_INFINITY {
+            let (_, i) = nearest?;
+            top = rects[i]?.top_z;
+            side = goals[i].size_m.min();
+        }
+        let rise = s.centre_m.z - top;
+        (side.is_finite() && rise > frac * side).then_some(rise)
+    };
+    let rises: Vec<Option<f64>> = segs.iter().map(rise_of).collect();
+    // Filled slots that show a top face at their own height.
+    let level: Vec<TopFaceSegment> = segs
+        .iter()
+        .zip(&rises)
+        .filter(|(_, r)| r.is_none())
+        .map(|(s, _)| s.clone())
+        .collect();
+    let mut shown = vec![false; goals.len()];
+    for (_, ti) in associate(&level, &rects, params) {
+        shown[ti] = true;
+    }
+    let mut out: Vec<Misplaced> = Vec::new();
+    for (s, rise) in segs.iter().zip(&rises) {
+        let Some(rise) = *rise else { continue };
+        let c = Vector2::new(s.centre_m.x, s.centre_m.y);
+        let last_unshown = (0..goals.len())
+            .filter(|&i| rects[i].is_some() && is_filled(i) && !shown[i])
+            .max_by_key(|&i| (order(i), std::cmp::Reverse(i)));
+        let nearest = || {
+            rects
+                .iter()
+                .enumerate()
+                .filter(|(i, r)| r.is_some() && is_filled(*i))
+                .map(|(i, r)| ((c - r.expect("filtered").c).norm(), i))
+                .min_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)))
+                .map(|(_, i)| i)
+        };
+        let Some(slot) = last_unshown.or_else(nearest) else {
+            continue;
+        };
+        out.push(Misplaced {
+            slot,
+            pick_m: s.centre_m,
+            yaw_rad: s.yaw_rad.unwrap_or(0.0),
+            rise_m: rise,
+            tilt_rad: s.normal.z.clamp(-1.0, 1.0).acos(),
+        });
+    }
+    out.sort_by(|a, b| b.rise_m.total_cmp(&a.rise_m).then(a.slot.cmp(&b.slot)));
+    out
 }
 
 /// The slots of an arrangement as [`SlotGoal`]s.

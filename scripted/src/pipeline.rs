@@ -17,7 +17,10 @@
 //! the object dimensions and the target arrangement ([`PackingTask`]).
 
 use crate::cell::{CameraId, Capture, Cell, CellError, Waypoint};
-use crate::correction::{CorrectionDecision, CorrectionParams, FineCorrection, SlotGoal};
+use crate::correction::{
+    find_misplaced, top_face_segments, CorrectionDecision, CorrectionParams, FineCorrection,
+    Misplaced, SlotGoal,
+};
 use crate::noise::{NoiseLevel, NoiseModel};
 use crate::perception::pick_point::select_pick_point_unaware;
 use crate::perception::pose::PoseParams;
@@ -177,6 +180,33 @@ pub enum FailureReason {
     /// boxes side by side on their narrow face, one segment without the
     /// mask). Not in the paper.
     RepeatedNudges,
+    /// Fine correction saw a part in the goal bin standing too high for its
+    /// slot (on the wrong face, on top of another, across a neighbour;
+    /// [`find_misplaced`]); it was picked up and put back into B_init, and
+    /// its slot is open again. Not in the paper.
+    MisplacedInGoal,
+}
+
+/// How a FINECORRECTION round ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum CorrectionEnd {
+    /// NoError, the budget or the timeout: the placement is done.
+    Finished,
+    /// Stopped at a correction decision ([`PendingCorrection`]).
+    Paused,
+    /// A raised part was put back into B_init ([`ScriptedPipeline::repick`]).
+    Repicked,
+}
+
+impl CorrectionEnd {
+    /// The step's outcome after the placement into `slot` and this round.
+    fn outcome(self, slot: usize) -> StepOutcome {
+        match self {
+            Self::Finished => StepOutcome::Transferred { slot },
+            Self::Paused => StepOutcome::Deciding(DecisionKind::Correction),
+            Self::Repicked => StepOutcome::Progress(Some(FailureReason::MisplacedInGoal)),
+        }
+    }
 }
 
 /// After this many steps in a row in which the cell refused the pick of
@@ -266,6 +296,7 @@ impl FailureReason {
             Self::RepeatedDoubleLift => "repeated_double_lift".into(),
             Self::ObjectsOutOfReach => "objects_out_of_reach".into(),
             Self::PulledInwards => "pulled_inwards".into(),
+            Self::MisplacedInGoal => "misplaced_in_goal".into(),
             Self::WrongProduct => "wrong_product".into(),
             Self::RepeatedNudges => "repeated_nudges".into(),
         }
@@ -882,6 +913,13 @@ pub struct ScriptedPipeline {
     /// Index in [`PackingTask::products`] of the object being handled
     /// (picked, toppled, placed, corrected).
     active_product: usize,
+    /// Re-pick attempts in each goal bin ([`CorrectionParams::max_repicks`]).
+    repicks: BTreeMap<usize, usize>,
+    /// Where a re-pick did not seal or was refused: not tried again.
+    repick_tried: Vec<Point3<f64>>,
+    /// The slots filled, in the order they were (a re-pick removes its
+    /// slot).
+    fill_log: Vec<usize>,
 }
 
 /// The kinds of decision the pipeline makes within a step, in the order a
@@ -1121,6 +1159,9 @@ impl ScriptedPipeline {
             pause: DecisionPoints::NONE,
             pending: None,
             active_product: 0,
+            repicks: BTreeMap::new(),
+            repick_tried: Vec::new(),
+            fill_log: Vec::new(),
         }
     }
 
@@ -1707,14 +1748,14 @@ impl ScriptedPipeline {
                     self.stats.count(&FailureReason::KnockedOffInGoal);
                 }
                 self.filled[slot_i] = true;
+                self.fill_log.push(slot_i);
                 self.buried.clear();
                 self.rdl_nudges = 0;
                 self.stats.transfers += 1;
-                if corrects
-                    && self.version.fine_correction()
-                    && self.fine_correct(cell, task, slot_i, dec)?
-                {
-                    return Ok(Some(StepOutcome::Deciding(DecisionKind::Correction)));
+                if corrects && self.version.fine_correction() {
+                    return Ok(Some(
+                        self.fine_correct(cell, task, slot_i, dec)?.outcome(slot_i),
+                    ));
                 }
                 Ok(Some(StepOutcome::Transferred { slot: slot_i }))
             }
@@ -1819,15 +1860,16 @@ impl ScriptedPipeline {
     /// FINECORRECTION (Alg. 4) after a placement into `slot`: snapshot, act,
     /// repeat until the cloud agrees with the target (NoError), the
     /// per-object budget (4, Sec. VI-E) is spent, or the tick timeout passes.
-    /// Each action is [`primitives::correct`]. True when the step stopped at
-    /// a correction decision ([`PendingCorrection`]).
+    /// Each action is [`primitives::correct`]. Before each decision, a part
+    /// no correction can fix ([`find_misplaced`]) is picked up and put back
+    /// into B_init ([`Self::repick`]).
     fn fine_correct(
         &mut self,
         cell: &mut dyn Cell,
         task: &PackingTask,
         slot: usize,
         dec: &StepDecisions,
-    ) -> Result<bool, FailureReason> {
+    ) -> Result<CorrectionEnd, FailureReason> {
         let deadline =
             cell.elapsed_ticks() + (self.params.correction_timeout_s / cell.tick_s()).ceil() as u64;
         self.correction_loop(cell, task, slot, deadline, None, dec)
@@ -1843,7 +1885,7 @@ impl ScriptedPipeline {
         deadline_ticks: u64,
         mut first: Option<crate::correction::CorrectionAction>,
         dec: &StepDecisions,
-    ) -> Result<bool, FailureReason> {
+    ) -> Result<CorrectionEnd, FailureReason> {
         let m = self.params.motion;
         let ex = self.params.exec();
         // the slots of the bin being packed (every slot for a one-bin task),
@@ -1859,11 +1901,16 @@ impl ScriptedPipeline {
                 size_m: s.size_m,
             })
             .collect();
+        // goal i of this bin is slot global[i] of the task
+        let global: Vec<usize> = (0..task.target.slots.len())
+            .filter(|&i| task.target.slots[i].bin == bin)
+            .collect();
         let transit = task.transit_z_m();
-        let fc = self
-            .correction
+        let cp = self.params.correction.clone();
+        let n_goals = goals.len();
+        self.correction
             .entry(bin)
-            .or_insert_with(|| FineCorrection::new(self.params.correction.clone(), goals.len()));
+            .or_insert_with(|| FineCorrection::new(cp, n_goals));
         loop {
             let action = match first.take() {
                 Some(a) => a,
@@ -1888,13 +1935,46 @@ impl ScriptedPipeline {
                         Err(e) => return Err(e.into()),
                     }
                     let cap = cell.capture(task.goal_camera)?;
-                    let action =
-                        match fc.next_action_goals(cap.cloud(), &goals, &task.target.bin_pose) {
-                            CorrectionDecision::Act(a) => a,
-                            CorrectionDecision::Done => break,
-                            CorrectionDecision::BudgetExhausted
-                            | CorrectionDecision::NoProgress => break,
-                        };
+                    let cp = &self.params.correction;
+                    let segs = top_face_segments(cap.cloud(), &goals, &task.target.bin_pose, cp);
+                    if self.repicks.get(&bin).copied().unwrap_or(0) < cp.max_repicks {
+                        let placed: Vec<Option<usize>> = global
+                            .iter()
+                            .map(|&g| self.fill_log.iter().rposition(|&f| f == g))
+                            .collect();
+                        // a face the cup can seal on (within 3/4 of its
+                        // alignment tolerance), not where a re-pick failed
+                        let tilt_max = 0.75 * task.align_tolerance_rad;
+                        let tried = &self.repick_tried;
+                        let next =
+                            find_misplaced(&segs, &goals, &placed, cp)
+                                .into_iter()
+                                .find(|m| {
+                                    m.tilt_rad <= tilt_max
+                                        && !tried
+                                            .iter()
+                                            .any(|t| (t.xy() - m.pick_m.xy()).norm() < 0.02)
+                                });
+                        if let Some(m) = next {
+                            if self.repick(cell, task, bin, &m, global[m.slot])? {
+                                return Ok(CorrectionEnd::Repicked);
+                            }
+                            continue;
+                        }
+                    }
+                    let fc = self.correction.get_mut(&bin).expect("inserted above");
+                    let action = match fc.next_action_on(
+                        cap.cloud(),
+                        &segs,
+                        &goals,
+                        &task.target.bin_pose,
+                    ) {
+                        CorrectionDecision::Act(a) => a,
+                        CorrectionDecision::Done => break,
+                        CorrectionDecision::BudgetExhausted | CorrectionDecision::NoProgress => {
+                            break
+                        }
+                    };
                     if self.pause.correction {
                         self.pending = Some(Pending::Correction(PendingCorrection {
                             placed_slot: slot,
@@ -1902,7 +1982,7 @@ impl ScriptedPipeline {
                             capture: cap,
                             deadline_ticks,
                         }));
-                        return Ok(true);
+                        return Ok(CorrectionEnd::Paused);
                     }
                     action
                 }
@@ -1917,7 +1997,55 @@ impl ScriptedPipeline {
                 }
             }
         }
-        Ok(false)
+        Ok(CorrectionEnd::Finished)
+    }
+
+    /// Pick the raised part `m` out of goal bin `bin` and put it back into
+    /// B_init ([`primitives::put_back`]); its slot (`slot`, a task slot
+    /// index) is open again and its corrections forgotten
+    /// ([`FailureReason::MisplacedInGoal`]). False when the cup did not seal
+    /// or the cell refused the pick: the point is not tried again this run,
+    /// and correction goes on. Not in the paper.
+    fn repick(
+        &mut self,
+        cell: &mut dyn Cell,
+        task: &PackingTask,
+        bin: usize,
+        m: &Misplaced,
+        slot: usize,
+    ) -> Result<bool, FailureReason> {
+        let ex = self.params.exec();
+        self.stats.picks += 1;
+        *self.repicks.entry(bin).or_insert(0) += 1;
+        match primitives::pick(cell, task, &m.pick_m, m.yaw_rad, [0.0; 2], &ex.motion)? {
+            PickOutcome::Sealed => {
+                // counted by the step's outcome
+                primitives::put_back(cell, task, &ex)?;
+                if let Some(f) = self.filled.get_mut(slot) {
+                    *f = false;
+                }
+                self.fill_log.retain(|&f| f != slot);
+                let local = (0..slot)
+                    .filter(|&i| task.target.slots[i].bin == bin)
+                    .count();
+                if let Some(fc) = self.correction.get_mut(&bin) {
+                    fc.forget_slot(local);
+                }
+                Ok(true)
+            }
+            PickOutcome::Missed => {
+                self.stats.count(&FailureReason::PickFailed);
+                self.repick_tried.push(m.pick_m);
+                Ok(false)
+            }
+            PickOutcome::Refused => {
+                self.stats.picks -= 1;
+                *self.repicks.entry(bin).or_insert(0) -= 1;
+                self.stats.count(&FailureReason::Unreachable);
+                self.repick_tried.push(m.pick_m);
+                Ok(false)
+            }
+        }
     }
 
     /// One step with the decisions of an outer policy at the named decision
@@ -2127,7 +2255,7 @@ impl ScriptedPipeline {
                     }
                     _ => Some(action),
                 };
-                let paused = match first {
+                let end = match first {
                     Some(a) => self.correction_loop(
                         cell,
                         held,
@@ -2136,15 +2264,9 @@ impl ScriptedPipeline {
                         Some(a),
                         dec,
                     )?,
-                    None => false,
+                    None => CorrectionEnd::Finished,
                 };
-                Ok(if paused {
-                    StepOutcome::Deciding(DecisionKind::Correction)
-                } else {
-                    StepOutcome::Transferred {
-                        slot: p.placed_slot,
-                    }
-                })
+                Ok(end.outcome(p.placed_slot))
             }
         }
     }
@@ -2219,6 +2341,9 @@ impl PackingPolicy for ScriptedPipeline {
         self.refused_pick_steps = 0;
         self.pending = None;
         self.active_product = 0;
+        self.repicks.clear();
+        self.repick_tried.clear();
+        self.fill_log.clear();
     }
 
     fn step(&mut self, cell: &mut dyn Cell, task: &PackingTask) -> StepOutcome {

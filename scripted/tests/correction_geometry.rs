@@ -1,7 +1,8 @@
 //! FINECORRECTION (Alg. 4) on synthetic point clouds of a 3x3 soap grid:
 //! a perfect arrangement needs nothing, a tilted bar gets a Tilt push along
 //! its projected normal, an offset bar a Pull of the offset towards its slot,
-//! a turned bar a Pull with a yaw; pivot ordering; the per-object budget.
+//! a turned bar a Pull with a yaw; pivot ordering; the per-object budget;
+//! the raised parts a re-pick takes out (`find_misplaced`).
 
 mod push_support;
 
@@ -10,8 +11,8 @@ use push_support::*;
 use tightpack_env::geom::pose_xyz_rpy;
 use tightpack_env::{PointCloud, Pose};
 use tightpack_scripted::correction::{
-    fine_correction_step_goals, top_face_segments, CorrectionDecision, CorrectionKind,
-    CorrectionParams, FineCorrection, PivotCorner, SlotGoal,
+    find_misplaced, fine_correction_step_goals, top_face_segments, CorrectionDecision,
+    CorrectionKind, CorrectionParams, FineCorrection, PivotCorner, SlotGoal,
 };
 
 /// Slot index of grid cell (i, j): row-major from the (-x, -y) corner.
@@ -590,4 +591,144 @@ fn without_masks_one_bar_across_two_slots_is_one_segment() {
         (c.x - s.x).abs() < 0.002 && (c.y - s.y - 0.03).abs() < 0.002,
         "{c:?}"
     );
+}
+
+/// Every slot of the grid placed, in slot order.
+const ALL_PLACED: [Option<usize>; 9] = [
+    Some(0),
+    Some(1),
+    Some(2),
+    Some(3),
+    Some(4),
+    Some(5),
+    Some(6),
+    Some(7),
+    Some(8),
+];
+
+/// A bar standing on its narrow face (object +y up) at planar `(x, y)`.
+fn on_narrow_face(x: f64, y: f64) -> Pose {
+    pose_xyz_rpy(
+        [x, y, SOAP[1] / 2.0],
+        [std::f64::consts::FRAC_PI_2, 0.0, 0.0],
+    )
+}
+
+#[test]
+fn a_bar_on_its_narrow_face_is_found_raised_by_the_difference_of_its_sides() {
+    let p = grid_slot(2, 2).translation.vector;
+    let objects = arrangement(&[((2, 2), Some(on_narrow_face(p.x, p.y)))]);
+    for mask_free in [false, true] {
+        let cloud = cloud_of(&objects, mask_free);
+        let params = CorrectionParams::default();
+        let segs = top_face_segments(&cloud, &goals(), &Pose::identity(), &params);
+        let found = find_misplaced(&segs, &goals(), &ALL_PLACED, &params);
+        assert_eq!(found.len(), 1, "mask_free {mask_free}: {found:?}");
+        let m = found[0];
+        assert_eq!(m.slot, idx(2, 2), "mask_free {mask_free}");
+        // its top face (the 0.095 x 0.036 narrow face) at 0.068 m, the
+        // slots' tops at 0.036 m
+        assert!(
+            (m.rise_m - (SOAP[1] - SOAP[2])).abs() < 0.003,
+            "mask_free {mask_free}: rise {}",
+            m.rise_m
+        );
+        assert!(
+            (m.pick_m.coords.xy() - p.xy()).norm() < 0.005,
+            "{:?}",
+            m.pick_m
+        );
+        assert!(m.tilt_rad < 3f64.to_radians(), "tilt {}", m.tilt_rad);
+        // the slot's own bar fills it flat: nothing to take out
+        let flat = cloud_of(&arrangement(&[]), mask_free);
+        let segs = top_face_segments(&flat, &goals(), &Pose::identity(), &params);
+        assert!(find_misplaced(&segs, &goals(), &ALL_PLACED, &params).is_empty());
+        // off, the paper's Alg. 4
+        let off = CorrectionParams {
+            repick_rise_fraction: 0.0,
+            ..CorrectionParams::default()
+        };
+        let segs = top_face_segments(&cloud, &goals(), &Pose::identity(), &off);
+        assert!(find_misplaced(&segs, &goals(), &ALL_PLACED, &off).is_empty());
+    }
+}
+
+#[test]
+fn a_bar_on_top_of_another_frees_the_filled_slot_that_shows_no_face() {
+    // slot (2, 2)'s bar came to rest flat on top of the centre bar
+    let c = grid_slot(1, 1).translation.vector;
+    let on_top = pose_xyz_rpy([c.x + 0.004, c.y, SOAP[2] * 1.5], [0.0, 0.0, 0.0]);
+    let mut objects = arrangement(&[((2, 2), None)]);
+    objects.push(on_top);
+    let params = CorrectionParams::default();
+    let segs = top_face_segments(
+        &cloud_of(&objects, false),
+        &goals(),
+        &Pose::identity(),
+        &params,
+    );
+    let found = find_misplaced(&segs, &goals(), &ALL_PLACED, &params);
+    assert_eq!(found.len(), 1, "{found:?}");
+    assert_eq!(found[0].slot, idx(2, 2), "the empty one, not the centre");
+    assert!(
+        (found[0].rise_m - SOAP[2]).abs() < 0.003,
+        "rise {}",
+        found[0].rise_m
+    );
+    // the centre's face is hidden too: of the two, the one placed last
+    let mut order = ALL_PLACED;
+    order.swap(idx(1, 1), idx(2, 2));
+    let found = find_misplaced(&segs, &goals(), &order, &params);
+    assert_eq!(found[0].slot, idx(1, 1));
+    // with slot (2, 2) not filled, the centre is the one
+    let mut placed = ALL_PLACED;
+    placed[idx(2, 2)] = None;
+    let found = find_misplaced(&segs, &goals(), &placed, &params);
+    assert_eq!(found.len(), 1);
+    assert_eq!(found[0].slot, idx(1, 1));
+    // no slot filled: nothing to free
+    assert!(find_misplaced(&segs, &goals(), &[None; 9], &params).is_empty());
+}
+
+#[test]
+fn a_first_layer_bar_under_an_open_second_layer_slot_is_not_raised() {
+    // two layers: the second layer's slots stand on the first's
+    let mut two = goals();
+    for g in goals() {
+        let mut up = g;
+        up.pose.translation.vector.z += SOAP[2];
+        two.push(up);
+    }
+    let mut filled = [None; 18];
+    filled[..9].copy_from_slice(&ALL_PLACED);
+    let params = CorrectionParams::default();
+    let cloud = cloud_of(&arrangement(&[]), false);
+    let segs = top_face_segments(&cloud, &two, &Pose::identity(), &params);
+    assert!(find_misplaced(&segs, &two, &filled, &params).is_empty());
+    // a bar on its narrow face in the first layer stands 32 mm above its
+    // own slot but below the second layer's top: not raised
+    let p = grid_slot(0, 0).translation.vector;
+    let objects = arrangement(&[((0, 0), Some(on_narrow_face(p.x, p.y)))]);
+    let segs = top_face_segments(&cloud_of(&objects, false), &two, &Pose::identity(), &params);
+    assert!(find_misplaced(&segs, &two, &filled, &params).is_empty());
+}
+
+#[test]
+fn forgetting_a_slot_gives_it_a_fresh_budget() {
+    let mut fc = FineCorrection::new(CorrectionParams::default(), 9);
+    let off = grid_slot(2, 2) * pose_xyz_rpy([0.012, 0.0, 0.0], [0.0, 0.0, 0.0]);
+    let cloud = cloud_of(&arrangement(&[((2, 2), Some(off))]), false);
+    for _ in 0..4 {
+        assert!(matches!(
+            fc.next_action_goals(&cloud, &goals(), &Pose::identity()),
+            CorrectionDecision::Act(_)
+        ));
+    }
+    assert_eq!(fc.counts()[idx(2, 2)], 4);
+    fc.forget_slot(idx(2, 2));
+    assert_eq!(fc.counts()[idx(2, 2)], 0);
+    assert!(matches!(
+        fc.next_action_goals(&cloud, &goals(), &Pose::identity()),
+        CorrectionDecision::Act(a) if a.slot == idx(2, 2)
+    ));
 }

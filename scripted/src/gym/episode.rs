@@ -189,6 +189,16 @@ impl Episode {
         }
     }
 
+    /// Take the policy's own record of filled slots (`filled[j]`: slot `j`
+    /// holds an object it placed): a slot it emptied again (a part picked
+    /// back out of the goal bin, [`crate::correction::find_misplaced`]) is
+    /// open again. Slots beyond `filled` keep their record.
+    pub fn sync_placed(&mut self, filled: &[bool]) {
+        for (p, f) in self.placed.iter_mut().zip(filled) {
+            *p = *f;
+        }
+    }
+
     /// The first slot not placed.
     pub fn first_unplaced(&self) -> Option<usize> {
         self.placed.iter().position(|p| !p)

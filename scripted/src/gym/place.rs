@@ -283,9 +283,7 @@ impl GymEnv for PackPlace {
             .ok_or_else(|| TpError::Command(format!("{ID}: reset() before step()")))?;
         let (sim, task) = self.core.parts()?;
         let out = agent.step(sim, task, action);
-        if let Some(j) = out.placed {
-            self.core.set_placed(j);
-        }
+        self.core.sync_placed(agent.pipeline().filled_slots());
         self.stats = out.stats();
         let r = self.core.finish_step(
             &[(EXTRA_TERMS[0], out.pick_fail_reward())],

@@ -491,9 +491,9 @@ impl GymEnv for PackPrimitive {
             .ok_or_else(|| TpError::Command(format!("{ID}: reset() before step()")))?;
         let (sim, task) = self.core.parts()?;
         let out = agent.step(sim, task, action);
-        if let Some(j) = out.inner.placed {
-            self.core.set_placed(j);
-        }
+        // the pipeline's record: a placement fills a slot, a re-pick from
+        // the goal bin empties one again
+        self.core.sync_placed(agent.pipeline().filled_slots());
         self.stats = out.stats();
         // success is judged where V1's step ends, not between its decisions
         // (after the last placement its corrections are still to come)

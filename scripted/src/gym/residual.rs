@@ -196,9 +196,9 @@ impl GymEnv for PackResidual {
             .ok_or_else(|| TpError::Command(format!("{ID}: reset() before step()")))?;
         let (sim, task) = self.core.parts()?;
         let out = residual_step(pipe, sim, task, &residual);
-        if let StepOutcome::Transferred { slot } = out.outcome {
-            self.core.set_placed(slot);
-        }
+        // the pipeline's record: a placement fills a slot, a re-pick from
+        // the goal bin empties one again
+        self.core.sync_placed(pipe.filled_slots());
         self.stats = out.stats;
         Ok(self.core.end_step(&[], out.done()))
     }

@@ -310,6 +310,13 @@ impl SimEnvCore {
         }
     }
 
+    /// Take the policy's record of filled slots ([`Episode::sync_placed`]).
+    pub fn sync_placed(&mut self, filled: &[bool]) {
+        if let Some(ep) = self.episode.as_mut() {
+            ep.sync_placed(filled);
+        }
+    }
+
     /// The next slot the policy fills (the first it has not placed).
     pub fn next_slot(&self) -> Option<usize> {
         self.episode.as_ref().and_then(Episode::first_unplaced)

@@ -12,9 +12,11 @@
 //! a least-squares plane, trimmed of outliers and fitted again.
 //!
 //! The knobs are the segmentation fields of [`CorrectionParams`] (`voxel_m`,
-//! `normal_radius_m`, `side_face_min_nz`, `floor_margin_m`, `max_rise_m`,
-//! `region_margin_m`, `min_segment_voxels`, `plane_trim_m`, `top_band_m`,
-//! `min_segment_width_m`), set in one place with the rest of Alg. 4's.
+//! `normal_radius_m`, `side_face_min_nz`, `floor_margin_m`, `max_rise_m`
+//! (raised to the longest object side + 2 cm while `repick_rise_fraction`
+//! is on), `region_margin_m`, `min_segment_voxels`, `plane_trim_m`,
+//! `top_band_m`, `min_segment_width_m`), set in one place with the rest of
+//! Alg. 4's.
 //! [`crate::correction`] associates the segments with the slots and decides
 //! the correction.
 
@@ -167,11 +169,20 @@ pub fn top_face_segments(
         .map(|r| r.bottom_z)
         .fold(f64::INFINITY, f64::min)
         + params.floor_margin_m;
+    // With the re-pick check on, high enough for a part standing on its
+    // end on top of another ([`crate::correction::find_misplaced`]); the
+    // association with slots keeps `max_rise_m`.
+    let rise = if params.repick_rise_fraction > 0.0 {
+        let longest = goals.iter().map(|g| g.size_m.max()).fold(0.0_f64, f64::max);
+        params.max_rise_m.max(longest + 0.02)
+    } else {
+        params.max_rise_m
+    };
     let z_hi = rects
         .iter()
         .map(|r| r.top_z)
         .fold(f64::NEG_INFINITY, f64::max)
-        + params.max_rise_m;
+        + rise;
     let has_ids = cloud
         .mask
         .iter()
