@@ -38,6 +38,15 @@
 //! * Segments are associated with slots greedily by planar distance (the
 //!   arrangement is unlabelled, Sec. III); slots without a segment (not yet
 //!   filled) are never corrected.
+//!
+//! ## Additions, not in the paper
+//! * A slot moved after its budget was spent gets one fresh budget
+//!   ([`CorrectionParams::refresh_growth_m`]).
+//! * A part no push or pull can turn (on the wrong face, on top of another)
+//!   shows as a top face standing too high for the slots under it
+//!   ([`find_misplaced`], [`CorrectionParams::repick_rise_fraction`]); the
+//!   pipeline picks it up and puts it back into B_init, and its slot is
+//!   filled again from there.
 
 use crate::geometry::{pose_is_finite, tool_at, wrap_half_pi};
 use crate::perception::top_faces::SlotRect;
@@ -518,9 +527,10 @@ pub struct Misplaced {
     /// The slot to free, among the goals given: of the filled slots that
     /// show no top face at their own height, the one placed last (the part
     /// most likely knocked off its cup; a part on top of another hides
-    /// that one's face too); when each filled slot shows one, the filled
-    /// slot nearest to the part.
-    pub slot: usize,
+    /// that one's face too). `None` when every filled slot shows one: the
+    /// part is one more than the slots filled (e.g. it fell off the cup on
+    /// its way), and taking it out frees nothing.
+    pub slot: Option<usize>,
     /// Pick point: the centroid of the raised top face (world, m).
     pub pick_m: Point3<f64>,
     /// Tool yaw for the pick: the face's long axis (rad; 0 when square).
@@ -598,22 +608,9 @@ pub fn find_misplaced(
     let mut out: Vec<Misplaced> = Vec::new();
     for (s, rise) in segs.iter().zip(&rises) {
         let Some(rise) = *rise else { continue };
-        let c = Vector2::new(s.centre_m.x, s.centre_m.y);
-        let last_unshown = (0..goals.len())
+        let slot = (0..goals.len())
             .filter(|&i| rects[i].is_some() && is_filled(i) && !shown[i])
             .max_by_key(|&i| (order(i), std::cmp::Reverse(i)));
-        let nearest = || {
-            rects
-                .iter()
-                .enumerate()
-                .filter(|(i, r)| r.is_some() && is_filled(*i))
-                .map(|(i, r)| ((c - r.expect("filtered").c).norm(), i))
-                .min_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)))
-                .map(|(_, i)| i)
-        };
-        let Some(slot) = last_unshown.or_else(nearest) else {
-            continue;
-        };
         out.push(Misplaced {
             slot,
             pick_m: s.centre_m,

@@ -625,7 +625,7 @@ fn a_bar_on_its_narrow_face_is_found_raised_by_the_difference_of_its_sides() {
         let found = find_misplaced(&segs, &goals(), &ALL_PLACED, &params);
         assert_eq!(found.len(), 1, "mask_free {mask_free}: {found:?}");
         let m = found[0];
-        assert_eq!(m.slot, idx(2, 2), "mask_free {mask_free}");
+        assert_eq!(m.slot, Some(idx(2, 2)), "mask_free {mask_free}");
         // its top face (the 0.095 x 0.036 narrow face) at 0.068 m, the
         // slots' tops at 0.036 m
         assert!(
@@ -669,7 +669,11 @@ fn a_bar_on_top_of_another_frees_the_filled_slot_that_shows_no_face() {
     );
     let found = find_misplaced(&segs, &goals(), &ALL_PLACED, &params);
     assert_eq!(found.len(), 1, "{found:?}");
-    assert_eq!(found[0].slot, idx(2, 2), "the empty one, not the centre");
+    assert_eq!(
+        found[0].slot,
+        Some(idx(2, 2)),
+        "the empty one, not the centre"
+    );
     assert!(
         (found[0].rise_m - SOAP[2]).abs() < 0.003,
         "rise {}",
@@ -679,13 +683,27 @@ fn a_bar_on_top_of_another_frees_the_filled_slot_that_shows_no_face() {
     let mut order = ALL_PLACED;
     order.swap(idx(1, 1), idx(2, 2));
     let found = find_misplaced(&segs, &goals(), &order, &params);
-    assert_eq!(found[0].slot, idx(1, 1));
+    assert_eq!(found[0].slot, Some(idx(1, 1)));
     // with slot (2, 2) not filled, the centre is the one
     let mut placed = ALL_PLACED;
     placed[idx(2, 2)] = None;
     let found = find_misplaced(&segs, &goals(), &placed, &params);
     assert_eq!(found.len(), 1);
-    assert_eq!(found[0].slot, idx(1, 1));
+    assert_eq!(found[0].slot, Some(idx(1, 1)));
+    // a part beyond the slots filled (each shows its face) frees none
+    let mut objects = arrangement(&[]);
+    objects.push(on_top);
+    let segs = top_face_segments(
+        &cloud_of(&objects, false),
+        &goals(),
+        &Pose::identity(),
+        &params,
+    );
+    let mut placed = ALL_PLACED;
+    placed[idx(1, 1)] = None;
+    let found = find_misplaced(&segs, &goals(), &placed, &params);
+    assert_eq!(found.len(), 1);
+    assert_eq!(found[0].slot, None);
     // no slot filled: nothing to free
     assert!(find_misplaced(&segs, &goals(), &[None; 9], &params).is_empty());
 }

@@ -9,10 +9,16 @@
 //!
 //! | decision | when | the action's part | the primitive it parameterises |
 //! |---|---|---|---|
-//! | `pick` | B_init sensed, its objects' poses estimated and ranked (Sec. IV-A) | `candidate` | [`primitives::pick`] of that candidate first (the others follow in the pipeline's order as fall-backs), the post-pick check ([`primitives::check_held`], Sec. IV-B) |
-//! | `topple` | the check found the held object on the wrong face | `topple_eps` | TOPPLE (Alg. 1: [`primitives::plan_topple_on`], [`primitives::execute_topple`]) with GETOFFSET's ε |
-//! | `placement` | the object held above B_goal, B_goal's snapshot taken | `high_offset_x` … `yaw_correction` | TIGHTPUSHPLACE's two pushes (Alg. 2-3, [`primitives::place`] with [`PlaceParams`]) as in `PackPlace-v0` |
-//! | `correction` | after a placement, FINECORRECTION (Alg. 4) found an error on a snapshot | `correct_x`, `correct_y`, `correct_yaw`, `correct_stop` | the tilt push or pull ([`primitives::correct`]) with a residual, or stop correcting this placement |
+//! | `pick` | B_init sensed, its objects' poses estimated and ranked (Sec. IV-A) | `candidate` | [`primitives::pick`](crate::primitives::pick) of that candidate first (the others follow in the pipeline's order as fall-backs), the post-pick check ([`primitives::check_held`](crate::primitives::check_held), Sec. IV-B) |
+//! | `topple` | the check found the held object on the wrong face | `topple_eps` | TOPPLE (Alg. 1: [`primitives::plan_topple_on`](crate::primitives::plan_topple_on), [`primitives::execute_topple`](crate::primitives::execute_topple)) with GETOFFSET's ε |
+//! | `placement` | the object held above B_goal, B_goal's snapshot taken | `high_offset_x` … `yaw_correction` | TIGHTPUSHPLACE's two pushes (Alg. 2-3, [`primitives::place`](crate::primitives::place) with [`PlaceParams`]) as in `PackPlace-v0` |
+//! | `correction` | after a placement, FINECORRECTION (Alg. 4) found an error on a snapshot | `correct_x`, `correct_y`, `correct_yaw`, `correct_stop` | the tilt push or pull ([`primitives::correct`](crate::primitives::correct)) with a residual, or stop correcting this placement |
+//!
+//! A part in the goal bin that no correction can fix (on the wrong face, on
+//! top of another; [`crate::correction::find_misplaced`]) is picked out and
+//! put back into B_init by the pipeline itself, before the correction
+//! decision: no decision is asked for, and the observation's slot record
+//! shows its slot open again.
 //!
 //! ## Action encoding
 //! One `Box` in [-1, 1]^17 (stable-baselines3 takes one `Box`; a `Dict`
