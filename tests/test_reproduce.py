@@ -110,9 +110,9 @@ def test_the_constant_push_baseline_and_the_ablation_fields_change_the_run():
     for a, b in zip(same["per_episode"], base["per_episode"]):
         a.pop("wall_time_s"), b.pop("wall_time_s")
         assert a == b
-    # so are the fine correction's defaults (V1: the rules off)
+    # so are the fine correction's defaults (V1: those rules off, the re-pick on)
     v1 = _one("v1", "low", 5)
-    v1_same = _one("v1", "low", 5, {"min_progress_m": 0.0, "pull_overshoot_m": 0.0})
+    v1_same = _one("v1", "low", 5, {"min_progress_m": 0.0, "pull_overshoot_m": 0.0, "repick_rise_fraction": 0.4})
     for a, b in zip(v1_same["per_episode"], v1["per_episode"]):
         a.pop("wall_time_s"), b.pop("wall_time_s")
         assert a == b
@@ -126,6 +126,7 @@ def test_the_constant_push_baseline_and_the_ablation_fields_change_the_run():
         ({"execution_noise_x": 1.5}, "execution_noise_x"),
         ({"min_progress_m": -0.001}, "min_progress_m"),
         ({"pull_overshoot_m": 0.02}, "pull_overshoot_m"),
+        ({"repick_rise_fraction": 2.5}, "repick_rise_fraction"),
     ):
         with pytest.raises(Exception, match=field):
             _one("v2", "low", 5, bad)

@@ -552,6 +552,8 @@ pub struct Misplaced {
 /// A face's "slots under it" are the goals whose footprint centre lies
 /// within `assoc_radius_m` of the face's centre (every goal of a column in
 /// a layered arrangement; the highest top counts), else the nearest goal.
+/// Only faces with most of their points within the slots' footprints
+/// count (a bin wall's rim, seen in a cloud without masks, lies outside).
 pub fn find_misplaced(
     segs: &[TopFaceSegment],
     goals: &[SlotGoal],
@@ -608,6 +610,20 @@ pub fn find_misplaced(
     let mut out: Vec<Misplaced> = Vec::new();
     for (s, rise) in segs.iter().zip(&rises) {
         let Some(rise) = *rise else { continue };
+        // a part stands within the slots' footprints; a bin wall's rim (in
+        // a cloud without masks) lies outside every one, however central
+        // the centroid of its ring
+        let inside = s
+            .points_m
+            .iter()
+            .filter(|p| {
+                let q = Vector2::new(p.x, p.y);
+                rects.iter().flatten().any(|r| r.dist(&q) <= 0.003)
+            })
+            .count();
+        if 2 * inside < s.points_m.len() {
+            continue;
+        }
         let slot = (0..goals.len())
             .filter(|&i| rects[i].is_some() && is_filled(i) && !shown[i])
             .max_by_key(|&i| (order(i), std::cmp::Reverse(i)));

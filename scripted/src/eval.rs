@@ -93,6 +93,11 @@ pub struct Ablation {
     /// ([`crate::correction::CorrectionParams::pull_overshoot_m`]). Paper
     /// and default: 0. Range [0, 0.01].
     pub pull_overshoot_m: Option<f64>,
+    /// The re-pick of a part standing too high in the goal bin
+    /// ([`crate::correction::CorrectionParams::repick_rise_fraction`]; not
+    /// in the paper). 0 turns it off (the paper's Alg. 4); default 0.4.
+    /// Range [0, 2].
+    pub repick_rise_fraction: Option<f64>,
 }
 
 impl Ablation {
@@ -135,6 +140,12 @@ impl Ablation {
                 0.01,
                 "[0, 0.01]",
             ),
+            (
+                "ablation.repick_rise_fraction",
+                self.repick_rise_fraction,
+                2.0,
+                "[0, 2]",
+            ),
         ];
         for (name, v, hi, range) in fields {
             if let Some(v) = v {
@@ -165,6 +176,9 @@ impl Ablation {
         }
         if let Some(m) = self.pull_overshoot_m {
             params.correction.pull_overshoot_m = m;
+        }
+        if let Some(f) = self.repick_rise_fraction {
+            params.correction.repick_rise_fraction = f;
         }
         params
     }

@@ -654,6 +654,23 @@ fn a_bar_on_its_narrow_face_is_found_raised_by_the_difference_of_its_sides() {
 }
 
 #[test]
+fn the_rims_of_walls_close_around_the_grid_are_not_raised_parts() {
+    // the default goal bin (0.30 x 0.22 m inside, 0.11 m walls): the rims
+    // lie within the region of interest and, without masks, in the cloud
+    for mask_free in [false, true] {
+        let mut c = scene_cloud(&arrangement(&[]), 0.0015);
+        add_walls(&mut c, [0.30, 0.22], 0.11, 0.01, 0.002, mask_free);
+        if mask_free {
+            c.mask.iter_mut().for_each(|m| *m = 0);
+        }
+        let params = CorrectionParams::default();
+        let segs = top_face_segments(&c, &goals(), &Pose::identity(), &params);
+        let found = find_misplaced(&segs, &goals(), &ALL_PLACED, &params);
+        assert!(found.is_empty(), "mask_free {mask_free}: {found:?}");
+    }
+}
+
+#[test]
 fn a_bar_on_top_of_another_frees_the_filled_slot_that_shows_no_face() {
     // slot (2, 2)'s bar came to rest flat on top of the centre bar
     let c = grid_slot(1, 1).translation.vector;
