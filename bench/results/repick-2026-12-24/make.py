@@ -6,6 +6,8 @@ results.json, RESULTS.md and repick.png here, with the 95 % intervals over
 the piles (`tightpack.evaluation.interval95`, as `tightpack eval`).
 
     python bench/results/repick-2026-12-24/make.py [--episodes 60] [--seed 100] [--threads 2]
+
+``--replot`` redraws RESULTS.md and repick.png from results.json.
 """
 
 import argparse
@@ -29,7 +31,11 @@ def main() -> int:
     ap.add_argument("--episodes", type=int, default=60)
     ap.add_argument("--seed", type=int, default=100)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--replot", action="store_true", help="redraw from results.json")
     a = ap.parse_args()
+    if a.replot:
+        saved = json.loads((HERE / "results.json").read_text())
+        return write(saved["rows"], saved["command"], a)
     rows = []
     jobs = [(n, m, s) for n, m in ROWS for s in SETTINGS]
     for noise, mask, (label, frac) in tqdm(jobs, desc="re-pick study", unit="run", file=sys.stderr):
@@ -55,6 +61,12 @@ def main() -> int:
     cmd = (f"python bench/results/repick-2026-12-24/make.py --episodes {a.episodes} "
            f"--seed {a.seed} --threads {a.threads}")
     (HERE / "results.json").write_text(json.dumps({"command": cmd, "rows": rows}, indent=1) + "\n")
+    return write(rows, cmd, a)
+
+
+def write(rows: list, cmd: str, a: argparse.Namespace) -> int:
+    """RESULTS.md and repick.png from the rows."""
+    a.episodes = rows[0]["piles"]
     md = [f"<!-- {cmd} -->", "",
           f"# The re-pick from the goal bin: V1, default task, {a.episodes} piles per row (seeds {a.seed}-{a.seed + a.episodes - 1})", "",
           "| noise | mask | setting | slots filled (95 % CI) | all slots filled (95 % CI) | re-picks (all bins) | knocked_off_in_goal (all bins) | robot s per bin |",
@@ -76,8 +88,8 @@ def main() -> int:
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     labels = [f"{n}, {'mask' if m else 'no mask'}" for n, m in ROWS]
     x = np.arange(len(ROWS))
-    for ax, key, title in [(axes[0], "slots_filled", "slots filled"),
-                           (axes[1], "all_slots_filled", "bins with every slot filled")]:
+    for ax, key, title, lo_y in [(axes[0], "slots_filled", "slots filled", 0.5),
+                                 (axes[1], "all_slots_filled", "bins with every slot filled", 0.0)]:
         for j, (label, _) in enumerate(SETTINGS):
             rs = [next(r for r in rows if r["noise"] == n and r["mask"] == m and r["setting"] == label) for n, m in ROWS]
             v = np.array([r[key] for r in rs])
@@ -85,7 +97,7 @@ def main() -> int:
             hi = np.clip(np.array([r[key + "_ci95"][1] for r in rs]) - v, 0, None)
             ax.bar(x + (j - 0.5) * 0.38, v, 0.38, yerr=[lo, hi], capsize=3, label=label)
         ax.set_xticks(x, labels, fontsize=8)
-        ax.set_ylim(0.5, 1.02)
+        ax.set_ylim(lo_y, 1.05)
         ax.set_title(title + f" (95 % CI over {a.episodes} piles)")
     axes[0].legend(loc="lower left")
     fig.tight_layout()
