@@ -364,14 +364,6 @@ impl FineCorrection {
         goals: &[SlotGoal],
         bin_pose: &Pose,
     ) -> CorrectionDecision {
-        if self.counts.len() < goals.len() {
-            self.counts.resize(goals.len(), 0);
-            self.last_pull_beta.resize(goals.len(), None);
-            self.settled_beta.resize(goals.len(), None);
-        }
-        if self.refreshed.len() < goals.len() {
-            self.refreshed.resize(goals.len(), false);
-        }
         // TOPFACESEGMENTS once; every pass reads the same segments.
         let segs = top_face_segments(cloud, goals, bin_pose, &self.params);
         self.next_action_on(cloud, &segs, goals, bin_pose)

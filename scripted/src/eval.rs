@@ -348,7 +348,7 @@ pub fn run_scripted_observed<C: AsCell + ?Sized>(
 }
 
 /// The objects of `world` as the metrics see them (ground truth).
-fn placed_objects(world: &SimWorld) -> Vec<PlacedObject> {
+pub fn placed_objects(world: &SimWorld) -> Vec<PlacedObject> {
     (0..world.num_objects())
         .map(|i| PlacedObject {
             catalog: world.object_info(i).catalog.clone(),

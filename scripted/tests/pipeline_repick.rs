@@ -12,8 +12,9 @@ use std::f64::consts::FRAC_PI_2;
 use tightpack_env::arrangement::{plan_grid, StableFace};
 use tightpack_env::config::CellConfig;
 use tightpack_env::geom::pose_xyz_rpy;
-use tightpack_env::metrics::{assign_slots, PlacedObject};
+use tightpack_env::metrics::assign_slots;
 use tightpack_env::world::SimWorld;
+use tightpack_scripted::eval::placed_objects;
 use tightpack_scripted::noise::NoiseLevel;
 use tightpack_scripted::pipeline::{
     run_policy, PackingTask, PipelineParams, PipelineVersion, RunLog, ScriptedPipeline,
@@ -24,14 +25,7 @@ mod pile_support;
 
 /// Slots within 10 mm ADI of an object (ground truth).
 fn slots_filled(world: &SimWorld, task: &PackingTask) -> usize {
-    let objects: Vec<PlacedObject> = (0..world.num_objects())
-        .map(|i| PlacedObject {
-            catalog: world.object_info(i).catalog.clone(),
-            size_m: world.object_info(i).size_m,
-            pose: world.object_pose(i),
-        })
-        .collect();
-    assign_slots(&task.target, &objects)
+    assign_slots(&task.target, &placed_objects(world))
         .iter()
         .filter(|m| m.as_ref().is_some_and(|m| m.adi_m < 0.01))
         .count()
