@@ -1956,7 +1956,7 @@ impl ScriptedPipeline {
                                             .any(|t| (t.xy() - m.pick_m.xy()).norm() < 0.02)
                                 });
                         if let Some(m) = next {
-                            if self.repick(cell, task, bin, &m, m.slot.map(|i| global[i]))? {
+                            if self.repick(cell, task, bin, &m, m.slot.map(|i| (i, global[i])))? {
                                 return Ok(CorrectionEnd::Repicked);
                             }
                             continue;
@@ -2001,9 +2001,10 @@ impl ScriptedPipeline {
     }
 
     /// Pick the raised part `m` out of goal bin `bin` and put it back into
-    /// B_init ([`primitives::put_back`]); its slot (`slot`, a task slot
-    /// index; `None` for a part beyond the slots filled) is open again and
-    /// its corrections forgotten ([`FailureReason::MisplacedInGoal`]).
+    /// B_init ([`primitives::put_back`]); its slot (`slot`: its index among
+    /// goal bin `bin`'s goals and in the task; `None` for a part beyond the
+    /// slots filled) is open again and its corrections forgotten
+    /// ([`FailureReason::MisplacedInGoal`]).
     /// False when the cup did not seal
     /// or the cell refused the pick: the point is not tried again this run,
     /// and correction goes on. Not in the paper.
@@ -2013,7 +2014,7 @@ impl ScriptedPipeline {
         task: &PackingTask,
         bin: usize,
         m: &Misplaced,
-        slot: Option<usize>,
+        slot: Option<(usize, usize)>,
     ) -> Result<bool, FailureReason> {
         let ex = self.params.exec();
         self.stats.picks += 1;
@@ -2022,14 +2023,11 @@ impl ScriptedPipeline {
             PickOutcome::Sealed => {
                 // counted by the step's outcome
                 primitives::put_back(cell, task, &ex)?;
-                if let Some(slot) = slot {
+                if let Some((local, slot)) = slot {
                     if let Some(f) = self.filled.get_mut(slot) {
                         *f = false;
                     }
                     self.fill_log.retain(|&f| f != slot);
-                    let local = (0..slot)
-                        .filter(|&i| task.target.slots[i].bin == bin)
-                        .count();
                     if let Some(fc) = self.correction.get_mut(&bin) {
                         fc.forget_slot(local);
                     }

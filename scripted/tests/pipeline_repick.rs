@@ -9,7 +9,6 @@
 //! is lost.
 
 use std::f64::consts::FRAC_PI_2;
-use tightpack_env::arrangement::{plan_grid, StableFace};
 use tightpack_env::config::CellConfig;
 use tightpack_env::geom::pose_xyz_rpy;
 use tightpack_env::metrics::assign_slots;
@@ -19,7 +18,6 @@ use tightpack_scripted::noise::NoiseLevel;
 use tightpack_scripted::pipeline::{
     run_policy, PackingTask, PipelineParams, PipelineVersion, RunLog, ScriptedPipeline,
 };
-use tightpack_scripted::sim_cell::{SimCell, SimCellOptions};
 
 mod pile_support;
 
@@ -34,14 +32,7 @@ fn slots_filled(world: &SimWorld, task: &PackingTask) -> usize {
 fn run(seed: u64, repick: bool) -> (RunLog, usize) {
     let cfg = CellConfig::default();
     let mut world = pile_support::random_pile(&cfg, 8, seed);
-    let target = plan_grid(
-        &cfg.goal_bin,
-        cfg.object("soap").unwrap(),
-        StableFace::Wide,
-        9,
-    )
-    .unwrap();
-    let task = PackingTask::new(&cfg, "soap", target).unwrap();
+    let task = pile_support::soap_grid_task(&cfg, 9);
     // the ninth bar on its end (long axis vertical) over the middle slot
     let mid = task.target.slots[4].pose.translation.vector;
     let size = task.size_m;
@@ -61,15 +52,7 @@ fn run(seed: u64, repick: bool) -> (RunLog, usize) {
         (stands - (floor_z + size.x / 2.0)).abs() < 0.003,
         "the bar settled standing: z {stands}"
     );
-    let mut cell = SimCell::new(
-        world,
-        SimCellOptions {
-            seed,
-            noise: NoiseLevel::None,
-            ..SimCellOptions::default()
-        },
-    )
-    .unwrap();
+    let mut cell = pile_support::sim_cell(world, seed, NoiseLevel::None);
     let mut params = PipelineParams::paper(&task, NoiseLevel::None);
     if !repick {
         params.correction.repick_rise_fraction = 0.0;

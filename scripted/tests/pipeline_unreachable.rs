@@ -7,7 +7,6 @@
 //! cell cannot reach at all ends the run as `objects_out_of_reach` after
 //! [`REFUSED_PICK_STEPS`] steps, not at the step budget.
 
-use tightpack_env::arrangement::{plan_grid, StableFace};
 use tightpack_env::config::CellConfig;
 use tightpack_env::geom::Pose;
 use tightpack_env::scenario::{build_scenario, ScenarioConfig};
@@ -119,24 +118,9 @@ fn default_task_on_sim(
 fn run(v: PipelineVersion, count: usize, seed: u64, refused_slot: usize) {
     let cfg = CellConfig::default();
     let world = pile_support::random_pile(&cfg, count, seed);
-    let target = plan_grid(
-        &cfg.goal_bin,
-        cfg.object("soap").unwrap(),
-        StableFace::Wide,
-        count,
-    )
-    .unwrap();
-    let task = PackingTask::new(&cfg, "soap", target).unwrap();
+    let task = pile_support::soap_grid_task(&cfg, count);
     let slot = task.target.slots[refused_slot].pose.translation.vector;
-    let inner = SimCell::new(
-        world,
-        SimCellOptions {
-            seed,
-            noise: NoiseLevel::None,
-            ..SimCellOptions::default()
-        },
-    )
-    .unwrap();
+    let inner = pile_support::sim_cell(world, seed, NoiseLevel::None);
     let mut cell = Refusing::around(inner, [slot.x, slot.y], 0.01, task.transit_z_m() - 0.005);
     let mut p = ScriptedPipeline::new(
         v,

@@ -22,23 +22,8 @@ fn run(
 ) -> (tightpack_scripted::pipeline::RunLog, SimCell, PackingTask) {
     let cfg = CellConfig::default();
     let world = pile_support::random_pile(&cfg, 9, seed);
-    let target = plan_grid(
-        &cfg.goal_bin,
-        cfg.object("soap").unwrap(),
-        StableFace::Wide,
-        9,
-    )
-    .unwrap();
-    let task = PackingTask::new(&cfg, "soap", target).unwrap();
-    let mut cell = SimCell::new(
-        world,
-        SimCellOptions {
-            seed,
-            noise: NoiseLevel::Low,
-            ..SimCellOptions::default()
-        },
-    )
-    .unwrap();
+    let task = pile_support::soap_grid_task(&cfg, 9);
+    let mut cell = pile_support::sim_cell(world, seed, NoiseLevel::Low);
     let mut p = ScriptedPipeline::new(
         v,
         PipelineParams::paper(&task, NoiseLevel::Low),
