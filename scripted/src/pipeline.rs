@@ -1561,12 +1561,9 @@ impl ScriptedPipeline {
             HeldCheck::DoubleLift => {
                 // a second object came up with the held one (it lies on it):
                 // set the held one down where it was, and pick something
-                // else (the one on top) first; by a wall, both go to the
-                // bin's centre instead (the rider would tip over the rim)
-                let set = primitives::set_down_double_lift(cell, task, pre.top_center_m.z, &ex)?;
-                if set == primitives::DoubleLiftSetDown::InPlace {
-                    self.buried.push(pre.pose.translation.vector);
-                }
+                // else (the one on top) first
+                primitives::set_down(cell, pre.top_center_m.z, &ex.motion)?;
+                self.buried.push(pre.pose.translation.vector);
                 self.stats.drops += 1;
                 return Ok(StepOutcome::Progress(Some(FailureReason::DoubleLift)));
             }

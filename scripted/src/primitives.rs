@@ -224,64 +224,6 @@ pub fn set_down(cell: &mut dyn Cell, top_z_m: f64, m: &MotionParams) -> Result<(
     Ok(())
 }
 
-/// Where a double lift ([`HeldCheck::DoubleLift`]) is set down (not in the
-/// paper, whose pipeline has no double-lift check).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum DoubleLiftSetDown {
-    /// Back where it was picked ([`set_down`]): the rider stays on it and
-    /// is picked first next.
-    InPlace,
-    /// Carried over B_init's centre and dropped there ([`drop_back`]): the
-    /// pick point lay closer to a wall than the longest product side, where
-    /// lowering the pair back tips a rider hanging over the rim out of the
-    /// bin.
-    Centre,
-}
-
-/// Horizontal distance (m) from `p` to the nearest of B_init's inner walls
-/// (negative outside the bin).
-fn init_wall_distance_m(task: &PackingTask, p: &Point3<f64>) -> f64 {
-    let local = task.init_bin.pose.pose().inverse_transform_point(p);
-    let (hx, hy) = (
-        task.init_bin.inner_size_m[0] / 2.0,
-        task.init_bin.inner_size_m[1] / 2.0,
-    );
-    (hx - local.x.abs()).min(hy - local.y.abs())
-}
-
-/// The longest side (m) of any of the task's products.
-fn longest_side_m(task: &PackingTask) -> f64 {
-    task.products
-        .iter()
-        .fold(task.size_m.max(), |m, p| m.max(p.size_m.max()))
-}
-
-/// Set a double lift down: [`set_down`] where it was picked (its top at
-/// `top_z_m`), unless the tool is closer to one of B_init's walls than the
-/// longest product side. Then a rider lying across the held object may
-/// hang over the rim, and lowering the pair back catches it on the rim and
-/// tips it out of the bin (seen on the two-layer scenario). So the pair is
-/// carried at the current height, at the approach speed (the rider rests
-/// on the held object by friction only), over the bin's centre and dropped
-/// there ([`drop_back`]).
-pub fn set_down_double_lift(
-    cell: &mut dyn Cell,
-    task: &PackingTask,
-    top_z_m: f64,
-    ex: &ExecParams,
-) -> Result<DoubleLiftSetDown, CellError> {
-    let cur = cell.tool_pose();
-    if init_wall_distance_m(task, &Point3::from(cur.translation.vector)) >= longest_side_m(task) {
-        set_down(cell, top_z_m, &ex.motion)?;
-        return Ok(DoubleLiftSetDown::InPlace);
-    }
-    let c = task.init_bin.pose.xyz_m;
-    let over = tool_at(&Point3::new(c[0], c[1], cur.translation.z), yaw_of(&cur));
-    cell.move_through(&[Waypoint::new(over, ex.motion.approach_speed_mps)])?;
-    drop_back(cell, task, ex)?;
-    Ok(DoubleLiftSetDown::Centre)
-}
-
 /// Lower a held object to half its longest side above B_init's rim and
 /// release it (V4's naive topple; a failed TOPPLE).
 pub fn drop_back(
