@@ -1,0 +1,110 @@
+"""The double-lift carry (6b09675, reverted in f92e963) against main before it
+(bench/results/scenario-suite-2026-12-24g/): V1 on the whole scenario suite,
+20 piles per row (seeds 3000-3019), slots filled with the 95 % intervals the
+suite reports, and the per-pile paired differences. Reads suite.json and
+runs/ here (the carry), gentle-8-rows.json (the gentler variant, 8 rows)
+and the -24g suite; writes compare.json, COMPARE.md and compare.png here.
+
+    python bench/results/double-lift-carry-2026-12-25/compare.py
+"""
+
+import json
+import math
+import pathlib
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+HERE = pathlib.Path(__file__).resolve().parent
+BEFORE = HERE.parent / "scenario-suite-2026-12-24g"
+
+
+def key(r):
+    return (r["scenario"], r["noise"], bool(r["mask"]))
+
+
+def name(k):
+    return f"{k[0]}-{k[1]}-{'mask' if k[2] else 'nomask'}"
+
+
+def main() -> int:
+    before = {key(r): r for r in json.loads((BEFORE / "suite.json").read_text())["rows"]}
+    carry = {key(r): r for r in json.loads((HERE / "suite.json").read_text())["rows"]}
+    gentle = {key(r): r for r in json.loads((HERE / "gentle-8-rows.json").read_text())["rows"]}
+    rows, diffs = [], []
+    for k, c in carry.items():
+        b = before[k]
+        pb = {e["seed"]: e["slots_filled_rate"] for e in json.loads((BEFORE / "runs" / f"{name(k)}.json").read_text())["per_episode"]}
+        pc = json.loads((HERE / "runs" / f"{name(k)}.json").read_text())["per_episode"]
+        d = [e["slots_filled_rate"] - pb[e["seed"]] for e in pc]
+        diffs += d
+        rows.append(
+            {
+                "scenario": k[0],
+                "noise": k[1],
+                "mask": k[2],
+                "before": b["slots_filled_rate"],
+                "before_ci95": b["slots_ci95"],
+                "carry": c["slots_filled_rate"],
+                "carry_ci95": c["slots_ci95"],
+                "gentle": gentle[k]["slots_filled_rate"] if k in gentle else None,
+                "piles_up": sum(x > 1e-9 for x in d),
+                "piles_down": sum(x < -1e-9 for x in d),
+                "no_objects_seen_before": b["terminal"].get("no_objects_seen", 0),
+                "no_objects_seen_carry": c["terminal"].get("no_objects_seen", 0),
+            }
+        )
+    n = len(diffs)
+    mean = sum(diffs) / n
+    se = math.sqrt(sum((x - mean) ** 2 for x in diffs) / (n - 1) / n)
+    summary = {
+        "paired_piles": n,
+        "piles_up": sum(r["piles_up"] for r in rows),
+        "piles_down": sum(r["piles_down"] for r in rows),
+        "mean_change_points": 100 * mean,
+        "mean_change_se_points": 100 * se,
+        "rows_met_before": sum(bool(r["target_met"]) for r in before.values()),
+        "rows_met_carry": sum(bool(r["target_met"]) for r in carry.values()),
+    }
+    (HERE / "compare.json").write_text(json.dumps({"summary": summary, "rows": rows}, indent=1) + "\n")
+    md = [
+        "# The double-lift carry against main before it (V1, scenario suite, 20 piles per row)",
+        "",
+        "Command: `python bench/results/double-lift-carry-2026-12-25/compare.py` (inputs: this folder's suite run, "
+        "`gentle-8-rows.json` and `bench/results/scenario-suite-2026-12-24g/`).",
+        "",
+        f"Paired piles: {n}; changed: {summary['piles_up']} up, {summary['piles_down']} down; mean change "
+        f"{summary['mean_change_points']:+.2f} ± {summary['mean_change_se_points']:.2f} points (standard error). "
+        f"Rows meeting the targets: {summary['rows_met_before']} before, {summary['rows_met_carry']} with the carry.",
+        "",
+        "| scenario | noise | mask | before | carry (drop at the centre) | gentle (8 rows) | piles up / down | `no_objects_seen` bins before -> carry |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        g = "" if r["gentle"] is None else f"{r['gentle']:.3f}"
+        md.append(
+            f"| {r['scenario']} | {r['noise']} | {'yes' if r['mask'] else 'no'} | {r['before']:.3f} ± {r['before_ci95']:.3f} | "
+            f"{r['carry']:.3f} ± {r['carry_ci95']:.3f} | {g} | {r['piles_up']} / {r['piles_down']} | "
+            f"{r['no_objects_seen_before']} -> {r['no_objects_seen_carry']} |"
+        )
+    (HERE / "COMPARE.md").write_text("\n".join(md) + "\n")
+    fig, ax = plt.subplots(figsize=(8, 8))
+    for r in rows:
+        col = "tab:blue" if r["noise"] == "low" else "tab:red"
+        mk = "o" if r["mask"] else "s"
+        ax.errorbar(r["before"], r["carry"], xerr=r["before_ci95"], yerr=r["carry_ci95"], fmt=mk, color=col, alpha=0.7, ms=5)
+    lo = min(min(r["before"], r["carry"]) for r in rows) - 0.05
+    ax.plot([lo, 1.01], [lo, 1.01], "k--", lw=1)
+    ax.set_xlabel("slots filled before (-24g)")
+    ax.set_ylabel("slots filled with the double-lift carry")
+    ax.set_title("Double-lift carry: 40 suite rows (blue low, red high noise; o mask, s no mask)")
+    fig.tight_layout()
+    fig.savefig(HERE / "compare.png", dpi=110)
+    print("\n".join(md))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
