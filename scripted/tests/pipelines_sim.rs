@@ -3,7 +3,6 @@
 //! failure on a pile where no object shows a valid face while V1 completes it.
 //! Piles come from `pile_support::random_pile` (seeded).
 
-use tightpack_env::arrangement::{plan_grid, StableFace};
 use tightpack_env::config::CellConfig;
 use tightpack_env::geom::pose_xyz_rpy;
 use tightpack_env::metrics::adi_m;
@@ -12,7 +11,7 @@ use tightpack_scripted::noise::NoiseLevel;
 use tightpack_scripted::pipeline::{
     run_policy, FailureReason, PackingTask, PipelineParams, PipelineVersion, ScriptedPipeline,
 };
-use tightpack_scripted::sim_cell::{SimCell, SimCellOptions};
+use tightpack_scripted::sim_cell::SimCell;
 
 mod pile_support;
 
@@ -81,23 +80,8 @@ fn no_valid_face_pile(seed: u64) -> (SimCell, PackingTask) {
             .unwrap();
     }
     world.settle(2000);
-    let target = plan_grid(
-        &cfg.goal_bin,
-        cfg.object("soap").unwrap(),
-        StableFace::Wide,
-        3,
-    )
-    .unwrap();
-    let task = PackingTask::new(&cfg, "soap", target).unwrap();
-    let cell = SimCell::new(
-        world,
-        SimCellOptions {
-            seed,
-            noise: NoiseLevel::Low,
-            ..SimCellOptions::default()
-        },
-    )
-    .unwrap();
+    let task = pile_support::soap_grid_task(&cfg, 3);
+    let cell = pile_support::sim_cell(world, seed, NoiseLevel::Low);
     (cell, task)
 }
 

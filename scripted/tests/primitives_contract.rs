@@ -4,7 +4,6 @@
 //! outcome against simulator ground truth, which the primitives never see).
 
 use nalgebra::{Point3, UnitQuaternion, Vector3};
-use tightpack_env::arrangement::{plan_grid, StableFace};
 use tightpack_env::config::CellConfig;
 use tightpack_env::geom::{pose_xyz_rpy, Pose};
 use tightpack_env::world::SimWorld;
@@ -23,7 +22,9 @@ use tightpack_scripted::primitives::{
     self, CorrectionOutcome, ExecParams, HeldCheck, PickOutcome, PlaceOutcome, PlaceParams,
     PlacementPlan, PushStage, Residual, ToppleOutcome, PLACE_ACTION_LEN,
 };
-use tightpack_scripted::sim_cell::{SimCell, SimCellOptions};
+use tightpack_scripted::sim_cell::SimCell;
+
+mod pile_support;
 
 // ---------------------------------------------------------------- mock cell
 
@@ -129,14 +130,7 @@ impl Cell for Mock {
 }
 
 fn task_of(cfg: &CellConfig) -> PackingTask {
-    let target = plan_grid(
-        &cfg.goal_bin,
-        cfg.object("soap").unwrap(),
-        StableFace::Wide,
-        9,
-    )
-    .unwrap();
-    PackingTask::new(cfg, "soap", target).unwrap()
+    pile_support::soap_grid_task(cfg, 9)
 }
 
 fn over_init(task: &PackingTask, z: f64) -> Pose {
@@ -583,15 +577,7 @@ fn sim_with_bar(cfg: &CellConfig, rpy: [f64; 3], z: f64) -> SimCell {
         )
         .unwrap();
     world.settle(2400);
-    SimCell::new(
-        world,
-        SimCellOptions {
-            seed: 3,
-            noise: NoiseLevel::None,
-            ..SimCellOptions::default()
-        },
-    )
-    .unwrap()
+    pile_support::sim_cell(world, 3, NoiseLevel::None)
 }
 
 /// Sense B_init and pick its highest object (the pipeline's sensing).
@@ -887,15 +873,7 @@ fn on_the_simulator_a_static_bystander_is_no_double_lift_but_a_rider_is() {
         standing.translation.z + 0.09 > wall_top + 0.05,
         "set-up: above the rim"
     );
-    let mut cell = SimCell::new(
-        world,
-        SimCellOptions {
-            seed: 3,
-            noise: NoiseLevel::None,
-            ..SimCellOptions::default()
-        },
-    )
-    .unwrap();
+    let mut cell = pile_support::sim_cell(world, 3, NoiseLevel::None);
     // sense and pick the bar (the lowest segment, not the standing box)
     let m = MotionParams::default();
     primitives::go_home(&mut cell, &task, &m).unwrap();
