@@ -9,10 +9,10 @@ and the -24g suite; writes compare.json, COMPARE.md and compare.png here.
 """
 
 import json
-import math
 import pathlib
 
 import matplotlib
+from tightpack.evaluation import interval95
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -57,14 +57,13 @@ def main() -> int:
             }
         )
     n = len(diffs)
-    mean = sum(diffs) / n
-    se = math.sqrt(sum((x - mean) ** 2 for x in diffs) / (n - 1) / n)
+    lo, hi = interval95(diffs)
     summary = {
         "paired_piles": n,
         "piles_up": sum(r["piles_up"] for r in rows),
         "piles_down": sum(r["piles_down"] for r in rows),
-        "mean_change_points": 100 * mean,
-        "mean_change_se_points": 100 * se,
+        "mean_change_points": 100 * (lo + hi) / 2,
+        "mean_change_ci95_points": [100 * lo, 100 * hi],
         "rows_met_before": sum(bool(r["target_met"]) for r in before.values()),
         "rows_met_carry": sum(bool(r["target_met"]) for r in carry.values()),
     }
@@ -76,7 +75,7 @@ def main() -> int:
         "`gentle-8-rows.json` and `bench/results/scenario-suite-2026-12-24g/`).",
         "",
         f"Paired piles: {n}; changed: {summary['piles_up']} up, {summary['piles_down']} down; mean change "
-        f"{summary['mean_change_points']:+.2f} ± {summary['mean_change_se_points']:.2f} points (standard error). "
+        f"{summary['mean_change_points']:+.2f} points, 95 % interval [{lo * 100:+.2f}, {hi * 100:+.2f}]. "
         f"Rows meeting the targets: {summary['rows_met_before']} before, {summary['rows_met_carry']} with the carry.",
         "",
         "| scenario | noise | mask | before | carry (drop at the centre) | gentle (8 rows) | piles up / down | `no_objects_seen` bins before -> carry |",
