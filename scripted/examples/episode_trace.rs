@@ -110,9 +110,12 @@ fn main() {
                 .min_by(|a, b| a.1.total_cmp(&b.1))
                 .unwrap();
             println!(
-                "   obj {i}: {face:?} tilt {:.1} deg z {:.3} nearest slot {k} at {:.1} mm",
+                "   obj {i}: {face:?} tilt {:.1} deg at [{:.4}, {:.4}, {:.3}] yaw {:.1} deg, nearest slot {k} at {:.1} mm",
                 tilt.to_degrees(),
+                t.x,
+                t.y,
                 t.z,
+                p.rotation.euler_angles().2.to_degrees(),
                 d * 1e3
             );
         }

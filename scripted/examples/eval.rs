@@ -3,11 +3,15 @@
 //!
 //! ```text
 //! cargo run -p tightpack-scripted --example eval -- --pipeline v1 --episodes 20 \
-//!     --seed 0 --noise low [--threads 2] [--no-mask] [--json out.json]
+//!     --seed 0 --noise low [--threads 2] [--no-mask] [--json out.json] \
+//!     [--scenario config/scenarios/cube.toml] [--cell config/cell.toml]
 //! ```
-//! `--pipeline all` runs V1..V5 in turn.
+//! `--pipeline all` runs V1..V5 in turn. `--scenario` and `--cell` default to
+//! the default task and cell.
 
 use std::str::FromStr;
+use tightpack_env::config::CellConfig;
+use tightpack_env::scenario::ScenarioConfig;
 use tightpack_scripted::eval::{evaluate, format_table, EvalConfig};
 use tightpack_scripted::noise::NoiseLevel;
 use tightpack_scripted::pipeline::PipelineVersion;
@@ -27,6 +31,8 @@ fn run() -> Result<(), String> {
     let mut threads = 1usize;
     let mut json: Option<String> = None;
     let mut mask = true;
+    let mut cell = CellConfig::default();
+    let mut scenario = ScenarioConfig::default();
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
         let mut val = || args.next().ok_or(format!("{a} needs a value"));
@@ -38,6 +44,15 @@ fn run() -> Result<(), String> {
             "--threads" => threads = val()?.parse().map_err(|e| format!("--threads: {e}"))?,
             "--json" => json = Some(val()?),
             "--no-mask" => mask = false,
+            "--cell" => {
+                let p = val()?;
+                cell = CellConfig::from_file(&p).map_err(|e| format!("{p}: {e}"))?;
+            }
+            "--scenario" => {
+                let p = val()?;
+                let s = std::fs::read_to_string(&p).map_err(|e| format!("{p}: {e}"))?;
+                scenario = ScenarioConfig::from_toml_str(&s).map_err(|e| format!("{p}: {e}"))?;
+            }
             other => return Err(format!("unknown argument {other}")),
         }
     }
@@ -52,6 +67,8 @@ fn run() -> Result<(), String> {
         let mut cfg = EvalConfig::new(v, noise, episodes, seed);
         cfg.threads = threads;
         cfg.provide_mask = mask;
+        cfg.cell = cell.clone();
+        cfg.scenario = scenario.clone();
         reports.push(evaluate(&cfg).map_err(|e| e.to_string())?);
     }
     print!("{}", format_table(&reports));

@@ -23,7 +23,9 @@
 //!   tool descends onto the top face centre at [`CorrectionAction::start`],
 //!   turns suction on, moves by `push_m` (planar, the segment centre to the
 //!   slot centre) while turning by [`CorrectionAction::yaw_rad`] about its
-//!   axis, turns suction off and lifts. The object stays on its support; the
+//!   axis (the turn that lines the face's long axis up with the slot's; for
+//!   a near-square slot, [`SQUARE_SLOT_RATIO`], its edges modulo a quarter
+//!   turn), turns suction off and lifts. The object stays on its support; the
 //!   vacuum only provides the grip (a flat top face is within the cup's
 //!   alignment tolerance, a tilted one is not: tilted faces are pushed).
 //!
@@ -48,7 +50,7 @@
 //!   pipeline picks it up and puts it back into B_init, and its slot is
 //!   filled again from there.
 
-use crate::geometry::{pose_is_finite, tool_at, wrap_half_pi};
+use crate::geometry::{pose_is_finite, tool_at, wrap_half_pi, wrap_quarter_pi};
 use crate::perception::top_faces::SlotRect;
 pub use crate::perception::top_faces::{top_face_segments, TopFaceSegment};
 use nalgebra::{Point3, Vector2, Vector3};
@@ -154,7 +156,12 @@ pub struct CorrectionParams {
     /// ([`find_misplaced`]); the pipeline picks it up and puts it back into
     /// B_init. 0 turns the check off (the paper's Alg. 4). Default 0.4
     /// (14 mm for the soap bar; a bar on its narrow face stands 32 mm
-    /// higher, one on its end 58 mm).
+    /// higher, one on its end 58 mm). The bound is lowered to half the gap
+    /// between the slot's height and the nearest other height of its
+    /// object, but not below [`REPICK_MIN_RISE_M`], so that a face standing
+    /// nearer another face's height than its own counts: a toothpaste box
+    /// (19 x 4.5 x 3.5 cm) on its narrow face stands only 10 mm higher
+    /// (bound 5 mm).
     pub repick_rise_fraction: f64,
     /// Re-pick attempts (sealed or not) allowed per goal bin and run
     /// ([`Self::repick_rise_fraction`]). Default 4.
@@ -511,7 +518,8 @@ impl FineCorrection {
 /// A part in the goal bin that fine correction cannot fix: its top face
 /// stands higher than the slots under it by more than
 /// [`CorrectionParams::repick_rise_fraction`] of their object's smallest
-/// side (it lies on the wrong face, on top of another part, or across a
+/// side, or than half the gap to the object's nearest other height (it
+/// lies on the wrong face, on top of another part, or across a
 /// neighbour). Not in the paper; the pipeline picks it at
 /// [`Misplaced::pick_m`] and puts it back into B_init.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -566,7 +574,7 @@ pub fn find_misplaced(
     let rise_of = |s: &TopFaceSegment| -> Option<f64> {
         let c = Vector2::new(s.centre_m.x, s.centre_m.y);
         let mut top = f64::NEG_INFINITY;
-        let mut side = f64::INFINITY;
+        let mut bound = f64::INFINITY;
         let mut nearest: Option<(f64, usize)> = None;
         for (i, r) in rects.iter().enumerate() {
             let Some(r) = r else { continue };
@@ -576,16 +584,17 @@ pub fn find_misplaced(
             }
             if d <= params.assoc_radius_m {
                 top = top.max(r.top_z);
-                side = side.min(goals[i].size_m.min());
+                bound = bound.min(rise_bound(&goals[i], r, frac));
             }
         }
         if top == f64::NEG_INFINITY {
             let (_, i) = nearest?;
-            top = rects[i]?.top_z;
-            side = goals[i].size_m.min();
+            let r = rects[i]?;
+            top = r.top_z;
+            bound = rise_bound(&goals[i], &r, frac);
         }
         let rise = s.centre_m.z - top;
-        (side.is_finite() && rise > frac * side).then_some(rise)
+        (bound.is_finite() && rise > bound).then_some(rise)
     };
     let rises: Vec<Option<f64>> = segs.iter().map(rise_of).collect();
     // Filled slots that show a top face at their own height.
@@ -629,6 +638,29 @@ pub fn find_misplaced(
     }
     out.sort_by(|a, b| b.rise_m.total_cmp(&a.rise_m).then(a.slot.cmp(&b.slot)));
     out
+}
+
+/// The smallest rise of a face above a slot's top that [`find_misplaced`]
+/// counts, whatever the object's sides (m). A choice: twice the
+/// correction's default voxel (2.5 mm), so that a near-cube (6.5 x 6 x 5.5
+/// cm, whose heights differ by 5 mm) is not re-picked for depth noise.
+pub const REPICK_MIN_RISE_M: f64 = 0.005;
+
+/// The rise above slot `goal` (rectangle `r`) beyond which a top face is a
+/// misplaced part ([`CorrectionParams::repick_rise_fraction`]): `frac` of
+/// the object's smallest side, or half the gap from the slot's height to
+/// the nearest other side of the object if that is smaller (a face nearer
+/// another face's height than the slot's), but at least
+/// [`REPICK_MIN_RISE_M`] for the latter.
+fn rise_bound(goal: &SlotGoal, r: &SlotRect, frac: f64) -> f64 {
+    let h = r.top_z - r.bottom_z;
+    let gap = goal
+        .size_m
+        .iter()
+        .map(|d| (d - h).abs())
+        .filter(|g| *g > 1e-4)
+        .fold(f64::INFINITY, f64::min);
+    (frac * goal.size_m.min()).min((0.5 * gap).max(REPICK_MIN_RISE_M))
 }
 
 /// The slots of an arrangement as [`SlotGoal`]s.
@@ -920,6 +952,13 @@ fn tilt_action(
     }
 }
 
+/// A slot whose short side is at least this fraction of its long side is
+/// near-square: a pull turns a face in it by the face's edges, modulo a
+/// quarter turn ([`TopFaceSegment::edge_yaw_rad`]), not by its long axis.
+/// The near-cube's 6.5 x 6 cm face (0.92) is; the soap bar's 9.5 x 6.8 cm
+/// face (0.72) is not.
+pub const SQUARE_SLOT_RATIO: f64 = 0.85;
+
 /// Alg. 4 line 12 as a suction drag (see the module docs).
 fn pull_action(
     seg: &TopFaceSegment,
@@ -931,14 +970,29 @@ fn pull_action(
     let c = seg.centre_m;
     let d = rect.c - Vector2::new(c.x, c.y);
     let mut yaw = 0.0;
-    if let Some(sy) = seg.yaw_rad {
-        // Long axis of the slot as a yaw in (-pi/2, pi/2].
-        let long = if rect.half[0] >= rect.half[1] {
-            rect.yaw
-        } else {
-            rect.yaw + PI / 2.0
-        };
-        let e = wrap_half_pi(wrap_half_pi(long) - sy);
+    let (short, long_half) = (
+        rect.half[0].min(rect.half[1]),
+        rect.half[0].max(rect.half[1]),
+    );
+    // the turn that lines the face up with the slot: for a near-square slot
+    // by the face's edges, modulo a quarter turn (the long axis of a
+    // near-square face is noise, and a quarter turn more or less hardly
+    // changes its footprint); otherwise by its long axis
+    let e = if short >= SQUARE_SLOT_RATIO * long_half {
+        seg.edge_yaw_rad
+            .map(|ey| wrap_quarter_pi(wrap_quarter_pi(rect.yaw) - ey))
+    } else {
+        seg.yaw_rad.map(|sy| {
+            // Long axis of the slot as a yaw in (-pi/2, pi/2].
+            let long = if rect.half[0] >= rect.half[1] {
+                rect.yaw
+            } else {
+                rect.yaw + PI / 2.0
+            };
+            wrap_half_pi(wrap_half_pi(long) - sy)
+        })
+    };
+    if let Some(e) = e {
         if e.abs() >= params.min_yaw_rad {
             yaw = e;
         }

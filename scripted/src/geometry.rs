@@ -44,6 +44,19 @@ pub fn wrap_half_pi(a: f64) -> f64 {
     a
 }
 
+/// Wrap an angle into `(-pi/4, pi/4]` (a square's axes are symmetric under
+/// a quarter turn).
+pub fn wrap_quarter_pi(a: f64) -> f64 {
+    let q = PI / 2.0;
+    let mut a = a % q;
+    if a <= -q / 2.0 {
+        a += q;
+    } else if a > q / 2.0 {
+        a -= q;
+    }
+    a
+}
+
 /// The same pose moved to height `z`.
 pub fn at_height(p: &Pose, z: f64) -> Pose {
     let mut q = *p;

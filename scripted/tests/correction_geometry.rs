@@ -653,6 +653,78 @@ fn a_bar_on_its_narrow_face_is_found_raised_by_the_difference_of_its_sides() {
     }
 }
 
+/// The toothpaste-long scenario's row: six 19 x 4.5 x 3.5 cm boxes side by
+/// side along x, wide face down, long side along y, in slots of their size;
+/// `narrow`: the box in slot 2 lies on its narrow face instead (its top
+/// 10 mm higher, 10 mm narrower). The cloud's tops, sides and floor, with
+/// instance ids unless `mask_free`.
+fn toothpaste_row(narrow: bool, mask_free: bool) -> (Vec<SlotGoal>, PointCloud) {
+    const PASTE: [f64; 3] = [0.045, 0.19, 0.035];
+    let size = Vector3::from(PASTE);
+    let x = |i: usize| (i as f64 - 2.5) * PASTE[0];
+    let goals: Vec<SlotGoal> = (0..6)
+        .map(|i| SlotGoal {
+            pose: pose_xyz_rpy([x(i), 0.0, PASTE[2] / 2.0], [0.0, 0.0, 0.0]),
+            size_m: size,
+        })
+        .collect();
+    let mut cloud = PointCloud::default();
+    let mut boxes = Vec::new();
+    for (i, g) in goals.iter().enumerate() {
+        let (pose, s) = if narrow && i == 2 {
+            // turned a quarter about its long axis: 3.5 cm across, 4.5 high
+            (
+                pose_xyz_rpy(
+                    [x(i), 0.0, PASTE[0] / 2.0],
+                    [0.0, std::f64::consts::FRAC_PI_2, 0.0],
+                ),
+                size,
+            )
+        } else {
+            (g.pose, size)
+        };
+        add_box(&mut cloud, &pose, &s, 0.0015, (i + 1) as u16, true);
+        boxes.push((pose, s));
+    }
+    add_floor(&mut cloud, [-0.2, 0.2], [-0.15, 0.15], 0.003, &boxes);
+    if mask_free {
+        cloud.mask.iter_mut().for_each(|m| *m = 0);
+    }
+    (goals, cloud)
+}
+
+#[test]
+fn a_box_on_a_face_only_a_centimetre_higher_is_found_raised() {
+    // 10 mm of rise is 0.29 of the box's smallest side, below the 0.4 of
+    // the fraction alone; it is past half the 10 mm gap between its slot's
+    // height (3.5 cm) and its nearest other height (4.5 cm)
+    let placed: Vec<Option<usize>> = (0..6).map(Some).collect();
+    let params = CorrectionParams::default();
+    for mask_free in [false, true] {
+        let (goals, cloud) = toothpaste_row(true, mask_free);
+        let segs = top_face_segments(&cloud, &goals, &Pose::identity(), &params);
+        let found = find_misplaced(&segs, &goals, &placed, &params);
+        assert_eq!(found.len(), 1, "mask_free {mask_free}: {found:?}");
+        assert!(
+            (found[0].rise_m - 0.010).abs() < 0.003,
+            "mask_free {mask_free}: rise {}",
+            found[0].rise_m
+        );
+        assert!(
+            (found[0].pick_m.x - (-0.5 * 0.045)).abs() < 0.005,
+            "{:?}",
+            found[0].pick_m
+        );
+        // the row as it should be: nothing raised
+        let (goals, flat) = toothpaste_row(false, mask_free);
+        let segs = top_face_segments(&flat, &goals, &Pose::identity(), &params);
+        assert!(
+            find_misplaced(&segs, &goals, &placed, &params).is_empty(),
+            "mask_free {mask_free}"
+        );
+    }
+}
+
 #[test]
 fn the_rims_of_walls_close_around_the_grid_are_not_raised_parts() {
     // the default goal bin (0.30 x 0.22 m inside, 0.11 m walls): the rims

@@ -22,7 +22,7 @@
 
 use super::pose::fit_plane;
 use crate::correction::{CorrectionParams, SlotGoal};
-use crate::geometry::{pose_is_finite, wrap_half_pi};
+use crate::geometry::{pose_is_finite, wrap_half_pi, wrap_quarter_pi};
 use crate::push::footprint;
 use nalgebra::{Point3, Vector2, Vector3};
 // FxHash: the grids below hash small integer keys millions of times per
@@ -47,6 +47,11 @@ pub struct TopFaceSegment {
     /// In-plane direction of the face's long axis as a yaw (rad, in
     /// `(-pi/2, pi/2]`), `None` when the face is too square to tell.
     pub yaw_rad: Option<f64>,
+    /// Direction of the face's edges modulo a quarter turn (rad, in
+    /// `(-pi/4, pi/4]`): the first axis of the points' minimum-area
+    /// bounding rectangle. Defined for square faces too, where
+    /// [`Self::yaw_rad`] is not (or is noise); `None` for a degenerate face.
+    pub edge_yaw_rad: Option<f64>,
 }
 
 /// Planar rectangle of a slot in the world x-y plane: its footprint
@@ -301,12 +306,14 @@ pub fn top_face_segments(
             continue;
         }
         let yaw = principal_yaw(&ps, &c);
+        let edge_yaw = edge_yaw(&ps);
         out.push(TopFaceSegment {
             mask,
             points_m: ps,
             centre_m: c,
             normal: n,
             yaw_rad: yaw,
+            edge_yaw_rad: edge_yaw,
         });
     }
     out
@@ -494,6 +501,77 @@ fn principal_yaw(ps: &[Point3<f64>], c: &Point3<f64>) -> Option<f64> {
         return None;
     }
     Some(wrap_half_pi(0.5 * (2.0 * sxy).atan2(sxx - syy)))
+}
+
+/// The direction of the points' planar edges modulo a quarter turn (rad,
+/// in `(-pi/4, pi/4]`): the axis of their minimum-area bounding rectangle,
+/// by rotating calipers over the planar convex hull (Andrew's monotone
+/// chain). A rectangle's minimum-area bounding box is itself, so for a face
+/// this is the direction of its edges, whether or not it is elongated.
+/// `None` for fewer than three hull points.
+pub(crate) fn edge_yaw(ps: &[Point3<f64>]) -> Option<f64> {
+    let mut q: Vec<Vector2<f64>> = ps
+        .iter()
+        .filter(|p| p.x.is_finite() && p.y.is_finite())
+        .map(|p| Vector2::new(p.x, p.y))
+        .collect();
+    q.sort_by(|a, b| a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y)));
+    q.dedup();
+    if q.len() < 3 {
+        return None;
+    }
+    let cross = |o: &Vector2<f64>, a: &Vector2<f64>, b: &Vector2<f64>| {
+        (a.x - o.x) * (b.y - o.y) - (a.y - o.y) * (b.x - o.x)
+    };
+    let mut hull: Vec<Vector2<f64>> = Vec::with_capacity(2 * q.len());
+    for pass in 0..2 {
+        let start = hull.len();
+        let pts: Box<dyn Iterator<Item = &Vector2<f64>>> = if pass == 0 {
+            Box::new(q.iter())
+        } else {
+            Box::new(q.iter().rev())
+        };
+        for p in pts {
+            while hull.len() >= start + 2
+                && cross(&hull[hull.len() - 2], &hull[hull.len() - 1], p) <= 0.0
+            {
+                hull.pop();
+            }
+            hull.push(*p);
+        }
+        hull.pop();
+    }
+    if hull.len() < 3 {
+        return None;
+    }
+    let mut best: Option<(f64, f64)> = None;
+    for i in 0..hull.len() {
+        let e = hull[(i + 1) % hull.len()] - hull[i];
+        let len = e.norm();
+        if len <= 0.0 {
+            continue;
+        }
+        let u = e / len;
+        let v = Vector2::new(-u.y, u.x);
+        let (mut ulo, mut uhi, mut vlo, mut vhi) = (
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        );
+        for h in &hull {
+            let (a, b) = (h.dot(&u), h.dot(&v));
+            ulo = ulo.min(a);
+            uhi = uhi.max(a);
+            vlo = vlo.min(b);
+            vhi = vhi.max(b);
+        }
+        let area = (uhi - ulo) * (vhi - vlo);
+        if best.is_none_or(|b| area < b.0) {
+            best = Some((area, u.y.atan2(u.x)));
+        }
+    }
+    best.map(|(_, a)| wrap_quarter_pi(a))
 }
 
 /// Region growing over voxels: neighbours within 1.5 voxels whose heights
@@ -781,6 +859,73 @@ mod tests {
         let flipped: Vec<Point3<f64>> = pts.iter().map(|p| Point3::new(p.x, p.y, -p.z)).collect();
         assert!(fit_plane_up(&flipped).unwrap().1.z > 0.0);
         assert_eq!(fit_plane_up(&pts[..2]), None);
+    }
+
+    /// A 6.5 x 6 cm face (the near-cube's) turned by `yaw` about (0.44,
+    /// -0.26), sampled every 0.5 mm and reduced to 2.5 mm world-grid voxel
+    /// means, as [`top_face_segments`] reduces a capture.
+    fn voxel_face(yaw: f64) -> Vec<Point3<f64>> {
+        let (c, s) = (yaw.cos(), yaw.sin());
+        let mut acc: HashMap<(i64, i64), (f64, f64, usize)> = HashMap::default();
+        for i in 0..=130 {
+            for j in 0..=120 {
+                let (u, v) = (i as f64 * 0.0005 - 0.0325, j as f64 * 0.0005 - 0.03);
+                let (x, y) = (0.44 + c * u - s * v, -0.26 + s * u + c * v);
+                let e = acc
+                    .entry(((x / 0.0025).floor() as i64, (y / 0.0025).floor() as i64))
+                    .or_insert((0.0, 0.0, 0));
+                e.0 += x;
+                e.1 += y;
+                e.2 += 1;
+            }
+        }
+        let mut keys: Vec<_> = acc.keys().copied().collect();
+        keys.sort_unstable();
+        keys.iter()
+            .map(|k| {
+                let (x, y, n) = acc[k];
+                Point3::new(x / n as f64, y / n as f64, 0.055)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_edge_yaw_of_a_near_square_face_is_its_turn_modulo_a_quarter_turn() {
+        // every turn in (-pi, pi] in 7.5 deg steps (past the quarter-turn
+        // wrap both ways), the face's long side first along either axis
+        for k in -24..=24 {
+            let yaw = (k as f64 * 7.5 + 1.3).to_radians();
+            let got = edge_yaw(&voxel_face(yaw)).expect("a face");
+            let err = wrap_quarter_pi(got - yaw).abs();
+            assert!(
+                err < 1.5_f64.to_radians(),
+                "turn {:.1} deg: edge yaw {:.2} deg",
+                yaw.to_degrees(),
+                got.to_degrees()
+            );
+            assert!(
+                got > -std::f64::consts::FRAC_PI_4 - 1e-12 && got <= std::f64::consts::FRAC_PI_4
+            );
+        }
+        // (the principal axis of the same voxel faces, `principal_yaw`, is
+        // up to 8 deg off at these turns, e.g. 35.8 deg for a 38.8 deg turn:
+        // second moments 17 % apart turn with the voxel grid's anisotropy)
+    }
+
+    #[test]
+    fn the_edge_yaw_needs_a_face() {
+        let p = |x: f64, y: f64| Point3::new(x, y, 0.0);
+        assert_eq!(edge_yaw(&[]), None);
+        assert_eq!(edge_yaw(&[p(0.0, 0.0), p(0.01, 0.0)]), None);
+        // collinear points have no area to minimise
+        assert_eq!(edge_yaw(&[p(0.0, 0.0), p(0.01, 0.01), p(0.02, 0.02)]), None);
+        assert_eq!(
+            edge_yaw(&[p(f64::NAN, 0.0), p(0.0, 0.0), p(0.01, 0.0)]),
+            None
+        );
+        // a right triangle's minimum-area box lies along its legs
+        let t = edge_yaw(&[p(0.0, 0.0), p(0.03, 0.0), p(0.0, 0.02)]).unwrap();
+        assert!(wrap_quarter_pi(t).abs() < 1e-12, "{t}");
     }
 
     /// The brute-force answer `Grid::within` must equal.
