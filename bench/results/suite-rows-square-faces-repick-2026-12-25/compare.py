@@ -1,0 +1,138 @@
+"""V1 after 2dd55c0 (a near-square face turned by its edges; a face nearer
+another height of its object than its slot's re-picked) against main
+before it (bench/results/scenario-suite-2026-12-24g/): the 20 suite rows
+whose code path changed (cube, mixed-three, sorted-soap-toothpaste,
+soap-narrow-face, toothpaste-long; 20 piles each, seeds 3000-3019), paired
+per pile, and the targets over all 40 rows (the other 20 rows run the same
+code bit for bit, so their -24g results stand). ``edge-only/`` holds the
+cube and mixed-three rows with the first change alone.
+
+Reads runs/ and edge-only/ here (``examples/eval --json`` output, per-episode
+``drags`` and ``placements`` removed) and the -24g suite; writes
+compare.json, COMPARE.md and compare.png here.
+
+    python bench/results/suite-rows-square-faces-repick-2026-12-25/compare.py
+"""
+
+import json
+import pathlib
+import sys
+
+import matplotlib
+from tightpack.evaluation import interval95
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+HERE = pathlib.Path(__file__).resolve().parent
+ROOT = HERE.parents[2]
+BEFORE = HERE.parent / "scenario-suite-2026-12-24g"
+sys.path.insert(0, str(ROOT / "scripts"))
+from scenario_suite import verdicts  # noqa: E402  (the suite's own target rule)
+
+
+def name(k):
+    return f"{k[0]}-{k[1]}-{'mask' if k[2] else 'nomask'}"
+
+
+def key_of(stem):
+    scenario, noise, mask = stem.rsplit("-", 2)
+    return (scenario, noise, mask == "mask")
+
+
+def rates(path):
+    """Per-pile slots filled of an ``examples/eval`` JSON, by seed."""
+    eps = json.loads(path.read_text())["per_episode"]
+    return {e["seed"]: e["metrics"]["slots_filled"] / e["metrics"]["num_slots"] for e in eps}
+
+
+def main() -> int:
+    before_rows = json.loads((BEFORE / "suite.json").read_text())["rows"]
+    before = {(r["scenario"], r["noise"], bool(r["mask"])): r for r in before_rows}
+    after_rows = [dict(r) for r in before_rows]
+    by_after = {(r["scenario"], r["noise"], bool(r["mask"])): r for r in after_rows}
+    rows, diffs = [], []
+    for path in sorted((HERE / "runs").glob("*.json")):
+        k = key_of(path.stem)
+        pb = {e["seed"]: e["slots_filled_rate"] for e in json.loads((BEFORE / "runs" / f"{name(k)}.json").read_text())["per_episode"]}
+        pa = rates(path)
+        d = [pa[s] - pb[s] for s in sorted(pa)]
+        diffs += d
+        lo, hi = interval95(list(pa.values()))
+        a = by_after[k]
+        a.update(slots_filled_rate=(lo + hi) / 2, slots_ci95=(hi - lo) / 2)
+        edge = HERE / "edge-only" / path.name
+        ed = rates(edge) if edge.exists() else None
+        rows.append(
+            {
+                "scenario": k[0],
+                "noise": k[1],
+                "mask": k[2],
+                "before": before[k]["slots_filled_rate"],
+                "before_ci95": before[k]["slots_ci95"],
+                "after": a["slots_filled_rate"],
+                "after_ci95": a["slots_ci95"],
+                "edge_only": None if ed is None else sum(ed.values()) / len(ed),
+                "piles_up": sum(x > 1e-9 for x in d),
+                "piles_down": sum(x < -1e-9 for x in d),
+            }
+        )
+    verdicts(after_rows)
+    for r in rows:
+        k = (r["scenario"], r["noise"], r["mask"])
+        r["target_before"] = bool(before[k]["target_met"])
+        r["target_after"] = bool(by_after[k]["target_met"])
+        r["gap_to_mask_after"] = by_after[k].get("gap_to_mask")
+    lo, hi = interval95(diffs)
+    summary = {
+        "paired_piles": len(diffs),
+        "piles_up": sum(r["piles_up"] for r in rows),
+        "piles_down": sum(r["piles_down"] for r in rows),
+        "mean_change_points": 100 * (lo + hi) / 2,
+        "mean_change_ci95_points": [100 * lo, 100 * hi],
+        "rows_met_before": sum(bool(r["target_met"]) for r in before_rows),
+        "rows_met_after": sum(bool(r["target_met"]) for r in after_rows),
+    }
+    (HERE / "compare.json").write_text(json.dumps({"summary": summary, "rows": rows}, indent=1) + "\n")
+    md = [
+        "# V1 after 2dd55c0 against main before it (the 20 suite rows it changes, 20 piles each)",
+        "",
+        "Command: `python bench/results/suite-rows-square-faces-repick-2026-12-25/compare.py` (inputs: `runs/`, "
+        "`edge-only/` and `bench/results/scenario-suite-2026-12-24g/`).",
+        "",
+        f"Paired piles: {summary['paired_piles']}; changed: {summary['piles_up']} up, {summary['piles_down']} down; "
+        f"mean change {summary['mean_change_points']:+.2f} points, 95 % interval [{100 * lo:+.2f}, {100 * hi:+.2f}]. "
+        f"Rows meeting the targets, all 40: {summary['rows_met_before']} before, {summary['rows_met_after']} after.",
+        "",
+        "| scenario | noise | mask | before (-24g) | after | edge yaw alone | piles up / down | target before -> after |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    verdict = {True: "met", False: "not met"}
+    for r in rows:
+        e = "" if r["edge_only"] is None else f"{r['edge_only']:.3f}"
+        gap = "" if r["gap_to_mask_after"] is None else f" (gap {100 * r['gap_to_mask_after']:+.1f} pt)"
+        md.append(
+            f"| {r['scenario']} | {r['noise']} | {'yes' if r['mask'] else 'no'} | {r['before']:.3f} ± {r['before_ci95']:.3f} | "
+            f"{r['after']:.3f} ± {r['after_ci95']:.3f} | {e} | {r['piles_up']} / {r['piles_down']} | "
+            f"{verdict[r['target_before']]} -> {verdict[r['target_after']]}{gap} |"
+        )
+    (HERE / "COMPARE.md").write_text("\n".join(md) + "\n")
+    fig, ax = plt.subplots(figsize=(8, 8))
+    for r in rows:
+        col = "tab:blue" if r["noise"] == "low" else "tab:red"
+        mk = "o" if r["mask"] else "s"
+        ax.errorbar(r["before"], r["after"], xerr=r["before_ci95"], yerr=r["after_ci95"], fmt=mk, color=col, alpha=0.7, ms=5)
+        ax.annotate(r["scenario"].split("-")[0], (r["before"], r["after"]), fontsize=7, alpha=0.7)
+    lo_ax = min(min(r["before"], r["after"]) for r in rows) - 0.05
+    ax.plot([lo_ax, 1.01], [lo_ax, 1.01], "k--", lw=1)
+    ax.set_xlabel("slots filled before (-24g)")
+    ax.set_ylabel("slots filled after 2dd55c0")
+    ax.set_title("20 suite rows (blue low, red high noise; o mask, s no mask)")
+    fig.tight_layout()
+    fig.savefig(HERE / "compare.png", dpi=110)
+    print("\n".join(md))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
