@@ -213,6 +213,33 @@ def plot(rows: list[dict[str, Any]], path: Path) -> None:
     fig.savefig(path, dpi=120)
 
 
+def paired_plot(rows: list[dict[str, Any]], path: Path, ylabel: str, title: str, label: bool = False) -> None:
+    """Slots filled per suite row, before (x) against after (y), with their
+    95 % intervals: blue low, red high noise; o with the mask, s without.
+    Each row needs ``noise``, ``mask``, ``before``, ``before_ci95``,
+    ``after``, ``after_ci95`` (and ``scenario`` for ``label``). For a
+    comparison of two suite runs (``bench/results/*/compare.py``)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 8))
+    for r in rows:
+        col = "tab:blue" if r["noise"] == "low" else "tab:red"
+        mk = "o" if r["mask"] else "s"
+        ax.errorbar(r["before"], r["after"], xerr=r["before_ci95"], yerr=r["after_ci95"], fmt=mk, color=col, alpha=0.7, ms=5)
+        if label:
+            ax.annotate(r["scenario"].split("-")[0], (r["before"], r["after"]), fontsize=7, alpha=0.7)
+    lo = min(min(r["before"], r["after"]) for r in rows) - 0.05
+    ax.plot([lo, 1.01], [lo, 1.01], "k--", lw=1)
+    ax.set_xlabel("slots filled before (-24g)")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", required=True)

@@ -10,15 +10,14 @@ and the -24g suite; writes compare.json, COMPARE.md and compare.png here.
 
 import json
 import pathlib
+import sys
 
-import matplotlib
 from tightpack.evaluation import interval95
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
 
 HERE = pathlib.Path(__file__).resolve().parent
 BEFORE = HERE.parent / "scenario-suite-2026-12-24g"
+sys.path.insert(0, str(HERE.parents[2] / "scripts"))
+from scenario_suite import paired_plot  # noqa: E402
 
 
 def key(r):
@@ -89,18 +88,12 @@ def main() -> int:
             f"{r['no_objects_seen_before']} -> {r['no_objects_seen_carry']} |"
         )
     (HERE / "COMPARE.md").write_text("\n".join(md) + "\n")
-    fig, ax = plt.subplots(figsize=(8, 8))
-    for r in rows:
-        col = "tab:blue" if r["noise"] == "low" else "tab:red"
-        mk = "o" if r["mask"] else "s"
-        ax.errorbar(r["before"], r["carry"], xerr=r["before_ci95"], yerr=r["carry_ci95"], fmt=mk, color=col, alpha=0.7, ms=5)
-    lo = min(min(r["before"], r["carry"]) for r in rows) - 0.05
-    ax.plot([lo, 1.01], [lo, 1.01], "k--", lw=1)
-    ax.set_xlabel("slots filled before (-24g)")
-    ax.set_ylabel("slots filled with the double-lift carry")
-    ax.set_title("Double-lift carry: 40 suite rows (blue low, red high noise; o mask, s no mask)")
-    fig.tight_layout()
-    fig.savefig(HERE / "compare.png", dpi=110)
+    paired_plot(
+        [dict(r, after=r["carry"], after_ci95=r["carry_ci95"]) for r in rows],
+        HERE / "compare.png",
+        "slots filled with the double-lift carry",
+        "Double-lift carry: 40 suite rows (blue low, red high noise; o mask, s no mask)",
+    )
     print("\n".join(md))
     return 0
 

@@ -18,17 +18,13 @@ import json
 import pathlib
 import sys
 
-import matplotlib
 from tightpack.evaluation import interval95
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
 
 HERE = pathlib.Path(__file__).resolve().parent
 ROOT = HERE.parents[2]
 BEFORE = HERE.parent / "scenario-suite-2026-12-24g"
 sys.path.insert(0, str(ROOT / "scripts"))
-from scenario_suite import verdicts  # noqa: E402  (the suite's own target rule)
+from scenario_suite import paired_plot, verdicts  # noqa: E402  (the suite's own target rule and plot)
 
 
 def name(k):
@@ -117,19 +113,13 @@ def main() -> int:
             f"{verdict[r['target_before']]} -> {verdict[r['target_after']]}{gap} |"
         )
     (HERE / "COMPARE.md").write_text("\n".join(md) + "\n")
-    fig, ax = plt.subplots(figsize=(8, 8))
-    for r in rows:
-        col = "tab:blue" if r["noise"] == "low" else "tab:red"
-        mk = "o" if r["mask"] else "s"
-        ax.errorbar(r["before"], r["after"], xerr=r["before_ci95"], yerr=r["after_ci95"], fmt=mk, color=col, alpha=0.7, ms=5)
-        ax.annotate(r["scenario"].split("-")[0], (r["before"], r["after"]), fontsize=7, alpha=0.7)
-    lo_ax = min(min(r["before"], r["after"]) for r in rows) - 0.05
-    ax.plot([lo_ax, 1.01], [lo_ax, 1.01], "k--", lw=1)
-    ax.set_xlabel("slots filled before (-24g)")
-    ax.set_ylabel("slots filled after 2dd55c0")
-    ax.set_title("20 suite rows (blue low, red high noise; o mask, s no mask)")
-    fig.tight_layout()
-    fig.savefig(HERE / "compare.png", dpi=110)
+    paired_plot(
+        rows,
+        HERE / "compare.png",
+        "slots filled after 2dd55c0",
+        "20 suite rows (blue low, red high noise; o mask, s no mask)",
+        label=True,
+    )
     print("\n".join(md))
     return 0
 
