@@ -110,14 +110,25 @@ def test_the_constant_push_baseline_and_the_ablation_fields_change_the_run():
     for a, b in zip(same["per_episode"], base["per_episode"]):
         a.pop("wall_time_s"), b.pop("wall_time_s")
         assert a == b
-    # so are the fine correction's defaults (V1: those rules off, the re-pick on)
+    # so are the fine correction's defaults (V1: those rules off, the re-pick
+    # and the turn past the cup's twist lag on)
     v1 = _one("v1", "low", 5)
-    v1_same = _one("v1", "low", 5, {"min_progress_m": 0.0, "pull_overshoot_m": 0.0, "repick_rise_fraction": 0.4})
+    v1_same = _one(
+        "v1",
+        "low",
+        5,
+        {"min_progress_m": 0.0, "pull_overshoot_m": 0.0, "pull_yaw_overshoot_fraction": 1.0, "repick_rise_fraction": 0.4},
+    )
     for a, b in zip(v1_same["per_episode"], v1["per_episode"]):
         a.pop("wall_time_s"), b.pop("wall_time_s")
         assert a == b
     # and each of the correction's settings changes the V1 run
-    for abl in ({"execution_noise_x": 0.0}, {"pull_overshoot_m": 0.0025}, {"min_progress_m": 0.001}):
+    for abl in (
+        {"execution_noise_x": 0.0},
+        {"pull_overshoot_m": 0.0025},
+        {"min_progress_m": 0.001},
+        {"pull_yaw_overshoot_fraction": 0.0},
+    ):
         other = _one("v1", "low", 5, abl)["per_episode"][0]
         assert (other["log"], other["drags"]) != (v1["per_episode"][0]["log"], v1["per_episode"][0]["drags"]), abl
     for bad, field in (
@@ -127,6 +138,7 @@ def test_the_constant_push_baseline_and_the_ablation_fields_change_the_run():
         ({"min_progress_m": -0.001}, "min_progress_m"),
         ({"pull_overshoot_m": 0.02}, "pull_overshoot_m"),
         ({"repick_rise_fraction": 2.5}, "repick_rise_fraction"),
+        ({"pull_yaw_overshoot_fraction": 3.5}, "pull_yaw_overshoot_fraction"),
     ):
         with pytest.raises(Exception, match=field):
             _one("v2", "low", 5, bad)

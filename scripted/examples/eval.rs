@@ -4,8 +4,11 @@
 //! ```text
 //! cargo run -p tightpack-scripted --example eval -- --pipeline v1 --episodes 20 \
 //!     --seed 0 --noise low [--threads 2] [--no-mask] [--json out.json] \
-//!     [--scenario config/scenarios/cube.toml] [--cell config/cell.toml]
+//!     [--scenario config/scenarios/cube.toml] [--cell config/cell.toml] \
+//!     [--yaw-overshoot 1.0]
 //! ```
+//! `--yaw-overshoot` sets `ablation.pull_yaw_overshoot_fraction` (0: the
+//! paper's straight turn).
 //! `--pipeline all` runs V1..V5 in turn. `--scenario` and `--cell` default to
 //! the default task and cell.
 
@@ -31,6 +34,7 @@ fn run() -> Result<(), String> {
     let mut threads = 1usize;
     let mut json: Option<String> = None;
     let mut mask = true;
+    let mut yaw_overshoot: Option<f64> = None;
     let mut cell = CellConfig::default();
     let mut scenario = ScenarioConfig::default();
     let mut args = std::env::args().skip(1);
@@ -44,6 +48,12 @@ fn run() -> Result<(), String> {
             "--threads" => threads = val()?.parse().map_err(|e| format!("--threads: {e}"))?,
             "--json" => json = Some(val()?),
             "--no-mask" => mask = false,
+            "--yaw-overshoot" => {
+                let f: f64 = val()?
+                    .parse()
+                    .map_err(|e| format!("--yaw-overshoot: {e}"))?;
+                yaw_overshoot = Some(f);
+            }
             "--cell" => {
                 let p = val()?;
                 cell = CellConfig::from_file(&p).map_err(|e| format!("{p}: {e}"))?;
@@ -69,6 +79,7 @@ fn run() -> Result<(), String> {
         cfg.provide_mask = mask;
         cfg.cell = cell.clone();
         cfg.scenario = scenario.clone();
+        cfg.ablation.pull_yaw_overshoot_fraction = yaw_overshoot;
         reports.push(evaluate(&cfg).map_err(|e| e.to_string())?);
     }
     print!("{}", format_table(&reports));

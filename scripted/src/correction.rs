@@ -142,6 +142,19 @@ pub struct CorrectionParams {
     /// leave the object where it was; dragging past and back moves it by
     /// about the commanded distance when the overshoot is about that lag.
     pub pull_overshoot_m: f64,
+    /// How far a pull's turn goes past its end yaw before coming back to it,
+    /// as a fraction of the slot's cup twist lag
+    /// ([`SlotGoal::twist_lag_rad`]). Not in the paper: 0 turns straight to
+    /// the end (Alg. 4 line 12). Default 1. The cup is a torsion spring too
+    /// (Sec. VI-A's compliant cup): while static friction holds the object,
+    /// the first part of a turn only winds the spring, so a turn smaller
+    /// than the lag leaves the object where it was (pulls of 5 deg left a
+    /// toothpaste box 5 deg off, pull after pull: its lag is 6 deg). Turning
+    /// past by the lag and back turns the object by the commanded angle;
+    /// the way back unwinds the spring without turning the object back.
+    /// Beyond 1 every turn overshoots by the excess, and a pull after a
+    /// pull swings the object to and fro.
+    pub pull_yaw_overshoot_fraction: f64,
     /// A slot that has used its `max_per_object` corrections gets a fresh
     /// budget, once, when its error `beta` has grown by more than this
     /// since its last pull (m): something else (a later placement, another
@@ -193,6 +206,7 @@ impl Default for CorrectionParams {
             min_yaw_rad: 0.5_f64.to_radians(),
             min_progress_m: 0.0,
             pull_overshoot_m: 0.0,
+            pull_yaw_overshoot_fraction: 1.0,
             refresh_growth_m: 0.005,
             repick_rise_fraction: 0.4,
             max_repicks: 4,
@@ -224,6 +238,7 @@ impl CorrectionParams {
             self.min_segment_width_m,
             self.min_progress_m,
             self.pull_overshoot_m,
+            self.pull_yaw_overshoot_fraction,
             self.refresh_growth_m,
             self.repick_rise_fraction,
         ];
@@ -242,6 +257,11 @@ pub struct SlotGoal {
     pub pose: Pose,
     /// Full extents in the object's frame (m).
     pub size_m: Vector3<f64>,
+    /// How far a pull's turn winds the compliant cup before static friction
+    /// lets the slot's object turn (rad; 0: unknown, no yaw overshoot):
+    /// [`crate::pipeline::cup_twist_lag_rad`] of its product
+    /// ([`CorrectionParams::pull_yaw_overshoot_fraction`]).
+    pub twist_lag_rad: f64,
 }
 
 /// What a correction does (see the module docs for the execution contract).
@@ -285,6 +305,11 @@ pub struct CorrectionAction {
     /// A pull's drag past its end and back (m; 0 for Tilt and by default,
     /// [`CorrectionParams::pull_overshoot_m`]).
     pub overshoot_m: f64,
+    /// A pull's turn past its end yaw and back (rad, >= 0, applied in the
+    /// turn's direction; 0 for Tilt and for a pull without a turn):
+    /// [`CorrectionParams::pull_yaw_overshoot_fraction`] of the slot's
+    /// [`SlotGoal::twist_lag_rad`].
+    pub yaw_overshoot_rad: f64,
 }
 
 /// Result of [`FineCorrection::next_action`].
@@ -671,6 +696,7 @@ pub fn goals_of(target: &TargetArrangement) -> Vec<SlotGoal> {
         .map(|s| SlotGoal {
             pose: s.pose,
             size_m: s.size_m,
+            twist_lag_rad: 0.0,
         })
         .collect()
 }
@@ -872,7 +898,14 @@ fn correction_pass_on(
         // Line 10-13: horizontal offset.
         let beta = hausdorff(&rect, &seg.points_m, params.voxel_m);
         if beta > params.tau_m {
-            return Some(pull_action(seg, &rect, ti, beta, params));
+            return Some(pull_action(
+                seg,
+                &rect,
+                ti,
+                beta,
+                goals[ti].twist_lag_rad,
+                params,
+            ));
         }
     }
     None
@@ -949,6 +982,7 @@ fn tilt_action(
         suction: false,
         error: tilt,
         overshoot_m: 0.0,
+        yaw_overshoot_rad: 0.0,
     }
 }
 
@@ -959,12 +993,15 @@ fn tilt_action(
 /// face (0.72) is not.
 pub const SQUARE_SLOT_RATIO: f64 = 0.85;
 
-/// Alg. 4 line 12 as a suction drag (see the module docs).
+/// Alg. 4 line 12 as a suction drag (see the module docs); a turn goes past
+/// its end by `params.pull_yaw_overshoot_fraction` of the slot's cup twist
+/// lag `twist_lag_rad` and back.
 fn pull_action(
     seg: &TopFaceSegment,
     rect: &SlotRect,
     slot: usize,
     beta: f64,
+    twist_lag_rad: f64,
     params: &CorrectionParams,
 ) -> CorrectionAction {
     let c = seg.centre_m;
@@ -1006,5 +1043,10 @@ fn pull_action(
         suction: true,
         error: beta,
         overshoot_m: params.pull_overshoot_m,
+        yaw_overshoot_rad: if yaw != 0.0 && twist_lag_rad.is_finite() {
+            params.pull_yaw_overshoot_fraction * twist_lag_rad.max(0.0)
+        } else {
+            0.0
+        },
     }
 }

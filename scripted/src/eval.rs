@@ -93,6 +93,12 @@ pub struct Ablation {
     /// ([`crate::correction::CorrectionParams::pull_overshoot_m`]). Paper
     /// and default: 0. Range [0, 0.01].
     pub pull_overshoot_m: Option<f64>,
+    /// A pull's turn past its end and back, as a fraction of the slot's cup
+    /// twist lag
+    /// ([`crate::correction::CorrectionParams::pull_yaw_overshoot_fraction`];
+    /// not in the paper). 0 turns straight to the end (the paper's Alg. 4);
+    /// default 1. Range [0, 3].
+    pub pull_yaw_overshoot_fraction: Option<f64>,
     /// The re-pick of a part standing too high in the goal bin
     /// ([`crate::correction::CorrectionParams::repick_rise_fraction`]; not
     /// in the paper). 0 turns it off (the paper's Alg. 4); default 0.4.
@@ -141,6 +147,12 @@ impl Ablation {
                 "[0, 0.01]",
             ),
             (
+                "ablation.pull_yaw_overshoot_fraction",
+                self.pull_yaw_overshoot_fraction,
+                3.0,
+                "[0, 3]",
+            ),
+            (
                 "ablation.repick_rise_fraction",
                 self.repick_rise_fraction,
                 2.0,
@@ -176,6 +188,9 @@ impl Ablation {
         }
         if let Some(m) = self.pull_overshoot_m {
             params.correction.pull_overshoot_m = m;
+        }
+        if let Some(f) = self.pull_yaw_overshoot_fraction {
+            params.correction.pull_yaw_overshoot_fraction = f;
         }
         if let Some(f) = self.repick_rise_fraction {
             params.correction.repick_rise_fraction = f;

@@ -334,7 +334,54 @@ pub struct Product {
     /// The goal bin of its slots (0: B_goal, k >= 1: the cell's
     /// `extra_goal_bins[k - 1]`).
     pub goal_bin: usize,
+    /// How far a pull's turn winds the compliant cup before static friction
+    /// lets one of its objects, resting on `face` on its goal bin's floor,
+    /// turn (rad): [`cup_twist_lag_rad`] of its catalog mass and friction.
+    pub cup_twist_lag_rad: f64,
 }
+
+/// The turn (rad) that winds the compliant cup before static friction lets
+/// a box resting on `face` turn about its centre under the cup: the friction
+/// torque over the cup's torsional stiffness, `mu m g r / k`, with `mu` the
+/// mean of the object's and the floor's friction coefficients and `r` the
+/// half-diagonal of the resting footprint (the friction acts at the
+/// footprint's corners, where a resting box's contacts are in the
+/// simulator; a real cell's lag would be measured the same way, with one
+/// turn of a resting object). A model of the pull's execution, not in the
+/// paper (Sec. VI-A gives the cup's compliance), checked against the
+/// simulator in `primitives_contract.rs`: 3.25 deg for the soap bar and
+/// 6.1 deg for the toothpaste box on their wide faces. 0 for a
+/// non-positive or non-finite stiffness.
+pub fn cup_twist_lag_rad(
+    size_m: &Vector3<f64>,
+    face: StableFace,
+    mass_kg: f64,
+    object_friction: f64,
+    floor_friction: f64,
+    cup_angular_stiffness_nmprad: f64,
+) -> f64 {
+    let mut s = [size_m.x, size_m.y, size_m.z];
+    s.sort_by(f64::total_cmp);
+    let (a, b) = match face {
+        StableFace::Wide => (s[1], s[2]),
+        StableFace::Narrow => (s[0], s[2]),
+        StableFace::End => (s[0], s[1]),
+    };
+    let k = cup_angular_stiffness_nmprad;
+    if !(k.is_finite() && k > 0.0) {
+        return 0.0;
+    }
+    let mu = 0.5 * (object_friction + floor_friction);
+    let lag = mu * mass_kg * GRAVITY_MPS2 * 0.5 * a.hypot(b) / k;
+    if lag.is_finite() {
+        lag.max(0.0)
+    } else {
+        0.0
+    }
+}
+
+/// Standard gravity (m/s^2), as the simulator's.
+const GRAVITY_MPS2: f64 = 9.81;
 
 impl Product {
     /// The face that must be up in its slots.
@@ -397,6 +444,26 @@ pub struct PackingTask {
     pub home: Pose,
 }
 
+/// [`cup_twist_lag_rad`] of catalog object `o` resting on `face` on the
+/// floor of goal bin `bin` of `cell` (B_goal's floor if there is no such
+/// bin).
+fn twist_lag_of(
+    cell: &CellConfig,
+    o: &tightpack_env::config::ObjectConfig,
+    face: StableFace,
+    bin: usize,
+) -> f64 {
+    let floor = cell.goal_bin_at(bin).unwrap_or(&cell.goal_bin).friction;
+    cup_twist_lag_rad(
+        &Vector3::new(o.size_m[0], o.size_m[1], o.size_m[2]),
+        face,
+        o.mass_kg,
+        o.friction,
+        floor,
+        cell.tool.cup_angular_stiffness_nmprad,
+    )
+}
+
 impl PackingTask {
     /// The task of a cell configuration and a target arrangement. Errors if
     /// the object is unknown, the target is empty, a slot is smaller than
@@ -437,16 +504,17 @@ impl PackingTask {
             }
         }
         let h = cell.robot.home_xyz_m;
+        let goal_bins: Vec<BinConfig> = (0..cell.num_goal_bins())
+            .filter_map(|k| cell.goal_bin_at(k).cloned())
+            .collect();
         let products = vec![Product {
             object: object.to_string(),
             size_m,
             face: target.face,
             count: target.slots.len(),
             goal_bin: target.bin,
+            cup_twist_lag_rad: twist_lag_of(cell, o, target.face, target.bin),
         }];
-        let goal_bins: Vec<BinConfig> = (0..cell.num_goal_bins())
-            .filter_map(|k| cell.goal_bin_at(k).cloned())
-            .collect();
         let bin_k = target.bin.min(goal_bins.len() - 1);
         Ok(Self {
             object: object.to_string(),
@@ -494,6 +562,7 @@ impl PackingTask {
                 face,
                 count: 1,
                 goal_bin: s.bin,
+                cup_twist_lag_rad: twist_lag_of(cell, o, face, s.bin),
             });
         }
         let Some(first) = products.first().cloned() else {
@@ -1895,10 +1964,12 @@ impl ScriptedPipeline {
             .target
             .slots
             .iter()
-            .filter(|s| s.bin == bin)
-            .map(|s| SlotGoal {
+            .enumerate()
+            .filter(|(_, s)| s.bin == bin)
+            .map(|(i, s)| SlotGoal {
                 pose: s.pose,
                 size_m: s.size_m,
+                twist_lag_rad: task.products[task.slot_product(i)].cup_twist_lag_rad,
             })
             .collect();
         // goal i of this bin is slot global[i] of the task

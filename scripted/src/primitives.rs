@@ -1221,12 +1221,23 @@ pub fn correct(
             cell.suction(true)?;
         }
         let len = action.push_m.norm();
-        if action.suction && action.overshoot_m > 0.0 && len > 1e-9 {
-            // drag past the end and back: the compliant cup's spring lags
-            // the tool while static friction holds the object, and relaxes
-            // on the way back ([`crate::correction::CorrectionParams::pull_overshoot_m`])
+        let shift = action.overshoot_m > 0.0 && len > 1e-9;
+        let turn = action.yaw_overshoot_rad > 0.0 && action.yaw_rad != 0.0;
+        if action.suction && (shift || turn) {
+            // drag (and turn) past the end and back: the compliant cup's
+            // spring lags the tool while static friction holds the object,
+            // and relaxes on the way back
+            // ([`crate::correction::CorrectionParams::pull_overshoot_m`],
+            // [`crate::correction::CorrectionParams::pull_yaw_overshoot_rad`])
             let mut past = end;
-            past.translation.vector += action.push_m / len * action.overshoot_m;
+            if shift {
+                past.translation.vector += action.push_m / len * action.overshoot_m;
+            }
+            if turn {
+                let extra = action.yaw_overshoot_rad.copysign(action.yaw_rad);
+                past.rotation =
+                    UnitQuaternion::from_axis_angle(&Vector3::z_axis(), extra) * end.rotation;
+            }
             cell.move_through(&[
                 Waypoint::new(past, m.push_speed_mps),
                 Waypoint::new(end, m.push_speed_mps),

@@ -27,6 +27,7 @@ fn goals() -> Vec<SlotGoal> {
             g.push(SlotGoal {
                 pose: grid_slot(i, j),
                 size_m: soap(),
+                twist_lag_rad: 0.0,
             });
         }
     }
@@ -381,6 +382,55 @@ fn a_slot_moved_after_its_budget_was_spent_gets_one_fresh_budget() {
 }
 
 #[test]
+fn a_turning_pull_goes_past_by_its_slots_twist_lag_and_a_straight_one_does_not() {
+    let s = grid_slot(2, 2).translation.vector;
+    let lag = 3.25f64.to_radians();
+    let lagged: Vec<SlotGoal> = goals()
+        .into_iter()
+        .map(|g| SlotGoal {
+            twist_lag_rad: lag,
+            ..g
+        })
+        .collect();
+    let turned = cloud_of(
+        &arrangement(&[((2, 2), Some(resting(s.x, s.y, 8f64.to_radians())))]),
+        false,
+    );
+    let act = |cloud: &PointCloud, goals: &[SlotGoal], fraction: f64| {
+        let p = CorrectionParams {
+            pull_yaw_overshoot_fraction: fraction,
+            ..CorrectionParams::default()
+        };
+        fine_correction_step_goals(cloud, goals, &Pose::identity(), &p).expect("a pull")
+    };
+    // the default goes past by the whole lag, in the turn's direction (the
+    // turn is negative)
+    let a = act(&turned, &lagged, 1.0);
+    assert!(a.yaw_rad < -5f64.to_radians());
+    assert!((a.yaw_overshoot_rad - lag).abs() < 1e-12, "{a:?}");
+    assert_eq!(CorrectionParams::default().pull_yaw_overshoot_fraction, 1.0);
+    let a = act(&turned, &lagged, 0.5);
+    assert!((a.yaw_overshoot_rad - 0.5 * lag).abs() < 1e-12);
+    // the paper's straight turn, and a slot of unknown lag
+    assert_eq!(act(&turned, &lagged, 0.0).yaw_overshoot_rad, 0.0);
+    assert_eq!(act(&turned, &goals(), 1.0).yaw_overshoot_rad, 0.0);
+    // a pull without a turn does not twist the cup
+    let shifted = cloud_of(
+        &arrangement(&[((2, 2), Some(resting(s.x + 0.02, s.y, 0.0)))]),
+        false,
+    );
+    let a = act(&shifted, &lagged, 1.0);
+    assert_eq!(a.yaw_rad, 0.0);
+    assert_eq!(a.yaw_overshoot_rad, 0.0);
+    // out of range is refused as every other parameter
+    let bad = CorrectionParams {
+        pull_yaw_overshoot_fraction: f64::NAN,
+        ..CorrectionParams::default()
+    };
+    assert!(fine_correction_step_goals(&turned, &lagged, &Pose::identity(), &bad).is_none());
+}
+
+#[test]
 fn a_pull_carries_its_overshoot() {
     let s = grid_slot(2, 2).translation.vector;
     let cloud = cloud_of(
@@ -499,6 +549,7 @@ fn gap_goals(gap_m: f64) -> Vec<SlotGoal> {
             g.push(SlotGoal {
                 pose: gap_slot(i, j, gap_m),
                 size_m: soap(),
+                twist_lag_rad: 0.0,
             });
         }
     }
@@ -666,6 +717,7 @@ fn toothpaste_row(narrow: bool, mask_free: bool) -> (Vec<SlotGoal>, PointCloud) 
         .map(|i| SlotGoal {
             pose: pose_xyz_rpy([x(i), 0.0, PASTE[2] / 2.0], [0.0, 0.0, 0.0]),
             size_m: size,
+            twist_lag_rad: 0.0,
         })
         .collect();
     let mut cloud = PointCloud::default();

@@ -4,6 +4,7 @@
 //! outcome against simulator ground truth, which the primitives never see).
 
 use nalgebra::{Point3, UnitQuaternion, Vector3};
+use tightpack_env::arrangement::StableFace;
 use tightpack_env::config::CellConfig;
 use tightpack_env::geom::{pose_xyz_rpy, Pose};
 use tightpack_env::world::SimWorld;
@@ -17,7 +18,7 @@ use tightpack_scripted::perception::{
 use tightpack_scripted::pick::{
     at_height, estimate_held, segments_of, tool_at, wrap_pi, yaw_of, MotionParams, MovedOnly,
 };
-use tightpack_scripted::pipeline::{PackingTask, PipelineParams};
+use tightpack_scripted::pipeline::{cup_twist_lag_rad, PackingTask, PipelineParams};
 use tightpack_scripted::primitives::{
     self, CorrectionOutcome, ExecParams, HeldCheck, PickOutcome, PlaceOutcome, PlaceParams,
     PlacementPlan, PushStage, Residual, ToppleOutcome, PLACE_ACTION_LEN,
@@ -507,6 +508,7 @@ fn a_pull_drags_with_suction_and_turns_and_a_refused_one_releases_the_cup() {
         suction: true,
         error: 0.004,
         overshoot_m: 0.0,
+        yaw_overshoot_rad: 0.0,
     };
     let shift = [0.002, 0.001];
     let mut cell = Mock::at(at_height(&start, task.transit_z_m()));
@@ -1004,4 +1006,91 @@ fn on_the_simulator_a_motion_that_loses_its_object_stops_there() {
     let (v, w) = cell.world().tool_velocity();
     assert!(v.norm() == 0.0 && w.norm() == 0.0, "not at rest: {v} {w}");
     assert_eq!(out.final_pose, cell.tool_pose());
+}
+
+/// Yaw of a resting object's long (x) axis about z (rad).
+fn long_axis_yaw(p: &Pose) -> f64 {
+    let x = p.rotation * Vector3::x();
+    x.y.atan2(x.x)
+}
+
+/// How far one pull without a drag turns `object`, resting on its wide face
+/// on B_goal's floor, for a turn of `turn` rad past by `overshoot` rad and
+/// back (rad, truth).
+fn sim_turn(cfg: &CellConfig, object: &str, turn: f64, overshoot: f64) -> f64 {
+    let task = task_of(cfg);
+    let mut world = SimWorld::new(cfg).unwrap();
+    let g = cfg.goal_bin.pose.xyz_m;
+    world
+        .add_object(
+            object,
+            pose_xyz_rpy([g[0], g[1], g[2] + 0.04], [0.0, 0.0, 1.3]),
+        )
+        .unwrap();
+    world.settle(2400);
+    let before = world.object_pose(0);
+    let height = cfg.object(object).unwrap().size_m[2];
+    let c = before.translation.vector;
+    let start = tool_at(&Point3::new(c.x, c.y, c.z + height / 2.0), 0.0);
+    let mut cell = pile_support::sim_cell(world, 3, NoiseLevel::None);
+    let action = CorrectionAction {
+        kind: CorrectionKind::Pull,
+        slot: 0,
+        start,
+        push_m: Vector3::zeros(),
+        yaw_rad: turn,
+        suction: true,
+        error: 0.006,
+        overshoot_m: 0.0,
+        yaw_overshoot_rad: overshoot,
+    };
+    cell.move_through(&[Waypoint::new(at_height(&start, task.transit_z_m()), 0.25)])
+        .unwrap();
+    let out = primitives::correct(&mut cell, &task, &action, [0.0; 2], &ExecParams::default());
+    assert_eq!(out.unwrap(), CorrectionOutcome::Done);
+    let after = cell.world().object_pose(0);
+    wrap_pi(long_axis_yaw(&after) - long_axis_yaw(&before))
+}
+
+#[test]
+fn on_the_simulator_a_pull_turns_a_box_only_past_the_cups_twist_lag_and_the_yaw_overshoot_makes_up_for_it(
+) {
+    // the compliant cup is a torsion spring: while static friction holds
+    // the box, the first degrees of a turn only wind it
+    // (CorrectionParams::pull_yaw_overshoot_fraction)
+    let cfg = CellConfig::default();
+    let deg = |d: f64| d.to_radians();
+    for object in ["soap", "toothpaste", "tea", "cube"] {
+        let o = cfg.object(object).unwrap();
+        let size = Vector3::new(o.size_m[0], o.size_m[1], o.size_m[2]);
+        let lag = cup_twist_lag_rad(
+            &size,
+            StableFace::Wide,
+            o.mass_kg,
+            o.friction,
+            cfg.goal_bin.friction,
+            cfg.tool.cup_angular_stiffness_nmprad,
+        );
+        // the lag the simulator shows: what a 10 deg turn falls short by
+        let shown = deg(10.0) - sim_turn(&cfg, object, deg(10.0), 0.0);
+        assert!(
+            (lag - shown).abs() < 0.12 * shown,
+            "{object}: model lag {:.2} deg, simulator {:.2} deg",
+            lag.to_degrees(),
+            shown.to_degrees()
+        );
+        // a turn under the lag leaves the box where it was; past by the
+        // model's lag and back, it turns the box by the commanded angle
+        let small = 0.8 * lag;
+        assert!(
+            sim_turn(&cfg, object, small, 0.0).abs() < deg(0.1),
+            "{object}"
+        );
+        let past = sim_turn(&cfg, object, deg(5.0), lag);
+        assert!(
+            (past - deg(5.0)).abs() < deg(0.75),
+            "{object}: a 5 deg turn past by the lag turned the box {:.2} deg",
+            past.to_degrees()
+        );
+    }
 }
