@@ -213,7 +213,14 @@ def plot(rows: list[dict[str, Any]], path: Path) -> None:
     fig.savefig(path, dpi=120)
 
 
-def paired_plot(rows: list[dict[str, Any]], path: Path, ylabel: str, title: str, label: bool = False) -> None:
+def paired_plot(
+    rows: list[dict[str, Any]],
+    path: Path,
+    ylabel: str,
+    title: str,
+    label: bool = False,
+    xlabel: str = "slots filled before (-24g)",
+) -> None:
     """Slots filled per suite row, before (x) against after (y), with their
     95 % intervals: blue low, red high noise; o with the mask, s without.
     Each row needs ``noise``, ``mask``, ``before``, ``before_ci95``,
@@ -233,7 +240,7 @@ def paired_plot(rows: list[dict[str, Any]], path: Path, ylabel: str, title: str,
             ax.annotate(r["scenario"].split("-")[0], (r["before"], r["after"]), fontsize=7, alpha=0.7)
     lo = min(min(r["before"], r["after"]) for r in rows) - 0.05
     ax.plot([lo, 1.01], [lo, 1.01], "k--", lw=1)
-    ax.set_xlabel("slots filled before (-24g)")
+    ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(title)
     fig.tight_layout()

@@ -1,0 +1,167 @@
+"""V1 with a pull's turn going past the cup's twist lag and back (145e96b,
+``CorrectionParams::pull_yaw_overshoot_fraction`` 1) against main before it
+(19674aa), on the whole scenario suite: 40 rows of 20 piles (seeds
+3000-3019), paired per pile. Slots filled and corrections per bin.
+
+``cut-rule/`` holds the 20 rows without the mask run with a rule tried on top
+and reverted (no overshoot for a face cut from a larger region), as
+``examples/eval --json`` output with the per-episode ``drags`` and
+``placements`` removed.
+
+Reads ../scenario-suite-2026-12-25 (before), ../scenario-suite-2026-12-25b
+(after) and cut-rule/; writes compare.json, COMPARE.md, compare.png and
+corrections.png here.
+
+    python bench/results/yaw-overshoot-2026-12-25/compare.py
+"""
+
+import json
+import pathlib
+import sys
+
+from tightpack.evaluation import interval95
+
+HERE = pathlib.Path(__file__).resolve().parent
+ROOT = HERE.parents[2]
+BEFORE = HERE.parent / "scenario-suite-2026-12-25"
+AFTER = HERE.parent / "scenario-suite-2026-12-25b"
+sys.path.insert(0, str(ROOT / "scripts"))
+from scenario_suite import paired_plot  # noqa: E402  (the suite's own plot)
+
+
+def key(r):
+    return (r["scenario"], r["noise"], bool(r["mask"]))
+
+
+def run_name(k):
+    return f"{k[0]}-{k[1]}-{'mask' if k[2] else 'nomask'}.json"
+
+
+def per_pile(path):
+    """Slots filled per pile, by seed, of a suite run or an ``examples/eval`` JSON."""
+    out = {}
+    for e in json.loads(path.read_text())["per_episode"]:
+        m = e.get("metrics")
+        out[e["seed"]] = m["slots_filled"] / m["num_slots"] if m else e["slots_filled_rate"]
+    return out
+
+
+def mean(xs):
+    return sum(xs) / len(xs)
+
+
+def main() -> int:
+    before = {key(r): r for r in json.loads((BEFORE / "suite.json").read_text())["rows"]}
+    after = {key(r): r for r in json.loads((AFTER / "suite.json").read_text())["rows"]}
+    rows, diffs, cut_diffs = [], [], []
+    for k in sorted(before):
+        pb, pa = per_pile(BEFORE / "runs" / run_name(k)), per_pile(AFTER / "runs" / run_name(k))
+        d = [pa[s] - pb[s] for s in sorted(pa)]
+        diffs += d
+        cut_path = HERE / "cut-rule" / run_name(k)
+        cut = None
+        if cut_path.exists():
+            pc = per_pile(cut_path)
+            cut = mean(list(pc.values()))
+            cut_diffs += [pc[s] - pa[s] for s in sorted(pc)]
+        b, a = before[k], after[k]
+        rows.append(
+            {
+                "scenario": k[0],
+                "noise": k[1],
+                "mask": k[2],
+                "before": b["slots_filled_rate"],
+                "before_ci95": b["slots_ci95"],
+                "after": a["slots_filled_rate"],
+                "after_ci95": a["slots_ci95"],
+                "cut_rule": cut,
+                "piles_up": sum(x > 1e-9 for x in d),
+                "piles_down": sum(x < -1e-9 for x in d),
+                "corrections_before": b["corrections_per_bin"],
+                "corrections_after": a["corrections_per_bin"],
+                "target_before": bool(b["target_met"]),
+                "target_after": bool(a["target_met"]),
+            }
+        )
+    lo, hi = interval95(diffs)
+    clo, chi = interval95(cut_diffs)
+    ratios = sorted(r["corrections_after"] / r["corrections_before"] for r in rows)
+    summary = {
+        "paired_piles": len(diffs),
+        "piles_up": sum(r["piles_up"] for r in rows),
+        "piles_down": sum(r["piles_down"] for r in rows),
+        "mean_change_points": 100 * (lo + hi) / 2,
+        "mean_change_ci95_points": [100 * lo, 100 * hi],
+        "rows_met_before": sum(r["target_before"] for r in rows),
+        "rows_met_after": sum(r["target_after"] for r in rows),
+        "rows_fewer_corrections": sum(r["corrections_after"] < r["corrections_before"] for r in rows),
+        "corrections_ratio_median": (ratios[19] + ratios[20]) / 2,
+        "cut_rule_paired_piles": len(cut_diffs),
+        "cut_rule_change_points": 100 * (clo + chi) / 2,
+        "cut_rule_change_ci95_points": [100 * clo, 100 * chi],
+    }
+    (HERE / "compare.json").write_text(json.dumps({"summary": summary, "rows": rows}, indent=1) + "\n")
+    s = summary
+    md = [
+        "# V1 with the turn past the cup's twist lag (145e96b) against 19674aa: the whole suite, 20 piles per row",
+        "",
+        "Command: `python bench/results/yaw-overshoot-2026-12-25/compare.py` (inputs: "
+        "`bench/results/scenario-suite-2026-12-25{,b}/` and `cut-rule/`).",
+        "",
+        f"Slots filled, paired piles: {s['paired_piles']}; {s['piles_up']} up, {s['piles_down']} down; mean change "
+        f"{s['mean_change_points']:+.2f} points, 95 % interval [{100 * lo:+.2f}, {100 * hi:+.2f}]. "
+        f"Rows meeting the targets: {s['rows_met_before']} before, {s['rows_met_after']} after. "
+        f"Corrections per bin fell in {s['rows_fewer_corrections']} of 40 rows (median ratio "
+        f"{s['corrections_ratio_median']:.2f}).",
+        "",
+        f"The cut rule (rows without the mask, against the after column): {s['cut_rule_paired_piles']} paired piles, "
+        f"{s['cut_rule_change_points']:+.2f} points, 95 % interval [{100 * clo:+.2f}, {100 * chi:+.2f}]; reverted.",
+        "",
+        "| scenario | noise | mask | slots before | slots after | cut rule | piles up / down | corrections/bin before -> after | target before -> after |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    verdict = {True: "met", False: "not met"}
+    for r in rows:
+        c = "" if r["cut_rule"] is None else f"{r['cut_rule']:.3f}"
+        md.append(
+            f"| {r['scenario']} | {r['noise']} | {'yes' if r['mask'] else 'no'} | {r['before']:.3f} ± {r['before_ci95']:.3f} | "
+            f"{r['after']:.3f} ± {r['after_ci95']:.3f} | {c} | {r['piles_up']} / {r['piles_down']} | "
+            f"{r['corrections_before']:.1f} -> {r['corrections_after']:.1f} | "
+            f"{verdict[r['target_before']]} -> {verdict[r['target_after']]} |"
+        )
+    (HERE / "COMPARE.md").write_text("\n".join(md) + "\n")
+    paired_plot(
+        rows,
+        HERE / "compare.png",
+        "slots filled with the turn past the lag (145e96b)",
+        "the whole suite (blue low, red high noise; o mask, s no mask)",
+        label=True,
+        xlabel="slots filled before (19674aa)",
+    )
+    corrections_plot(rows, HERE / "corrections.png")
+    print("\n".join(md))
+    return 0
+
+
+def corrections_plot(rows, path):
+    """Corrections per bin per suite row, before (x) against after (y)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 7))
+    for r in rows:
+        col = "tab:blue" if r["noise"] == "low" else "tab:red"
+        ax.plot(r["corrections_before"], r["corrections_after"], "o" if r["mask"] else "s", color=col, alpha=0.7)
+    top = max(max(r["corrections_before"], r["corrections_after"]) for r in rows) * 1.05
+    ax.plot([0, top], [0, top], "k--", lw=1)
+    ax.set_xlabel("corrections per bin before (19674aa)")
+    ax.set_ylabel("corrections per bin with the turn past the lag (145e96b)")
+    ax.set_title("fine-correction actions per bin, 40 suite rows (blue low, red high; o mask, s no mask)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
