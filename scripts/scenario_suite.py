@@ -213,6 +213,41 @@ def plot(rows: list[dict[str, Any]], path: Path) -> None:
     fig.savefig(path, dpi=120)
 
 
+def suite_key(row: dict[str, Any]) -> tuple[str, str, bool]:
+    """A suite row's (scenario, noise, mask)."""
+    return (row["scenario"], row["noise"], bool(row["mask"]))
+
+
+def run_name(key: tuple[str, str, bool]) -> str:
+    """The stem of a row's run file in ``runs/``, e.g. ``cube-high-nomask``."""
+    return f"{key[0]}-{key[1]}-{'mask' if key[2] else 'nomask'}"
+
+
+def per_pile(path: Path) -> dict[int, float]:
+    """Slots filled per pile, by seed, of a row's run: ``tightpack eval
+    --json`` (a suite run) or ``examples/eval --json`` output."""
+    out = {}
+    for e in json.loads(Path(path).read_text())["per_episode"]:
+        m = e.get("metrics")
+        out[e["seed"]] = m["slots_filled"] / m["num_slots"] if m else e["slots_filled_rate"]
+    return out
+
+
+def paired_fields(key: tuple[str, str, bool], before: dict[str, Any], diffs: list[float]) -> dict[str, Any]:
+    """The fields every row of a paired comparison of suite runs starts with:
+    the row, the before run's slots filled and interval, and how many of its
+    piles rose and fell (``diffs``: after minus before, per pile)."""
+    return {
+        "scenario": key[0],
+        "noise": key[1],
+        "mask": key[2],
+        "before": before["slots_filled_rate"],
+        "before_ci95": before["slots_ci95"],
+        "piles_up": sum(x > 1e-9 for x in diffs),
+        "piles_down": sum(x < -1e-9 for x in diffs),
+    }
+
+
 def paired_plot(
     rows: list[dict[str, Any]],
     path: Path,

@@ -17,40 +17,26 @@ from tightpack.evaluation import interval95
 HERE = pathlib.Path(__file__).resolve().parent
 BEFORE = HERE.parent / "scenario-suite-2026-12-24g"
 sys.path.insert(0, str(HERE.parents[2] / "scripts"))
-from scenario_suite import paired_plot  # noqa: E402
-
-
-def key(r):
-    return (r["scenario"], r["noise"], bool(r["mask"]))
-
-
-def name(k):
-    return f"{k[0]}-{k[1]}-{'mask' if k[2] else 'nomask'}"
+from scenario_suite import paired_fields, paired_plot, per_pile, run_name, suite_key  # noqa: E402
 
 
 def main() -> int:
-    before = {key(r): r for r in json.loads((BEFORE / "suite.json").read_text())["rows"]}
-    carry = {key(r): r for r in json.loads((HERE / "suite.json").read_text())["rows"]}
-    gentle = {key(r): r for r in json.loads((HERE / "gentle-8-rows.json").read_text())["rows"]}
+    before = {suite_key(r): r for r in json.loads((BEFORE / "suite.json").read_text())["rows"]}
+    carry = {suite_key(r): r for r in json.loads((HERE / "suite.json").read_text())["rows"]}
+    gentle = {suite_key(r): r for r in json.loads((HERE / "gentle-8-rows.json").read_text())["rows"]}
     rows, diffs = [], []
     for k, c in carry.items():
         b = before[k]
-        pb = {e["seed"]: e["slots_filled_rate"] for e in json.loads((BEFORE / "runs" / f"{name(k)}.json").read_text())["per_episode"]}
-        pc = json.loads((HERE / "runs" / f"{name(k)}.json").read_text())["per_episode"]
-        d = [e["slots_filled_rate"] - pb[e["seed"]] for e in pc]
+        pb = per_pile(BEFORE / "runs" / f"{run_name(k)}.json")
+        pc = per_pile(HERE / "runs" / f"{run_name(k)}.json")
+        d = [pc[seed] - pb[seed] for seed in pc]
         diffs += d
         rows.append(
-            {
-                "scenario": k[0],
-                "noise": k[1],
-                "mask": k[2],
-                "before": b["slots_filled_rate"],
-                "before_ci95": b["slots_ci95"],
+            paired_fields(k, b, d)
+            | {
                 "carry": c["slots_filled_rate"],
                 "carry_ci95": c["slots_ci95"],
                 "gentle": gentle[k]["slots_filled_rate"] if k in gentle else None,
-                "piles_up": sum(x > 1e-9 for x in d),
-                "piles_down": sum(x < -1e-9 for x in d),
                 "no_objects_seen_before": b["terminal"].get("no_objects_seen", 0),
                 "no_objects_seen_carry": c["terminal"].get("no_objects_seen", 0),
             }

@@ -24,11 +24,7 @@ HERE = pathlib.Path(__file__).resolve().parent
 ROOT = HERE.parents[2]
 BEFORE = HERE.parent / "scenario-suite-2026-12-24g"
 sys.path.insert(0, str(ROOT / "scripts"))
-from scenario_suite import paired_plot, verdicts  # noqa: E402  (the suite's own target rule and plot)
-
-
-def name(k):
-    return f"{k[0]}-{k[1]}-{'mask' if k[2] else 'nomask'}"
+from scenario_suite import paired_fields, paired_plot, per_pile, run_name, suite_key, verdicts  # noqa: E402  (the suite's own)
 
 
 def key_of(stem):
@@ -36,41 +32,29 @@ def key_of(stem):
     return (scenario, noise, mask == "mask")
 
 
-def rates(path):
-    """Per-pile slots filled of an ``examples/eval`` JSON, by seed."""
-    eps = json.loads(path.read_text())["per_episode"]
-    return {e["seed"]: e["metrics"]["slots_filled"] / e["metrics"]["num_slots"] for e in eps}
-
-
 def main() -> int:
     before_rows = json.loads((BEFORE / "suite.json").read_text())["rows"]
-    before = {(r["scenario"], r["noise"], bool(r["mask"])): r for r in before_rows}
+    before = {suite_key(r): r for r in before_rows}
     after_rows = [dict(r) for r in before_rows]
-    by_after = {(r["scenario"], r["noise"], bool(r["mask"])): r for r in after_rows}
+    by_after = {suite_key(r): r for r in after_rows}
     rows, diffs = [], []
     for path in sorted((HERE / "runs").glob("*.json")):
         k = key_of(path.stem)
-        pb = {e["seed"]: e["slots_filled_rate"] for e in json.loads((BEFORE / "runs" / f"{name(k)}.json").read_text())["per_episode"]}
-        pa = rates(path)
+        pb = per_pile(BEFORE / "runs" / f"{run_name(k)}.json")
+        pa = per_pile(path)
         d = [pa[s] - pb[s] for s in sorted(pa)]
         diffs += d
         lo, hi = interval95(list(pa.values()))
         a = by_after[k]
         a.update(slots_filled_rate=(lo + hi) / 2, slots_ci95=(hi - lo) / 2)
         edge = HERE / "edge-only" / path.name
-        ed = rates(edge) if edge.exists() else None
+        ed = per_pile(edge) if edge.exists() else None
         rows.append(
-            {
-                "scenario": k[0],
-                "noise": k[1],
-                "mask": k[2],
-                "before": before[k]["slots_filled_rate"],
-                "before_ci95": before[k]["slots_ci95"],
+            paired_fields(k, before[k], d)
+            | {
                 "after": a["slots_filled_rate"],
                 "after_ci95": a["slots_ci95"],
                 "edge_only": None if ed is None else sum(ed.values()) / len(ed),
-                "piles_up": sum(x > 1e-9 for x in d),
-                "piles_down": sum(x < -1e-9 for x in d),
             }
         )
     verdicts(after_rows)

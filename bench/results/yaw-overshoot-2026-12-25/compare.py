@@ -26,24 +26,7 @@ ROOT = HERE.parents[2]
 BEFORE = HERE.parent / "scenario-suite-2026-12-25"
 AFTER = HERE.parent / "scenario-suite-2026-12-25b"
 sys.path.insert(0, str(ROOT / "scripts"))
-from scenario_suite import paired_plot  # noqa: E402  (the suite's own plot)
-
-
-def key(r):
-    return (r["scenario"], r["noise"], bool(r["mask"]))
-
-
-def run_name(k):
-    return f"{k[0]}-{k[1]}-{'mask' if k[2] else 'nomask'}.json"
-
-
-def per_pile(path):
-    """Slots filled per pile, by seed, of a suite run or an ``examples/eval`` JSON."""
-    out = {}
-    for e in json.loads(path.read_text())["per_episode"]:
-        m = e.get("metrics")
-        out[e["seed"]] = m["slots_filled"] / m["num_slots"] if m else e["slots_filled_rate"]
-    return out
+from scenario_suite import paired_fields, paired_plot, per_pile, run_name, suite_key  # noqa: E402  (the suite's own)
 
 
 def mean(xs):
@@ -51,14 +34,15 @@ def mean(xs):
 
 
 def main() -> int:
-    before = {key(r): r for r in json.loads((BEFORE / "suite.json").read_text())["rows"]}
-    after = {key(r): r for r in json.loads((AFTER / "suite.json").read_text())["rows"]}
+    before = {suite_key(r): r for r in json.loads((BEFORE / "suite.json").read_text())["rows"]}
+    after = {suite_key(r): r for r in json.loads((AFTER / "suite.json").read_text())["rows"]}
     rows, diffs, cut_diffs = [], [], []
     for k in sorted(before):
-        pb, pa = per_pile(BEFORE / "runs" / run_name(k)), per_pile(AFTER / "runs" / run_name(k))
+        f = f"{run_name(k)}.json"
+        pb, pa = per_pile(BEFORE / "runs" / f), per_pile(AFTER / "runs" / f)
         d = [pa[s] - pb[s] for s in sorted(pa)]
         diffs += d
-        cut_path = HERE / "cut-rule" / run_name(k)
+        cut_path = HERE / "cut-rule" / f
         cut = None
         if cut_path.exists():
             pc = per_pile(cut_path)
@@ -66,17 +50,11 @@ def main() -> int:
             cut_diffs += [pc[s] - pa[s] for s in sorted(pc)]
         b, a = before[k], after[k]
         rows.append(
-            {
-                "scenario": k[0],
-                "noise": k[1],
-                "mask": k[2],
-                "before": b["slots_filled_rate"],
-                "before_ci95": b["slots_ci95"],
+            paired_fields(k, b, d)
+            | {
                 "after": a["slots_filled_rate"],
                 "after_ci95": a["slots_ci95"],
                 "cut_rule": cut,
-                "piles_up": sum(x > 1e-9 for x in d),
-                "piles_down": sum(x < -1e-9 for x in d),
                 "corrections_before": b["corrections_per_bin"],
                 "corrections_after": a["corrections_per_bin"],
                 "target_before": bool(b["target_met"]),
