@@ -343,7 +343,8 @@ pub struct Product {
 /// The turn (rad) that winds the compliant cup before static friction lets
 /// a box resting on `face` turn about its centre under the cup: the friction
 /// torque over the cup's torsional stiffness, `mu m g r / k`, with `mu` the
-/// mean of the object's and the floor's friction coefficients and `r` the
+/// mean of the object's and the floor's friction coefficients, `g` the
+/// cell's gravity (`physics.gravity_z_mps2`, its magnitude) and `r` the
 /// half-diagonal of the resting footprint (the friction acts at the
 /// footprint's corners, where a resting box's contacts are in the
 /// simulator; a real cell's lag would be measured the same way, with one
@@ -351,13 +352,14 @@ pub struct Product {
 /// paper (Sec. VI-A gives the cup's compliance), checked against the
 /// simulator in `primitives_contract.rs`: 3.25 deg for the soap bar and
 /// 6.1 deg for the toothpaste box on their wide faces. 0 for a
-/// non-positive or non-finite stiffness.
+/// non-positive or non-finite stiffness, or a non-finite result.
 pub fn cup_twist_lag_rad(
     size_m: &Vector3<f64>,
     face: StableFace,
     mass_kg: f64,
     object_friction: f64,
     floor_friction: f64,
+    gravity_mps2: f64,
     cup_angular_stiffness_nmprad: f64,
 ) -> f64 {
     let mut s = [size_m.x, size_m.y, size_m.z];
@@ -372,16 +374,13 @@ pub fn cup_twist_lag_rad(
         return 0.0;
     }
     let mu = 0.5 * (object_friction + floor_friction);
-    let lag = mu * mass_kg * GRAVITY_MPS2 * 0.5 * a.hypot(b) / k;
+    let lag = mu * mass_kg * gravity_mps2.abs() * 0.5 * a.hypot(b) / k;
     if lag.is_finite() {
         lag.max(0.0)
     } else {
         0.0
     }
 }
-
-/// Standard gravity (m/s^2), as the simulator's.
-const GRAVITY_MPS2: f64 = 9.81;
 
 impl Product {
     /// The face that must be up in its slots.
@@ -460,6 +459,7 @@ fn twist_lag_of(
         o.mass_kg,
         o.friction,
         floor,
+        cell.physics.gravity_z_mps2,
         cell.tool.cup_angular_stiffness_nmprad,
     )
 }

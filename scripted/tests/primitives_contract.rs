@@ -1008,6 +1008,32 @@ fn on_the_simulator_a_motion_that_loses_its_object_stops_there() {
     assert_eq!(out.final_pose, cell.tool_pose());
 }
 
+#[test]
+fn the_cup_twist_lag_is_the_friction_torque_at_the_footprints_corners_over_the_cups_stiffness() {
+    // soap 9.5 x 6.8 x 3.6 cm, 0.1 kg, mu 0.5 on a floor of 0.7: mu = 0.6
+    let size = Vector3::new(0.095, 0.068, 0.036);
+    let lag = |face, g: f64, k: f64| cup_twist_lag_rad(&size, face, 0.1, 0.5, 0.7, g, k);
+    let want = |a: f64, b: f64| 0.6 * 0.1 * 9.81 * 0.5 * a.hypot(b) / 0.5;
+    assert!((lag(StableFace::Wide, -9.81, 0.5) - want(0.095, 0.068)).abs() < 1e-15);
+    assert!((lag(StableFace::Narrow, -9.81, 0.5) - want(0.095, 0.036)).abs() < 1e-15);
+    assert!((lag(StableFace::End, -9.81, 0.5) - want(0.068, 0.036)).abs() < 1e-15);
+    // the catalog order of the sides does not matter; the sign of g neither
+    let turned = Vector3::new(0.036, 0.095, 0.068);
+    let w = cup_twist_lag_rad(&turned, StableFace::Wide, 0.1, 0.5, 0.7, 9.81, 0.5);
+    assert!((w - want(0.095, 0.068)).abs() < 1e-15);
+    // half the gravity, half the lag; a stiffer cup, a smaller one
+    assert!((lag(StableFace::Wide, -4.905, 0.5) - 0.5 * want(0.095, 0.068)).abs() < 1e-15);
+    assert!((lag(StableFace::Wide, -9.81, 1.0) - 0.5 * want(0.095, 0.068)).abs() < 1e-15);
+    // no stiffness to wind, or bad input: no lag
+    for k in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+        assert_eq!(lag(StableFace::Wide, -9.81, k), 0.0, "k {k}");
+    }
+    assert_eq!(
+        cup_twist_lag_rad(&size, StableFace::Wide, f64::NAN, 0.5, 0.5, -9.81, 0.5),
+        0.0
+    );
+}
+
 /// Yaw of a resting object's long (x) axis about z (rad).
 fn long_axis_yaw(p: &Pose) -> f64 {
     let x = p.rotation * Vector3::x();
@@ -1069,6 +1095,7 @@ fn on_the_simulator_a_pull_turns_a_box_only_past_the_cups_twist_lag_and_the_yaw_
             o.mass_kg,
             o.friction,
             cfg.goal_bin.friction,
+            cfg.physics.gravity_z_mps2,
             cfg.tool.cup_angular_stiffness_nmprad,
         );
         // the lag the simulator shows: what a 10 deg turn falls short by
