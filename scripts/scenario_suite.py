@@ -248,6 +248,14 @@ def paired_fields(key: tuple[str, str, bool], before: dict[str, Any], diffs: lis
     }
 
 
+def paired_md_start(row: dict[str, Any]) -> str:
+    """The first cells of a paired comparison's Markdown row (a row of
+    :func:`paired_fields`): scenario, noise, mask and the before run's slots
+    filled with its interval."""
+    mask = "yes" if row["mask"] else "no"
+    return f"| {row['scenario']} | {row['noise']} | {mask} | {row['before']:.3f} ± {row['before_ci95']:.3f} | "
+
+
 def paired_plot(
     rows: list[dict[str, Any]],
     path: Path,

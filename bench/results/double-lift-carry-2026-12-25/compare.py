@@ -17,7 +17,7 @@ from tightpack.evaluation import interval95
 HERE = pathlib.Path(__file__).resolve().parent
 BEFORE = HERE.parent / "scenario-suite-2026-12-24g"
 sys.path.insert(0, str(HERE.parents[2] / "scripts"))
-from scenario_suite import paired_fields, paired_plot, per_pile, run_name, suite_key  # noqa: E402
+from scenario_suite import paired_fields, paired_md_start, paired_plot, per_pile, run_name, suite_key  # noqa: E402
 
 
 def main() -> int:
@@ -69,8 +69,8 @@ def main() -> int:
     for r in rows:
         g = "" if r["gentle"] is None else f"{r['gentle']:.3f}"
         md.append(
-            f"| {r['scenario']} | {r['noise']} | {'yes' if r['mask'] else 'no'} | {r['before']:.3f} ± {r['before_ci95']:.3f} | "
-            f"{r['carry']:.3f} ± {r['carry_ci95']:.3f} | {g} | {r['piles_up']} / {r['piles_down']} | "
+            paired_md_start(r)
+            + f"{r['carry']:.3f} ± {r['carry_ci95']:.3f} | {g} | {r['piles_up']} / {r['piles_down']} | "
             f"{r['no_objects_seen_before']} -> {r['no_objects_seen_carry']} |"
         )
     (HERE / "COMPARE.md").write_text("\n".join(md) + "\n")

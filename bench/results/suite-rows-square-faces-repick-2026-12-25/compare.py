@@ -24,7 +24,7 @@ HERE = pathlib.Path(__file__).resolve().parent
 ROOT = HERE.parents[2]
 BEFORE = HERE.parent / "scenario-suite-2026-12-24g"
 sys.path.insert(0, str(ROOT / "scripts"))
-from scenario_suite import paired_fields, paired_plot, per_pile, run_name, suite_key, verdicts  # noqa: E402  (the suite's own)
+from scenario_suite import paired_fields, paired_md_start, paired_plot, per_pile, run_name, suite_key, verdicts  # noqa: E402  (the suite's own)
 
 
 def key_of(stem):
@@ -92,8 +92,8 @@ def main() -> int:
         e = "" if r["edge_only"] is None else f"{r['edge_only']:.3f}"
         gap = "" if r["gap_to_mask_after"] is None else f" (gap {100 * r['gap_to_mask_after']:+.1f} pt)"
         md.append(
-            f"| {r['scenario']} | {r['noise']} | {'yes' if r['mask'] else 'no'} | {r['before']:.3f} ± {r['before_ci95']:.3f} | "
-            f"{r['after']:.3f} ± {r['after_ci95']:.3f} | {e} | {r['piles_up']} / {r['piles_down']} | "
+            paired_md_start(r)
+            + f"{r['after']:.3f} ± {r['after_ci95']:.3f} | {e} | {r['piles_up']} / {r['piles_down']} | "
             f"{verdict[r['target_before']]} -> {verdict[r['target_after']]}{gap} |"
         )
     (HERE / "COMPARE.md").write_text("\n".join(md) + "\n")

@@ -26,7 +26,7 @@ ROOT = HERE.parents[2]
 BEFORE = HERE.parent / "scenario-suite-2026-12-25"
 AFTER = HERE.parent / "scenario-suite-2026-12-25b"
 sys.path.insert(0, str(ROOT / "scripts"))
-from scenario_suite import paired_fields, paired_plot, per_pile, run_name, suite_key  # noqa: E402  (the suite's own)
+from scenario_suite import paired_fields, paired_md_start, paired_plot, per_pile, run_name, suite_key  # noqa: E402  (the suite's own)
 
 
 def mean(xs):
@@ -102,8 +102,8 @@ def main() -> int:
     for r in rows:
         c = "" if r["cut_rule"] is None else f"{r['cut_rule']:.3f}"
         md.append(
-            f"| {r['scenario']} | {r['noise']} | {'yes' if r['mask'] else 'no'} | {r['before']:.3f} ± {r['before_ci95']:.3f} | "
-            f"{r['after']:.3f} ± {r['after_ci95']:.3f} | {c} | {r['piles_up']} / {r['piles_down']} | "
+            paired_md_start(r)
+            + f"{r['after']:.3f} ± {r['after_ci95']:.3f} | {c} | {r['piles_up']} / {r['piles_down']} | "
             f"{r['corrections_before']:.1f} -> {r['corrections_after']:.1f} | "
             f"{verdict[r['target_before']]} -> {verdict[r['target_after']]} |"
         )
