@@ -39,7 +39,7 @@ use serde::{Deserialize, Serialize};
 use std::borrow::Cow;
 use std::collections::BTreeMap;
 use std::str::FromStr;
-use tightpack_env::arrangement::{StableFace, TargetArrangement};
+use tightpack_env::arrangement::{resting_frame, StableFace, TargetArrangement};
 use tightpack_env::config::{BinConfig, CellConfig};
 use tightpack_env::geom::Pose;
 use tightpack_env::{TpError, TpResult};
@@ -362,13 +362,7 @@ pub fn cup_twist_lag_rad(
     gravity_mps2: f64,
     cup_angular_stiffness_nmprad: f64,
 ) -> f64 {
-    let mut s = [size_m.x, size_m.y, size_m.z];
-    s.sort_by(f64::total_cmp);
-    let (a, b) = match face {
-        StableFace::Wide => (s[1], s[2]),
-        StableFace::Narrow => (s[0], s[2]),
-        StableFace::End => (s[0], s[1]),
-    };
+    let [a, b] = resting_frame(&[size_m.x, size_m.y, size_m.z], face).footprint_m;
     let k = cup_angular_stiffness_nmprad;
     if !(k.is_finite() && k > 0.0) {
         return 0.0;
@@ -504,9 +498,6 @@ impl PackingTask {
             }
         }
         let h = cell.robot.home_xyz_m;
-        let goal_bins: Vec<BinConfig> = (0..cell.num_goal_bins())
-            .filter_map(|k| cell.goal_bin_at(k).cloned())
-            .collect();
         let products = vec![Product {
             object: object.to_string(),
             size_m,
@@ -515,6 +506,9 @@ impl PackingTask {
             goal_bin: target.bin,
             cup_twist_lag_rad: twist_lag_of(cell, o, target.face, target.bin),
         }];
+        let goal_bins: Vec<BinConfig> = (0..cell.num_goal_bins())
+            .filter_map(|k| cell.goal_bin_at(k).cloned())
+            .collect();
         let bin_k = target.bin.min(goal_bins.len() - 1);
         Ok(Self {
             object: object.to_string(),

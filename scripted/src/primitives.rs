@@ -1228,7 +1228,7 @@ pub fn correct(
             // spring lags the tool while static friction holds the object,
             // and relaxes on the way back
             // ([`crate::correction::CorrectionParams::pull_overshoot_m`],
-            // [`crate::correction::CorrectionParams::pull_yaw_overshoot_rad`])
+            // [`crate::correction::CorrectionParams::pull_yaw_overshoot_fraction`])
             let mut past = end;
             if shift {
                 past.translation.vector += action.push_m / len * action.overshoot_m;
