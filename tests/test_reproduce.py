@@ -117,7 +117,13 @@ def test_the_constant_push_baseline_and_the_ablation_fields_change_the_run():
         "v1",
         "low",
         5,
-        {"min_progress_m": 0.0, "pull_overshoot_m": 0.0, "pull_yaw_overshoot_fraction": 1.0, "repick_rise_fraction": 0.4},
+        {
+            "min_progress_m": 0.0,
+            "pull_overshoot_m": 0.0,
+            "pull_yaw_overshoot_fraction": 1.0,
+            "repick_rise_fraction": 0.4,
+            "max_presses": 4,
+        },
     )
     for a, b in zip(v1_same["per_episode"], v1["per_episode"]):
         a.pop("wall_time_s"), b.pop("wall_time_s")
@@ -139,6 +145,7 @@ def test_the_constant_push_baseline_and_the_ablation_fields_change_the_run():
         ({"pull_overshoot_m": 0.02}, "pull_overshoot_m"),
         ({"repick_rise_fraction": 2.5}, "repick_rise_fraction"),
         ({"pull_yaw_overshoot_fraction": 3.5}, "pull_yaw_overshoot_fraction"),
+        ({"max_presses": 21}, "max_presses"),
     ):
         with pytest.raises(Exception, match=field):
             _one("v2", "low", 5, bad)

@@ -551,7 +551,7 @@ fn evaluate_scripted(
                 if let Some(j) = ablation_json {
                     cfg.ablation = serde_json::from_str::<Ablation>(&j).map_err(|e| {
                         TpError::Command(format!(
-                            "ablation: {e} (fields: expansion_x_noise, raise_x_height, constant_push_m, execution_noise_x, min_progress_m, pull_overshoot_m, pull_yaw_overshoot_fraction, repick_rise_fraction)"
+                            "ablation: {e} (fields: expansion_x_noise, raise_x_height, constant_push_m, execution_noise_x, min_progress_m, pull_overshoot_m, pull_yaw_overshoot_fraction, repick_rise_fraction, max_presses)"
                         ))
                     })?;
                 }

@@ -5,10 +5,11 @@
 //! cargo run -p tightpack-scripted --example eval -- --pipeline v1 --episodes 20 \
 //!     --seed 0 --noise low [--threads 2] [--no-mask] [--json out.json] \
 //!     [--scenario config/scenarios/cube.toml] [--cell config/cell.toml] \
-//!     [--yaw-overshoot 1.0]
+//!     [--yaw-overshoot 1.0] [--max-presses 4]
 //! ```
 //! `--yaw-overshoot` sets `ablation.pull_yaw_overshoot_fraction` (0: the
-//! paper's straight turn).
+//! paper's straight turn); `--max-presses` sets `ablation.max_presses` (0:
+//! no press of a part too tilted to re-pick).
 //! `--pipeline all` runs V1..V5 in turn. `--scenario` and `--cell` default to
 //! the default task and cell.
 
@@ -35,6 +36,7 @@ fn run() -> Result<(), String> {
     let mut json: Option<String> = None;
     let mut mask = true;
     let mut yaw_overshoot: Option<f64> = None;
+    let mut max_presses: Option<usize> = None;
     let mut cell = CellConfig::default();
     let mut scenario = ScenarioConfig::default();
     let mut args = std::env::args().skip(1);
@@ -48,6 +50,10 @@ fn run() -> Result<(), String> {
             "--threads" => threads = val()?.parse().map_err(|e| format!("--threads: {e}"))?,
             "--json" => json = Some(val()?),
             "--no-mask" => mask = false,
+            "--max-presses" => {
+                let n: usize = val()?.parse().map_err(|e| format!("--max-presses: {e}"))?;
+                max_presses = Some(n);
+            }
             "--yaw-overshoot" => {
                 let f: f64 = val()?
                     .parse()
@@ -80,6 +86,7 @@ fn run() -> Result<(), String> {
         cfg.cell = cell.clone();
         cfg.scenario = scenario.clone();
         cfg.ablation.pull_yaw_overshoot_fraction = yaw_overshoot;
+        cfg.ablation.max_presses = max_presses;
         reports.push(evaluate(&cfg).map_err(|e| e.to_string())?);
     }
     print!("{}", format_table(&reports));

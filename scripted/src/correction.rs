@@ -179,6 +179,20 @@ pub struct CorrectionParams {
     /// Re-pick attempts (sealed or not) allowed per goal bin and run
     /// ([`Self::repick_rise_fraction`]). Default 4.
     pub max_repicks: usize,
+    /// Presses allowed per goal bin and run of a raised part whose top face
+    /// is tilted beyond what the cup seals on (3/4 of the tool's alignment
+    /// tolerance), so that it cannot be re-picked: the cup, vacuum off,
+    /// pushes its raised end down ([`Misplaced::press_m`]) and the part,
+    /// resting on a neighbour's edge or leaning on a wall, slides off and
+    /// lies flat. Each place is pressed once per run. 0 turns it off (as
+    /// before; the paper has neither the re-pick nor this). Default 4. Not
+    /// in the paper.
+    pub max_presses: usize,
+    /// How far below the flat top height ([`Misplaced::flat_top_z_m`]) a
+    /// press drives the cup's tip (m): within the cup's 5 mm axial travel,
+    /// so that a part already flat is pressed by the cup's spring only.
+    /// Default 0.003.
+    pub press_depth_m: f64,
 }
 
 impl Default for CorrectionParams {
@@ -210,6 +224,8 @@ impl Default for CorrectionParams {
             refresh_growth_m: 0.005,
             repick_rise_fraction: 0.4,
             max_repicks: 4,
+            max_presses: 4,
+            press_depth_m: 0.003,
         }
     }
 }
@@ -241,6 +257,7 @@ impl CorrectionParams {
             self.pull_yaw_overshoot_fraction,
             self.refresh_growth_m,
             self.repick_rise_fraction,
+            self.press_depth_m,
         ];
         pos.iter().all(|v| v.is_finite() && *v > 0.0)
             && nonneg.iter().all(|v| v.is_finite() && *v >= 0.0)
@@ -566,7 +583,29 @@ pub struct Misplaced {
     /// Angle of the face's normal from vertical (rad): a face tilted beyond
     /// the cup's alignment tolerance cannot be picked top-down.
     pub tilt_rad: f64,
+    /// Where to press a tilted face down (world, m): the face's highest
+    /// point moved [`PRESS_INSET_M`] towards its centroid, so that the cup
+    /// lands on the part rather than past its raised edge.
+    pub press_m: Point3<f64>,
+    /// The height the face's top would have lying flat in its slot (m):
+    /// the top of the slots under it.
+    pub flat_top_z_m: f64,
+    /// Whether the face is as large as the top face of the slot nearest it
+    /// (both of its in-plane extents at least [`PRESS_FACE_FRACTION`] of
+    /// the slot footprint's sides): the part lies on its slot's face with
+    /// one end raised, and pressing that end lays it flat. A smaller face
+    /// belongs to a part standing on another face, which a press tips over
+    /// onto its neighbours.
+    pub face_fits_slot: bool,
 }
+
+/// How much of a slot footprint's sides a tilted face must span for
+/// [`Misplaced::face_fits_slot`].
+pub const PRESS_FACE_FRACTION: f64 = 0.75;
+
+/// How far inside a tilted face's highest point [`Misplaced::press_m`] lies
+/// (m): the cup's radius plus 5 mm.
+pub const PRESS_INSET_M: f64 = 0.015;
 
 /// The raised top faces among `segs` ([`top_face_segments`] of the goal
 /// bin), highest rise first ([`Misplaced`]). `placed[i]`: when goal `i`'s
@@ -653,7 +692,50 @@ pub fn find_misplaced(
         let slot = (0..goals.len())
             .filter(|&i| rects[i].is_some() && is_filled(i) && !shown[i])
             .max_by_key(|&i| (order(i), std::cmp::Reverse(i)));
+        let high = s
+            .points_m
+            .iter()
+            .copied()
+            .max_by(|a, b| a.z.total_cmp(&b.z))
+            .unwrap_or(s.centre_m);
+        let inward = Vector2::new(s.centre_m.x - high.x, s.centre_m.y - high.y);
+        let n = inward.norm();
+        let step = if n > 1e-9 {
+            inward * (PRESS_INSET_M.min(n) / n)
+        } else {
+            Vector2::zeros()
+        };
+        // the face's extents in its own plane: uphill and across
+        let up = Vector3::z() - s.normal * s.normal.z;
+        let face_fits_slot = match (up.try_normalize(1e-6), nearest_rect(&rects, &s.centre_m)) {
+            (Some(u), Some(r)) => {
+                let v = s.normal.cross(&u);
+                let span = |d: &Vector3<f64>| {
+                    let (lo, hi) = s.points_m.iter().fold(
+                        (f64::INFINITY, f64::NEG_INFINITY),
+                        |(lo, hi), p| {
+                            let x = p.coords.dot(d);
+                            (lo.min(x), hi.max(x))
+                        },
+                    );
+                    hi - lo
+                };
+                let (a, b) = (span(&u), span(&v));
+                let (face_long, face_short) = (a.max(b), a.min(b));
+                let (slot_long, slot_short) = (
+                    2.0 * r.half[0].max(r.half[1]),
+                    2.0 * r.half[0].min(r.half[1]),
+                );
+                face_long >= PRESS_FACE_FRACTION * slot_long
+                    && face_short >= PRESS_FACE_FRACTION * slot_short
+            }
+            // a level face (no uphill) is not pressed
+            _ => false,
+        };
         out.push(Misplaced {
+            face_fits_slot,
+            press_m: Point3::new(high.x + step.x, high.y + step.y, high.z),
+            flat_top_z_m: s.centre_m.z - rise,
             slot,
             pick_m: s.centre_m,
             yaw_rad: s.yaw_rad.unwrap_or(0.0),
@@ -663,6 +745,16 @@ pub fn find_misplaced(
     }
     out.sort_by(|a, b| b.rise_m.total_cmp(&a.rise_m).then(a.slot.cmp(&b.slot)));
     out
+}
+
+/// The slot rectangle whose centre is nearest `p` in the plane.
+fn nearest_rect(rects: &[Option<SlotRect>], p: &Point3<f64>) -> Option<SlotRect> {
+    let c = Vector2::new(p.x, p.y);
+    rects
+        .iter()
+        .flatten()
+        .min_by(|a, b| (c - a.c).norm().total_cmp(&(c - b.c).norm()))
+        .copied()
 }
 
 /// The smallest rise of a face above a slot's top that [`find_misplaced`]

@@ -104,6 +104,11 @@ pub struct Ablation {
     /// in the paper). 0 turns it off (the paper's Alg. 4); default 0.4.
     /// Range [0, 2].
     pub repick_rise_fraction: Option<f64>,
+    /// Presses of a raised part too tilted for the cup to re-pick, per
+    /// goal bin and run
+    /// ([`crate::correction::CorrectionParams::max_presses`]; not in the
+    /// paper). 0 turns them off; default 4. Range [0, 20].
+    pub max_presses: Option<usize>,
 }
 
 impl Ablation {
@@ -166,6 +171,11 @@ impl Ablation {
                 }
             }
         }
+        if let Some(n) = self.max_presses {
+            if n > 20 {
+                return Err(TpError::config("ablation.max_presses", n, "[0, 20]"));
+            }
+        }
         Ok(())
     }
 
@@ -194,6 +204,9 @@ impl Ablation {
         }
         if let Some(f) = self.repick_rise_fraction {
             params.correction.repick_rise_fraction = f;
+        }
+        if let Some(n) = self.max_presses {
+            params.correction.max_presses = n;
         }
         params
     }

@@ -185,6 +185,11 @@ pub enum FailureReason {
     /// [`find_misplaced`]); it was picked up and put back into B_init, and
     /// its slot is open again. Not in the paper.
     MisplacedInGoal,
+    /// A part leaning in the goal bin with its top face too tilted for the
+    /// cup to seal on was pressed down at its raised end
+    /// ([`primitives::press_flat`], [`CorrectionParams::max_presses`]); not
+    /// terminal. Not in the paper.
+    PressedTilted,
 }
 
 /// How a FINECORRECTION round ended.
@@ -297,6 +302,7 @@ impl FailureReason {
             Self::ObjectsOutOfReach => "objects_out_of_reach".into(),
             Self::PulledInwards => "pulled_inwards".into(),
             Self::MisplacedInGoal => "misplaced_in_goal".into(),
+            Self::PressedTilted => "pressed_tilted".into(),
             Self::WrongProduct => "wrong_product".into(),
             Self::RepeatedNudges => "repeated_nudges".into(),
         }
@@ -980,6 +986,11 @@ pub struct ScriptedPipeline {
     repicks: BTreeMap<usize, usize>,
     /// Where a re-pick did not seal or was refused: not tried again.
     repick_tried: Vec<Point3<f64>>,
+    /// Presses of tilted parts in each goal bin
+    /// ([`CorrectionParams::max_presses`]).
+    presses: BTreeMap<usize, usize>,
+    /// Where tilted parts were pressed this run (not pressed there again).
+    press_tried: Vec<Point3<f64>>,
     /// The slots filled, in the order they were (a re-pick removes its
     /// slot).
     fill_log: Vec<usize>,
@@ -1224,6 +1235,8 @@ impl ScriptedPipeline {
             active_product: 0,
             repicks: BTreeMap::new(),
             repick_tried: Vec::new(),
+            presses: BTreeMap::new(),
+            press_tried: Vec::new(),
             fill_log: Vec::new(),
         }
     }
@@ -2002,27 +2015,61 @@ impl ScriptedPipeline {
                     let cap = cell.capture(task.goal_camera)?;
                     let cp = &self.params.correction;
                     let segs = top_face_segments(cap.cloud(), &goals, &task.target.bin_pose, cp);
-                    if self.repicks.get(&bin).copied().unwrap_or(0) < cp.max_repicks {
+                    let repicks_left =
+                        self.repicks.get(&bin).copied().unwrap_or(0) < cp.max_repicks;
+                    let presses_left =
+                        self.presses.get(&bin).copied().unwrap_or(0) < cp.max_presses;
+                    if repicks_left || presses_left {
                         let placed: Vec<Option<usize>> = global
                             .iter()
                             .map(|&g| self.fill_log.iter().rposition(|&f| f == g))
                             .collect();
+                        let misplaced = find_misplaced(&segs, &goals, &placed, cp);
+                        let press_depth = cp.press_depth_m;
                         // a face the cup can seal on (within 3/4 of its
-                        // alignment tolerance), not where a re-pick failed
+                        // alignment tolerance) is re-picked, not where a
+                        // re-pick failed
                         let tilt_max = 0.75 * task.align_tolerance_rad;
                         let tried = &self.repick_tried;
-                        let next =
-                            find_misplaced(&segs, &goals, &placed, cp)
-                                .into_iter()
-                                .find(|m| {
-                                    m.tilt_rad <= tilt_max
-                                        && !tried
-                                            .iter()
-                                            .any(|t| (t.xy() - m.pick_m.xy()).norm() < 0.02)
-                                });
-                        if let Some(m) = next {
-                            if self.repick(cell, task, bin, &m, m.slot.map(|i| (i, global[i])))? {
+                        let next = misplaced.iter().find(|m| {
+                            m.tilt_rad <= tilt_max
+                                && !tried.iter().any(|t| (t.xy() - m.pick_m.xy()).norm() < 0.02)
+                        });
+                        if let (true, Some(m)) = (repicks_left, next) {
+                            if self.repick(cell, task, bin, m, m.slot.map(|i| (i, global[i])))? {
                                 return Ok(CorrectionEnd::Repicked);
+                            }
+                            continue;
+                        }
+                        // a face too tilted for the cup, of a part lying on
+                        // its slot's face, is pressed flat at its raised
+                        // end, once per place
+                        let pressed = &self.press_tried;
+                        let tilted = misplaced.iter().find(|m| {
+                            m.tilt_rad > tilt_max
+                                && m.face_fits_slot
+                                && !pressed
+                                    .iter()
+                                    .any(|t| (t.xy() - m.press_m.xy()).norm() < 0.01)
+                        });
+                        if let (true, Some(m)) = (presses_left, tilted) {
+                            *self.presses.entry(bin).or_insert(0) += 1;
+                            self.press_tried.push(m.press_m);
+                            match primitives::press_flat(
+                                cell,
+                                task,
+                                &m.press_m,
+                                m.flat_top_z_m,
+                                press_depth,
+                                &ex,
+                            ) {
+                                // out of the arm's reach: not pressed (the
+                                // place is not tried again)
+                                Ok(()) => self.stats.count(&FailureReason::PressedTilted),
+                                Err(CellError::Unreachable(_)) => {
+                                    self.stats.count(&FailureReason::Unreachable)
+                                }
+                                Err(e) => return Err(e.into()),
                             }
                             continue;
                         }
@@ -2409,6 +2456,8 @@ impl PackingPolicy for ScriptedPipeline {
         self.active_product = 0;
         self.repicks.clear();
         self.repick_tried.clear();
+        self.presses.clear();
+        self.press_tried.clear();
         self.fill_log.clear();
     }
 

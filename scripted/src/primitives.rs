@@ -386,13 +386,57 @@ pub fn nudge(
     }
     let floor = task.init_bin.pose.xyz_m[2];
     let low = (top.z - 0.03).max(floor + task.size_m.min() + 0.005);
+    let near = Waypoint::new(tool_at(&top, 0.0), m.approach_speed_mps);
+    press_down(cell, task, near, top.z + 0.01, low, ex)
+}
+
+/// Press a part that leans tilted in the goal bin down at `point` (its
+/// raised end, [`crate::correction::Misplaced::press_m`]) until the cup's
+/// tip is `depth_m` below `flat_top_z_m` (where its top face lies when flat),
+/// vacuum off, then back up to the transit height. A part resting with one
+/// end on a neighbour's edge slides off it and lies flat; the cup's axial
+/// compliance takes up the depth where it is flat already. Not in the
+/// paper, whose re-pick needs a face the cup can seal on.
+pub fn press_flat(
+    cell: &mut dyn Cell,
+    task: &PackingTask,
+    point: &Point3<f64>,
+    flat_top_z_m: f64,
+    depth_m: f64,
+    ex: &ExecParams,
+) -> Result<(), CellError> {
+    let m = &ex.motion;
+    let near = Waypoint::new(tool_at(point, 0.0), m.transit_speed_mps);
+    press_down(
+        cell,
+        task,
+        near,
+        point.z + m.approach_height_m,
+        flat_top_z_m - depth_m,
+        ex,
+    )
+}
+
+/// The motion of [`nudge`] and [`press_flat`], tool yaw 0: up to the
+/// transit height, over `near`'s xy, down to `near_z_m` at `near`'s speed,
+/// pressed down to `low_z_m` at the push speed, back up over the point,
+/// then settle.
+fn press_down(
+    cell: &mut dyn Cell,
+    task: &PackingTask,
+    near: Waypoint,
+    near_z_m: f64,
+    low_z_m: f64,
+    ex: &ExecParams,
+) -> Result<(), CellError> {
+    let m = &ex.motion;
     let transit = task.transit_z_m();
-    let above = tool_at(&Point3::new(top.x, top.y, transit), 0.0);
+    let above = at_height(&near.pose, transit);
     cell.move_through(&[
         Waypoint::new(at_height(&cell.tool_pose(), transit), m.transit_speed_mps),
         Waypoint::new(above, m.transit_speed_mps),
-        Waypoint::new(at_height(&above, top.z + 0.01), m.approach_speed_mps),
-        Waypoint::new(at_height(&above, low), m.push_speed_mps),
+        Waypoint::new(at_height(&above, near_z_m), near.speed_mps),
+        Waypoint::new(at_height(&above, low_z_m), m.push_speed_mps),
         Waypoint::new(above, m.approach_speed_mps),
     ])?;
     cell.hold(ex.settle_s)?;

@@ -2,7 +2,8 @@
 //! a perfect arrangement needs nothing, a tilted bar gets a Tilt push along
 //! its projected normal, an offset bar a Pull of the offset towards its slot,
 //! a turned bar a Pull with a yaw; pivot ordering; the per-object budget;
-//! the raised parts a re-pick takes out (`find_misplaced`).
+//! the raised parts a re-pick takes out (`find_misplaced`) and where a
+//! part too tilted to re-pick is pressed.
 
 mod push_support;
 
@@ -12,7 +13,8 @@ use tightpack_env::geom::pose_xyz_rpy;
 use tightpack_env::{PointCloud, Pose};
 use tightpack_scripted::correction::{
     find_misplaced, fine_correction_step_goals, top_face_segments, CorrectionDecision,
-    CorrectionKind, CorrectionParams, FineCorrection, PivotCorner, SlotGoal,
+    CorrectionKind, CorrectionParams, FineCorrection, Misplaced, PivotCorner, SlotGoal,
+    PRESS_INSET_M,
 };
 
 /// Slot index of grid cell (i, j): row-major from the (-x, -y) corner.
@@ -775,6 +777,74 @@ fn a_box_on_a_face_only_a_centimetre_higher_is_found_raised() {
             "mask_free {mask_free}"
         );
     }
+}
+
+#[test]
+fn a_bar_tilted_onto_its_neighbour_is_pressed_inside_its_raised_edge_and_one_on_its_end_is_not() {
+    // slot (2, 1)'s bar knocked off its cup: its -x end on the neighbour's
+    // top edge, its top face tilted 24 deg, beyond what the cup seals on
+    let t = 24f64.to_radians();
+    let bar = tilted_bar(24.0);
+    let c = bar.translation.vector;
+    let (hx, hz) = (SOAP[0] / 2.0, SOAP[2] / 2.0);
+    // the top face's raised edge (x, z) and its centre's x
+    let edge_x = c.x - hx * t.cos() + hz * t.sin();
+    let edge_z = c.z + hx * t.sin() + hz * t.cos();
+    let face_x = c.x + hz * t.sin();
+    let objects = arrangement(&[((2, 1), Some(bar))]);
+    for mask_free in [false, true] {
+        let m = tilted_misplaced(&objects, mask_free);
+        assert!(
+            (m.tilt_rad - t).abs() < 2f64.to_radians(),
+            "mask_free {mask_free}: tilt {}",
+            m.tilt_rad.to_degrees()
+        );
+        // PRESS_INSET_M inside the raised edge, towards the face's centre,
+        // on the face's line across y = 0
+        let want_x = edge_x + PRESS_INSET_M;
+        assert!(
+            (m.press_m.x - want_x).abs() < 0.004 && m.press_m.x < face_x,
+            "mask_free {mask_free}: press x {} (want {want_x}, face centre {face_x})",
+            m.press_m.x
+        );
+        assert!(
+            m.press_m.y.abs() <= hx && (m.press_m.z - edge_z).abs() < 0.004,
+            "mask_free {mask_free}: press {:?}, edge z {edge_z}",
+            m.press_m
+        );
+        // flat, its top would be level with the slots'
+        assert!(
+            (m.flat_top_z_m - SOAP[2]).abs() < 0.002,
+            "mask_free {mask_free}: flat top {}",
+            m.flat_top_z_m
+        );
+        // its top face is the slot's: pressing it lays it flat
+        assert!(m.face_fits_slot, "mask_free {mask_free}: {m:?}");
+    }
+    // a bar standing on its end, leaning 30 deg: its top face (the 65 x 30
+    // mm end) is smaller than the slot's, and a press would tip it over
+    let (t, hx) = (60f64.to_radians(), SOAP[0] / 2.0);
+    let z = hx * t.sin() + SOAP[2] / 2.0 * t.cos();
+    let on_end = pose_xyz_rpy([SOAP[0], 0.0, z], [0.0, t, 0.0]);
+    let objects = arrangement(&[((2, 1), Some(on_end))]);
+    for mask_free in [false, true] {
+        let m = tilted_misplaced(&objects, mask_free);
+        assert!(!m.face_fits_slot, "mask_free {mask_free}: {m:?}");
+    }
+}
+
+/// The raised part [`find_misplaced`] finds among `objects` (every slot
+/// placed) whose face is tilted beyond what the cup seals on (15 deg).
+fn tilted_misplaced(objects: &[Pose], mask_free: bool) -> Misplaced {
+    let cloud = cloud_of(objects, mask_free);
+    let params = CorrectionParams::default();
+    let segs = top_face_segments(&cloud, &goals(), &Pose::identity(), &params);
+    let found = find_misplaced(&segs, &goals(), &ALL_PLACED, &params);
+    found
+        .iter()
+        .find(|m| m.tilt_rad > 15f64.to_radians())
+        .copied()
+        .unwrap_or_else(|| panic!("mask_free {mask_free}: {found:?}"))
 }
 
 #[test]

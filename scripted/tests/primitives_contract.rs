@@ -190,6 +190,40 @@ fn pick_honours_point_yaw_and_shift_and_reports_the_seal() {
 }
 
 #[test]
+fn press_flat_goes_down_over_the_point_to_below_the_flat_top_and_back_up_with_the_vacuum_off() {
+    let task = task_of(&CellConfig::default());
+    let ex = ExecParams::default();
+    let m = &ex.motion;
+    let start = over_init(&task, 0.4);
+    let g = task.goal_bin.pose.xyz_m;
+    let point = Point3::new(g[0] + 0.05, g[1] - 0.03, 0.07);
+    let (flat_top, depth) = (0.036, 0.003);
+    let mut cell = Mock::at(start);
+    primitives::press_flat(&mut cell, &task, &point, flat_top, depth, &ex).unwrap();
+    let moves = cell.moves();
+    assert_eq!(moves.len(), 1, "{:?}", cell.log);
+    let w = moves[0];
+    let transit = task.transit_z_m();
+    let xyz = |i: usize| w[i].pose.translation.vector;
+    // up to the transit height, over the point, down near it, pressed down
+    // at the push speed to depth below the flat top, back up
+    assert!((xyz(0).z - transit).abs() < 1e-12);
+    assert!((xyz(1) - Vector3::new(point.x, point.y, transit)).norm() < 1e-12);
+    assert!((xyz(2).z - (point.z + m.approach_height_m)).abs() < 1e-12);
+    assert!((xyz(3) - Vector3::new(point.x, point.y, flat_top - depth)).norm() < 1e-12);
+    assert_eq!(w[3].speed_mps, m.push_speed_mps);
+    assert!((xyz(4) - xyz(1)).norm() < 1e-12);
+    assert!(!cell.log.contains(&Cmd::Suction(true)), "{:?}", cell.log);
+    assert!(close(&cell.pose, &w[4].pose));
+    // out of reach: refused before moving
+    let mut cell = Mock::at(start);
+    cell.refuse = Box::new(|_| true);
+    let e = primitives::press_flat(&mut cell, &task, &point, flat_top, depth, &ex).unwrap_err();
+    assert!(matches!(e, CellError::Unreachable(_)), "{e:?}");
+    assert!(cell.log.is_empty() && close(&cell.pose, &start));
+}
+
+#[test]
 fn a_refused_primitive_leaves_the_cell_unchanged() {
     let task = task_of(&CellConfig::default());
     let ex = ExecParams::default();
