@@ -290,6 +290,28 @@ def paired_plot(
     fig.savefig(path, dpi=110)
 
 
+def corrections_plot(rows: list[dict[str, Any]], path: Path, xlabel: str, ylabel: str) -> None:
+    """Corrections per bin per suite row, before (x) against after (y): blue
+    low, red high noise; o with the mask, s without. Each row needs
+    ``noise``, ``mask``, ``corrections_before`` and ``corrections_after``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 7))
+    for r in rows:
+        col = "tab:blue" if r["noise"] == "low" else "tab:red"
+        ax.plot(r["corrections_before"], r["corrections_after"], "o" if r["mask"] else "s", color=col, alpha=0.7)
+    top = max(max(r["corrections_before"], r["corrections_after"]) for r in rows) * 1.05
+    ax.plot([0, top], [0, top], "k--", lw=1)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title("fine-correction actions per bin, 40 suite rows (blue low, red high; o mask, s no mask)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", required=True)

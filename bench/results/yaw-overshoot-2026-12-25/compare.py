@@ -26,7 +26,15 @@ ROOT = HERE.parents[2]
 BEFORE = HERE.parent / "scenario-suite-2026-12-25"
 AFTER = HERE.parent / "scenario-suite-2026-12-25b"
 sys.path.insert(0, str(ROOT / "scripts"))
-from scenario_suite import paired_fields, paired_md_start, paired_plot, per_pile, run_name, suite_key  # noqa: E402  (the suite's own)
+from scenario_suite import (  # noqa: E402  (the suite's own)
+    corrections_plot,
+    paired_fields,
+    paired_md_start,
+    paired_plot,
+    per_pile,
+    run_name,
+    suite_key,
+)
 
 
 def mean(xs):
@@ -116,29 +124,14 @@ def main() -> int:
         label=True,
         xlabel="slots filled before (19674aa)",
     )
-    corrections_plot(rows, HERE / "corrections.png")
+    corrections_plot(
+        rows,
+        HERE / "corrections.png",
+        "corrections per bin before (19674aa)",
+        "corrections per bin with the turn past the lag (145e96b)",
+    )
     print("\n".join(md))
     return 0
-
-
-def corrections_plot(rows, path):
-    """Corrections per bin per suite row, before (x) against after (y)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 7))
-    for r in rows:
-        col = "tab:blue" if r["noise"] == "low" else "tab:red"
-        ax.plot(r["corrections_before"], r["corrections_after"], "o" if r["mask"] else "s", color=col, alpha=0.7)
-    top = max(max(r["corrections_before"], r["corrections_after"]) for r in rows) * 1.05
-    ax.plot([0, top], [0, top], "k--", lw=1)
-    ax.set_xlabel("corrections per bin before (19674aa)")
-    ax.set_ylabel("corrections per bin with the turn past the lag (145e96b)")
-    ax.set_title("fine-correction actions per bin, 40 suite rows (blue low, red high; o mask, s no mask)", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
 
 
 if __name__ == "__main__":
