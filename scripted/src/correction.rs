@@ -590,16 +590,17 @@ pub struct Misplaced {
     /// The height the face's top would have lying flat in its slot (m):
     /// the top of the slots under it.
     pub flat_top_z_m: f64,
-    /// Whether the face is as large as the top face of the slot nearest it
-    /// (both of its in-plane extents at least [`PRESS_FACE_FRACTION`] of
-    /// the slot footprint's sides): the part lies on its slot's face with
-    /// one end raised, and pressing that end lays it flat. A smaller face
-    /// belongs to a part standing on another face, which a press tips over
-    /// onto its neighbours.
+    /// Whether the face runs the length of the slot nearest it (its longer
+    /// in-plane extent at least [`PRESS_FACE_FRACTION`] of the slot
+    /// footprint's longer side): the part lies along its slot with one end
+    /// raised, on the slot's face or on a side face, and pressing that end
+    /// lays it down in the slot (a bar on its narrow side tips onto its
+    /// wide face, which the slot wants). A shorter face belongs to a part
+    /// standing on its end, which a press tips over onto its neighbours.
     pub face_fits_slot: bool,
 }
 
-/// How much of a slot footprint's sides a tilted face must span for
+/// How much of a slot footprint's longer side a tilted face must span for
 /// [`Misplaced::face_fits_slot`].
 pub const PRESS_FACE_FRACTION: f64 = 0.75;
 
@@ -720,14 +721,9 @@ pub fn find_misplaced(
                     );
                     hi - lo
                 };
-                let (a, b) = (span(&u), span(&v));
-                let (face_long, face_short) = (a.max(b), a.min(b));
-                let (slot_long, slot_short) = (
-                    2.0 * r.half[0].max(r.half[1]),
-                    2.0 * r.half[0].min(r.half[1]),
-                );
+                let face_long = span(&u).max(span(&v));
+                let slot_long = 2.0 * r.half[0].max(r.half[1]);
                 face_long >= PRESS_FACE_FRACTION * slot_long
-                    && face_short >= PRESS_FACE_FRACTION * slot_short
             }
             // a level face (no uphill) is not pressed
             _ => false,

@@ -780,7 +780,8 @@ fn a_box_on_a_face_only_a_centimetre_higher_is_found_raised() {
 }
 
 #[test]
-fn a_bar_tilted_onto_its_neighbour_is_pressed_inside_its_raised_edge_and_one_on_its_end_is_not() {
+fn a_bar_tilted_onto_its_neighbour_is_pressed_inside_its_raised_edge_one_on_its_side_too_and_one_on_its_end_is_not(
+) {
     // slot (2, 1)'s bar knocked off its cup: its -x end on the neighbour's
     // top edge, its top face tilted 24 deg, beyond what the cup seals on
     let t = 24f64.to_radians();
@@ -821,8 +822,25 @@ fn a_bar_tilted_onto_its_neighbour_is_pressed_inside_its_raised_edge_and_one_on_
         // its top face is the slot's: pressing it lays it flat
         assert!(m.face_fits_slot, "mask_free {mask_free}: {m:?}");
     }
-    // a bar standing on its end, leaning 30 deg: its top face (the 65 x 30
-    // mm end) is smaller than the slot's, and a press would tip it over
+    // a bar standing on its narrow side, leaning 20 deg about x: its top
+    // face (95 x 36 mm) runs the slot's length, and a press tips it onto
+    // its wide face, the one the slot wants
+    let a = 70f64.to_radians();
+    let z = SOAP[1] / 2.0 * a.sin() + SOAP[2] / 2.0 * a.cos();
+    let on_side = pose_xyz_rpy([SOAP[0], 0.0, z], [a, 0.0, 0.0]);
+    let objects = arrangement(&[((2, 1), Some(on_side))]);
+    for mask_free in [false, true] {
+        let m = tilted_misplaced(&objects, mask_free);
+        assert!(
+            (m.tilt_rad - 20f64.to_radians()).abs() < 2f64.to_radians(),
+            "mask_free {mask_free}: tilt {}",
+            m.tilt_rad.to_degrees()
+        );
+        assert!(m.face_fits_slot, "mask_free {mask_free}: {m:?}");
+    }
+    // a bar standing on its end, leaning 30 deg: its top face (the 68 x 36
+    // mm end) spans less than 3/4 of the slot's 95 mm, and a press would
+    // tip it over onto its neighbours
     let (t, hx) = (60f64.to_radians(), SOAP[0] / 2.0);
     let z = hx * t.sin() + SOAP[2] / 2.0 * t.cos();
     let on_end = pose_xyz_rpy([SOAP[0], 0.0, z], [0.0, t, 0.0]);

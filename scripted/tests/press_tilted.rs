@@ -9,8 +9,13 @@
 //! at its raised end ([`tightpack_scripted::primitives::press_flat`],
 //! [`CorrectionParams::max_presses`]).
 //!
-//! Two of those piles (soap-no-clearance, low noise, with the mask),
-//! replayed with and without the press.
+//! Three of those piles (soap-no-clearance, low noise, with the mask),
+//! replayed with and without the press. In pile 3008 the parts pressed
+//! stand on their narrow side, tilted 20-23 deg (a 95 x 36 mm top face in
+//! a 95 x 68 mm slot): the press tips them onto their wide face, so a face
+//! qualifies by its long side alone
+//! ([`tightpack_scripted::correction::Misplaced::face_fits_slot`]); with
+//! both sides checked, the pile ended 8 of 9.
 
 use tightpack_env::config::CellConfig;
 use tightpack_env::scenario::ScenarioConfig;
@@ -41,7 +46,7 @@ fn presses(r: &EpisodeResult) -> usize {
 fn a_part_too_tilted_to_re_pick_is_pressed_flat_and_its_slot_is_filled() {
     // pile: (slots filled without the press, as the suite of 2026-12-25
     // recorded them)
-    for (seed, before) in [(3001, 8), (3006, 7)] {
+    for (seed, before) in [(3001, 8), (3006, 7), (3008, 6)] {
         let off = v1(seed, Some(0));
         let on = v1(seed, None);
         eprintln!(
