@@ -2041,9 +2041,9 @@ impl ScriptedPipeline {
                             }
                             continue;
                         }
-                        // a face too tilted for the cup, of a part lying on
-                        // its slot's face, is pressed flat at its raised
-                        // end, once per place
+                        // a face too tilted for the cup, of a part lying
+                        // along its slot (`Misplaced::face_fits_slot`), is
+                        // pressed flat at its raised end, once per place
                         let pressed = &self.press_tried;
                         let tilted = misplaced.iter().find(|m| {
                             m.tilt_rad > tilt_max
