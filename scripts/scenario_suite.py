@@ -256,6 +256,68 @@ def paired_md_start(row: dict[str, Any]) -> str:
     return f"| {row['scenario']} | {row['noise']} | {mask} | {row['before']:.3f} ± {row['before_ci95']:.3f} | "
 
 
+def suite_rows(run_dir: Path) -> dict[tuple[str, str, bool], dict[str, Any]]:
+    """A suite run's rows (``run_dir/suite.json``) by :func:`suite_key`."""
+    return {suite_key(r): r for r in json.loads((Path(run_dir) / "suite.json").read_text())["rows"]}
+
+
+def paired_suite_row(
+    key: tuple[str, str, bool],
+    before_dir: Path,
+    after_dir: Path,
+    before: dict[str, Any],
+    after: dict[str, Any],
+) -> tuple[dict[str, Any], list[float]]:
+    """One row of a paired comparison of two suite runs, and its per-pile
+    differences in slots filled (after minus before, by seed):
+    :func:`paired_fields` plus the after run's slots filled and interval,
+    corrections per bin before and after, and the targets' verdicts.
+    ``before``/``after``: the row in each run's ``suite.json``."""
+    f = f"{run_name(key)}.json"
+    pb, pa = per_pile(Path(before_dir) / "runs" / f), per_pile(Path(after_dir) / "runs" / f)
+    d = [pa[s] - pb[s] for s in sorted(pa)]
+    row = paired_fields(key, before, d) | {
+        "after": after["slots_filled_rate"],
+        "after_ci95": after["slots_ci95"],
+        "corrections_before": before["corrections_per_bin"],
+        "corrections_after": after["corrections_per_bin"],
+        "target_before": bool(before["target_met"]),
+        "target_after": bool(after["target_met"]),
+    }
+    return row, d
+
+
+def paired_summary(rows: list[dict[str, Any]], diffs: list[float]) -> dict[str, Any]:
+    """The summary every paired comparison of suite runs starts with (rows
+    of :func:`paired_suite_row`, all their per-pile differences): piles,
+    how many rose and fell, the mean change in points with its 95 %
+    interval (:func:`tightpack.evaluation.interval95`), rows meeting the
+    targets before and after."""
+    from tightpack.evaluation import interval95
+
+    lo, hi = interval95(diffs)
+    return {
+        "paired_piles": len(diffs),
+        "piles_up": sum(r["piles_up"] for r in rows),
+        "piles_down": sum(r["piles_down"] for r in rows),
+        "mean_change_points": 100 * (lo + hi) / 2,
+        "mean_change_ci95_points": [100 * lo, 100 * hi],
+        "rows_met_before": sum(r["target_before"] for r in rows),
+        "rows_met_after": sum(r["target_after"] for r in rows),
+    }
+
+
+def paired_md_end(row: dict[str, Any]) -> str:
+    """The last cells of a paired comparison's Markdown row (a row of
+    :func:`paired_suite_row`): corrections per bin and the targets' verdicts,
+    before -> after."""
+    verdict = {True: "met", False: "not met"}
+    return (
+        f"{row['corrections_before']:.1f} -> {row['corrections_after']:.1f} | "
+        f"{verdict[row['target_before']]} -> {verdict[row['target_after']]} |"
+    )
+
+
 def paired_plot(
     rows: list[dict[str, Any]],
     path: Path,

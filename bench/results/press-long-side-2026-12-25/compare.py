@@ -16,8 +16,6 @@ import json
 import pathlib
 import sys
 
-from tightpack.evaluation import interval95
-
 HERE = pathlib.Path(__file__).resolve().parent
 ROOT = HERE.parents[2]
 BEFORE = HERE.parent / "scenario-suite-2026-12-25d"
@@ -25,12 +23,13 @@ AFTER = HERE.parent / "scenario-suite-2026-12-25e"
 sys.path.insert(0, str(ROOT / "scripts"))
 from scenario_suite import (  # noqa: E402  (the suite's own)
     corrections_plot,
-    paired_fields,
+    paired_md_end,
     paired_md_start,
     paired_plot,
-    per_pile,
+    paired_suite_row,
+    paired_summary,
     run_name,
-    suite_key,
+    suite_rows,
 )
 
 
@@ -39,39 +38,16 @@ def presses(run_dir: pathlib.Path, f: str) -> int:
 
 
 def main() -> int:
-    before = {suite_key(r): r for r in json.loads((BEFORE / "suite.json").read_text())["rows"]}
-    after = {suite_key(r): r for r in json.loads((AFTER / "suite.json").read_text())["rows"]}
+    before, after = suite_rows(BEFORE), suite_rows(AFTER)
     rows, diffs = [], []
     for k in sorted(before):
-        f = f"{run_name(k)}.json"
-        pb, pa = per_pile(BEFORE / "runs" / f), per_pile(AFTER / "runs" / f)
-        d = [pa[s] - pb[s] for s in sorted(pa)]
+        row, d = paired_suite_row(k, BEFORE, AFTER, before[k], after[k])
         diffs += d
-        b, a = before[k], after[k]
-        rows.append(
-            paired_fields(k, b, d)
-            | {
-                "after": a["slots_filled_rate"],
-                "after_ci95": a["slots_ci95"],
-                "presses_before": presses(BEFORE, f),
-                "presses_after": presses(AFTER, f),
-                "corrections_before": b["corrections_per_bin"],
-                "corrections_after": a["corrections_per_bin"],
-                "target_before": bool(b["target_met"]),
-                "target_after": bool(a["target_met"]),
-            }
-        )
-    lo, hi = interval95(diffs)
+        f = f"{run_name(k)}.json"
+        rows.append(row | {"presses_before": presses(BEFORE, f), "presses_after": presses(AFTER, f)})
     changed = [r for r in rows if r["piles_up"] or r["piles_down"]]
-    summary = {
-        "paired_piles": len(diffs),
-        "piles_up": sum(r["piles_up"] for r in rows),
-        "piles_down": sum(r["piles_down"] for r in rows),
-        "mean_change_points": 100 * (lo + hi) / 2,
-        "mean_change_ci95_points": [100 * lo, 100 * hi],
+    summary = paired_summary(rows, diffs) | {
         "rows_changed": len(changed),
-        "rows_met_before": sum(r["target_before"] for r in rows),
-        "rows_met_after": sum(r["target_after"] for r in rows),
         "presses_before": sum(r["presses_before"] for r in rows),
         "presses_after": sum(r["presses_after"] for r in rows),
     }
@@ -86,7 +62,8 @@ def main() -> int:
         "",
         f"Slots filled, paired piles: {s['paired_piles']}; {s['piles_up']} up, {s['piles_down']} down "
         f"(in {s['rows_changed']} rows); mean change {s['mean_change_points']:+.2f} points, 95 % interval "
-        f"[{100 * lo:+.2f}, {100 * hi:+.2f}]. Rows meeting the targets: {s['rows_met_before']} before, "
+        f"[{s['mean_change_ci95_points'][0]:+.2f}, {s['mean_change_ci95_points'][1]:+.2f}]. Rows meeting the targets: "
+        f"{s['rows_met_before']} before, "
         f"{s['rows_met_after']} after. Presses: {s['presses_before']} before, {s['presses_after']} after "
         "(800 bins each).",
         "",
@@ -94,14 +71,12 @@ def main() -> int:
         "corrections/bin before -> after | target before -> after |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    verdict = {True: "met", False: "not met"}
     for r in rows:
         md.append(
             paired_md_start(r)
             + f"{r['after']:.3f} ± {r['after_ci95']:.3f} | {r['piles_up']} / {r['piles_down']} | "
             f"{r['presses_before']} -> {r['presses_after']} | "
-            f"{r['corrections_before']:.1f} -> {r['corrections_after']:.1f} | "
-            f"{verdict[r['target_before']]} -> {verdict[r['target_after']]} |"
+            + paired_md_end(r)
         )
     (HERE / "COMPARE.md").write_text("\n".join(md) + "\n")
     paired_plot(

@@ -32,12 +32,14 @@ FIRST = HERE.parent / "scenario-suite-2026-12-25c"
 sys.path.insert(0, str(ROOT / "scripts"))
 from scenario_suite import (  # noqa: E402  (the suite's own)
     corrections_plot,
-    paired_fields,
+    paired_md_end,
     paired_md_start,
     paired_plot,
+    paired_suite_row,
+    paired_summary,
     per_pile,
     run_name,
-    suite_key,
+    suite_rows,
 )
 
 YIELDS = (("3 mm", "y3mm"), ("0", "y0"))
@@ -48,31 +50,21 @@ def mean(xs):
 
 
 def main() -> int:
-    before = {suite_key(r): r for r in json.loads((BEFORE / "suite.json").read_text())["rows"]}
-    after = {suite_key(r): r for r in json.loads((AFTER / "suite.json").read_text())["rows"]}
-    first = {suite_key(r): r for r in json.loads((FIRST / "suite.json").read_text())["rows"]}
+    before, after, first = suite_rows(BEFORE), suite_rows(AFTER), suite_rows(FIRST)
     rows, diffs, first_diffs = [], [], []
     yield_diffs = {tag: [] for _, tag in YIELDS}
     yield_rows = []
     for k in sorted(before):
         f = f"{run_name(k)}.json"
-        pb, pa = per_pile(BEFORE / "runs" / f), per_pile(AFTER / "runs" / f)
-        d = [pa[s] - pb[s] for s in sorted(pa)]
+        row, d = paired_suite_row(k, BEFORE, AFTER, before[k], after[k])
         diffs += d
-        pf = per_pile(FIRST / "runs" / f)
+        pb, pf = per_pile(BEFORE / "runs" / f), per_pile(FIRST / "runs" / f)
         first_diffs += [pf[s] - pb[s] for s in sorted(pf)]
-        b, a = before[k], after[k]
         rows.append(
-            paired_fields(k, b, d)
+            row
             | {
-                "after": a["slots_filled_rate"],
-                "after_ci95": a["slots_ci95"],
                 "first_press": first[k]["slots_filled_rate"],
                 "presses_after": json.loads((AFTER / "runs" / f).read_text())["failures"].get("pressed_tilted", 0),
-                "corrections_before": b["corrections_per_bin"],
-                "corrections_after": a["corrections_per_bin"],
-                "target_before": bool(b["target_met"]),
-                "target_after": bool(a["target_met"]),
             }
         )
         ys = {}
@@ -83,18 +75,10 @@ def main() -> int:
                 yield_diffs[tag] += [py[s] - pb[s] for s in sorted(py)]
                 ys[tag] = mean(list(py.values()))
         if ys:
-            yield_rows.append({"scenario": k[0], "noise": k[1], "mask": k[2], "before": b["slots_filled_rate"]} | ys)
-    lo, hi = interval95(diffs)
+            yield_rows.append({"scenario": k[0], "noise": k[1], "mask": k[2], "before": before[k]["slots_filled_rate"]} | ys)
     flo, fhi = interval95(first_diffs)
     ratios = sorted(r["corrections_after"] / r["corrections_before"] for r in rows)
-    summary = {
-        "paired_piles": len(diffs),
-        "piles_up": sum(r["piles_up"] for r in rows),
-        "piles_down": sum(r["piles_down"] for r in rows),
-        "mean_change_points": 100 * (lo + hi) / 2,
-        "mean_change_ci95_points": [100 * lo, 100 * hi],
-        "rows_met_before": sum(r["target_before"] for r in rows),
-        "rows_met_after": sum(r["target_after"] for r in rows),
+    summary = paired_summary(rows, diffs) | {
         "rows_fewer_corrections": sum(r["corrections_after"] < r["corrections_before"] for r in rows),
         "corrections_ratio_median": (ratios[19] + ratios[20]) / 2,
         "first_press_change_points": 100 * (flo + fhi) / 2,
@@ -121,7 +105,8 @@ def main() -> int:
         "`bench/results/scenario-suite-2026-12-25{b,c,d}/` and `wall-yield/`).",
         "",
         f"Slots filled, paired piles: {s['paired_piles']}; {s['piles_up']} up, {s['piles_down']} down; mean change "
-        f"{s['mean_change_points']:+.2f} points, 95 % interval [{100 * lo:+.2f}, {100 * hi:+.2f}]. "
+        f"{s['mean_change_points']:+.2f} points, 95 % interval "
+        f"[{s['mean_change_ci95_points'][0]:+.2f}, {s['mean_change_ci95_points'][1]:+.2f}]. "
         f"Rows meeting the targets: {s['rows_met_before']} before, {s['rows_met_after']} after. "
         f"Corrections per bin fell in {s['rows_fewer_corrections']} of 40 rows (median ratio "
         f"{s['corrections_ratio_median']:.2f}).",
@@ -133,14 +118,12 @@ def main() -> int:
         "corrections/bin before -> after | target before -> after |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
-    verdict = {True: "met", False: "not met"}
     for r in rows:
         md.append(
             paired_md_start(r)
             + f"{r['after']:.3f} ± {r['after_ci95']:.3f} | {r['first_press']:.3f} | {r['piles_up']} / {r['piles_down']} | "
             f"{r['presses_after']} | "
-            f"{r['corrections_before']:.1f} -> {r['corrections_after']:.1f} | "
-            f"{verdict[r['target_before']]} -> {verdict[r['target_after']]} |"
+            + paired_md_end(r)
         )
     md += [
         "",
