@@ -646,6 +646,128 @@ fn without_masks_one_bar_across_two_slots_is_one_segment() {
     );
 }
 
+#[test]
+fn without_masks_a_face_spread_over_two_voxel_layers_is_not_cut_in_two() {
+    // A tight grid (1 mm gaps) with its top faces exactly at a voxel layer's
+    // boundary (z = 15 voxels) and the face points alternately 0.3 mm above
+    // and below it, as depth noise spreads a face over two voxel layers:
+    // each face has about twice as many voxels as planar cells. Row j = 0
+    // and (0, 1) are placed; the bar of (1, 1) sits 16 mm off towards the
+    // empty (1, 2), touching (0, 1), so all five faces grow into one region.
+    // Its sliver in (1, 2)'s rectangle spans 15 of 68 mm (0.22 of a face):
+    // counted in voxels it passed for a face (0.44 > 0.35), the bar was cut
+    // in two and each half pulled by half its offset (cube pile 3009 at
+    // noise high without masks: a cube pulled into the next slot).
+    let gap = 0.001;
+    let voxel = CorrectionParams::default().voxel_m;
+    let top = 15.0 * voxel;
+    let lift = top - SOAP[2];
+    let at = |x: f64, y: f64| pose_xyz_rpy([x, y, SOAP[2] / 2.0 + lift], [0.0; 3]);
+    let slot = |i: usize, j: usize| {
+        let s = gap_slot(i, j, gap).translation.vector;
+        at(s.x, s.y)
+    };
+    let goals: Vec<SlotGoal> = (0..9)
+        .map(|k| SlotGoal {
+            pose: slot(k % 3, k / 3),
+            size_m: soap(),
+            twist_lag_rad: 0.0,
+        })
+        .collect();
+    let s11 = slot(1, 1).translation.vector;
+    let objects = vec![
+        slot(0, 0),
+        slot(1, 0),
+        slot(2, 0),
+        slot(0, 1),
+        at(s11.x, s11.y + 0.016),
+    ];
+    let mut cloud = mask_free_cloud(&objects);
+    let mut k = 0;
+    for p in cloud.points_m.iter_mut() {
+        if (p.z - top).abs() < 1e-9 {
+            p.z = top + if k % 2 == 0 { 0.0003 } else { -0.0003 };
+            k += 1;
+        }
+    }
+    let params = CorrectionParams::default();
+    let segs = top_face_segments(&cloud, &goals, &Pose::identity(), &params);
+    assert_eq!(
+        segs.len(),
+        5,
+        "one segment per bar: {:?}",
+        segs.iter().map(|s| s.centre_m).collect::<Vec<_>>()
+    );
+    let near = |x: f64, y: f64| {
+        segs.iter()
+            .map(|s| (s.centre_m.coords.xy() - nalgebra::Vector2::new(x, y)).norm())
+            .fold(f64::INFINITY, f64::min)
+    };
+    assert!(near(s11.x, s11.y + 0.016) < 0.002, "{segs:?}");
+    // so fine correction pulls (1, 1) back by its whole offset
+    let a = fine_correction_step_goals(&cloud, &goals, &Pose::identity(), &params).expect("a pull");
+    assert_eq!((a.kind, a.slot), (CorrectionKind::Pull, idx(1, 1)));
+    assert!(
+        (a.push_m.y + 0.016).abs() < 0.002 && a.push_m.x.abs() < 0.002,
+        "{a:?}"
+    );
+}
+
+#[test]
+fn without_masks_a_mixed_block_keeps_one_segment_per_product_face() {
+    // Two small boxes (5 x 5 cm faces) in a column beside two toothpaste
+    // boxes (4.5 x 19 cm), as mixed-three's goal arrangement lays its
+    // blocks, all 1 mm apart and as high: one region of four faces of two
+    // sizes. Counted against one median face size (the toothpaste's), the
+    // region held three faces and two boxes became one segment between them
+    // (mixed-three pile 3019 without masks: soap bars beside toothpaste).
+    const PASTE: [f64; 3] = [0.045, 0.19, 0.035];
+    const SMALL: [f64; 3] = [0.05, 0.05, 0.035];
+    let (paste, small) = (Vector3::from(PASTE), Vector3::from(SMALL));
+    let gap = 0.001;
+    // raised half a voxel, so that no top face lies on a voxel layer's
+    // boundary (each face one layer thick: voxels and cells agree)
+    let z = PASTE[2] / 2.0 + 0.5 * CorrectionParams::default().voxel_m;
+    let at = |x: f64, y: f64| pose_xyz_rpy([x, y, z], [0.0; 3]);
+    let bx = -(SMALL[0] + gap) / 2.0;
+    let poses = [
+        (at(bx, -(SMALL[1] + gap) / 2.0), small),
+        (at(bx, (SMALL[1] + gap) / 2.0), small),
+        (at((PASTE[0] + gap) / 2.0, 0.0), paste),
+        (at(1.5 * (PASTE[0] + gap), 0.0), paste),
+    ];
+    let goals: Vec<SlotGoal> = poses
+        .iter()
+        .map(|(pose, size_m)| SlotGoal {
+            pose: *pose,
+            size_m: *size_m,
+            twist_lag_rad: 0.0,
+        })
+        .collect();
+    let mut cloud = PointCloud::default();
+    for (k, (pose, size)) in poses.iter().enumerate() {
+        add_box(&mut cloud, pose, size, 0.0015, (k + 1) as u16, true);
+    }
+    add_floor(&mut cloud, [-0.2, 0.2], [-0.15, 0.15], 0.003, &poses);
+    cloud.mask.iter_mut().for_each(|m| *m = 0);
+    let segs = top_face_segments(
+        &cloud,
+        &goals,
+        &Pose::identity(),
+        &CorrectionParams::default(),
+    );
+    let centres: Vec<Point3<f64>> = segs.iter().map(|s| s.centre_m).collect();
+    assert_eq!(segs.len(), 4, "one segment per face: {centres:?}");
+    for (pose, _) in &poses {
+        let t = pose.translation.vector;
+        let d = centres
+            .iter()
+            .map(|c| (c.coords.xy() - t.xy()).norm())
+            .fold(f64::INFINITY, f64::min);
+        assert!(d < 0.003, "no segment at {t:?}: {centres:?}");
+    }
+}
+
 /// Every slot of the grid placed, in slot order.
 const ALL_PLACED: [Option<usize>; 9] = [
     Some(0),

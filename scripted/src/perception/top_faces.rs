@@ -721,36 +721,50 @@ fn split_by_slot(
     };
     let all: Vec<Option<SlotRect>> = rects.iter().copied().map(Some).collect();
     let mut parts = assign(&all);
-    // voxels of a face of the slot's size: about (L / v + 1) (W / v + 1)
+    // planar cells of a face of the slot's size: about (L / v + 1) (W / v + 1)
     let face_voxels = |r: &SlotRect| {
         (2.0 * r.half[0] / params.voxel_m + 1.0) * (2.0 * r.half[1] / params.voxel_m + 1.0)
     };
+    // sizes in planar cells: the voxels are 3D, and where the depth noise
+    // spreads a face over two voxel layers (noise high) it has about twice
+    // as many voxels as cells, so a sliver of a neighbour counted in voxels
+    // passed for a face of its own and an object was cut in two
+    let cells = |p: &[usize]| planar_cells(p, voxels, params.voxel_m) as f64;
     let mut big: Vec<bool> = parts
         .iter()
         .zip(rects)
         .map(|(p, r)| {
             p.len() >= params.min_segment_voxels
-                && p.len() as f64 >= SPLIT_MIN_FACE_FRACTION * face_voxels(r)
+                && cells(p) >= SPLIT_MIN_FACE_FRACTION * face_voxels(r)
         })
         .collect();
     let nbig = big.iter().filter(|b| **b).count();
     if nbig <= 1 {
         return vec![group];
     }
-    let mut per_face: Vec<f64> = rects
-        .iter()
-        .zip(&big)
-        .filter(|(_, b)| **b)
-        .map(|(r, _)| face_voxels(r))
-        .collect();
-    per_face.sort_by(f64::total_cmp);
-    let faces = (group.len() as f64 / per_face[per_face.len() / 2]).round() as usize;
+    // How many faces the region holds: the big parts, largest first, as
+    // long as the faces of their slots (less half of the last one) fit in
+    // the region's cells. For slots of one size this is the region's cells
+    // over a face's, rounded; in a mixed block (soap beside toothpaste)
+    // each slot counts its own face, where one median face size miscounted.
+    let size: Vec<f64> = parts.iter().map(|p| cells(p)).collect();
+    let mut order: Vec<usize> = (0..rects.len()).filter(|&k| big[k]).collect();
+    order.sort_by(|&a, &b| size[b].total_cmp(&size[a]).then(a.cmp(&b)));
+    let area = cells(&group);
+    let mut faces = 0;
+    let mut fill = 0.0;
+    for &k in &order {
+        let f = face_voxels(&rects[k]);
+        if fill + 0.5 * f > area {
+            break;
+        }
+        fill += f;
+        faces += 1;
+    }
     if faces <= 1 {
         return vec![group];
     }
     if faces < nbig {
-        let mut order: Vec<usize> = (0..rects.len()).filter(|&k| big[k]).collect();
-        order.sort_by(|&a, &b| parts[b].len().cmp(&parts[a].len()).then(a.cmp(&b)));
         for &k in &order[faces..] {
             big[k] = false;
         }
@@ -825,6 +839,25 @@ fn split_by_slot(
         parts = assign(&est);
     }
     parts.into_iter().filter(|p| !p.is_empty()).collect()
+}
+
+/// The number of distinct planar cells (`voxel_m` squares of the world x-y
+/// grid) that voxels `idx` cover: a face's area in cells, whatever the
+/// number of voxel layers its depth noise spreads it over.
+fn planar_cells(idx: &[usize], voxels: &[Vox], voxel_m: f64) -> usize {
+    let mut c: Vec<(i64, i64)> = idx
+        .iter()
+        .map(|&i| {
+            let p = voxels[i].p;
+            (
+                (p.x / voxel_m).floor() as i64,
+                (p.y / voxel_m).floor() as i64,
+            )
+        })
+        .collect();
+    c.sort_unstable();
+    c.dedup();
+    c.len()
 }
 
 /// Rounds of [`split_by_slot`]'s refinement (fit, then reassign).
