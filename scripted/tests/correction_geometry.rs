@@ -768,6 +768,47 @@ fn without_masks_a_mixed_block_keeps_one_segment_per_product_face() {
     }
 }
 
+#[test]
+fn without_masks_a_region_of_eight_partly_visible_faces_keeps_eight_segments() {
+    // Eight bars of a tight grid (1 mm gaps; slot (2, 2) empty) whose top
+    // faces miss one 2.5 mm cell in eight (depth dropouts, in a fixed
+    // pattern; a capture also loses the edges' cells to their blended
+    // normals): one region of faces under 0.9 visible. Its cells are
+    // fewer than 7.5 whole faces', so counted against whole faces it held
+    // seven faces and two bars became one segment (soap-no-clearance
+    // without masks: twice the corrections).
+    let gap = 0.001;
+    let goals = gap_goals(gap);
+    let objects: Vec<Pose> = (0..8).map(|k| gap_slot(k % 3, k / 3, gap)).collect();
+    let full = mask_free_cloud(&objects);
+    let v = CorrectionParams::default().voxel_m;
+    let mut cloud = PointCloud::default();
+    for (p, m) in full.points_m.iter().zip(&full.mask) {
+        let (i, j) = ((p.x / v).floor() as i64, (p.y / v).floor() as i64);
+        if (p.z - SOAP[2]).abs() < 1e-9 && (7 * i + 3 * j).rem_euclid(8) == 0 {
+            continue;
+        }
+        cloud.points_m.push(*p);
+        cloud.mask.push(*m);
+    }
+    let segs = top_face_segments(
+        &cloud,
+        &goals,
+        &Pose::identity(),
+        &CorrectionParams::default(),
+    );
+    let centres: Vec<Point3<f64>> = segs.iter().map(|s| s.centre_m).collect();
+    assert_eq!(segs.len(), 8, "one segment per bar: {centres:?}");
+    for o in &objects {
+        let t = o.translation.vector;
+        let d = centres
+            .iter()
+            .map(|c| (c.coords.xy() - t.xy()).norm())
+            .fold(f64::INFINITY, f64::min);
+        assert!(d < 0.002, "no segment at {t:?}: {centres:?}");
+    }
+}
+
 /// Every slot of the grid placed, in slot order.
 const ALL_PLACED: [Option<usize>; 9] = [
     Some(0),

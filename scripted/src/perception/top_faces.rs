@@ -747,10 +747,19 @@ fn split_by_slot(
     // the region's cells. For slots of one size this is the region's cells
     // over a face's, rounded; in a mixed block (soap beside toothpaste)
     // each slot counts its own face, where one median face size miscounted.
+    // A face shows only part of its cells (edges lost to the side faces'
+    // normals, tight gaps): the region's cells are scaled by the largest
+    // part's share of its face ([`SPLIT_MIN_VISIBLE`, 1]); unscaled, eight
+    // faces 93 % visible counted as seven (soap-no-clearance).
     let size: Vec<f64> = parts.iter().map(|p| cells(p)).collect();
     let mut order: Vec<usize> = (0..rects.len()).filter(|&k| big[k]).collect();
     order.sort_by(|&a, &b| size[b].total_cmp(&size[a]).then(a.cmp(&b)));
-    let area = cells(&group);
+    let visible = order
+        .iter()
+        .map(|&k| size[k] / face_voxels(&rects[k]))
+        .fold(SPLIT_MIN_VISIBLE, f64::max)
+        .min(1.0);
+    let area = cells(&group) / visible;
     let mut faces = 0;
     let mut fill = 0.0;
     for &k in &order {
@@ -862,6 +871,12 @@ fn planar_cells(idx: &[usize], voxels: &[Vox], voxel_m: f64) -> usize {
 
 /// Rounds of [`split_by_slot`]'s refinement (fit, then reassign).
 const SPLIT_ROUNDS: usize = 3;
+
+/// The least share of its face's cells a face of a merged region is taken
+/// to show, when [`split_by_slot`] counts the faces the region holds (the
+/// largest part's share, if more). Below it, one object across two slots
+/// (two parts of about half a face) would count as two.
+const SPLIT_MIN_VISIBLE: f64 = 0.85;
 
 /// A part of a merged region smaller than this fraction of a face's voxels
 /// is a sliver of a neighbour, not an object of its own (a 68-voxel sliver
