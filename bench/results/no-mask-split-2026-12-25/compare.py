@@ -1,12 +1,13 @@
 """V1 without instance masks after the split of merged top-face regions was
 fixed (``perception::top_faces::split_by_slot``: parts and regions measured in
-planar cells, not 3D voxels; the faces a region holds counted slot by slot),
-against the suite before it (7fa567e), on the whole scenario suite: 40 rows
+planar cells, not 3D voxels; the faces a region holds counted slot by slot,
+against the faces' visible share), against the suite before it (7fa567e), on
+the whole scenario suite: 40 rows
 of 20 piles (seeds 3000-3019), paired per pile. The rows with the mask are
 the same runs in both (the change acts only without the mask), so they show
 no change by construction.
 
-Reads ../scenario-suite-2026-12-25e (before) and ../scenario-suite-2026-12-25f
+Reads ../scenario-suite-2026-12-25e (before) and ../scenario-suite-2026-12-25g
 (after); writes compare.json, COMPARE.md, compare.png and corrections.png
 here.
 
@@ -20,7 +21,7 @@ import sys
 HERE = pathlib.Path(__file__).resolve().parent
 ROOT = HERE.parents[2]
 BEFORE = HERE.parent / "scenario-suite-2026-12-25e"
-AFTER = HERE.parent / "scenario-suite-2026-12-25f"
+AFTER = HERE.parent / "scenario-suite-2026-12-25g"
 sys.path.insert(0, str(ROOT / "scripts"))
 from scenario_suite import (  # noqa: E402  (the suite's own)
     corrections_plot,
@@ -55,7 +56,7 @@ def main() -> int:
         "20 piles per row",
         "",
         "Command: `python bench/results/no-mask-split-2026-12-25/compare.py` (inputs: "
-        "`bench/results/scenario-suite-2026-12-25{e,f}/`; the rows with the mask are the same runs in both).",
+        "`bench/results/scenario-suite-2026-12-25{e,g}/`; the rows with the mask are the same runs in both).",
         "",
         f"Slots filled, paired piles: {s['paired_piles']}; {s['piles_up']} up, {s['piles_down']} down "
         f"(in {s['rows_changed']} rows); mean change {s['mean_change_points']:+.2f} points over all piles, 95 % "
