@@ -713,6 +713,34 @@ fn without_masks_a_face_spread_over_two_voxel_layers_is_not_cut_in_two() {
     );
 }
 
+/// The mask-free segments of `cloud`: exactly one per pose in `at`, each
+/// pose with a segment centre within `tol_m` of it (planar); `what` names
+/// the faces in the failure message.
+fn assert_one_segment_each(
+    cloud: &PointCloud,
+    goals: &[SlotGoal],
+    at: &[Pose],
+    tol_m: f64,
+    what: &str,
+) {
+    let segs = top_face_segments(
+        cloud,
+        goals,
+        &Pose::identity(),
+        &CorrectionParams::default(),
+    );
+    let centres: Vec<Point3<f64>> = segs.iter().map(|s| s.centre_m).collect();
+    assert_eq!(segs.len(), at.len(), "one segment per {what}: {centres:?}");
+    for pose in at {
+        let t = pose.translation.vector;
+        let d = centres
+            .iter()
+            .map(|c| (c.coords.xy() - t.xy()).norm())
+            .fold(f64::INFINITY, f64::min);
+        assert!(d < tol_m, "no segment at {t:?}: {centres:?}");
+    }
+}
+
 #[test]
 fn without_masks_a_mixed_block_keeps_one_segment_per_product_face() {
     // Two small boxes (5 x 5 cm faces) in a column beside two toothpaste
@@ -750,22 +778,8 @@ fn without_masks_a_mixed_block_keeps_one_segment_per_product_face() {
     }
     add_floor(&mut cloud, [-0.2, 0.2], [-0.15, 0.15], 0.003, &poses);
     cloud.mask.iter_mut().for_each(|m| *m = 0);
-    let segs = top_face_segments(
-        &cloud,
-        &goals,
-        &Pose::identity(),
-        &CorrectionParams::default(),
-    );
-    let centres: Vec<Point3<f64>> = segs.iter().map(|s| s.centre_m).collect();
-    assert_eq!(segs.len(), 4, "one segment per face: {centres:?}");
-    for (pose, _) in &poses {
-        let t = pose.translation.vector;
-        let d = centres
-            .iter()
-            .map(|c| (c.coords.xy() - t.xy()).norm())
-            .fold(f64::INFINITY, f64::min);
-        assert!(d < 0.003, "no segment at {t:?}: {centres:?}");
-    }
+    let at: Vec<Pose> = poses.iter().map(|(p, _)| *p).collect();
+    assert_one_segment_each(&cloud, &goals, &at, 0.003, "face");
 }
 
 #[test]
@@ -791,22 +805,7 @@ fn without_masks_a_region_of_eight_partly_visible_faces_keeps_eight_segments() {
         cloud.points_m.push(*p);
         cloud.mask.push(*m);
     }
-    let segs = top_face_segments(
-        &cloud,
-        &goals,
-        &Pose::identity(),
-        &CorrectionParams::default(),
-    );
-    let centres: Vec<Point3<f64>> = segs.iter().map(|s| s.centre_m).collect();
-    assert_eq!(segs.len(), 8, "one segment per bar: {centres:?}");
-    for o in &objects {
-        let t = o.translation.vector;
-        let d = centres
-            .iter()
-            .map(|c| (c.coords.xy() - t.xy()).norm())
-            .fold(f64::INFINITY, f64::min);
-        assert!(d < 0.002, "no segment at {t:?}: {centres:?}");
-    }
+    assert_one_segment_each(&cloud, &goals, &objects, 0.002, "bar");
 }
 
 /// Every slot of the grid placed, in slot order.
