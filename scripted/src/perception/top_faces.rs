@@ -722,7 +722,7 @@ fn split_by_slot(
     let all: Vec<Option<SlotRect>> = rects.iter().copied().map(Some).collect();
     let mut parts = assign(&all);
     // planar cells of a face of the slot's size: about (L / v + 1) (W / v + 1)
-    let face_voxels = |r: &SlotRect| {
+    let face_cells = |r: &SlotRect| {
         (2.0 * r.half[0] / params.voxel_m + 1.0) * (2.0 * r.half[1] / params.voxel_m + 1.0)
     };
     // sizes in planar cells: the voxels are 3D, and where the depth noise
@@ -735,7 +735,7 @@ fn split_by_slot(
         .zip(rects)
         .map(|(p, r)| {
             p.len() >= params.min_segment_voxels
-                && cells(p) >= SPLIT_MIN_FACE_FRACTION * face_voxels(r)
+                && cells(p) >= SPLIT_MIN_FACE_FRACTION * face_cells(r)
         })
         .collect();
     let nbig = big.iter().filter(|b| **b).count();
@@ -756,14 +756,14 @@ fn split_by_slot(
     order.sort_by(|&a, &b| size[b].total_cmp(&size[a]).then(a.cmp(&b)));
     let visible = order
         .iter()
-        .map(|&k| size[k] / face_voxels(&rects[k]))
+        .map(|&k| size[k] / face_cells(&rects[k]))
         .fold(SPLIT_MIN_VISIBLE, f64::max)
         .min(1.0);
     let area = cells(&group) / visible;
     let mut faces = 0;
     let mut fill = 0.0;
     for &k in &order {
-        let f = face_voxels(&rects[k]);
+        let f = face_cells(&rects[k]);
         if fill + 0.5 * f > area {
             break;
         }
@@ -878,7 +878,7 @@ const SPLIT_ROUNDS: usize = 3;
 /// (two parts of about half a face) would count as two.
 const SPLIT_MIN_VISIBLE: f64 = 0.85;
 
-/// A part of a merged region smaller than this fraction of a face's voxels
+/// A part of a merged region smaller than this fraction of a face's cells
 /// is a sliver of a neighbour, not an object of its own (a 68-voxel sliver
 /// kept as a part was anchored 6 cm away and took half of a bar).
 const SPLIT_MIN_FACE_FRACTION: f64 = 0.35;
