@@ -730,12 +730,13 @@ fn split_by_slot(
     // as many voxels as cells, so a sliver of a neighbour counted in voxels
     // passed for a face of its own and an object was cut in two
     let cells = |p: &[usize]| planar_cells(p, voxels, params.voxel_m) as f64;
+    let size: Vec<f64> = parts.iter().map(|p| cells(p)).collect();
     let mut big: Vec<bool> = parts
         .iter()
         .zip(rects)
-        .map(|(p, r)| {
-            p.len() >= params.min_segment_voxels
-                && cells(p) >= SPLIT_MIN_FACE_FRACTION * face_cells(r)
+        .zip(&size)
+        .map(|((p, r), &c)| {
+            p.len() >= params.min_segment_voxels && c >= SPLIT_MIN_FACE_FRACTION * face_cells(r)
         })
         .collect();
     let nbig = big.iter().filter(|b| **b).count();
@@ -751,7 +752,6 @@ fn split_by_slot(
     // normals, tight gaps): the region's cells are scaled by the largest
     // part's share of its face ([`SPLIT_MIN_VISIBLE`, 1]); unscaled, eight
     // faces 93 % visible counted as seven (soap-no-clearance).
-    let size: Vec<f64> = parts.iter().map(|p| cells(p)).collect();
     let mut order: Vec<usize> = (0..rects.len()).filter(|&k| big[k]).collect();
     order.sort_by(|&a, &b| size[b].total_cmp(&size[a]).then(a.cmp(&b)));
     let visible = order
